@@ -1,0 +1,34 @@
+# One-command set-up: `make demo` runs the main job, `make test` the tests.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := $(CURDIR)/.venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+PACKAGES := src/auv_dynamics src/auv_controllers src/auv_cage_target src/auv_bringup
+
+# What the PyPI ROS wheels need: the ament index lives in the venv prefix.
+export AMENT_PREFIX_PATH := $(VENV)
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export MPLBACKEND := Agg
+
+.PHONY: setup test demo bench clean
+setup: $(STAMP)
+
+$(STAMP): requirements.txt $(foreach p,$(PACKAGES),$(p)/setup.py)
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation $(foreach p,$(PACKAGES),-e $(p))
+	$(PY) -m auv_bringup.ament_register $(VENV) $(PACKAGES) >/dev/null
+	@touch $(STAMP)
+
+test: setup
+	$(PY) -m pytest -q tests
+
+demo: setup
+	$(VENV)/bin/auv demo --out demo_out
+
+bench: setup
+	$(PY) benchmarks/run.py --out benchmarks/results.json
+
+clean:
+	rm -rf $(VENV) demo_out

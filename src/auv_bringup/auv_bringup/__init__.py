@@ -1,0 +1,1 @@
+"""Runner (auv run / auv launch), offline simulation, tools and reports."""

@@ -1,0 +1,1 @@
+"""Everyday ROS tools: topic, param, bag, report."""

@@ -1,0 +1,1 @@
+"""Heaving recovery-cage motion (sea state, ship RAO, tether) and its node."""

@@ -1,0 +1,1 @@
+"""LQ servo and sliding-mode depth autopilot and its node."""

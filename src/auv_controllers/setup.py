@@ -1,0 +1,25 @@
+"""ament_python package auv_controllers: LQ servo and sliding-mode depth autopilot and its node."""
+from setuptools import find_packages, setup
+
+PACKAGE_NAME = "auv_controllers"
+
+setup(
+    name=PACKAGE_NAME,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE_NAME]),
+        ("share/" + PACKAGE_NAME, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="AUV controls team",
+    maintainer_email="controls@example.com",
+    description="LQ servo and sliding-mode depth autopilot and its node.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            'depth_autopilot = auv_controllers.node:main',
+        ],
+    },
+)

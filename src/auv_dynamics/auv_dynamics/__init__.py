@@ -1,0 +1,1 @@
+"""Linearized and nonlinear AUV diving model and the plant node."""

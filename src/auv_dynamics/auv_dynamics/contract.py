@@ -1,0 +1,41 @@
+"""The topic contract between the plant (or a vehicle driver), the autopilot and the cage.
+
+Plain data, no rclpy import: topic names, message type strings and frame ids that
+the README documents as the interface a vehicle team codes against.
+"""
+from __future__ import annotations
+
+ODOMETRY_TOPIC = "/auv/odometry"
+"""nav_msgs/msg/Odometry, plant/driver → autopilot: the vehicle's state."""
+PLANE_COMMAND_TOPIC = "/auv/plane_angle_cmd"
+"""std_msgs/msg/Float64, autopilot → plant/driver: commanded plane angle δ, rad."""
+CAGE_ODOMETRY_TOPIC = "/cage/odometry"
+"""nav_msgs/msg/Odometry, cage → autopilot: cage depth (m, down) and heave rate (m/s)."""
+CAGE_ACCEL_TOPIC = "/cage/accel"
+"""geometry_msgs/msg/AccelStamped, cage → anyone: the cage's heave acceleration (optional)."""
+DIAGNOSTICS_TOPIC = "/diagnostics"
+"""diagnostic_msgs/msg/DiagnosticArray, every node."""
+CLOCK_TOPIC = "/clock"
+"""rosgraph_msgs/msg/Clock, plant in sim-time mode."""
+STATE_ESTIMATE_SUFFIX = "state_estimate"
+"""``~/state_estimate`` of the autopilot: nav_msgs/msg/Odometry of the estimated state."""
+
+TOPIC_TYPES: dict[str, str] = {
+    ODOMETRY_TOPIC: "nav_msgs/msg/Odometry",
+    PLANE_COMMAND_TOPIC: "std_msgs/msg/Float64",
+    CAGE_ODOMETRY_TOPIC: "nav_msgs/msg/Odometry",
+    CAGE_ACCEL_TOPIC: "geometry_msgs/msg/AccelStamped",
+    DIAGNOSTICS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray",
+    CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
+}
+
+WORLD_FRAME_NED = "odom_ned"
+"""Earth-fixed frame, x north, y east, z down."""
+BODY_FRAME_FRD = "base_link_frd"
+"""Body frame, x forward, y right, z down."""
+CAGE_FRAME_FRD = "cage_frd"
+"""The cage's body frame (child frame of /cage/odometry)."""
+
+PLANT_NODE = "auv_plant"
+AUTOPILOT_NODE = "depth_autopilot"
+CAGE_NODE = "cage_target"

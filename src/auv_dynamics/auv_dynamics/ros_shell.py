@@ -1,0 +1,131 @@
+"""Small rclpy helpers shared by the three nodes: diagnostics, descriptors, main idiom."""
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from auv_dynamics.contract import DIAGNOSTICS_TOPIC
+from auv_dynamics.qos import DIAGNOSTICS_QOS
+
+LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
+          "ERROR": DiagnosticStatus.ERROR, "STALE": DiagnosticStatus.STALE}
+
+
+def float_descriptor(description: str, low: float, high: float, step: float = 0.0) -> ParameterDescriptor:
+    """A double parameter's descriptor with an enforced range [low, high]."""
+    return ParameterDescriptor(description=description, floating_point_range=[
+        FloatingPointRange(from_value=float(low), to_value=float(high), step=float(step))])
+
+
+def int_descriptor(description: str, low: int, high: int) -> ParameterDescriptor:
+    """An integer parameter's descriptor with an enforced range [low, high]."""
+    return ParameterDescriptor(description=description, integer_range=[
+        IntegerRange(from_value=int(low), to_value=int(high), step=1)])
+
+
+def plain_descriptor(description: str, read_only: bool = False) -> ParameterDescriptor:
+    """A descriptor with only a description (strings, booleans, arrays)."""
+    return ParameterDescriptor(description=description, read_only=read_only)
+
+
+def set_result(reason: str | None) -> SetParametersResult:
+    """``successful=False`` with ``reason`` if given, else success."""
+    if reason:
+        return SetParametersResult(successful=False, reason=reason)
+    return SetParametersResult(successful=True)
+
+
+class Diagnostics:
+    """Publishes one DiagnosticStatus for a node at 1 Hz and on every change of level/message.
+
+    Parameters
+    ----------
+    node : Node
+        The owning node; its name becomes the status name, ``hardware_id`` is given.
+    hardware_id : str
+        What the status is about (``"auv"``, ``"cage"``).
+    """
+
+    def __init__(self, node: Node, hardware_id: str) -> None:
+        self._node = node
+        self._hardware_id = hardware_id
+        self._publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self._level = "OK"
+        self._message = "starting"
+        self._values: dict[str, str] = {}
+        self._timer = node.create_timer(1.0, self.publish)
+
+    def update(self, level: str, message: str, values: Mapping[str, Any] | None = None) -> None:
+        """Set the status; publish at once if the level or message changed."""
+        changed = (level, message) != (self._level, self._message)
+        self._level, self._message = level, message
+        if values is not None:
+            self._values = {k: _format(v) for k, v in values.items()}
+        if changed:
+            log = {"OK": self._node.get_logger().info, "WARN": self._node.get_logger().warning}.get(
+                level, self._node.get_logger().error)
+            log(f"diagnostic {level}: {message}")
+            self.publish()
+
+    def set_values(self, values: Mapping[str, Any]) -> None:
+        """Replace the key figures sent with the next publication."""
+        self._values = {k: _format(v) for k, v in values.items()}
+
+    @property
+    def level(self) -> str:
+        """Current level: OK, WARN, ERROR or STALE."""
+        return self._level
+
+    def publish(self) -> None:
+        """Publish the current status now."""
+        status = DiagnosticStatus(level=LEVELS[self._level], name=self._node.get_name(),
+                                  message=self._message, hardware_id=self._hardware_id,
+                                  values=[KeyValue(key=k, value=v) for k, v in self._values.items()])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self._node.get_clock().now().to_msg()
+        self._publisher.publish(array)
+
+
+def _format(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def spin_node(factory: Callable[[], Node], args: list[str] | None = None,
+              executor_kind: str = "single") -> int:
+    """Init rclpy, build the node, spin it, shut down cleanly (the ros2/demos idiom).
+
+    Returns the process exit code: 0 on Ctrl-C / SIGTERM, 1 if the node failed to start.
+    """
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        if executor_kind == "events":
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        else:
+            from rclpy.executors import SingleThreadedExecutor
+            executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:  # configuration errors: say what was wrong, exit non-zero
+        print(f"error: {exc}", file=sys.stderr)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
