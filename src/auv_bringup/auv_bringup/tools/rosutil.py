@@ -1,0 +1,90 @@
+"""Small rclpy helpers of the tools: a short-lived hidden node, waiting for discovery.
+
+Imported only from the tools' ``run`` functions (it imports rclpy).
+"""
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import rclpy
+from rclpy.node import Node
+
+
+def full_name(name: str) -> str:
+    """``'auv/odometry'`` → ``'/auv/odometry'`` (names are relative to the root namespace)."""
+    name = name.strip()
+    return name if name.startswith("/") else "/" + name
+
+
+@contextmanager
+def tool_node(verb: str, *, use_sim_time: bool = False) -> Iterator[Node]:
+    """rclpy initialised + one hidden node (``_auv_<verb>_<pid>``); shut down on exit.
+
+    The node has no parameter services and no /rosout publisher, so it stays out of
+    ``auv param list`` and adds no topic to ``auv topic list``.
+    """
+    import os
+
+    rclpy.init(args=[sys.argv[0] if sys.argv else "auv"])
+    node = None
+    try:
+        overrides = []
+        if use_sim_time:
+            from rclpy.parameter import Parameter
+            overrides = [Parameter("use_sim_time", Parameter.Type.BOOL, True)]
+        node = rclpy.create_node(f"_auv_{verb}_{os.getpid()}", start_parameter_services=False,
+                                 enable_rosout=False, parameter_overrides=overrides)
+        yield node
+    finally:
+        if node is not None:
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: BLE001 - context may be shut down by a signal already
+                pass
+        rclpy.try_shutdown()
+
+
+def topic_types(node: Node) -> dict[str, list[str]]:
+    """{topic name: [type strings]} as the graph currently knows it."""
+    return {name: list(types) for name, types in node.get_topic_names_and_types()}
+
+
+def wait_for_publishers(node: Node, topic: str, timeout: float) -> tuple[list[str], list[Any]]:
+    """Wait up to ``timeout`` s until ``topic`` has a publisher; return (types, publisher infos).
+
+    Returns ``([], [])`` if the topic never appeared.
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        types = topic_types(node).get(topic, [])
+        if types:
+            pubs = node.get_publishers_info_by_topic(topic)
+            if pubs:
+                # give discovery a moment to report every publisher of the topic
+                time.sleep(0.1)
+                return topic_types(node).get(topic, types), node.get_publishers_info_by_topic(topic)
+        if time.monotonic() >= deadline:
+            return types, []
+        time.sleep(0.05)
+
+
+def spin_until(node: Node, done, timeout: float | None = None, period: float = 0.05) -> bool:
+    """Spin ``node`` until ``done()`` is true (True) or ``timeout`` s passed (False)."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    deadline = None if timeout is None else time.monotonic() + timeout
+    try:
+        while not done():
+            if deadline is not None and time.monotonic() >= deadline:
+                return False
+            executor.spin_once(timeout_sec=period)
+        return True
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=0)

@@ -1,0 +1,193 @@
+"""The depth autopilot's step: reference, feedforward, law, bumpless switching, limits.
+
+:class:`DepthAutopilot` is pure numpy (no rclpy).  The autopilot node calls
+:meth:`DepthAutopilot.update_reference` for every cage sample and
+:meth:`DepthAutopilot.compute` for every odometry; the offline simulation does the
+same calls in the same order, so both give the same plane commands.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from auv_controllers.design import LqDesign, SmcDesign, design_lq, design_smc
+from auv_controllers.laws import lq_servo_law, sliding_variable, smc_law
+from auv_controllers.reference import CageReferenceEstimator, FeasibleReference, ReferenceSignal
+from auv_controllers.settings import MODES, AutopilotSettings
+from auv_dynamics.actuator import limit_plane
+from auv_dynamics.model import VehicleModel
+from auv_dynamics.states import State
+
+
+@dataclass
+class AutopilotOutput:
+    """What one step computed (arrays of batch shape).
+
+    Attributes
+    ----------
+    plane : ndarray
+        The command δ, rad, within the limits.
+    unlimited : ndarray
+        The law's δ before the angle and rate limits, rad.
+    reference : ReferenceSignal
+        The depth reference used.
+    reference_state : ndarray (..., 4)
+        x_ref the law tracked.
+    sigma : ndarray
+        SMC sliding variable sᵀ(x − x_ref) (computed in both modes).
+    saturated : ndarray of bool
+        The angle or rate limit was active.
+    """
+
+    plane: np.ndarray
+    unlimited: np.ndarray
+    reference: ReferenceSignal
+    reference_state: np.ndarray
+    sigma: np.ndarray
+    saturated: np.ndarray
+
+
+class DepthAutopilot:
+    """LQ servo or SMC depth autopilot tracking the cage, for one vehicle or a batch.
+
+    Parameters
+    ----------
+    model : VehicleModel
+        Design model (its plane limits are the physical ones).
+    settings : AutopilotSettings
+    nominal_step_ns : int
+        Step assumed before two odometry stamps give the real one, ns.
+    """
+
+    def __init__(self, model: VehicleModel, settings: AutopilotSettings,
+                 nominal_step_ns: int = 10_000_000) -> None:
+        self.model = model
+        self.nominal_step_ns = int(nominal_step_ns)
+        self.lq: LqDesign = design_lq(model, settings.rho)
+        self.smc: SmcDesign = design_smc(model, settings.smc_poles, settings.source)
+        self.settings = settings
+        self.reference_estimator = CageReferenceEstimator(settings.accel_filter_tau)
+        self.reference_model = self._make_reference_model()
+        self.reset()
+
+    # -- configuration ---------------------------------------------------------------
+    @property
+    def plane_limit(self) -> float:
+        """Command limit in use, rad: the settings' limit, never above the vehicle's."""
+        limit = self.settings.plane_limit
+        return self.model.plane_limit if limit is None else min(limit, self.model.plane_limit)
+
+    @property
+    def mode(self) -> str:
+        """Active law: ``"lq_servo"`` or ``"smc"``."""
+        return self.settings.mode
+
+    def _make_reference_model(self) -> FeasibleReference:
+        s = self.settings
+        return FeasibleReference(self.model, s.ff_bandwidth, s.ff_damping, s.ff_tracking_rho,
+                                 s.ff_plane_share * self.plane_limit,
+                                 s.ff_plane_share * self.model.plane_rate_limit)
+
+    def apply_settings(self, settings: AutopilotSettings) -> None:
+        """Change settings while running; a mode change is bumpless (see :meth:`set_mode`)."""
+        old = self.settings
+        redesign = (settings.rho, settings.smc_poles) != (old.rho, old.smc_poles)
+        if redesign:
+            self.lq = design_lq(self.model, settings.rho)
+            self.smc = design_smc(self.model, settings.smc_poles, settings.source)
+        self.settings = settings.with_changes(mode=old.mode)
+        keep_model = self.reference_model
+        self.reference_model = self._make_reference_model()
+        if keep_model.initialized:
+            self.reference_model.reset(keep_model.state, keep_model.plane)
+        self.reference_estimator.accel_filter_tau = settings.accel_filter_tau
+        if settings.mode != old.mode:
+            self.set_mode(settings.mode)
+
+    def set_mode(self, mode: str) -> None:
+        """Switch law; the jump between the laws fades out over ``switch_blend_time``."""
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {list(MODES)}, got {mode!r}")
+        if mode == self.settings.mode:
+            return
+        self.settings = self.settings.with_changes(mode=mode)
+        self._pending_switch = True
+
+    def reset(self) -> None:
+        """Forget the past: next step re-initializes the reference model from the measured state."""
+        self.last_stamp_ns: int | None = None
+        self.last_plane: np.ndarray | None = None
+        self.reference_model.initialized = False
+        self._blend_offset = np.zeros(())
+        self._blend_remaining = 0.0
+        self._pending_switch = False
+        self._last_law_output = np.zeros(())
+
+    # -- inputs ----------------------------------------------------------------------
+    def update_reference(self, stamp_ns: int, depth: np.ndarray | float, rate: np.ndarray | float) -> bool:
+        """Take a cage sample (depth m, heave rate m/s, stamped ns)."""
+        return self.reference_estimator.update(stamp_ns, depth, rate)
+
+    @property
+    def has_reference(self) -> bool:
+        """True once a cage sample arrived."""
+        return self.reference_estimator.has_sample
+
+    def compute(self, stamp_ns: int, state: np.ndarray) -> AutopilotOutput:
+        """The plane command for the (estimated) vehicle state ``state`` at ``stamp_ns``.
+
+        Parameters
+        ----------
+        stamp_ns : int
+            Time of the state, ns; must increase from call to call.
+        state : ndarray (..., 4)
+            [q, θ, w, z] in NED/FRD, SI units.
+        """
+        if self.last_stamp_ns is not None and stamp_ns <= self.last_stamp_ns:
+            raise ValueError(f"stamp {stamp_ns} ns does not increase (last {self.last_stamp_ns} ns)")
+        step_ns = self.nominal_step_ns if self.last_stamp_ns is None else stamp_ns - self.last_stamp_ns
+        step = step_ns * 1e-9
+        state = np.asarray(state, dtype=float)
+        batch = state.shape[:-1]
+        previous = np.zeros(batch) if self.last_plane is None else self.last_plane
+        reference = self.reference_estimator.at(stamp_ns, self.settings.depth_offset)
+        ref_state, ref_rate, plane_ff = self._reference_trajectory(state, reference, previous, step_ns)
+
+        laws = {
+            "lq_servo": lq_servo_law(state, ref_state, plane_ff, self.lq.gain),
+            "smc": smc_law(state, ref_state, ref_rate, self.smc, self.model.A,
+                           self.settings.smc_eta, self.settings.smc_boundary_layer),
+        }
+        law = laws[self.settings.mode]
+        if self._pending_switch:
+            self._blend_offset = self._last_law_output - law
+            self._blend_remaining = self.settings.switch_blend_time
+            self._pending_switch = False
+        if self._blend_remaining > 0.0:
+            law = law + self._blend_offset * (self._blend_remaining / self.settings.switch_blend_time)
+            self._blend_remaining = max(0.0, self._blend_remaining - step)
+        self._last_law_output = law
+        plane = limit_plane(law, previous, self.plane_limit, self.model.plane_rate_limit, step)
+        self.last_plane = plane
+        self.last_stamp_ns = int(stamp_ns)
+        saturated = np.abs(plane - law) > 1e-9
+        return AutopilotOutput(plane, law, reference, ref_state,
+                               sliding_variable(state, ref_state, self.smc.surface), saturated)
+
+    def _reference_trajectory(self, state: np.ndarray, reference: ReferenceSignal, previous: np.ndarray,
+                              step_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """x_ref, ẋ_ref and δ_ff for this step."""
+        if not self.settings.feedforward:
+            ref_state = np.zeros(state.shape)
+            ref_state[..., State.Z] = reference.depth
+            ref_rate = np.zeros(state.shape)
+            ref_rate[..., State.Z] = reference.rate
+            return ref_state, ref_rate, np.zeros(state.shape[:-1])
+        model = self.reference_model
+        if not model.initialized:
+            model.reset(state, previous)
+            step_ns = 0
+        ref_state, plane_ff = model.step(reference, step_ns)
+        ref_rate = ref_state @ self.model.A.T + self.model.B * plane_ff[..., None]
+        return ref_state, ref_rate, plane_ff

@@ -1,0 +1,229 @@
+"""From cage samples to the state trajectory the vehicle should follow.
+
+Two parts, both pure and vectorised over a leading batch axis:
+
+* :class:`CageReferenceEstimator` turns timestamped cage samples (depth, heave rate:
+  what a real cage's sensors give) into z_r, ż_r and an estimate of z̈_r (a filtered
+  derivative of the heave rate), extrapolated to the time of the vehicle's odometry.
+* :class:`ReferenceModel` is a copy of the diving model driven by a plane angle δ_i
+  chosen so that its depth follows z_r (input–output inversion: the δ → z path has
+  relative degree 2 and stable zeros at −6.1 and −12.7 rad/s, so the internal dynamics
+  stay bounded).  It is not limited: (x_i, δ_i) is the exact inverse of the reference.
+* :class:`FeasibleReference` is a second copy of the model that follows (x_i, δ_i) with
+  δ_m = δ_i + K_m·(x_i − x_m), K_m a slow LQR gain, δ_m limited in angle and rate.  So
+  (x_m, δ_m) is a trajectory the vehicle can fly: equal to the exact inverse when that
+  is feasible, the best this saturated tracker gets when it is not (a 2 m, 8 s heave
+  needs 0.58 rad).  The feedback laws track (x_m, δ_m), so the plane never winds up.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.linalg import expm
+
+from auv_dynamics.actuator import limit_plane
+from auv_dynamics.model import VehicleModel
+from auv_dynamics.states import State
+
+
+@dataclass
+class ReferenceSignal:
+    """Depth reference and its first two derivatives (m, m/s, m/s²), each of batch shape."""
+
+    depth: np.ndarray
+    rate: np.ndarray
+    acceleration: np.ndarray
+
+
+class CageReferenceEstimator:
+    """Holds the latest cage sample and estimates the cage's heave acceleration.
+
+    Parameters
+    ----------
+    accel_filter_tau : float
+        s, time constant of the first-order filter on d(heave rate)/dt; 0 uses the raw difference.
+    max_extrapolation : float
+        s, a sample older than this is held, not extrapolated further.
+    """
+
+    def __init__(self, accel_filter_tau: float, max_extrapolation: float = 0.5) -> None:
+        self.accel_filter_tau = float(accel_filter_tau)
+        self.max_extrapolation = float(max_extrapolation)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every sample."""
+        self.stamp_ns: int | None = None
+        self.depth = np.zeros(())
+        self.rate = np.zeros(())
+        self.acceleration = np.zeros(())
+
+    @property
+    def has_sample(self) -> bool:
+        """True once a cage sample arrived."""
+        return self.stamp_ns is not None
+
+    def update(self, stamp_ns: int, depth: np.ndarray | float, rate: np.ndarray | float) -> bool:
+        """Take a cage sample stamped ``stamp_ns``; older or duplicate stamps are ignored.
+
+        Returns True if the sample was used.
+        """
+        depth = np.asarray(depth, dtype=float)
+        rate = np.asarray(rate, dtype=float)
+        if self.stamp_ns is not None:
+            if stamp_ns <= self.stamp_ns:
+                return False
+            dt = (stamp_ns - self.stamp_ns) * 1e-9
+            raw = (rate - self.rate) / dt
+            alpha = dt / (self.accel_filter_tau + dt)
+            self.acceleration = self.acceleration + alpha * (raw - self.acceleration)
+        else:
+            self.acceleration = np.zeros_like(rate)
+        self.stamp_ns, self.depth, self.rate = int(stamp_ns), depth, rate
+        return True
+
+    def at(self, stamp_ns: int, depth_offset: float = 0.0) -> ReferenceSignal:
+        """The reference at ``stamp_ns``: the last sample, extrapolated with rate and acceleration."""
+        if self.stamp_ns is None:
+            raise RuntimeError("no cage sample yet")
+        age = min(max((stamp_ns - self.stamp_ns) * 1e-9, 0.0), self.max_extrapolation)
+        depth = self.depth + depth_offset + self.rate * age + 0.5 * self.acceleration * age**2
+        rate = self.rate + self.acceleration * age
+        return ReferenceSignal(depth, rate, self.acceleration + 0.0 * depth)
+
+
+@lru_cache(maxsize=64)
+def _discretize(a_bytes: bytes, b_bytes: bytes, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    a = np.frombuffer(a_bytes).reshape(4, 4)
+    b = np.frombuffer(b_bytes)
+    block = np.zeros((5, 5))
+    block[:4, :4] = a * step_ns * 1e-9
+    block[:4, 4] = b * step_ns * 1e-9
+    phi = expm(block)
+    return phi[:4, :4], phi[:4, 4]
+
+
+def discretize(model: VehicleModel, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold (Ad, Bd) of the nominal model for a step of ``step_ns`` (cached)."""
+    return _discretize(model.A.tobytes(), model.B.tobytes(), int(step_ns))
+
+
+class ReferenceModel:
+    """The nominal diving model, driven so that its depth follows the reference.
+
+    δ_m = (v − c·A²·x_m) / (c·A·B), with
+    v = z̈_r + k_v·(ż_cmd − ż_m), ż_cmd = ż_r + sat(k_p·(z_r − z_m), ±max_depth_rate),
+    k_p = ω/(2ζ), k_v = 2ζω (so that, unsaturated, e = z_r − z_m obeys
+    ë + 2ζω ė + ω² e = 0), then δ_m is limited in angle and rate.
+
+    Parameters
+    ----------
+    model : VehicleModel
+        The design model.
+    bandwidth, damping : float
+        ω (rad/s) and ζ of the depth-error dynamics.
+    plane_limit, plane_rate_limit : float
+        Limits for δ_m (rad, rad/s): a share of the autopilot's limits.
+    max_depth_rate : float
+        m/s.
+    """
+
+    def __init__(self, model: VehicleModel, bandwidth: float, damping: float,
+                 plane_limit: float = np.inf, plane_rate_limit: float = np.inf,
+                 max_depth_rate: float = np.inf) -> None:
+        self.model = model
+        c = np.zeros(4)
+        c[State.Z] = 1.0
+        self._c_a = c @ model.A
+        self._c_a2 = self._c_a @ model.A
+        self._c_ab = float(self._c_a @ model.B)
+        self.position_gain = bandwidth / (2.0 * damping)
+        self.rate_gain = 2.0 * damping * bandwidth
+        self.plane_limit = plane_limit
+        self.plane_rate_limit = plane_rate_limit
+        self.max_depth_rate = max_depth_rate
+        self.state = np.zeros(4)
+        self.plane = np.zeros(())
+        self.initialized = False
+
+    def reset(self, state: np.ndarray, plane: np.ndarray | float = 0.0) -> None:
+        """Start the model at ``state`` (…, 4) with plane ``plane`` (rad)."""
+        self.state = np.array(state, dtype=float)
+        self.plane = np.zeros(self.state.shape[:-1]) + np.asarray(plane, float)
+        self.initialized = True
+
+    def plane_for(self, reference: ReferenceSignal, step: float) -> np.ndarray:
+        """δ_m for the current model state, limited (does not advance the model)."""
+        z_m = self.state[..., State.Z]
+        z_rate_m = self.state @ self._c_a
+        error = reference.depth - z_m
+        rate_command = reference.rate + np.clip(self.position_gain * error,
+                                                -self.max_depth_rate, self.max_depth_rate)
+        accel = reference.acceleration + self.rate_gain * (rate_command - z_rate_m)
+        wanted = (accel - self.state @ self._c_a2) / self._c_ab
+        return limit_plane(wanted, self.plane, self.plane_limit, self.plane_rate_limit, step)
+
+    def advance(self, plane: np.ndarray, step_ns: int) -> None:
+        """Hold ``plane`` over the next step of ``step_ns`` ns (exact ZOH of the nominal model)."""
+        ad, bd = discretize(self.model, step_ns)
+        self.state = self.state @ ad.T + bd * np.asarray(plane)[..., None]
+        self.plane = np.asarray(plane, dtype=float)
+
+
+class FeasibleReference:
+    """The trajectory (x_m, δ_m) the autopilot tracks: the inverse, made feasible.
+
+    Parameters
+    ----------
+    model : VehicleModel
+        Design model.
+    bandwidth, damping : float
+        Of the inverse's depth-error dynamics (see :class:`ReferenceModel`).
+    tracking_rho : float
+        ρ_m of the LQR J = ∫ (z_e² + ρ_m·δ_e²) dt that gives K_m (the slow tracker; large
+        ρ_m keeps it well behaved in saturation).
+    plane_limit, plane_rate_limit : float
+        Limits of δ_m, rad and rad/s.
+    """
+
+    def __init__(self, model: VehicleModel, bandwidth: float, damping: float, tracking_rho: float,
+                 plane_limit: float, plane_rate_limit: float) -> None:
+        import control  # local: keep module import light
+
+        self.model = model
+        self.inverse = ReferenceModel(model, bandwidth, damping)
+        q = np.zeros((4, 4))
+        q[State.Z, State.Z] = 1.0
+        gain, _, _ = control.lqr(model.A, model.B[:, None], q, np.array([[tracking_rho]]))
+        self.tracking_gain = np.asarray(gain, float)[0]
+        self.plane_limit = plane_limit
+        self.plane_rate_limit = plane_rate_limit
+        self.state = np.zeros(4)
+        self.plane = np.zeros(())
+        self.initialized = False
+
+    def reset(self, state: np.ndarray, plane: np.ndarray | float = 0.0) -> None:
+        """Start both copies at ``state`` with plane ``plane``."""
+        self.inverse.reset(state, plane)
+        self.state = np.array(state, dtype=float)
+        self.plane = np.zeros(self.state.shape[:-1]) + np.asarray(plane, float)
+        self.initialized = True
+
+    def step(self, reference: ReferenceSignal, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
+        """Advance both copies by ``step_ns`` (planes held), then compute this step's planes.
+
+        Call with ``step_ns = 0`` on the first step after :meth:`reset`.
+        Returns (x_m, δ_m) for the current time.
+        """
+        if step_ns > 0:
+            self.inverse.advance(self.inverse.plane, step_ns)
+            ad, bd = discretize(self.model, step_ns)
+            self.state = self.state @ ad.T + bd * np.asarray(self.plane)[..., None]
+        step = (step_ns if step_ns > 0 else 10_000_000) * 1e-9
+        plane_inverse = self.inverse.plane_for(reference, step)
+        self.inverse.plane = plane_inverse
+        wanted = plane_inverse + (self.inverse.state - self.state) @ self.tracking_gain
+        self.plane = limit_plane(wanted, self.plane, self.plane_limit, self.plane_rate_limit, step)
+        return self.state, self.plane

@@ -1,0 +1,128 @@
+"""Autopilot settings: the design file (config/autopilot.yaml) and the run-time choices."""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from auv_dynamics.config_values import as_array, as_float, load_yaml_mapping, require
+from auv_dynamics.errors import ConfigError
+
+MODES = ("lq_servo", "smc")
+
+
+@dataclass(frozen=True)
+class AutopilotSettings:
+    """Everything the depth autopilot needs besides the vehicle model.
+
+    Attributes
+    ----------
+    mode : str
+        ``"lq_servo"`` or ``"smc"``.
+    feedforward : bool
+        True: track the reference model's state and plane (model inversion of the cage
+        motion). False: the paper's laws exactly, x_com = [0, 0, 0, z_ref].
+    depth_offset : float
+        m, the vehicle tracks cage depth + depth_offset (negative: above the cage).
+    plane_limit : float or None
+        rad, command limit; None uses the vehicle file's physical limit (never above it).
+    rho : float
+        LQ control weight.
+    smc_poles : tuple of complex
+        Poles for ``control.place`` (one at 0).
+    smc_eta : float
+        Reaching gain η (sliding-variable units per s).
+    smc_boundary_layer : float
+        φ > 0, width of the boundary layer of sat(σ/φ).
+    ff_bandwidth : float
+        rad/s, natural frequency of the reference model's depth-error dynamics.
+    ff_damping : float
+        Damping ratio of the same.
+    ff_plane_share : float
+        Fraction (0, 1] of the plane limit the reference model may use.
+    ff_tracking_rho : float
+        ρ_m of the slow LQR that keeps the feasible reference on the exact inverse.
+    accel_filter_tau : float
+        s, time constant of the filtered derivative that estimates the cage's acceleration.
+    switch_blend_time : float
+        s, after a mode switch the difference between the old and new law fades linearly over this time.
+    source : str
+        The design file, for error messages.
+    """
+
+    mode: str = "lq_servo"
+    feedforward: bool = True
+    depth_offset: float = 0.0
+    plane_limit: float | None = None
+    rho: float = 400.0
+    smc_poles: tuple[complex, ...] = (-1.2 + 1.2j, -1.2 - 1.2j, -1.2 + 0j, 0j)
+    smc_eta: float = 0.5
+    smc_boundary_layer: float = 0.05
+    ff_bandwidth: float = 2.0
+    ff_damping: float = 1.0
+    ff_plane_share: float = 1.0
+    ff_tracking_rho: float = 1000.0
+    accel_filter_tau: float = 0.05
+    switch_blend_time: float = 1.0
+    source: str = "<defaults>"
+
+    def __post_init__(self) -> None:
+        src = self.source
+        if self.mode not in MODES:
+            raise ConfigError(src, "mode", f"must be one of {list(MODES)}, got {self.mode!r}")
+        if self.smc_boundary_layer <= 0:
+            raise ConfigError(src, "smc.boundary_layer", f"phi must be > 0, got {self.smc_boundary_layer}")
+        if self.smc_eta < 0:
+            raise ConfigError(src, "smc.eta", f"must be >= 0, got {self.smc_eta}")
+        if self.rho <= 0:
+            raise ConfigError(src, "lq.rho", f"must be > 0, got {self.rho}")
+        if not 0 < self.ff_plane_share <= 1:
+            raise ConfigError(src, "feedforward.plane_share", f"must be in (0, 1], got {self.ff_plane_share}")
+        if self.plane_limit is not None and self.plane_limit <= 0:
+            raise ConfigError(src, "plane_limit", f"must be > 0, got {self.plane_limit}")
+
+    def with_changes(self, **changes: Any) -> AutopilotSettings:
+        """A validated copy with some fields changed."""
+        return replace(self, **changes)
+
+
+def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> AutopilotSettings:
+    """Read the design file's sections ``lq``, ``smc``, ``feedforward`` (all optional)."""
+    lq = _section(data, "lq", source)
+    smc = _section(data, "smc", source)
+    ff = _section(data, "feedforward", source)
+    values: dict[str, Any] = {"source": source}
+    if "rho" in lq:
+        values["rho"] = as_float(lq["rho"], source, "lq.rho", strictly_positive=True)
+    if "poles" in smc:
+        raw = as_array(require(smc, "poles", source, "smc."), (4, 2), source, "smc.poles")
+        values["smc_poles"] = tuple(complex(re, im) for re, im in raw)
+    if "eta" in smc:
+        values["smc_eta"] = as_float(smc["eta"], source, "smc.eta", minimum=0.0)
+    if "boundary_layer" in smc:
+        values["smc_boundary_layer"] = as_float(smc["boundary_layer"], source, "smc.boundary_layer",
+                                                strictly_positive=True)
+    for key, name, positive in (("bandwidth", "ff_bandwidth", True), ("damping", "ff_damping", True),
+                                ("plane_share", "ff_plane_share", True),
+                                ("tracking_rho", "ff_tracking_rho", True),
+                                ("accel_filter_tau", "accel_filter_tau", False)):
+        if key in ff:
+            values[name] = as_float(ff[key], source, f"feedforward.{key}", strictly_positive=positive,
+                                    minimum=0.0)
+    for key in data:
+        if key not in ("lq", "smc", "feedforward"):
+            raise ConfigError(source, str(key), "unknown section (expected lq, smc, feedforward)")
+    return AutopilotSettings(**values)
+
+
+def load_settings(path: str | Path) -> AutopilotSettings:
+    """Load config/autopilot.yaml (or another design file)."""
+    return settings_from_mapping(load_yaml_mapping(path), str(path))
+
+
+def _section(data: Mapping[str, Any], key: str, source: str) -> Mapping[str, Any]:
+    value = data.get(key, {}) or {}
+    if not isinstance(value, Mapping):
+        raise ConfigError(source, key, "must be a mapping")
+    return value
