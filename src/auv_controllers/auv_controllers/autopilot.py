@@ -171,7 +171,7 @@ class DepthAutopilot:
         plane = limit_plane(law, previous, self.plane_limit, self.model.plane_rate_limit, step)
         self.last_plane = plane
         self.last_stamp_ns = int(stamp_ns)
-        saturated = np.abs(plane - law) > 1e-9
+        saturated = (np.abs(plane - law) > 1e-9) | (np.abs(plane) >= self.plane_limit * (1 - 1e-9))
         return AutopilotOutput(plane, law, reference, ref_state,
                                sliding_variable(state, ref_state, self.smc.surface), saturated)
 
