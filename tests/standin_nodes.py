@@ -1,0 +1,250 @@
+"""Stand-in nodes for the tools' tests: known values on the graph's topics, known parameters.
+
+Run as a script::
+
+    python tests/standin_nodes.py publisher [--rate 100] [--late-after 1.0]
+    python tests/standin_nodes.py params
+
+``publisher`` (node ``standin_publisher``) publishes, every 1/rate s, message k = 0, 1, 2, ...:
+
+* /auv/odometry (Odometry, RELIABLE): stamp = node clock, frame odom_ned / base_link_frd,
+  position.x = k, z = depth(t) = 10 + 0.5 sin(0.5 t) with t = k / rate, pitch θ = 0.1 sin(t)
+  as qy = sin(θ/2), qw = cos(θ/2), linear.x = 1.5, linear.z = w = dz/dt, angular.y = q = dθ/dt;
+* /cage/odometry (Odometry, RELIABLE): position.x = k, z = 10.0, linear.z = 0.0;
+* /auv/plane_angle_cmd (Float64, RELIABLE): data = plane(t) = 0.5 sin(2 t) clipped to ±0.4;
+* /standin/best_effort (Float64, BEST_EFFORT): data = k;
+* /diagnostics (DiagnosticArray, RELIABLE) at rate / 10: one status, level = k % 3 (a byte);
+* with ``--late-after S``: /standin/late (std_msgs/String, RELIABLE) from S s on, data = "late k".
+
+``params`` (node ``param_standin``) declares kp (double 0.4, range [0, 1]), count (int 3),
+mode (string "pd"), enabled (bool true), and rejects mode values other than pd / lqr / smc
+with the reason ``mode must be one of pd, lqr, smc``.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+PLANE_LIMIT = 0.4
+MODES = ("pd", "lqr", "smc")
+
+
+def depth(t: float) -> float:
+    """Vehicle depth of the stand-in, m."""
+    return 10.0 + 0.5 * math.sin(0.5 * t)
+
+
+def heave(t: float) -> float:
+    """dz/dt, m/s."""
+    return 0.25 * math.cos(0.5 * t)
+
+
+def pitch(t: float) -> float:
+    """θ, rad."""
+    return 0.1 * math.sin(t)
+
+
+def pitch_rate(t: float) -> float:
+    """q = dθ/dt, rad/s."""
+    return 0.1 * math.cos(t)
+
+
+def plane(t: float) -> float:
+    """Commanded plane angle, rad (saturates at ±0.4)."""
+    return max(-PLANE_LIMIT, min(PLANE_LIMIT, 0.5 * math.sin(2.0 * t)))
+
+
+class StandinPublisher(Node):
+    """Publishes the known sequences listed in the module docstring."""
+
+    def __init__(self, rate: float, late_after: float | None) -> None:
+        super().__init__("standin_publisher")
+        from diagnostic_msgs.msg import DiagnosticArray
+        from nav_msgs.msg import Odometry
+        from std_msgs.msg import Float64, String
+
+        self._odom_pub = self.create_publisher(Odometry, "/auv/odometry", RELIABLE)
+        self._cage_pub = self.create_publisher(Odometry, "/cage/odometry", RELIABLE)
+        self._plane_pub = self.create_publisher(Float64, "/auv/plane_angle_cmd", RELIABLE)
+        self._be_pub = self.create_publisher(Float64, "/standin/best_effort", BEST_EFFORT)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
+        self._late_pub = None
+        self._string = String
+        self._late_after = late_after
+        self._rate = rate
+        self._k = 0
+        self._start_ns = self.get_clock().now().nanoseconds
+        self.create_timer(1.0 / rate, self._tick)
+
+    def _tick(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        from nav_msgs.msg import Odometry
+        from std_msgs.msg import Float64
+
+        k = self._k
+        t = k / self._rate
+        now = self.get_clock().now()
+        stamp = now.to_msg()
+
+        odom = Odometry()
+        odom.header.stamp = stamp
+        odom.header.frame_id = "odom_ned"
+        odom.child_frame_id = "base_link_frd"
+        odom.pose.pose.position.x = float(k)
+        odom.pose.pose.position.z = depth(t)
+        theta = pitch(t)
+        odom.pose.pose.orientation.y = math.sin(theta / 2.0)
+        odom.pose.pose.orientation.w = math.cos(theta / 2.0)
+        odom.twist.twist.linear.x = 1.5
+        odom.twist.twist.linear.z = heave(t)
+        odom.twist.twist.angular.y = pitch_rate(t)
+        self._odom_pub.publish(odom)
+
+        cage = Odometry()
+        cage.header.stamp = stamp
+        cage.header.frame_id = "odom_ned"
+        cage.child_frame_id = "cage_frd"
+        cage.pose.pose.position.x = float(k)
+        cage.pose.pose.position.z = 10.0
+        cage.pose.pose.orientation.w = 1.0
+        self._cage_pub.publish(cage)
+
+        self._plane_pub.publish(Float64(data=plane(t)))
+        self._be_pub.publish(Float64(data=float(k)))
+
+        if k % 10 == 0:
+            diag = DiagnosticArray()
+            diag.header.stamp = stamp
+            diag.status = [DiagnosticStatus(level=bytes([k // 10 % 3]), name="standin: loop",
+                                            message="ok", hardware_id="standin",
+                                            values=[KeyValue(key="k", value=str(k))])]
+            self._diag_pub.publish(diag)
+
+        if self._late_after is not None and (now.nanoseconds - self._start_ns) * 1e-9 >= self._late_after:
+            if self._late_pub is None:
+                self._late_pub = self.create_publisher(self._string, "/standin/late", RELIABLE)
+            self._late_pub.publish(self._string(data=f"late {k}"))
+        self._k += 1
+
+
+class ParamStandin(Node):
+    """Parameters of the four types, a floating_point_range and an on-set veto."""
+
+    def __init__(self) -> None:
+        super().__init__("param_standin")
+        from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+
+        self.add_on_set_parameters_callback(self._validate)
+        self.declare_parameter("kp", 0.4, ParameterDescriptor(
+            description="gain", floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)]))
+        self.declare_parameter("count", 3)
+        self.declare_parameter("mode", "pd")
+        self.declare_parameter("enabled", True)
+
+    def _validate(self, params):
+        from rcl_interfaces.msg import SetParametersResult
+
+        for param in params:
+            if param.name == "mode" and param.value not in MODES:
+                return SetParametersResult(successful=False,
+                                           reason=f"mode must be one of {', '.join(MODES)}")
+        return SetParametersResult(successful=True)
+
+
+# ------------------------------------------------------- test helpers -----
+STANDIN = Path(__file__).resolve()
+
+
+class LineReader:
+    """Collects a child's output lines in a thread; :meth:`wait_for` a line containing a text."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.proc = proc
+        self.lines: list[str] = []
+        self._cond = threading.Condition()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            with self._cond:
+                self.lines.append(line.rstrip("\n"))
+                self._cond.notify_all()
+        with self._cond:
+            self.lines.append("<EOF>")
+            self._cond.notify_all()
+
+    def wait_for(self, text: str, timeout: float = 15.0) -> str:
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                for line in self.lines:
+                    if text in line:
+                        return line
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or "<EOF>" in self.lines:
+                    raise AssertionError(f"no line with {text!r} in output: {self.lines[-20:]}")
+                self._cond.wait(remaining)
+
+    def text(self) -> str:
+        with self._cond:
+            return "\n".join(self.lines)
+
+
+def start(processes, env: dict[str, str], *cmd: str) -> tuple[subprocess.Popen, LineReader]:
+    """Start a child through the conftest ProcessGroup; its output is read by a LineReader."""
+    proc = processes.start(list(cmd), env)
+    return proc, LineReader(proc)
+
+
+def start_standin(processes, env: dict[str, str], kind: str = "publisher", *extra: str):
+    """Start a stand-in node and wait until it runs."""
+    proc, reader = start(processes, env, sys.executable, str(STANDIN), kind, *extra)
+    reader.wait_for("standin ready")
+    return proc, reader
+
+
+def auv_cmd(*args: str) -> list[str]:
+    """The command line of ``auv ARGS`` run with this interpreter."""
+    return [sys.executable, "-m", "auv_bringup.cli", *args]
+
+
+def auv(env: dict[str, str], *args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
+    """Run ``auv ARGS`` to completion; stdout and stderr captured separately."""
+    return subprocess.run(auv_cmd(*args), env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("kind", choices=["publisher", "params"])
+    parser.add_argument("--rate", type=float, default=100.0)
+    parser.add_argument("--late-after", type=float, default=None)
+    args = parser.parse_args(argv)
+    rclpy.init()
+    node = StandinPublisher(args.rate, args.late_after) if args.kind == "publisher" else ParamStandin()
+    print("standin ready", flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
