@@ -114,10 +114,14 @@ class DepthAutopilot:
         self.settings = self.settings.with_changes(mode=mode)
         self._pending_switch = True
 
-    def reset(self) -> None:
-        """Forget the past: next step re-initializes the reference model from the measured state."""
+    def reset(self, plane: np.ndarray | float | None = None) -> None:
+        """Forget the past: the next step re-initializes the reference model from the measured state.
+
+        ``plane`` (rad) is the plane angle the vehicle holds now (e.g. a failsafe angle):
+        the next command starts from it, within one rate-limit step.
+        """
         self.last_stamp_ns: int | None = None
-        self.last_plane: np.ndarray | None = None
+        self.last_plane: np.ndarray | None = None if plane is None else np.asarray(plane, dtype=float)
         self.reference_model.initialized = False
         self._blend_offset = np.zeros(())
         self._blend_remaining = 0.0

@@ -56,6 +56,7 @@ class CageReferenceEstimator:
     def reset(self) -> None:
         """Forget every sample."""
         self.stamp_ns: int | None = None
+        self.held_depth: np.ndarray | None = None
         self.depth = np.zeros(())
         self.rate = np.zeros(())
         self.acceleration = np.zeros(())
@@ -64,6 +65,11 @@ class CageReferenceEstimator:
     def has_sample(self) -> bool:
         """True once a cage sample arrived."""
         return self.stamp_ns is not None
+
+    @property
+    def holding(self) -> bool:
+        """True while a held depth replaces the cage."""
+        return self.held_depth is not None
 
     def update(self, stamp_ns: int, depth: np.ndarray | float, rate: np.ndarray | float) -> bool:
         """Take a cage sample stamped ``stamp_ns``; older or duplicate stamps are ignored.
@@ -82,10 +88,18 @@ class CageReferenceEstimator:
         else:
             self.acceleration = np.zeros_like(rate)
         self.stamp_ns, self.depth, self.rate = int(stamp_ns), depth, rate
+        self.held_depth = None
         return True
+
+    def hold(self, depth: np.ndarray | float) -> None:
+        """Replace the reference by a fixed ``depth`` (m) until the next cage sample."""
+        self.held_depth = np.asarray(depth, dtype=float)
 
     def at(self, stamp_ns: int, depth_offset: float = 0.0) -> ReferenceSignal:
         """The reference at ``stamp_ns``: the last sample, extrapolated with rate and acceleration."""
+        if self.held_depth is not None:
+            zero = np.zeros_like(self.held_depth)
+            return ReferenceSignal(self.held_depth + depth_offset, zero, zero)
         if self.stamp_ns is None:
             raise RuntimeError("no cage sample yet")
         age = min(max((stamp_ns - self.stamp_ns) * 1e-9, 0.0), self.max_extrapolation)

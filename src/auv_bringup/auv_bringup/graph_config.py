@@ -1,0 +1,111 @@
+"""Reading and checking config/graph.yaml and the parameter files before any node starts."""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from auv_dynamics.config_values import load_yaml_mapping
+from auv_dynamics.errors import ConfigError
+
+
+@dataclass
+class NodeSpec:
+    """One node of the graph."""
+
+    name: str
+    package: str
+    executable: str
+    param_files: list[Path]
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+    def parameters(self) -> dict[str, Any]:
+        """The node's parameters: its files merged in order, then the overrides."""
+        merged: dict[str, Any] = {}
+        for path in self.param_files:
+            merged.update(node_parameters(path, self.name))
+        merged.update(self.overrides)
+        return merged
+
+
+def node_parameters(path: Path, node_name: str) -> dict[str, Any]:
+    """The ``ros__parameters`` of ``node_name`` (or ``/**``) in a ROS parameter file."""
+    data = load_yaml_mapping(path)
+    found: dict[str, Any] = {}
+    for key in ("/**", node_name, "/" + node_name):
+        if key in data:
+            section = data[key]
+            if not isinstance(section, Mapping) or "ros__parameters" not in section:
+                raise ConfigError(str(path), key, "must contain a 'ros__parameters' mapping")
+            params = section["ros__parameters"]
+            if not isinstance(params, Mapping):
+                raise ConfigError(str(path), f"{key}.ros__parameters", "must be a mapping")
+            found.update(params)
+    if not found and not any(k in data for k in ("/**", node_name, "/" + node_name)):
+        raise ConfigError(str(path), node_name, f"no section for node '{node_name}' (keys: {sorted(data)})")
+    return found
+
+
+def load_graph(config_dir: Path) -> list[NodeSpec]:
+    """The nodes of ``config_dir/graph.yaml``, each with its parameter files checked to exist."""
+    path = config_dir / "graph.yaml"
+    data = load_yaml_mapping(path)
+    nodes = data.get("nodes")
+    if not isinstance(nodes, list) or not nodes:
+        raise ConfigError(str(path), "nodes", "must be a non-empty list")
+    specs = []
+    for i, entry in enumerate(nodes):
+        if not isinstance(entry, Mapping):
+            raise ConfigError(str(path), f"nodes[{i}]", "must be a mapping")
+        for key in ("name", "package", "executable"):
+            if not isinstance(entry.get(key), str) or not entry[key]:
+                raise ConfigError(str(path), f"nodes[{i}].{key}", "missing or not a string")
+        files = entry.get("params", [])
+        if not isinstance(files, list):
+            raise ConfigError(str(path), f"nodes[{i}].params", "must be a list of file names")
+        param_files = []
+        for name in files:
+            file_path = config_dir / str(name)
+            if not file_path.is_file():
+                raise ConfigError(str(path), f"nodes[{i}].params", f"file {file_path} does not exist")
+            param_files.append(file_path)
+        specs.append(NodeSpec(entry["name"], entry["package"], entry["executable"], param_files))
+    return specs
+
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """``NODE.PARAM:=VALUE`` → (node, param, YAML-parsed value)."""
+    target, sep, raw = text.partition(":=")
+    node, dot, param = target.partition(".")
+    if not sep or not dot or not node or not param:
+        raise ValueError(f"-p {text!r}: expected NODE.PARAM:=VALUE")
+    try:
+        value = yaml.safe_load(raw) if raw else ""
+    except yaml.YAMLError:
+        value = raw
+    return node, param, value
+
+
+def check_node_config(spec: NodeSpec, config_dir: Path) -> None:
+    """Semantic checks of what a node will load: vehicle and design files, cage motion.
+
+    Raises ConfigError naming the file, the key and the problem.
+    """
+    params = spec.parameters()
+    if spec.name in ("auv_plant", "depth_autopilot"):
+        from auv_dynamics.model import load_vehicle
+
+        load_vehicle(params.get("vehicle_file") or config_dir / "vehicle.yaml")
+    if spec.name == "depth_autopilot":
+        from auv_controllers.settings import load_settings
+
+        load_settings(params.get("autopilot_file") or config_dir / "autopilot.yaml")
+    if spec.name == "cage_target":
+        try:
+            from auv_cage_target.motions import make_motion
+        except ImportError:
+            return
+        make_motion(params, f"{spec.param_files[-1] if spec.param_files else 'cage'} (cage_target)")

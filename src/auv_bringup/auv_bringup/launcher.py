@@ -1,0 +1,232 @@
+"""``auv launch``: start the graph of config/graph.yaml, one process per node.
+
+* logs of every node are prefixed with its name;
+* Ctrl-C / SIGTERM / ``--duration`` stop every node (SIGINT, then SIGKILL after 5 s), exit 0;
+* a node that dies stops the rest; the runner exits 1 naming it (within ~0.1 s of the death);
+* after an abnormal end, Fast DDS shared-memory files no process holds are removed
+  (``fastdds shm clean``);
+* under ``--sim-time`` the plant runs lockstep and owns /clock; with ``--duration`` it stops
+  itself at that simulated time and the runner then stops the rest (exit 0).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+HELP = "start the node graph (config/graph.yaml): plant, autopilot, cage"
+DEFAULT_DOMAIN_ID = "42"
+"""ROS_DOMAIN_ID used when the user has not set one (README "Network exposure")."""
+STOP_TIMEOUT = 5.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--mode", choices=["lq_servo", "smc"], help="autopilot law")
+    parser.add_argument("--duration", type=float, help="stop after S seconds (simulated under --sim-time)")
+    parser.add_argument("--sim-time", action="store_true", help="lockstep simulated time owned by the plant")
+    parser.add_argument("--record", metavar="DIR", help="record every graph topic into a rosbag2 bag")
+    parser.add_argument("--only", nargs="+", metavar="NODE", help="start only these nodes")
+    parser.add_argument("-p", dest="overrides", action="append", default=[], metavar="NODE.PARAM:=VALUE")
+    parser.add_argument("--config-dir", help="directory of graph.yaml and the parameter files")
+
+
+def format_value(value: Any) -> str:
+    """A parameter value as ``--ros-args -p`` expects it."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(format_value(v) for v in value) + "]"
+    return str(value)
+
+
+def node_command(spec, executable: Path) -> list[str]:
+    """The command line of one node: the params files, then ``-p`` overrides."""
+    command = [str(executable), "--ros-args"]
+    for path in spec.param_files:
+        command += ["--params-file", str(path)]
+    for name, value in spec.overrides.items():
+        command += ["-p", f"{name}:={format_value(value)}"]
+    return command
+
+
+def graph_environment() -> dict[str, str]:
+    """The children's environment: LOCALHOST discovery and a fixed domain unless the user chose."""
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID)
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+class Child:
+    """One child process whose output is copied line by line with a ``[name]`` prefix."""
+
+    def __init__(self, name: str, command: list[str], env: dict[str, str]) -> None:
+        self.name = name
+        self.process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                        stdin=subprocess.DEVNULL, text=True, bufsize=1, start_new_session=True)
+        self._reader = threading.Thread(target=self._copy, daemon=True)
+        self._reader.start()
+
+    def _copy(self) -> None:
+        assert self.process.stdout is not None
+        for line in self.process.stdout:
+            sys.stdout.write(f"[{self.name}] {line}")
+            sys.stdout.flush()
+
+    def signal(self, signum: int) -> None:
+        if self.process.poll() is None:
+            try:
+                os.killpg(self.process.pid, signum)
+            except ProcessLookupError:
+                pass
+
+    def finish_output(self) -> None:
+        self._reader.join(timeout=1.0)
+
+
+def describe_exit(code: int) -> str:
+    """``exit code N`` or ``killed by SIGKILL``."""
+    if code < 0:
+        return f"killed by {signal.Signals(-code).name}"
+    return f"exit code {code}"
+
+
+def build_specs(args: argparse.Namespace, config_dir: Path):
+    """The node specs to start, with the runner's parameter overrides applied."""
+    from auv_bringup.graph_config import load_graph, parse_override
+
+    specs = load_graph(config_dir)
+    names = [s.name for s in specs]
+    if args.only:
+        unknown = [n for n in args.only if n not in names]
+        if unknown:
+            raise ValueError(f"--only: unknown node(s) {unknown}; the graph has {names}")
+        specs = [s for s in specs if s.name in args.only]
+    by_name = {s.name: s for s in specs}
+    started = set(by_name)
+    if args.mode and "depth_autopilot" in by_name:
+        by_name["depth_autopilot"].overrides["mode"] = args.mode
+    if args.sim_time:
+        for spec in specs:
+            if spec.name == "auv_plant":
+                spec.overrides["lockstep"] = True
+                spec.overrides["min_subscribers"] = int("depth_autopilot" in started) + int(bool(args.record))
+                if args.duration:
+                    spec.overrides["end_time"] = float(args.duration)
+            else:
+                spec.overrides["use_sim_time"] = True
+        if "depth_autopilot" in by_name and "cage_target" in started:
+            by_name["depth_autopilot"].overrides["reference_sync"] = True
+    for text in args.overrides:
+        node, param, value = parse_override(text)
+        if node not in by_name:
+            raise ValueError(f"-p {text!r}: node '{node}' is not started (nodes: {sorted(by_name)})")
+        declared = by_name[node].parameters().get(param)
+        if isinstance(declared, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)  # rclpy rejects an integer for a double parameter
+        by_name[node].overrides[param] = value
+    return specs
+
+
+def clean_shared_memory(env: dict[str, str]) -> None:
+    """Remove Fast DDS shared-memory files that no live process holds."""
+    fastdds = Path(sys.prefix) / "bin" / "fastdds"
+    if fastdds.exists():
+        subprocess.run([str(fastdds), "shm", "clean"], env=env, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL, timeout=20, check=False)
+
+
+def run(args: argparse.Namespace) -> int:
+    from auv_bringup.graph_config import check_node_config
+    from auv_bringup.paths import default_config_dir
+    from auv_bringup.runner import ensure_ament_prefix, find_executable
+
+    ensure_ament_prefix()
+    config_dir = Path(args.config_dir) if args.config_dir else default_config_dir()
+    specs = build_specs(args, config_dir)
+    for spec in specs:  # bad configuration: fail before any node starts
+        check_node_config(spec, config_dir)
+    executables = {spec.name: find_executable(spec.package, spec.executable) for spec in specs}
+    env = graph_environment()
+    env.setdefault("AUV_CONFIG_DIR", str(config_dir))
+
+    stop = threading.Event()
+    received: list[int] = []
+
+    def on_signal(signum, _frame):
+        received.append(signum)
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    children: list[Child] = []
+    failure: str | None = None
+    try:
+        if args.record:
+            record = [str(Path(sys.prefix) / "bin" / "auv"), "bag", "record", "-o", args.record, "-a"]
+            if args.sim_time:
+                record.append("--use-sim-time")
+            children.append(Child("recorder", record, env))
+        for spec in specs:
+            children.append(Child(spec.name, node_command(spec, executables[spec.name]), env))
+        print(f"[auv launch] started {', '.join(c.name for c in children)} "
+              f"(ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']})",
+              flush=True)
+        deadline = time.monotonic() + args.duration if (args.duration and not args.sim_time) else None
+        while not stop.is_set():
+            for child in children:
+                code = child.process.poll()
+                if code is None:
+                    continue
+                if code == 0 and args.sim_time and args.duration and child.name == "auv_plant":
+                    print(f"[auv launch] simulated time reached {args.duration} s: stopping", flush=True)
+                    time.sleep(0.3)  # let the last messages reach the other nodes and the recorder
+                else:
+                    failure = f"node '{child.name}' died ({describe_exit(code)})"
+                    print(f"[auv launch] {failure}: stopping the others", file=sys.stderr, flush=True)
+                stop.set()
+                break
+            if deadline is not None and time.monotonic() >= deadline:
+                print(f"[auv launch] duration {args.duration} s reached: stopping", flush=True)
+                break
+            stop.wait(0.05)
+    finally:
+        stopped_cleanly = shutdown(children)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if failure or not stopped_cleanly:
+            clean_shared_memory(env)
+    if failure:
+        return 1
+    return 0
+
+
+def shutdown(children: list[Child]) -> bool:
+    """SIGINT the nodes first and the recorder last; SIGKILL what is left after the timeout."""
+    nodes = [c for c in children if c.name != "recorder"]
+    recorders = [c for c in children if c.name == "recorder"]
+    clean = True
+    for group in (nodes, recorders):
+        for child in group:
+            child.signal(signal.SIGINT)
+        deadline = time.monotonic() + STOP_TIMEOUT
+        for child in group:
+            try:
+                child.process.wait(max(0.05, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                print(f"[auv launch] {child.name} did not stop in {STOP_TIMEOUT} s: SIGKILL", file=sys.stderr)
+                child.signal(signal.SIGKILL)
+                child.process.wait(2.0)
+                clean = False
+    for child in children:
+        child.finish_output()
+    return clean

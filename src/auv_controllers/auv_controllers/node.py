@@ -1,0 +1,307 @@
+"""``auv_controllers depth_autopilot``: the depth autopilot as a ROS 2 node (``depth_autopilot``).
+
+Subscribes ``/auv/odometry`` (vehicle, NED/FRD or ENU/FLU) and ``/cage/odometry`` (the
+cage); publishes ``/auv/plane_angle_cmd`` (Float64, rad) once per odometry and
+``/diagnostics``.  The math is :class:`auv_controllers.autopilot.DepthAutopilot`; this
+module only wires topics, parameters and timers to it, and guards its inputs:
+
+* odometry with non-finite values, an unknown frame convention, a depth outside the
+  envelope or |θ| > ``max_pitch`` is dropped and counted (WARN naming the field);
+  duplicate or out-of-order stamps are dropped and counted;
+* no odometry for ``input_timeout`` s → failsafe plane (``neutral`` 0 rad, or
+  ``surface``: ``surface_plane_angle``), ERROR; fresh data resumes without a jump;
+* no cage sample for ``reference_timeout`` s → hold the last cage depth
+  (``reference_loss: hold``) or ``standoff_depth`` (``standoff``), WARN.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64
+
+from auv_controllers.autopilot import DepthAutopilot
+from auv_controllers.settings import MODES, AutopilotSettings, load_settings
+from auv_dynamics.actuator import limit_plane
+from auv_dynamics.contract import AUTOPILOT_NODE, CAGE_ODOMETRY_TOPIC, ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC
+from auv_dynamics.errors import ConfigError
+from auv_dynamics.model import load_vehicle
+from auv_dynamics.odometry import OdometryFields, state_from_fields
+from auv_dynamics.qos import LOOP_QOS, subscription_qos
+from auv_dynamics.ros_shell import Diagnostics, float_descriptor, plain_descriptor, set_result, spin_node
+from auv_dynamics.states import State
+
+FAILSAFES = ("neutral", "surface")
+REFERENCE_LOSSES = ("hold", "standoff")
+WATCHDOG_PERIOD = 0.05
+"""s, period of the input watchdog (node clock)."""
+
+
+def _config_dir() -> Path:
+    import os
+
+    env = os.environ.get("AUV_CONFIG_DIR")
+    return Path(env) if env else Path(__file__).resolve().parents[3] / "config"
+
+
+def stamp_ns(message) -> int:
+    """header.stamp in ns."""
+    return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+
+
+class DepthAutopilotNode(Node):
+    """The autopilot node."""
+
+    def __init__(self) -> None:
+        super().__init__(AUTOPILOT_NODE)
+        self._ready = False
+        self.add_on_set_parameters_callback(self._validate)
+        declare = self.declare_parameter
+        declare("vehicle_file", "", plain_descriptor("vehicle YAML (empty: config/vehicle.yaml)", read_only=True))
+        declare("autopilot_file", "", plain_descriptor("design YAML (empty: config/autopilot.yaml)", read_only=True))
+        vehicle_file = self.get_parameter("vehicle_file").value or str(_config_dir() / "vehicle.yaml")
+        design_file = self.get_parameter("autopilot_file").value or str(_config_dir() / "autopilot.yaml")
+        self.model = load_vehicle(vehicle_file)
+        base = load_settings(design_file)
+        limit = self.model.plane_limit
+        declare("mode", "lq_servo", plain_descriptor("control law: lq_servo or smc (bumpless switch at run time)"))
+        declare("feedforward", True, plain_descriptor("track the feasible inverse of the cage motion; "
+                                                      "false: the paper's laws exactly"))
+        declare("depth_offset", 0.0, float_descriptor("track cage depth + this, m (negative: above)", -100.0, 100.0))
+        declare("plane_limit", limit, float_descriptor(
+            f"command limit, rad; never above the vehicle file's {limit} rad", 0.01, math.pi / 2))
+        declare("lq_rho", base.rho, float_descriptor("LQ control weight rho", 1e-3, 1e6))
+        declare("smc_eta", base.smc_eta, float_descriptor("SMC reaching gain eta, 1/s in sigma units", 0.0, 100.0))
+        declare("smc_boundary_layer", base.smc_boundary_layer,
+                float_descriptor("SMC boundary layer phi (> 0), sigma units", 1e-6, 100.0))
+        declare("reference_sync", False, plain_descriptor(
+            "lockstep sim time: compute only when the cage sample with the odometry's stamp arrived", read_only=True))
+        declare("odometry_reliability", "reliable", plain_descriptor(
+            "QoS reliability of the /auv/odometry subscription: reliable or best_effort", read_only=True))
+        declare("input_timeout", 0.5, float_descriptor("s without odometry before the failsafe", 0.02, 60.0))
+        declare("failsafe", "neutral", plain_descriptor("neutral (0 rad) or surface (surface_plane_angle)"))
+        declare("surface_plane_angle", -0.2, float_descriptor(
+            "failsafe 'surface' plane, rad; negative = nose-up with M_delta < 0", -math.pi / 2, math.pi / 2))
+        declare("reference_timeout", 2.0, float_descriptor("s without a cage sample before holding", 0.05, 600.0))
+        declare("reference_loss", "hold", plain_descriptor("hold (last cage depth) or standoff (standoff_depth)"))
+        declare("standoff_depth", 5.0, float_descriptor("safe depth while the cage is lost, m", -10.0, 6000.0))
+        declare("depth_envelope_min", -5.0, float_descriptor("odometry depth below this is rejected, m", -1e4, 1e4))
+        declare("depth_envelope_max", 1000.0, float_descriptor("odometry depth above this is rejected, m", -1e4, 1e5))
+        declare("max_pitch", math.radians(60.0), float_descriptor("|pitch| above this is rejected, rad", 0.01, math.pi / 2))
+
+        self.autopilot = DepthAutopilot(self.model, self._settings(base))
+        self.sync = bool(self.get_parameter("reference_sync").value)
+        self.dropped: Counter[str] = Counter()
+        self.last_stamp_ns: int | None = None
+        self.last_command = 0.0
+        self.failsafe_active = False
+        self.reference_lost = False
+        self.steps = 0
+        self.saturated_steps = 0
+        self._pending: tuple[int, list[float]] | None = None
+        self._hold_depth: float | None = None
+        self._last_error = 0.0
+
+        reliability = self.get_parameter("odometry_reliability").value
+        self.command_pub = self.create_publisher(Float64, PLANE_COMMAND_TOPIC, LOOP_QOS)
+        self.create_subscription(Odometry, ODOMETRY_TOPIC, self._on_odometry, subscription_qos(reliability))
+        self.create_subscription(Odometry, CAGE_ODOMETRY_TOPIC, self._on_cage, LOOP_QOS)
+        self.create_timer(WATCHDOG_PERIOD, self._watchdog)
+        self.diagnostics = Diagnostics(self, "auv")
+        self._command = Float64()
+        self.add_post_set_parameters_callback(self._apply)
+        self._ready = True
+        self.diagnostics.update("WARN", "waiting for odometry and cage", self._figures())
+
+    # -- parameters ---------------------------------------------------------------------
+    def _settings(self, base: AutopilotSettings) -> AutopilotSettings:
+        p = lambda name: self.get_parameter(name).value  # noqa: E731
+        return base.with_changes(mode=p("mode"), feedforward=bool(p("feedforward")),
+                                 depth_offset=float(p("depth_offset")), plane_limit=float(p("plane_limit")),
+                                 rho=float(p("lq_rho")), smc_eta=float(p("smc_eta")),
+                                 smc_boundary_layer=float(p("smc_boundary_layer")))
+
+    def _validate(self, parameters: list[Parameter]):
+        values = {p.name: p.value for p in parameters}
+        if "mode" in values and values["mode"] not in MODES:
+            return set_result(f"mode must be one of {list(MODES)}, got {values['mode']!r}")
+        if "failsafe" in values and values["failsafe"] not in FAILSAFES:
+            return set_result(f"failsafe must be one of {list(FAILSAFES)}, got {values['failsafe']!r}")
+        if "reference_loss" in values and values["reference_loss"] not in REFERENCE_LOSSES:
+            return set_result(f"reference_loss must be one of {list(REFERENCE_LOSSES)}, got {values['reference_loss']!r}")
+        if values.get("odometry_reliability", "reliable") not in ("reliable", "best_effort"):
+            return set_result("odometry_reliability must be reliable or best_effort")
+        if not self._ready:
+            return set_result(None)  # the rest needs the vehicle, checked once loaded (below)
+        if "plane_limit" in values and values["plane_limit"] > self.model.plane_limit:
+            return set_result(f"plane_limit {values['plane_limit']} rad is above the vehicle file's physical "
+                              f"limit {self.model.plane_limit} rad")
+        surface = values.get("surface_plane_angle", self.get_parameter("surface_plane_angle").value)
+        limit = values.get("plane_limit", self.get_parameter("plane_limit").value)
+        if abs(surface) > limit:
+            return set_result(f"surface_plane_angle {surface} rad is outside plane_limit {limit} rad")
+        low = values.get("depth_envelope_min", self.get_parameter("depth_envelope_min").value)
+        high = values.get("depth_envelope_max", self.get_parameter("depth_envelope_max").value)
+        if low >= high:
+            return set_result(f"depth_envelope_min {low} m must be below depth_envelope_max {high} m")
+        try:
+            candidate = self.autopilot.settings
+            names = {"lq_rho": "rho", "smc_eta": "smc_eta", "smc_boundary_layer": "smc_boundary_layer",
+                     "feedforward": "feedforward", "depth_offset": "depth_offset", "plane_limit": "plane_limit"}
+            changes = {names[k]: v for k, v in values.items() if k in names}
+            if changes:
+                candidate.with_changes(**changes)
+        except (ConfigError, ValueError) as exc:
+            return set_result(str(exc))
+        return set_result(None)
+
+    def _apply(self, parameters: list[Parameter]) -> None:
+        if not self._ready:
+            return
+        names = {p.name for p in parameters}
+        design = {"mode", "feedforward", "depth_offset", "plane_limit", "lq_rho", "smc_eta", "smc_boundary_layer"}
+        if names & design:
+            self.autopilot.apply_settings(self._settings(self.autopilot.settings))
+            self.get_logger().info(f"applied {sorted(names & design)}; mode {self.autopilot.mode}")
+            self.diagnostics.update(self.diagnostics.level, f"mode {self.autopilot.mode}", self._figures())
+
+    # -- inputs -------------------------------------------------------------------------
+    def _on_cage(self, message: Odometry) -> None:
+        depth = message.pose.pose.position.z
+        rate = message.twist.twist.linear.z
+        if not (math.isfinite(depth) and math.isfinite(rate)):
+            self._drop("cage: pose.pose.position.z/twist.twist.linear.z not finite")
+            return
+        t_ns = stamp_ns(message)
+        if not self.autopilot.update_reference(t_ns, depth, rate):
+            self.dropped["cage: duplicate or out-of-order stamp"] += 1
+            return
+        if self.reference_lost:
+            self.reference_lost = False
+            self.diagnostics.update("OK", "cage reference back", self._figures())
+        if self._pending is not None and self._pending[0] == t_ns:
+            pending, self._pending = self._pending, None
+            self._step(*pending)
+
+    def _on_odometry(self, message: Odometry) -> None:
+        p = message.pose.pose
+        t = message.twist.twist
+        fields = OdometryFields(message.header.frame_id, message.child_frame_id, p.position.z,
+                                (p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w),
+                                t.linear.x, t.linear.z, t.angular.y)
+        try:
+            state, _ = state_from_fields(fields)
+        except ValueError as exc:
+            self._drop(f"odometry {exc}")
+            return
+        depth = state[State.Z]
+        if not self.get_parameter("depth_envelope_min").value <= depth <= self.get_parameter("depth_envelope_max").value:
+            self._drop(f"odometry pose.pose.position.z: depth {depth:.3f} m outside the envelope")
+            return
+        if abs(state[State.THETA]) > self.get_parameter("max_pitch").value:
+            self._drop(f"odometry pose.pose.orientation: |pitch| {math.degrees(abs(state[State.THETA])):.1f} deg "
+                       "above max_pitch")
+            return
+        t_ns = stamp_ns(message)
+        if self.last_stamp_ns is not None and t_ns <= self.last_stamp_ns:
+            self.dropped["odometry: duplicate or out-of-order stamp"] += 1
+            return
+        if self.sync and self.autopilot.reference_estimator.stamp_ns != t_ns:
+            self._pending = (t_ns, state)
+            return
+        self._step(t_ns, state)
+
+    def _drop(self, reason: str) -> None:
+        self.dropped[reason] += 1
+        if self.dropped[reason] == 1 or self.diagnostics.level == "OK":
+            self.diagnostics.update("WARN", f"dropped: {reason}", self._figures())
+
+    # -- the step -----------------------------------------------------------------------
+    def _step(self, t_ns: int, state: list[float]) -> None:
+        if self.failsafe_active:
+            self.failsafe_active = False
+            self.autopilot.reset(plane=self.last_command)
+            self.diagnostics.update("OK", "odometry back: tracking resumed", self._figures())
+        self._update_reference_health(t_ns, state[State.Z])
+        output = self.autopilot.compute(t_ns, np.asarray(state))
+        command = float(output.plane)
+        if not math.isfinite(command):  # never publish garbage: hold the last good command
+            self._drop("computed command not finite")
+            command = self.last_command
+        self.last_command = command
+        self.last_stamp_ns = t_ns
+        self._command.data = command
+        self.command_pub.publish(self._command)
+        self.steps += 1
+        self.saturated_steps += bool(output.saturated)
+        self._last_error = float(state[State.Z] - output.reference.depth)
+        if self.steps % 100 == 1:
+            if self.diagnostics.level == "WARN" and not self.reference_lost and self.steps > 1:
+                self.diagnostics.update("OK", f"tracking ({self.autopilot.mode})", self._figures())
+            else:
+                self.diagnostics.set_values(self._figures())
+
+    def _update_reference_health(self, t_ns: int, vehicle_depth: float) -> None:
+        estimator = self.autopilot.reference_estimator
+        if estimator.holding:
+            return
+        timeout_ns = int(self.get_parameter("reference_timeout").value * 1e9)
+        if estimator.has_sample and t_ns - estimator.stamp_ns <= timeout_ns:
+            return
+        if self.get_parameter("reference_loss").value == "standoff":
+            hold = float(self.get_parameter("standoff_depth").value)
+        elif estimator.has_sample:
+            hold = float(estimator.depth)
+        else:
+            hold = float(vehicle_depth)
+        estimator.hold(hold)
+        self.reference_lost = True
+        self.diagnostics.update("WARN", f"no cage reference for {self.get_parameter('reference_timeout').value} s: "
+                                f"holding {hold:.2f} m", self._figures())
+
+    def _watchdog(self) -> None:
+        if self.last_stamp_ns is None:
+            return
+        age = self.get_clock().now().nanoseconds - self.last_stamp_ns
+        if age <= self.get_parameter("input_timeout").value * 1e9:
+            return
+        target = 0.0 if self.get_parameter("failsafe").value == "neutral" else float(
+            self.get_parameter("surface_plane_angle").value)
+        limit = min(self.get_parameter("plane_limit").value, self.model.plane_limit)
+        self.last_command = float(limit_plane(target, self.last_command, limit, self.model.plane_rate_limit,
+                                              WATCHDOG_PERIOD))
+        self._command.data = self.last_command
+        self.command_pub.publish(self._command)
+        if not self.failsafe_active:
+            self.failsafe_active = True
+            self.diagnostics.update("ERROR", f"no odometry for {age * 1e-9:.2f} s: failsafe "
+                                    f"{self.get_parameter('failsafe').value} ({target:+.3f} rad)", self._figures())
+
+    def _figures(self) -> dict[str, object]:
+        figures: dict[str, object] = {
+            "mode": self.autopilot.mode if hasattr(self, "autopilot") else "",
+            "feedforward": self.get_parameter("feedforward").value,
+            "plane_cmd_rad": getattr(self, "last_command", 0.0),
+            "depth_error_m": getattr(self, "_last_error", 0.0),
+            "steps": getattr(self, "steps", 0),
+            "saturated_fraction": getattr(self, "saturated_steps", 0) / max(1, getattr(self, "steps", 0)),
+            "failsafe": getattr(self, "failsafe_active", False),
+            "reference_lost": getattr(self, "reference_lost", False),
+        }
+        for reason, count in getattr(self, "dropped", {}).items():
+            figures[f"dropped[{reason}]"] = count
+        return figures
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run auv_controllers depth_autopilot``."""
+    return spin_node(DepthAutopilotNode, args, executor_kind="events")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

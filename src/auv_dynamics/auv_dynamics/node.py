@@ -1,0 +1,230 @@
+"""``auv_dynamics plant``: the simulated vehicle as a ROS 2 node (``auv_plant``).
+
+Publishes ``/auv/odometry`` (measured state, NED/FRD), subscribes ``/auv/plane_angle_cmd``.
+Two ways of stepping (see README "Time"):
+
+* real time (``lockstep: false``): a wall timer at ``rate_hz`` steps the model by
+  exactly 1/rate_hz with the latest command, then publishes;
+* lockstep sim time (``lockstep: true``): the node owns ``/clock``; it publishes
+  ``/clock`` and the odometry of step k, and advances to k+1 only when the command
+  for it arrives.  Until the first command it re-sends step 0 every ``resend_period``
+  s (wall), so start-up order does not matter.
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64
+
+from auv_dynamics.contract import (BODY_FRAME_FRD, CLOCK_TOPIC, ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC,
+                                   PLANT_NODE, WORLD_FRAME_NED)
+from auv_dynamics.errors import ConfigError
+from auv_dynamics.model import load_vehicle
+from auv_dynamics.odometry import fields_from_state
+from auv_dynamics.plant import MODEL_KINDS, Plant, PlantSettings
+from auv_dynamics.qos import CLOCK_QOS, LOOP_QOS
+from auv_dynamics.ros_shell import (Diagnostics, float_descriptor, int_descriptor, plain_descriptor,
+                                    set_result, spin_node)
+
+NOISE_NAMES = ("noise_std_q", "noise_std_theta", "noise_std_w", "noise_std_z")
+
+
+def default_vehicle_file() -> str:
+    """config/vehicle.yaml of the workspace (or $AUV_CONFIG_DIR)."""
+    import os
+
+    env = os.environ.get("AUV_CONFIG_DIR")
+    base = Path(env) if env else Path(__file__).resolve().parents[3] / "config"
+    return str(base / "vehicle.yaml")
+
+
+class PlantNode(Node):
+    """The vehicle simulation node."""
+
+    def __init__(self) -> None:
+        super().__init__(PLANT_NODE)
+        self.add_on_set_parameters_callback(self._validate)
+        self.declare_parameter("vehicle_file", "", plain_descriptor(
+            "vehicle YAML file (empty: config/vehicle.yaml); read at start", read_only=True))
+        self.declare_parameter("rate_hz", 100.0, float_descriptor("integration and publication rate, Hz", 1.0, 1000.0))
+        self.declare_parameter("initial_depth", 0.0, float_descriptor("depth at t = 0, m (down positive)", -10.0, 6000.0))
+        self.declare_parameter("initial_pitch", 0.0, float_descriptor("pitch at t = 0, rad (nose-up positive)", -1.0, 1.0))
+        self.declare_parameter("model", "linear", plain_descriptor("truth model: linear (exact ZOH) or nonlinear (RK4)"))
+        for name, unit in zip(NOISE_NAMES, ("rad/s", "rad", "m/s", "m")):
+            self.declare_parameter(name, 0.0, float_descriptor(f"std of white measurement noise, {unit}", 0.0, 10.0))
+        self.declare_parameter("noise_seed", 0, int_descriptor("seed of the measurement noise", 0, 2**31 - 1))
+        self.declare_parameter("heave_force", 0.0, float_descriptor(
+            "constant heave force disturbance (residual buoyancy), heave-row units of MM·xdot, down positive",
+            -1000.0, 1000.0))
+        self.declare_parameter("pitch_moment", 0.0, float_descriptor(
+            "constant pitch moment disturbance (trim), pitch-row units, nose-up positive", -1000.0, 1000.0))
+        self.declare_parameter("lockstep", False, plain_descriptor(
+            "own /clock and advance only when the command for the last odometry arrived", read_only=True))
+        self.declare_parameter("end_time", 0.0, float_descriptor(
+            "lockstep only: stop (exit 0) at this simulated time, s; 0 runs forever", 0.0, 1e7))
+        self.declare_parameter("resend_period", 0.2, float_descriptor(
+            "lockstep only: wall s between re-sends of an unanswered odometry", 0.01, 10.0))
+        self.declare_parameter("min_subscribers", 1, int_descriptor(
+            "lockstep only: odometry subscribers (autopilot, recorder) to wait for before step 0", 0, 100))
+        self.declare_parameter("truth_log", "", plain_descriptor(
+            "CSV file for the true state at every step (t,q,theta,w,z,delta); empty: none", read_only=True))
+
+        vehicle_file = self.get_parameter("vehicle_file").value or default_vehicle_file()
+        self.model = load_vehicle(vehicle_file)
+        self.rate_hz = float(self.get_parameter("rate_hz").value)
+        self.lockstep = bool(self.get_parameter("lockstep").value)
+        self.end_time = float(self.get_parameter("end_time").value)
+        self.plant = Plant(self.model, self._plant_settings())
+        self.command = 0.0
+        self.bad_commands = 0
+        self.finished = False
+
+        self.odometry_pub = self.create_publisher(Odometry, ODOMETRY_TOPIC, LOOP_QOS)
+        self.create_subscription(Float64, PLANE_COMMAND_TOPIC, self._on_command, LOOP_QOS)
+        self.diagnostics = Diagnostics(self, "auv")
+        self._message = Odometry()
+        self._message.header.frame_id = WORLD_FRAME_NED
+        self._message.child_frame_id = BODY_FRAME_FRD
+        self._truth_log = None
+        if self.get_parameter("truth_log").value:
+            self._truth_log = open(self.get_parameter("truth_log").value, "w", buffering=1 << 16)
+            self._truth_log.write("t,q,theta,w,z,delta\n")
+        if self.lockstep:
+            self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
+            self._clock = Clock()
+            self._awaiting = True
+            self._last_publish = 0.0
+            self._started = False
+            self.create_timer(float(self.get_parameter("resend_period").value), self._resend)
+        else:
+            self.create_timer(1.0 / self.rate_hz, self._on_timer)
+            self._publish_step()
+        self.add_post_set_parameters_callback(self._apply)
+        self.diagnostics.update("OK", "running (lockstep sim time)" if self.lockstep else "running (real time)",
+                                self._figures())
+
+    # -- parameters ---------------------------------------------------------------------
+    def _plant_settings(self) -> PlantSettings:
+        p = lambda name: self.get_parameter(name).value  # noqa: E731
+        return PlantSettings(model_kind=p("model"), step_ns=int(round(1e9 / p("rate_hz"))),
+                             noise_std=tuple(float(p(n)) for n in NOISE_NAMES), noise_seed=int(p("noise_seed")),
+                             heave_force=float(p("heave_force")), pitch_moment=float(p("pitch_moment")),
+                             initial_state=(0.0, float(p("initial_pitch")), 0.0, float(p("initial_depth"))))
+
+    def _validate(self, parameters: list[Parameter]):
+        for parameter in parameters:
+            if parameter.name == "model" and parameter.value not in MODEL_KINDS:
+                return set_result(f"model must be one of {list(MODEL_KINDS)}, got {parameter.value!r}")
+            if parameter.name == "rate_hz" and hasattr(self, "plant"):
+                return set_result("rate_hz is fixed once the plant runs (restart the node to change it)")
+            if parameter.name == "vehicle_file" and parameter.value:
+                try:
+                    load_vehicle(parameter.value)
+                except ConfigError as exc:
+                    return set_result(str(exc))
+        return set_result(None)
+
+    def _apply(self, parameters: list[Parameter]) -> None:
+        names = {p.name for p in parameters}
+        if names & {"model", "heave_force", "pitch_moment", *NOISE_NAMES, "noise_seed"}:
+            state, plane, index = self.plant.state.copy(), self.plant.plane.copy(), self.plant.step_index
+            self.plant = Plant(self.model, self._plant_settings())
+            self.plant.state, self.plant.plane, self.plant.step_index = state, plane, index
+            self.get_logger().info(f"plant settings changed: {sorted(names)}")
+
+    # -- stepping -----------------------------------------------------------------------
+    def _on_command(self, message: Float64) -> None:
+        value = message.data
+        if not math.isfinite(value):
+            self.bad_commands += 1
+            self.diagnostics.update("WARN", f"non-finite plane command ignored ({self.bad_commands} so far)",
+                                    self._figures())
+            return
+        self.command = value
+        if self.lockstep and self._awaiting and self._started and not self.finished:
+            self._advance()
+            self._publish_step()
+
+    def _on_timer(self) -> None:
+        self._advance()
+        self._publish_step()
+
+    def _advance(self) -> None:
+        self.plant.step(self.command)
+
+    def _publish_step(self) -> None:
+        t_ns = self.plant.time_ns
+        if self._truth_log is not None:
+            q, theta, w, z = (float(v) for v in self.plant.state)
+            self._truth_log.write(f"{t_ns * 1e-9:.9f},{q!r},{theta!r},{w!r},{z!r},{float(self.plant.plane)!r}\n")
+        if self.lockstep and self.end_time > 0 and t_ns * 1e-9 >= self.end_time - 1e-12:
+            self._finish()
+            return
+        measured = self.plant.measure()
+        fields = fields_from_state(measured, self.model.forward_speed)
+        message = self._message
+        if self.lockstep:
+            stamp = self._clock.clock
+            stamp.sec, stamp.nanosec = divmod(t_ns, 1_000_000_000)
+            self.clock_pub.publish(self._clock)
+            message.header.stamp = stamp
+            self._awaiting = True
+            self._last_publish = time.monotonic()
+        else:
+            message.header.stamp = self.get_clock().now().to_msg()
+        message.pose.pose.position.z = fields.position_z
+        o = message.pose.pose.orientation
+        o.x, o.y, o.z, o.w = fields.orientation
+        message.twist.twist.linear.x = fields.linear_x
+        message.twist.twist.linear.z = fields.linear_z
+        message.twist.twist.angular.y = fields.angular_y
+        self.odometry_pub.publish(message)
+        if self.plant.step_index % max(1, int(self.rate_hz)) == 0:
+            self.diagnostics.set_values(self._figures())
+
+    def _resend(self) -> None:
+        """Lockstep: start once the subscribers are there; re-publish an unanswered step."""
+        if not self._started:
+            if self.odometry_pub.get_subscription_count() >= self.get_parameter("min_subscribers").value:
+                self._started = True
+                self._publish_step()
+            return
+        if self.finished or time.monotonic() - self._last_publish < 0.5 * float(
+                self.get_parameter("resend_period").value):
+            return
+        self.clock_pub.publish(self._clock)
+        self.odometry_pub.publish(self._message)
+        self._last_publish = time.monotonic()
+
+    def _finish(self) -> None:
+        self.finished = True
+        if self._truth_log is not None:
+            self._truth_log.flush()
+        self.diagnostics.update("OK", f"finished at t = {self.plant.time_ns * 1e-9:.3f} s", self._figures())
+        self.get_logger().info(f"end_time {self.end_time} s reached: stopping")
+        raise SystemExit(0)
+
+    def _figures(self) -> dict[str, object]:
+        return {"t": self.plant.time_ns * 1e-9, "depth_m": float(self.plant.depth), "plane_rad": float(self.plant.plane),
+                "model": self.get_parameter("model").value, "bad_commands": self.bad_commands}
+
+    def destroy_node(self) -> None:
+        if self._truth_log is not None:
+            self._truth_log.close()
+            self._truth_log = None
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run auv_dynamics plant`` / ``auv run auv_dynamics plant``."""
+    return spin_node(PlantNode, args, executor_kind="events")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
