@@ -20,5 +20,5 @@ def limit_plane(command: np.ndarray | float, previous: np.ndarray | float, limit
     previous = np.asarray(previous, dtype=float)
     command = np.where(np.isfinite(command), command, previous)
     max_move = rate_limit * step
-    moved = previous + np.clip(command - previous, -max_move, max_move)
-    return np.clip(moved, -limit, limit)
+    moved = previous + np.minimum(np.maximum(command - previous, -max_move), max_move)
+    return np.minimum(np.maximum(moved, -limit), limit)  # (np.clip is 3x slower on scalars)

@@ -97,7 +97,7 @@ class PlantNode(Node):
             self._truth_log.write("t,q,theta,w,z,delta\n")
         if self.lockstep:
             self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
-            self._clock = Clock()
+            self._clock_message = Clock()
             self._awaiting = True
             self._last_publish = 0.0
             self._started = False
@@ -170,9 +170,9 @@ class PlantNode(Node):
         fields = fields_from_state(measured, self.model.forward_speed)
         message = self._message
         if self.lockstep:
-            stamp = self._clock.clock
+            stamp = self._clock_message.clock
             stamp.sec, stamp.nanosec = divmod(t_ns, 1_000_000_000)
-            self.clock_pub.publish(self._clock)
+            self.clock_pub.publish(self._clock_message)
             message.header.stamp = stamp
             self._awaiting = True
             self._last_publish = time.monotonic()
@@ -198,7 +198,7 @@ class PlantNode(Node):
         if self.finished or time.monotonic() - self._last_publish < 0.5 * float(
                 self.get_parameter("resend_period").value):
             return
-        self.clock_pub.publish(self._clock)
+        self.clock_pub.publish(self._clock_message)
         self.odometry_pub.publish(self._message)
         self._last_publish = time.monotonic()
 
@@ -208,7 +208,6 @@ class PlantNode(Node):
             self._truth_log.flush()
         self.diagnostics.update("OK", f"finished at t = {self.plant.time_ns * 1e-9:.3f} s", self._figures())
         self.get_logger().info(f"end_time {self.end_time} s reached: stopping")
-        raise SystemExit(0)
 
     def _figures(self) -> dict[str, object]:
         return {"t": self.plant.time_ns * 1e-9, "depth_m": float(self.plant.depth), "plane_rad": float(self.plant.plane),

@@ -70,9 +70,14 @@ class Diagnostics:
         if values is not None:
             self._values = {k: _format(v) for k, v in values.items()}
         if changed:
-            log = {"OK": self._node.get_logger().info, "WARN": self._node.get_logger().warning}.get(
-                level, self._node.get_logger().error)
-            log(f"diagnostic {level}: {message}")
+            text = f"diagnostic {level}: {message}"
+            logger = self._node.get_logger()
+            if level == "OK":  # one call site per severity: rclpy forbids mixing them
+                logger.info(text)
+            elif level == "WARN":
+                logger.warning(text)
+            else:
+                logger.error(text)
             self.publish()
 
     def set_values(self, values: Mapping[str, Any]) -> None:
@@ -104,7 +109,8 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None,
               executor_kind: str = "single") -> int:
     """Init rclpy, build the node, spin it, shut down cleanly (the ros2/demos idiom).
 
-    Returns the process exit code: 0 on Ctrl-C / SIGTERM, 1 if the node failed to start.
+    Returns the process exit code: 0 on Ctrl-C / SIGTERM or when the node sets its
+    ``finished`` attribute, 1 if the node failed to start (bad configuration).
     """
     rclpy.init(args=args)
     node = None
@@ -118,7 +124,10 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None,
             from rclpy.executors import SingleThreadedExecutor
             executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        # spin_once in a loop, not spin(): rclpy 7.1's EventsExecutor.spin() does not
+        # return on SIGINT/SIGTERM, spin_once() does (measured, see README "Time").
+        while rclpy.ok() and not getattr(node, "finished", False):
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:  # configuration errors: say what was wrong, exit non-zero
