@@ -227,6 +227,15 @@ def auv(env: dict[str, str], *args: str, timeout: float = 30.0) -> subprocess.Co
     return subprocess.run(auv_cmd(*args), env=env, capture_output=True, text=True, timeout=timeout)
 
 
+def auv_many(env: dict[str, str], *commands: tuple[str, ...], timeout: float = 30.0
+             ) -> list[subprocess.CompletedProcess]:
+    """Run several ``auv`` commands at once (they mostly wait for discovery); results in order."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=len(commands)) as pool:
+        return list(pool.map(lambda c: auv(env, *c, timeout=timeout), commands))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("kind", choices=["publisher", "params"])

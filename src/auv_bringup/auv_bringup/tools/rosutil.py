@@ -21,12 +21,55 @@ def full_name(name: str) -> str:
 
 
 @contextmanager
+def native_stdout_to_stderr() -> Iterator[None]:
+    """Send what native code writes on file descriptor 1 to stderr, keep ``print`` on stdout.
+
+    Fast DDS logs its errors (e.g. "RTPS_TRANSPORT_SHM Error ... open_and_lock_file
+    failed", after a crashed process left a lock in /dev/shm) on stdout, which would
+    break ``auv topic echo | ...`` and YAML parsing of the output.
+    """
+    import os
+
+    try:
+        sys.stdout.flush()
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        yield  # not a real file (e.g. captured): nothing to protect
+        return
+    if fd != 1:
+        yield
+        return
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    old = sys.stdout
+    sys.stdout = os.fdopen(os.dup(saved), "w", buffering=1)
+    try:
+        yield
+    finally:
+        try:
+            sys.stdout.flush()
+            sys.stdout.close()
+        finally:
+            sys.stdout = old
+            os.dup2(saved, 1)
+            os.close(saved)
+
+
+@contextmanager
 def tool_node(verb: str, *, use_sim_time: bool = False) -> Iterator[Node]:
     """rclpy initialised + one hidden node (``_auv_<verb>_<pid>``); shut down on exit.
 
     The node has no parameter services and no /rosout publisher, so it stays out of
-    ``auv param list`` and adds no topic to ``auv topic list``.
+    ``auv param list`` and adds no topic to ``auv topic list``. While it lives,
+    native writes to stdout go to stderr (:func:`native_stdout_to_stderr`).
     """
+    with native_stdout_to_stderr():
+        with _tool_node(verb, use_sim_time=use_sim_time) as node:
+            yield node
+
+
+@contextmanager
+def _tool_node(verb: str, *, use_sim_time: bool = False) -> Iterator[Node]:
     import os
 
     rclpy.init(args=[sys.argv[0] if sys.argv else "auv"])

@@ -1,0 +1,201 @@
+"""`auv topic` against the stand-in publisher, and the YAML/CSV conversion of every graph type."""
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from conftest import ProcessGroup, make_ros_env  # noqa: E402
+from standin_nodes import auv_many, depth, heave, pitch, pitch_rate, plane, start_standin  # noqa: E402
+
+# ------------------------------------------------------ conversion, no ROS --
+
+
+def _odometry():
+    from nav_msgs.msg import Odometry
+
+    m = Odometry()
+    m.header.stamp.sec, m.header.stamp.nanosec = 12, 500
+    m.header.frame_id, m.child_frame_id = "odom_ned", "base_link_frd"
+    m.pose.pose.position.z = 10.25
+    m.pose.pose.orientation.y, m.pose.pose.orientation.w = math.sin(0.05), math.cos(0.05)
+    m.pose.covariance[0] = 0.5
+    m.twist.twist.linear.x, m.twist.twist.linear.z, m.twist.twist.angular.y = 1.5, -0.125, 0.01
+    return m
+
+
+def test_float64_yaml_is_ros2s():
+    from std_msgs.msg import Float64
+
+    from auv_bringup.tools.msgutil import to_csv, to_yaml
+    assert to_yaml(Float64(data=0.5)) + "---" == "data: 0.5\n---"
+    assert to_csv(Float64(data=0.5)) == "0.5"
+
+
+def test_odometry_yaml_layout_and_values():
+    from auv_bringup.tools.msgutil import get_field, to_csv, to_yaml
+
+    m = _odometry()
+    text = to_yaml(m)
+    lines = text.splitlines()
+    assert lines[:5] == ["header:", "  stamp:", "    sec: 12", "    nanosec: 500", "  frame_id: odom_ned"]
+    assert "  covariance:\n  - 0.5\n  - 0.0\n" in text  # sequences as ros2 (PyYAML block) prints them
+    assert "      z: 10.25" in lines
+    back = yaml.safe_load(text)
+    assert back["pose"]["pose"]["orientation"]["y"] == math.sin(0.05)
+    assert back["twist"]["twist"]["angular"]["y"] == 0.01
+    assert back["pose"]["covariance"] == [0.5] + [0.0] * 35
+    assert len(back["twist"]["covariance"]) == 36
+    csv = to_csv(m).split(",")
+    # 2 stamp + frame + child + 7 pose + 36 cov + 6 twist + 36 cov
+    assert len(csv) == 2 + 2 + 7 + 36 + 6 + 36
+    assert csv[:4] == ["12", "500", "odom_ned", "base_link_frd"]
+    assert float(csv[6]) == 10.25
+    assert get_field(m, "pose.pose.position.z") == 10.25
+    assert to_yaml(get_field(m, "pose.pose.position.z")) == "10.25\n"
+    with pytest.raises(ValueError, match="no field 'nope'"):
+        get_field(m, "pose.nope")
+
+
+def test_graph_types_round_trip_through_yaml():
+    """Every type of the graph: bytes as integers, arrays as lists, nested messages as mappings."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import AccelStamped
+    from rosgraph_msgs.msg import Clock
+
+    from auv_bringup.tools.msgutil import to_csv, to_yaml
+
+    accel = AccelStamped()
+    accel.header.frame_id = "cage_frd"
+    accel.accel.linear.z = -0.75
+    assert yaml.safe_load(to_yaml(accel)) == {
+        "header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "cage_frd"},
+        "accel": {"linear": {"x": 0.0, "y": 0.0, "z": -0.75}, "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}}
+    clock = Clock()
+    clock.clock.sec, clock.clock.nanosec = 3, 10_000_000
+    assert to_yaml(clock) == "clock:\n  sec: 3\n  nanosec: 10000000\n"
+    diag = DiagnosticArray(status=[DiagnosticStatus(level=DiagnosticStatus.ERROR, name="auv_plant: state",
+                                                    values=[KeyValue(key="z", value="1.0")])])
+    back = yaml.safe_load(to_yaml(diag))
+    assert back["status"][0]["level"] == 2 and isinstance(back["status"][0]["level"], int)
+    assert back["status"][0]["values"] == [{"key": "z", "value": "1.0"}]
+    assert to_csv(diag) == "0,0,,2,auv_plant: state,,,z,1.0"
+    # uint8[] (array.array) and long arrays: integers, truncated like ros2 at 128
+    from std_msgs.msg import UInt8MultiArray
+    arr = UInt8MultiArray(data=list(range(200)))
+    back = yaml.safe_load(to_yaml(arr))
+    assert back["data"] == list(range(128)) + ["..."]
+    assert yaml.safe_load(to_yaml(arr, truncate_length=None))["data"] == list(range(200))
+
+
+def test_unknown_type_is_named():
+    from auv_bringup.tools.msgutil import MessageTypeError, get_message_class
+    with pytest.raises(MessageTypeError, match="foo_msgs/msg/Bar"):
+        get_message_class("foo_msgs/msg/Bar")
+    with pytest.raises(MessageTypeError, match="std_msgs/msg/Nope"):
+        get_message_class("std_msgs/msg/Nope")
+    assert get_message_class("nav_msgs/Odometry").__name__ == "Odometry"
+
+
+# -------------------------------------------------------- against the graph --
+
+
+@pytest.fixture(scope="module")
+def graph():
+    env = make_ros_env()
+    group = ProcessGroup()
+    try:
+        start_standin(group, env, "publisher")
+        yield env
+    finally:
+        group.stop_all()
+
+
+def _docs(stdout: str) -> list:
+    parts = stdout.split("---\n")
+    assert parts[-1] == ""
+    return [yaml.safe_load(p) for p in parts[:-1]]
+
+
+def test_echo_list_info_hz(graph):
+    """All verbs at once (each mostly waits for discovery), then each output checked."""
+    (once, field, planes_out, best_effort, csv, diag_out, missing, bad_type, bad_field,
+     listed, info_be, info_odom) = auv_many(
+        graph, ("topic", "echo", "/auv/odometry", "--once"),
+        ("topic", "echo", "/cage/odometry", "--count", "3", "--field", "pose.pose.position.x"),
+        ("topic", "echo", "/auv/plane_angle_cmd", "--count", "2"),
+        ("topic", "echo", "/standin/best_effort", "--count", "2"),
+        ("topic", "echo", "/auv/odometry", "--once", "--csv"),
+        ("topic", "echo", "/diagnostics", "--once"),
+        ("topic", "echo", "/no/such/topic", "--timeout", "1"),
+        ("topic", "echo", "/auv/odometry", "foo_msgs/msg/Bar"),
+        ("topic", "echo", "/auv/odometry", "--once", "--field", "pose.nope"),
+        ("topic", "list", "-t"), ("topic", "info", "/standin/best_effort"),
+        ("topic", "info", "/auv/odometry"))
+
+    # echo --once: YAML, values equal to what the stand-in published for its k
+    assert once.returncode == 0, once.stderr
+    (msg,) = _docs(once.stdout)
+    k = int(msg["pose"]["pose"]["position"]["x"])
+    t = k / 100.0
+    assert msg["header"]["frame_id"] == "odom_ned" and msg["child_frame_id"] == "base_link_frd"
+    assert msg["pose"]["pose"]["position"]["z"] == depth(t)
+    assert msg["pose"]["pose"]["orientation"]["y"] == math.sin(pitch(t) / 2)
+    assert msg["twist"]["twist"]["linear"]["z"] == heave(t)
+    assert msg["twist"]["twist"]["angular"]["y"] == pitch_rate(t)
+    assert msg["pose"]["covariance"] == [0.0] * 36
+
+    # --count with --field: just the values, '---' between them, consecutive k
+    assert field.returncode == 0, field.stderr
+    ks = [int(v) for v in _docs(field.stdout)]
+    assert ks == [ks[0], ks[0] + 1, ks[0] + 2]
+    planes = {plane(i / 100.0) for i in range(100_000)}
+    values = [d["data"] for d in _docs(planes_out.stdout)]
+    assert len(values) == 2 and all(v in planes for v in values)
+    assert planes_out.stdout.startswith("data: ")
+
+    # the best-effort publisher: echo matched its reliability from discovery
+    assert best_effort.returncode == 0, best_effort.stderr
+    a, b = [d["data"] for d in _docs(best_effort.stdout)]
+    assert b == a + 1.0
+
+    fields = csv.stdout.strip().split(",")
+    assert fields[2:4] == ["odom_ned", "base_link_frd"] and len(fields) == 2 + 2 + 7 + 36 + 6 + 36
+    assert float(fields[6]) == depth(int(float(fields[4])) / 100.0)
+
+    (diag,) = _docs(diag_out.stdout)
+    k = int(diag["status"][0]["values"][0]["value"])
+    assert diag["status"][0]["level"] == (k // 10) % 3  # a byte, printed as an integer
+
+    # errors: clear message, exit 1
+    assert missing.returncode == 1
+    assert "topic '/no/such/topic' does not appear to be published yet" in missing.stderr
+    assert bad_type.returncode == 1 and "foo_msgs/msg/Bar" in bad_type.stderr
+    assert bad_field.returncode == 1 and "pose.nope" in bad_field.stderr
+
+    assert listed.returncode == 0
+    for line in ["/auv/odometry [nav_msgs/msg/Odometry]", "/auv/plane_angle_cmd [std_msgs/msg/Float64]",
+                 "/cage/odometry [nav_msgs/msg/Odometry]",
+                 "/diagnostics [diagnostic_msgs/msg/DiagnosticArray]",
+                 "/standin/best_effort [std_msgs/msg/Float64]"]:
+        assert line in listed.stdout.splitlines(), listed.stdout
+
+    assert info_be.returncode == 0, info_be.stderr
+    assert info_be.stdout.startswith("Type: std_msgs/msg/Float64\n\nPublisher count: 1\n")
+    assert "Node name: standin_publisher" in info_be.stdout
+    assert "Reliability: BEST_EFFORT" in info_be.stdout
+    assert "Reliability: RELIABLE" in info_odom.stdout and "Durability: VOLATILE" in info_odom.stdout
+
+    # alone, so that the other commands' start-up does not load the 2 cores while it measures
+    (hz,) = auv_many(graph, ("topic", "hz", "/auv/odometry", "--duration", "2.0"))
+    assert hz.returncode == 0, hz.stderr
+    last = hz.stdout.strip().splitlines()[-2:]
+    rate = float(last[0].split(":")[1])
+    assert abs(rate - 100.0) < 2.0, hz.stdout
+    assert last[1].startswith("\tmin: ") and " std dev: " in last[1]
+    window = int(last[1].rsplit("window: ", 1)[1])
+    assert 170 <= window <= 205
