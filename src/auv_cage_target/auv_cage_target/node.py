@@ -1,0 +1,204 @@
+"""The ``cage_target`` node: publishes the heaving cage's depth, heave rate and acceleration.
+
+All the physics is in :mod:`auv_cage_target.motions` and :mod:`auv_cage_target.sea_state`;
+this node samples the motion built by :func:`~auv_cage_target.motions.make_motion`
+at the clock time and publishes it.
+
+Time: the motion's time argument is the absolute clock time of the sample in
+seconds, ``t = stamp.sec + stamp.nanosec·1e-9``, computed from the very stamp that is
+published (so a subscriber that evaluates the same motion at the stamp gets the same
+float).  Under sim time the clock starts at 0 and the series is a pure function of it.
+
+* ``use_sim_time`` false: a wall timer at ``publish_rate_hz`` publishes the sample at
+  the current time.
+* ``use_sim_time`` true: no timer; every message on ``/clock`` (reliable, depth 10) is
+  answered by exactly one sample stamped with that message's time — duplicates
+  included — so that a lockstep plant and the autopilot can pair samples by stamp.
+
+Topics: ``/cage/odometry`` (nav_msgs/Odometry: ``pose.pose.position.z`` depth m
+down, ``twist.twist.linear.z`` heave rate m/s, frames ``odom_ned`` / ``cage_frd``)
+and ``/cage/accel`` (geometry_msgs/AccelStamped: ``accel.linear.z`` m/s²), both with
+:data:`auv_dynamics.qos.LOOP_QOS`; ``/diagnostics``.
+"""
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from geometry_msgs.msg import AccelStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, ParameterException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+
+from auv_cage_target.motions import (PARAMETERS, CageMotion, ParameterSpec, make_motion,
+                                     validate_parameters)
+from auv_dynamics.contract import (CAGE_ACCEL_TOPIC, CAGE_FRAME_FRD, CAGE_NODE,
+                                   CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC, WORLD_FRAME_NED)
+from auv_dynamics.errors import ConfigError
+from auv_dynamics.qos import CLOCK_QOS, LOOP_QOS
+from auv_dynamics.ros_shell import (Diagnostics, float_descriptor, int_descriptor,
+                                    plain_descriptor, set_result, spin_node)
+
+PARAMETER_SOURCE = f"{CAGE_NODE} parameters"
+"""``source`` of the ConfigErrors raised for bad parameter values."""
+DIAGNOSTICS_EVERY = 100
+"""Samples between two refreshes of the diagnostic key figures."""
+
+
+def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
+    text = f"{spec.description} [{spec.unit}]"
+    if spec.kind is float:
+        return float_descriptor(text, spec.low, spec.high)
+    if spec.kind is int:
+        return int_descriptor(text, int(spec.low), int(spec.high))
+    return plain_descriptor(text)
+
+
+class CageTargetNode(Node):
+    """Publishes the cage motion of its parameters on ``/cage/odometry`` and ``/cage/accel``.
+
+    Parameters are those of :data:`auv_cage_target.motions.PARAMETERS`; every candidate
+    set (command line, YAML, runtime ``set_parameters``) is validated by building the
+    motion from it, and a rejected set returns the reason.  The motion is swapped in
+    after a successful set.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ``cli_args``).
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(CAGE_NODE, **kwargs)
+        self._pending: tuple[CageMotion, dict[str, Any]] | None = None
+        self._timer = None
+        self._clock_subscription = None
+        self._samples = 0
+        self._odometry = Odometry()
+        self._odometry.header.frame_id = WORLD_FRAME_NED
+        self._odometry.child_frame_id = CAGE_FRAME_FRD
+        self._odometry.pose.pose.orientation.w = 1.0
+        self._accel = AccelStamped()
+        self._accel.header.frame_id = WORLD_FRAME_NED
+        self._odometry_publisher = self.create_publisher(Odometry, CAGE_ODOMETRY_TOPIC, LOOP_QOS)
+        self._accel_publisher = self.create_publisher(AccelStamped, CAGE_ACCEL_TOPIC, LOOP_QOS)
+        self.diagnostics = Diagnostics(self, "cage")
+
+        self._declaring = True
+        self._rejection: ConfigError | None = None
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._apply)
+        try:
+            self.declare_parameters("", [(spec.name, spec.default, _descriptor(spec))
+                                         for spec in PARAMETERS])
+        except ParameterException as exc:
+            if self._rejection is not None:
+                raise self._rejection from None
+            hint = (" (give doubles with a decimal point, e.g. 10.0)"
+                    if isinstance(exc, InvalidParameterTypeException) else "")
+            raise ConfigError(PARAMETER_SOURCE, _name_in(str(exc)), f"{exc}{hint}") from None
+        self._declaring = False
+        values = self._current_values()
+        self._pending = (make_motion(values, PARAMETER_SOURCE), values)  # ConfigError: exit 1
+        self._apply([])
+
+    # ------------------------------------------------------------------ parameters
+    def _current_values(self) -> dict[str, Any]:
+        return {name: parameter.value
+                for name, parameter in self.get_parameters_by_prefix("").items()}
+
+    def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
+        """On-set: veto any candidate set from which no valid motion can be built.
+
+        While the parameters are being declared (rclpy declares them one at a time)
+        each value is checked alone; the rules between parameters and the motion
+        itself are checked once all are declared.  Afterwards the motion is built
+        from the current values overlaid by the candidates.
+        """
+        values = self._current_values()
+        values.update({p.name: p.value for p in parameters})
+        self._rejection = None
+        try:
+            if self._declaring:
+                validate_parameters(values, PARAMETER_SOURCE, combinations=False)
+                return set_result(None)
+            self._pending = (make_motion(values, PARAMETER_SOURCE), values)
+        except ConfigError as exc:
+            self._rejection = exc
+            self._pending = None
+            return set_result(str(exc))
+        return set_result(None)
+
+    def _apply(self, parameters: list[Parameter]) -> None:
+        """Post-set: swap in the motion built by :meth:`_validate`."""
+        if self._declaring or self._pending is None:
+            return
+        motion, values = self._pending
+        self._pending = None
+        self._motion = motion
+        self._values = values
+        self._configure_timing()
+        self.diagnostics.update("OK", f"{values['motion']} motion", self._key_figures())
+
+    def _configure_timing(self) -> None:
+        sim_time = bool(self.get_parameter("use_sim_time").value)
+        if sim_time and self._clock_subscription is None:
+            self._clock_subscription = self.create_subscription(Clock, CLOCK_TOPIC,
+                                                                self._on_clock, CLOCK_QOS)
+        if not sim_time and self._clock_subscription is not None:
+            self.destroy_subscription(self._clock_subscription)
+            self._clock_subscription = None
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+            self._timer = None
+        if not sim_time:
+            self._timer = self.create_timer(1.0 / self._values["publish_rate_hz"], self._on_timer)
+
+    def _key_figures(self) -> dict[str, Any]:
+        return {"motion": self._values["motion"], "depth": self._values["depth"],
+                "samples": self._samples,
+                "time_source": "sim (/clock)" if self._clock_subscription else "wall timer"}
+
+    # ------------------------------------------------------------------ publishing
+    def _on_timer(self) -> None:
+        stamp = self.get_clock().now().to_msg()
+        self._publish(stamp.sec, stamp.nanosec)
+
+    def _on_clock(self, message: Clock) -> None:
+        self._publish(message.clock.sec, message.clock.nanosec)
+
+    def _publish(self, sec: int, nanosec: int) -> None:
+        sample = self._motion.sample(sec + nanosec * 1e-9)
+        odometry, accel = self._odometry, self._accel
+        odometry.header.stamp.sec = sec
+        odometry.header.stamp.nanosec = nanosec
+        odometry.pose.pose.position.z = float(sample.depth)
+        odometry.twist.twist.linear.z = float(sample.heave_rate)
+        accel.header.stamp.sec = sec
+        accel.header.stamp.nanosec = nanosec
+        accel.accel.linear.z = float(sample.heave_acceleration)
+        self._odometry_publisher.publish(odometry)
+        self._accel_publisher.publish(accel)
+        self._samples += 1
+        if self._samples % DIAGNOSTICS_EVERY == 0:
+            self.diagnostics.set_values(self._key_figures())
+
+
+def _name_in(message: str) -> str:
+    """The first declared parameter name quoted in an rclpy exception message."""
+    for spec in sorted(PARAMETERS, key=lambda spec: -len(spec.name)):
+        if spec.name in message:
+            return spec.name
+    return "<parameters>"
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the node until Ctrl-C / SIGTERM; exit 1 with the reason on a bad parameter."""
+    return spin_node(CageTargetNode, args=args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,166 @@
+"""The cage_target node as a real separate process: what it publishes, and what it refuses."""
+from __future__ import annotations
+
+import subprocess
+import time
+from collections.abc import Callable
+
+import pytest
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import AccelStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rosgraph_msgs.msg import Clock
+
+from auv_cage_target.motions import SineMotion, make_motion
+from auv_dynamics.contract import CAGE_ACCEL_TOPIC, CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC
+from auv_dynamics.qos import CLOCK_QOS, LOOP_QOS
+from conftest import VENV_BIN
+
+CAGE = str(VENV_BIN / "cage")
+
+
+class Probe:
+    """A node in a fresh Context on the child's domain that collects the cage's messages."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=int(env["ROS_DOMAIN_ID"]))
+        self.node = rclpy.create_node("cage_probe", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.odometry: list[Odometry] = []
+        self.accel: list[AccelStamped] = []
+        self.node.create_subscription(Odometry, CAGE_ODOMETRY_TOPIC, self.odometry.append, LOOP_QOS)
+        self.node.create_subscription(AccelStamped, CAGE_ACCEL_TOPIC, self.accel.append, LOOP_QOS)
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float,
+                   proc: subprocess.Popen | None = None) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            if proc is not None and proc.poll() is not None:
+                raise AssertionError(f"node exited {proc.returncode}: {proc.stdout.read()}")
+            self.executor.spin_once(timeout_sec=0.01)
+        return condition()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def probe(ros_env):
+    p = Probe(ros_env)
+    yield p
+    p.close()
+
+
+def _seconds(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _double(name: str, value: float) -> ParameterMsg:
+    return ParameterMsg(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                        double_value=float(value)))
+
+
+def _integer(name: str, value: int) -> ParameterMsg:
+    return ParameterMsg(name=name, value=ParameterValue(type=ParameterType.PARAMETER_INTEGER,
+                                                        integer_value=int(value)))
+
+
+def test_real_time_sine_matches_sine_motion_at_the_stamps(ros_env, processes, probe):
+    proc = processes.start([CAGE, "--ros-args", "-p", "motion:=sine", "-p", "depth:=12.0",
+                            "-p", "heave_amplitude:=0.7", "-p", "heave_period:=5.0",
+                            "-p", "publish_rate_hz:=50.0"], env=ros_env)
+    assert probe.spin_until(lambda: len(probe.odometry) >= 25 and len(probe.accel) >= 25, 15.0, proc)
+    expected = SineMotion(12.0, 0.7, 5.0)
+    for message in probe.odometry:
+        t = _seconds(message.header.stamp)
+        sample = expected.sample(t)
+        assert message.header.frame_id == "odom_ned"
+        assert message.child_frame_id == "cage_frd"
+        assert message.pose.pose.orientation.w == 1.0
+        assert message.pose.pose.position.z == pytest.approx(float(sample.depth), abs=1e-9)
+        assert message.twist.twist.linear.z == pytest.approx(float(sample.heave_rate), abs=1e-9)
+    for message in probe.accel:
+        sample = expected.sample(_seconds(message.header.stamp))
+        assert message.accel.linear.z == pytest.approx(float(sample.heave_acceleration), abs=1e-9)
+    stamps = [_seconds(m.header.stamp) for m in probe.odometry]
+    assert abs(stamps[-1] - time.time()) < 5.0  # absolute (wall) clock time
+    assert 0.01 < (stamps[-1] - stamps[0]) / (len(stamps) - 1) < 0.04  # about 50 Hz
+
+
+def test_sim_time_one_sample_per_clock_message_with_its_stamp(ros_env, processes, probe):
+    params = {"motion": "sea_state", "sea_state": 5, "seed": 3, "depth": 20.0}
+    proc = processes.start([CAGE, "--ros-args", "-p", "use_sim_time:=true", "-p", "motion:=sea_state",
+                            "-p", "sea_state:=5", "-p", "seed:=3", "-p", "depth:=20.0"], env=ros_env)
+    clock = probe.node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
+    # the node's own /clock subscription and its time source's
+    assert probe.spin_until(lambda: clock.get_subscription_count() >= 2, 15.0, proc)
+    time.sleep(0.2)
+    ticks = [Time(sec=0, nanosec=10_000_000 * i) for i in range(1, 61)]
+    ticks.insert(30, Time(sec=0, nanosec=ticks[29].nanosec))  # a resend of the same time
+    ticks += [Time(sec=123, nanosec=456_789_000)]
+    for n, tick in enumerate(ticks, start=1):  # lockstep, as the plant does
+        clock.publish(Clock(clock=tick))
+        assert probe.spin_until(lambda: len(probe.odometry) >= n and len(probe.accel) >= n, 5.0, proc)
+    probe.spin_until(lambda: False, 0.3)  # nothing more may arrive
+    assert [(_seconds(m.header.stamp)) for m in probe.odometry] == [_seconds(t) for t in ticks]
+    assert [(_seconds(m.header.stamp)) for m in probe.accel] == [_seconds(t) for t in ticks]
+    motion = make_motion(params, "test")
+    for message, accel in zip(probe.odometry, probe.accel):
+        sample = motion.sample(_seconds(message.header.stamp))
+        assert message.pose.pose.position.z == pytest.approx(float(sample.depth), abs=1e-9)
+        assert message.twist.twist.linear.z == pytest.approx(float(sample.heave_rate), abs=1e-9)
+        assert accel.accel.linear.z == pytest.approx(float(sample.heave_acceleration), abs=1e-9)
+    depths = [m.pose.pose.position.z for m in probe.odometry]
+    assert max(depths) - min(depths) > 1e-3  # it does move
+
+
+@pytest.mark.parametrize("args,name", [
+    (["-p", "heave_period:=-1.0"], "heave_period"),
+    (["-p", "depth:=10"], "depth"),  # an int for a double
+    (["-p", "sea_state:=1"], "sea_state"),
+    (["-p", "motion:=replay"], "replay_file"),  # a rule between parameters
+])
+def test_bad_command_line_parameter_exits_non_zero_naming_it(ros_env, processes, args, name):
+    proc = processes.start([CAGE, "--ros-args", *args], env=ros_env)
+    output, _ = proc.communicate(timeout=20)
+    assert proc.returncode != 0
+    assert f"'{name}'" in output, output
+
+
+def test_runtime_bad_value_is_rejected_and_good_value_applied(ros_env, processes, probe):
+    proc = processes.start([CAGE, "--ros-args", "-p", "motion:=sine", "-p", "heave_amplitude:=1.0",
+                            "-p", "publish_rate_hz:=50.0"], env=ros_env)
+    client = probe.node.create_client(SetParameters, "/cage_target/set_parameters")
+    assert probe.spin_until(client.service_is_ready, 15.0, proc)
+
+    def call(*parameters: ParameterMsg):
+        future = client.call_async(SetParameters.Request(parameters=list(parameters)))
+        assert probe.spin_until(future.done, 5.0, proc)
+        return future.result().results
+
+    (bad,) = call(_double("heave_period", -1.0))
+    assert not bad.successful and "heave_period" in bad.reason
+    (bad,) = call(_integer("sea_state", 1))
+    assert not bad.successful and "sea_state" in bad.reason
+    (bad,) = call(_double("lever_arm", -90.0))  # within its range, beyond the 75 m ship
+    assert not bad.successful and "lever_arm" in bad.reason and "ship_length" in bad.reason
+    (good,) = call(_double("heave_amplitude", 0.25))
+    assert good.successful
+    probe.odometry.clear()
+    assert probe.spin_until(lambda: len(probe.odometry) >= 5, 5.0, proc)
+    expected = SineMotion(10.0, 0.25, 8.0)  # the other values are still the defaults
+    for message in probe.odometry[1:]:
+        depth = float(expected.sample(_seconds(message.header.stamp)).depth)
+        assert message.pose.pose.position.z == pytest.approx(depth, abs=1e-9)
