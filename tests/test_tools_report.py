@@ -1,0 +1,171 @@
+"""`auv report`: figures and summary.json from a recorded bag and from a CSV; the metrics module.
+
+The summary's numbers are recomputed here with numpy straight from the bag
+messages (and, for the depth error, from the stand-in's closed-form depth).
+"""
+from __future__ import annotations
+
+import json
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from conftest import ProcessGroup, make_ros_env  # noqa: E402
+from standin_nodes import auv, auv_cmd, depth, start, start_standin  # noqa: E402
+
+SETTLE = 1.0
+LIMIT = 0.4
+
+
+# ------------------------------------------------------- metrics, no ROS --
+def test_metrics_closed_form():
+    from auv_bringup.tools.metrics import (depth_error_metrics, hold, plane_metrics, rms,
+                                           run_summary, topic_stats)
+
+    t = np.arange(0.0, 10.0, 0.01)  # 1000 samples
+    z_ref = np.full_like(t, 5.0)
+    z = z_ref + np.where(t < 2.0, 1.0, 0.1 * np.sin(2 * np.pi * t))
+    m = depth_error_metrics(t, z, z_ref, settle=2.0)
+    assert m["samples_after_settle"] == 800
+    assert m["rms_depth_error_m"] == pytest.approx(0.1 / math.sqrt(2), rel=1e-3)
+    assert m["peak_depth_error_m"] == pytest.approx(0.1, rel=1e-3)
+    assert math.isnan(depth_error_metrics(t, z, z_ref, settle=20.0)["rms_depth_error_m"])
+    delta = np.where(t < 2.5, 0.4, 0.0)  # saturated (0.4 ≥ 0.999·0.4) for 2.5 s of 9.99
+    p = plane_metrics(t, delta, limit=0.4)
+    assert p["saturation_fraction"] == pytest.approx(2.5 / 9.99, abs=1e-9)
+    assert p["plane_rms_rad"] == pytest.approx(0.4 * math.sqrt(0.25), rel=1e-9)
+    # one step of 0.4 rad in 0.01 s among 999 intervals
+    assert p["plane_rate_rms_rad_s"] == pytest.approx(math.sqrt((0.4 / 0.01) ** 2 / 999), rel=1e-6)
+    assert plane_metrics(t, np.full_like(t, 0.3996), 0.4)["saturation_fraction"] == 1.0
+    assert plane_metrics(t, np.full_like(t, 0.3995), 0.4)["saturation_fraction"] == 0.0
+    with pytest.raises(ValueError):
+        plane_metrics(t, delta, limit=0.0)
+    s = topic_stats([0.0, 0.1, 0.2, 0.5])
+    assert s == {"count": 4, "rate_hz": pytest.approx(6.0), "max_gap_s": pytest.approx(0.3),
+                 "duration_s": 0.5}
+    assert list(hold([1.0, 2.0], [10.0, 20.0], [0.5, 1.0, 1.5, 2.5], before=0.0)) == [0, 10, 10, 20]
+    assert rms([3.0, -3.0]) == 3.0
+    summary = run_summary(t, z, z_ref, delta, settle=2.0, topics={"/a": [0.0, 1.0]})
+    assert summary["topics"]["/a"]["count"] == 2 and summary["samples"] == 1000
+
+
+def test_report_from_csv(tmp_path):
+    t = np.arange(0.0, 5.0, 0.01)
+    z_ref = 3.0 + 0.0 * t
+    z = z_ref + 0.2 * np.exp(-t)
+    cols = {"t": t, "q": 0.01 * np.sin(t), "theta": 0.02 * np.cos(t), "w": -0.2 * np.exp(-t),
+            "z": z, "z_ref": z_ref, "delta": np.clip(np.sin(3 * t), -LIMIT, LIMIT)}
+    csv = tmp_path / "sim.csv"
+    np.savetxt(csv, np.column_stack(list(cols.values())), delimiter=",", header=",".join(cols),
+               comments="")
+    r = auv(make_ros_env(), "report", str(csv), "-o", str(tmp_path / "rep"), "--settle", "2")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    e = (z - z_ref)[t >= 2.0]
+    assert summary["rms_depth_error_m"] == pytest.approx(np.sqrt(np.mean(e ** 2)), rel=1e-9)
+    assert summary["peak_depth_error_m"] == pytest.approx(0.2 * math.exp(-2.0), rel=1e-9)
+    for name in ("paper_stack.png", "phase.png", "tracking_error.png"):
+        assert (tmp_path / "rep" / name).stat().st_size > 10_000
+    assert "RMS depth error after 2 s [m]" in r.stdout
+
+
+# ------------------------------------------------------------ from a bag --
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("report")
+    env = make_ros_env()
+    group = ProcessGroup()
+    try:
+        start_standin(group, env, "publisher")
+        rec, reader = start(group, env, *auv_cmd("bag", "record", "-o", str(tmp / "run"), "-a"))
+        reader.wait_for("Subscribed to topic '/auv/plane_angle_cmd'")
+        time.sleep(3.0)
+        rec.send_signal(signal.SIGINT)
+        assert rec.wait(10) == 0
+    finally:
+        group.stop_all()
+    return tmp / "run"
+
+
+def _bag_messages(bag: Path):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    out: dict[str, list] = {}
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for conn, stamp, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((stamp, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+def test_report_from_bag_numbers_recomputed(recorded, tmp_path):
+    out = tmp_path / "report"
+    r = auv(make_ros_env(), "report", str(recorded), "-o", str(out), "--settle", str(SETTLE),
+            "--plane-limit", str(LIMIT))
+    assert r.returncode == 0, r.stderr
+    for name in ("paper_stack.png", "phase.png", "tracking_error.png"):
+        assert (out / name).stat().st_size > 20_000, name
+    summary = json.loads((out / "summary.json").read_text())
+    bag = _bag_messages(recorded)
+
+    odom = sorted(bag["/auv/odometry"], key=lambda sm: (sm[1].header.stamp.sec, sm[1].header.stamp.nanosec))
+    t_ns = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in odom], dtype=np.int64)
+    t = (t_ns - t_ns[0]) * 1e-9
+    # the stand-in's cage is at 10 m, its depth is depth(k / 100): the error in closed form
+    e = np.array([depth(m.pose.pose.position.x / 100.0) - 10.0 for _, m in odom])
+    after = t >= SETTLE
+    assert summary["samples_after_settle"] == int(after.sum())
+    assert summary["rms_depth_error_m"] == pytest.approx(np.sqrt(np.mean(e[after] ** 2)), rel=1e-9)
+    assert summary["peak_depth_error_m"] == pytest.approx(np.max(np.abs(e[after])), rel=1e-9)
+    assert summary["settle_s"] == SETTLE
+
+    # δ: the last plane command received (bag time) at or before each odometry message
+    plane = bag["/auv/plane_angle_cmd"]
+    delta = []
+    j = -1
+    for stamp, _ in odom:
+        while j + 1 < len(plane) and plane[j + 1][0] <= stamp:
+            j += 1
+        delta.append(plane[j][1].data if j >= 0 else np.nan)
+    delta = np.array(delta)
+    ok = np.isfinite(delta)
+    d, td = delta[ok], t[ok]
+    assert summary["plane_rms_rad"] == pytest.approx(np.sqrt(np.mean(d ** 2)), rel=1e-9)
+    dt = np.diff(td)
+    sat = np.abs(d[:-1]) >= 0.999 * LIMIT
+    assert summary["saturation_fraction"] == pytest.approx(dt[sat].sum() / dt.sum(), rel=1e-9)
+    assert summary["plane_rate_rms_rad_s"] == pytest.approx(
+        np.sqrt(np.mean((np.diff(d)[dt > 0] / dt[dt > 0]) ** 2)), rel=1e-9)
+    # and roughly what the stand-in's clipped sine gives over the same stretch
+    direct = np.array([m.data for _, m in plane])
+    assert summary["plane_rms_rad"] == pytest.approx(np.sqrt(np.mean(direct ** 2)), abs=0.02)
+
+    for topic in ("/auv/odometry", "/cage/odometry", "/auv/plane_angle_cmd", "/diagnostics"):
+        stamps = np.array([s for s, _ in bag[topic]], dtype=np.int64)
+        stamps = (stamps - stamps[0]) * 1e-9
+        st = summary["topics"][topic]
+        assert st["count"] == len(stamps)
+        assert st["rate_hz"] == pytest.approx((len(stamps) - 1) / (stamps[-1] - stamps[0]), rel=1e-6)
+        assert st["max_gap_s"] == pytest.approx(np.max(np.diff(stamps)), rel=1e-6, abs=1e-6)
+    assert summary["topics"]["/auv/odometry"]["rate_hz"] == pytest.approx(100.0, rel=0.05)
+    assert summary["topics"]["/diagnostics"]["rate_hz"] == pytest.approx(10.0, rel=0.1)
+    assert f"RMS depth error after {SETTLE:g} s [m]" in r.stdout
+    assert "/auv/odometry" in r.stdout and str(out) in r.stdout
+
+
+def test_report_depth_offset_and_errors(recorded, tmp_path):
+    r = auv(make_ros_env(), "report", str(recorded), "-o", str(tmp_path / "r"), "--settle", "0",
+            "--depth-offset", "-0.5")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    bag = _bag_messages(recorded)
+    e = np.array([m.pose.pose.position.z - 9.5 for _, m in bag["/auv/odometry"]])
+    assert summary["peak_depth_error_m"] == pytest.approx(np.max(np.abs(e)), rel=1e-9)
+    r = auv(make_ros_env(), "report", str(tmp_path / "nothing"), "-o", str(tmp_path / "x"))
+    assert r.returncode == 1 and "no such bag directory or CSV file" in r.stderr
