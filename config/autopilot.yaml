@@ -11,3 +11,11 @@ feedforward:
   plane_share: 1.0          # fraction of the plane limit (and rate limit) the feasible reference may use
   tracking_rho: 1000.0      # rho_m of the slow LQR keeping the feasible reference on the exact inverse
   accel_filter_tau: 0.05    # s, time constant of the cage-acceleration estimate (d/dt of heave rate)
+estimator:                  # Kalman filter on the diving model (auv_controllers/estimator.py, docs/vehicle.md)
+  # Off with all four states measured and no disturbance (the paper's laws on the raw measurement).
+  measured_states: [q, theta, w, z]   # names from [q, theta, w, z]; z required (vehicle: [q, theta, z])
+  disturbances: []                    # estimated and cancelled: pitch_moment, heave_force (vehicle: both)
+  noise_std: [0.002, 0.002, 0.02, 0.02]   # sensor white noise std of q [rad/s], theta [rad], w [m/s], z [m]
+  process_noise: [0.01, 0.05]         # model-error density of qdot [rad/s^2*sqrt(s)], wdot [m/s^2*sqrt(s)]
+  disturbance_walk: [5.0, 5.0]        # random walk of [pitch_moment, heave_force], plant units per sqrt(s)
+  disturbance_limit: [150.0, 150.0]   # |estimate| clamp of [pitch_moment, heave_force], plant units

@@ -4,6 +4,19 @@
 :meth:`DepthAutopilot.update_reference` for every cage sample and
 :meth:`DepthAutopilot.compute` for every odometry; the offline simulation does the
 same calls in the same order, so both give the same plane commands.
+
+Partial sensing and disturbances (``settings.uses_estimator``): a
+:class:`~auv_controllers.estimator.DivingEstimator` turns the measured subset into
+x̂ and d̂ (predicting with the plane applied over the last interval, so it never winds up),
+and both laws cancel d̂ at steady state:
+
+* the trim (x_t, δ_t) with A·x_t + B·δ_t + E·d̂ = 0, z_t = 0, is added to the tracked
+  reference: LQ δ = δ_ff + δ_t − G·(x̂ − x_ref − x_t);
+* SMC additionally cancels d̂ in σ̇: δ = −(sᵀB)⁻¹·[sᵀ(A·x̂ + E·d̂) − sᵀẋ_ref + η·sat(σ/φ)],
+  σ = sᵀ(x̂ − x_ref − x_t).
+
+With all four states measured and no disturbance the estimator is not built and the
+measurement goes to the laws unchanged (the paper's laws, bit for bit).
 """
 from __future__ import annotations
 
@@ -12,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_controllers.design import LqDesign, SmcDesign, design_lq, design_smc
+from auv_controllers.estimator import DISTURBANCE_NAMES, DivingEstimator
 from auv_controllers.laws import lq_servo_law, sliding_variable, smc_law
 from auv_controllers.reference import CageReferenceEstimator, FeasibleReference, ReferenceSignal
 from auv_controllers.settings import MODES, AutopilotSettings
@@ -38,6 +52,10 @@ class AutopilotOutput:
         SMC sliding variable sᵀ(x − x_ref) (computed in both modes).
     saturated : ndarray of bool
         The angle or rate limit was active.
+    state : ndarray (..., 4) or None
+        The state the law used: x̂ of the estimator, or the measurement itself.
+    disturbance : ndarray (..., n_d) or None
+        d̂ in plant units, in the order of ``settings.disturbances`` (None without estimator).
     """
 
     plane: np.ndarray
@@ -46,6 +64,8 @@ class AutopilotOutput:
     reference_state: np.ndarray
     sigma: np.ndarray
     saturated: np.ndarray
+    state: np.ndarray | None = None
+    disturbance: np.ndarray | None = None
 
 
 class DepthAutopilot:
@@ -69,7 +89,16 @@ class DepthAutopilot:
         self.settings = settings
         self.reference_estimator = CageReferenceEstimator(settings.accel_filter_tau)
         self.reference_model = self._make_reference_model()
+        self.estimator = self._make_estimator(settings)
         self.reset()
+
+    def _make_estimator(self, settings: AutopilotSettings) -> DivingEstimator | None:
+        if not settings.uses_estimator:
+            return None
+        index = [DISTURBANCE_NAMES.index(n) for n in settings.disturbances]
+        return DivingEstimator(self.model, settings.measured_states, settings.disturbances, settings.noise_std,
+                               settings.process_noise, [settings.disturbance_walk[i] for i in index],
+                               [settings.disturbance_limit[i] for i in index], settings.source)
 
     # -- configuration ---------------------------------------------------------------
     @property
@@ -102,6 +131,10 @@ class DepthAutopilot:
         if keep_model.initialized:
             self.reference_model.reset(keep_model.state, keep_model.plane)
         self.reference_estimator.accel_filter_tau = settings.accel_filter_tau
+        estimation = ("measured_states", "disturbances", "noise_std", "process_noise", "disturbance_walk",
+                      "disturbance_limit")
+        if any(getattr(settings, k) != getattr(old, k) for k in estimation):
+            self.estimator = self._make_estimator(settings)  # re-initialized at the next step
         if settings.mode != old.mode:
             self.set_mode(settings.mode)
 
@@ -114,12 +147,15 @@ class DepthAutopilot:
         self.settings = self.settings.with_changes(mode=mode)
         self._pending_switch = True
 
-    def reset(self, plane: np.ndarray | float | None = None) -> None:
-        """Forget the past: the next step re-initializes the reference model from the measured state.
+    def reset(self, plane: np.ndarray | float | None = None, keep_disturbance: bool = True) -> None:
+        """Forget the past: the next step re-initializes the reference model and the estimator.
 
         ``plane`` (rad) is the plane angle the vehicle holds now (e.g. a failsafe angle):
         the next command starts from it, within one rate-limit step.
+        ``keep_disturbance``: the estimator keeps d̂ (see :meth:`DivingEstimator.reset`).
         """
+        if getattr(self, "estimator", None) is not None:
+            self.estimator.reset(keep_disturbance=keep_disturbance)
         self.last_stamp_ns: int | None = None
         self.last_plane: np.ndarray | None = None if plane is None else np.asarray(plane, dtype=float)
         self.reference_model.initialized = False
@@ -155,8 +191,21 @@ class DepthAutopilot:
         state = np.asarray(state, dtype=float)
         batch = state.shape[:-1]
         previous = np.zeros(batch) if self.last_plane is None else self.last_plane
+        disturbance = None
+        if self.estimator is not None:
+            estimate = self.estimator.step(stamp_ns, state, previous)
+            state = estimate[..., :4]
+            disturbance = estimate[..., 4:]
         reference = self.reference_estimator.at(stamp_ns, self.settings.depth_offset)
-        ref_state, ref_rate, plane_ff = self._reference_trajectory(state, reference, previous, step_ns)
+        if disturbance is not None and disturbance.shape[-1]:
+            trim_state, trim_plane = self.estimator.trim_for(disturbance)
+            ref_state, ref_rate, plane_ff = self._reference_trajectory(state - trim_state, reference,
+                                                                       previous - trim_plane, step_ns)
+            ref_state = ref_state + trim_state
+            plane_ff = plane_ff + trim_plane
+            ref_rate = ref_rate - disturbance @ self.estimator.e.T  # SMC: sᵀ(A·x̂ + E·d̂) − sᵀẋ_ref
+        else:
+            ref_state, ref_rate, plane_ff = self._reference_trajectory(state, reference, previous, step_ns)
 
         laws = {
             "lq_servo": lq_servo_law(state, ref_state, plane_ff, self.lq.gain),
@@ -177,7 +226,7 @@ class DepthAutopilot:
         self.last_stamp_ns = int(stamp_ns)
         saturated = (np.abs(plane - law) > 1e-9) | (np.abs(plane) >= self.plane_limit * (1 - 1e-9))
         return AutopilotOutput(plane, law, reference, ref_state,
-                               sliding_variable(state, ref_state, self.smc.surface), saturated)
+                               sliding_variable(state, ref_state, self.smc.surface), saturated, state, disturbance)
 
     def _reference_trajectory(self, state: np.ndarray, reference: ReferenceSignal, previous: np.ndarray,
                               step_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

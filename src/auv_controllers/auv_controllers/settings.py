@@ -6,8 +6,12 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from auv_controllers.estimator import DISTURBANCE_NAMES, measured_indices
 from auv_dynamics.config_values import as_array, as_float, load_yaml_mapping, require
 from auv_dynamics.errors import ConfigError
+from auv_dynamics.states import STATE_NAMES
 
 MODES = ("lq_servo", "smc")
 
@@ -47,6 +51,21 @@ class AutopilotSettings:
         s, time constant of the filtered derivative that estimates the cage's acceleration.
     switch_blend_time : float
         s, after a mode switch the difference between the old and new law fades linearly over this time.
+    measured_states : tuple of str
+        The states the vehicle measures (names from ``STATE_NAMES``, z required).  All four
+        and no disturbance: the law uses the measurement as it is (the paper).  Otherwise a
+        Kalman filter (:mod:`auv_controllers.estimator`) supplies the state.
+    disturbances : tuple of str
+        Constant disturbances to estimate and cancel (``pitch_moment``, ``heave_force``);
+        empty: none (the paper's laws).
+    noise_std : tuple of 4 floats
+        Sensor noise std of [q rad/s, θ rad, w m/s, z m] the filter assumes (R).
+    process_noise : tuple of 2 floats
+        Process noise densities of q̇ (rad/s²·√s) and ẇ (m/s²·√s) the filter assumes (Q).
+    disturbance_walk : tuple of 2 floats
+        Random-walk densities of [pitch_moment, heave_force] (plant units per √s).
+    disturbance_limit : tuple of 2 floats
+        Clamp of |d̂| for [pitch_moment, heave_force] (plant units).
     source : str
         The design file, for error messages.
     """
@@ -65,6 +84,12 @@ class AutopilotSettings:
     ff_tracking_rho: float = 1000.0
     accel_filter_tau: float = 0.05
     switch_blend_time: float = 1.0
+    measured_states: tuple[str, ...] = STATE_NAMES
+    disturbances: tuple[str, ...] = ()
+    noise_std: tuple[float, ...] = (0.002, 0.002, 0.02, 0.02)
+    process_noise: tuple[float, ...] = (0.01, 0.05)
+    disturbance_walk: tuple[float, ...] = (5.0, 5.0)
+    disturbance_limit: tuple[float, ...] = (150.0, 150.0)
     source: str = "<defaults>"
 
     def __post_init__(self) -> None:
@@ -81,6 +106,27 @@ class AutopilotSettings:
             raise ConfigError(src, "feedforward.plane_share", f"must be in (0, 1], got {self.ff_plane_share}")
         if self.plane_limit is not None and self.plane_limit <= 0:
             raise ConfigError(src, "plane_limit", f"must be > 0, got {self.plane_limit}")
+        object.__setattr__(self, "measured_states", tuple(str(n) for n in self.measured_states))
+        object.__setattr__(self, "disturbances", tuple(str(n) for n in self.disturbances))
+        measured_indices(self.measured_states, src)
+        for name in self.disturbances:
+            if name not in DISTURBANCE_NAMES:
+                raise ConfigError(src, "estimator.disturbances",
+                                  f"unknown disturbance {name!r}; expected names from {list(DISTURBANCE_NAMES)}")
+        if len(set(self.disturbances)) != len(self.disturbances):
+            raise ConfigError(src, "estimator.disturbances", f"duplicate names in {list(self.disturbances)}")
+        for key, values, size in (("estimator.noise_std", self.noise_std, 4),
+                                  ("estimator.process_noise", self.process_noise, 2),
+                                  ("estimator.disturbance_walk", self.disturbance_walk, 2),
+                                  ("estimator.disturbance_limit", self.disturbance_limit, 2)):
+            array = np.asarray(values, dtype=float)
+            if array.shape != (size,) or not np.all(np.isfinite(array)) or np.any(array <= 0):
+                raise ConfigError(src, key, f"need {size} finite values > 0, got {list(values)}")
+
+    @property
+    def uses_estimator(self) -> bool:
+        """True when the Kalman filter supplies the state (partial sensing or a disturbance estimate)."""
+        return set(self.measured_states) != set(STATE_NAMES) or bool(self.disturbances)
 
     def with_changes(self, **changes: Any) -> AutopilotSettings:
         """A validated copy with some fields changed."""
@@ -88,10 +134,11 @@ class AutopilotSettings:
 
 
 def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> AutopilotSettings:
-    """Read the design file's sections ``lq``, ``smc``, ``feedforward`` (all optional)."""
+    """Read the design file's sections ``lq``, ``smc``, ``feedforward``, ``estimator`` (all optional)."""
     lq = _section(data, "lq", source)
     smc = _section(data, "smc", source)
     ff = _section(data, "feedforward", source)
+    est = _section(data, "estimator", source)
     values: dict[str, Any] = {"source": source}
     if "rho" in lq:
         values["rho"] = as_float(lq["rho"], source, "lq.rho", strictly_positive=True)
@@ -110,15 +157,36 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> 
         if key in ff:
             values[name] = as_float(ff[key], source, f"feedforward.{key}", strictly_positive=positive,
                                     minimum=0.0)
+    values.update(_estimator_values(est, source))
     for key in data:
-        if key not in ("lq", "smc", "feedforward"):
-            raise ConfigError(source, str(key), "unknown section (expected lq, smc, feedforward)")
+        if key not in ("lq", "smc", "feedforward", "estimator"):
+            raise ConfigError(source, str(key), "unknown section (expected lq, smc, feedforward, estimator)")
     return AutopilotSettings(**values)
 
 
 def load_settings(path: str | Path) -> AutopilotSettings:
     """Load config/autopilot.yaml (or another design file)."""
     return settings_from_mapping(load_yaml_mapping(path), str(path))
+
+
+ESTIMATOR_KEYS = {"measured_states": 0, "disturbances": 0, "noise_std": 4, "process_noise": 2,
+                  "disturbance_walk": 2, "disturbance_limit": 2}
+
+
+def _estimator_values(est: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """The ``estimator:`` section: name lists and positive float vectors (validated in the settings)."""
+    values: dict[str, Any] = {}
+    for key, value in est.items():
+        if key not in ESTIMATOR_KEYS:
+            raise ConfigError(source, f"estimator.{key}", f"unknown key (expected {sorted(ESTIMATOR_KEYS)})")
+        size = ESTIMATOR_KEYS[key]
+        if size == 0:
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+                raise ConfigError(source, f"estimator.{key}", f"must be a list of names, got {value!r}")
+            values[key] = tuple(value)
+        else:
+            values[key] = tuple(float(v) for v in as_array(value, (size,), source, f"estimator.{key}"))
+    return values
 
 
 def _section(data: Mapping[str, Any], key: str, source: str) -> Mapping[str, Any]:
