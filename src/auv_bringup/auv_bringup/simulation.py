@@ -85,30 +85,64 @@ def simulate(scenario: Scenario) -> SimulationResult:
     return run_loop(plant, autopilot, scenario.motion, scenario.duration, scenario.switches)
 
 
+class HistoryRecorder:
+    """Keeps every step of :func:`run_loop` in arrays: what it returns by default.
+
+    A recorder is any object with ``start(times_ns, cage, batch_shape)``,
+    ``record(k, state, measured, output)`` (called once per step, ``output`` the
+    :class:`~auv_controllers.autopilot.AutopilotOutput`) and ``finish()`` whose value
+    :func:`run_loop` returns.  The Monte-Carlo study passes one that reduces each step
+    to running metrics instead of keeping (steps × runs × 4) arrays.
+    """
+
+    def start(self, times_ns: np.ndarray, cage, batch_shape: tuple[int, ...]) -> None:
+        n_steps = len(times_ns)
+        self.times_ns, self.cage = times_ns, cage
+        self.states = np.empty((n_steps,) + batch_shape + (4,))
+        self.measured = np.empty_like(self.states)
+        self.reference = np.empty((n_steps,) + batch_shape)
+        self.plane = np.empty_like(self.reference)
+        self.sigma = np.empty_like(self.reference)
+        self.saturated = np.empty(self.reference.shape, dtype=bool)
+
+    def record(self, k: int, state: np.ndarray, measured: np.ndarray, out) -> None:
+        self.states[k] = state
+        self.measured[k] = measured
+        self.plane[k] = out.plane
+        self.reference[k] = out.reference.depth
+        self.sigma[k] = out.sigma
+        self.saturated[k] = out.saturated
+
+    def finish(self) -> SimulationResult:
+        return SimulationResult(self.times_ns * 1e-9, self.states, self.measured, self.reference,
+                                np.asarray(self.cage.depth), self.plane, self.sigma, self.saturated)
+
+
 def run_loop(plant: Plant, autopilot: DepthAutopilot, motion: CageMotion, duration: float,
-             switches: Sequence[ModeSwitch] = ()) -> SimulationResult:
-    """The step loop shared by :func:`simulate` and the Monte-Carlo batch."""
+             switches: Sequence[ModeSwitch] = (), *, recorder=None) -> SimulationResult:
+    """The step loop shared by :func:`simulate` and the Monte-Carlo batch.
+
+    ``recorder`` (default :class:`HistoryRecorder`) receives every step; its
+    ``finish()`` is returned.
+    """
     step_ns = plant.settings.step_ns
     n_steps = int(round(duration / (step_ns * 1e-9))) + 1
-    batch = plant.batch_shape
     times = np.arange(n_steps) * step_ns
     cage = motion.sample(times * 1e-9)
-    states = np.empty((n_steps,) + batch + (4,))
-    measured = np.empty_like(states)
-    reference = np.empty((n_steps,) + batch)
-    plane = np.empty_like(reference)
-    sigma = np.empty_like(reference)
-    saturated = np.empty(reference.shape, dtype=bool)
+    recorder = HistoryRecorder() if recorder is None else recorder
+    recorder.start(times, cage, plant.batch_shape)
+    record = recorder.record
+    cage_depth, cage_rate = np.asarray(cage.depth), np.asarray(cage.heave_rate)
     pending = sorted(switches, key=lambda s: s.time)
-    for k in range(n_steps):
-        t_ns = int(times[k])
+    update_reference, compute = autopilot.update_reference, autopilot.compute
+    measure, step = plant.measure, plant.step
+    for k, t_ns in enumerate(times.tolist()):
         while pending and pending[0].time * 1e9 <= t_ns:
             autopilot.set_mode(pending.pop(0).mode)
-        autopilot.update_reference(t_ns, cage.depth[k], cage.heave_rate[k])
-        states[k] = plant.state
-        measured[k] = plant.measure()
-        out = autopilot.compute(t_ns, measured[k])
-        plane[k], reference[k], sigma[k], saturated[k] = out.plane, out.reference.depth, out.sigma, out.saturated
-        plant.step(out.plane)
-    return SimulationResult(times * 1e-9, states, measured, reference, np.asarray(cage.depth), plane, sigma,
-                            saturated)
+        update_reference(t_ns, cage_depth[k], cage_rate[k])
+        state = plant.state
+        measured = measure()
+        out = compute(t_ns, measured)
+        record(k, state, measured, out)
+        step(out.plane)
+    return recorder.finish()

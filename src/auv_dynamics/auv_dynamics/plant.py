@@ -20,6 +20,8 @@ from auv_dynamics.states import N_STATES, State
 MODEL_KINDS = ("linear", "nonlinear")
 NOISE_CHUNK = 1024
 """Noise samples drawn per generator call (the stream is the same whatever the chunk)."""
+BATCH_NOISE_VALUES = 1 << 19
+"""A batch draws about this many noise values per refill (chunk = this / (4·runs), 16 ≤ chunk ≤ NOISE_CHUNK)."""
 
 
 @dataclass(frozen=True)
@@ -109,8 +111,15 @@ class Plant:
         self.step_index = 0
         runs = [self.settings.run_index] if not self.batch_shape else range(self.batch_shape[0])
         self._rngs = [np.random.default_rng([self.settings.noise_seed, i]) for i in runs]
-        self._noise_chunk = np.zeros((0,) + self.batch_shape + (N_STATES,))
-        self._noise_used = 0
+        self._has_noise = bool(np.any(self._noise_std))
+        if self.batch_shape:
+            chunk = int(min(NOISE_CHUNK, max(16, BATCH_NOISE_VALUES // (N_STATES * self.batch_shape[0]))))
+        else:
+            chunk = NOISE_CHUNK
+        # Run-major buffer: each run's chunk is one contiguous block its generator fills in place
+        # (no temporary, no stack); a step's noise is the strided view [:, k].
+        self._noise_buffer = np.empty(self.batch_shape + (chunk if self._has_noise else 0, N_STATES))
+        self._noise_used = self._noise_buffer.shape[-2]
 
     @property
     def time_ns(self) -> int:
@@ -119,13 +128,18 @@ class Plant:
 
     def measure(self) -> np.ndarray:
         """The measured state: the true state plus seeded white noise (draws one sample)."""
-        if not np.any(self._noise_std):
+        if not self._has_noise:
             return self.state.copy()
-        if self._noise_used == len(self._noise_chunk):
-            draws = [rng.standard_normal((NOISE_CHUNK, N_STATES)) for rng in self._rngs]
-            chunk = np.stack(draws, axis=1) if self.batch_shape else draws[0]
-            self._noise_chunk, self._noise_used = chunk * self._noise_std, 0
-        noise = self._noise_chunk[self._noise_used]
+        buffer = self._noise_buffer
+        if self._noise_used == buffer.shape[-2]:
+            if self.batch_shape:
+                for rng, block in zip(self._rngs, buffer):
+                    rng.standard_normal(out=block)
+            else:
+                self._rngs[0].standard_normal(out=buffer)
+            buffer *= self._noise_std
+            self._noise_used = 0
+        noise = buffer[:, self._noise_used] if self.batch_shape else buffer[self._noise_used]
         self._noise_used += 1
         return self.state + noise
 
