@@ -88,7 +88,31 @@ class StandinPublisher(Node):
         self._rate = rate
         self._k = 0
         self._start_ns = self.get_clock().now().nanoseconds
-        self.create_timer(1.0 / rate, self._tick)
+        # a thread on absolute deadlines rather than an rclpy timer: a timer that runs late
+        # skips ticks (the rate drops on a loaded machine); this catches up instead
+        self._running = True
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        period = 1.0 / self._rate
+        deadline = time.monotonic()
+        while self._running and rclpy.ok():
+            deadline += period
+            delay = deadline - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            try:
+                self._tick()
+            except Exception:  # noqa: BLE001 - context shut down under our feet at exit
+                if not rclpy.ok():
+                    return
+                raise
+
+    def destroy_node(self) -> None:
+        self._running = False
+        self._thread.join(timeout=1.0)
+        super().destroy_node()
 
     def _tick(self) -> None:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -202,6 +226,20 @@ class LineReader:
     def text(self) -> str:
         with self._cond:
             return "\n".join(self.lines)
+
+
+_domains = [0]
+
+
+def tools_ros_env() -> dict[str, str]:
+    """conftest's ``make_ros_env`` with a domain in 100..229: the tools' tests start many
+    processes; conftest hands out 10..99 to the other test files, which may run in parallel."""
+    import os
+
+    from conftest import make_ros_env
+
+    _domains[0] += 1
+    return make_ros_env(domain_id=100 + (os.getpid() * 11 + _domains[0] * 17) % 130)
 
 
 def start(processes, env: dict[str, str], *cmd: str) -> tuple[subprocess.Popen, LineReader]:

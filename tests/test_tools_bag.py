@@ -11,6 +11,7 @@ import math
 import os
 import shutil
 import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -20,8 +21,8 @@ import pytest
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from conftest import VENV_BIN, ProcessGroup, make_ros_env  # noqa: E402
-from standin_nodes import (auv, auv_cmd, depth, heave, pitch, pitch_rate, plane,  # noqa: E402
+from conftest import VENV_BIN, ProcessGroup  # noqa: E402
+from standin_nodes import (tools_ros_env, auv, auv_cmd, depth, heave, pitch, pitch_rate, plane,  # noqa: E402
                            start, start_standin)
 
 RATE = 100.0
@@ -45,7 +46,7 @@ def read_bag(path: Path) -> dict[str, list[tuple[int, object]]]:
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("bags")
-    env = make_ros_env()
+    env = tools_ros_env()
     group = ProcessGroup()
     try:
         start_standin(group, env, "publisher", "--late-after", "1.2")
@@ -61,6 +62,8 @@ def session(tmp_path_factory):
         kill_ns = time.time_ns()
         os.kill(recs["kill"][0].pid, signal.SIGKILL)
         recs["kill"][0].wait(5)
+        # a SIGKILLed participant leaves its Fast DDS shared-memory files: remove the zombies
+        subprocess.run([str(VENV_BIN / "fastdds"), "shm", "clean"], capture_output=True, timeout=10)
         survivor = tmp / "kill_at_kill"  # the killed bag as it was the instant after the kill
         shutil.copytree(tmp / "kill", survivor)
         time.sleep(0.3)
@@ -84,9 +87,13 @@ def _check_odometry(msgs: list[tuple[int, object]]) -> None:
     stamps = np.array([s for s, _ in msgs], dtype=np.int64)
     assert np.all(np.diff(stamps) > 0), "bag timestamps not strictly increasing"
     ks = [int(m.pose.pose.position.x) for _, m in msgs]
-    span_s = (stamps[-1] - stamps[0]) * 1e-9
+    sent = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in msgs], np.int64)
+    # the stand-in keeps 100 Hz on average (it catches up when late): count vs rate × duration
+    span_s = (sent[-1] - sent[0]) * 1e-9
     expected = RATE * span_s + 1
     assert abs(len(msgs) - expected) <= 0.02 * expected, (len(msgs), expected)
+    # the bag's receive times cover the same stretch of time
+    assert abs((stamps[-1] - stamps[0]) * 1e-9 - span_s) < 0.02 * span_s + 0.1
     assert ks == list(range(ks[0], ks[0] + len(ks))), "messages lost or reordered"
     for _, m in msgs:
         k = int(m.pose.pose.position.x)
@@ -185,6 +192,7 @@ def test_sigkill_leaves_a_readable_bag_missing_at_most_one_second(session):
     _check_odometry(odom)
     assert len(odom) > 200
     lost_s = (session["kill_ns"] - odom[-1][0]) * 1e-9
+    print(f"\nSIGKILL: {len(odom)} odometry messages survived, the last {lost_s:.3f} s before the kill lost")
     assert 0.0 <= lost_s <= 1.0, lost_s
     assert len(bag["/cage/odometry"]) > 200
     # metadata.yaml (rewritten at each checkpoint) agrees with the file
@@ -235,12 +243,13 @@ def test_bag_info_lists_counts_and_duration(session):
 
 def test_play_republishes_with_original_timing(session, processes, tmp_path):
     """Play the recorded odometry at rate 2 into a fresh domain and record it again."""
-    env = make_ros_env()
+    env = tools_ros_env()
     rec, reader = start(processes, env, *auv_cmd("bag", "record", "-o", str(tmp_path / "replay"),
                                                  "/auv/odometry", "/standin/best_effort"))
     reader.wait_for("Recording to")
     t0 = time.monotonic()
-    r = auv(env, "bag", "play", str(session["tmp"] / "all"), "--rate", "2", "--delay", "1.0",
+    r = auv(env, "bag", "play", str(session["tmp"] / "all"), "--rate", "2", "--delay", "0.3",
+            "--wait-for-subscribers", "15",
             "--topics", "/auv/odometry", "/standin/best_effort")
     elapsed = time.monotonic() - t0
     assert r.returncode == 0, r.stderr
@@ -258,5 +267,5 @@ def test_play_republishes_with_original_timing(session, processes, tmp_path):
     span_orig = (orig_odom[-1][0] - orig_odom[0][0]) * 1e-9
     span_new = (new_odom[-1][0] - new_odom[0][0]) * 1e-9
     assert abs(span_new - span_orig / 2) < 0.05 * span_orig / 2 + 0.02, (span_new, span_orig)
-    assert elapsed > 1.0 + span_orig / 2 * 0.95
+    assert elapsed > 0.3 + span_orig / 2 * 0.95
     assert "/cage/odometry" not in replay

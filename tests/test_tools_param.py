@@ -11,13 +11,13 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from conftest import ProcessGroup, make_ros_env  # noqa: E402
-from standin_nodes import auv_many, start_standin  # noqa: E402
+from conftest import ProcessGroup  # noqa: E402
+from standin_nodes import tools_ros_env, auv_many, start_standin  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def node_env():
-    env = make_ros_env()
+    env = tools_ros_env()
     group = ProcessGroup()
     try:
         start_standin(group, env, "params")

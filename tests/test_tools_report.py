@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from conftest import ProcessGroup, make_ros_env  # noqa: E402
-from standin_nodes import auv, auv_cmd, depth, start, start_standin  # noqa: E402
+from conftest import ProcessGroup  # noqa: E402
+from standin_nodes import tools_ros_env, auv, auv_cmd, depth, start, start_standin  # noqa: E402
 
 SETTLE = 1.0
 LIMIT = 0.4
@@ -64,7 +64,7 @@ def test_report_from_csv(tmp_path):
     csv = tmp_path / "sim.csv"
     np.savetxt(csv, np.column_stack(list(cols.values())), delimiter=",", header=",".join(cols),
                comments="")
-    r = auv(make_ros_env(), "report", str(csv), "-o", str(tmp_path / "rep"), "--settle", "2")
+    r = auv(tools_ros_env(), "report", str(csv), "-o", str(tmp_path / "rep"), "--settle", "2")
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
     e = (z - z_ref)[t >= 2.0]
@@ -79,7 +79,7 @@ def test_report_from_csv(tmp_path):
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("report")
-    env = make_ros_env()
+    env = tools_ros_env()
     group = ProcessGroup()
     try:
         start_standin(group, env, "publisher")
@@ -106,7 +106,7 @@ def _bag_messages(bag: Path):
 
 def test_report_from_bag_numbers_recomputed(recorded, tmp_path):
     out = tmp_path / "report"
-    r = auv(make_ros_env(), "report", str(recorded), "-o", str(out), "--settle", str(SETTLE),
+    r = auv(tools_ros_env(), "report", str(recorded), "-o", str(out), "--settle", str(SETTLE),
             "--plane-limit", str(LIMIT))
     assert r.returncode == 0, r.stderr
     for name in ("paper_stack.png", "phase.png", "tracking_error.png"):
@@ -160,12 +160,12 @@ def test_report_from_bag_numbers_recomputed(recorded, tmp_path):
 
 
 def test_report_depth_offset_and_errors(recorded, tmp_path):
-    r = auv(make_ros_env(), "report", str(recorded), "-o", str(tmp_path / "r"), "--settle", "0",
+    r = auv(tools_ros_env(), "report", str(recorded), "-o", str(tmp_path / "r"), "--settle", "0",
             "--depth-offset", "-0.5")
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     bag = _bag_messages(recorded)
     e = np.array([m.pose.pose.position.z - 9.5 for _, m in bag["/auv/odometry"]])
     assert summary["peak_depth_error_m"] == pytest.approx(np.max(np.abs(e)), rel=1e-9)
-    r = auv(make_ros_env(), "report", str(tmp_path / "nothing"), "-o", str(tmp_path / "x"))
+    r = auv(tools_ros_env(), "report", str(tmp_path / "nothing"), "-o", str(tmp_path / "x"))
     assert r.returncode == 1 and "no such bag directory or CSV file" in r.stderr

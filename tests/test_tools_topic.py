@@ -9,8 +9,8 @@ import pytest
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from conftest import ProcessGroup, make_ros_env  # noqa: E402
-from standin_nodes import auv_many, depth, heave, pitch, pitch_rate, plane, start_standin  # noqa: E402
+from conftest import ProcessGroup  # noqa: E402
+from standin_nodes import tools_ros_env, auv_many, depth, heave, pitch, pitch_rate, plane, start_standin  # noqa: E402
 
 # ------------------------------------------------------ conversion, no ROS --
 
@@ -106,7 +106,7 @@ def test_unknown_type_is_named():
 
 @pytest.fixture(scope="module")
 def graph():
-    env = make_ros_env()
+    env = tools_ros_env()
     group = ProcessGroup()
     try:
         start_standin(group, env, "publisher")

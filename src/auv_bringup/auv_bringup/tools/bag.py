@@ -56,6 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("-d", "--delay", type=float, default=0.0,
                    help="Seconds to wait after creating the publishers, for discovery "
                         "(default: %(default)s)")
+    p.add_argument("--wait-for-subscribers", type=float, nargs="?", const=10.0, default=None,
+                   metavar="S", help="Before playing, wait (at most S s, default 10) until every "
+                   "topic has a subscriber, e.g. a recorder or the autopilot")
     p.add_argument("--clock", type=float, nargs="?", const=100.0, default=None, metavar="HZ",
                    help="Publish /clock at HZ (default 100) with the bag's time "
                         "(a /clock recorded in the bag is republished anyway)")
@@ -207,35 +210,39 @@ def _record(args: argparse.Namespace) -> int:
     writer.open()
     typestore = get_typestore(Stores.ROS2_JAZZY)
     status = 0
-    with tool_node("bag_record", use_sim_time=args.use_sim_time) as node:
-        recorder = Recorder(node, writer, typestore, topics=[full_name(t) for t in args.topics],
-                            record_all=args.all, exclude=args.exclude,
-                            include_hidden=args.include_hidden_topics)
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        node.create_timer(args.polling_interval, recorder.scan, clock=steady)
-        node.create_timer(args.flush_period, writer.checkpoint, clock=steady)
-        recorder.scan()
-        writer.checkpoint()
-        print(f"Recording to '{out}' ({args.storage}); stop with Ctrl-C or SIGTERM",
-              file=sys.stderr, flush=True)
-        executor = SingleThreadedExecutor(context=node.context)
-        executor.add_node(node)
-        try:
-            executor.spin()
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        except Exception as exc:  # noqa: BLE001 - finalize what we have, then report
-            print(f"auv bag record: error: {exc}", file=sys.stderr)
-            status = 1
-        finally:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        with tool_node("bag_record", use_sim_time=args.use_sim_time) as node:
+            recorder = Recorder(node, writer, typestore, topics=[full_name(t) for t in args.topics],
+                                record_all=args.all, exclude=args.exclude,
+                                include_hidden=args.include_hidden_topics)
+            steady = Clock(clock_type=ClockType.STEADY_TIME)  # fires without /clock too
+            node.create_timer(args.polling_interval, recorder.scan, clock=steady)
+            node.create_timer(args.flush_period, writer.checkpoint, clock=steady)
+            recorder.scan()
+            writer.checkpoint()
+            print(f"Recording to '{out}' ({args.storage}); stop with Ctrl-C or SIGTERM",
+                  file=sys.stderr, flush=True)
+            executor = SingleThreadedExecutor(context=node.context)
+            executor.add_node(node)
             try:
-                executor.shutdown(timeout_sec=0)
-            except Exception:  # noqa: BLE001
-                pass
-            writer.close()
-    print(f"Recording stopped: {writer.counts and sum(writer.counts.values())} messages on "
+                executor.spin()
+            finally:
+                signal.signal(signal.SIGINT, signal.SIG_IGN)  # finalize without interruption
+                signal.signal(signal.SIGTERM, signal.SIG_IGN)
+                try:
+                    executor.shutdown(timeout_sec=0)
+                except Exception:  # noqa: BLE001 - the context may be shut down already
+                    pass
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass  # SIGINT / SIGTERM: the normal way to stop
+    except Exception as exc:  # noqa: BLE001 - finalize what we have, then report
+        print(f"auv bag record: error: {exc}", file=sys.stderr)
+        status = 1
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        writer.close()
+    print(f"Recording stopped: {sum(writer.counts.values())} messages on "
           f"{len(writer.connections)} topics in '{out}'", file=sys.stderr, flush=True)
     return status
 
@@ -376,6 +383,15 @@ def _play(args: argparse.Namespace) -> int:
             from rosgraph_msgs.msg import Clock as ClockMsg
             from rclpy.qos import QoSProfile
             clock_pub = node.create_publisher(ClockMsg, "/clock", QoSProfile(depth=10))
+        if args.wait_for_subscribers is not None:
+            deadline = time.monotonic() + args.wait_for_subscribers
+            while time.monotonic() < deadline and not all(
+                    p.get_subscription_count() > 0 for p in publishers.values()):
+                time.sleep(0.05)
+            missing = [t for t, p in publishers.items() if p.get_subscription_count() == 0]
+            if missing:
+                print(f"[WARN] no subscriber on {missing} after {args.wait_for_subscribers:g} s; "
+                      f"playing anyway", file=sys.stderr)
         time.sleep(max(0.0, args.delay))
         t0 = messages[0][1]
         published = 0

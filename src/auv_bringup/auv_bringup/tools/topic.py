@@ -99,7 +99,10 @@ def _info(args: argparse.Namespace) -> int:
         types: list[str] = []
         while time.monotonic() < deadline:
             types = topic_types(node).get(topic, [])
-            if types and node.get_publishers_info_by_topic(topic):
+            pubs = node.get_publishers_info_by_topic(topic) if types else []
+            # endpoints can be discovered before their node's name: wait for the names too
+            if pubs and all(p.node_name != "_NODE_NAME_UNKNOWN_" for p in pubs + list(
+                    node.get_subscriptions_info_by_topic(topic))):
                 time.sleep(0.2)
                 break
             time.sleep(0.05)
