@@ -17,5 +17,5 @@ estimator:                  # Kalman filter on the diving model (auv_controllers
   disturbances: []                    # estimated and cancelled: pitch_moment, heave_force (vehicle: both)
   noise_std: [0.002, 0.002, 0.02, 0.02]   # sensor white noise std of q [rad/s], theta [rad], w [m/s], z [m]
   process_noise: [0.01, 0.05]         # model-error density of qdot [rad/s^2*sqrt(s)], wdot [m/s^2*sqrt(s)]
-  disturbance_walk: [5.0, 5.0]        # random walk of [pitch_moment, heave_force], plant units per sqrt(s)
+  disturbance_walk: [50.0, 50.0]      # random walk of [pitch_moment, heave_force], plant units per sqrt(s)
   disturbance_limit: [150.0, 150.0]   # |estimate| clamp of [pitch_moment, heave_force], plant units

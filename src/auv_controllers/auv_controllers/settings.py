@@ -88,7 +88,7 @@ class AutopilotSettings:
     disturbances: tuple[str, ...] = ()
     noise_std: tuple[float, ...] = (0.002, 0.002, 0.02, 0.02)
     process_noise: tuple[float, ...] = (0.01, 0.05)
-    disturbance_walk: tuple[float, ...] = (5.0, 5.0)
+    disturbance_walk: tuple[float, ...] = (50.0, 50.0)
     disturbance_limit: tuple[float, ...] = (150.0, 150.0)
     source: str = "<defaults>"
 
