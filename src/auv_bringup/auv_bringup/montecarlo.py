@@ -130,7 +130,7 @@ class MetricsRecorder:
         self.sum_d2 = np.zeros(shape)
         self.saturated_steps = np.zeros(shape)
         self.sum_rate2 = np.zeros(shape)
-        self.finite = np.ones(shape, dtype=bool)
+        self.last_state = np.zeros(shape + (4,))
         self.previous_plane: np.ndarray | None = None
         self.envelope_steps = np.arange(0, n, ENVELOPE_EVERY)
         self.envelope = np.empty((len(self.envelope_steps),) + shape)
@@ -142,15 +142,17 @@ class MetricsRecorder:
     def record(self, k: int, state: np.ndarray, measured: np.ndarray, out) -> None:
         error = state[..., 3] - out.reference.depth
         abs_error = np.abs(error)
-        self.finite &= np.isfinite(state).all(axis=-1)
-        np.fmax(self.peak_all, abs_error, out=self.peak_all)
+        # np.maximum propagates NaN: a run that ever goes non-finite keeps a non-finite peak
+        # (and the linear dynamics keep its state non-finite), so no per-step isfinite is needed.
+        np.maximum(self.peak_all, abs_error, out=self.peak_all)
+        self.last_state = state
         if k >= self.first_settled:
             self.sum_e2 += error * error
-            np.fmax(self.peak_settled, abs_error, out=self.peak_settled)
+            np.maximum(self.peak_settled, abs_error, out=self.peak_settled)
         if k >= self.quarters[1]:
-            np.fmax(self.peak_q4, abs_error, out=self.peak_q4)
+            np.maximum(self.peak_q4, abs_error, out=self.peak_q4)
         elif k >= self.quarters[0]:
-            np.fmax(self.peak_q3, abs_error, out=self.peak_q3)
+            np.maximum(self.peak_q3, abs_error, out=self.peak_q3)
         plane = out.plane
         self.sum_d2 += plane * plane
         if k < self.n_steps - 1:
@@ -183,7 +185,8 @@ class MetricsRecorder:
                 "plane_rate_rms_rad_s": np.sqrt(self.sum_rate2 / max(1, n - 1)) / self.dt,
             }
             growing = (self.peak_q4 > GROWTH_FACTOR * self.peak_q3) & (self.peak_q4 > GROWTH_FLOOR)
-            diverged = ~self.finite | ~np.isfinite(self.peak_all) | (self.peak_all > self.divergence)
+            finite = np.isfinite(self.last_state).all(axis=-1) & np.isfinite(self.peak_all)
+            diverged = ~finite | (self.peak_all > self.divergence)
         if self.progress is not None:
             self.progress(1.0)
         return {"metrics": metrics, "unstable": diverged | growing, "diverged": diverged, "growing": growing,

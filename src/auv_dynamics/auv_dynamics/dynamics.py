@@ -62,9 +62,8 @@ class DivingParams:
 
 def _matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
     """``matrix @ vector`` over leading batch axes (matrix (..., n, n), vector (..., n))."""
-    if matrix.ndim == 2:
-        return vector @ matrix.T  # one matrix for every vector: a single BLAS-free small matmul
-    # A stack of small matrices: einsum is ~2x faster than matmul on (N, 4, 4) @ (N, 4, 1).
+    # einsum (no BLAS): the same summation order for one vehicle and for a batch, so run i of
+    # a batch equals the single run bit for bit; ~2x faster than matmul on (N, 4, 4) @ (N, 4, 1).
     return np.einsum("...ij,...j->...i", matrix, vector)
 
 

@@ -3,13 +3,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 from scipy.linalg import expm
 
 from auv_dynamics.dynamics import DivingParams, _matvec
-from auv_dynamics.states import N_STATES
 
 Derivative = Callable[[float, np.ndarray, np.ndarray, DivingParams], np.ndarray]
 
@@ -42,24 +40,17 @@ class ZeroOrderHold:
         phi = expm(block)
         return cls(phi[..., :4, :4], phi[..., :4, 4], phi[..., :4, 5], float(step))
 
-    @cached_property
-    def _columns(self) -> tuple[np.ndarray, ...]:
-        """The columns of a batch of Ad, each contiguous (N, 4): ``Ad x = Σ_j Ad[:, :, j]·x[:, j]``."""
-        return tuple(np.ascontiguousarray(self.state_matrix[..., :, j]) for j in range(N_STATES))
-
     def advance(self, x: np.ndarray, u: np.ndarray | float) -> np.ndarray:
         """State one step later, the plane held at ``u`` (rad) over the step."""
         u = np.asarray(u, dtype=float)
-        if self.state_matrix.ndim == 2 or x.ndim != 2:
-            return _matvec(self.state_matrix, x) + self.input_vector * u[..., None] + self.disturbance_offset
-        # A batch (N, 4): column sums in place, ~3x faster than a stacked matmul.
-        columns = self._columns
-        out = columns[0] * x[:, 0:1]
-        for j in range(1, N_STATES):
-            out += columns[j] * x[:, j:j + 1]
-        out += self.input_vector * u[..., None]
-        out += self.disturbance_offset
-        return out
+        # One vehicle or a batch: the same operations in the same order (einsum, then the sums),
+        # so run i of a batch equals the single run bit for bit.
+        out = _matvec(self.state_matrix, x)
+        if out.ndim == 2:  # a batch: sum in place (no temporaries of (N, 4))
+            out += self.input_vector * u[..., None]
+            out += self.disturbance_offset
+            return out
+        return out + self.input_vector * u[..., None] + self.disturbance_offset
 
 
 def rk4_step(f: Derivative, t: float, x: np.ndarray, u: np.ndarray | float, params: DivingParams,

@@ -1,0 +1,196 @@
+"""Monte-Carlo study: batch == single run, statistics, unstable runs, CLI (no ROS)."""
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from auv_bringup import montecarlo as mc
+from auv_bringup.cli import main as auv_main
+from auv_bringup.paths import config_file
+from auv_bringup.simulation import simulate
+from auv_bringup.tools import metrics as tm
+from auv_cage_target.motions import SineMotion
+from auv_controllers.settings import load_settings
+from auv_dynamics.model import load_vehicle
+from auv_dynamics.plant import PlantSettings
+
+NOISE = (0.001, 0.001, 0.005, 0.02)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_vehicle(config_file("vehicle.yaml"))
+
+
+@pytest.fixture(scope="module")
+def settings():
+    return load_settings(config_file("autopilot.yaml"))
+
+
+def make_study(model, settings, runs=6, uncertainty=0.2, noise=NOISE, duration=20.0, seed=3, kind="linear"):
+    plant = PlantSettings(model_kind=kind, noise_std=noise, noise_seed=seed, initial_state=(0, 0, 0, 10.0))
+    return mc.Study(model, settings, SineMotion(10.0, 1.0, 8.0), duration, plant,
+                    mc.draw_truths(runs, uncertainty, seed), settle=5.0)
+
+
+@pytest.mark.parametrize("mode, kind", [("lq_servo", "linear"), ("smc", "linear"), ("lq_servo", "nonlinear")])
+def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kind):
+    study = make_study(model, settings, kind=kind)
+    batch = simulate(study.scenario(mode))
+    streamed = study.run_mode(mode, keep_run=4)
+    for i in (0, 4, 5):
+        single = simulate(study.scenario(mode, run=i))
+        if mode == "smc":
+            # The autopilot's `x @ gain` sums a batch (BLAS gemv) and one vector (dot) in a
+            # different order: 1e-16 apart per step.  The plant is bit-identical (einsum), but
+            # SMC run 0 is in a saturated limit cycle that amplifies the autopilot's ulps to
+            # ~1e-6 m after 13 s.  Hence 1e-9 over the first 10 s, 1e-5 over the run.
+            head = int(10.0 / study.plant.step) + 1
+            np.testing.assert_allclose(batch.state[:head, i], single.state[:head], atol=1e-9, rtol=0)
+            np.testing.assert_allclose(batch.state[:, i], single.state, atol=1e-5, rtol=0)
+            continue
+        np.testing.assert_allclose(batch.state[:, i], single.state, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(batch.plane[:, i], single.plane, atol=1e-12, rtol=0)
+        # the streamed metrics of run i are those of the single run, computed by tools.metrics
+        expected = tm.run_summary(single.time, single.state[:, 3], single.reference, single.plane,
+                                  settle=study.settle, plane_limit=model.plane_limit)
+        for name in mc.METRICS:
+            assert streamed["metrics"][name][i] == pytest.approx(expected[name], rel=1e-9, abs=1e-12), name
+    for i in (0, 4, 5):  # the streamed metrics of the batch equal tools.metrics on the batch's history
+        expected = tm.run_summary(batch.time, batch.state[:, i, 3], batch.reference[:, i], batch.plane[:, i],
+                                  settle=study.settle, plane_limit=model.plane_limit)
+        for name in mc.METRICS:
+            assert streamed["metrics"][name][i] == pytest.approx(expected[name], rel=1e-9, abs=1e-12), name
+    np.testing.assert_allclose(streamed["kept"]["state"], batch.state[:, 4], atol=1e-12, rtol=0)
+    np.testing.assert_allclose(streamed["kept"]["measured"], batch.measured[:, 4], atol=1e-12, rtol=0)
+    if mode == "lq_servo":  # (SMC with ±20 % coefficients does go unstable: see docs/montecarlo.md)
+        assert not streamed["unstable"].any()
+
+
+def test_truths_differ_from_the_design_within_the_uncertainty(model):
+    draw = mc.draw_truths(500, 0.2, 1)
+    assert np.all(np.abs(draw.factors - 1) <= 0.2) and np.all(np.abs(draw.input_factors - 1) <= 0.2)
+    assert np.abs(draw.factors - 1).max() > 0.19  # the whole range is used
+    truth = draw.truths(model)[7]
+    assert not np.allclose(truth.system_matrix, model.system_matrix)
+    assert truth.input_matrix[0] == pytest.approx(model.input_matrix[0] * draw.input_factors[7])
+    assert truth.system_matrix[3, 1] == model.system_matrix[3, 1]  # kinematics are not perturbed
+    # run 0 of a draw does not depend on N
+    np.testing.assert_array_equal(mc.draw_truths(3, 0.2, 1).factors[0], draw.factors[0])
+
+
+def test_no_uncertainty_no_noise_every_run_is_the_nominal_run(model, settings):
+    study = make_study(model, settings, runs=5, uncertainty=0.0, noise=(0.0,) * 4)
+    nominal = simulate(dataclasses.replace(study.scenario("lq_servo"), truth=None))
+    batch = simulate(study.scenario("lq_servo"))
+    for i in range(5):
+        np.testing.assert_allclose(batch.state[:, i], nominal.state, atol=1e-9, rtol=0)
+    streamed = study.run_mode("lq_servo")
+    for name in mc.METRICS:
+        values = streamed["metrics"][name]
+        assert np.ptp(values) <= 1e-9 * max(1.0, abs(values[0])), name
+
+
+def test_unstable_runs_are_detected_and_masked(model, settings):
+    study = make_study(model, settings, runs=4, duration=40.0)
+    truths = list(study.truths)
+    truths[1] = model.scaled(np.ones(9), -1.0)  # plane acts the wrong way: positive feedback
+    a = model.system_matrix.copy()
+    a[0, 1] = 20000.0  # strongly unstable pitch (a restoring moment of the wrong sign)
+    truths[2] = model.with_matrices(model.mass_matrix, a, model.input_matrix)
+    study.truths = truths
+    result = study.run_mode("lq_servo")
+    assert result["unstable"].tolist() == [False, True, True, False]
+    assert result["diverged"][2]
+    table = mc.summarize(result)
+    assert table["unstable_runs"] == 2 and table["unstable_fraction"] == 0.5
+    stable = result["metrics"]["rms_depth_error_m"][[0, 3]]
+    assert table["rms_depth_error_m"]["worst"] == pytest.approx(stable.max())
+    assert np.isfinite(table["rms_depth_error_m"]["worst"]) and table["rms_depth_error_m"]["worst"] < 1.0
+
+
+def test_growing_error_counts_as_unstable(model, settings):
+    recorder = mc.MetricsRecorder(settle=0.0, plane_limit=0.4, keep_run=None)
+    times = np.arange(401) * 10_000_000
+
+    class Cage:
+        depth = np.zeros(401)
+
+    recorder.start(times, Cage, (2,))
+
+    class Out:
+        pass
+
+    for k in range(401):
+        out = Out()
+        out.reference = type("R", (), {"depth": 0.0})()
+        out.plane = np.zeros(2)
+        z = np.array([0.1 * np.sin(k / 5), 0.1 * np.exp(k / 40.0) * np.sin(k / 5)])
+        recorder.record(k, np.column_stack([np.zeros((2, 3)), z]), None, out)
+    result = recorder.finish()
+    assert result["growing"].tolist() == [False, True]
+    assert result["unstable"].tolist() == [False, True]
+
+
+def test_cli_writes_summary_and_figures_whose_statistics_match(tmp_path, capsys):
+    out = tmp_path / "mc"
+    code = auv_main(["montecarlo", "--runs", "40", "--mode", "both", "--duration", "20", "--settle", "5",
+                     "--reference", "sine:1:8", "--seed", "2", "--out", str(out), "--progress", "off"])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "| lq_servo | rms_depth_error_m |" in printed and "| smc | unstable runs |" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["config"]["runs"] == 40 and summary["config"]["noise_std"] == list(mc.DEFAULT_NOISE)
+    runs = np.load(out / "runs.npz")
+    assert runs["factors"].shape == (40, 9)
+    for mode in ("lq_servo", "smc"):
+        table = summary["modes"][mode]
+        stable = ~runs[f"{mode}.unstable"]
+        assert table["unstable_fraction"] == pytest.approx(1 - stable.mean())
+        for name in mc.METRICS:
+            values = runs[f"{mode}.{name}"][stable]
+            assert table[name]["median"] == pytest.approx(np.median(values))
+            assert table[name]["p95"] == pytest.approx(np.quantile(values, 0.95))
+            assert table[name]["worst"] == pytest.approx(values.max())
+        assert 0 < table["rms_depth_error_m"]["median"] < 5
+        assert (out / f"noisy_run_{mode}.png").stat().st_size > 20_000
+    assert (out / "error_distribution.png").stat().st_size > 20_000
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--runs", "0"], "--runs"),
+    (["--uncertainty", "1.5"], "--uncertainty"),
+    (["--uncertainty", "-0.1"], "--uncertainty"),
+    (["--noise", "0.1,0.2"], "--noise"),
+    (["--noise", "a,b,c,d"], "--noise"),
+    (["--noise", "0,0,-1,0"], "--noise"),
+    (["--reference", "wave:3"], "--reference"),
+    (["--settle", "100"], "--settle"),
+    (["--duration", "0"], "--duration"),
+])
+def test_bad_options_give_clear_errors(tmp_path, capsys, options, message):
+    code = auv_main(["montecarlo", "--runs", "2", "--out", str(tmp_path / "x"), *options])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err and "error" in err
+
+
+def test_noise_option_parsing():
+    assert mc.parse_noise("0") == (0.0, 0.0, 0.0, 0.0)
+    assert mc.parse_noise("0.001,0.002,0.003,0.04") == (0.001, 0.002, 0.003, 0.04)
+
+
+def test_progress_bar_draws_on_a_terminal_only():
+    import io
+
+    stream = io.StringIO()
+    bar = mc.ProgressBar("x", stream=stream, enabled=True, width=10)
+    bar(0.5)
+    bar(1.0)
+    assert "[#####.....]" in stream.getvalue() and "100.0 %" in stream.getvalue()
+    quiet = io.StringIO()
+    mc.ProgressBar("x", stream=quiet)(0.5)  # StringIO is not a terminal
+    assert quiet.getvalue() == ""
