@@ -1,0 +1,400 @@
+"""Benchmarks of the depth autopilot (not tests: CI does not run them; `make bench` does).
+
+Sections (each can be skipped with --skip NAME):
+
+* ``mc``: Monte-Carlo throughput, runs/s for 60 s runs at 100 Hz, this project's batch
+  (``Study.run_mode``: plant + autopilot construction and the batched step loop) against
+  two ways without it, measured in the same process:
+  ``forced_response``: a Python loop of ``control.forced_response`` per run on the LTI
+  closed loop (perturbed truth + LQ servo δ = −G(x + n) + g_z·r, the noise an input):
+  the paper's law without plane limits or feedforward, so it simulates *less* than we do;
+  ``solve_ivp``: a Python loop over runs and steps, ``scipy.integrate.solve_ivp`` of the
+  truth over each 10 ms step with the plane from the same :class:`DepthAutopilot` (same law,
+  limits, feedforward); timed on a shorter horizon and scaled per run-step.
+* ``scaling``: Monte-Carlo wall time against N (10 → 10 000) and against the horizon.
+* ``lockstep``: real-time factor of the three-node graph under ``auv launch --sim-time`` at
+  50, 100, 200, 500 Hz (startup removed: two durations per rate, RTF = Δsim / Δwall).
+* ``realtime``: the graph in real time at 100 and 200 Hz; this process subscribes to
+  /auv/odometry and /auv/plane_angle_cmd: latency = arrival of a command − the header
+  stamp (publication time) of the latest odometry; missed steps = odometry gaps > 1.5
+  periods; timer jitter = std of the odometry stamp intervals; CPU % and RSS of every node
+  from /proc.
+
+Writes ``--out`` (results.json) and prints a markdown table.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+VENV_BIN = Path(sys.executable).parent
+SECTIONS = ("mc", "scaling", "lockstep", "realtime")
+
+
+# -- machine ----------------------------------------------------------------------------
+def machine() -> dict:
+    cpu = "unknown"
+    try:
+        match = re.search(r"model name\s*:\s*(.*)", Path("/proc/cpuinfo").read_text())
+        cpu = match.group(1).strip() if match else cpu
+    except OSError:
+        pass
+    versions = {}
+    for name in ("numpy", "scipy", "control", "rclpy"):
+        try:
+            from importlib.metadata import version
+
+            versions[name] = version(name)
+        except Exception:  # noqa: BLE001 - a missing package is reported as such
+            versions[name] = "not installed"
+    load = os.getloadavg()
+    return {"nproc": os.cpu_count(), "cpu": cpu, "python": platform.python_version(),
+            "platform": platform.platform(), "packages": versions, "load_average_at_start": load[0]}
+
+
+# -- Monte Carlo -------------------------------------------------------------------------
+def _study(runs: int, duration: float, rate: float = 100.0, seed: int = 0):
+    from auv_bringup.montecarlo import DEFAULT_NOISE, Study, draw_truths
+    from auv_bringup.paths import config_file
+    from auv_bringup.references import parse_reference
+    from auv_controllers.settings import load_settings
+    from auv_dynamics.model import load_vehicle
+    from auv_dynamics.plant import PlantSettings
+
+    model = load_vehicle(config_file("vehicle.yaml"))
+    settings = load_settings(config_file("autopilot.yaml"))
+    motion, z0 = parse_reference("sine:1:8", 10.0, seed)
+    plant = PlantSettings(step_ns=int(round(1e9 / rate)), noise_std=DEFAULT_NOISE, noise_seed=seed,
+                          initial_state=(0.0, 0.0, 0.0, z0))
+    return Study(model, settings, motion, duration, plant, draw_truths(runs, 0.2, seed))
+
+
+def time_batch(runs: int, duration: float, mode: str = "lq_servo", repeat: int = 2) -> dict:
+    """Best-of-``repeat`` wall time of one batch (plant + autopilot built inside the timing)."""
+    study = _study(runs, duration)
+    best, cpu = np.inf, np.inf
+    for _ in range(repeat):
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        study.run_mode(mode, keep_run=None)
+        wall, cpu_used = time.perf_counter() - wall0, time.process_time() - cpu0
+        if wall < best:
+            best, cpu = wall, cpu_used
+    return {"runs": runs, "duration_s": duration, "wall_s": best, "cpu_s": cpu, "runs_per_s": runs / best}
+
+
+def baseline_forced_response(runs: int, duration: float) -> dict:
+    """A loop of control.forced_response per run: LTI closed loop, inputs r and the noise."""
+    import control
+
+    from auv_controllers.design import design_lq
+
+    study = _study(runs, duration)
+    gain = np.asarray(design_lq(study.design_model, study.autopilot.rho).gain, float)
+    t = np.arange(int(round(duration * 100)) + 1) * 0.01
+    reference = study.motion.sample(t).depth
+    std = np.asarray(study.plant.noise_std)
+    start = time.perf_counter()
+    for i, truth in enumerate(study.truths):
+        a, b = truth.A, truth.B[:, None]
+        closed = control.ss(a - b @ gain[None, :], np.hstack([b * gain[3], -b @ gain[None, :]]), np.eye(4), 0)
+        noise = np.random.default_rng([0, i]).standard_normal((len(t), 4)) * std
+        control.forced_response(closed, t, np.vstack([reference, noise.T]), X0=[0, 0, 0, 10.0])
+    wall = time.perf_counter() - start
+    return {"runs": runs, "duration_s": duration, "wall_s": wall, "runs_per_s": runs / wall}
+
+
+def baseline_solve_ivp(runs: int, duration: float, full_duration: float) -> dict:
+    """Per run, per step: solve_ivp of the truth over 10 ms, plane from the same DepthAutopilot."""
+    from scipy.integrate import solve_ivp
+
+    from auv_controllers.autopilot import DepthAutopilot
+
+    study = _study(runs, duration)
+    std = np.asarray(study.plant.noise_std)
+    n = int(round(duration * 100)) + 1
+    start = time.perf_counter()
+    for i, truth in enumerate(study.truths):
+        autopilot = DepthAutopilot(study.design_model, study.autopilot, 10_000_000)
+        a, b = truth.A, truth.B
+        x = np.array([0.0, 0.0, 0.0, 10.0])
+        rng = np.random.default_rng([0, i])
+        cage = study.motion.sample(np.arange(n) * 0.01)
+        for k in range(n):
+            t_ns = k * 10_000_000
+            autopilot.update_reference(t_ns, cage.depth[k], cage.heave_rate[k])
+            delta = float(autopilot.compute(t_ns, x + rng.standard_normal(4) * std).plane)
+            x = solve_ivp(lambda _t, s: a @ s + b * delta, (0.0, 0.01), x, rtol=1e-9, atol=1e-12).y[:, -1]
+    wall = time.perf_counter() - start
+    per_run = wall / runs * (full_duration / duration)
+    return {"runs_timed": runs, "duration_timed_s": duration, "wall_s": wall,
+            "runs_per_s": 1.0 / per_run, "note": f"scaled to {full_duration:g} s runs per run-step"}
+
+
+def bench_mc(quick: bool) -> dict:
+    runs, duration = (20, 5.0) if quick else (1000, 60.0)
+    ours = time_batch(runs, duration)
+    forced = baseline_forced_response(2 if quick else 20, duration)
+    ivp = baseline_solve_ivp(1, 1.0 if quick else 3.0, duration)
+    return {"ours": ours, "forced_response": forced, "solve_ivp": ivp,
+            "ratio_vs_forced_response": ours["runs_per_s"] / forced["runs_per_s"],
+            "ratio_vs_solve_ivp": ours["runs_per_s"] / ivp["runs_per_s"],
+            "target": "1000 runs of 60 s at 100 Hz in < 2 s; >= 100x a per-run loop"}
+
+
+def bench_scaling(quick: bool) -> dict:
+    sizes = (10, 50) if quick else (10, 100, 1000, 10000)
+    horizons = (2.0, 4.0) if quick else (15.0, 30.0, 60.0, 120.0)
+    base_n = 20 if quick else 1000
+    by_n = [time_batch(n, horizons[-1] if quick else 60.0, repeat=1) for n in sizes]
+    by_horizon = [time_batch(base_n, h, repeat=1) for h in horizons]
+    return {"vs_runs": by_n, "vs_horizon": by_horizon}
+
+
+# -- ROS graph ---------------------------------------------------------------------------
+def ros_env(domain: int) -> dict:
+    env = dict(os.environ)
+    env.update({"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+                "AMENT_PREFIX_PATH": str(VENV_BIN.parent), "PYTHONUNBUFFERED": "1",
+                "PATH": f"{VENV_BIN}:{env.get('PATH', '')}"})
+    return env
+
+
+def _domain() -> int:
+    return 101 + os.getpid() % 100  # (ROS_DOMAIN_ID ≤ 232 on Linux)
+
+
+def launch_lockstep(rate: float, duration: float, env: dict) -> tuple[float, int]:
+    """Wall time of ``auv launch --sim-time --duration`` and the truth-log line count."""
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "truth.csv"
+        command = [str(VENV_BIN / "auv"), "launch", "--sim-time", "--duration", repr(duration),
+                   "-p", f"auv_plant.rate_hz:={float(rate)!r}", "-p", f"auv_plant.truth_log:={log}"]
+        start = time.perf_counter()
+        proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                start_new_session=True)
+        try:
+            output, _ = proc.communicate(timeout=max(60.0, 10.0 + 5.0 * duration))
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, 9)
+            output, _ = proc.communicate()
+            raise RuntimeError(f"auv launch --sim-time did not finish (lockstep stalled):\n{output[-2000:]}")
+        wall = time.perf_counter() - start
+        if proc.returncode != 0:
+            raise RuntimeError(f"auv launch failed ({proc.returncode}):\n{output[-2000:]}")
+        steps = max(0, len(log.read_text().splitlines()) - 1) if log.exists() else 0
+    return wall, steps
+
+
+def bench_lockstep(quick: bool) -> dict:
+    env = ros_env(_domain())
+    rates = (100.0,) if quick else (50.0, 100.0, 200.0, 500.0)
+    short, long = (0.5, 2.0) if quick else (1.0, 21.0)
+    out = []
+    for rate in rates:
+        wall_short, steps_short = launch_lockstep(rate, short, env)
+        wall_long, steps_long = launch_lockstep(rate, long, env)
+        dwall = max(1e-9, wall_long - wall_short)
+        out.append({"rate_hz": rate, "sim_s": long - short, "wall_s": dwall, "rtf": (long - short) / dwall,
+                    "steps": steps_long - steps_short, "steps_per_wall_s": (steps_long - steps_short) / dwall,
+                    "startup_and_shutdown_s": wall_short})
+    return {"runs": out, "messages_per_step": 6,
+            "messages_note": "/clock, /auv/odometry (plant); /auv/plane_angle_cmd, "
+                             "depth_autopilot/state_estimate (autopilot); /cage/odometry, /cage/accel (cage)"}
+
+
+def _proc_stats(pid: int) -> tuple[float, int]:
+    """(user + system CPU seconds, RSS bytes) of a process."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    ticks = os.sysconf("SC_CLK_TCK")
+    cpu = (int(fields[11]) + int(fields[12])) / ticks
+    rss = 0
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            rss = int(line.split()[1]) * 1024
+    return cpu, rss
+
+
+def _node_pids(launcher_pid: int) -> dict[str, int]:
+    """Children of the launcher, by executable name."""
+    pids = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            if ppid == launcher_pid:
+                cmd = (entry / "cmdline").read_bytes().split(b"\0")
+                name = Path(cmd[1].decode() if len(cmd) > 1 and cmd[0].endswith(b"python") else cmd[0].decode()).name
+                pids[name] = int(entry.name)
+        except (OSError, ValueError, IndexError):
+            continue
+    return pids
+
+
+def bench_realtime_rate(rate: float, duration: float, env: dict) -> dict:
+    """The graph in real time; this process measures odometry → command latency."""
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Float64
+
+    from auv_dynamics.qos import LOOP_QOS
+
+    command = [str(VENV_BIN / "auv"), "launch", "--duration", repr(duration + 6.0),
+               "-p", f"auv_plant.rate_hz:={float(rate)!r}"]
+    proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("bench_latency", context=context)
+    odometry_stamps: list[float] = []
+    latencies: list[float] = []
+    last = [None]
+
+    def on_odometry(msg):
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        odometry_stamps.append(stamp)
+        last[0] = stamp
+
+    def on_command(_msg):
+        if last[0] is not None:
+            latencies.append(time.time() - last[0])
+
+    node.create_subscription(Odometry, "/auv/odometry", on_odometry, LOOP_QOS)
+    node.create_subscription(Float64, "/auv/plane_angle_cmd", on_command, LOOP_QOS)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + 30.0
+        while not odometry_stamps and time.monotonic() < deadline:  # wait for the graph
+            executor.spin_once(timeout_sec=0.05)
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:  # warm-up
+            executor.spin_once(timeout_sec=0.05)
+        odometry_stamps.clear()
+        latencies.clear()
+        pids = _node_pids(proc.pid)
+        before = {name: _proc_stats(pid) for name, pid in pids.items()}
+        wall0 = time.monotonic()
+        while time.monotonic() - wall0 < duration:
+            executor.spin_once(timeout_sec=0.05)
+        elapsed = time.monotonic() - wall0
+        after = {name: _proc_stats(pid) for name, pid in pids.items() if Path(f"/proc/{pid}").exists()}
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        if proc.poll() is None:
+            os.killpg(proc.pid, 2)
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, 9)
+            proc.wait(5)
+    stamps = np.array(odometry_stamps)
+    period = 1.0 / rate
+    gaps = np.diff(stamps) if stamps.size > 1 else np.zeros(0)
+    missed = int(np.sum(np.maximum(0, np.round(gaps / period) - 1)[gaps > 1.5 * period])) if gaps.size else 0
+    lat = np.array(latencies) * 1e3
+    nodes = {name: {"cpu_percent": 100.0 * (after[name][0] - before[name][0]) / elapsed,
+                    "rss_mb": after[name][1] / 2**20} for name in after}
+    return {"rate_hz": rate, "duration_s": elapsed, "odometry_messages": int(stamps.size),
+            "commands": int(lat.size), "expected_steps": int(round(elapsed * rate)),
+            "latency_ms": {"median": float(np.median(lat)) if lat.size else None,
+                           "p99": float(np.percentile(lat, 99)) if lat.size else None,
+                           "max": float(lat.max()) if lat.size else None},
+            "missed_steps": missed,
+            "timer_jitter_ms": {"std": float(np.std(gaps) * 1e3) if gaps.size else None,
+                                "max_abs": float(np.max(np.abs(gaps - period)) * 1e3) if gaps.size else None},
+            "nodes": nodes}
+
+
+def bench_realtime(quick: bool) -> dict:
+    env = ros_env(_domain() + 1)
+    rates = (100.0,) if quick else (100.0, 200.0)
+    duration = 3.0 if quick else 60.0
+    return {"runs": [bench_realtime_rate(rate, duration, env) for rate in rates],
+            "targets": "median <= 1 ms, p99 <= 2 ms, no missed steps at 100 Hz"}
+
+
+# -- report ------------------------------------------------------------------------------
+def markdown(results: dict) -> str:
+    lines = []
+    m = results["machine"]
+    lines.append(f"Machine: {m['nproc']} × {m['cpu']}, Python {m['python']}, "
+                 + ", ".join(f"{k} {v}" for k, v in m["packages"].items())
+                 + f"; load average at start {m['load_average_at_start']:.2f}.")
+    lines.append("")
+    lines.append("| benchmark | result | target |")
+    lines.append("|---|---|---|")
+    if "mc" in results:
+        r = results["mc"]
+        o = r["ours"]
+        lines.append(f"| Monte Carlo, {o['runs']} runs × {o['duration_s']:g} s at 100 Hz | {o['wall_s']:.2f} s wall "
+                     f"({o['cpu_s']:.2f} s CPU), {o['runs_per_s']:.0f} runs/s | < 2 s |")
+        lines.append(f"| vs loop of control.forced_response (LTI, no limits) | {r['forced_response']['runs_per_s']:.1f} "
+                     f"runs/s → **{r['ratio_vs_forced_response']:.0f}×** | ≥ 100× |")
+        lines.append(f"| vs loop of solve_ivp per step (same autopilot) | {r['solve_ivp']['runs_per_s']:.3f} runs/s → "
+                     f"**{r['ratio_vs_solve_ivp']:.0f}×** | ≥ 100× |")
+    if "scaling" in results:
+        for row in results["scaling"]["vs_runs"]:
+            lines.append(f"| MC time, N = {row['runs']}, {row['duration_s']:g} s | {row['wall_s']:.2f} s "
+                         f"({row['runs_per_s']:.0f} runs/s) | |")
+        for row in results["scaling"]["vs_horizon"]:
+            lines.append(f"| MC time, N = {row['runs']}, horizon {row['duration_s']:g} s | {row['wall_s']:.2f} s | |")
+    if "lockstep" in results:
+        for row in results["lockstep"]["runs"]:
+            lines.append(f"| graph lockstep RTF at {row['rate_hz']:g} Hz | {row['rtf']:.1f}× "
+                         f"({row['steps_per_wall_s']:.0f} steps/s) | ≥ 20× at 100 Hz |")
+    if "realtime" in results:
+        for row in results["realtime"]["runs"]:
+            lat = row["latency_ms"]
+            fmt = lambda v: "—" if v is None else f"{v:.2f}"  # noqa: E731
+            lines.append(f"| real time {row['rate_hz']:g} Hz: latency median / p99 / max | {fmt(lat['median'])} / "
+                         f"{fmt(lat['p99'])} / {fmt(lat['max'])} ms | ≤ 1 / ≤ 2 ms |")
+            lines.append(f"| real time {row['rate_hz']:g} Hz: missed steps in {row['duration_s']:.0f} s, jitter std | "
+                         f"{row['missed_steps']}, {fmt(row['timer_jitter_ms']['std'])} ms | 0 at 100 Hz |")
+            for name, n in row["nodes"].items():
+                lines.append(f"| real time {row['rate_hz']:g} Hz: {name} | {n['cpu_percent']:.1f} % CPU, "
+                             f"{n['rss_mb']:.0f} MB RSS | |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default=str(REPO / "benchmarks" / "results.json"))
+    parser.add_argument("--quick", action="store_true", help="tiny sizes (the smoke test): seconds, not minutes")
+    parser.add_argument("--skip", nargs="*", default=[], choices=SECTIONS)
+    parser.add_argument("--only", nargs="*", choices=SECTIONS)
+    args = parser.parse_args(argv)
+    sections = [s for s in (args.only or SECTIONS) if s not in args.skip]
+    results: dict = {"machine": machine(), "quick": args.quick, "sections": sections}
+    runners = {"mc": bench_mc, "scaling": bench_scaling, "lockstep": bench_lockstep, "realtime": bench_realtime}
+    for name in sections:
+        start = time.perf_counter()
+        print(f"benchmark {name} ...", file=sys.stderr, flush=True)
+        results[name] = runners[name](args.quick)
+        results[name]["bench_wall_s"] = time.perf_counter() - start
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=2) + "\n")
+    print(markdown(results))
+    print(f"wrote {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
