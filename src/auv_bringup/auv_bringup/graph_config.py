@@ -98,11 +98,18 @@ def check_node_config(spec: NodeSpec, config_dir: Path) -> None:
     if spec.name in ("auv_plant", "depth_autopilot"):
         from auv_dynamics.model import load_vehicle
 
-        load_vehicle(params.get("vehicle_file") or config_dir / "vehicle.yaml")
+        model = load_vehicle(params.get("vehicle_file") or config_dir / "vehicle.yaml")
     if spec.name == "depth_autopilot":
+        from auv_controllers.parameters import check_parameters
         from auv_controllers.settings import load_settings
 
-        load_settings(params.get("autopilot_file") or config_dir / "autopilot.yaml")
+        design_file = params.get("autopilot_file") or config_dir / "autopilot.yaml"
+        design = load_settings(design_file)
+        from auv_controllers.estimator import check_observable
+
+        check_observable(model, design.measured_states, design.disturbances, str(design_file))
+        files = ", ".join(str(p) for p in spec.param_files) or "(no parameter file)"
+        check_parameters(params, model, f"{files} ({spec.name}, with -p overrides)")
     if spec.name == "cage_target":
         try:
             from auv_cage_target.motions import make_motion

@@ -1,15 +1,24 @@
 """``auv_controllers depth_autopilot``: the depth autopilot as a ROS 2 node (``depth_autopilot``).
 
 Subscribes ``/auv/odometry`` (vehicle, NED/FRD or ENU/FLU) and ``/cage/odometry`` (the
-cage); publishes ``/auv/plane_angle_cmd`` (Float64, rad) once per odometry and
-``/diagnostics``.  The math is :class:`auv_controllers.autopilot.DepthAutopilot`; this
+cage); publishes ``/auv/plane_angle_cmd`` (Float64, rad) once per odometry,
+``~/state_estimate`` (nav_msgs/Odometry in odom_ned / base_link_frd: the state the law
+used, with the filter's variances on the covariance diagonals) and ``/diagnostics``
+(the disturbance estimate as the values ``disturbance_pitch_moment`` /
+``disturbance_heave_force``).  The math is :class:`auv_controllers.autopilot.DepthAutopilot`; this
 module only wires topics, parameters and timers to it, and guards its inputs:
 
-* odometry with non-finite values, an unknown frame convention, a depth outside the
-  envelope or |θ| > ``max_pitch`` is dropped and counted (WARN naming the field);
-  duplicate or out-of-order stamps are dropped and counted;
+* odometry with non-finite values (in the measured fields: with ``measured_states``
+  without w, a NaN heave rate is fine), an unknown frame convention, a depth outside the
+  envelope or |θ| > ``max_pitch`` is dropped and counted per field (WARN naming the
+  field); a zero, duplicate, out-of-order stamp, or one that jumped ahead by more than
+  ``input_timeout`` while messages kept arriving, is dropped and counted (``header.stamp``);
+  rates and ages use the message stamps, the input watchdog the arrival time on the
+  node's own clock (so a driver clock offset never fakes or hides a timeout);
 * no odometry for ``input_timeout`` s → failsafe plane (``neutral`` 0 rad, or
-  ``surface``: ``surface_plane_angle``), ERROR; fresh data resumes without a jump;
+  ``surface``: ``surface_plane_angle``), ERROR; fresh data (any stamp) resumes from the
+  failsafe plane within the rate limit, with the reference model and the state estimate
+  re-initialized from the new measurement (the disturbance estimate is kept);
 * no cage sample for ``reference_timeout`` s → hold the last cage depth
   (``reference_loss: hold``) or ``standoff_depth`` (``standoff``), WARN.
 """
@@ -21,23 +30,29 @@ from pathlib import Path
 
 import numpy as np
 from nav_msgs.msg import Odometry
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 
 from auv_controllers.autopilot import DepthAutopilot
+from auv_controllers.estimator import check_observable
 from auv_controllers.settings import MODES, AutopilotSettings, load_settings
 from auv_dynamics.actuator import limit_plane
-from auv_dynamics.contract import AUTOPILOT_NODE, CAGE_ODOMETRY_TOPIC, ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC
+from auv_dynamics.contract import (AUTOPILOT_NODE, BODY_FRAME_FRD, CAGE_ODOMETRY_TOPIC, ODOMETRY_TOPIC,
+                                   PLANE_COMMAND_TOPIC, STATE_ESTIMATE_SUFFIX, WORLD_FRAME_NED)
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
-from auv_dynamics.odometry import OdometryFields, state_from_fields
+from auv_dynamics.odometry import OdometryFields, pitch_quaternion, state_from_fields
 from auv_dynamics.qos import LOOP_QOS, subscription_qos
 from auv_dynamics.ros_shell import Diagnostics, float_descriptor, plain_descriptor, set_result, spin_node
-from auv_dynamics.states import State
+from auv_dynamics.states import STATE_NAMES, State
 
-FAILSAFES = ("neutral", "surface")
-REFERENCE_LOSSES = ("hold", "standoff")
+UNKNOWN_VARIANCE = 1e6
+"""Covariance diagonal of the ~/state_estimate entries the filter does not estimate (x, y, roll, ...)."""
+
+from auv_controllers.parameters import FAILSAFES, REFERENCE_LOSSES  # noqa: E402
+from auv_controllers.parameters import disturbance_names as _names  # noqa: E402
 WATCHDOG_PERIOD = 0.05
 """s, period of the input watchdog (node clock)."""
 
@@ -93,6 +108,13 @@ class DepthAutopilotNode(Node):
         declare("depth_envelope_min", -5.0, float_descriptor("odometry depth below this is rejected, m", -1e4, 1e4))
         declare("depth_envelope_max", 1000.0, float_descriptor("odometry depth above this is rejected, m", -1e4, 1e5))
         declare("max_pitch", math.radians(60.0), float_descriptor("|pitch| above this is rejected, rad", 0.01, math.pi / 2))
+        declare("measured_states", list(base.measured_states), plain_descriptor(
+            "states the vehicle measures, from [q, theta, w, z], z required; not all four (or a disturbance "
+            "estimate): a Kalman filter supplies the rest (docs/vehicle.md)"))
+        # an empty list cannot be typed by rclpy: declare the type, None means none
+        declare("disturbances", list(base.disturbances) or Parameter.Type.STRING_ARRAY, plain_descriptor(
+            "constant disturbances estimated and cancelled: pitch_moment, heave_force; unset/[none]: none"))
+        self._check_startup()
 
         self.autopilot = DepthAutopilot(self.model, self._settings(base))
         self.sync = bool(self.get_parameter("reference_sync").value)
@@ -106,11 +128,18 @@ class DepthAutopilotNode(Node):
         self._pending: tuple[int, list[float]] | None = None
         self._hold_depth: float | None = None
         self._last_error = 0.0
+        self._last_arrival_ns: int | None = None
+        self._disturbance: dict[str, float] = {}
+        self.recovery_jump = 0.0
 
         reliability = self.get_parameter("odometry_reliability").value
         self.command_pub = self.create_publisher(Float64, PLANE_COMMAND_TOPIC, LOOP_QOS)
         self.create_subscription(Odometry, ODOMETRY_TOPIC, self._on_odometry, subscription_qos(reliability))
         self.create_subscription(Odometry, CAGE_ODOMETRY_TOPIC, self._on_cage, LOOP_QOS)
+        self.estimate_pub = self.create_publisher(Odometry, f"~/{STATE_ESTIMATE_SUFFIX}", LOOP_QOS)
+        self._estimate = Odometry()
+        self._estimate.header.frame_id = WORLD_FRAME_NED
+        self._estimate.child_frame_id = BODY_FRAME_FRD
         self.create_timer(WATCHDOG_PERIOD, self._watchdog)
         self.diagnostics = Diagnostics(self, "auv")
         self._command = Float64()
@@ -124,10 +153,44 @@ class DepthAutopilotNode(Node):
         return base.with_changes(mode=p("mode"), feedforward=bool(p("feedforward")),
                                  depth_offset=float(p("depth_offset")), plane_limit=float(p("plane_limit")),
                                  rho=float(p("lq_rho")), smc_eta=float(p("smc_eta")),
-                                 smc_boundary_layer=float(p("smc_boundary_layer")))
+                                 smc_boundary_layer=float(p("smc_boundary_layer")),
+                                 measured_states=tuple(p("measured_states")),
+                                 disturbances=_names(self._disturbance_parameter()))
+
+    def _disturbance_parameter(self) -> list[str] | None:
+        """``disturbances`` (declared without a value when the design file has none)."""
+        if not self.has_parameter("disturbances"):
+            return None
+        try:
+            return self.get_parameter("disturbances").value
+        except ParameterUninitializedException:
+            return None
+
+    def _check_startup(self) -> None:
+        """The consistency checks of :meth:`_validate` on the start-up values (raise: the node exits 1)."""
+        names = ("plane_limit", "surface_plane_angle", "depth_envelope_min", "depth_envelope_max",
+                 "measured_states")
+        self._ready = True
+        try:
+            result = self._validate([self.get_parameter(n) for n in names])
+        finally:
+            self._ready = False
+        if not result.successful:
+            raise ValueError(f"{AUTOPILOT_NODE}: bad parameters: {result.reason}")
 
     def _validate(self, parameters: list[Parameter]):
         values = {p.name: p.value for p in parameters}
+        if "measured_states" in values or "disturbances" in values:
+            measured = values.get("measured_states", None)
+            if measured is None:
+                measured = self.get_parameter("measured_states").value
+            disturbances = values["disturbances"] if "disturbances" in values else self._disturbance_parameter()
+            try:
+                check_observable(self.model, list(measured or []), _names(disturbances), "parameters")
+                AutopilotSettings(measured_states=tuple(measured or []), disturbances=_names(disturbances),
+                                  source="parameters")
+            except (ConfigError, ValueError) as exc:
+                return set_result(str(exc))
         if "mode" in values and values["mode"] not in MODES:
             return set_result(f"mode must be one of {list(MODES)}, got {values['mode']!r}")
         if "failsafe" in values and values["failsafe"] not in FAILSAFES:
@@ -149,6 +212,8 @@ class DepthAutopilotNode(Node):
         high = values.get("depth_envelope_max", self.get_parameter("depth_envelope_max").value)
         if low >= high:
             return set_result(f"depth_envelope_min {low} m must be below depth_envelope_max {high} m")
+        if not hasattr(self, "autopilot"):
+            return set_result(None)
         try:
             candidate = self.autopilot.settings
             names = {"lq_rho": "rho", "smc_eta": "smc_eta", "smc_boundary_layer": "smc_boundary_layer",
@@ -164,7 +229,8 @@ class DepthAutopilotNode(Node):
         if not self._ready:
             return
         names = {p.name for p in parameters}
-        design = {"mode", "feedforward", "depth_offset", "plane_limit", "lq_rho", "smc_eta", "smc_boundary_layer"}
+        design = {"mode", "feedforward", "depth_offset", "plane_limit", "lq_rho", "smc_eta", "smc_boundary_layer",
+                  "measured_states", "disturbances"}
         if names & design:
             self.autopilot.apply_settings(self._settings(self.autopilot.settings))
             self.get_logger().info(f"applied {sorted(names & design)}; mode {self.autopilot.mode}")
@@ -175,11 +241,11 @@ class DepthAutopilotNode(Node):
         depth = message.pose.pose.position.z
         rate = message.twist.twist.linear.z
         if not (math.isfinite(depth) and math.isfinite(rate)):
-            self._drop("cage: pose.pose.position.z/twist.twist.linear.z not finite")
+            self._drop("cage pose.pose.position.z/twist.twist.linear.z: not finite")
             return
         t_ns = stamp_ns(message)
         if not self.autopilot.update_reference(t_ns, depth, rate):
-            self.dropped["cage: duplicate or out-of-order stamp"] += 1
+            self.dropped["cage header.stamp"] += 1
             return
         if self.reference_lost:
             self.reference_lost = False
@@ -191,48 +257,73 @@ class DepthAutopilotNode(Node):
     def _on_odometry(self, message: Odometry) -> None:
         p = message.pose.pose
         t = message.twist.twist
-        fields = OdometryFields(message.header.frame_id, message.child_frame_id, p.position.z,
-                                (p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w),
-                                t.linear.x, t.linear.z, t.angular.y)
+        measured = self.autopilot.settings.measured_states
+        # fields of unmeasured states are not read (a driver may leave them NaN)
+        orientation = ((p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w)
+                       if "theta" in measured else (0.0, 0.0, 0.0, 1.0))
+        fields = OdometryFields(message.header.frame_id, message.child_frame_id, p.position.z, orientation,
+                                t.linear.x, t.linear.z if "w" in measured else 0.0,
+                                t.angular.y if "q" in measured else 0.0)
         try:
             state, _ = state_from_fields(fields)
         except ValueError as exc:
-            self._drop(f"odometry {exc}")
+            self._drop(str(exc))
             return
+        if "w" not in measured:
+            state[State.W] = math.nan
+        if "q" not in measured:
+            state[State.Q] = math.nan
         depth = state[State.Z]
-        if not self.get_parameter("depth_envelope_min").value <= depth <= self.get_parameter("depth_envelope_max").value:
-            self._drop(f"odometry pose.pose.position.z: depth {depth:.3f} m outside the envelope")
+        low, high = self.get_parameter("depth_envelope_min").value, self.get_parameter("depth_envelope_max").value
+        if not low <= depth <= high:
+            self._drop(f"pose.pose.position.z: depth {depth:.3f} m outside the envelope [{low}, {high}] m")
             return
-        if abs(state[State.THETA]) > self.get_parameter("max_pitch").value:
-            self._drop(f"odometry pose.pose.orientation: |pitch| {math.degrees(abs(state[State.THETA])):.1f} deg "
-                       "above max_pitch")
+        if "theta" in measured and abs(state[State.THETA]) > self.get_parameter("max_pitch").value:
+            self._drop(f"pose.pose.orientation: |pitch| {math.degrees(abs(state[State.THETA])):.1f} deg "
+                       f"above max_pitch {math.degrees(self.get_parameter('max_pitch').value):.1f} deg")
             return
         t_ns = stamp_ns(message)
-        if self.last_stamp_ns is not None and t_ns <= self.last_stamp_ns:
-            self.dropped["odometry: duplicate or out-of-order stamp"] += 1
+        if t_ns <= 0:
+            self._drop("header.stamp: zero or negative (unstamped odometry)")
             return
+        if self.last_stamp_ns is not None:
+            if t_ns <= self.last_stamp_ns:
+                self._drop(f"header.stamp: duplicate or out of order ({(t_ns - self.last_stamp_ns) * 1e-9:+.3f} s)")
+                return
+            jump = (t_ns - self.last_stamp_ns) * 1e-9
+            if jump > self.get_parameter("input_timeout").value and not self.failsafe_active:
+                self._drop(f"header.stamp: jumped {jump:.3f} s ahead while messages kept arriving")
+                return
+        self._last_arrival_ns = self.get_clock().now().nanoseconds
         if self.sync and self.autopilot.reference_estimator.stamp_ns != t_ns:
             self._pending = (t_ns, state)
             return
         self._step(t_ns, state)
 
     def _drop(self, reason: str) -> None:
-        self.dropped[reason] += 1
-        if self.dropped[reason] == 1 or self.diagnostics.level == "OK":
-            self.diagnostics.update("WARN", f"dropped: {reason}", self._figures())
+        """Count a dropped input under its field (the text before ':'), WARN naming it."""
+        key = reason.split(":", 1)[0]
+        self.dropped[key] += 1
+        if self.dropped[key] == 1 or self.diagnostics.level == "OK":
+            self.diagnostics.update("WARN", f"dropped odometry: {reason}", self._figures())
 
     # -- the step -----------------------------------------------------------------------
     def _step(self, t_ns: int, state: list[float]) -> None:
-        if self.failsafe_active:
+        recovering = self.failsafe_active
+        if recovering:
             self.failsafe_active = False
             self.autopilot.reset(plane=self.last_command)
-            self.diagnostics.update("OK", "odometry back: tracking resumed", self._figures())
         self._update_reference_health(t_ns, state[State.Z])
         output = self.autopilot.compute(t_ns, np.asarray(state))
         command = float(output.plane)
         if not math.isfinite(command):  # never publish garbage: hold the last good command
-            self._drop("computed command not finite")
+            self._drop("command: computed plane not finite, holding the last one")
+            self.autopilot.reset(plane=self.last_command)
             command = self.last_command
+        if recovering:
+            self.recovery_jump = command - self.last_command
+            self.diagnostics.update("OK", f"odometry back: tracking resumed (plane step {self.recovery_jump:+.4f} rad)",
+                                    self._figures())
         self.last_command = command
         self.last_stamp_ns = t_ns
         self._command.data = command
@@ -240,6 +331,7 @@ class DepthAutopilotNode(Node):
         self.steps += 1
         self.saturated_steps += bool(output.saturated)
         self._last_error = float(state[State.Z] - output.reference.depth)
+        self._publish_estimate(t_ns, output)
         if self.steps % 100 == 1:
             if self.diagnostics.level == "WARN" and not self.reference_lost and self.steps > 1:
                 self.diagnostics.update("OK", f"tracking ({self.autopilot.mode})", self._figures())
@@ -264,10 +356,37 @@ class DepthAutopilotNode(Node):
         self.diagnostics.update("WARN", f"no cage reference for {self.get_parameter('reference_timeout').value} s: "
                                 f"holding {hold:.2f} m", self._figures())
 
+    def _publish_estimate(self, t_ns: int, output) -> None:
+        """~/state_estimate: the state the law used (x̂, or the measurement), NED/FRD, with variances."""
+        x = output.state
+        m = self._estimate
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
+        m.pose.pose.position.z = float(x[State.Z])
+        qx, qy, qz, qw = pitch_quaternion(float(x[State.THETA]))
+        m.pose.pose.orientation.x, m.pose.pose.orientation.y = qx, qy
+        m.pose.pose.orientation.z, m.pose.pose.orientation.w = qz, qw
+        m.twist.twist.linear.x = float(self.model.forward_speed)
+        m.twist.twist.linear.z = float(x[State.W])
+        m.twist.twist.angular.y = float(x[State.Q])
+        estimator = self.autopilot.estimator
+        if estimator is not None:
+            variance = np.diag(estimator.covariance)[:4]
+        else:
+            variance = np.asarray(self.autopilot.settings.noise_std, float) ** 2
+        pose = [UNKNOWN_VARIANCE if i % 7 == 0 else 0.0 for i in range(36)]
+        twist = list(pose)
+        pose[14], pose[28] = float(variance[State.Z]), float(variance[State.THETA])  # z, pitch
+        twist[14], twist[28] = float(variance[State.W]), float(variance[State.Q])  # heave, pitch rate
+        m.pose.covariance, m.twist.covariance = pose, twist
+        self.estimate_pub.publish(m)
+        if output.disturbance is not None:
+            self._disturbance = {f"disturbance_{name}": float(value) for name, value in
+                                 zip(self.autopilot.settings.disturbances, np.ravel(output.disturbance))}
+
     def _watchdog(self) -> None:
-        if self.last_stamp_ns is None:
+        if self._last_arrival_ns is None:
             return
-        age = self.get_clock().now().nanoseconds - self.last_stamp_ns
+        age = self.get_clock().now().nanoseconds - self._last_arrival_ns
         if age <= self.get_parameter("input_timeout").value * 1e9:
             return
         target = 0.0 if self.get_parameter("failsafe").value == "neutral" else float(
@@ -279,6 +398,8 @@ class DepthAutopilotNode(Node):
         self.command_pub.publish(self._command)
         if not self.failsafe_active:
             self.failsafe_active = True
+            self.last_stamp_ns = None  # the next good message resumes, whatever its stamp
+            self._pending = None
             self.diagnostics.update("ERROR", f"no odometry for {age * 1e-9:.2f} s: failsafe "
                                     f"{self.get_parameter('failsafe').value} ({target:+.3f} rad)", self._figures())
 
@@ -292,7 +413,10 @@ class DepthAutopilotNode(Node):
             "saturated_fraction": getattr(self, "saturated_steps", 0) / max(1, getattr(self, "steps", 0)),
             "failsafe": getattr(self, "failsafe_active", False),
             "reference_lost": getattr(self, "reference_lost", False),
+            "measured_states": ",".join(self.get_parameter("measured_states").value or []),
+            "recovery_jump_rad": getattr(self, "recovery_jump", 0.0),
         }
+        figures.update(getattr(self, "_disturbance", {}))
         for reason, count in getattr(self, "dropped", {}).items():
             figures[f"dropped[{reason}]"] = count
         return figures

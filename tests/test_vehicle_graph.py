@@ -1,0 +1,147 @@
+"""Ready for the real vehicle: `auv launch --only depth_autopilot cage_target` against a stand-in driver.
+
+Each test is a real multi-process run in real time: tests/standin_driver.py runs a
+different (nonlinear, perturbed) plant and honours only the topic contract.
+"""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from auv_cage_target.motions import SineMotion
+from conftest import REPO, VENV_BIN
+
+DRIVER = REPO / "tests" / "standin_driver.py"
+AUV = str(VENV_BIN / "auv")
+PLANE_LIMIT = 0.4
+
+
+def read_log(path: Path) -> dict[str, np.ndarray]:
+    data = np.genfromtxt(path, delimiter=",", names=True, dtype=None, encoding=None)
+    return {name: data[name] for name in data.dtype.names}
+
+
+def run_graph(processes, ros_env, tmp_path, duration: float, driver_args: list[str], launch_args: list[str] = ()):
+    """Start the driver and the autopilot + cage; wait for the driver to finish; return its log."""
+    log = tmp_path / "driver.csv"
+    launch = processes.start([AUV, "launch", "--only", "depth_autopilot", "cage_target", *launch_args], ros_env)
+    time.sleep(4.0)  # the autopilot is up before the vehicle moves (else: an open-loop start transient)
+    driver = processes.start([sys.executable, str(DRIVER), "--log", str(log), "--duration", str(duration),
+                              *driver_args], ros_env)
+    try:
+        driver.wait(duration + 30)
+    finally:
+        launch.send_signal(2)
+        out, _ = launch.communicate(timeout=15)
+    assert launch.returncode == 0, out
+    assert "died" not in out, out
+    return read_log(log), (tmp_path / "driver.csv.diag").read_text(), out
+
+
+def cage_depth(stamps_ns: np.ndarray, depth=10.0, amplitude=1.0, period=8.0) -> np.ndarray:
+    return np.asarray(SineMotion(depth, amplitude, period).sample(stamps_ns * 1e-9).depth)
+
+
+def assert_commands_sane(log):
+    command = log["command"]
+    assert np.all(np.isfinite(command)), "a non-finite command was received"
+    assert np.all(np.abs(command) <= PLANE_LIMIT + 1e-12)
+    assert log["commands"][-1] > 0.8 * len(command)
+
+
+@pytest.mark.parametrize("convention", ["ned", "enu"])
+def test_driver_swap_both_conventions(processes, ros_env, tmp_path, convention):
+    """The nonlinear plant with 5 % coefficient errors, 50 Hz, NED/FRD or ENU/FLU: tracks the 1 m / 8 s cage."""
+    log, diag, _ = run_graph(processes, ros_env, tmp_path, 22.0,
+                             ["--convention", convention, "--rate", "50", "--perturb", "0.05"])
+    assert_commands_sane(log)
+    t = (log["stamp"] - log["stamp"][0]) * 1e-9
+    late = t >= 12.0
+    error = log["z"][late] - cage_depth(log["stamp"][late])
+    rms = float(np.sqrt(np.mean(error**2)))
+    print(f"{convention}: RMS depth error {rms:.3f} m (12-22 s)")
+    assert rms < 0.3  # a wrong sign anywhere saturates the plane and loses the cage by metres
+    assert np.abs(log["theta"]).max() < 0.5
+    estimate = log["estimate_z"][late][1:]
+    assert np.nanmax(np.abs(estimate - log["z"][late][:-1])) < 0.05  # ~/state_estimate is NED depth
+
+
+def test_partial_sensing_disturbance_steady_state(processes, ros_env, tmp_path):
+    """w not measured, buoyancy + trim, sensor noise, ENU driver, fixed cage: mean depth error ≤ 0.02 m."""
+    log, diag, out = run_graph(
+        processes, ros_env, tmp_path, 44.0,
+        ["--convention", "enu", "--rate", "50", "--heave-force", "50", "--pitch-moment", "20",
+         "--noise", "0.002", "0.002", "0.02", "0.02"],
+        ["-p", "cage_target.motion:=fixed", "-p", "depth_autopilot.measured_states:=[q, theta, z]",
+         "-p", "depth_autopilot.disturbances:=[pitch_moment, heave_force]"])
+    assert_commands_sane(log)
+    t = (log["stamp"] - log["stamp"][0]) * 1e-9
+    late = t >= 32.0  # the paper's slow LQ servo settles in ~18 s after the estimator learned the trim
+    error = log["z"][late] - 10.0
+    print(f"steady state: mean {error.mean():+.4f} m, RMS {np.sqrt(np.mean(error**2)):.4f} m (32-44 s)")
+    assert abs(error.mean()) <= 0.02
+    assert np.sqrt(np.mean(error**2)) <= 0.05
+
+
+FAULTS = ["nan@6", "inf@7.5", "depth@9", "pitch@10.5", "frame@12", "duplicate@13.5", "old@15", "stale@18/1.0"]
+"""0.3 s of each bad input (shorter than input_timeout: dropped, tracking goes on), then 1 s of silence."""
+
+
+def test_bad_input_and_stale_failsafe(processes, ros_env, tmp_path):
+    """Each bad input for 0.3 s (dropped, no failsafe), then 1 s without odometry (failsafe surface), then good data."""
+    log, diag, out = run_graph(
+        processes, ros_env, tmp_path, 34.0,
+        ["--convention", "ned", "--rate", "50", "--faults", ",".join(FAULTS), "--fault-duration", "0.3"],
+        ["-p", "depth_autopilot.failsafe:=surface", "-p", "depth_autopilot.input_timeout:=0.5"])
+    assert_commands_sane(log)
+    for field in ("pose.pose.position.z", "twist.twist.angular.y", "pose.pose.orientation",
+                  "header.frame_id/child_frame_id", "header.stamp"):
+        assert f"dropped odometry: {field}" in diag, (field, diag)
+    errors = [line for line in diag.splitlines() if "\t2\t" in line]
+    assert len(errors) >= 1 and all("no odometry for" in line for line in errors), errors  # only the silence
+    assert "odometry back: tracking resumed" in diag
+    t = (log["stamp"] - log["stamp"][0]) * 1e-9
+    faulty = log["fault"].astype(str) != ""
+    bad_windows = faulty & (t < 18.0)
+    assert log["commands"][bad_windows].size and np.all(np.isfinite(log["command"][bad_windows]))
+    stale = (t >= 18.6) & (t < 19.0)
+    assert log["command"][stale][-1] == pytest.approx(-0.2, abs=0.06)  # moving to the nose-up surface plane
+    around = (t >= 17.5) & (t < 21.0)
+    jumps = np.abs(np.diff(log["command"][around]))
+    print(f"failsafe and recovery: largest command change {jumps.max():.4f} rad per 20 ms step")
+    assert jumps.max() <= 1.0 * 0.05 + 1e-9  # within the rate limit (1 rad/s) of the 20 Hz watchdog
+    def rms(a, b):
+        window = (t >= a) & (t < b)
+        return float(np.sqrt(np.mean((log["z"][window] - cage_depth(log["stamp"][window])) ** 2)))
+    # the 1 s of nose-up failsafe lifts the vehicle ~1 m; the paper's LQ servo settles in ~18 s
+    print(f"after the failsafe: RMS {rms(20, 24):.3f} m (20-24 s), {rms(29, 34):.3f} m (29-34 s)")
+    assert rms(29, 34) < 0.5 and rms(29, 34) < 0.7 * rms(20, 24)
+
+
+def test_parameter_rejection_through_the_service(processes, ros_env):
+    launch = processes.start([AUV, "launch", "--only", "depth_autopilot"], ros_env)
+    try:
+        def param(*args):
+            return subprocess.run([AUV, "param", *args, "--timeout", "10"], env=ros_env, capture_output=True,
+                                  text=True, timeout=30)
+        result = param("set", "depth_autopilot", "plane_limit", "0.5")
+        assert "above the vehicle file's physical limit" in result.stdout + result.stderr
+        result = param("set", "depth_autopilot", "measured_states", "[q, theta]")
+        assert "'z' must be measured" in result.stdout + result.stderr
+        result = param("set", "depth_autopilot", "disturbances", "[pitch_moment, heave_force]")
+        assert "successful" in result.stdout, result.stdout + result.stderr
+        result = param("set", "depth_autopilot", "measured_states", "[z]")
+        assert "observability rank 5 < 6" in result.stdout + result.stderr, result.stdout + result.stderr
+        result = param("set", "depth_autopilot", "failsafe", "explode")
+        assert "failsafe must be one of" in result.stdout + result.stderr
+        result = param("get", "depth_autopilot", "plane_limit")
+        assert "0.4" in result.stdout
+    finally:
+        launch.send_signal(2)
+        launch.communicate(timeout=15)

@@ -1,0 +1,160 @@
+"""`auv launch` as the vehicle runs it: SIGKILL of a node, SIGINT/SIGTERM, bad config, shared memory."""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import CONFIG_DIR, VENV_BIN
+
+AUV = str(VENV_BIN / "auv")
+SHM = Path("/dev/shm")
+
+
+def children_of(pid: int) -> dict[int, str]:
+    """PID → command line of the direct children of ``pid`` (from /proc)."""
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            if ppid == pid:
+                found[int(entry.name)] = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, IndexError, ValueError):
+            continue
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def shm_files() -> set[str]:
+    """Fast DDS per-participant segments.
+
+    The per-port files (``fastrtps_port<N>``, ``sem.fastrtps_port<N>_mutex``) are excluded:
+    they belong to a domain's port numbers and are reused by the next participant on
+    that port (``fastdds shm clean`` keeps them too); they do not grow run after run.
+    """
+    names = {p.name for p in SHM.glob("*fastrtps*")} | {p.name for p in SHM.glob("*fastdds*")}
+    return {n for n in names if "_port" not in n}
+
+
+def held_shm_files() -> set[str]:
+    """Shared-memory files some live process has mapped or open."""
+    held = set()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            for line in (entry / "maps").read_text().splitlines():
+                if "/dev/shm/" in line:
+                    held.add(line.rsplit("/", 1)[1].split()[0])
+            for fd in (entry / "fd").iterdir():
+                target = os.readlink(fd)
+                if target.startswith("/dev/shm/"):
+                    held.add(target.rsplit("/", 1)[1])
+        except OSError:
+            continue
+    return held
+
+
+def start_launch(processes, ros_env, *args):
+    proc = processes.start([AUV, "launch", "--only", "depth_autopilot", "cage_target", *args], ros_env)
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        nodes = children_of(proc.pid)
+        if len(nodes) == 2 and all(len(children_of(p)) >= 0 for p in nodes):
+            break
+        time.sleep(0.1)
+    time.sleep(4.0)  # the nodes are up (rclpy init and discovery)
+    return proc, children_of(proc.pid)
+
+
+def test_sigkill_of_a_node_is_reported_and_the_rest_stopped(processes, ros_env):
+    before = shm_files()
+    proc, nodes = start_launch(processes, ros_env)
+    assert len(nodes) == 2, nodes
+    victim = next(pid for pid, cmd in nodes.items() if "depth_autopilot" in cmd)
+    killed = time.monotonic()
+    os.kill(victim, signal.SIGKILL)
+    out, _ = proc.communicate(timeout=15)
+    # the runner noticed within 2 s (it prints the death before stopping the others)
+    assert "node 'depth_autopilot' died (killed by SIGKILL)" in out, out
+    assert proc.returncode != 0
+    detect = [line for line in out.splitlines() if "died" in line]
+    assert detect
+    elapsed = time.monotonic() - killed
+    print(f"SIGKILL: runner exited {proc.returncode} after {elapsed:.2f} s (incl. stopping the cage and shm clean)")
+    assert all(not alive(pid) for pid in nodes), "orphan node process"
+    leftover = (shm_files() - before) - held_shm_files()
+    assert not leftover, f"Fast DDS shared memory left by the run: {sorted(leftover)}"
+
+
+def test_sigkill_detected_within_two_seconds(processes, ros_env):
+    proc, nodes = start_launch(processes, ros_env)
+    victim = next(pid for pid, cmd in nodes.items() if "cage" in cmd)
+    os.kill(victim, signal.SIGKILL)
+    killed = time.monotonic()
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        if "died" in line:
+            break
+    detection = time.monotonic() - killed
+    print(f"SIGKILL detection: {detection:.3f} s")
+    assert detection < 2.0
+    proc.wait(15)
+    assert proc.returncode != 0
+    assert all(not alive(pid) for pid in nodes)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_everything_with_exit_0(processes, ros_env, signum):
+    before = shm_files()
+    proc, nodes = start_launch(processes, ros_env)
+    start = time.monotonic()
+    proc.send_signal(signum)
+    out, _ = proc.communicate(timeout=15)
+    elapsed = time.monotonic() - start
+    print(f"{signal.Signals(signum).name}: exit {proc.returncode} in {elapsed:.2f} s")
+    assert proc.returncode == 0, out
+    assert elapsed < 5.0
+    assert all(not alive(pid) for pid in nodes)
+    leftover = (shm_files() - before) - held_shm_files()
+    assert not leftover, sorted(leftover)
+
+
+@pytest.mark.parametrize("file, key, text, problem", [
+    ("autopilot.yaml", "estimator.noise_std", "estimator:\n  noise_std: [0.1, 0.1]\n", "shape (4,)"),
+    ("autopilot.yaml", "measured_states", "estimator:\n  measured_states: [z]\n  disturbances: [pitch_moment, heave_force]\n",
+     "observability"),
+    ("depth_autopilot.yaml", "failsafe", "depth_autopilot:\n  ros__parameters:\n    failsafe: explode\n", "must be one of"),
+    ("depth_autopilot.yaml", "plane_limit", "depth_autopilot:\n  ros__parameters:\n    plane_limit: 0.6\n",
+     "physical limit"),
+    ("depth_autopilot.yaml", "measured_states",
+     "depth_autopilot:\n  ros__parameters:\n    measured_states: [q, theta]\n", "'z' must be measured"),
+])
+def test_bad_config_fails_before_any_node_starts(processes, ros_env, tmp_path, file, key, text, problem):
+    config = tmp_path / "config"
+    shutil.copytree(CONFIG_DIR, config)
+    if file == "autopilot.yaml":
+        (config / file).write_text((CONFIG_DIR / file).read_text().split("estimator:")[0] + text)
+    else:
+        (config / file).write_text(text)
+    result = subprocess.run([AUV, "launch", "--config-dir", str(config), "--only", "depth_autopilot"],
+                            env=ros_env, capture_output=True, text=True, timeout=60)
+    message = result.stdout + result.stderr
+    assert result.returncode != 0
+    assert "started" not in result.stdout, message
+    assert str(config / file) in message and key in message and problem in message, message
