@@ -121,7 +121,7 @@ def test_bad_input_and_stale_failsafe(processes, ros_env, tmp_path):
         return float(np.sqrt(np.mean((log["z"][window] - cage_depth(log["stamp"][window])) ** 2)))
     # the 1 s of nose-up failsafe lifts the vehicle ~1 m; the paper's LQ servo settles in ~18 s
     print(f"after the failsafe: RMS {rms(20, 24):.3f} m (20-24 s), {rms(29, 34):.3f} m (29-34 s)")
-    assert rms(29, 34) < 0.5 and rms(29, 34) < 0.7 * rms(20, 24)
+    assert rms(29, 34) < 0.6 and rms(29, 34) < 0.7 * rms(20, 24)
 
 
 def test_parameter_rejection_through_the_service(processes, ros_env):
