@@ -19,14 +19,35 @@ REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 CONFIG_DIR = REPO / "config"
 
-_BASE_DOMAIN = 10 + (os.getpid() % 40) * 2
-_counter = [0]
+_DOMAIN_LOCKS: dict[int, object] = {}
+_LOCK_DIR = Path(os.environ.get("TMPDIR", "/tmp"))
+
+
+def _claim_domain(candidate: int) -> bool:
+    """Hold an exclusive lock on ``candidate`` for this process's life (other test runs skip it)."""
+    import fcntl
+
+    handle = open(_LOCK_DIR / f"auv_ros_domain_{candidate}.lock", "w")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        return False
+    _DOMAIN_LOCKS[candidate] = handle
+    return True
 
 
 def next_domain_id() -> int:
-    """A ROS_DOMAIN_ID not shared with other tests of this run (nor, likely, of parallel runs)."""
-    _counter[0] += 1
-    return 10 + (_BASE_DOMAIN + _counter[0] * 7) % 90
+    """A ROS_DOMAIN_ID (10..99) used by no other test of this run nor of a concurrent run."""
+    start = os.getpid() % 90
+    for offset in range(90):
+        candidate = 10 + (start + offset) % 90
+        if candidate not in _DOMAIN_LOCKS and _claim_domain(candidate):
+            return candidate
+    raise RuntimeError("no free ROS_DOMAIN_ID in 10..99")
+
+
+_BASE_DOMAIN = next_domain_id()
 
 
 def make_ros_env(domain_id: int | None = None) -> dict[str, str]:

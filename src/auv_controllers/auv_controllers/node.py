@@ -283,7 +283,9 @@ class DepthAutopilotNode(Node):
                        f"above max_pitch {math.degrees(self.get_parameter('max_pitch').value):.1f} deg")
             return
         t_ns = stamp_ns(message)
-        if t_ns <= 0:
+        # t = 0 is legitimate under sim time (the plant's first lockstep step); in real time
+        # a zero stamp means an unstamped message.
+        if t_ns < 0 or (t_ns == 0 and not self.get_parameter("use_sim_time").value):
             self._drop("header.stamp: zero or negative (unstamped odometry)")
             return
         if self.last_stamp_ns is not None:
