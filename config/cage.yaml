@@ -22,7 +22,7 @@ cage_target:
     gamma: 3.3                        # [-] JONSWAP peak enhancement, 1..10 (unused for ittc)
     ship_speed: 0.0                   # [m/s] ship speed through the water, 0..15
     wave_heading: 180.0               # [deg] 180 head seas, 90 beam, 0 following
-    lever_arm: 0.0                    # [m] crane/A-frame tip forward of midships (stern A-frame ~ -L/2)
+    lever_arm: -33.75                 # [m] crane/A-frame tip forward of midships: a stern A-frame (-0.45 L)
     ship_length: 75.0                 # [m] box-like hull (Jensen et al. 2004): length L, 10..400
     ship_beam: 17.0                   # [m] beam B, 2..80, > ship_draft
     ship_draft: 6.0                   # [m] draught T, 0.5..30

@@ -245,8 +245,9 @@ def test_spectral_statistics_agree_with_the_series():
     assert 4.0 * np.std(heave) == pytest.approx(stats.significant_heave, rel=0.05)
     ups = np.count_nonzero((heave[:-1] < 0) & (heave[1:] >= 0))
     assert t[-1] / ups == pytest.approx(stats.zero_crossing_period, rel=0.05)
-    # the default ship (75 m, head seas, midships) heaves less than the waves at SS4
-    assert 0.1 < stats.heave_std < 0.47
+    # the default stern A-frame of the 75 m ship in head seas: the ship's pitch times the
+    # 33.75 m lever arm adds to its heave, about the wave's own std Hs/4 = 0.47 m at SS4
+    assert 0.3 < stats.heave_std < 0.7
     assert 6.0 < stats.mean_period < 11.0
 
 

@@ -1,7 +1,7 @@
 """``auv launch``: start the graph of config/graph.yaml, one process per node.
 
 * logs of every node are prefixed with its name;
-* Ctrl-C / SIGTERM / ``--duration`` stop every node (SIGINT, then SIGKILL after 5 s), exit 0;
+* Ctrl-C / SIGTERM / ``--duration`` stop every node (SIGINT, SIGTERM, SIGKILL; all within 4.5 s), exit 0;
 * a node that dies stops the rest; the runner exits 1 naming it (within ~0.1 s of the death);
 * after an abnormal end, Fast DDS shared-memory files no process holds are removed
   (``fastdds shm clean``);
@@ -211,22 +211,35 @@ def run(args: argparse.Namespace) -> int:
 
 
 def shutdown(children: list[Child]) -> bool:
-    """SIGINT the nodes first and the recorder last; SIGKILL what is left after the timeout."""
+    """Stop the nodes first and the recorder last, within :data:`STOP_TIMEOUT` in all.
+
+    Each group gets SIGINT, then SIGTERM if still alive after half its budget, then SIGKILL
+    (a node still importing or inside DDS set-up may miss the first signal).
+    """
     nodes = [c for c in children if c.name != "recorder"]
     recorders = [c for c in children if c.name == "recorder"]
     clean = True
-    for group in (nodes, recorders):
+    budgets = ((nodes, 0.6 * STOP_TIMEOUT), (recorders, 0.3 * STOP_TIMEOUT))
+    for group, budget in budgets:
+        start = time.monotonic()
         for child in group:
             child.signal(signal.SIGINT)
-        deadline = time.monotonic() + STOP_TIMEOUT
-        for child in group:
-            try:
-                child.process.wait(max(0.05, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                print(f"[auv launch] {child.name} did not stop in {STOP_TIMEOUT} s: SIGKILL", file=sys.stderr)
-                child.signal(signal.SIGKILL)
-                child.process.wait(2.0)
-                clean = False
+        escalated = False
+        while any(c.process.poll() is None for c in group):
+            elapsed = time.monotonic() - start
+            if elapsed >= budget:
+                for child in group:
+                    if child.process.poll() is None:
+                        print(f"[auv launch] {child.name} did not stop in {budget:.1f} s: SIGKILL", file=sys.stderr)
+                        child.signal(signal.SIGKILL)
+                        child.process.wait(2.0)
+                        clean = False
+                break
+            if not escalated and elapsed >= budget / 2:
+                for child in group:
+                    child.signal(signal.SIGTERM)
+                escalated = True
+            time.sleep(0.02)
     for child in children:
         child.finish_output()
     return clean

@@ -53,7 +53,10 @@ def ensure_ament_prefix() -> None:
 def run(args: argparse.Namespace) -> int:
     ensure_ament_prefix()
     path = find_executable(args.package, args.executable)
+    from auv_bringup.launcher import DEFAULT_DOMAIN_ID
+
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID)
     sys.stdout.flush()
     os.execv(str(path), [str(path), *args.argv])
     return 0  # not reached

@@ -272,7 +272,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("ship_speed", 0.0, "m/s", "ship speed through the water", 0.0, 15.0),
     ParameterSpec("wave_heading", 180.0, "deg", "wave heading relative to the ship's course, "
                   "180 = head seas, 90 = beam, 0 = following", 0.0, 360.0),
-    ParameterSpec("lever_arm", 0.0, "m", "crane/A-frame tip position forward of midships "
+    ParameterSpec("lever_arm", -33.75, "m", "crane/A-frame tip position forward of midships "
                   "(stern A-frame about -L/2); tip heave = heave - lever_arm*pitch", -400.0, 400.0),
     ParameterSpec("ship_length", 75.0, "m", "ship length L (box-like hull, Jensen et al. 2004)",
                   10.0, 400.0),

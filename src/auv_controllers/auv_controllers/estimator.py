@@ -50,6 +50,8 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg import expm
 
+from auv_controllers.reference import quantize_step
+
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import VehicleModel
 from auv_dynamics.states import N_STATES, STATE_NAMES, State
@@ -148,7 +150,7 @@ def trim_matrix(model: VehicleModel, e: np.ndarray) -> np.ndarray:
     return trim
 
 
-@lru_cache(maxsize=256)
+@lru_cache(maxsize=1024)
 def _zoh(a_bytes: bytes, b_bytes: bytes, n: int, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
     a = np.frombuffer(a_bytes).reshape(n, n)
     b = np.frombuffer(b_bytes)
@@ -233,7 +235,7 @@ class DivingEstimator:
 
     def discretize(self, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
         """ZOH (A_d, B_d) of the augmented model over ``step_ns`` ns (cached)."""
-        return _zoh(self.a.tobytes(), self.b.tobytes(), self.n, int(step_ns))
+        return _zoh(self.a.tobytes(), self.b.tobytes(), self.n, quantize_step(step_ns))
 
     def gain(self, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
         """Steady-state (K, posterior covariance P⁺) for a step of ``step_ns`` (rounded to 1 ms, cached).

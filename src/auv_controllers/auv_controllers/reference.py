@@ -108,7 +108,18 @@ class CageReferenceEstimator:
         return ReferenceSignal(depth, rate, self.acceleration + 0.0 * depth)
 
 
-@lru_cache(maxsize=64)
+DISCRETIZATION_QUANTUM_NS = 10_000
+"""Steps are rounded to 10 µs before discretizing, so real-time stamp jitter hits the cache
+(a scipy expm costs ~0.1–4 ms on these machines; the rounding error is ≤ 5 µs per step).
+Lockstep steps (multiples of 10 µs) are exact."""
+
+
+def quantize_step(step_ns: int) -> int:
+    """``step_ns`` rounded to :data:`DISCRETIZATION_QUANTUM_NS` (at least one quantum)."""
+    return max(DISCRETIZATION_QUANTUM_NS, int(round(step_ns / DISCRETIZATION_QUANTUM_NS)) * DISCRETIZATION_QUANTUM_NS)
+
+
+@lru_cache(maxsize=1024)
 def _discretize(a_bytes: bytes, b_bytes: bytes, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
     a = np.frombuffer(a_bytes).reshape(4, 4)
     b = np.frombuffer(b_bytes)
@@ -121,7 +132,7 @@ def _discretize(a_bytes: bytes, b_bytes: bytes, step_ns: int) -> tuple[np.ndarra
 
 def discretize(model: VehicleModel, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order-hold (Ad, Bd) of the nominal model for a step of ``step_ns`` (cached)."""
-    return _discretize(model.A.tobytes(), model.B.tobytes(), int(step_ns))
+    return _discretize(model.A.tobytes(), model.B.tobytes(), quantize_step(step_ns))
 
 
 class ReferenceModel:

@@ -112,6 +112,9 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None,
     Returns the process exit code: 0 on Ctrl-C / SIGTERM or when the node sets its
     ``finished`` attribute, 1 if the node failed to start (bad configuration).
     """
+    import os
+
+    executor_kind = os.environ.get("AUV_EXECUTOR", executor_kind)
     rclpy.init(args=args)
     node = None
     code = 0
