@@ -69,3 +69,21 @@ def test_graph_is_deterministic(ros_env, tmp_path):
         assert run.returncode == 0, run.output[-3000:]
     np.testing.assert_array_equal(runs[0].truth, runs[1].truth)
     print(f"lockstep wall time for 20 s simulated: {runs[0].wall_time:.1f} s, {runs[1].wall_time:.1f} s")
+
+
+@pytest.mark.parametrize("sea_state, mode, bound", [(3, "lq_servo", 0.01), (4, "smc", 0.05)])
+def test_graph_tracks_sea_state_cage(ros_env, tmp_path, sea_state, mode, bound):
+    """Ship stopped, head seas, stern A-frame: SS3 nearly perfect, SS4 small but non-zero."""
+    from auv_bringup.references import parse_reference
+
+    motion, start_depth = parse_reference(f"sea_state:{sea_state}", 10.0, 0)
+    run = launch(ros_env, tmp_path, "--sim-time", "--duration", "90", "--mode", mode,
+                 "-p", "cage_target.motion:=sea_state", "-p", f"cage_target.sea_state:={sea_state}",
+                 "-p", "cage_target.depth:=10.0", "-p", "cage_target.seed:=0",
+                 "-p", f"auv_plant.initial_depth:={start_depth!r}")
+    assert run.returncode == 0, run.output[-3000:]
+    t, depth, plane = run.truth[:, 0], run.truth[:, 4], run.truth[:, 5]
+    rms = rms_window(t, depth - motion.sample(t).depth, 30.0, 90.0)
+    assert 0.0 < rms <= bound, f"SS{sea_state} {mode}: RMS {rms:.4f} m"
+    assert np.abs(plane).max() <= MODEL.plane_limit + 1e-12
+    np.testing.assert_allclose(depth, offline(mode, motion, 90.0, start_depth).state[:, 3], atol=1e-9, rtol=0)

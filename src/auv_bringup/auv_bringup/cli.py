@@ -52,6 +52,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(args._module.run(args) or 0)
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # e.g. `auv topic echo ... | head`
+        sys.stderr.close()
+        return 0
     except ValueError as exc:  # ConfigError and other bad input: say what, exit non-zero
         print(f"auv {args.command}: error: {exc}", file=sys.stderr)
         return 2

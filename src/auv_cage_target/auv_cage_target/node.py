@@ -18,7 +18,7 @@ float).  Under sim time the clock starts at 0 and the series is a pure function 
 Topics: ``/cage/odometry`` (nav_msgs/Odometry: ``pose.pose.position.z`` depth m
 down, ``twist.twist.linear.z`` heave rate m/s, frames ``odom_ned`` / ``cage_frd``)
 and ``/cage/accel`` (geometry_msgs/AccelStamped: ``accel.linear.z`` m/s²), both with
-:data:`auv_dynamics.qos.LOOP_QOS`; ``/diagnostics``.
+:data:`auv_dynamics.qos.PUBLISH_QOS`; ``/diagnostics``.
 """
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ from auv_cage_target.motions import (PARAMETERS, CageMotion, ParameterSpec, make
 from auv_dynamics.contract import (CAGE_ACCEL_TOPIC, CAGE_FRAME_FRD, CAGE_NODE,
                                    CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC, WORLD_FRAME_NED)
 from auv_dynamics.errors import ConfigError
-from auv_dynamics.qos import CLOCK_QOS, LOOP_QOS
+from auv_dynamics.qos import CLOCK_QOS, PUBLISH_QOS
 from auv_dynamics.ros_shell import (Diagnostics, float_descriptor, int_descriptor,
                                     plain_descriptor, set_result, spin_node)
 
@@ -83,8 +83,8 @@ class CageTargetNode(Node):
         self._odometry.pose.pose.orientation.w = 1.0
         self._accel = AccelStamped()
         self._accel.header.frame_id = WORLD_FRAME_NED
-        self._odometry_publisher = self.create_publisher(Odometry, CAGE_ODOMETRY_TOPIC, LOOP_QOS)
-        self._accel_publisher = self.create_publisher(AccelStamped, CAGE_ACCEL_TOPIC, LOOP_QOS)
+        self._odometry_publisher = self.create_publisher(Odometry, CAGE_ODOMETRY_TOPIC, PUBLISH_QOS)
+        self._accel_publisher = self.create_publisher(AccelStamped, CAGE_ACCEL_TOPIC, PUBLISH_QOS)
         self.diagnostics = Diagnostics(self, "cage")
 
         self._declaring = True

@@ -44,7 +44,7 @@ from auv_dynamics.contract import (AUTOPILOT_NODE, BODY_FRAME_FRD, CAGE_ODOMETRY
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import OdometryFields, pitch_quaternion, state_from_fields
-from auv_dynamics.qos import LOOP_QOS, subscription_qos
+from auv_dynamics.qos import LOOP_QOS, PUBLISH_QOS, subscription_qos
 from auv_dynamics.ros_shell import Diagnostics, float_descriptor, plain_descriptor, set_result, spin_node
 from auv_dynamics.states import STATE_NAMES, State
 
@@ -133,10 +133,10 @@ class DepthAutopilotNode(Node):
         self.recovery_jump = 0.0
 
         reliability = self.get_parameter("odometry_reliability").value
-        self.command_pub = self.create_publisher(Float64, PLANE_COMMAND_TOPIC, LOOP_QOS)
+        self.command_pub = self.create_publisher(Float64, PLANE_COMMAND_TOPIC, PUBLISH_QOS)
         self.create_subscription(Odometry, ODOMETRY_TOPIC, self._on_odometry, subscription_qos(reliability))
         self.create_subscription(Odometry, CAGE_ODOMETRY_TOPIC, self._on_cage, LOOP_QOS)
-        self.estimate_pub = self.create_publisher(Odometry, f"~/{STATE_ESTIMATE_SUFFIX}", LOOP_QOS)
+        self.estimate_pub = self.create_publisher(Odometry, f"~/{STATE_ESTIMATE_SUFFIX}", PUBLISH_QOS)
         self._estimate = Odometry()
         self._estimate.header.frame_id = WORLD_FRAME_NED
         self._estimate.child_frame_id = BODY_FRAME_FRD

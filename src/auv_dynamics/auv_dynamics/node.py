@@ -28,7 +28,7 @@ from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import fields_from_state
 from auv_dynamics.plant import MODEL_KINDS, Plant, PlantSettings
-from auv_dynamics.qos import CLOCK_QOS, LOOP_QOS
+from auv_dynamics.qos import CLOCK_QOS, LOOP_QOS, PUBLISH_QOS
 from auv_dynamics.ros_shell import (Diagnostics, float_descriptor, int_descriptor, plain_descriptor,
                                     set_result, spin_node)
 
@@ -85,7 +85,7 @@ class PlantNode(Node):
         self.bad_commands = 0
         self.finished = False
 
-        self.odometry_pub = self.create_publisher(Odometry, ODOMETRY_TOPIC, LOOP_QOS)
+        self.odometry_pub = self.create_publisher(Odometry, ODOMETRY_TOPIC, PUBLISH_QOS)
         self.create_subscription(Float64, PLANE_COMMAND_TOPIC, self._on_command, LOOP_QOS)
         self.diagnostics = Diagnostics(self, "auv")
         self._message = Odometry()

@@ -2,8 +2,11 @@
 
 All our publishers are RELIABLE, KEEP_LAST, VOLATILE, so both reliable and
 best-effort readers connect (a best-effort writer would never reach a reliable
-reader).  Depth 10 on the loop topics keeps a short burst while never
-accumulating latency; the lockstep sim never has more than one message in flight.
+reader).  Publishers keep the last 1000 samples (:data:`PUBLISH_QOS`): a reliable
+reader that stalls (a bag recorder flushing to disk while the lockstep graph runs at
+~1000 steps/s) still gets every message; a writer with depth 10 lost 0.9–1.3 s of a
+recording that way.  The autopilot's own subscriptions keep 10 (:data:`LOOP_QOS`):
+it never works through a backlog of stale states.
 """
 from __future__ import annotations
 
@@ -13,7 +16,12 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
 LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
-"""/auv/odometry, /auv/plane_angle_cmd, /cage/odometry, /cage/accel, ~/state_estimate."""
+"""Subscriptions of the loop topics (/auv/odometry, /auv/plane_angle_cmd, /cage/odometry)."""
+
+PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+"""Publishers of /auv/odometry, /auv/plane_angle_cmd, /cage/odometry, /cage/accel, ~/state_estimate."""
 
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -25,7 +33,7 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              durability=DurabilityPolicy.VOLATILE)
 """/diagnostics, as diagnostic_updater publishes it."""
 
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 """/clock from the plant (rclpy's time source reads it best-effort, depth 1)."""

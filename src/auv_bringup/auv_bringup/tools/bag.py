@@ -177,7 +177,7 @@ class Recorder:
             conn = self.writer.add_connection(
                 topic, msgtype, typestore=self.typestore,
                 offered_qos_profiles=[qos_to_rosbags(p) for p in profiles])
-            qos = matching_subscription_qos(profiles, depth=100)
+            qos = matching_subscription_qos(profiles, depth=2000)
             clock = self.node.get_clock()
 
             def on_message(raw: bytes, conn: Any = conn) -> None:

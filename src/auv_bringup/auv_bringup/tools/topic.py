@@ -15,7 +15,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     p = verbs.add_parser("list", help="Output a list of available topics")
     p.add_argument("-t", "--show-types", action="store_true", help="Additionally show the topic type")
-    p.add_argument("--spin-time", type=float, default=3.0,
+    p.add_argument("--spin-time", type=float, default=5.0,
                    help="Seconds to wait at most for discovery (default: %(default)s)")
 
     p = verbs.add_parser("info", help="Print information about a topic: type, publishers, "
@@ -71,7 +71,7 @@ def _list(args: argparse.Namespace) -> int:
 
     with tool_node("topic_list") as node:
         # no daemon: wait for discovery until the graph looks settled (unchanged for
-        # 0.7 s with some other node's topic seen) or --spin-time has passed
+        # 1.5 s with some other node's topic seen) or --spin-time has passed
         deadline = time.monotonic() + max(0.0, args.spin_time)
         topics = topic_types(node)
         stable_since = time.monotonic()
@@ -80,7 +80,7 @@ def _list(args: argparse.Namespace) -> int:
             now_topics = topic_types(node)
             if now_topics != topics:
                 topics, stable_since = now_topics, time.monotonic()
-            elif set(topics) - {"/parameter_events", "/rosout"} and time.monotonic() - stable_since > 0.7:
+            elif set(topics) - {"/parameter_events", "/rosout"} and time.monotonic() - stable_since > 1.5:
                 break
     for name in sorted(topics):
         if args.show_types:

@@ -1,0 +1,156 @@
+"""The tools against the real graph: a recorded lockstep run read back with rosbags,
+the report's numbers recomputed from the bag, echo / hz / param round trips on live nodes."""
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import VENV_BIN
+from graphutil import launch
+
+AUV = str(VENV_BIN / "auv")
+GRAPH_TOPICS = {"/auv/odometry": "nav_msgs/msg/Odometry", "/auv/plane_angle_cmd": "std_msgs/msg/Float64",
+                "/cage/odometry": "nav_msgs/msg/Odometry", "/cage/accel": "geometry_msgs/msg/AccelStamped",
+                "/clock": "rosgraph_msgs/msg/Clock", "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+                "/depth_autopilot/state_estimate": "nav_msgs/msg/Odometry"}
+
+
+def read_bag(path: Path) -> dict[str, list]:
+    from rosbags.highlevel import AnyReader
+
+    out: dict[str, list] = {}
+    with AnyReader([path]) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        for connection, stamp, raw in reader.messages():
+            out.setdefault(connection.topic, []).append((stamp, reader.deserialize(raw, connection.msgtype)))
+    out["_types"] = types  # type: ignore[assignment]
+    return out
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    from conftest import make_ros_env
+
+    tmp = tmp_path_factory.mktemp("record")
+    bag = tmp / "bag"
+    run = launch(make_ros_env(), tmp, "--sim-time", "--duration", "20", "--mode", "smc", "--record", str(bag),
+                 "-p", "cage_target.motion:=sine", "-p", "auv_plant.initial_depth:=10.0")
+    assert run.returncode == 0, run.output[-3000:]
+    return bag, run, read_bag(bag)
+
+
+def test_bag_has_every_graph_topic_with_its_type_and_rate(recorded):
+    bag, run, messages = recorded
+    types = messages["_types"]
+    for topic, msgtype in GRAPH_TOPICS.items():
+        assert types.get(topic) == msgtype, topic
+    steps = 2000  # 20 s at 100 Hz; the plant stops at t = 20 s before publishing it
+    for topic in ("/auv/odometry", "/auv/plane_angle_cmd", "/cage/odometry", "/clock"):
+        assert abs(len(messages[topic]) - steps) <= 0.02 * steps, (topic, len(messages[topic]))
+    for topic in GRAPH_TOPICS:
+        stamps = np.array([t for t, _ in messages[topic]])
+        assert np.all(np.diff(stamps) >= 0), f"{topic}: bag timestamps not monotonic"
+    header = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in messages["/auv/odometry"]])
+    assert np.all(np.diff(header) >= 0)  # a re-sent step 0 (lockstep start-up) may appear twice
+    assert len(np.unique(header)) == steps
+
+
+def test_bag_values_equal_what_the_nodes_published(recorded):
+    _, run, messages = recorded
+    truth = run.truth  # t, q, theta, w, z, delta (delta of row k: the plane held over step k-1 -> k)
+    by_time = {round(t * 100): row for t, *row in truth}
+    odometry = messages["/auv/odometry"]
+    for _, m in odometry:
+        k = round((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9) * 100)
+        q, theta, w, z, _ = by_time[k]
+        assert m.pose.pose.position.z == z and m.twist.twist.linear.z == w and m.twist.twist.angular.y == q
+        assert 2 * np.arctan2(m.pose.pose.orientation.y, m.pose.pose.orientation.w) == pytest.approx(theta, abs=1e-15)
+        assert (m.header.frame_id, m.child_frame_id) == ("odom_ned", "base_link_frd")
+    commands = np.array([m.data for _, m in messages["/auv/plane_angle_cmd"]])
+    applied = truth[1:, 5]
+    # the recorder may subscribe to the command topic a few steps after the plant starts
+    assert 0.98 * len(applied) <= len(commands) <= len(applied)
+    np.testing.assert_array_equal(commands, applied[len(applied) - len(commands):])  # applied as sent
+    cage = messages["/cage/odometry"]
+    t = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in cage])
+    np.testing.assert_allclose([m.pose.pose.position.z for _, m in cage], 10.0 + np.sin(2 * np.pi * t / 8.0),
+                               atol=1e-12)
+
+
+def test_metadata_has_rosbag2_jazzy_fields(recorded):
+    bag, _, _ = recorded
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["version"] == 9 and info["storage_identifier"] == "mcap"
+    for key in ("duration", "starting_time", "message_count", "topics_with_message_count", "relative_file_paths",
+                "files", "compression_format", "compression_mode", "custom_data", "ros_distro"):
+        assert key in info, key
+    topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
+    odometry = topics["/auv/odometry"]["topic_metadata"]
+    assert odometry["type"] == "nav_msgs/msg/Odometry" and odometry["serialization_format"] == "cdr"
+    assert odometry["type_description_hash"].startswith("RIHS01_")
+    assert "offered_qos_profiles" in odometry
+    assert sum(t["message_count"] for t in info["topics_with_message_count"]) == info["message_count"]
+
+
+def test_report_numbers_recomputed_from_the_bag(recorded, tmp_path):
+    bag, _, messages = recorded
+    result = subprocess.run([AUV, "report", str(bag), "-o", str(tmp_path), "--settle", "10"], capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for name in ("paper_stack.png", "phase.png", "tracking_error.png"):
+        assert (tmp_path / name).stat().st_size > 20_000, name
+    # independent: vehicle depth at each odometry stamp minus the cage depth at the same stamp
+    cage = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: m.pose.pose.position.z
+            for _, m in messages["/cage/odometry"]}
+    errors = []
+    for _, m in messages["/auv/odometry"]:
+        stamp = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+        if stamp >= 10 * 10**9 and stamp in cage:
+            errors.append(m.pose.pose.position.z - cage[stamp])
+    rms = float(np.sqrt(np.mean(np.square(errors))))
+    assert summary["rms_depth_error_m"] == pytest.approx(rms, rel=0.05, abs=2e-4)
+    planes = np.array([m.data for _, m in messages["/auv/plane_angle_cmd"]])
+    assert summary["plane_rms_rad"] == pytest.approx(float(np.sqrt(np.mean(planes**2))), rel=0.02)
+
+
+def run_tool(env, *args, timeout=30.0) -> subprocess.CompletedProcess:
+    return subprocess.run([AUV, *args], env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def test_echo_hz_and_param_round_trips_on_the_live_graph(ros_env, processes):
+    graph = processes.start([AUV, "launch", "-p", "cage_target.motion:=sine"], ros_env)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        once = run_tool(ros_env, "topic", "echo", "/auv/plane_angle_cmd", "--once", "--timeout", "10")
+        if once.returncode == 0:
+            break
+    assert once.returncode == 0, once.stderr
+    assert once.stdout.startswith("data: ") and once.stdout.rstrip().endswith("---")
+    value = float(once.stdout.split()[1])
+    assert abs(value) <= 0.4
+    field = run_tool(ros_env, "topic", "echo", "/cage/odometry", "--field", "pose.pose.position.z", "--count", "3")
+    depths = [float(line) for line in field.stdout.split() if line != "---"]
+    assert len(depths) == 3 and all(9.0 - 1e-9 <= d <= 11.0 + 1e-9 for d in depths)
+    hz = run_tool(ros_env, "topic", "hz", "/auv/odometry", "--duration", "4")
+    rates = [float(line.split()[-1]) for line in hz.stdout.splitlines() if line.startswith("average rate")]
+    assert rates and rates[-1] == pytest.approx(100.0, rel=0.05)
+    assert run_tool(ros_env, "param", "get", "depth_autopilot", "mode").stdout.strip() == "String value is: lq_servo"
+    ok = run_tool(ros_env, "param", "set", "/depth_autopilot", "mode", "smc")
+    assert ok.returncode == 0 and "Set parameter successful" in ok.stdout
+    assert run_tool(ros_env, "param", "get", "depth_autopilot", "mode").stdout.strip() == "String value is: smc"
+    converted = run_tool(ros_env, "param", "set", "depth_autopilot", "depth_offset", "1")  # int for a double
+    assert converted.returncode == 0, converted.stdout + converted.stderr
+    assert run_tool(ros_env, "param", "get", "depth_autopilot", "depth_offset").stdout.strip() == "Double value is: 1.0"
+    refused = run_tool(ros_env, "param", "set", "depth_autopilot", "plane_limit", "0.6")
+    assert refused.returncode == 1 and "above the vehicle file's physical limit" in refused.stdout + refused.stderr
+    listed = run_tool(ros_env, "param", "list", "depth_autopilot").stdout
+    for name in ("mode", "feedforward", "plane_limit", "depth_offset", "input_timeout"):
+        assert name in listed
+    assert graph.poll() is None  # nothing of this disturbed the graph
