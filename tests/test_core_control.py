@@ -86,7 +86,8 @@ def test_lq_servo_step_settles_in_18_s_without_plane_limit(model, settings):
 
 @pytest.mark.parametrize("mode, feedforward", [("lq_servo", False), ("lq_servo", True), ("smc", True)])
 def test_limited_step_no_windup_and_limits_respected(model, settings, mode, feedforward):
-    result = simulate(Scenario(model, settings.with_changes(mode=mode, feedforward=feedforward),
+    # capture_time 0: the reference jumps by 10 m, so the plane must sit at its limit
+    result = simulate(Scenario(model, settings.with_changes(mode=mode, feedforward=feedforward, capture_time=0.0),
                                FixedMotion(10.0), 80.0))
     depth = result.state[:, State.Z]
     assert (depth.max() - 10.0) / 10.0 <= 0.10
@@ -96,10 +97,25 @@ def test_limited_step_no_windup_and_limits_respected(model, settings, mode, feed
     assert np.abs(result.plane).max() == pytest.approx(model.plane_limit)  # the limit really was reached
 
 
+@pytest.mark.parametrize("mode", ["lq_servo", "smc"])
+def test_capture_blends_the_vehicle_onto_the_cage(model, settings, mode):
+    """Engagement: the reference blends from the vehicle's depth over capture_time (10 s)."""
+    step = simulate(Scenario(model, settings.with_changes(mode=mode), FixedMotion(10.0), 40.0))
+    depth = step.state[:, State.Z]
+    assert depth.max() - 10.0 < 0.01 and settling_time(step.time, depth, 10.0) < 12.0
+    start = PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0))
+    sine = simulate(Scenario(model, settings.with_changes(mode=mode), SineMotion(10.0, 1.0, 8.0), 40.0, plant=start))
+    no_capture = simulate(Scenario(model, settings.with_changes(mode=mode, capture_time=0.0),
+                                   SineMotion(10.0, 1.0, 8.0), 40.0, plant=start))
+    overshoot = lambda r: np.max(np.abs(r.state[:, State.Z] - 10.0))  # noqa: E731 - excursion from 10 m
+    assert overshoot(sine) <= 1.0 + 0.02 < overshoot(no_capture)  # no wrong-way excursion beyond the cage
+    assert rms_after(sine, 15.0) < 0.01
+
+
 def test_smc_step_does_not_chatter(model, settings):
     result = simulate(Scenario(model, settings.with_changes(mode="smc"), FixedMotion(10.0), 60.0))
     on_surface = np.abs(result.sigma) < settings.smc_boundary_layer
-    on_surface[: int(5 / 0.01)] = False
+    on_surface[: int(15 / 0.01)] = False  # after the 10 s capture manoeuvre
     plane_rate = np.diff(result.plane) / 0.01
     assert on_surface.sum() > 1000
     assert np.sqrt(np.mean(plane_rate[on_surface[1:]] ** 2)) < 0.02  # rad/s

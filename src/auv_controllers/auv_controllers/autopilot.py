@@ -159,6 +159,8 @@ class DepthAutopilot:
         self.last_stamp_ns: int | None = None
         self.last_plane: np.ndarray | None = None if plane is None else np.asarray(plane, dtype=float)
         self.reference_model.initialized = False
+        self._capture_origin: tuple[int, np.ndarray] | None = None
+        self._now_ns = 0
         self._blend_offset = np.zeros(())
         self._blend_remaining = 0.0
         self._pending_switch = False
@@ -187,6 +189,7 @@ class DepthAutopilot:
         if self.last_stamp_ns is not None and stamp_ns <= self.last_stamp_ns:
             raise ValueError(f"stamp {stamp_ns} ns does not increase (last {self.last_stamp_ns} ns)")
         step_ns = self.nominal_step_ns if self.last_stamp_ns is None else stamp_ns - self.last_stamp_ns
+        self._now_ns = int(stamp_ns)
         step = step_ns * 1e-9
         state = np.asarray(state, dtype=float)
         batch = state.shape[:-1]
@@ -228,6 +231,30 @@ class DepthAutopilot:
         return AutopilotOutput(plane, law, reference, ref_state,
                                sliding_variable(state, ref_state, self.smc.surface), saturated, state, disturbance)
 
+    def _captured(self, reference: ReferenceSignal) -> ReferenceSignal:
+        """The reference blended in from the vehicle's depth at engagement over ``capture_time``.
+
+        z_c = z₀ + s(τ)·(z_r − z₀), τ = (t − t₀)/T, s the quintic smoothstep 10τ³ − 15τ⁴ + 6τ⁵
+        (s, ṡ, s̈ continuous, zero rate and acceleration at both ends), with its exact first
+        and second derivatives, so the inverse is fed a smooth, feasible capture instead of a
+        jump onto a moving cage.  After T the cage itself.
+        """
+        duration = self.settings.capture_time
+        if duration <= 0 or self._capture_origin is None:
+            return reference
+        start_ns, origin = self._capture_origin
+        tau = (self._now_ns - start_ns) * 1e-9 / duration
+        if tau >= 1.0:
+            self._capture_origin = None
+            return reference
+        blend = tau**3 * (10 - 15 * tau + 6 * tau**2)
+        blend_rate = 30 * tau**2 * (1 - tau) ** 2 / duration
+        blend_accel = 60 * tau * (1 - tau) * (1 - 2 * tau) / duration**2
+        gap = reference.depth - origin
+        return ReferenceSignal(origin + blend * gap,
+                               blend * reference.rate + blend_rate * gap,
+                               blend * reference.acceleration + 2 * blend_rate * reference.rate + blend_accel * gap)
+
     def _reference_trajectory(self, state: np.ndarray, reference: ReferenceSignal, previous: np.ndarray,
                               step_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """x_ref, ẋ_ref and δ_ff for this step."""
@@ -240,7 +267,8 @@ class DepthAutopilot:
         model = self.reference_model
         if not model.initialized:
             model.reset(state, previous)
+            self._capture_origin = (self._now_ns, np.array(state[..., State.Z], dtype=float))
             step_ns = 0
-        ref_state, plane_ff = model.step(reference, step_ns)
+        ref_state, plane_ff = model.step(self._captured(reference), step_ns)
         ref_rate = ref_state @ self.model.A.T + self.model.B * plane_ff[..., None]
         return ref_state, ref_rate, plane_ff

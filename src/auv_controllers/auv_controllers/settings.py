@@ -49,6 +49,9 @@ class AutopilotSettings:
         ρ_m of the slow LQR that keeps the feasible reference on the exact inverse.
     accel_filter_tau : float
         s, time constant of the filtered derivative that estimates the cage's acceleration.
+    capture_time : float
+        s, when the feasible reference (re)starts (engagement, recovery from a failsafe) the
+        depth reference blends from the vehicle's depth to the cage over this time; 0: no blend.
     switch_blend_time : float
         s, after a mode switch the difference between the old and new law fades linearly over this time.
     measured_states : tuple of str
@@ -83,6 +86,7 @@ class AutopilotSettings:
     ff_plane_share: float = 1.0
     ff_tracking_rho: float = 1000.0
     accel_filter_tau: float = 0.05
+    capture_time: float = 10.0
     switch_blend_time: float = 1.0
     measured_states: tuple[str, ...] = STATE_NAMES
     disturbances: tuple[str, ...] = ()
@@ -153,7 +157,8 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> 
     for key, name, positive in (("bandwidth", "ff_bandwidth", True), ("damping", "ff_damping", True),
                                 ("plane_share", "ff_plane_share", True),
                                 ("tracking_rho", "ff_tracking_rho", True),
-                                ("accel_filter_tau", "accel_filter_tau", False)):
+                                ("accel_filter_tau", "accel_filter_tau", False),
+                                ("capture_time", "capture_time", False)):
         if key in ff:
             values[name] = as_float(ff[key], source, f"feedforward.{key}", strictly_positive=positive,
                                     minimum=0.0)
