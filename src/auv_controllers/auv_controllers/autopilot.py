@@ -159,7 +159,7 @@ class DepthAutopilot:
         self.last_stamp_ns: int | None = None
         self.last_plane: np.ndarray | None = None if plane is None else np.asarray(plane, dtype=float)
         self.reference_model.initialized = False
-        self._capture_origin: tuple[int, np.ndarray] | None = None
+        self._capture_origin: tuple[int, np.ndarray, np.ndarray] | None = None
         self._now_ns = 0
         self._blend_offset = np.zeros(())
         self._blend_remaining = 0.0
@@ -231,29 +231,42 @@ class DepthAutopilot:
         return AutopilotOutput(plane, law, reference, ref_state,
                                sliding_variable(state, ref_state, self.smc.surface), saturated, state, disturbance)
 
-    def _captured(self, reference: ReferenceSignal) -> ReferenceSignal:
-        """The reference blended in from the vehicle's depth at engagement over ``capture_time``.
+    CAPTURE_RATE_DECAY = 1.5
+    """s, time constant with which the vehicle's own depth rate at engagement fades out of the capture."""
 
-        z_c = z₀ + s(τ)·(z_r − z₀), τ = (t − t₀)/T, s the quintic smoothstep 10τ³ − 15τ⁴ + 6τ⁵
-        (s, ṡ, s̈ continuous, zero rate and acceleration at both ends), with its exact first
-        and second derivatives, so the inverse is fed a smooth, feasible capture instead of a
-        jump onto a moving cage.  After T the cage itself.
+    def _captured(self, reference: ReferenceSignal) -> ReferenceSignal:
+        """The reference blended in from the vehicle's motion at engagement over ``capture_time``.
+
+        The origin continues the vehicle's depth z₀ and depth rate ż₀ at engagement, the
+        rate fading with :data:`CAPTURE_RATE_DECAY`: z_o = z₀ + ż₀·T_d·(1 − e^(−Δ/T_d)).
+        The reference is z_c = z_o + s(τ)·(z_r − z_o), τ = Δ/T, s the quintic smoothstep
+        10τ³ − 15τ⁴ + 6τ⁵ (zero slope and curvature at both ends), with exact first and
+        second derivatives.  So the inverse starts from what the vehicle is doing (no jump
+        onto a moving cage, no reversal of a vehicle already moving) and is the cage after T.
         """
         duration = self.settings.capture_time
         if duration <= 0 or self._capture_origin is None:
             return reference
-        start_ns, origin = self._capture_origin
-        tau = (self._now_ns - start_ns) * 1e-9 / duration
+        start_ns, depth0, rate0 = self._capture_origin
+        elapsed = (self._now_ns - start_ns) * 1e-9
+        tau = elapsed / duration
         if tau >= 1.0:
             self._capture_origin = None
             return reference
+        decay = self.CAPTURE_RATE_DECAY
+        fade = np.exp(-elapsed / decay)
+        origin = depth0 + rate0 * decay * (1.0 - fade)
+        origin_rate = rate0 * fade
+        origin_accel = -rate0 * fade / decay
         blend = tau**3 * (10 - 15 * tau + 6 * tau**2)
         blend_rate = 30 * tau**2 * (1 - tau) ** 2 / duration
         blend_accel = 60 * tau * (1 - tau) * (1 - 2 * tau) / duration**2
         gap = reference.depth - origin
+        gap_rate = reference.rate - origin_rate
+        gap_accel = reference.acceleration - origin_accel
         return ReferenceSignal(origin + blend * gap,
-                               blend * reference.rate + blend_rate * gap,
-                               blend * reference.acceleration + 2 * blend_rate * reference.rate + blend_accel * gap)
+                               origin_rate + blend * gap_rate + blend_rate * gap,
+                               origin_accel + blend * gap_accel + 2 * blend_rate * gap_rate + blend_accel * gap)
 
     def _reference_trajectory(self, state: np.ndarray, reference: ReferenceSignal, previous: np.ndarray,
                               step_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -267,7 +280,8 @@ class DepthAutopilot:
         model = self.reference_model
         if not model.initialized:
             model.reset(state, previous)
-            self._capture_origin = (self._now_ns, np.array(state[..., State.Z], dtype=float))
+            self._capture_origin = (self._now_ns, np.array(state[..., State.Z], dtype=float),
+                                    np.asarray(state @ (self.model.A[State.Z]), dtype=float))
             step_ns = 0
         ref_state, plane_ff = model.step(self._captured(reference), step_ns)
         ref_rate = ref_state @ self.model.A.T + self.model.B * plane_ff[..., None]
