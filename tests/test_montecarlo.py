@@ -43,15 +43,6 @@ def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kin
     streamed = study.run_mode(mode, keep_run=4)
     for i in (0, 4, 5):
         single = simulate(study.scenario(mode, run=i))
-        if mode == "smc":
-            # The autopilot's `x @ gain` sums a batch (BLAS gemv) and one vector (dot) in a
-            # different order: 1e-16 apart per step.  The plant is bit-identical (einsum), but
-            # SMC run 0 is in a saturated limit cycle that amplifies the autopilot's ulps to
-            # ~1e-6 m after 13 s.  Hence 1e-9 over the first 10 s, 1e-5 over the run.
-            head = int(10.0 / study.plant.step) + 1
-            np.testing.assert_allclose(batch.state[:head, i], single.state[:head], atol=1e-9, rtol=0)
-            np.testing.assert_allclose(batch.state[:, i], single.state, atol=1e-5, rtol=0)
-            continue
         np.testing.assert_allclose(batch.state[:, i], single.state, atol=1e-9, rtol=0)
         np.testing.assert_allclose(batch.plane[:, i], single.plane, atol=1e-12, rtol=0)
         # the streamed metrics of run i are those of the single run, computed by tools.metrics

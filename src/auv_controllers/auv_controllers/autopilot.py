@@ -206,7 +206,7 @@ class DepthAutopilot:
                                                                        previous - trim_plane, step_ns)
             ref_state = ref_state + trim_state
             plane_ff = plane_ff + trim_plane
-            ref_rate = ref_rate - disturbance @ self.estimator.e.T  # SMC: sᵀ(A·x̂ + E·d̂) − sᵀẋ_ref
+            ref_rate = ref_rate - np.einsum("...j,ij->...i", disturbance, self.estimator.e)  # SMC: sᵀ(A·x̂ + E·d̂) − sᵀẋ_ref
         else:
             ref_state, ref_rate, plane_ff = self._reference_trajectory(state, reference, previous, step_ns)
 
@@ -281,8 +281,8 @@ class DepthAutopilot:
         if not model.initialized:
             model.reset(state, previous)
             self._capture_origin = (self._now_ns, np.array(state[..., State.Z], dtype=float),
-                                    np.asarray(state @ (self.model.A[State.Z]), dtype=float))
+                                    np.asarray(np.einsum("...j,j->...", state, self.model.A[State.Z]), dtype=float))
             step_ns = 0
         ref_state, plane_ff = model.step(self._captured(reference), step_ns)
-        ref_rate = ref_state @ self.model.A.T + self.model.B * plane_ff[..., None]
+        ref_rate = np.einsum("...j,ij->...i", ref_state, self.model.A) + self.model.B * plane_ff[..., None]
         return ref_state, ref_rate, plane_ff

@@ -317,9 +317,9 @@ class DivingEstimator:
             raise ValueError(f"stamp {stamp_ns} ns does not increase (last {self.last_stamp_ns} ns)")
         ad, bd = self.discretize(step_ns)
         k, self.covariance = self.gain(step_ns)
-        prior = self.estimate @ ad.T + bd * np.asarray(applied_plane, dtype=float)[..., None]
+        prior = np.einsum("...j,ij->...i", self.estimate, ad) + bd * np.asarray(applied_plane, dtype=float)[..., None]
         innovation = measured[..., list(self.measured)] - prior[..., list(self.measured)]
-        posterior = prior + innovation @ k.T
+        posterior = prior + np.einsum("...j,ij->...i", innovation, k)
         if self.n_disturbances:
             posterior[..., N_STATES:] = np.clip(posterior[..., N_STATES:], -self.disturbance_limit,
                                                 self.disturbance_limit)
@@ -343,5 +343,5 @@ class DivingEstimator:
 
     def trim_for(self, disturbance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(x_trim (..., 4), δ_trim (...)): the equilibrium offset that cancels ``disturbance`` at constant depth."""
-        offset = np.asarray(disturbance, float) @ self.trim.T
+        offset = np.einsum("...j,ij->...i", np.asarray(disturbance, float), self.trim)
         return offset[..., :N_STATES], offset[..., N_STATES]

@@ -21,12 +21,12 @@ from auv_controllers.design import SmcDesign
 def lq_servo_law(x: np.ndarray, x_ref: np.ndarray, plane_ff: np.ndarray | float,
                  gain: np.ndarray) -> np.ndarray:
     """δ = δ_ff − G·(x − x_ref), rad."""
-    return plane_ff - (x - x_ref) @ gain
+    return plane_ff - np.einsum("...j,j->...", x - x_ref, gain)
 
 
 def sliding_variable(x: np.ndarray, x_ref: np.ndarray, surface: np.ndarray) -> np.ndarray:
     """σ = sᵀ(x − x_ref)."""
-    return (x - x_ref) @ surface
+    return np.einsum("...j,j->...", x - x_ref, surface)
 
 
 def smc_law(x: np.ndarray, x_ref: np.ndarray, x_ref_rate: np.ndarray, design: SmcDesign,
@@ -37,4 +37,5 @@ def smc_law(x: np.ndarray, x_ref: np.ndarray, x_ref_rate: np.ndarray, design: Sm
     s = design.surface
     sigma = sliding_variable(x, x_ref, s)
     switching = eta * np.clip(sigma / boundary_layer, -1.0, 1.0)
-    return -(x @ (s @ state_matrix) - x_ref_rate @ s + switching) / design.surface_input_gain
+    return -(np.einsum("...j,j->...", x, s @ state_matrix) - np.einsum("...j,j->...", x_ref_rate, s)
+             + switching) / design.surface_input_gain

@@ -182,18 +182,18 @@ class ReferenceModel:
     def plane_for(self, reference: ReferenceSignal, step: float) -> np.ndarray:
         """δ_m for the current model state, limited (does not advance the model)."""
         z_m = self.state[..., State.Z]
-        z_rate_m = self.state @ self._c_a
+        z_rate_m = np.einsum("...j,j->...", self.state, self._c_a)
         error = reference.depth - z_m
         rate_command = reference.rate + np.clip(self.position_gain * error,
                                                 -self.max_depth_rate, self.max_depth_rate)
         accel = reference.acceleration + self.rate_gain * (rate_command - z_rate_m)
-        wanted = (accel - self.state @ self._c_a2) / self._c_ab
+        wanted = (accel - np.einsum("...j,j->...", self.state, self._c_a2)) / self._c_ab
         return limit_plane(wanted, self.plane, self.plane_limit, self.plane_rate_limit, step)
 
     def advance(self, plane: np.ndarray, step_ns: int) -> None:
         """Hold ``plane`` over the next step of ``step_ns`` ns (exact ZOH of the nominal model)."""
         ad, bd = discretize(self.model, step_ns)
-        self.state = self.state @ ad.T + bd * np.asarray(plane)[..., None]
+        self.state = np.einsum("...j,ij->...i", self.state, ad) + bd * np.asarray(plane)[..., None]
         self.plane = np.asarray(plane, dtype=float)
 
 
@@ -245,10 +245,10 @@ class FeasibleReference:
         if step_ns > 0:
             self.inverse.advance(self.inverse.plane, step_ns)
             ad, bd = discretize(self.model, step_ns)
-            self.state = self.state @ ad.T + bd * np.asarray(self.plane)[..., None]
+            self.state = np.einsum("...j,ij->...i", self.state, ad) + bd * np.asarray(self.plane)[..., None]
         step = (step_ns if step_ns > 0 else 10_000_000) * 1e-9
         plane_inverse = self.inverse.plane_for(reference, step)
         self.inverse.plane = plane_inverse
-        wanted = plane_inverse + (self.inverse.state - self.state) @ self.tracking_gain
+        wanted = plane_inverse + np.einsum("...j,j->...", self.inverse.state - self.state, self.tracking_gain)
         self.plane = limit_plane(wanted, self.plane, self.plane_limit, self.plane_rate_limit, step)
         return self.state, self.plane
