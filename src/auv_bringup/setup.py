@@ -1,4 +1,6 @@
 """ament_python package auv_bringup: Runner (auv run / auv launch), offline simulation, tools and reports."""
+from glob import glob
+
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = "auv_bringup"
@@ -10,6 +12,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE_NAME]),
         ("share/" + PACKAGE_NAME, ["package.xml"]),
+        # the workspace's config/ (vehicle, design, node parameters, graph) for colcon installs
+        ("share/" + PACKAGE_NAME + "/config", sorted(glob("../../config/*.yaml"))),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -41,6 +41,7 @@ from auv_controllers.settings import MODES, AutopilotSettings, load_settings
 from auv_dynamics.actuator import limit_plane
 from auv_dynamics.contract import (AUTOPILOT_NODE, BODY_FRAME_FRD, CAGE_ODOMETRY_TOPIC, ODOMETRY_TOPIC,
                                    PLANE_COMMAND_TOPIC, STATE_ESTIMATE_SUFFIX, WORLD_FRAME_NED)
+from auv_dynamics.config_values import default_config_dir
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import OdometryFields, pitch_quaternion, state_from_fields
@@ -58,10 +59,7 @@ WATCHDOG_PERIOD = 0.05
 
 
 def _config_dir() -> Path:
-    import os
-
-    env = os.environ.get("AUV_CONFIG_DIR")
-    return Path(env) if env else Path(__file__).resolve().parents[3] / "config"
+    return default_config_dir()
 
 
 def stamp_ns(message) -> int:

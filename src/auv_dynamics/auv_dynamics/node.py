@@ -24,6 +24,7 @@ from std_msgs.msg import Float64
 
 from auv_dynamics.contract import (BODY_FRAME_FRD, CLOCK_TOPIC, ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC,
                                    PLANT_NODE, WORLD_FRAME_NED)
+from auv_dynamics.config_values import default_config_dir
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import fields_from_state
@@ -36,12 +37,8 @@ NOISE_NAMES = ("noise_std_q", "noise_std_theta", "noise_std_w", "noise_std_z")
 
 
 def default_vehicle_file() -> str:
-    """config/vehicle.yaml of the workspace (or $AUV_CONFIG_DIR)."""
-    import os
-
-    env = os.environ.get("AUV_CONFIG_DIR")
-    base = Path(env) if env else Path(__file__).resolve().parents[3] / "config"
-    return str(base / "vehicle.yaml")
+    """config/vehicle.yaml (see :func:`auv_dynamics.config_values.default_config_dir`)."""
+    return str(default_config_dir() / "vehicle.yaml")
 
 
 class PlantNode(Node):
