@@ -57,7 +57,7 @@ def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kin
             assert streamed["metrics"][name][i] == pytest.approx(expected[name], rel=1e-9, abs=1e-12), name
     np.testing.assert_allclose(streamed["kept"]["state"], batch.state[:, 4], atol=1e-12, rtol=0)
     np.testing.assert_allclose(streamed["kept"]["measured"], batch.measured[:, 4], atol=1e-12, rtol=0)
-    if mode == "lq_servo":  # (SMC with ±20 % coefficients does go unstable: see docs/montecarlo.md)
+    if mode == "lq_servo":  # (SMC with ±20 % coefficients does go unstable: see README "auv montecarlo")
         assert not streamed["unstable"].any()
 
 
