@@ -108,7 +108,7 @@ class DepthAutopilotNode(Node):
         declare("max_pitch", math.radians(60.0), float_descriptor("|pitch| above this is rejected, rad", 0.01, math.pi / 2))
         declare("measured_states", list(base.measured_states), plain_descriptor(
             "states the vehicle measures, from [q, theta, w, z], z required; not all four (or a disturbance "
-            "estimate): a Kalman filter supplies the rest (README "Running on your vehicle")"))
+            "estimate): a Kalman filter supplies the rest (README: Running on your vehicle)"))
         # an empty list cannot be typed by rclpy: declare the type, None means none
         declare("disturbances", list(base.disturbances) or Parameter.Type.STRING_ARRAY, plain_descriptor(
             "constant disturbances estimated and cancelled: pitch_moment, heave_force; unset/[none]: none"))
