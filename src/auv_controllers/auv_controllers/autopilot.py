@@ -210,12 +210,12 @@ class DepthAutopilot:
         else:
             ref_state, ref_rate, plane_ff = self._reference_trajectory(state, reference, previous, step_ns)
 
-        laws = {
-            "lq_servo": lq_servo_law(state, ref_state, plane_ff, self.lq.gain),
-            "smc": smc_law(state, ref_state, ref_rate, self.smc, self.model.A,
-                           self.settings.smc_eta, self.settings.smc_boundary_layer),
-        }
-        law = laws[self.settings.mode]
+        # only the active law: at a switch the previous one is ``_last_law_output``
+        if self.settings.mode == "lq_servo":
+            law = lq_servo_law(state, ref_state, plane_ff, self.lq.gain)
+        else:
+            law = smc_law(state, ref_state, ref_rate, self.smc, self.model.A,
+                          self.settings.smc_eta, self.settings.smc_boundary_layer)
         if self._pending_switch:
             self._blend_offset = self._last_law_output - law
             self._blend_remaining = self.settings.switch_blend_time
