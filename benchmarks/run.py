@@ -13,7 +13,7 @@ Sections (each can be skipped with --skip NAME):
   limits, feedforward); timed on a shorter horizon and scaled per run-step.
 * ``scaling``: Monte-Carlo wall time against N (10 → 10 000) and against the horizon.
 * ``lockstep``: real-time factor of the three-node graph under ``auv launch --sim-time`` at
-  50, 100, 200, 500 Hz (startup removed: two durations per rate, RTF = Δsim / Δwall).
+  50, 100, 200, 500 Hz (the plant reports its stepping time from its first step to end_time: no start-up).
 * ``realtime``: the graph in real time at 100 and 200 Hz; this process subscribes to
   /auv/odometry and /auv/plane_angle_cmd: latency = arrival of a command − the header
   stamp (publication time) of the latest odometry; missed steps = odometry gaps > 1.5
@@ -193,21 +193,23 @@ def launch_lockstep(rate: float, duration: float, env: dict) -> tuple[float, int
         if proc.returncode != 0:
             raise RuntimeError(f"auv launch failed ({proc.returncode}):\n{output[-2000:]}")
         steps = max(0, len(log.read_text().splitlines()) - 1) if log.exists() else 0
+        # the plant reports its own stepping time (first step to end_time), free of start-up
+        match = re.search(r"lockstep (\d+) steps in ([0-9.]+) s wall", output)
+        if match:
+            return float(match.group(2)), int(match.group(1))
     return wall, steps
 
 
 def bench_lockstep(quick: bool) -> dict:
     env = ros_env(_domain())
     rates = (100.0,) if quick else (50.0, 100.0, 200.0, 500.0)
-    short, long = (0.5, 2.0) if quick else (1.0, 21.0)
+    long = 2.0 if quick else 30.0
     out = []
     for rate in rates:
-        wall_short, steps_short = launch_lockstep(rate, short, env)
-        wall_long, steps_long = launch_lockstep(rate, long, env)
-        dwall = max(1e-9, wall_long - wall_short)
-        out.append({"rate_hz": rate, "sim_s": long - short, "wall_s": dwall, "rtf": (long - short) / dwall,
-                    "steps": steps_long - steps_short, "steps_per_wall_s": (steps_long - steps_short) / dwall,
-                    "startup_and_shutdown_s": wall_short})
+        # the plant's own report: wall time from its first step to end_time (no start-up, no shutdown)
+        wall, steps = launch_lockstep(rate, long, env)
+        out.append({"rate_hz": rate, "sim_s": long, "wall_s": wall, "rtf": long / max(wall, 1e-9),
+                    "steps": steps, "steps_per_wall_s": steps / max(wall, 1e-9)})
     return {"runs": out, "messages_per_step": 6,
             "messages_note": "/clock, /auv/odometry (plant); /auv/plane_angle_cmd, "
                              "depth_autopilot/state_estimate (autopilot); /cage/odometry, /cage/accel (cage)"}

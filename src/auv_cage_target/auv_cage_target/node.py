@@ -197,7 +197,7 @@ def _name_in(message: str) -> str:
 
 def main(args: list[str] | None = None) -> int:
     """Run the node until Ctrl-C / SIGTERM; exit 1 with the reason on a bad parameter."""
-    return spin_node(CageTargetNode, args=args)
+    return spin_node(CageTargetNode, args=args, executor_kind="events")
 
 
 if __name__ == "__main__":

@@ -54,6 +54,8 @@ UNKNOWN_VARIANCE = 1e6
 
 from auv_controllers.parameters import FAILSAFES, REFERENCE_LOSSES  # noqa: E402
 from auv_controllers.parameters import disturbance_names as _names  # noqa: E402
+CAGE_QUEUE_LENGTH = 64
+"""Cage samples kept for stamp pairing under lockstep sim time."""
 WATCHDOG_PERIOD = 0.05
 """s, period of the input watchdog (node clock)."""
 
@@ -124,6 +126,7 @@ class DepthAutopilotNode(Node):
         self.steps = 0
         self.saturated_steps = 0
         self._pending: tuple[int, list[float]] | None = None
+        self._cage_queue: dict[int, tuple[float, float]] = {}
         self._hold_depth: float | None = None
         self._last_error = 0.0
         self._last_arrival_ns: int | None = None
@@ -242,15 +245,34 @@ class DepthAutopilotNode(Node):
             self._drop("cage pose.pose.position.z/twist.twist.linear.z: not finite")
             return
         t_ns = stamp_ns(message)
+        if self.sync:
+            # lockstep: keep the sample until the odometry of the same stamp is there, so
+            # the result never depends on which of the two arrives first
+            self._cage_queue[t_ns] = (depth, rate)
+            while len(self._cage_queue) > CAGE_QUEUE_LENGTH:
+                self._cage_queue.pop(next(iter(self._cage_queue)))
+            if self._pending is not None and self._pending[0] in self._cage_queue:
+                pending, self._pending = self._pending, None
+                self._synchronized_step(*pending)
+            return
+        self._use_cage_sample(t_ns, depth, rate)
+
+    def _use_cage_sample(self, t_ns: int, depth: float, rate: float) -> None:
+        """Give a cage sample to the autopilot; a cage that was lost is back."""
         if not self.autopilot.update_reference(t_ns, depth, rate):
             self.dropped["cage header.stamp"] += 1
             return
         if self.reference_lost:
             self.reference_lost = False
             self.diagnostics.update("OK", "cage reference back", self._figures())
-        if self._pending is not None and self._pending[0] == t_ns:
-            pending, self._pending = self._pending, None
-            self._step(*pending)
+
+    def _synchronized_step(self, t_ns: int, state: list[float]) -> None:
+        """Lockstep: apply the cage sample stamped ``t_ns`` (older ones are dropped), then step."""
+        for stamp in [s for s in self._cage_queue if s < t_ns]:
+            del self._cage_queue[stamp]
+        depth, rate = self._cage_queue.pop(t_ns)
+        self._use_cage_sample(t_ns, depth, rate)
+        self._step(t_ns, state)
 
     def _on_odometry(self, message: Odometry) -> None:
         p = message.pose.pose
@@ -295,8 +317,11 @@ class DepthAutopilotNode(Node):
                 self._drop(f"header.stamp: jumped {jump:.3f} s ahead while messages kept arriving")
                 return
         self._last_arrival_ns = self.get_clock().now().nanoseconds
-        if self.sync and self.autopilot.reference_estimator.stamp_ns != t_ns:
-            self._pending = (t_ns, state)
+        if self.sync:
+            if t_ns in self._cage_queue:
+                self._synchronized_step(t_ns, state)
+            else:
+                self._pending = (t_ns, state)
             return
         self._step(t_ns, state)
 

@@ -190,6 +190,7 @@ class PlantNode(Node):
         if not self._started:
             if self.odometry_pub.get_subscription_count() >= self.get_parameter("min_subscribers").value:
                 self._started = True
+                self._wall_start = time.monotonic()
                 self._publish_step()
             return
         if self.finished or time.monotonic() - self._last_publish < 0.5 * float(
@@ -204,7 +205,11 @@ class PlantNode(Node):
         if self._truth_log is not None:
             self._truth_log.flush()
         self.diagnostics.update("OK", f"finished at t = {self.plant.time_ns * 1e-9:.3f} s", self._figures())
-        self.get_logger().info(f"end_time {self.end_time} s reached: stopping")
+        wall = time.monotonic() - getattr(self, "_wall_start", time.monotonic())
+        steps = self.plant.step_index
+        self.get_logger().info(f"end_time {self.end_time} s reached: stopping; lockstep {steps} steps in "
+                               f"{wall:.3f} s wall = {steps / max(wall, 1e-9):.0f} steps/s, "
+                               f"{self.plant.time_ns * 1e-9 / max(wall, 1e-9):.1f}x real time")
 
     def _figures(self) -> dict[str, object]:
         return {"t": self.plant.time_ns * 1e-9, "depth_m": float(self.plant.depth), "plane_rad": float(self.plant.plane),
