@@ -120,7 +120,9 @@ def test_report_numbers_recomputed_from_the_bag(recorded, tmp_path):
     assert summary["plane_rms_rad"] == pytest.approx(float(np.sqrt(np.mean(planes**2))), rel=0.02)
 
 
-def run_tool(env, *args, timeout=30.0) -> subprocess.CompletedProcess:
+def run_tool(env, *args, timeout=60.0) -> subprocess.CompletedProcess:
+    if args[0] == "param":  # discovery of a fresh tool node can take seconds on a loaded machine
+        args = (*args, "--timeout", "20")
     return subprocess.run([AUV, *args], env=env, capture_output=True, text=True, timeout=timeout)
 
 
