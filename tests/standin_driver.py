@@ -39,7 +39,6 @@ from std_msgs.msg import Float64
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "auv_dynamics"))
 from auv_dynamics.model import HYDRODYNAMIC_ENTRIES, load_vehicle  # noqa: E402
 from auv_dynamics.plant import Plant, PlantSettings  # noqa: E402
-from auv_dynamics.states import State  # noqa: E402
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)

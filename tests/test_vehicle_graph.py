@@ -5,7 +5,6 @@ different (nonlinear, perturbed) plant and honours only the topic contract.
 """
 from __future__ import annotations
 
-import math
 import subprocess
 import sys
 import time

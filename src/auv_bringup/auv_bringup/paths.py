@@ -1,7 +1,6 @@
 """Where the default configuration files are found."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 from nav_msgs.msg import Odometry
@@ -47,7 +47,7 @@ from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import OdometryFields, pitch_quaternion, state_from_fields
 from auv_dynamics.qos import LOOP_QOS, PUBLISH_QOS, subscription_qos
 from auv_dynamics.ros_shell import Diagnostics, float_descriptor, plain_descriptor, set_result, spin_node
-from auv_dynamics.states import STATE_NAMES, State
+from auv_dynamics.states import State
 
 UNKNOWN_VARIANCE = 1e6
 """Covariance diagonal of the ~/state_estimate entries the filter does not estimate (x, y, roll, ...)."""
@@ -58,10 +58,6 @@ CAGE_QUEUE_LENGTH = 64
 """Cage samples kept for stamp pairing under lockstep sim time."""
 WATCHDOG_PERIOD = 0.05
 """s, period of the input watchdog (node clock)."""
-
-
-def _config_dir() -> Path:
-    return default_config_dir()
 
 
 def stamp_ns(message) -> int:
@@ -79,8 +75,8 @@ class DepthAutopilotNode(Node):
         declare = self.declare_parameter
         declare("vehicle_file", "", plain_descriptor("vehicle YAML (empty: config/vehicle.yaml)", read_only=True))
         declare("autopilot_file", "", plain_descriptor("design YAML (empty: config/autopilot.yaml)", read_only=True))
-        vehicle_file = self.get_parameter("vehicle_file").value or str(_config_dir() / "vehicle.yaml")
-        design_file = self.get_parameter("autopilot_file").value or str(_config_dir() / "autopilot.yaml")
+        vehicle_file = self.get_parameter("vehicle_file").value or str(default_config_dir() / "vehicle.yaml")
+        design_file = self.get_parameter("autopilot_file").value or str(default_config_dir() / "autopilot.yaml")
         self.model = load_vehicle(vehicle_file)
         base = load_settings(design_file)
         limit = self.model.plane_limit
@@ -139,12 +135,14 @@ class DepthAutopilotNode(Node):
         self.create_subscription(Odometry, CAGE_ODOMETRY_TOPIC, self._on_cage, LOOP_QOS)
         self.estimate_pub = self.create_publisher(Odometry, f"~/{STATE_ESTIMATE_SUFFIX}", PUBLISH_QOS)
         self._estimate = Odometry()
+        self._covariance_template = [UNKNOWN_VARIANCE if i % 7 == 0 else 0.0 for i in range(36)]
         self._estimate.header.frame_id = WORLD_FRAME_NED
         self._estimate.child_frame_id = BODY_FRAME_FRD
         self.create_timer(WATCHDOG_PERIOD, self._watchdog)
         self.diagnostics = Diagnostics(self, "auv")
         self._command = Float64()
         self.add_post_set_parameters_callback(self._apply)
+        self.input_guards = self._read_guards()
         self._ready = True
         self.diagnostics.update("WARN", "waiting for odometry and cage", self._figures())
 
@@ -226,9 +224,21 @@ class DepthAutopilotNode(Node):
             return set_result(str(exc))
         return set_result(None)
 
+    def _read_guards(self) -> SimpleNamespace:
+        """The input-guard and failsafe parameters, read once per parameter change (not per message)."""
+        p = lambda name: self.get_parameter(name).value  # noqa: E731
+        return SimpleNamespace(
+            depth_min=p("depth_envelope_min"), depth_max=p("depth_envelope_max"), max_pitch=p("max_pitch"),
+            sim_time=bool(p("use_sim_time")), input_timeout_ns=p("input_timeout") * 1e9,
+            reference_timeout=p("reference_timeout"), reference_loss=p("reference_loss"),
+            standoff_depth=float(p("standoff_depth")), failsafe=p("failsafe"),
+            surface_plane=float(p("surface_plane_angle")),
+            plane_limit=min(p("plane_limit"), self.model.plane_limit))
+
     def _apply(self, parameters: list[Parameter]) -> None:
         if not self._ready:
             return
+        self.input_guards = self._read_guards()
         names = {p.name for p in parameters}
         design = {"mode", "feedforward", "depth_offset", "plane_limit", "lq_rho", "smc_eta", "smc_boundary_layer",
                   "measured_states", "disturbances"}
@@ -294,18 +304,19 @@ class DepthAutopilotNode(Node):
         if "q" not in measured:
             state[State.Q] = math.nan
         depth = state[State.Z]
-        low, high = self.get_parameter("depth_envelope_min").value, self.get_parameter("depth_envelope_max").value
+        guards = self.input_guards
+        low, high = guards.depth_min, guards.depth_max
         if not low <= depth <= high:
             self._drop(f"pose.pose.position.z: depth {depth:.3f} m outside the envelope [{low}, {high}] m")
             return
-        if "theta" in measured and abs(state[State.THETA]) > self.get_parameter("max_pitch").value:
+        if "theta" in measured and abs(state[State.THETA]) > guards.max_pitch:
             self._drop(f"pose.pose.orientation: |pitch| {math.degrees(abs(state[State.THETA])):.1f} deg "
-                       f"above max_pitch {math.degrees(self.get_parameter('max_pitch').value):.1f} deg")
+                       f"above max_pitch {math.degrees(guards.max_pitch):.1f} deg")
             return
         t_ns = stamp_ns(message)
         # t = 0 is legitimate under sim time (the plant's first lockstep step); in real time
         # a zero stamp means an unstamped message.
-        if t_ns < 0 or (t_ns == 0 and not self.get_parameter("use_sim_time").value):
+        if t_ns < 0 or (t_ns == 0 and not guards.sim_time):
             self._drop("header.stamp: zero or negative (unstamped odometry)")
             return
         if self.last_stamp_ns is not None:
@@ -313,7 +324,7 @@ class DepthAutopilotNode(Node):
                 self._drop(f"header.stamp: duplicate or out of order ({(t_ns - self.last_stamp_ns) * 1e-9:+.3f} s)")
                 return
             jump = (t_ns - self.last_stamp_ns) * 1e-9
-            if jump > self.get_parameter("input_timeout").value and not self.failsafe_active:
+            if jump * 1e9 > guards.input_timeout_ns and not self.failsafe_active:
                 self._drop(f"header.stamp: jumped {jump:.3f} s ahead while messages kept arriving")
                 return
         self._last_arrival_ns = self.get_clock().now().nanoseconds
@@ -367,18 +378,18 @@ class DepthAutopilotNode(Node):
         estimator = self.autopilot.reference_estimator
         if estimator.holding:
             return
-        timeout_ns = int(self.get_parameter("reference_timeout").value * 1e9)
-        if estimator.has_sample and t_ns - estimator.stamp_ns <= timeout_ns:
+        guards = self.input_guards
+        if estimator.has_sample and t_ns - estimator.stamp_ns <= guards.reference_timeout * 1e9:
             return
-        if self.get_parameter("reference_loss").value == "standoff":
-            hold = float(self.get_parameter("standoff_depth").value)
+        if guards.reference_loss == "standoff":
+            hold = guards.standoff_depth
         elif estimator.has_sample:
             hold = float(estimator.depth)
         else:
             hold = float(vehicle_depth)
         estimator.hold(hold)
         self.reference_lost = True
-        self.diagnostics.update("WARN", f"no cage reference for {self.get_parameter('reference_timeout').value} s: "
+        self.diagnostics.update("WARN", f"no cage reference for {guards.reference_timeout} s: "
                                 f"holding {hold:.2f} m", self._figures())
 
     def _publish_estimate(self, t_ns: int, output) -> None:
@@ -398,8 +409,7 @@ class DepthAutopilotNode(Node):
             variance = np.diag(estimator.covariance)[:4]
         else:
             variance = np.asarray(self.autopilot.settings.noise_std, float) ** 2
-        pose = [UNKNOWN_VARIANCE if i % 7 == 0 else 0.0 for i in range(36)]
-        twist = list(pose)
+        pose, twist = list(self._covariance_template), list(self._covariance_template)
         pose[14], pose[28] = float(variance[State.Z]), float(variance[State.THETA])  # z, pitch
         twist[14], twist[28] = float(variance[State.W]), float(variance[State.Q])  # heave, pitch rate
         m.pose.covariance, m.twist.covariance = pose, twist
@@ -412,13 +422,12 @@ class DepthAutopilotNode(Node):
         if self._last_arrival_ns is None:
             return
         age = self.get_clock().now().nanoseconds - self._last_arrival_ns
-        if age <= self.get_parameter("input_timeout").value * 1e9:
+        guards = self.input_guards
+        if age <= guards.input_timeout_ns:
             return
-        target = 0.0 if self.get_parameter("failsafe").value == "neutral" else float(
-            self.get_parameter("surface_plane_angle").value)
-        limit = min(self.get_parameter("plane_limit").value, self.model.plane_limit)
-        self.last_command = float(limit_plane(target, self.last_command, limit, self.model.plane_rate_limit,
-                                              WATCHDOG_PERIOD))
+        target = 0.0 if guards.failsafe == "neutral" else guards.surface_plane
+        self.last_command = float(limit_plane(target, self.last_command, guards.plane_limit,
+                                              self.model.plane_rate_limit, WATCHDOG_PERIOD))
         self._command.data = self.last_command
         self.command_pub.publish(self._command)
         if not self.failsafe_active:
@@ -426,7 +435,7 @@ class DepthAutopilotNode(Node):
             self.last_stamp_ns = None  # the next good message resumes, whatever its stamp
             self._pending = None
             self.diagnostics.update("ERROR", f"no odometry for {age * 1e-9:.2f} s: failsafe "
-                                    f"{self.get_parameter('failsafe').value} ({target:+.3f} rad)", self._figures())
+                                    f"{guards.failsafe} ({target:+.3f} rad)", self._figures())
 
     def _figures(self) -> dict[str, object]:
         figures: dict[str, object] = {

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 import time
-from pathlib import Path
 
 from nav_msgs.msg import Odometry
 from rclpy.node import Node

@@ -28,7 +28,7 @@ import os
 import shutil
 import struct
 from collections import defaultdict
-from io import BytesIO, StringIO
+from io import StringIO
 from pathlib import Path
 from typing import Any
 
