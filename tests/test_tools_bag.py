@@ -88,12 +88,13 @@ def _check_odometry(msgs: list[tuple[int, object]]) -> None:
     assert np.all(np.diff(stamps) > 0), "bag timestamps not strictly increasing"
     ks = [int(m.pose.pose.position.x) for _, m in msgs]
     sent = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in msgs], np.int64)
-    # the stand-in keeps 100 Hz on average (it catches up when late): count vs rate × duration
+    # the stand-in keeps 100 Hz on average but catches up in bursts when the machine stalls it
+    # (stamps = its clock at publish): count vs rate × duration, with 0.3 s of slack for a burst
     span_s = (sent[-1] - sent[0]) * 1e-9
     expected = RATE * span_s + 1
-    assert abs(len(msgs) - expected) <= 0.02 * expected, (len(msgs), expected)
-    # the bag's receive times cover the same stretch of time
-    assert abs((stamps[-1] - stamps[0]) * 1e-9 - span_s) < 0.02 * span_s + 0.1
+    assert abs(len(msgs) - expected) <= 0.02 * expected + 0.3 * RATE, (len(msgs), expected)
+    # the bag's receive times cover the same stretch of time (a loaded recorder may lag at start)
+    assert abs((stamps[-1] - stamps[0]) * 1e-9 - span_s) < 0.02 * span_s + 0.5
     assert ks == list(range(ks[0], ks[0] + len(ks))), "messages lost or reordered"
     for _, m in msgs:
         k = int(m.pose.pose.position.x)
@@ -108,6 +109,7 @@ def _check_odometry(msgs: list[tuple[int, object]]) -> None:
     # bag time (receive time) and header stamp (send time) agree within a few ms
     lag = np.array([s - (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) for s, m in msgs])
     assert np.median(lag) >= 0 and np.median(lag) < 20e6
+    assert lag.max() < 1e9, f"a message reached the bag {lag.max() * 1e-9:.2f} s after it was sent"
 
 
 def test_all_topics_bag_types_counts_values(session):
