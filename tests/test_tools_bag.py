@@ -69,7 +69,14 @@ def session(tmp_path_factory):
         time.sleep(0.3)
         recs["all"][0].send_signal(signal.SIGINT)
         recs["sql"][0].send_signal(signal.SIGTERM)
-        codes = {name: recs[name][0].wait(10) for name in ("all", "sql")}
+        codes = {}
+        for name in ("all", "sql"):
+            try:
+                codes[name] = recs[name][0].wait(10)
+            except subprocess.TimeoutExpired:
+                os.kill(recs[name][0].pid, signal.SIGUSR1)  # the CLI dumps its stacks (faulthandler)
+                time.sleep(1.0)
+                pytest.fail(f"recorder {name} still running 10 s after the signal:\n{recs[name][1].text()[-6000:]}")
         yield {"tmp": tmp, "env": env, "codes": codes, "kill_ns": kill_ns, "survivor": survivor,
                "logs": {n: r.text() for n, (_, r) in recs.items()}}
     finally:

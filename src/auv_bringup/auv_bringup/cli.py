@@ -7,7 +7,9 @@ that ``auv --help`` stays fast.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import importlib
+import signal
 import sys
 
 COMMANDS: dict[str, str] = {
@@ -48,6 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = build_parser()
     args = parser.parse_args(argv)
+    # `kill -USR1 <pid>` prints every thread's Python stack to stderr (diagnosing a hang)
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
         return int(args._module.run(args) or 0)
     except KeyboardInterrupt:

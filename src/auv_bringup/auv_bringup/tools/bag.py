@@ -199,6 +199,7 @@ def _record(args: argparse.Namespace) -> int:
     if args.flush_period <= 0:
         return _err("record", "--flush-period must be > 0")
 
+    import rclpy
     from rclpy.clock import Clock, ClockType
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rosbags.typesys import Stores, get_typestore
@@ -225,7 +226,10 @@ def _record(args: argparse.Namespace) -> int:
             executor = SingleThreadedExecutor(context=node.context)
             executor.add_node(node)
             try:
-                executor.spin()
+                # spin_once with a timeout, not spin(): the loop re-checks the context every
+                # 0.1 s, so a shutdown by SIGINT/SIGTERM can never be missed by a blocked wait
+                while rclpy.ok(context=node.context):
+                    executor.spin_once(timeout_sec=0.1)
             finally:
                 signal.signal(signal.SIGINT, signal.SIG_IGN)  # finalize without interruption
                 signal.signal(signal.SIGTERM, signal.SIG_IGN)
