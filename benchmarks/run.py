@@ -80,17 +80,26 @@ def _study(runs: int, duration: float, rate: float = 100.0, seed: int = 0):
     return Study(model, settings, motion, duration, plant, draw_truths(runs, 0.2, seed))
 
 
-def time_batch(runs: int, duration: float, mode: str = "lq_servo", repeat: int = 2) -> dict:
-    """Best-of-``repeat`` wall time of one batch (plant + autopilot built inside the timing)."""
+def time_batch(runs: int, duration: float, mode: str = "lq_servo", repeat: int = 2,
+               workers: int | None = None) -> dict:
+    """Best-of-``repeat`` wall time of one study (plant + autopilot built inside the timing).
+
+    ``workers``: processes sharing the runs (default: ``auv montecarlo``'s, one per CPU
+    from 200 runs on); ``cpu_s`` counts this process only.
+    """
+    from auv_bringup.montecarlo import default_workers
+
+    workers = default_workers(runs) if workers is None else workers
     study = _study(runs, duration)
     best, cpu = np.inf, np.inf
     for _ in range(repeat):
         wall0, cpu0 = time.perf_counter(), time.process_time()
-        study.run_mode(mode, keep_run=None)
+        study.run_mode(mode, keep_run=None, workers=workers)
         wall, cpu_used = time.perf_counter() - wall0, time.process_time() - cpu0
         if wall < best:
             best, cpu = wall, cpu_used
-    return {"runs": runs, "duration_s": duration, "wall_s": best, "cpu_s": cpu, "runs_per_s": runs / best}
+    return {"runs": runs, "duration_s": duration, "workers": workers, "wall_s": best, "cpu_s": cpu,
+            "runs_per_s": runs / best}
 
 
 def baseline_forced_response(runs: int, duration: float) -> dict:
@@ -144,9 +153,10 @@ def baseline_solve_ivp(runs: int, duration: float, full_duration: float) -> dict
 def bench_mc(quick: bool) -> dict:
     runs, duration = (20, 5.0) if quick else (1000, 60.0)
     ours = time_batch(runs, duration)
+    single = time_batch(runs, duration, workers=1)
     forced = baseline_forced_response(2 if quick else 20, duration)
     ivp = baseline_solve_ivp(1, 1.0 if quick else 3.0, duration)
-    return {"ours": ours, "forced_response": forced, "solve_ivp": ivp,
+    return {"ours": ours, "ours_one_process": single, "forced_response": forced, "solve_ivp": ivp,
             "ratio_vs_forced_response": ours["runs_per_s"] / forced["runs_per_s"],
             "ratio_vs_solve_ivp": ours["runs_per_s"] / ivp["runs_per_s"],
             "target": "1000 runs of 60 s at 100 Hz in < 2 s; >= 100x a per-run loop"}
@@ -210,7 +220,14 @@ def bench_lockstep(quick: bool) -> dict:
         wall, steps = launch_lockstep(rate, long, env)
         out.append({"rate_hz": rate, "sim_s": long, "wall_s": wall, "rtf": long / max(wall, 1e-9),
                     "steps": steps, "steps_per_wall_s": steps / max(wall, 1e-9)})
-    return {"runs": out, "messages_per_step": 6,
+    from profile_graph import find_py_spy, profile_lockstep
+
+    py_spy = find_py_spy(VENV_BIN)
+    if py_spy is None:
+        profile = {"error": "py-spy not installed (make setup installs it from requirements.txt)"}
+    else:
+        profile = profile_lockstep(str(VENV_BIN / "auv"), py_spy, env, duration=3.0 if quick else 20.0)
+    return {"runs": out, "profile": profile, "messages_per_step": 6,
             "messages_note": "/clock, /auv/odometry (plant); /auv/plane_angle_cmd, "
                              "depth_autopilot/state_estimate (autopilot); /cage/odometry, /cage/accel (cage)"}
 
@@ -245,6 +262,21 @@ def _node_pids(launcher_pid: int) -> dict[str, int]:
     return pids
 
 
+def _stats_ms(values: np.ndarray) -> dict:
+    """median / p99 / max of latencies in ms (None when empty)."""
+    if not values.size:
+        return {"median": None, "p99": None, "max": None}
+    return {"median": float(np.median(values)), "p99": float(np.percentile(values, 99)), "max": float(values.max())}
+
+
+def _unanswered(published: np.ndarray, answered: np.ndarray) -> int:
+    """Odometry stamps (s) with no command before the next odometry (not in the plant's log)."""
+    if not published.size:
+        return 0
+    inner = published[(published >= answered.min()) & (published <= answered.max())] if answered.size else published
+    return int(np.setdiff1d(np.round(inner * 1e6).astype(np.int64), np.round(answered * 1e6).astype(np.int64)).size)
+
+
 def bench_realtime_rate(rate: float, duration: float, env: dict) -> dict:
     """The graph in real time; this process measures odometry → command latency."""
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
@@ -255,8 +287,10 @@ def bench_realtime_rate(rate: float, duration: float, env: dict) -> dict:
 
     from auv_dynamics.qos import LOOP_QOS
 
+    latency_dir = tempfile.TemporaryDirectory()
+    latency_log = Path(latency_dir.name) / "latency.csv"
     command = [str(VENV_BIN / "auv"), "launch", "--duration", repr(duration + 6.0),
-               "-p", f"auv_plant.rate_hz:={float(rate)!r}"]
+               "-p", f"auv_plant.rate_hz:={float(rate)!r}", "-p", f"auv_plant.latency_log:={latency_log}"]
     proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
                             start_new_session=True)
     context = rclpy.Context()
@@ -291,6 +325,7 @@ def bench_realtime_rate(rate: float, duration: float, env: dict) -> dict:
         pids = _node_pids(proc.pid)
         before = {name: _proc_stats(pid) for name, pid in pids.items()}
         wall0 = time.monotonic()
+        window = (time.time(), time.time() + duration)
         while time.monotonic() - wall0 < duration:
             executor.spin_once(timeout_sec=0.05)
         elapsed = time.monotonic() - wall0
@@ -306,6 +341,11 @@ def bench_realtime_rate(rate: float, duration: float, env: dict) -> dict:
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, 9)
             proc.wait(5)
+    # the plant's own measurement (steady clock, publish call → first command after it)
+    rows = np.loadtxt(latency_log, delimiter=",", skiprows=1, ndmin=2) if latency_log.exists() else np.zeros((0, 2))
+    latency_dir.cleanup()
+    rows = rows[(rows[:, 0] >= window[0]) & (rows[:, 0] < window[1])] if rows.size else rows
+    plant_lat = rows[:, 1] * 1e3 if rows.size else np.zeros(0)
     stamps = np.array(odometry_stamps)
     period = 1.0 / rate
     gaps = np.diff(stamps) if stamps.size > 1 else np.zeros(0)
@@ -315,10 +355,13 @@ def bench_realtime_rate(rate: float, duration: float, env: dict) -> dict:
                     "rss_mb": after[name][1] / 2**20} for name in after}
     return {"rate_hz": rate, "duration_s": elapsed, "odometry_messages": int(stamps.size),
             "commands": int(lat.size), "expected_steps": int(round(elapsed * rate)),
-            "latency_ms": {"median": float(np.median(lat)) if lat.size else None,
-                           "p99": float(np.percentile(lat, 99)) if lat.size else None,
-                           "max": float(lat.max()) if lat.size else None},
+            "latency_ms": _stats_ms(plant_lat),
+            "latency_note": "at the plant: steady clock from the odometry's publish call to the first command "
+                            "arriving after it (auv_plant latency_log)",
+            "answered_steps": int(plant_lat.size),
+            "latency_ms_seen_by_a_fourth_process": _stats_ms(lat),
             "missed_steps": missed,
+            "unanswered_steps": _unanswered(stamps, rows[:, 0] if rows.size else np.zeros(0)),
             "timer_jitter_ms": {"std": float(np.std(gaps) * 1e3) if gaps.size else None,
                                 "max_abs": float(np.max(np.abs(gaps - period)) * 1e3) if gaps.size else None},
             "nodes": nodes}
@@ -345,15 +388,17 @@ def markdown(results: dict) -> str:
     if "mc" in results:
         r = results["mc"]
         o = r["ours"]
-        lines.append(f"| Monte Carlo, {o['runs']} runs × {o['duration_s']:g} s at 100 Hz | {o['wall_s']:.2f} s wall "
-                     f"({o['cpu_s']:.2f} s CPU), {o['runs_per_s']:.0f} runs/s | < 2 s |")
+        one = r["ours_one_process"]
+        lines.append(f"| Monte Carlo, {o['runs']} runs × {o['duration_s']:g} s at 100 Hz, {o['workers']} process(es) "
+                     f"| {o['wall_s']:.2f} s wall, {o['runs_per_s']:.0f} runs/s | < 2 s |")
+        lines.append(f"| same, one process | {one['wall_s']:.2f} s wall ({one['cpu_s']:.2f} s CPU) | |")
         lines.append(f"| vs loop of control.forced_response (LTI, no limits) | {r['forced_response']['runs_per_s']:.1f} "
                      f"runs/s → **{r['ratio_vs_forced_response']:.0f}×** | ≥ 100× |")
         lines.append(f"| vs loop of solve_ivp per step (same autopilot) | {r['solve_ivp']['runs_per_s']:.3f} runs/s → "
                      f"**{r['ratio_vs_solve_ivp']:.0f}×** | ≥ 100× |")
     if "scaling" in results:
         for row in results["scaling"]["vs_runs"]:
-            lines.append(f"| MC time, N = {row['runs']}, {row['duration_s']:g} s | {row['wall_s']:.2f} s "
+            lines.append(f"| MC time, N = {row['runs']}, {row['duration_s']:g} s, {row['workers']} proc. | {row['wall_s']:.2f} s "
                          f"({row['runs_per_s']:.0f} runs/s) | |")
         for row in results["scaling"]["vs_horizon"]:
             lines.append(f"| MC time, N = {row['runs']}, horizon {row['duration_s']:g} s | {row['wall_s']:.2f} s | |")
@@ -361,14 +406,23 @@ def markdown(results: dict) -> str:
         for row in results["lockstep"]["runs"]:
             lines.append(f"| graph lockstep RTF at {row['rate_hz']:g} Hz | {row['rtf']:.1f}× "
                          f"({row['steps_per_wall_s']:.0f} steps/s) | ≥ 20× at 100 Hz |")
+        profile = results["lockstep"].get("profile", {})
+        for node, row in profile.get("nodes", {}).items():
+            shares = ", ".join(f"{k} {100 * v:.0f} %" for k, v in row["share"].items() if v >= 0.005)
+            lines.append(f"| lockstep profile, {node} (share of busy time) | {shares} | |")
     if "realtime" in results:
         for row in results["realtime"]["runs"]:
             lat = row["latency_ms"]
             fmt = lambda v: "—" if v is None else f"{v:.2f}"  # noqa: E731
             lines.append(f"| real time {row['rate_hz']:g} Hz: latency median / p99 / max | {fmt(lat['median'])} / "
                          f"{fmt(lat['p99'])} / {fmt(lat['max'])} ms | ≤ 1 / ≤ 2 ms |")
-            lines.append(f"| real time {row['rate_hz']:g} Hz: missed steps in {row['duration_s']:.0f} s, jitter std | "
-                         f"{row['missed_steps']}, {fmt(row['timer_jitter_ms']['std'])} ms | 0 at 100 Hz |")
+            ext = row["latency_ms_seen_by_a_fourth_process"]
+            lines.append(f"| real time {row['rate_hz']:g} Hz: same, seen by a 4th process | {fmt(ext['median'])} / "
+                         f"{fmt(ext['p99'])} / {fmt(ext['max'])} ms | |")
+            lines.append(f"| real time {row['rate_hz']:g} Hz: missed timer steps, unanswered steps in "
+                         f"{row['duration_s']:.0f} s; jitter std / max | {row['missed_steps']}, {row['unanswered_steps']}; "
+                         f"{fmt(row['timer_jitter_ms']['std'])} / {fmt(row['timer_jitter_ms']['max_abs'])} ms "
+                         f"| 0 at 100 Hz |")
             for name, n in row["nodes"].items():
                 lines.append(f"| real time {row['rate_hz']:g} Hz: {name} | {n['cpu_percent']:.1f} % CPU, "
                              f"{n['rss_mb']:.0f} MB RSS | |")

@@ -28,3 +28,35 @@ def test_bench_harness_runs_with_tiny_sizes(tmp_path, ros_env):
     assert [row["runs"] for row in results["scaling"]["vs_runs"]] == [10, 50]
     assert all(row["wall_s"] > 0 for row in results["scaling"]["vs_horizon"])
     assert "| Monte Carlo, 20 runs" in proc.stdout
+
+
+def test_profile_summary_attributes_samples_to_nodes_and_categories():
+    """Synthetic py-spy collapsed stacks with known counts → known per-node shares."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    from profile_graph import summarize
+
+    node = 'process 7:"/v/bin/python /v/lib/auv_controllers/depth_autopilot --ros-args"'
+    plant = 'process 8:"/v/bin/python /v/lib/auv_dynamics/plant --ros-args"'
+    spin = "spin_node (auv_dynamics/ros_shell.py:133)"
+    raw = "\n".join([
+        f'process 1:"auv launch";{node};main (auv_controllers/node.py:461);{spin} 50',
+        f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._step (auv_controllers/node.py:366);'
+        f'Publisher.publish (rclpy/publisher.py:70) 30',
+        f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._step (auv_controllers/node.py:353);'
+        f'DepthAutopilot.compute (auv_controllers/autopilot.py:211);einsum (numpy/_core/einsumfunc.py:1610) 15',
+        f'process 1:"auv launch";{node};main (x);DepthAutopilotNode.__init__ (auv_controllers/node.py:72) 99',
+        f'process 1:"auv launch";{node};<module> (x);_find_and_load (<frozen importlib._bootstrap>:1176) 500',
+        f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._on_odometry (auv_controllers/node.py:300) 5',
+        f'process 1:"auv launch";{plant};main (x);{spin};PlantNode._on_command (auv_dynamics/node.py:148);'
+        f'Plant.step (auv_dynamics/plant.py:149) 10',
+        "not a stack line",
+    ])
+    out = summarize(raw)
+    autopilot = out["depth_autopilot"]
+    assert autopilot["busy_samples"] == 100  # start-up (imports, __init__) left out
+    assert autopilot["share"]["executor + DDS receive"] == 0.5
+    assert autopilot["share"]["publish"] == 0.3
+    assert autopilot["share"]["step code"] == 0.15
+    assert autopilot["share"]["node wiring"] == 0.05
+    assert out["plant"] == {"busy_samples": 10, "share": {**{k: 0.0 for k in autopilot["share"]}, "step code": 1.0},
+                            "top_self_frames": [["Plant.step (auv_dynamics/plant.py:149)", 1.0]]}

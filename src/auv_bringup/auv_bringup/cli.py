@@ -51,7 +51,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     # `kill -USR1 <pid>` prints every thread's Python stack to stderr (diagnosing a hang)
-    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    try:
+        faulthandler.register(signal.SIGUSR1, file=sys.__stderr__, all_threads=True)
+    except (AttributeError, OSError, ValueError):  # no real stderr (embedded, captured): no dump
+        pass
     try:
         return int(args._module.run(args) or 0)
     except KeyboardInterrupt:

@@ -224,21 +224,116 @@ class Study:
         return Scenario(self.design_model, settings, self.motion, self.duration,
                         plant=replace(self.plant, run_index=run), truth=self.truths[run])
 
-    def run_mode(self, mode: str, progress=None, keep_run: int | None = 0) -> dict:
-        """All runs of one mode at once; per-run metrics and flags (see :class:`MetricsRecorder`)."""
+    def run_mode(self, mode: str, progress=None, keep_run: int | None = 0, workers: int = 1) -> dict:
+        """All runs of one mode at once; per-run metrics and flags (see :class:`MetricsRecorder`).
+
+        ``workers`` > 1 splits the runs into that many contiguous shards, each a batch in its
+        own forked process (this one runs the first); every run keeps its truth and its noise
+        stream (``run_index`` offset), so the result is identical to one batch.
+        """
+        start = time.perf_counter()
+        shards = shard_bounds(len(self.truths), workers)
+        if len(shards) == 1:
+            result = self._run_shard(mode, 0, len(self.truths), progress, keep_run)
+        else:
+            result = _run_forked(self, mode, shards, progress, keep_run)
+        result["wall_time_s"] = time.perf_counter() - start
+        result["workers"] = len(shards)
+        return result
+
+    def _run_shard(self, mode: str, first: int, stop: int, progress, keep_run: int | None) -> dict:
+        """Runs ``first`` … ``stop − 1`` as one batch."""
         from auv_bringup.simulation import run_loop
         from auv_controllers.autopilot import DepthAutopilot
         from auv_dynamics.plant import Plant
 
         scenario = self.scenario(mode)
-        plant = Plant(scenario.truth, scenario.plant)
+        plant = Plant(self.truths[first:stop], replace(scenario.plant, run_index=first))
         autopilot = DepthAutopilot(scenario.design_model, scenario.autopilot, scenario.plant.step_ns)
-        recorder = MetricsRecorder(self.settle, autopilot.plane_limit, keep_run, self.divergence, progress)
-        start = time.perf_counter()
+        local_keep = keep_run - first if keep_run is not None and first <= keep_run < stop else None
+        recorder = MetricsRecorder(self.settle, autopilot.plane_limit, local_keep, self.divergence, progress)
         with np.errstate(all="ignore"):  # a diverging run overflows; it is masked, not fatal
-            result = run_loop(plant, autopilot, scenario.motion, scenario.duration, recorder=recorder)
-        result["wall_time_s"] = time.perf_counter() - start
-        return result
+            return run_loop(plant, autopilot, scenario.motion, scenario.duration, recorder=recorder)
+
+
+def default_workers(runs: int) -> int:
+    """Processes for ``runs`` runs: one per CPU (at most 8), one below 200 runs (a fork costs more)."""
+    import os
+
+    return 1 if runs < MIN_RUNS_PER_WORKER * 2 else max(1, min(8, os.cpu_count() or 1, runs // MIN_RUNS_PER_WORKER))
+
+
+MIN_RUNS_PER_WORKER = 100
+"""Runs below which a shard is not worth its own process."""
+
+
+def shard_bounds(runs: int, workers: int) -> list[tuple[int, int]]:
+    """Contiguous (first, stop) run ranges, ``workers`` of them at most, sizes within one."""
+    workers = max(1, min(int(workers), runs))
+    edges = np.linspace(0, runs, workers + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def _run_forked(study: Study, mode: str, shards: list[tuple[int, int]], progress, keep_run: int | None) -> dict:
+    """Shard 0 here (with the progress bar), the others in forked children; results merged in run order."""
+    import multiprocessing
+    import pickle
+    import warnings
+
+    context = multiprocessing.get_context("fork")  # the study and its imports are inherited, not re-imported
+    children = []
+    for first, stop in shards[1:]:
+        reader, writer = context.Pipe(duplex=False)
+        with warnings.catch_warnings():  # Python ≥ 3.12 warns about fork with threads (BLAS pools, idle here)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            child = context.Process(target=_shard_child, args=(study, mode, first, stop, keep_run, writer), daemon=True)
+            child.start()
+        writer.close()
+        children.append((child, reader))
+    try:
+        parts = [study._run_shard(mode, shards[0][0], shards[0][1], progress, keep_run)]
+        for (first, stop), (child, reader) in zip(shards[1:], children):
+            try:
+                status, payload = pickle.loads(reader.recv_bytes())
+            except EOFError:
+                raise RuntimeError(f"Monte-Carlo worker for runs {first}..{stop - 1} died "
+                                   f"(exit code {child.exitcode})") from None
+            if status != "ok":
+                raise RuntimeError(f"Monte-Carlo worker for runs {first}..{stop - 1} failed: {payload}")
+            parts.append(payload)
+    finally:
+        for child, reader in children:
+            reader.close()
+            child.join(timeout=5)
+            if child.is_alive():
+                child.kill()
+                child.join()
+    return merge_shards(parts)
+
+
+def _shard_child(study: Study, mode: str, first: int, stop: int, keep_run: int | None, writer) -> None:
+    import pickle
+    import traceback
+
+    try:
+        payload = ("ok", study._run_shard(mode, first, stop, None, keep_run))
+    except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises
+        payload = ("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}")
+    writer.send_bytes(pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL))
+    writer.close()
+
+
+def merge_shards(parts: list[dict]) -> dict:
+    """Concatenate shard results (run axis last for the envelope, first elsewhere)."""
+    first = parts[0]
+    kept = next((p["kept"] for p in parts if p["kept"] is not None), None)
+    return {"metrics": {name: np.concatenate([p["metrics"][name] for p in parts]) for name in first["metrics"]},
+            "unstable": np.concatenate([p["unstable"] for p in parts]),
+            "diverged": np.concatenate([p["diverged"] for p in parts]),
+            "growing": np.concatenate([p["growing"] for p in parts]),
+            "envelope_time": first["envelope_time"],
+            "envelope": np.concatenate([p["envelope"] for p in parts], axis=1),
+            "kept": kept, "time": first["time"]}
 
 
 def summarize(result: dict) -> dict:
@@ -406,6 +501,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-feedforward", action="store_true", help="the paper's laws exactly")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--no-figures", action="store_true", help="summary.json and runs.npz only")
+    parser.add_argument("--workers", type=int,
+                        help="processes sharing the runs (default: one per CPU from 200 runs on; "
+                             "results are identical for any number)")
     parser.add_argument("--progress", choices=["auto", "on", "off"], default="auto",
                         help="progress bar on stderr (auto: when it is a terminal)")
 
@@ -420,6 +518,8 @@ def build_study(args: argparse.Namespace) -> Study:
 
     if args.runs < 1:
         raise ValueError(f"--runs must be >= 1, got {args.runs}")
+    if args.workers is not None and not 1 <= args.workers <= 64:
+        raise ValueError(f"--workers must be in 1..64, got {args.workers}")
     for name in ("uncertainty", "input_uncertainty"):
         value = getattr(args, name)
         if value is not None and not (np.isfinite(value) and 0.0 <= value < 1.0):
@@ -448,13 +548,15 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     modes = list(MODES) if args.mode == "both" else [args.mode]
+    workers = default_workers(args.runs) if args.workers is None else args.workers
     enabled = None if args.progress == "auto" else args.progress == "on"
     results, tables = {}, {}
     for mode in modes:
         bar = ProgressBar(f"{mode}, {args.runs} runs", enabled=enabled)
-        results[mode] = study.run_mode(mode, progress=bar)
+        results[mode] = study.run_mode(mode, progress=bar, workers=workers)
         tables[mode] = summarize(results[mode])
         tables[mode]["wall_time_s"] = results[mode]["wall_time_s"]
+        tables[mode]["workers"] = results[mode]["workers"]
     summary = {
         "config": {"runs": args.runs, "modes": modes, "uncertainty": args.uncertainty,
                    "input_uncertainty": args.uncertainty if args.input_uncertainty is None else args.input_uncertainty,

@@ -1,6 +1,8 @@
 """The plane actuator: deflection limit and slew-rate limit, per control step."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -16,13 +18,17 @@ def limit_plane(command: np.ndarray | float, previous: np.ndarray | float, limit
     ndarray
         The plane angle held over the next step, rad.
     """
+    max_move = rate_limit * step
+    if np.ndim(command) == 0 and np.ndim(previous) == 0:
+        # one vehicle: Python floats (the same IEEE operations as the array path below, so a
+        # run of a batch equals the single run bit for bit; ~10x faster than 0-d numpy)
+        command, previous = float(command), float(previous)
+        if not math.isfinite(command):
+            command = previous
+        moved = previous + min(max(command - previous, -max_move), max_move)
+        return np.float64(min(max(moved, -limit), limit))
     command = np.asarray(command, dtype=float)
     previous = np.asarray(previous, dtype=float)
-    max_move = rate_limit * step
-    if command.ndim == 0 and previous.ndim == 0:  # one vehicle: the scalar path is the fastest
-        command = np.where(np.isfinite(command), command, previous)
-        moved = previous + np.minimum(np.maximum(command - previous, -max_move), max_move)
-        return np.minimum(np.maximum(moved, -limit), limit)  # (np.clip is 3x slower on scalars)
     bad = ~np.isfinite(command)
     if bad.any():
         command = np.where(bad, previous, command)

@@ -70,6 +70,9 @@ class PlantNode(Node):
             "lockstep only: odometry subscribers (autopilot, recorder) to wait for before step 0", 0, 100))
         self.declare_parameter("truth_log", "", plain_descriptor(
             "CSV file for the true state at every step (t,q,theta,w,z,delta); empty: none", read_only=True))
+        self.declare_parameter("latency_log", "", plain_descriptor(
+            "CSV file: per odometry, the steady-clock time from its publication to the first command "
+            "arriving after it (stamp_s,latency_s); empty: none", read_only=True))
 
         vehicle_file = self.get_parameter("vehicle_file").value or default_vehicle_file()
         self.model = load_vehicle(vehicle_file)
@@ -91,6 +94,11 @@ class PlantNode(Node):
         if self.get_parameter("truth_log").value:
             self._truth_log = open(self.get_parameter("truth_log").value, "w", buffering=1 << 16)
             self._truth_log.write("t,q,theta,w,z,delta\n")
+        self._latency_log = None
+        self._published_at_ns: int | None = None  # steady clock, the last odometry's publish call
+        if self.get_parameter("latency_log").value:
+            self._latency_log = open(self.get_parameter("latency_log").value, "w", buffering=1 << 16)
+            self._latency_log.write("stamp_s,latency_s\n")
         if self.lockstep:
             self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
             self._clock_message = Clock()
@@ -136,6 +144,12 @@ class PlantNode(Node):
 
     # -- stepping -----------------------------------------------------------------------
     def _on_command(self, message: Float64) -> None:
+        if self._published_at_ns is not None:
+            latency_ns = time.perf_counter_ns() - self._published_at_ns
+            self._published_at_ns = None
+            if self._latency_log is not None:
+                stamp = self._message.header.stamp
+                self._latency_log.write(f"{stamp.sec + stamp.nanosec * 1e-9:.9f},{latency_ns * 1e-9:.9f}\n")
         value = message.data
         if not math.isfinite(value):
             self.bad_commands += 1
@@ -180,6 +194,7 @@ class PlantNode(Node):
         message.twist.twist.linear.x = fields.linear_x
         message.twist.twist.linear.z = fields.linear_z
         message.twist.twist.angular.y = fields.angular_y
+        self._published_at_ns = time.perf_counter_ns()
         self.odometry_pub.publish(message)
         if self.plant.step_index % max(1, int(self.rate_hz)) == 0:
             self.diagnostics.set_values(self._figures())
@@ -215,9 +230,10 @@ class PlantNode(Node):
                 "model": self.get_parameter("model").value, "bad_commands": self.bad_commands}
 
     def destroy_node(self) -> None:
-        if self._truth_log is not None:
-            self._truth_log.close()
-            self._truth_log = None
+        for log in (self._truth_log, self._latency_log):
+            if log is not None:
+                log.close()
+        self._truth_log = self._latency_log = None
         super().destroy_node()
 
 

@@ -41,10 +41,11 @@ class PlantSettings:
         [q (rad/s), θ (rad), w (m/s), z (m)]; zeros for none.
     noise_seed : int
         Seed of the noise generator (numpy PCG64).  Run ``i`` of a batch uses the seed
-        ``(noise_seed, i)``; a single vehicle uses ``(noise_seed, run_index)``, so run ``i``
-        of a batch and a single run with ``run_index=i`` see the same noise.
+        ``(noise_seed, run_index + i)``; a single vehicle uses ``(noise_seed, run_index)``, so
+        run ``i`` of a batch and a single run with ``run_index=i`` see the same noise.
     run_index : int
-        Index of a single run within a Monte-Carlo set (see ``noise_seed``).
+        Index of a single run (or of a batch's first run) within a Monte-Carlo set (see
+        ``noise_seed``): a set split into shards gives every run the noise of the whole set.
     heave_force : float
         Constant heave force disturbance (residual buoyancy), heave-row units of MM·ẋ, down positive.
     pitch_moment : float
@@ -109,7 +110,8 @@ class Plant:
         self.state = np.broadcast_to(x0, self.batch_shape + (N_STATES,)).copy()
         self.plane = np.zeros(self.batch_shape)
         self.step_index = 0
-        runs = [self.settings.run_index] if not self.batch_shape else range(self.batch_shape[0])
+        first = self.settings.run_index
+        runs = [first] if not self.batch_shape else range(first, first + self.batch_shape[0])
         self._rngs = [np.random.default_rng([self.settings.noise_seed, i]) for i in runs]
         self._has_noise = bool(np.any(self._noise_std))
         if self.batch_shape:

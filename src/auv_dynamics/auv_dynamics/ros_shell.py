@@ -112,6 +112,7 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None,
     Returns the process exit code: 0 on Ctrl-C / SIGTERM or when the node sets its
     ``finished`` attribute, 1 if the node failed to start (bad configuration).
     """
+    import gc
     import os
 
     executor_kind = os.environ.get("AUV_EXECUTOR", executor_kind)
@@ -127,6 +128,12 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None,
             from rclpy.executors import SingleThreadedExecutor
             executor = SingleThreadedExecutor()
         executor.add_node(node)
+        if os.environ.get("AUV_GC_FREEZE", "1") != "0":
+            # Everything built so far (modules, the node, its designs) lives for the whole
+            # process: move it out of the collector's sight, so a full collection scans only
+            # what the loop allocates (no tens-of-ms pauses in the control loop).
+            gc.collect()
+            gc.freeze()
         # spin_once in a loop, not spin(): rclpy 7.1's EventsExecutor.spin() does not
         # return on SIGINT/SIGTERM, spin_once() does (measured, see README "Time").
         while rclpy.ok() and not getattr(node, "finished", False):
