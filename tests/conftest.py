@@ -115,3 +115,12 @@ def processes():
 @pytest.fixture
 def ros_env() -> dict[str, str]:
     return make_ros_env()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Remove the per-port Fast DDS files of every domain this run used (none is held any more)."""
+    from auv_bringup.launcher import remove_clean_tool_files, remove_unheld_port_files
+
+    for domain in list(_DOMAIN_LOCKS):
+        remove_unheld_port_files(domain)
+    remove_clean_tool_files()  # tests that call `fastdds shm clean` themselves

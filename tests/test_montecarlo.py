@@ -61,6 +61,36 @@ def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kin
         assert not streamed["unstable"].any()
 
 
+@pytest.mark.parametrize("workers", [2, 3])
+def test_runs_shared_by_forked_workers_equal_one_batch(model, settings, workers):
+    """Shards (each its own process, noise offset by its first run) merge into the very same result."""
+    study = make_study(model, settings, runs=7, duration=10.0)
+    one = study.run_mode("lq_servo", keep_run=5, workers=1)
+    shared = study.run_mode("lq_servo", keep_run=5, workers=workers)
+    assert one["workers"] == 1 and shared["workers"] == workers
+    for name in mc.METRICS:
+        np.testing.assert_array_equal(shared["metrics"][name], one["metrics"][name], err_msg=name)
+    np.testing.assert_array_equal(shared["envelope"], one["envelope"])
+    np.testing.assert_array_equal(shared["unstable"], one["unstable"])
+    np.testing.assert_array_equal(shared["kept"]["state"], one["kept"]["state"])
+    assert mc.shard_bounds(7, 3) == [(0, 2), (2, 5), (5, 7)]
+    assert mc.default_workers(150) == 1  # small studies stay in one process
+
+
+def test_a_failing_worker_is_reported_not_hung(model, settings, monkeypatch):
+    study = make_study(model, settings, runs=4, duration=2.0)
+    original = mc.Study._run_shard
+
+    def fail_in_child(self, mode, first, stop, progress, keep_run):
+        if first > 0:
+            raise RuntimeError("boom in the shard")
+        return original(self, mode, first, stop, progress, keep_run)
+
+    monkeypatch.setattr(mc.Study, "_run_shard", fail_in_child)
+    with pytest.raises(RuntimeError, match=r"runs 2\.\.3 failed: RuntimeError: boom in the shard"):
+        study.run_mode("lq_servo", workers=2)
+
+
 def test_truths_differ_from_the_design_within_the_uncertainty(model):
     draw = mc.draw_truths(500, 0.2, 1)
     assert np.all(np.abs(draw.factors - 1) <= 0.2) and np.all(np.abs(draw.input_factors - 1) <= 0.2)

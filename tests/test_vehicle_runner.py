@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from auv_bringup.launcher import domain_port_files
 from conftest import CONFIG_DIR, VENV_BIN
 
 AUV = str(VENV_BIN / "auv")
@@ -41,14 +42,14 @@ def alive(pid: int) -> bool:
 
 
 def shm_files() -> set[str]:
-    """Fast DDS per-participant segments.
+    """Fast DDS shared-memory files: per-participant segments and per-port files."""
+    return {p.name for p in SHM.glob("*fastrtps*")} | {p.name for p in SHM.glob("*fastdds*")}
 
-    The per-port files (``fastrtps_port<N>``, ``sem.fastrtps_port<N>_mutex``) are excluded:
-    they belong to a domain's port numbers and are reused by the next participant on
-    that port (``fastdds shm clean`` keeps them too); they do not grow run after run.
-    """
-    names = {p.name for p in SHM.glob("*fastrtps*")} | {p.name for p in SHM.glob("*fastdds*")}
-    return {n for n in names if "_port" not in n}
+
+def stale_port_files(ros_env) -> list[str]:
+    """The run's domain's per-port files that no live process holds (the runner removes them)."""
+    held = held_shm_files()
+    return [p.name for p in domain_port_files(int(ros_env["ROS_DOMAIN_ID"])) if p.name not in held]
 
 
 def held_shm_files() -> set[str]:
@@ -100,6 +101,7 @@ def test_sigkill_of_a_node_is_reported_and_the_rest_stopped(processes, ros_env):
     assert all(not alive(pid) for pid in nodes), "orphan node process"
     leftover = (shm_files() - before) - held_shm_files()
     assert not leftover, f"Fast DDS shared memory left by the run: {sorted(leftover)}"
+    assert not stale_port_files(ros_env)
 
 
 def test_sigkill_detected_within_two_seconds(processes, ros_env):
@@ -133,6 +135,7 @@ def test_signal_stops_everything_with_exit_0(processes, ros_env, signum):
     assert all(not alive(pid) for pid in nodes)
     leftover = (shm_files() - before) - held_shm_files()
     assert not leftover, sorted(leftover)
+    assert not stale_port_files(ros_env)
 
 
 @pytest.mark.parametrize("file, key, text, problem", [
@@ -158,3 +161,26 @@ def test_bad_config_fails_before_any_node_starts(processes, ros_env, tmp_path, f
     assert result.returncode != 0
     assert "started" not in result.stdout, message
     assert str(config / file) in message and key in message and problem in message, message
+
+
+def test_port_file_cleanup_is_limited_to_the_domain_and_to_unheld_files(tmp_path):
+    """domain_port_files on a fake directory; remove_unheld_port_files on real /dev/shm files."""
+    from auv_bringup.launcher import remove_unheld_port_files
+
+    names = ["fastrtps_port7661", "sem.fastrtps_port7661_mutex", "fastrtps_port7911",  # domain 1: 7650..7899
+             "fastrtps_port7649", "fastrtps_port7900", "fastrtps_0a1b2c", "other_file"]
+    for name in names:
+        (tmp_path / name).write_bytes(b"x")
+    assert [p.name for p in domain_port_files(1, tmp_path)] == ["fastrtps_port7661", "sem.fastrtps_port7661_mutex"]
+    # domain 231 (ports 65150..65399) is used by no test: one file held open here, one not
+    held, free = SHM / "fastrtps_port65151", SHM / "fastrtps_port65153"
+    other_domain = SHM / "fastrtps_port65149"
+    for path in (held, free, other_domain):
+        path.write_bytes(b"x")
+    try:
+        with open(held, "rb"):
+            assert remove_unheld_port_files(231) == 1
+            assert held.exists() and not free.exists() and other_domain.exists()
+    finally:
+        for path in (held, free, other_domain):
+            path.unlink(missing_ok=True)

@@ -139,11 +139,83 @@ def build_specs(args: argparse.Namespace, config_dir: Path):
 
 
 def clean_shared_memory(env: dict[str, str]) -> None:
-    """Remove Fast DDS shared-memory files that no live process holds."""
+    """Remove Fast DDS shared-memory files that no live process holds (after a crash)."""
     fastdds = Path(sys.prefix) / "bin" / "fastdds"
     if fastdds.exists():
         subprocess.run([str(fastdds), "shm", "clean"], env=env, stdout=subprocess.DEVNULL,
                        stderr=subprocess.DEVNULL, timeout=20, check=False)
+        remove_clean_tool_files()
+
+
+def remove_clean_tool_files() -> None:
+    """``fastdds shm clean`` opens port 7000 (outside every domain's range) and leaves its files."""
+    held = held_shm_names()
+    for name in (f"fastrtps_port{CLEAN_TOOL_PORT}", f"sem.fastrtps_port{CLEAN_TOOL_PORT}_mutex"):
+        if name not in held:
+            try:
+                (SHM_DIR / name).unlink(missing_ok=True)
+            except OSError:
+                pass
+
+
+SHM_DIR = Path("/dev/shm")
+CLEAN_TOOL_PORT = 7000
+"""Shared-memory port ``fastdds shm clean`` opens (measured: it leaves fastrtps_port7000)."""
+PORT_BASE, DOMAIN_GAIN = 7400, 250
+"""RTPS port mapping (PB, DG): the ports of domain d are PB + DG·d … PB + DG·d + DG − 1."""
+
+
+def domain_port_files(domain_id: int, shm_dir: Path = SHM_DIR) -> list[Path]:
+    """Fast DDS per-port shared-memory files of ``domain_id`` (``fastrtps_port<P>`` and its mutex)."""
+    low = PORT_BASE + DOMAIN_GAIN * domain_id
+    files = []
+    for path in list(shm_dir.glob("fastrtps_port*")) + list(shm_dir.glob("sem.fastrtps_port*_mutex")):
+        digits = path.name.removeprefix("sem.").removeprefix("fastrtps_port").removesuffix("_mutex")
+        if digits.isdigit() and low <= int(digits) < low + DOMAIN_GAIN:
+            files.append(path)
+    return sorted(files)
+
+
+def held_shm_names() -> set[str]:
+    """Names of the /dev/shm files some live process has mapped or open (from /proc)."""
+    held: set[str] = set()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            for line in (entry / "maps").read_text().splitlines():
+                if "/dev/shm/" in line:
+                    held.add(line.rsplit("/", 1)[1].split()[0])
+            for fd in (entry / "fd").iterdir():
+                target = os.readlink(fd)
+                if target.startswith("/dev/shm/"):
+                    held.add(target.rsplit("/", 1)[1])
+        except OSError:  # the process ended meanwhile, or is not ours to read
+            continue
+    return held
+
+
+def remove_unheld_port_files(domain_id: int, shm_dir: Path = SHM_DIR) -> int:
+    """Remove the domain's per-port files no live process holds; the number removed.
+
+    Fast DDS leaves them after every run, clean or not (and ``fastdds shm clean`` keeps
+    them). A participant using a port keeps its file mapped, so an unheld file belongs
+    to no one: the next participant on that port creates it again.
+    """
+    candidates = domain_port_files(domain_id, shm_dir)
+    if not candidates:
+        return 0
+    held = held_shm_names()
+    removed = 0
+    for path in candidates:
+        if path.name in held:
+            continue
+        try:
+            path.unlink()
+            removed += 1
+        except OSError:
+            pass
+    return removed
 
 
 def run(args: argparse.Namespace) -> int:
@@ -205,6 +277,8 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(signum, handler)
         if failure or not stopped_cleanly:
             clean_shared_memory(env)
+        if env["ROS_DOMAIN_ID"].isdigit():
+            remove_unheld_port_files(int(env["ROS_DOMAIN_ID"]))
     if failure:
         return 1
     return 0
