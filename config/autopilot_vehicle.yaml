@@ -27,3 +27,10 @@ estimator:                  # Kalman filter on the diving model (auv_controllers
   process_noise: [0.01, 0.05]         # model-error density of qdot [rad/s^2*sqrt(s)], wdot [m/s^2*sqrt(s)]
   disturbance_walk: [50.0, 50.0]      # random walk of [pitch_moment, heave_force], plant units per sqrt(s)
   disturbance_limit: [150.0, 150.0]   # |estimate| clamp of [pitch_moment, heave_force], plant units
+internal_model:             # resonator on the depth error at the cage's heave period (auv_controllers/internal_model.py)
+  period: 0.0               # s, the cage heave period (ship heave at encounter); 0: off (node parameter internal_model_period).
+                            # On (with estimator.process_noise [0.003, 0.015] and disturbance_walk [10, 10]) it keeps
+                            # tracking within ~2x of nominal under +-20 % model error when the cage motion is within the
+                            # plane's authority; beyond it (README "Internal model") the LQ servo can limit-cycle.
+  damping: 0.05             # zeta_r in (0, 1): small = high gain at the period, larger = forgiving of a wrong period
+  weight: 30.0              # q_r, LQ weight of the resonator state relative to the depth error

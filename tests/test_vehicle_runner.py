@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from auv_bringup.launcher import domain_port_files
+from auv_bringup.launcher import domain_port_files, held_shm_names
 from conftest import CONFIG_DIR, VENV_BIN
 
 AUV = str(VENV_BIN / "auv")
@@ -53,22 +53,8 @@ def stale_port_files(ros_env) -> list[str]:
 
 
 def held_shm_files() -> set[str]:
-    """Shared-memory files some live process has mapped or open."""
-    held = set()
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            for line in (entry / "maps").read_text().splitlines():
-                if "/dev/shm/" in line:
-                    held.add(line.rsplit("/", 1)[1].split()[0])
-            for fd in (entry / "fd").iterdir():
-                target = os.readlink(fd)
-                if target.startswith("/dev/shm/"):
-                    held.add(target.rsplit("/", 1)[1])
-        except OSError:
-            continue
-    return held
+    """Shared-memory files some live process has mapped or open (the runner's own scan)."""
+    return held_shm_names()
 
 
 def start_launch(processes, ros_env, *args):

@@ -26,10 +26,12 @@ import numpy as np
 
 from auv_controllers.design import LqDesign, SmcDesign, design_lq, design_smc
 from auv_controllers.estimator import DISTURBANCE_NAMES, DivingEstimator
+from auv_controllers.internal_model import Resonator, ResonatorSurface, design_resonator, design_resonator_surface
 from auv_controllers.laws import lq_servo_law, sliding_variable, smc_law
 from auv_controllers.reference import CageReferenceEstimator, FeasibleReference, ReferenceSignal
 from auv_controllers.settings import MODES, AutopilotSettings
 from auv_dynamics.actuator import limit_plane
+from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import VehicleModel
 from auv_dynamics.states import State
 
@@ -68,6 +70,10 @@ class AutopilotOutput:
     disturbance: np.ndarray | None = None
 
 
+RESONATOR_PLANE_SHARE = 0.25
+"""|K_ξ·ξ|, the internal-model resonator's own plane action, is kept within this share of the plane limit."""
+
+
 class DepthAutopilot:
     """LQ servo or SMC depth autopilot tracking the cage, for one vehicle or a batch.
 
@@ -90,7 +96,21 @@ class DepthAutopilot:
         self.reference_estimator = CageReferenceEstimator(settings.accel_filter_tau)
         self.reference_model = self._make_reference_model()
         self.estimator = self._make_estimator(settings)
+        self.resonator = self._make_resonator(settings)
         self.reset()
+
+    def _make_resonator(self, settings: AutopilotSettings) -> Resonator | None:
+        """The internal-model resonator and its SMC surface (None when ``internal_model_period`` is 0)."""
+        self.resonator_surface: ResonatorSurface | None = None
+        if settings.internal_model_period <= 0:
+            return None
+        period, damping = settings.internal_model_period, settings.internal_model_damping
+        try:
+            design = design_resonator(self.model, settings.rho, period, damping, settings.internal_model_weight)
+            self.resonator_surface = design_resonator_surface(self.model, settings.smc_poles, period, damping)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise ConfigError(settings.source, "internal_model", str(exc)) from None
+        return Resonator(design)
 
     def _make_estimator(self, settings: AutopilotSettings) -> DivingEstimator | None:
         if not settings.uses_estimator:
@@ -135,6 +155,10 @@ class DepthAutopilot:
                       "disturbance_limit")
         if any(getattr(settings, k) != getattr(old, k) for k in estimation):
             self.estimator = self._make_estimator(settings)  # re-initialized at the next step
+        internal = ("internal_model_period", "internal_model_damping", "internal_model_weight", "rho", "smc_poles")
+        if any(getattr(settings, k) != getattr(old, k) for k in internal):
+            self.resonator = self._make_resonator(settings)  # ξ starts from 0
+            self._resonator_input = None
         if settings.mode != old.mode:
             self.set_mode(settings.mode)
 
@@ -165,6 +189,9 @@ class DepthAutopilot:
         self._blend_remaining = 0.0
         self._pending_switch = False
         self._last_law_output = np.zeros(())
+        if getattr(self, "resonator", None) is not None:
+            self.resonator.reset()
+        self._resonator_input: tuple[np.ndarray, np.ndarray] | None = None
 
     # -- inputs ----------------------------------------------------------------------
     def update_reference(self, stamp_ns: int, depth: np.ndarray | float, rate: np.ndarray | float) -> bool:
@@ -210,12 +237,23 @@ class DepthAutopilot:
         else:
             ref_state, ref_rate, plane_ff = self._reference_trajectory(state, reference, previous, step_ns)
 
+        resonator = self.resonator
+        if resonator is not None and self._resonator_input is not None:
+            resonator.advance(self._resonator_input[0], step_ns, self._resonator_input[1],
+                              RESONATOR_PLANE_SHARE * self.plane_limit)
         # only the active law: at a switch the previous one is ``_last_law_output``
         if self.settings.mode == "lq_servo":
-            law = lq_servo_law(state, ref_state, plane_ff, self.lq.gain)
-        else:
+            if resonator is None:
+                law = lq_servo_law(state, ref_state, plane_ff, self.lq.gain)
+            else:
+                law = lq_servo_law(state, ref_state, plane_ff, resonator.design.state_gain) - resonator.feedback()
+        elif resonator is None:
             law = smc_law(state, ref_state, ref_rate, self.smc, self.model.A,
                           self.settings.smc_eta, self.settings.smc_boundary_layer)
+        else:
+            extra = resonator.sliding_terms(self.resonator_surface, state[..., State.Z] - ref_state[..., State.Z])
+            law = smc_law(state, ref_state, ref_rate, self.resonator_surface, self.model.A,
+                          self.settings.smc_eta, self.settings.smc_boundary_layer, extra)
         if self._pending_switch:
             self._blend_offset = self._last_law_output - law
             self._blend_remaining = self.settings.switch_blend_time
@@ -228,6 +266,8 @@ class DepthAutopilot:
         self.last_plane = plane
         self.last_stamp_ns = int(stamp_ns)
         saturated = (np.abs(plane - law) > 1e-9) | (np.abs(plane) >= self.plane_limit * (1 - 1e-9))
+        if resonator is not None:  # e_z held over the next step; frozen while the plane is limited
+            self._resonator_input = (state[..., State.Z] - ref_state[..., State.Z], saturated)
         return AutopilotOutput(plane, law, reference, ref_state,
                                sliding_variable(state, ref_state, self.smc.surface), saturated, state, disturbance)
 

@@ -30,12 +30,21 @@ def sliding_variable(x: np.ndarray, x_ref: np.ndarray, surface: np.ndarray) -> n
 
 
 def smc_law(x: np.ndarray, x_ref: np.ndarray, x_ref_rate: np.ndarray, design: SmcDesign,
-            state_matrix: np.ndarray, eta: float, boundary_layer: float) -> np.ndarray:
-    """δ = −(sᵀB)⁻¹·[sᵀA·x − sᵀẋ_ref + η·sat(σ/φ)], rad (unlimited)."""
+            state_matrix: np.ndarray, eta: float, boundary_layer: float,
+            extra: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """δ = −(sᵀB)⁻¹·[sᵀA·x − sᵀẋ_ref + η·sat(σ/φ)], rad (unlimited).
+
+    ``design`` may be any object with ``surface`` (s) and ``surface_input_gain`` (sᵀB).
+    ``extra`` = (σ_e, σ̇_e): a further term of σ whose derivative does not depend on δ
+    (the internal-model resonator), added to σ and cancelled in σ̇.
+    """
     if boundary_layer <= 0:
         raise ValueError(f"boundary layer phi must be > 0, got {boundary_layer}")
     s = design.surface
     sigma = sliding_variable(x, x_ref, s)
+    drift = np.einsum("...j,j->...", x, s @ state_matrix) - np.einsum("...j,j->...", x_ref_rate, s)
+    if extra is not None:
+        sigma = sigma + extra[0]
+        drift = drift + extra[1]
     switching = eta * np.clip(sigma / boundary_layer, -1.0, 1.0)
-    return -(np.einsum("...j,j->...", x, s @ state_matrix) - np.einsum("...j,j->...", x_ref_rate, s)
-             + switching) / design.surface_input_gain
+    return -(drift + switching) / design.surface_input_gain

@@ -90,6 +90,8 @@ class DepthAutopilotNode(Node):
         declare("smc_eta", base.smc_eta, float_descriptor("SMC reaching gain eta, 1/s in sigma units", 0.0, 100.0))
         declare("smc_boundary_layer", base.smc_boundary_layer,
                 float_descriptor("SMC boundary layer phi (> 0), sigma units", 1e-6, 100.0))
+        declare("internal_model_period", base.internal_model_period, float_descriptor(
+            "s, cage heave period of the internal-model resonator (0: off; README 'Internal model')", 0.0, 600.0))
         declare("reference_sync", False, plain_descriptor(
             "lockstep sim time: compute only when the cage sample with the odometry's stamp arrived", read_only=True))
         declare("odometry_reliability", "reliable", plain_descriptor(
@@ -153,6 +155,7 @@ class DepthAutopilotNode(Node):
                                  depth_offset=float(p("depth_offset")), plane_limit=float(p("plane_limit")),
                                  rho=float(p("lq_rho")), smc_eta=float(p("smc_eta")),
                                  smc_boundary_layer=float(p("smc_boundary_layer")),
+                                 internal_model_period=float(p("internal_model_period")),
                                  measured_states=tuple(p("measured_states")),
                                  disturbances=_names(self._disturbance_parameter()))
 
@@ -216,11 +219,18 @@ class DepthAutopilotNode(Node):
         try:
             candidate = self.autopilot.settings
             names = {"lq_rho": "rho", "smc_eta": "smc_eta", "smc_boundary_layer": "smc_boundary_layer",
-                     "feedforward": "feedforward", "depth_offset": "depth_offset", "plane_limit": "plane_limit"}
+                     "feedforward": "feedforward", "depth_offset": "depth_offset", "plane_limit": "plane_limit",
+                     "internal_model_period": "internal_model_period"}
             changes = {names[k]: v for k, v in values.items() if k in names}
             if changes:
-                candidate.with_changes(**changes)
-        except (ConfigError, ValueError) as exc:
+                candidate = candidate.with_changes(**changes)
+                if candidate.internal_model_period > 0 and {"internal_model_period", "lq_rho"} & set(values):
+                    from auv_controllers.internal_model import design_resonator, design_resonator_surface
+                    design_resonator(self.model, candidate.rho, candidate.internal_model_period,
+                                     candidate.internal_model_damping, candidate.internal_model_weight)
+                    design_resonator_surface(self.model, candidate.smc_poles, candidate.internal_model_period,
+                                             candidate.internal_model_damping)
+        except (ConfigError, ValueError, np.linalg.LinAlgError) as exc:
             return set_result(str(exc))
         return set_result(None)
 
@@ -241,7 +251,7 @@ class DepthAutopilotNode(Node):
         self.input_guards = self._read_guards()
         names = {p.name for p in parameters}
         design = {"mode", "feedforward", "depth_offset", "plane_limit", "lq_rho", "smc_eta", "smc_boundary_layer",
-                  "measured_states", "disturbances"}
+                  "measured_states", "disturbances", "internal_model_period"}
         if names & design:
             self.autopilot.apply_settings(self._settings(self.autopilot.settings))
             self.get_logger().info(f"applied {sorted(names & design)}; mode {self.autopilot.mode}")

@@ -69,6 +69,13 @@ class AutopilotSettings:
         Random-walk densities of [pitch_moment, heave_force] (plant units per √s).
     disturbance_limit : tuple of 2 floats
         Clamp of |d̂| for [pitch_moment, heave_force] (plant units).
+    internal_model_period : float
+        s, the cage heave period the internal-model resonator is tuned to
+        (:mod:`auv_controllers.internal_model`); 0: no resonator (the paper's laws).
+    internal_model_damping : float
+        ζ_r of the resonator, in (0, 1).
+    internal_model_weight : float
+        q_r, LQ weight of the resonator state relative to the depth error.
     source : str
         The design file, for error messages.
     """
@@ -94,6 +101,9 @@ class AutopilotSettings:
     process_noise: tuple[float, ...] = (0.01, 0.05)
     disturbance_walk: tuple[float, ...] = (50.0, 50.0)
     disturbance_limit: tuple[float, ...] = (150.0, 150.0)
+    internal_model_period: float = 0.0
+    internal_model_damping: float = 0.05
+    internal_model_weight: float = 1.0
     source: str = "<defaults>"
 
     def __post_init__(self) -> None:
@@ -106,6 +116,12 @@ class AutopilotSettings:
             raise ConfigError(src, "smc.eta", f"must be >= 0, got {self.smc_eta}")
         if self.rho <= 0:
             raise ConfigError(src, "lq.rho", f"must be > 0, got {self.rho}")
+        if not (np.isfinite(self.internal_model_period) and self.internal_model_period >= 0):
+            raise ConfigError(src, "internal_model.period", f"must be >= 0 s (0: off), got {self.internal_model_period}")
+        if not 0 < self.internal_model_damping < 1:
+            raise ConfigError(src, "internal_model.damping", f"must be in (0, 1), got {self.internal_model_damping}")
+        if not (np.isfinite(self.internal_model_weight) and self.internal_model_weight > 0):
+            raise ConfigError(src, "internal_model.weight", f"must be > 0, got {self.internal_model_weight}")
         if not 0 < self.ff_plane_share <= 1:
             raise ConfigError(src, "feedforward.plane_share", f"must be in (0, 1], got {self.ff_plane_share}")
         if self.plane_limit is not None and self.plane_limit <= 0:
@@ -137,8 +153,12 @@ class AutopilotSettings:
         return replace(self, **changes)
 
 
+SECTIONS = ("lq", "smc", "feedforward", "estimator", "internal_model")
+
+
 def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> AutopilotSettings:
-    """Read the design file's sections ``lq``, ``smc``, ``feedforward``, ``estimator`` (all optional)."""
+    """Read the design file's sections ``lq``, ``smc``, ``feedforward``, ``estimator``,
+    ``internal_model`` (all optional)."""
     lq = _section(data, "lq", source)
     smc = _section(data, "smc", source)
     ff = _section(data, "feedforward", source)
@@ -163,9 +183,15 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> 
             values[name] = as_float(ff[key], source, f"feedforward.{key}", strictly_positive=positive,
                                     minimum=0.0)
     values.update(_estimator_values(est, source))
+    internal = _section(data, "internal_model", source)
+    for key in internal:
+        if key not in ("period", "damping", "weight"):
+            raise ConfigError(source, f"internal_model.{key}", "unknown key (expected period, damping, weight)")
+        values[f"internal_model_{key}"] = as_float(internal[key], source, f"internal_model.{key}",
+                                                   strictly_positive=key != "period", minimum=0.0)
     for key in data:
-        if key not in ("lq", "smc", "feedforward", "estimator"):
-            raise ConfigError(source, str(key), "unknown section (expected lq, smc, feedforward, estimator)")
+        if key not in SECTIONS:
+            raise ConfigError(source, str(key), f"unknown section (expected {', '.join(SECTIONS)})")
     return AutopilotSettings(**values)
 
 
