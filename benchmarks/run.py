@@ -13,12 +13,18 @@ Sections (each can be skipped with --skip NAME):
   limits, feedforward); timed on a shorter horizon and scaled per run-step.
 * ``scaling``: Monte-Carlo wall time against N (10 → 10 000) and against the horizon.
 * ``lockstep``: real-time factor of the three-node graph under ``auv launch --sim-time`` at
-  50, 100, 200, 500 Hz (the plant reports its stepping time from its first step to end_time: no start-up).
-* ``realtime``: the graph in real time at 100 and 200 Hz; this process subscribes to
-  /auv/odometry and /auv/plane_angle_cmd: latency = arrival of a command − the header
-  stamp (publication time) of the latest odometry; missed steps = odometry gaps > 1.5
-  periods; timer jitter = std of the odometry stamp intervals; CPU % and RSS of every node
-  from /proc.
+  50, 100, 200, 500 Hz (the plant reports its stepping time from its first step to end_time:
+  no start-up), and where the time goes: a py-spy profile of all three nodes
+  (:mod:`profile_graph`, shares of busy time per node).
+* ``realtime``: the graph in real time at 100 and 200 Hz. Latency is the plant's own
+  measurement (``latency_log``): steady clock from its odometry publish call to the first
+  command arriving after it; "seen by a 4th process": this process subscribes to
+  /auv/odometry and /auv/plane_angle_cmd, latency = command arrival − the latest odometry
+  stamp. Missed timer steps = odometry gaps > 1.5 periods; unanswered steps = odometry with
+  no command before the next one; timer jitter = std / max of the odometry stamp intervals;
+  CPU % and RSS of every node from /proc.
+* The Monte Carlo runs with ``auv montecarlo``'s default processes (one per CPU from 200
+  runs on); ``ours_one_process`` is the same study in one process.
 
 Writes ``--out`` (results.json) and prints a markdown table.
 """
