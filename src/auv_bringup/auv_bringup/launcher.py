@@ -121,6 +121,8 @@ def build_specs(args: argparse.Namespace, config_dir: Path):
             if spec.name == "auv_plant":
                 spec.overrides["lockstep"] = True
                 spec.overrides["min_subscribers"] = int("depth_autopilot" in started) + int(bool(args.record))
+                # the recorder must also hold the command topic before step 0, or it loses its start
+                spec.overrides["min_command_subscribers"] = int(bool(args.record))
                 if args.duration:
                     spec.overrides["end_time"] = float(args.duration)
             else:

@@ -68,6 +68,9 @@ class PlantNode(Node):
             "lockstep only: wall s between re-sends of an unanswered odometry", 0.01, 10.0))
         self.declare_parameter("min_subscribers", 1, int_descriptor(
             "lockstep only: odometry subscribers (autopilot, recorder) to wait for before step 0", 0, 100))
+        self.declare_parameter("min_command_subscribers", 0, int_descriptor(
+            "lockstep only: subscribers of the plane command besides this node (a recorder) to wait for "
+            "before step 0", 0, 100))
         self.declare_parameter("truth_log", "", plain_descriptor(
             "CSV file for the true state at every step (t,q,theta,w,z,delta); empty: none", read_only=True))
         self.declare_parameter("latency_log", "", plain_descriptor(
@@ -202,7 +205,9 @@ class PlantNode(Node):
     def _resend(self) -> None:
         """Lockstep: start once the subscribers are there; re-publish an unanswered step."""
         if not self._started:
-            if self.odometry_pub.get_subscription_count() >= self.get_parameter("min_subscribers").value:
+            others = self.count_subscribers(PLANE_COMMAND_TOPIC) - 1  # this node's own subscription
+            if (self.odometry_pub.get_subscription_count() >= self.get_parameter("min_subscribers").value
+                    and others >= self.get_parameter("min_command_subscribers").value):
                 self._started = True
                 self._wall_start = time.monotonic()
                 self._publish_step()
