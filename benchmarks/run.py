@@ -20,8 +20,10 @@ Sections (each can be skipped with --skip NAME):
   measurement (``latency_log``): steady clock from its odometry publish call to the first
   command arriving after it; "seen by a 4th process": this process subscribes to
   /auv/odometry and /auv/plane_angle_cmd, latency = command arrival − the latest odometry
-  stamp. Missed timer steps = odometry gaps > 1.5 periods; unanswered steps = odometry with
-  no command before the next one; timer jitter = std / max of the odometry stamp intervals;
+  stamp. Missed steps = odometry stamp gaps > 1.5 periods (the plant skipped ahead); late
+  steps = odometry arriving here > 1 period after its stamp (the plant caught up after a
+  stall); unanswered steps = odometry with no command before the next one; timer jitter =
+  std / max of the arrival lag around its median;
   CPU % and RSS of every node from /proc.
 * The Monte Carlo runs with ``auv montecarlo``'s default processes (one per CPU from 200
   runs on); ``ours_one_process`` is the same study in one process.
@@ -275,6 +277,14 @@ def _stats_ms(values: np.ndarray) -> dict:
     return {"median": float(np.median(values)), "p99": float(np.percentile(values, 99)), "max": float(values.max())}
 
 
+def _jitter_ms(lag: np.ndarray) -> dict:
+    """std and max |lag − median(lag)| in ms."""
+    if not lag.size:
+        return {"std": None, "max_abs": None}
+    centred = lag - np.median(lag)
+    return {"std": float(np.std(centred) * 1e3), "max_abs": float(np.max(np.abs(centred)) * 1e3)}
+
+
 def _unanswered(published: np.ndarray, answered: np.ndarray) -> int:
     """Odometry stamps (s) with no command before the next odometry (not in the plant's log)."""
     if not published.size:
@@ -306,9 +316,12 @@ def bench_realtime_rate(rate: float, duration: float, env: dict) -> dict:
     latencies: list[float] = []
     last = [None]
 
+    arrival_lag: list[float] = []
+
     def on_odometry(msg):
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         odometry_stamps.append(stamp)
+        arrival_lag.append(time.time() - stamp)
         last[0] = stamp
 
     def on_command(_msg):
@@ -328,6 +341,7 @@ def bench_realtime_rate(rate: float, duration: float, env: dict) -> dict:
             executor.spin_once(timeout_sec=0.05)
         odometry_stamps.clear()
         latencies.clear()
+        arrival_lag.clear()
         pids = _node_pids(proc.pid)
         before = {name: _proc_stats(pid) for name, pid in pids.items()}
         wall0 = time.monotonic()
@@ -367,9 +381,13 @@ def bench_realtime_rate(rate: float, duration: float, env: dict) -> dict:
             "answered_steps": int(plant_lat.size),
             "latency_ms_seen_by_a_fourth_process": _stats_ms(lat),
             "missed_steps": missed,
+            "late_steps": int(np.sum(np.array(arrival_lag) > period)),
+            "late_note": "odometry that reached this process more than one period after its stamp (the plant "
+                         "catches up after a stall: such steps are late, not missed)",
             "unanswered_steps": _unanswered(stamps, rows[:, 0] if rows.size else np.zeros(0)),
-            "timer_jitter_ms": {"std": float(np.std(gaps) * 1e3) if gaps.size else None,
-                                "max_abs": float(np.max(np.abs(gaps - period)) * 1e3) if gaps.size else None},
+            "timer_jitter_ms": _jitter_ms(np.array(arrival_lag)),
+            "timer_jitter_note": "std / max of (arrival here - stamp) minus its median: the plant stamps step k "
+                                 "at start + k/rate, so this is how late the steps really went out",
             "nodes": nodes}
 
 
@@ -425,8 +443,9 @@ def markdown(results: dict) -> str:
             ext = row["latency_ms_seen_by_a_fourth_process"]
             lines.append(f"| real time {row['rate_hz']:g} Hz: same, seen by a 4th process | {fmt(ext['median'])} / "
                          f"{fmt(ext['p99'])} / {fmt(ext['max'])} ms | |")
-            lines.append(f"| real time {row['rate_hz']:g} Hz: missed timer steps, unanswered steps in "
-                         f"{row['duration_s']:.0f} s; jitter std / max | {row['missed_steps']}, {row['unanswered_steps']}; "
+            lines.append(f"| real time {row['rate_hz']:g} Hz: missed / late / unanswered steps in "
+                         f"{row['duration_s']:.0f} s; jitter std / max | {row['missed_steps']} / "
+                         f"{row.get('late_steps', '—')} / {row['unanswered_steps']}; "
                          f"{fmt(row['timer_jitter_ms']['std'])} / {fmt(row['timer_jitter_ms']['max_abs'])} ms "
                          f"| 0 at 100 Hz |")
             for name, n in row["nodes"].items():

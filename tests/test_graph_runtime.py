@@ -148,3 +148,48 @@ def _alive(pid: int) -> bool:
             return handle.read().split()[2] != "Z"
     except OSError:
         return False
+
+
+def test_real_time_plant_catches_up_after_a_stall(processes, ros_env):
+    """SIGSTOP the real-time plant for 0.3 s: no step is lost, every stamp is start + k/100 s,
+    the stalled steps go out at once after SIGCONT, and the plant is back on the wall clock."""
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    plant = processes.start([AUV, "run", "auv_dynamics", "plant", "--ros-args", "-p", "rate_hz:=100.0"], ros_env)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    received: list[tuple[int, float]] = []
+    try:
+        node = rclpy.create_node("test_stall_listener", context=context)
+        node.create_subscription(Odometry, "/auv/odometry", lambda m: received.append(
+            (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, time.time())),
+            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+
+        def spin_for(seconds: float) -> None:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.01)
+
+        deadline = time.monotonic() + 30
+        while not received and time.monotonic() < deadline:
+            spin_for(0.1)
+        assert received, "no odometry from the plant"
+        spin_for(1.0)
+        os.kill(plant.pid, signal.SIGSTOP)
+        time.sleep(0.3)
+        os.kill(plant.pid, signal.SIGCONT)
+        spin_for(1.5)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    stamps = np.array([s for s, _ in received], dtype=np.int64)
+    lag = np.array([a - s * 1e-9 for s, a in received])
+    steps = np.diff(stamps)
+    assert np.all(steps == 10_000_000), f"stamp steps {sorted(set(steps.tolist()))[:5]} ns: a step was lost"
+    print(f"stall: {len(stamps)} steps, max arrival lag {lag.max():.3f} s, final lag {lag[-20:].mean() * 1e3:.1f} ms")
+    assert lag.max() > 0.2  # the stalled steps went out late, at once
+    assert abs(np.median(lag[-20:])) < 0.05  # and the plant is back on the wall clock

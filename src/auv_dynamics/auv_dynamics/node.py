@@ -4,7 +4,9 @@ Publishes ``/auv/odometry`` (measured state, NED/FRD), subscribes ``/auv/plane_a
 Two ways of stepping (see README "Time"):
 
 * real time (``lockstep: false``): a wall timer at ``rate_hz`` steps the model by
-  exactly 1/rate_hz with the latest command, then publishes;
+  exactly 1/rate_hz with the latest command, then publishes, stamped start + k/rate_hz;
+  after a stall it runs the steps that are due at once (the simulated time stays locked to
+  the wall clock), counted as ``late_steps`` in /diagnostics;
 * lockstep sim time (``lockstep: true``): the node owns ``/clock``; it publishes
   ``/clock`` and the odometry of step k, and advances to k+1 only when the command
   for it arrives.  Until the first command it re-sends step 0 every ``resend_period``
@@ -33,6 +35,8 @@ from auv_dynamics.ros_shell import (Diagnostics, float_descriptor, int_descripto
                                     set_result, spin_node)
 
 NOISE_NAMES = ("noise_std_q", "noise_std_theta", "noise_std_w", "noise_std_z")
+MAX_CATCH_UP = 0.5
+"""s: a real-time plant further behind than this skips ahead instead of catching up."""
 
 
 def default_vehicle_file() -> str:
@@ -110,6 +114,11 @@ class PlantNode(Node):
             self._started = False
             self.create_timer(float(self.get_parameter("resend_period").value), self._resend)
         else:
+            self._period_ns = int(round(1e9 / self.rate_hz))
+            self._start_stamp_ns = self.get_clock().now().nanoseconds  # stamp of step 0
+            self._start_monotonic_ns = time.monotonic_ns()
+            self.late_steps = 0
+            self.skipped_steps = 0
             self.create_timer(1.0 / self.rate_hz, self._on_timer)
             self._publish_step()
         self.add_post_set_parameters_callback(self._apply)
@@ -165,8 +174,30 @@ class PlantNode(Node):
             self._publish_step()
 
     def _on_timer(self) -> None:
-        self._advance()
-        self._publish_step()
+        """Real time: run every step that is due (catching up after a stall), each stamped with its time.
+
+        The simulated time stays locked to the wall clock: step k is due at start + k/rate_hz.
+        A timer that fires late (the OS or VM stalled the process) runs the missed steps at
+        once instead of losing them (each still advances exactly 1/rate_hz with the latest
+        command); more than :data:`MAX_CATCH_UP` s behind, the plant skips ahead (WARN).
+        """
+        elapsed = time.monotonic_ns() - self._start_monotonic_ns
+        due = elapsed // self._period_ns - self.plant.step_index
+        if due < 1:  # (a tick a hair early: the step is not due yet; the next tick takes it)
+            return
+        if due > MAX_CATCH_UP * self.rate_hz:
+            skipped = int(due) - 1
+            self.skipped_steps += skipped
+            self._start_monotonic_ns += skipped * self._period_ns
+            self._start_stamp_ns += skipped * self._period_ns
+            self.diagnostics.update("WARN", f"fell {skipped} steps behind real time: skipped them "
+                                    f"({self.skipped_steps} so far)", self._figures())
+            due = 1
+        for _ in range(int(due)):
+            self._advance()
+            self._publish_step()
+        if due > 1:
+            self.late_steps += int(due) - 1
 
     def _advance(self) -> None:
         self.plant.step(self.command)
@@ -189,8 +220,9 @@ class PlantNode(Node):
             message.header.stamp = stamp
             self._awaiting = True
             self._last_publish = time.monotonic()
-        else:
-            message.header.stamp = self.get_clock().now().to_msg()
+        else:  # the time the state is valid at: step k at start + k·period (locked to the wall clock)
+            stamp_ns = self._start_stamp_ns + self.plant.step_index * self._period_ns
+            message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         message.pose.pose.position.z = fields.position_z
         o = message.pose.pose.orientation
         o.x, o.y, o.z, o.w = fields.orientation
@@ -231,8 +263,12 @@ class PlantNode(Node):
                                f"{self.plant.time_ns * 1e-9 / max(wall, 1e-9):.1f}x real time")
 
     def _figures(self) -> dict[str, object]:
-        return {"t": self.plant.time_ns * 1e-9, "depth_m": float(self.plant.depth), "plane_rad": float(self.plant.plane),
-                "model": self.get_parameter("model").value, "bad_commands": self.bad_commands}
+        figures = {"t": self.plant.time_ns * 1e-9, "depth_m": float(self.plant.depth),
+                   "plane_rad": float(self.plant.plane), "model": self.get_parameter("model").value,
+                   "bad_commands": self.bad_commands}
+        if not self.lockstep and hasattr(self, "late_steps"):
+            figures.update(late_steps=self.late_steps, skipped_steps=self.skipped_steps)
+        return figures
 
     def destroy_node(self) -> None:
         for log in (self._truth_log, self._latency_log):
