@@ -10,7 +10,8 @@ drives the error at ω to (nearly: ζ_r > 0 bounds the gain to keep the loop rob
 wrong ω) zero for any truth the loop keeps stable.
 
 * LQ servo: the gain comes from ``control.lqr`` on the plant augmented with the resonator,
-  J = ∫ (z_e² + q_r·|ξ|²·ω² + ρ·δ²) dt; the law adds −K_ξ·ξ.
+  J = ∫ (z_e² + q_r·ω⁴·ξ₁² + q_r·ω²·ξ₂² + ρ·δ²) dt (ξ₁ ~ e/ω², ξ₂ ~ e/ω: both weighed
+  like a depth error); the law uses K_x in place of G and adds −K_ξ·ξ.
 * SMC: the sliding variable gains a resonator term, σ = s_xᵀ(x − x_ref) + s_rᵀ·ξ, the surface
   of the augmented system (:func:`design_resonator_surface`); the equivalent control cancels
   the derivative of the resonator term too.
@@ -28,7 +29,9 @@ import numpy as np
 from scipy.linalg import expm
 
 from auv_controllers.design import depth_output
+from auv_controllers.reference import quantize_step
 from auv_dynamics.model import VehicleModel
+from auv_dynamics.states import State
 
 
 @dataclass(frozen=True)
@@ -133,8 +136,6 @@ def augmented_system(model: VehicleModel, matrix: np.ndarray) -> tuple[np.ndarra
 
 def design_resonator_surface(model: VehicleModel, smc_poles, period: float, damping: float) -> ResonatorSurface:
     """The augmented sliding surface (raises ValueError if placement fails or s_xᵀB ≈ 0)."""
-    from auv_dynamics.states import State
-
     a, b = augmented_system(model, resonator_matrix(period, damping))
     omega = 2.0 * np.pi / period
     extra = SURFACE_POLE_SCALE * omega * np.array([-1 + 1j, -1 - 1j]) / np.sqrt(2.0)
@@ -181,8 +182,6 @@ class Resonator:
         that cannot be obeyed, e.g. a cage motion beyond the plane's authority, must not
         store energy the loop then pays for).
         """
-        from auv_controllers.reference import quantize_step
-
         phi, gamma = _discretize(self.design.matrix.tobytes(), quantize_step(step_ns))
         error = np.asarray(depth_error, float)
         new = np.einsum("...j,ij->...i", np.broadcast_to(self.state, error.shape + (2,)), phi) \
