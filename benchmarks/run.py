@@ -254,20 +254,13 @@ def _proc_stats(pid: int) -> tuple[float, int]:
 
 
 def _node_pids(launcher_pid: int) -> dict[str, int]:
-    """Children of the launcher, by executable name."""
+    """Children of the launcher, by executable name (a node is ``python <prefix>/lib/<pkg>/<exe>``)."""
+    from auv_bringup.procfs import child_processes
+
     pids = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-            ppid = int(stat.rsplit(")", 1)[1].split()[1])
-            if ppid == launcher_pid:
-                cmd = (entry / "cmdline").read_bytes().split(b"\0")
-                name = Path(cmd[1].decode() if len(cmd) > 1 and cmd[0].endswith(b"python") else cmd[0].decode()).name
-                pids[name] = int(entry.name)
-        except (OSError, ValueError, IndexError):
-            continue
+    for pid, argv in child_processes(launcher_pid).items():
+        program = argv[1] if len(argv) > 1 and argv[0].endswith("python") else argv[0]
+        pids[Path(program).name] = pid
     return pids
 
 

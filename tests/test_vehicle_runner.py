@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from auv_bringup.launcher import domain_port_files, held_shm_names
+from auv_bringup.launcher import domain_port_files
+from auv_bringup.procfs import child_processes, held_shm_names
 from conftest import CONFIG_DIR, VENV_BIN
 
 AUV = str(VENV_BIN / "auv")
@@ -19,18 +20,7 @@ SHM = Path("/dev/shm")
 
 def children_of(pid: int) -> dict[int, str]:
     """PID → command line of the direct children of ``pid`` (from /proc)."""
-    found = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-            ppid = int(stat.rsplit(")", 1)[1].split()[1])
-            if ppid == pid:
-                found[int(entry.name)] = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except (OSError, IndexError, ValueError):
-            continue
-    return found
+    return {child: " ".join(argv) for child, argv in child_processes(pid).items()}
 
 
 def alive(pid: int) -> bool:

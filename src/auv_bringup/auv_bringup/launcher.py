@@ -20,6 +20,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from auv_bringup.procfs import remove_unheld
+
 HELP = "start the node graph (config/graph.yaml): plant, autopilot, cage"
 DEFAULT_DOMAIN_ID = "42"
 """ROS_DOMAIN_ID used when the user has not set one (README "Network exposure")."""
@@ -149,22 +151,16 @@ def clean_shared_memory(env: dict[str, str]) -> None:
         remove_clean_tool_files()
 
 
-def remove_clean_tool_files() -> None:
-    """``fastdds shm clean`` opens port 7000 (outside every domain's range) and leaves its files."""
-    held = held_shm_names()
-    for name in (f"fastrtps_port{CLEAN_TOOL_PORT}", f"sem.fastrtps_port{CLEAN_TOOL_PORT}_mutex"):
-        if name not in held:
-            try:
-                (SHM_DIR / name).unlink(missing_ok=True)
-            except OSError:
-                pass
-
-
 SHM_DIR = Path("/dev/shm")
 CLEAN_TOOL_PORT = 7000
 """Shared-memory port ``fastdds shm clean`` opens (measured: it leaves fastrtps_port7000)."""
 PORT_BASE, DOMAIN_GAIN = 7400, 250
 """RTPS port mapping (PB, DG): the ports of domain d are PB + DG·d … PB + DG·d + DG − 1."""
+
+
+def remove_clean_tool_files() -> None:
+    """``fastdds shm clean`` opens port 7000 (outside every domain's range) and leaves its files."""
+    remove_unheld([SHM_DIR / f"fastrtps_port{CLEAN_TOOL_PORT}", SHM_DIR / f"sem.fastrtps_port{CLEAN_TOOL_PORT}_mutex"])
 
 
 def domain_port_files(domain_id: int, shm_dir: Path = SHM_DIR) -> list[Path]:
@@ -178,25 +174,6 @@ def domain_port_files(domain_id: int, shm_dir: Path = SHM_DIR) -> list[Path]:
     return sorted(files)
 
 
-def held_shm_names() -> set[str]:
-    """Names of the /dev/shm files some live process has mapped or open (from /proc)."""
-    held: set[str] = set()
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            for line in (entry / "maps").read_text().splitlines():
-                if "/dev/shm/" in line:
-                    held.add(line.rsplit("/", 1)[1].split()[0])
-            for fd in (entry / "fd").iterdir():
-                target = os.readlink(fd)
-                if target.startswith("/dev/shm/"):
-                    held.add(target.rsplit("/", 1)[1])
-        except OSError:  # the process ended meanwhile, or is not ours to read
-            continue
-    return held
-
-
 def remove_unheld_port_files(domain_id: int, shm_dir: Path = SHM_DIR) -> int:
     """Remove the domain's per-port files no live process holds; the number removed.
 
@@ -204,20 +181,7 @@ def remove_unheld_port_files(domain_id: int, shm_dir: Path = SHM_DIR) -> int:
     them). A participant using a port keeps its file mapped, so an unheld file belongs
     to no one: the next participant on that port creates it again.
     """
-    candidates = domain_port_files(domain_id, shm_dir)
-    if not candidates:
-        return 0
-    held = held_shm_names()
-    removed = 0
-    for path in candidates:
-        if path.name in held:
-            continue
-        try:
-            path.unlink()
-            removed += 1
-        except OSError:
-            pass
-    return removed
+    return remove_unheld(domain_port_files(domain_id, shm_dir))
 
 
 def run(args: argparse.Namespace) -> int:

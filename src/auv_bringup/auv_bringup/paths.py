@@ -3,12 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-
-def default_config_dir() -> Path:
-    """See :func:`auv_dynamics.config_values.default_config_dir`."""
-    from auv_dynamics.config_values import default_config_dir as find
-
-    return find()
+from auv_dynamics.config_values import default_config_dir
 
 
 def config_file(name: str, config_dir: str | Path | None = None) -> Path:

@@ -26,7 +26,7 @@ import numpy as np
 
 from auv_controllers.design import LqDesign, SmcDesign, design_lq, design_smc
 from auv_controllers.estimator import DISTURBANCE_NAMES, DivingEstimator
-from auv_controllers.internal_model import Resonator, ResonatorSurface, design_resonator, design_resonator_surface
+from auv_controllers.internal_model import Resonator, ResonatorSurface, design_internal_model
 from auv_controllers.laws import lq_servo_law, sliding_variable, smc_law
 from auv_controllers.reference import CageReferenceEstimator, FeasibleReference, ReferenceSignal
 from auv_controllers.settings import MODES, AutopilotSettings
@@ -104,11 +104,11 @@ class DepthAutopilot:
         self.resonator_surface: ResonatorSurface | None = None
         if settings.internal_model_period <= 0:
             return None
-        period, damping = settings.internal_model_period, settings.internal_model_damping
         try:
-            design = design_resonator(self.model, settings.rho, period, damping, settings.internal_model_weight)
-            self.resonator_surface = design_resonator_surface(self.model, settings.smc_poles, period, damping)
-        except (ValueError, np.linalg.LinAlgError) as exc:
+            design, self.resonator_surface = design_internal_model(
+                self.model, settings.rho, settings.smc_poles, settings.internal_model_period,
+                settings.internal_model_damping, settings.internal_model_weight)
+        except ValueError as exc:
             raise ConfigError(settings.source, "internal_model", str(exc)) from None
         return Resonator(design)
 
@@ -238,6 +238,8 @@ class DepthAutopilot:
             ref_state, ref_rate, plane_ff = self._reference_trajectory(state, reference, previous, step_ns)
 
         resonator = self.resonator
+        if resonator is not None:
+            depth_error = state[..., State.Z] - ref_state[..., State.Z]
         if resonator is not None and self._resonator_input is not None:
             resonator.advance(self._resonator_input[0], step_ns, self._resonator_input[1],
                               RESONATOR_PLANE_SHARE * self.plane_limit)
@@ -251,7 +253,7 @@ class DepthAutopilot:
             law = smc_law(state, ref_state, ref_rate, self.smc, self.model.A,
                           self.settings.smc_eta, self.settings.smc_boundary_layer)
         else:
-            extra = resonator.sliding_terms(self.resonator_surface, state[..., State.Z] - ref_state[..., State.Z])
+            extra = resonator.sliding_terms(self.resonator_surface, depth_error)
             law = smc_law(state, ref_state, ref_rate, self.resonator_surface, self.model.A,
                           self.settings.smc_eta, self.settings.smc_boundary_layer, extra)
         if self._pending_switch:
@@ -267,7 +269,7 @@ class DepthAutopilot:
         self.last_stamp_ns = int(stamp_ns)
         saturated = (np.abs(plane - law) > 1e-9) | (np.abs(plane) >= self.plane_limit * (1 - 1e-9))
         if resonator is not None:  # e_z held over the next step; frozen while the plane is limited
-            self._resonator_input = (state[..., State.Z] - ref_state[..., State.Z], saturated)
+            self._resonator_input = (depth_error, saturated)
         return AutopilotOutput(plane, law, reference, ref_state,
                                sliding_variable(state, ref_state, self.smc.surface), saturated, state, disturbance)
 

@@ -45,13 +45,10 @@ saturates; it sees what the vehicle really got), then update with the measured s
 from __future__ import annotations
 
 from collections.abc import Sequence
-from functools import lru_cache
 
 import numpy as np
-from scipy.linalg import expm
 
-from auv_controllers.reference import quantize_step
-
+from auv_controllers.reference import zoh
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import VehicleModel
 from auv_dynamics.states import N_STATES, STATE_NAMES, State
@@ -150,17 +147,6 @@ def trim_matrix(model: VehicleModel, e: np.ndarray) -> np.ndarray:
     return trim
 
 
-@lru_cache(maxsize=1024)
-def _zoh(a_bytes: bytes, b_bytes: bytes, n: int, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
-    a = np.frombuffer(a_bytes).reshape(n, n)
-    b = np.frombuffer(b_bytes)
-    block = np.zeros((n + 1, n + 1))
-    block[:n, :n] = a * step_ns * 1e-9
-    block[:n, n] = b * step_ns * 1e-9
-    phi = expm(block)
-    return phi[:n, :n], phi[:n, n]
-
-
 class DivingEstimator:
     """Steady-state Kalman filter of [q, θ, w, z] and constant disturbances from a measured subset.
 
@@ -235,7 +221,7 @@ class DivingEstimator:
 
     def discretize(self, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
         """ZOH (A_d, B_d) of the augmented model over ``step_ns`` ns (cached)."""
-        return _zoh(self.a.tobytes(), self.b.tobytes(), self.n, quantize_step(step_ns))
+        return zoh(self.a, self.b, step_ns)
 
     def gain(self, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
         """Steady-state (K, posterior covariance P⁺) for a step of ``step_ns`` (rounded to 1 ms, cached).

@@ -22,14 +22,12 @@ frozen while the plane is at a limit (conditional integration: no wind-up).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import control
 import numpy as np
-from scipy.linalg import expm
 
 from auv_controllers.design import depth_output
-from auv_controllers.reference import quantize_step
+from auv_controllers.reference import zoh
 from auv_dynamics.model import VehicleModel
 from auv_dynamics.states import State
 
@@ -100,6 +98,9 @@ def design_resonator(model: VehicleModel, rho: float, period: float, damping: fl
                            np.asarray(poles))
 
 
+RESONATOR_INPUT = np.array([0.0, 1.0])
+"""b_r: the depth error drives ξ̇₂."""
+
 SURFACE_POLE_SCALE = 0.5
 """The SMC surface's two resonator poles are SURFACE_POLE_SCALE·ω·(−1 ± j)/√2: slower than
 the resonator itself, so the surface does not spend the plane-rate budget on it (tuned over
@@ -153,14 +154,14 @@ def design_resonator_surface(model: VehicleModel, smc_poles, period: float, damp
     return ResonatorSurface(surface[:4], surface[4:], s_b, np.linalg.eigvals(closed))
 
 
-@lru_cache(maxsize=256)
-def _discretize(matrix_bytes: bytes, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
-    a_r = np.frombuffer(matrix_bytes).reshape(2, 2)
-    block = np.zeros((3, 3))
-    block[:2, :2] = a_r * step_ns * 1e-9
-    block[1, 2] = step_ns * 1e-9
-    phi = expm(block)
-    return phi[:2, :2].copy(), phi[:2, 2].copy()
+def design_internal_model(model: VehicleModel, rho: float, smc_poles, period: float, damping: float,
+                          weight: float) -> tuple[ResonatorDesign, ResonatorSurface]:
+    """The LQ design and the SMC surface together (what the autopilot builds; raises ValueError)."""
+    try:
+        return (design_resonator(model, rho, period, damping, weight),
+                design_resonator_surface(model, smc_poles, period, damping))
+    except np.linalg.LinAlgError as exc:
+        raise ValueError(f"internal model design failed: {exc}") from None
 
 
 class Resonator:
@@ -182,7 +183,7 @@ class Resonator:
         that cannot be obeyed, e.g. a cage motion beyond the plane's authority, must not
         store energy the loop then pays for).
         """
-        phi, gamma = _discretize(self.design.matrix.tobytes(), quantize_step(step_ns))
+        phi, gamma = zoh(self.design.matrix, RESONATOR_INPUT, step_ns)
         error = np.asarray(depth_error, float)
         new = np.einsum("...j,ij->...i", np.broadcast_to(self.state, error.shape + (2,)), phi) \
             + gamma * error[..., None]

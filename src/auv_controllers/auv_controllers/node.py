@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 from nav_msgs.msg import Odometry
@@ -36,8 +37,8 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 
 from auv_controllers.autopilot import DepthAutopilot
-from auv_controllers.estimator import check_observable
-from auv_controllers.settings import MODES, AutopilotSettings, load_settings
+from auv_controllers.internal_model import design_internal_model
+from auv_controllers.settings import AutopilotSettings, load_settings
 from auv_dynamics.actuator import limit_plane
 from auv_dynamics.contract import (AUTOPILOT_NODE, BODY_FRAME_FRD, CAGE_ODOMETRY_TOPIC, ODOMETRY_TOPIC,
                                    PLANE_COMMAND_TOPIC, STATE_ESTIMATE_SUFFIX, WORLD_FRAME_NED)
@@ -52,7 +53,7 @@ from auv_dynamics.states import State
 UNKNOWN_VARIANCE = 1e6
 """Covariance diagonal of the ~/state_estimate entries the filter does not estimate (x, y, roll, ...)."""
 
-from auv_controllers.parameters import FAILSAFES, REFERENCE_LOSSES  # noqa: E402
+from auv_controllers.parameters import check_choices, check_parameters  # noqa: E402
 from auv_controllers.parameters import disturbance_names as _names  # noqa: E402
 CAGE_QUEUE_LENGTH = 64
 """Cage samples kept for stamp pairing under lockstep sim time."""
@@ -182,38 +183,13 @@ class DepthAutopilotNode(Node):
 
     def _validate(self, parameters: list[Parameter]):
         values = {p.name: p.value for p in parameters}
-        if "measured_states" in values or "disturbances" in values:
-            measured = values.get("measured_states", None)
-            if measured is None:
-                measured = self.get_parameter("measured_states").value
-            disturbances = values["disturbances"] if "disturbances" in values else self._disturbance_parameter()
-            try:
-                check_observable(self.model, list(measured or []), _names(disturbances), "parameters")
-                AutopilotSettings(measured_states=tuple(measured or []), disturbances=_names(disturbances),
-                                  source="parameters")
-            except (ConfigError, ValueError) as exc:
-                return set_result(str(exc))
-        if "mode" in values and values["mode"] not in MODES:
-            return set_result(f"mode must be one of {list(MODES)}, got {values['mode']!r}")
-        if "failsafe" in values and values["failsafe"] not in FAILSAFES:
-            return set_result(f"failsafe must be one of {list(FAILSAFES)}, got {values['failsafe']!r}")
-        if "reference_loss" in values and values["reference_loss"] not in REFERENCE_LOSSES:
-            return set_result(f"reference_loss must be one of {list(REFERENCE_LOSSES)}, got {values['reference_loss']!r}")
-        if values.get("odometry_reliability", "reliable") not in ("reliable", "best_effort"):
-            return set_result("odometry_reliability must be reliable or best_effort")
-        if not self._ready:
-            return set_result(None)  # the rest needs the vehicle, checked once loaded (below)
-        if "plane_limit" in values and values["plane_limit"] > self.model.plane_limit:
-            return set_result(f"plane_limit {values['plane_limit']} rad is above the vehicle file's physical "
-                              f"limit {self.model.plane_limit} rad")
-        surface = values.get("surface_plane_angle", self.get_parameter("surface_plane_angle").value)
-        limit = values.get("plane_limit", self.get_parameter("plane_limit").value)
-        if abs(surface) > limit:
-            return set_result(f"surface_plane_angle {surface} rad is outside plane_limit {limit} rad")
-        low = values.get("depth_envelope_min", self.get_parameter("depth_envelope_min").value)
-        high = values.get("depth_envelope_max", self.get_parameter("depth_envelope_max").value)
-        if low >= high:
-            return set_result(f"depth_envelope_min {low} m must be below depth_envelope_max {high} m")
+        try:
+            check_choices(values, "parameters")
+            if not self._ready:
+                return set_result(None)  # the rest needs the vehicle, checked once loaded (_check_startup)
+            check_parameters(self._overlaid(values), self.model, "parameters")
+        except (ConfigError, ValueError) as exc:
+            return set_result(str(exc))
         if not hasattr(self, "autopilot"):
             return set_result(None)
         try:
@@ -225,14 +201,26 @@ class DepthAutopilotNode(Node):
             if changes:
                 candidate = candidate.with_changes(**changes)
                 if candidate.internal_model_period > 0 and {"internal_model_period", "lq_rho"} & set(values):
-                    from auv_controllers.internal_model import design_resonator, design_resonator_surface
-                    design_resonator(self.model, candidate.rho, candidate.internal_model_period,
-                                     candidate.internal_model_damping, candidate.internal_model_weight)
-                    design_resonator_surface(self.model, candidate.smc_poles, candidate.internal_model_period,
-                                             candidate.internal_model_damping)
-        except (ConfigError, ValueError, np.linalg.LinAlgError) as exc:
+                    design_internal_model(self.model, candidate.rho, candidate.smc_poles,
+                                          candidate.internal_model_period, candidate.internal_model_damping,
+                                          candidate.internal_model_weight)
+        except (ConfigError, ValueError) as exc:
             return set_result(str(exc))
         return set_result(None)
+
+    CHECKED = ("plane_limit", "surface_plane_angle", "depth_envelope_min", "depth_envelope_max", "input_timeout",
+               "reference_timeout", "max_pitch", "standoff_depth")
+    """Parameters whose consistency :func:`check_parameters` checks together."""
+
+    def _overlaid(self, values: dict[str, Any]) -> dict[str, Any]:
+        """The current values of the checked parameters with ``values`` on top."""
+        merged = {name: self.get_parameter(name).value for name in self.CHECKED}
+        merged.update(values)
+        if "measured_states" in values or "disturbances" in values:
+            merged.setdefault("measured_states", self.get_parameter("measured_states").value)
+            if "disturbances" not in values:
+                merged["disturbances"] = self._disturbance_parameter()
+        return merged
 
     def _read_guards(self) -> SimpleNamespace:
         """The input-guard and failsafe parameters, read once per parameter change (not per message)."""

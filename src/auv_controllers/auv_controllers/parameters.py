@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from auv_controllers.estimator import check_observable
-from auv_controllers.settings import MODES
+from auv_controllers.settings import MODES, AutopilotSettings
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import VehicleModel
 
@@ -27,11 +27,20 @@ def disturbance_names(value: Any) -> tuple[str, ...]:
     return tuple(str(v) for v in (value or []) if str(v) not in ("", "none"))
 
 
-def check_parameters(params: Mapping[str, Any], model: VehicleModel, source: str) -> None:
-    """Raise ConfigError (source, key, problem) for a bad or inconsistent depth_autopilot parameter set."""
+def check_choices(params: Mapping[str, Any], source: str) -> None:
+    """Raise ConfigError for a string parameter outside its choices (needs no vehicle)."""
     for key, choices in CHOICES.items():
         if key in params and params[key] not in choices:
-            raise ConfigError(source, key, f"must be one of {list(choices)}, got {params[key]!r}")
+            raise ConfigError(source, key, f"{key} must be one of {list(choices)}, got {params[key]!r}")
+
+
+def check_parameters(params: Mapping[str, Any], model: VehicleModel, source: str) -> None:
+    """Raise ConfigError (source, key, problem) for a bad or inconsistent depth_autopilot parameter set.
+
+    ``auv launch`` applies it to the merged parameter files before any node starts; the
+    node applies it in its on-set callback to its current values overlaid with the change.
+    """
+    check_choices(params, source)
     for key in ("plane_limit", "surface_plane_angle", "input_timeout", "reference_timeout", "max_pitch",
                 "depth_envelope_min", "depth_envelope_max", "standoff_depth"):
         if key in params and (isinstance(params[key], bool) or not isinstance(params[key], (int, float))
@@ -56,4 +65,6 @@ def check_parameters(params: Mapping[str, Any], model: VehicleModel, source: str
         measured = params.get("measured_states", ["q", "theta", "w", "z"])
         if not isinstance(measured, (list, tuple)):
             raise ConfigError(source, "measured_states", f"must be a list of state names, got {measured!r}")
-        check_observable(model, [str(m) for m in measured], disturbance_names(params.get("disturbances")), source)
+        names = disturbance_names(params.get("disturbances"))
+        check_observable(model, [str(m) for m in measured], names, source)
+        AutopilotSettings(measured_states=tuple(str(m) for m in measured), disturbances=names, source=source)

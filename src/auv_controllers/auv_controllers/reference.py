@@ -119,20 +119,31 @@ def quantize_step(step_ns: int) -> int:
     return max(DISCRETIZATION_QUANTUM_NS, int(round(step_ns / DISCRETIZATION_QUANTUM_NS)) * DISCRETIZATION_QUANTUM_NS)
 
 
-@lru_cache(maxsize=1024)
-def _discretize(a_bytes: bytes, b_bytes: bytes, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
-    a = np.frombuffer(a_bytes).reshape(4, 4)
+@lru_cache(maxsize=2048)
+def _zoh(a_bytes: bytes, b_bytes: bytes, n: int, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    a = np.frombuffer(a_bytes).reshape(n, n)
     b = np.frombuffer(b_bytes)
-    block = np.zeros((5, 5))
-    block[:4, :4] = a * step_ns * 1e-9
-    block[:4, 4] = b * step_ns * 1e-9
+    block = np.zeros((n + 1, n + 1))
+    block[:n, :n] = a * step_ns * 1e-9
+    block[:n, n] = b * step_ns * 1e-9
     phi = expm(block)
-    return phi[:4, :4], phi[:4, 4]
+    return phi[:n, :n], phi[:n, n]
+
+
+def zoh(a: np.ndarray, b: np.ndarray, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold (A_d, b_d) of ẋ = A·x + b·u over ``step_ns`` (quantized, cached; do not modify).
+
+    ``expm([[A, b], [0, 0]]·h)``, the matrix-exponential form of
+    ``scipy.signal.cont2discrete(method='zoh')``; shared by the reference model, the
+    estimator and the internal-model resonator.
+    """
+    a = np.ascontiguousarray(a, dtype=float)
+    return _zoh(a.tobytes(), np.ascontiguousarray(b, dtype=float).tobytes(), a.shape[0], quantize_step(step_ns))
 
 
 def discretize(model: VehicleModel, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order-hold (Ad, Bd) of the nominal model for a step of ``step_ns`` (cached)."""
-    return _discretize(model.A.tobytes(), model.B.tobytes(), quantize_step(step_ns))
+    return zoh(model.A, model.B, step_ns)
 
 
 class ReferenceModel:

@@ -89,6 +89,8 @@ class PlantNode(Node):
         self.plant = Plant(self.model, self._plant_settings())
         self.command = 0.0
         self.bad_commands = 0
+        self.late_steps = 0  # real time: steps run late, at once, after a stall
+        self.skipped_steps = 0  # real time: steps skipped when more than MAX_CATCH_UP behind
         self.finished = False
 
         self.odometry_pub = self.create_publisher(Odometry, ODOMETRY_TOPIC, PUBLISH_QOS)
@@ -117,8 +119,6 @@ class PlantNode(Node):
             self._period_ns = int(round(1e9 / self.rate_hz))
             self._start_stamp_ns = self.get_clock().now().nanoseconds  # stamp of step 0
             self._start_monotonic_ns = time.monotonic_ns()
-            self.late_steps = 0
-            self.skipped_steps = 0
             self.create_timer(1.0 / self.rate_hz, self._on_timer)
             self._publish_step()
         self.add_post_set_parameters_callback(self._apply)
@@ -266,7 +266,7 @@ class PlantNode(Node):
         figures = {"t": self.plant.time_ns * 1e-9, "depth_m": float(self.plant.depth),
                    "plane_rad": float(self.plant.plane), "model": self.get_parameter("model").value,
                    "bad_commands": self.bad_commands}
-        if not self.lockstep and hasattr(self, "late_steps"):
+        if not self.lockstep:
             figures.update(late_steps=self.late_steps, skipped_steps=self.skipped_steps)
         return figures
 

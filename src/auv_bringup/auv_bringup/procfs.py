@@ -1,0 +1,59 @@
+"""Small /proc scans shared by the runner, the benchmarks and the tests (Linux only)."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+PROC = Path("/proc")
+
+
+def child_processes(pid: int) -> dict[int, list[str]]:
+    """PID → argv of the direct children of ``pid``."""
+    found: dict[int, list[str]] = {}
+    for entry in PROC.iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                raw = (entry / "cmdline").read_bytes().rstrip(b"\0")
+                found[int(entry.name)] = [part.decode() for part in raw.split(b"\0")]
+        except (OSError, IndexError, ValueError):  # the process ended meanwhile
+            continue
+    return found
+
+
+def held_shm_names() -> set[str]:
+    """Names of the /dev/shm files some live process has mapped or open."""
+    held: set[str] = set()
+    for entry in PROC.iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            for line in (entry / "maps").read_text().splitlines():
+                if "/dev/shm/" in line:
+                    held.add(line.rsplit("/", 1)[1].split()[0])
+            for fd in (entry / "fd").iterdir():
+                target = os.readlink(fd)
+                if target.startswith("/dev/shm/"):
+                    held.add(target.rsplit("/", 1)[1])
+        except OSError:  # the process ended meanwhile, or is not ours to read
+            continue
+    return held
+
+
+def remove_unheld(paths: list[Path]) -> int:
+    """Unlink the files of ``paths`` no live process holds; the number removed."""
+    if not paths:
+        return 0
+    held = held_shm_names()
+    removed = 0
+    for path in paths:
+        if path.name in held:
+            continue
+        try:
+            path.unlink()
+            removed += 1
+        except OSError:  # already gone, or not ours
+            pass
+    return removed
