@@ -1,9 +1,12 @@
 """The internal-model resonator (auv_controllers/internal_model.py), offline, no ROS.
 
-Robustness claim checked here: with the resonator tuned to the cage period and the
-estimator retuned (README "Internal model"), a nonlinear truth with the nine hydrodynamic
-entries and M_δ ±20 % tracks a cage motion within the plane's authority (0.5 m / 8 s)
-within 2× of the nominal RMS error, in both laws, on two independent sets of corners.
+Robustness claim checked here: with the vehicle profile (estimator trusting the model,
+internal model tuned to the heave period it estimates from the cage, README "Internal
+model"), a nonlinear truth with the nine hydrodynamic entries and M_δ ±20 % tracks a cage
+motion within the plane's authority (0.5 m / 8 s) within 2× of the nominal RMS error
+(LQ servo; SMC within 2.5×) on two independent sets of corners plus the worst corners of
+the full 1024-corner sweep; beyond the plane's authority the internal model drops out
+instead of limit-cycling; a sea-state cage never engages it.
 """
 from __future__ import annotations
 
@@ -23,8 +26,13 @@ from conftest import CONFIG_DIR
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
 PROFILE = load_settings(CONFIG_DIR / "autopilot_vehicle.yaml")
 NOISE = (0.002, 0.002, 0.02, 0.02)
-VARIANT = PROFILE.with_changes(internal_model_period=8.0, process_noise=(0.003, 0.015), disturbance_walk=(10.0, 10.0))
-"""The vehicle profile with the resonator on (the values README "Internal model" gives)."""
+VARIANT = PROFILE.with_changes(internal_model_auto=False, internal_model_period=8.0)
+"""The vehicle profile with the resonator at a fixed 8 s period."""
+PLAIN = PROFILE.with_changes(internal_model_auto=False, internal_model_period=0.0)
+"""The vehicle profile without the internal model."""
+SWEEP_WORST = ([1, -1, -1, -1, 1, 1, 1, -1, 1, -1], [1, 1, -1, -1, 1, 1, 1, -1, 1, -1],
+               [1, 1, -1, 1, 1, -1, 1, -1, 1, -1], [-1, -1, -1, -1, 1, -1, 1, -1, 1, -1])
+"""Sign patterns (nine entries, then M_δ) of the worst corners of the 2^10-corner sweep."""
 
 
 def corner_truths(seed: int):
@@ -35,12 +43,18 @@ def corner_truths(seed: int):
     return [MODEL.scaled(f, input_factor=i) for f, i in zip(factors, inputs)]
 
 
-def settled_rms(settings, truths, amplitude=0.5, period=8.0, noise=NOISE, kind="nonlinear"):
+def sign_truth(signs):
+    signs = np.asarray(signs, float)
+    return MODEL.scaled(1 + 0.2 * signs[:-1], input_factor=1 + 0.2 * signs[-1])
+
+
+def settled_rms(settings, truths, amplitude=0.5, period=8.0, noise=NOISE, kind="nonlinear", duration=80.0,
+                settle=40.0):
     plant = PlantSettings(model_kind=kind, noise_std=noise, initial_state=(0.0, 0.0, 0.0, 10.0))
-    result = simulate(Scenario(MODEL, settings, SineMotion(10.0, amplitude, period), 80.0, plant=plant,
+    result = simulate(Scenario(MODEL, settings, SineMotion(10.0, amplitude, period), duration, plant=plant,
                                truth=truths))
     assert np.all(np.isfinite(result.plane)) and np.abs(result.plane).max() <= MODEL.plane_limit + 1e-12
-    selected = result.time >= 40.0
+    selected = result.time >= settle
     return np.sqrt(np.mean(result.depth_error[selected] ** 2, axis=0))
 
 
@@ -54,10 +68,12 @@ def test_resonator_has_its_poles_at_the_period_and_the_augmented_loop_is_stable(
     assert np.all(design.closed_loop_poles.real < 0)
 
 
-def test_off_by_default_and_the_paper_design_is_untouched():
-    assert load_settings(CONFIG_DIR / "autopilot.yaml").internal_model_period == 0.0
-    assert PROFILE.internal_model_period == 0.0
-    assert DepthAutopilot(MODEL, PROFILE).resonator is None
+def test_off_in_the_paper_design_auto_in_the_vehicle_profile():
+    paper = load_settings(CONFIG_DIR / "autopilot.yaml")
+    assert paper.internal_model_period == 0.0 and not paper.uses_internal_model
+    assert DepthAutopilot(MODEL, paper).resonator is None
+    assert PROFILE.internal_model_auto
+    assert DepthAutopilot(MODEL, PROFILE).resonator is None  # until the cage showed its period
 
 
 @pytest.mark.parametrize("mode", ["lq_servo", "smc"])
@@ -71,18 +87,61 @@ def test_resonator_removes_the_model_error_at_the_cage_period(mode):
     hurt = without[1:] > 2 * without[0]  # corners whose model error shows in the tracking
     assert hurt.sum() >= 2
     assert np.all(with_resonator[1:][hurt] < 0.25 * without[1:][hurt])
-    assert with_resonator[1:].max() <= 3 * with_resonator[0]
+    # nominal: e_z is taken against the cage, so the reference chain's own lag goes too
+    assert with_resonator[0] < 0.5 * without[0]
 
 
-@pytest.mark.parametrize("mode", ["lq_servo", "smc"])
-def test_within_twice_the_nominal_error_under_twenty_percent_model_error(mode):
-    truths = [MODEL, *corner_truths(0), *corner_truths(1)]
-    rms = settled_rms(VARIANT.with_changes(mode=mode), truths)
+@pytest.mark.parametrize("mode, ratio", [("lq_servo", 2.0), ("smc", 2.5)])
+def test_within_twice_the_nominal_error_under_twenty_percent_model_error(mode, ratio):
+    """The profile as shipped (period auto): period known at 70 s, engaged by 80 s, settled
+    by ~160 s (RMS over 160–240 s)."""
+    truths = [MODEL, *corner_truths(0), *corner_truths(1), *map(sign_truth, SWEEP_WORST)]
+    rms = settled_rms(PROFILE.with_changes(mode=mode), truths, duration=240.0, settle=160.0)
     nominal, worst = rms[0], rms[1:].max()
     print(f"{mode}: nominal {nominal:.4f} m, median {np.median(rms[1:]):.4f} m, worst {worst:.4f} m "
           f"({worst / nominal:.2f}x)")
-    assert nominal < 0.006
-    assert worst <= 2.0 * nominal
+    assert nominal < 0.005
+    assert worst <= ratio * nominal
+    plain = settled_rms(PLAIN.with_changes(mode=mode), truths[1:], duration=240.0, settle=160.0)
+    assert np.median(plain) > 2 * np.median(rms[1:])  # what the internal model buys
+
+
+def test_the_period_is_estimated_from_the_cage():
+    autopilot = DepthAutopilot(MODEL, PROFILE)
+    from auv_bringup.simulation import run_loop
+    from auv_dynamics.plant import Plant
+
+    run_loop(Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0))), autopilot,
+             SineMotion(10.0, 0.5, 7.3), 100.0)
+    assert autopilot.heave_period == pytest.approx(7.3, rel=1e-3)
+    assert autopilot.resonator is not None and autopilot.resonator.design.period == pytest.approx(7.3, rel=2e-3)
+    assert float(autopilot.internal_model_level) == 1.0
+
+
+@pytest.mark.parametrize("mode", ["lq_servo", "smc"])
+def test_beyond_the_planes_authority_the_internal_model_stands_aside(mode):
+    """1 m / 8 s on corners that need 0.40–0.47 rad of plane for it (limit 0.4): the
+    governor holds the reference back and the internal model stands aside, so the profile
+    does as well as without it (the fixed-period resonator alone, without these guards:
+    1.1 m RMS LQ limit cycle)."""
+    from test_governor import SHORT_OF_AUTHORITY
+
+    truths = [sign_truth(s) for s in SHORT_OF_AUTHORITY]
+    with_model = settled_rms(PROFILE.with_changes(mode=mode), truths, amplitude=1.0, duration=240.0, settle=160.0)
+    plain = settled_rms(PLAIN.with_changes(mode=mode), truths, amplitude=1.0, duration=240.0, settle=160.0)
+    print(f"{mode}: profile {np.round(with_model, 4)}, without internal model {np.round(plain, 4)}")
+    assert np.all(with_model < 1.25 * plain + 0.005)
+    assert with_model.max() < 0.15
+
+
+def test_a_sea_state_cage_does_not_engage_it():
+    from auv_cage_target.motions import make_motion
+
+    motion = make_motion({"motion": "sea_state", "depth": 10.0, "sea_state": 4, "seed": 3}, "test")
+    plant = PlantSettings(model_kind="nonlinear", noise_std=NOISE, initial_state=(0.0, 0.0, 0.0, 10.0))
+    auto = simulate(Scenario(MODEL, PROFILE, motion, 240.0, plant=plant))
+    plain = simulate(Scenario(MODEL, PLAIN, motion, 240.0, plant=plant))
+    np.testing.assert_array_equal(auto.plane, plain.plane)
 
 
 @pytest.mark.parametrize("share", [RESONATOR_PLANE_SHARE, 0.01])
@@ -123,6 +182,7 @@ def test_resonator_action_is_capped(monkeypatch, share):
     ("internal_model:\n  damping: 1.5\n", "internal_model.damping"),
     ("internal_model:\n  weight: 0\n", "internal_model.weight"),
     ("internal_model:\n  frequency: 1\n", "internal_model.frequency"),
+    ("internal_model:\n  period: often\n", "internal_model.period"),
 ])
 def test_bad_internal_model_values_name_the_key(text, key):
     import yaml

@@ -26,7 +26,9 @@ import numpy as np
 
 from auv_controllers.design import LqDesign, SmcDesign, design_lq, design_smc
 from auv_controllers.estimator import DISTURBANCE_NAMES, DivingEstimator
-from auv_controllers.internal_model import Resonator, ResonatorSurface, design_internal_model
+from auv_controllers.governor import AuthorityGovernor
+from auv_controllers.heave_period import HeavePeriodEstimator
+from auv_controllers.internal_model import Engagement, Resonator, ResonatorSurface, design_internal_model
 from auv_controllers.laws import lq_servo_law, sliding_variable, smc_law
 from auv_controllers.reference import CageReferenceEstimator, FeasibleReference, ReferenceSignal
 from auv_controllers.settings import MODES, AutopilotSettings
@@ -72,6 +74,12 @@ class AutopilotOutput:
 
 RESONATOR_PLANE_SHARE = 0.25
 """|K_ξ·ξ|, the internal-model resonator's own plane action, is kept within this share of the plane limit."""
+PERIOD_RETUNE_TOLERANCE = 0.0005
+"""With ``internal_model_auto``, the resonator is redesigned when the estimated heave period
+moves by more than this share from the one it is tuned to (the estimate of a steady sine
+wanders by ~1e-4; the resonator's notch, ζ_r = 0.005, is ±0.5 % wide)."""
+PERIOD_KEEP_STATE = 0.05
+"""... and keeps its state ξ across the redesign when the period moved by less than this share."""
 
 
 class DepthAutopilot:
@@ -96,17 +104,23 @@ class DepthAutopilot:
         self.reference_estimator = CageReferenceEstimator(settings.accel_filter_tau)
         self.reference_model = self._make_reference_model()
         self.estimator = self._make_estimator(settings)
+        self.period_estimator = HeavePeriodEstimator() if settings.internal_model_auto else None
+        self.engagement = Engagement()
+        self.governor = AuthorityGovernor() if settings.authority_governor else None
         self.resonator = self._make_resonator(settings)
         self.reset()
 
-    def _make_resonator(self, settings: AutopilotSettings) -> Resonator | None:
-        """The internal-model resonator and its SMC surface (None when ``internal_model_period`` is 0)."""
+    def _make_resonator(self, settings: AutopilotSettings, period: float | None = None) -> Resonator | None:
+        """The internal-model resonator and its SMC surface at ``period`` s (default: the
+        settings' fixed period; None when there is none, e.g. ``auto`` before an estimate)."""
         self.resonator_surface: ResonatorSurface | None = None
-        if settings.internal_model_period <= 0:
+        if period is None:
+            period = 0.0 if settings.internal_model_auto else settings.internal_model_period
+        if period <= 0:
             return None
         try:
             design, self.resonator_surface = design_internal_model(
-                self.model, settings.rho, settings.smc_poles, settings.internal_model_period,
+                self.model, settings.rho, settings.smc_poles, period,
                 settings.internal_model_damping, settings.internal_model_weight)
         except ValueError as exc:
             raise ConfigError(settings.source, "internal_model", str(exc)) from None
@@ -150,17 +164,59 @@ class DepthAutopilot:
         self.reference_model = self._make_reference_model()
         if keep_model.initialized:
             self.reference_model.reset(keep_model.state, keep_model.plane)
+        if settings.authority_governor != old.authority_governor:
+            self.governor = AuthorityGovernor() if settings.authority_governor else None
+        if self.governor is not None:
+            self.reference_model.budget = self.governor.budget
         self.reference_estimator.accel_filter_tau = settings.accel_filter_tau
         estimation = ("measured_states", "disturbances", "noise_std", "process_noise", "disturbance_walk",
                       "disturbance_limit")
         if any(getattr(settings, k) != getattr(old, k) for k in estimation):
             self.estimator = self._make_estimator(settings)  # re-initialized at the next step
-        internal = ("internal_model_period", "internal_model_damping", "internal_model_weight", "rho", "smc_poles")
+        if settings.internal_model_auto != old.internal_model_auto:
+            self.period_estimator = HeavePeriodEstimator() if settings.internal_model_auto else None
+        internal = ("internal_model_period", "internal_model_auto", "internal_model_damping",
+                    "internal_model_weight", "rho", "smc_poles")
         if any(getattr(settings, k) != getattr(old, k) for k in internal):
-            self.resonator = self._make_resonator(settings)  # ξ starts from 0
-            self._resonator_input = None
+            period = self.heave_period if settings.internal_model_auto else None
+            self._replace_resonator(self._make_resonator(settings, period))
         if settings.mode != old.mode:
             self.set_mode(settings.mode)
+
+    @property
+    def heave_period(self) -> float | None:
+        """s, the heave period estimated from the cage (``internal_model_auto``; None before one)."""
+        return None if self.period_estimator is None else self.period_estimator.period
+
+    @property
+    def internal_model_level(self) -> np.ndarray:
+        """λ, the share of the internal-model law in the command (0 without resonator)."""
+        return self.engagement.level if self.resonator is not None else np.zeros(())
+
+    def _replace_resonator(self, resonator: Resonator | None, keep_state: bool = False) -> None:
+        """Swap the resonator (new period or settings); ξ restarts from 0 (or is kept,
+        ``keep_state``) and, when the internal model was in use, the law's jump fades out
+        like a mode switch."""
+        old = self.resonator
+        if old is not None and np.any(self.engagement.level > 0) and self.last_plane is not None:
+            self._pending_switch = True
+        if resonator is None:
+            self.engagement.reset()
+        elif keep_state and old is not None:
+            resonator.state = old.state
+        else:
+            self._resonator_input = None
+        self.resonator = resonator
+
+    def _retune_to_estimate(self) -> None:
+        """With ``internal_model_auto``: follow the estimated heave period."""
+        period = self.heave_period
+        current = None if self.resonator is None else self.resonator.design.period
+        if period is None:
+            return  # not periodic (yet): the engagement fades λ out, the resonator stays built
+        if current is None or abs(period - current) > PERIOD_RETUNE_TOLERANCE * current:
+            keep = current is not None and abs(period - current) < PERIOD_KEEP_STATE * current
+            self._replace_resonator(self._make_resonator(self.settings, period), keep_state=keep)
 
     def set_mode(self, mode: str) -> None:
         """Switch law; the jump between the laws fades out over ``switch_blend_time``."""
@@ -191,12 +247,19 @@ class DepthAutopilot:
         self._last_law_output = np.zeros(())
         if getattr(self, "resonator", None) is not None:
             self.resonator.reset()
+        self.engagement.reset()
+        if getattr(self, "governor", None) is not None:
+            self.governor.reset()
+            self.reference_model.budget = self.governor.budget
         self._resonator_input: tuple[np.ndarray, np.ndarray] | None = None
 
     # -- inputs ----------------------------------------------------------------------
     def update_reference(self, stamp_ns: int, depth: np.ndarray | float, rate: np.ndarray | float) -> bool:
         """Take a cage sample (depth m, heave rate m/s, stamped ns)."""
-        return self.reference_estimator.update(stamp_ns, depth, rate)
+        accepted = self.reference_estimator.update(stamp_ns, depth, rate)
+        if accepted and self.period_estimator is not None:
+            self.period_estimator.update(stamp_ns, float(np.mean(depth)))
+        return accepted
 
     @property
     def has_reference(self) -> bool:
@@ -219,6 +282,7 @@ class DepthAutopilot:
         self._now_ns = int(stamp_ns)
         step = step_ns * 1e-9
         state = np.asarray(state, dtype=float)
+        measured_depth = state[..., State.Z]  # unbiased, unlike x̂ under model error: the resonator's input
         batch = state.shape[:-1]
         previous = np.zeros(batch) if self.last_plane is None else self.last_plane
         disturbance = None
@@ -237,25 +301,33 @@ class DepthAutopilot:
         else:
             ref_state, ref_rate, plane_ff = self._reference_trajectory(state, reference, previous, step_ns)
 
+        if self.period_estimator is not None:
+            self._retune_to_estimate()
         resonator = self.resonator
+        level = self.engagement.level if resonator is not None else np.zeros(())
+        use_resonator = bool(np.any(level > 0))
         if resonator is not None:
-            depth_error = state[..., State.Z] - ref_state[..., State.Z]
-        if resonator is not None and self._resonator_input is not None:
-            resonator.advance(self._resonator_input[0], step_ns, self._resonator_input[1],
-                              RESONATOR_PLANE_SHARE * self.plane_limit)
+            depth = measured_depth if "z" in self.settings.measured_states else state[..., State.Z]
+            depth_error = depth - self._tracked_depth
+            if self._resonator_input is not None:
+                error, frozen = self._resonator_input
+                resonator.advance(error, step_ns, frozen | (level <= 0), RESONATOR_PLANE_SHARE * self.plane_limit)
+                if not use_resonator:
+                    resonator.reset()
         # only the active law: at a switch the previous one is ``_last_law_output``
         if self.settings.mode == "lq_servo":
-            if resonator is None:
-                law = lq_servo_law(state, ref_state, plane_ff, self.lq.gain)
-            else:
-                law = lq_servo_law(state, ref_state, plane_ff, resonator.design.state_gain) - resonator.feedback()
-        elif resonator is None:
+            law = lq_servo_law(state, ref_state, plane_ff, self.lq.gain)
+            if use_resonator:
+                augmented = lq_servo_law(state, ref_state, plane_ff, resonator.design.state_gain) - resonator.feedback()
+        else:
             law = smc_law(state, ref_state, ref_rate, self.smc, self.model.A,
                           self.settings.smc_eta, self.settings.smc_boundary_layer)
-        else:
-            extra = resonator.sliding_terms(self.resonator_surface, depth_error)
-            law = smc_law(state, ref_state, ref_rate, self.resonator_surface, self.model.A,
-                          self.settings.smc_eta, self.settings.smc_boundary_layer, extra)
+            if use_resonator:
+                extra = resonator.sliding_terms(self.resonator_surface, depth_error)
+                augmented = smc_law(state, ref_state, ref_rate, self.resonator_surface, self.model.A,
+                                    self.settings.smc_eta, self.settings.smc_boundary_layer, extra)
+        if use_resonator:
+            law = law + level * (augmented - law)
         if self._pending_switch:
             self._blend_offset = self._last_law_output - law
             self._blend_remaining = self.settings.switch_blend_time
@@ -267,9 +339,17 @@ class DepthAutopilot:
         plane = limit_plane(law, previous, self.plane_limit, self.model.plane_rate_limit, step)
         self.last_plane = plane
         self.last_stamp_ns = int(stamp_ns)
-        saturated = (np.abs(plane - law) > 1e-9) | (np.abs(plane) >= self.plane_limit * (1 - 1e-9))
+        at_limit = np.abs(plane) >= self.plane_limit * (1 - 1e-9)
+        saturated = (np.abs(plane - law) > 1e-9) | at_limit
+        governed = False
+        if self.governor is not None:
+            self.reference_model.budget = self.governor.update(at_limit, step)
+            governed = self.governor.active
         if resonator is not None:  # e_z held over the next step; frozen while the plane is limited
             self._resonator_input = (depth_error, saturated)
+            wanted = self.settings.internal_model_auto is False or self.heave_period is not None
+            # the internal model wants the cage itself: not while the governor holds the reference back
+            self.engagement.update(wanted & ~np.asarray(governed), saturated, step)
         return AutopilotOutput(plane, law, reference, ref_state,
                                sliding_variable(state, ref_state, self.smc.surface), saturated, state, disturbance)
 
@@ -314,6 +394,7 @@ class DepthAutopilot:
                               step_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """x_ref, ẋ_ref and δ_ff for this step."""
         if not self.settings.feedforward:
+            self._tracked_depth = reference.depth
             ref_state = np.zeros(state.shape)
             ref_state[..., State.Z] = reference.depth
             ref_rate = np.zeros(state.shape)
@@ -325,6 +406,8 @@ class DepthAutopilot:
             self._capture_origin = (self._now_ns, np.array(state[..., State.Z], dtype=float),
                                     np.asarray(np.einsum("...j,j->...", state, self.model.A[State.Z]), dtype=float))
             step_ns = 0
-        ref_state, plane_ff = model.step(self._captured(reference), step_ns)
+        captured = self._captured(reference)
+        self._tracked_depth = captured.depth
+        ref_state, plane_ff = model.step(captured, step_ns)
         ref_rate = np.einsum("...j,ij->...i", ref_state, self.model.A) + self.model.B * plane_ff[..., None]
         return ref_state, ref_rate, plane_ff

@@ -4,7 +4,7 @@ With the feedforward on, what is left of the depth error under model error is th
 inverse's mistake, periodic at the cage's heave frequency ω.  By the internal-model
 principle a feedback loop that contains a model of that signal, ξ̇ = A_r·ξ + b_r·e_z with
 
-    A_r = [[0, 1], [−ω², −2ζ_r·ω]],   b_r = [0, 1],   e_z = z − z_ref,
+    A_r = [[0, 1], [−ω², −2ζ_r·ω]],   b_r = [0, 1],   e_z = z_measured − z_cage,
 
 drives the error at ω to (nearly: ζ_r > 0 bounds the gain to keep the loop robust to a
 wrong ω) zero for any truth the loop keeps stable.
@@ -17,7 +17,15 @@ wrong ω) zero for any truth the loop keeps stable.
   the derivative of the resonator term too.
 
 ξ is integrated exactly (zero-order hold of e_z over the step, ``scipy.linalg.expm``) and
-frozen while the plane is at a limit (conditional integration: no wind-up).
+frozen while the plane is at a limit (conditional integration: no wind-up).  e_z is the
+*measured* depth against the (captured) cage, not x̂ against the feasible reference: under
+model error the Kalman filter's ẑ carries a bias at ω (it trusts the model), and the
+reference chain's own lag is part of the error to remove (measured on a 1 m / 8 s cage:
+0.0040 m left at ω with x̂, 0.0008 m with the measurement).
+
+:class:`Engagement` fades the internal-model law in and out per run and drops it while
+the plane saturates; the period can be estimated online
+(:mod:`auv_controllers.heave_period`).
 """
 from __future__ import annotations
 
@@ -204,3 +212,54 @@ class Resonator:
         sigma = np.einsum("...j,j->...", self.state, s_r)
         rate = np.einsum("...j,j->...", self.state, s_r @ self.design.matrix) + s_r[1] * np.asarray(depth_error)
         return sigma, rate
+
+
+ENGAGE_TIME = 10.0
+"""s, the internal-model law fades in over this time (engagement, a new period estimate)."""
+DISENGAGE_TIME = 2.0
+"""s, and fades out over this time (the plane saturating, the cage no longer periodic)."""
+SATURATION_TIME_CONSTANT = 10.0
+"""s, time constant of the saturated-time average the authority check reads."""
+SATURATION_LIMIT = 0.25
+"""The internal model is dropped when the plane was limited more than this share of the recent time."""
+DISENGAGED_HOLD = 120.0
+"""s, how long a run whose internal model was dropped for saturation stays without it."""
+
+
+class Engagement:
+    """How much of the internal-model law each run uses, λ ∈ [0, 1], and the authority check.
+
+    δ = δ_plain + λ·(δ_im − δ_plain): λ ramps towards 1 over :data:`ENGAGE_TIME` while the
+    internal model is wanted, towards 0 over :data:`DISENGAGE_TIME` otherwise, so switching
+    it on or off never jumps the plane.  A cage beyond the plane's authority (the true
+    vehicle cannot follow it) is where the augmented loop's stiffer gain limit-cycles: when
+    the plane was limited more than :data:`SATURATION_LIMIT` of the recent time
+    (exponential average, :data:`SATURATION_TIME_CONSTANT`), the run drops the internal
+    model for :data:`DISENGAGED_HOLD` and then tries again.
+    """
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """λ = 0, no saturation history, no hold (engagement, recovery from a failsafe)."""
+        self.level = np.zeros(())
+        self.saturation = np.zeros(())
+        self.hold = np.zeros(())
+        self.dropped = 0
+        """Times a run dropped the internal model for saturation (summed over the batch)."""
+
+    def update(self, wanted: bool | np.ndarray, saturated: np.ndarray, step: float) -> np.ndarray:
+        """Advance by ``step`` s after a step whose plane was ``saturated``; returns λ for the next step."""
+        saturated = np.asarray(saturated, dtype=float)
+        engaged = self.level > 0
+        weight = min(1.0, step / SATURATION_TIME_CONSTANT)
+        self.saturation = np.where(engaged, self.saturation + weight * (saturated - self.saturation), 0.0)
+        overloaded = engaged & (self.saturation > SATURATION_LIMIT) & (self.hold <= 0)
+        self.dropped += int(np.count_nonzero(overloaded))
+        self.hold = np.where(overloaded, DISENGAGED_HOLD, np.maximum(self.hold - step, 0.0))
+        target = wanted & (self.hold <= 0)
+        rise = np.minimum(self.level + step / ENGAGE_TIME, 1.0)
+        fall = np.maximum(self.level - step / DISENGAGE_TIME, 0.0)
+        self.level = np.where(target, rise, fall)
+        return self.level

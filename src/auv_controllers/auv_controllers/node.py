@@ -93,6 +93,8 @@ class DepthAutopilotNode(Node):
                 float_descriptor("SMC boundary layer phi (> 0), sigma units", 1e-6, 100.0))
         declare("internal_model_period", base.internal_model_period, float_descriptor(
             "s, cage heave period of the internal-model resonator (0: off; README 'Internal model')", 0.0, 600.0))
+        declare("internal_model_auto", base.internal_model_auto, plain_descriptor(
+            "tune the internal model to the heave period estimated from the cage (internal_model_period ignored)"))
         declare("reference_sync", False, plain_descriptor(
             "lockstep sim time: compute only when the cage sample with the odometry's stamp arrived", read_only=True))
         declare("odometry_reliability", "reliable", plain_descriptor(
@@ -157,6 +159,7 @@ class DepthAutopilotNode(Node):
                                  rho=float(p("lq_rho")), smc_eta=float(p("smc_eta")),
                                  smc_boundary_layer=float(p("smc_boundary_layer")),
                                  internal_model_period=float(p("internal_model_period")),
+                                 internal_model_auto=bool(p("internal_model_auto")),
                                  measured_states=tuple(p("measured_states")),
                                  disturbances=_names(self._disturbance_parameter()))
 
@@ -196,7 +199,7 @@ class DepthAutopilotNode(Node):
             candidate = self.autopilot.settings
             names = {"lq_rho": "rho", "smc_eta": "smc_eta", "smc_boundary_layer": "smc_boundary_layer",
                      "feedforward": "feedforward", "depth_offset": "depth_offset", "plane_limit": "plane_limit",
-                     "internal_model_period": "internal_model_period"}
+                     "internal_model_period": "internal_model_period", "internal_model_auto": "internal_model_auto"}
             changes = {names[k]: v for k, v in values.items() if k in names}
             if changes:
                 candidate = candidate.with_changes(**changes)
@@ -239,7 +242,7 @@ class DepthAutopilotNode(Node):
         self.input_guards = self._read_guards()
         names = {p.name for p in parameters}
         design = {"mode", "feedforward", "depth_offset", "plane_limit", "lq_rho", "smc_eta", "smc_boundary_layer",
-                  "measured_states", "disturbances", "internal_model_period"}
+                  "measured_states", "disturbances", "internal_model_period", "internal_model_auto"}
         if names & design:
             self.autopilot.apply_settings(self._settings(self.autopilot.settings))
             self.get_logger().info(f"applied {sorted(names & design)}; mode {self.autopilot.mode}")
@@ -366,11 +369,28 @@ class DepthAutopilotNode(Node):
         self.saturated_steps += bool(output.saturated)
         self._last_error = float(state[State.Z] - output.reference.depth)
         self._publish_estimate(t_ns, output)
+        self._report_internal_model()
         if self.steps % 100 == 1:
             if self.diagnostics.level == "WARN" and not self.reference_lost and self.steps > 1:
                 self.diagnostics.update("OK", f"tracking ({self.autopilot.mode})", self._figures())
             else:
                 self.diagnostics.set_values(self._figures())
+
+    def _report_internal_model(self) -> None:
+        """Log when the internal model is (re)tuned or dropped for saturation (rare events)."""
+        resonator = self.autopilot.resonator
+        period = None if resonator is None else resonator.design.period
+        if period != getattr(self, "_reported_period", None):
+            self._reported_period = period
+            if period is not None:
+                source = "estimated from the cage" if self.autopilot.settings.internal_model_auto else "fixed"
+                self.get_logger().info(f"internal model tuned to heave period {period:.3f} s ({source})")
+        dropped = self.autopilot.engagement.dropped
+        if dropped != getattr(self, "_reported_drops", 0):
+            self._reported_drops = dropped
+            self.get_logger().warn("internal model dropped for 120 s: plane limited > 25 % of the recent time "
+                                   "(cage beyond the plane's authority?)")
+            self.diagnostics.update("WARN", "internal model dropped: plane saturating", self._figures())
 
     def _update_reference_health(self, t_ns: int, vehicle_depth: float) -> None:
         estimator = self.autopilot.reference_estimator
@@ -448,6 +468,13 @@ class DepthAutopilotNode(Node):
             "measured_states": ",".join(self.get_parameter("measured_states").value or []),
             "recovery_jump_rad": getattr(self, "recovery_jump", 0.0),
         }
+        if hasattr(self, "autopilot") and self.autopilot.settings.uses_internal_model:
+            autopilot = self.autopilot
+            period = autopilot.heave_period if autopilot.settings.internal_model_auto else (
+                autopilot.settings.internal_model_period)
+            figures["heave_period_s"] = "unknown" if period is None else round(float(period), 4)
+            figures["internal_model_level"] = float(np.max(autopilot.internal_model_level))
+            figures["internal_model_dropped"] = autopilot.engagement.dropped
         figures.update(getattr(self, "_disturbance", {}))
         for reason, count in getattr(self, "dropped", {}).items():
             figures[f"dropped[{reason}]"] = count

@@ -236,6 +236,8 @@ class FeasibleReference:
         self.tracking_gain = np.asarray(gain, float)[0]
         self.plane_limit = plane_limit
         self.plane_rate_limit = plane_rate_limit
+        self.budget: np.ndarray | float = 1.0
+        """Share of ``plane_limit`` δ_m may use now (the authority governor's g; per run)."""
         self.state = np.zeros(4)
         self.plane = np.zeros(())
         self.initialized = False
@@ -261,5 +263,5 @@ class FeasibleReference:
         plane_inverse = self.inverse.plane_for(reference, step)
         self.inverse.plane = plane_inverse
         wanted = plane_inverse + np.einsum("...j,j->...", self.inverse.state - self.state, self.tracking_gain)
-        self.plane = limit_plane(wanted, self.plane, self.plane_limit, self.plane_rate_limit, step)
+        self.plane = limit_plane(wanted, self.plane, self.plane_limit * self.budget, self.plane_rate_limit, step)
         return self.state, self.plane

@@ -72,6 +72,13 @@ class AutopilotSettings:
     internal_model_period : float
         s, the cage heave period the internal-model resonator is tuned to
         (:mod:`auv_controllers.internal_model`); 0: no resonator (the paper's laws).
+    authority_governor : bool
+        Shrink the feasible reference's plane budget while the command sits at the angle
+        limit (:mod:`auv_controllers.governor`; ``feedforward.authority_governor``).
+    internal_model_auto : bool
+        Tune the resonator to the heave period estimated online from the cage
+        (:mod:`auv_controllers.heave_period`; ``period: auto`` in the design file);
+        ``internal_model_period`` is then ignored.
     internal_model_damping : float
         ζ_r of the resonator, in (0, 1).
     internal_model_weight : float
@@ -94,6 +101,7 @@ class AutopilotSettings:
     ff_tracking_rho: float = 1000.0
     accel_filter_tau: float = 0.05
     capture_time: float = 10.0
+    authority_governor: bool = False
     switch_blend_time: float = 1.0
     measured_states: tuple[str, ...] = STATE_NAMES
     disturbances: tuple[str, ...] = ()
@@ -102,6 +110,7 @@ class AutopilotSettings:
     disturbance_walk: tuple[float, ...] = (50.0, 50.0)
     disturbance_limit: tuple[float, ...] = (150.0, 150.0)
     internal_model_period: float = 0.0
+    internal_model_auto: bool = False
     internal_model_damping: float = 0.05
     internal_model_weight: float = 1.0
     source: str = "<defaults>"
@@ -144,6 +153,11 @@ class AutopilotSettings:
                 raise ConfigError(src, key, f"need {size} finite values > 0, got {list(values)}")
 
     @property
+    def uses_internal_model(self) -> bool:
+        """True when a resonator is wanted (a fixed period > 0, or ``auto``)."""
+        return self.internal_model_auto or self.internal_model_period > 0
+
+    @property
     def uses_estimator(self) -> bool:
         """True when the Kalman filter supplies the state (partial sensing or a disturbance estimate)."""
         return set(self.measured_states) != set(STATE_NAMES) or bool(self.disturbances)
@@ -154,6 +168,8 @@ class AutopilotSettings:
 
 
 SECTIONS = ("lq", "smc", "feedforward", "estimator", "internal_model")
+FEEDFORWARD_KEYS = ("bandwidth", "damping", "plane_share", "tracking_rho", "accel_filter_tau", "capture_time",
+                    "authority_governor")
 
 
 def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> AutopilotSettings:
@@ -164,6 +180,11 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> 
     ff = _section(data, "feedforward", source)
     est = _section(data, "estimator", source)
     values: dict[str, Any] = {"source": source}
+    for name, section, known in (("lq", lq, ("rho",)), ("smc", smc, ("poles", "eta", "boundary_layer")),
+                                 ("feedforward", ff, FEEDFORWARD_KEYS)):
+        for key in section:
+            if key not in known:
+                raise ConfigError(source, f"{name}.{key}", f"unknown key (expected {', '.join(known)})")
     if "rho" in lq:
         values["rho"] = as_float(lq["rho"], source, "lq.rho", strictly_positive=True)
     if "poles" in smc:
@@ -182,11 +203,22 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> 
         if key in ff:
             values[name] = as_float(ff[key], source, f"feedforward.{key}", strictly_positive=positive,
                                     minimum=0.0)
+    if "authority_governor" in ff:
+        if not isinstance(ff["authority_governor"], bool):
+            raise ConfigError(source, "feedforward.authority_governor",
+                              f"must be true or false, got {ff['authority_governor']!r}")
+        values["authority_governor"] = ff["authority_governor"]
     values.update(_estimator_values(est, source))
     internal = _section(data, "internal_model", source)
     for key in internal:
         if key not in ("period", "damping", "weight"):
             raise ConfigError(source, f"internal_model.{key}", "unknown key (expected period, damping, weight)")
+        if key == "period" and isinstance(internal[key], str):
+            if internal[key] != "auto":
+                raise ConfigError(source, "internal_model.period",
+                                  f"must be a period in s, 0 (off) or 'auto', got {internal[key]!r}")
+            values["internal_model_auto"] = True
+            continue
         values[f"internal_model_{key}"] = as_float(internal[key], source, f"internal_model.{key}",
                                                    strictly_positive=key != "period", minimum=0.0)
     for key in data:
