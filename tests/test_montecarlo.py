@@ -215,3 +215,40 @@ def test_progress_bar_draws_on_a_terminal_only():
     quiet = io.StringIO()
     mc.ProgressBar("x", stream=quiet)(0.5)  # StringIO is not a terminal
     assert quiet.getvalue() == ""
+
+
+def test_corner_draw_is_every_sign_pattern_once(model):
+    draw = mc.corner_truths(0.2)
+    assert draw.factors.shape == (1024, 9) and draw.input_factors.shape == (1024,)
+    table = np.column_stack([draw.factors, draw.input_factors])
+    np.testing.assert_allclose(np.abs(table - 1.0), 0.2, rtol=1e-12)
+    assert len({tuple(np.sign(row - 1.0)) for row in table}) == 1024
+    assert mc.corner_truths(0.2, 0.1).input_factors.max() == pytest.approx(1.1)
+
+
+def test_nominal_ratio_matches_a_recomputation(model, settings):
+    study = make_study(model, settings, runs=8, duration=15.0)
+    result = study.run_mode("lq_servo", keep_run=None)
+    nominal = study.run_nominal("lq_servo")
+    # the nominal run is the design model as truth with run 0's noise: an independent simulate()
+    single = simulate(dataclasses.replace(study.scenario("lq_servo", 0), truth=model))
+    error = single.depth_error[single.time >= study.settle]
+    assert nominal["metrics"]["rms_depth_error_m"][0] == pytest.approx(np.sqrt(np.mean(error**2)), rel=1e-9)
+    table = mc.summarize(result, nominal)
+    ratio = np.asarray(result["metrics"]["rms_depth_error_m"]) / table["nominal"]["rms_depth_error_m"]
+    assert table["rms_over_nominal"]["worst"] == pytest.approx(ratio.max(), rel=1e-12)
+    assert table["rms_over_nominal"]["median"] == pytest.approx(np.median(ratio), rel=1e-12)
+    assert table["rms_over_nominal"]["p95"] == pytest.approx(np.percentile(ratio, 95, method="higher"), rel=1e-12)
+    assert table["rms_over_nominal"]["beyond_2x"] == int((ratio > 2).sum())
+    assert "RMS / nominal" in mc.format_table({"lq_servo": table})
+
+
+def test_cli_corner_sweep(tmp_path, capsys):
+    code = auv_main(["montecarlo", "--draw", "corners", "--mode", "lq_servo", "--duration", "2", "--settle", "1",
+                     "--no-figures", "--progress", "off", "--out", str(tmp_path / "c")])
+    assert code == 0
+    summary = json.loads((tmp_path / "c" / "summary.json").read_text())
+    assert summary["config"]["runs"] == 1024 and summary["config"]["draw"] == "corners"
+    assert summary["modes"]["lq_servo"]["runs"] == 1024
+    assert summary["modes"]["lq_servo"]["rms_over_nominal"]["worst"] >= 1.0
+    assert "beyond 2× nominal" in capsys.readouterr().out

@@ -84,6 +84,21 @@ def draw_truths(runs: int, uncertainty: float, seed: int, input_uncertainty: flo
     return Draw(1.0 + uncertainty * raw[:, :-1], 1.0 + u_input * raw[:, -1])
 
 
+def corner_truths(uncertainty: float, input_uncertainty: float | None = None) -> Draw:
+    """Every corner of the uncertainty box: each hydrodynamic entry and M_δ at 1 ± u.
+
+    2^(n+1) runs (1024 for the nine entries and M_δ) in ``itertools.product`` order of the
+    signs (−1 before +1, the last column M_δ): the extremes a uniform draw rarely reaches.
+    """
+    import itertools
+
+    from auv_dynamics.model import HYDRODYNAMIC_ENTRIES
+
+    u_input = uncertainty if input_uncertainty is None else input_uncertainty
+    signs = np.array(list(itertools.product((-1.0, 1.0), repeat=len(HYDRODYNAMIC_ENTRIES) + 1)))
+    return Draw(1.0 + uncertainty * signs[:, :-1], 1.0 + u_input * signs[:, -1])
+
+
 # -- streaming metrics ----------------------------------------------------------------
 class MetricsRecorder:
     """A :func:`run_loop` recorder that reduces every step to per-run metrics.
@@ -241,6 +256,12 @@ class Study:
         result["workers"] = len(shards)
         return result
 
+    def run_nominal(self, mode: str) -> dict:
+        """The same scenario with the design model as the truth (run 0's noise): the yardstick
+        of "within 2× of nominal"."""
+        nominal = replace(self, truths=[self.design_model])
+        return nominal._run_shard(mode, 0, 1, None, None)
+
     def _run_shard(self, mode: str, first: int, stop: int, progress, keep_run: int | None) -> dict:
         """Runs ``first`` … ``stop − 1`` as one batch."""
         from auv_bringup.simulation import run_loop
@@ -336,8 +357,28 @@ def merge_shards(parts: list[dict]) -> dict:
             "kept": kept, "time": first["time"]}
 
 
-def summarize(result: dict) -> dict:
-    """Median, 95th percentile and worst of every metric over the stable runs, and the unstable fraction."""
+def summarize(result: dict, nominal: dict | None = None) -> dict:
+    """Median, 95th percentile and worst of every metric over the stable runs, and the unstable fraction.
+
+    With ``nominal`` (:meth:`Study.run_nominal`'s result): its metrics, and the RMS depth error
+    of every run over the nominal one (median/p95/worst over all runs; an unstable run is ∞)
+    with the count beyond 2×.
+    """
+    table = _summarize(result)
+    if nominal is not None:
+        table["nominal"] = {name: float(np.asarray(nominal["metrics"][name], float)[0]) for name in METRICS}
+        reference = table["nominal"]["rms_depth_error_m"]
+        rms = np.asarray(result["metrics"]["rms_depth_error_m"], float)
+        ratio = np.where(np.asarray(result["unstable"], bool) | ~np.isfinite(rms), np.inf, rms / reference)
+        with np.errstate(invalid="ignore"):  # interpolating between two unstable (∞) runs
+            p95 = float(np.percentile(ratio, 95, method="higher"))
+        finite = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731  (JSON has no ∞: an unstable run)
+        table["rms_over_nominal"] = {"median": finite(np.median(ratio)), "p95": finite(p95),
+                                     "worst": finite(np.max(ratio)), "beyond_2x": int(np.count_nonzero(ratio > 2.0))}
+    return table
+
+
+def _summarize(result: dict) -> dict:
     unstable = np.asarray(result["unstable"], bool)
     stable = ~unstable
     table: dict = {"runs": int(unstable.size), "unstable_runs": int(unstable.sum()),
@@ -362,6 +403,12 @@ def format_table(tables: dict[str, dict]) -> str:
             lines.append(f"| {mode} | {name} | " + " | ".join(cells) + " |")
         lines.append(f"| {mode} | unstable runs | {table['unstable_runs']} / {table['runs']} "
                      f"({100 * table['unstable_fraction']:.1f} %) | | |")
+        if "rms_over_nominal" in table:
+            ratio = table["rms_over_nominal"]
+            cells = ["∞ (unstable)" if ratio[k] is None else f"{ratio[k]:.3g}" for k in ("median", "p95", "worst")]
+            lines.append(f"| {mode} | RMS / nominal {table['nominal']['rms_depth_error_m']:.4g} m | "
+                         + " | ".join(cells) + " |")
+            lines.append(f"| {mode} | beyond 2× nominal | {ratio['beyond_2x']} / {table['runs']} | | |")
     return "\n".join(lines)
 
 
@@ -480,6 +527,9 @@ def parse_noise(text: str) -> tuple[float, float, float, float]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=int, default=1000, help="number of runs N (default 1000)")
     parser.add_argument("--mode", choices=["lq_servo", "smc", "both"], default="both")
+    parser.add_argument("--draw", choices=["uniform", "corners"], default="uniform",
+                        help="uniform: N random truths; corners: every corner of the box, 2^10 = 1024 runs "
+                             "(--runs ignored)")
     parser.add_argument("--uncertainty", type=float, default=0.2,
                         help="each hydrodynamic coefficient of MM and AA is multiplied by 1+U(-u,u) (default 0.2)")
     parser.add_argument("--input-uncertainty", type=float,
@@ -539,7 +589,11 @@ def build_study(args: argparse.Namespace) -> Study:
     motion, start_depth = parse_reference(args.reference, args.depth, args.seed)
     plant = PlantSettings(model_kind=args.model, step_ns=int(round(1e9 / args.rate)), noise_std=noise,
                           noise_seed=args.seed, initial_state=(0.0, 0.0, 0.0, start_depth))
-    draw = draw_truths(args.runs, args.uncertainty, args.seed, args.input_uncertainty)
+    if args.draw == "corners":
+        draw = corner_truths(args.uncertainty, args.input_uncertainty)
+        args.runs = len(draw.input_factors)
+    else:
+        draw = draw_truths(args.runs, args.uncertainty, args.seed, args.input_uncertainty)
     return Study(model, settings, motion, args.duration, plant, draw, args.settle, args.divergence)
 
 
@@ -554,11 +608,11 @@ def run(args: argparse.Namespace) -> int:
     for mode in modes:
         bar = ProgressBar(f"{mode}, {args.runs} runs", enabled=enabled)
         results[mode] = study.run_mode(mode, progress=bar, workers=workers)
-        tables[mode] = summarize(results[mode])
+        tables[mode] = summarize(results[mode], study.run_nominal(mode))
         tables[mode]["wall_time_s"] = results[mode]["wall_time_s"]
         tables[mode]["workers"] = results[mode]["workers"]
     summary = {
-        "config": {"runs": args.runs, "modes": modes, "uncertainty": args.uncertainty,
+        "config": {"runs": args.runs, "draw": args.draw, "modes": modes, "uncertainty": args.uncertainty,
                    "input_uncertainty": args.uncertainty if args.input_uncertainty is None else args.input_uncertainty,
                    "noise_std": list(study.plant.noise_std), "reference": args.reference, "seed": args.seed,
                    "duration_s": args.duration, "rate_hz": args.rate, "settle_s": args.settle,
