@@ -230,17 +230,18 @@ def test_nominal_ratio_matches_a_recomputation(model, settings):
     study = make_study(model, settings, runs=8, duration=15.0)
     result = study.run_mode("lq_servo", keep_run=None)
     nominal = study.run_nominal("lq_servo")
-    # the nominal run is the design model as truth with run 0's noise: an independent simulate()
-    single = simulate(dataclasses.replace(study.scenario("lq_servo", 0), truth=model))
-    error = single.depth_error[single.time >= study.settle]
-    assert nominal["metrics"]["rms_depth_error_m"][0] == pytest.approx(np.sqrt(np.mean(error**2)), rel=1e-9)
+    # paired: run i again with the design model as truth and run i's noise (an independent simulate())
+    for i in (0, 5):
+        single = simulate(dataclasses.replace(study.scenario("lq_servo", i), truth=model))
+        error = single.depth_error[single.time >= study.settle]
+        assert nominal["metrics"]["rms_depth_error_m"][i] == pytest.approx(np.sqrt(np.mean(error**2)), rel=1e-9)
     table = mc.summarize(result, nominal)
-    ratio = np.asarray(result["metrics"]["rms_depth_error_m"]) / table["nominal"]["rms_depth_error_m"]
+    ratio = np.asarray(result["metrics"]["rms_depth_error_m"]) / np.asarray(nominal["metrics"]["rms_depth_error_m"])
     assert table["rms_over_nominal"]["worst"] == pytest.approx(ratio.max(), rel=1e-12)
     assert table["rms_over_nominal"]["median"] == pytest.approx(np.median(ratio), rel=1e-12)
     assert table["rms_over_nominal"]["p95"] == pytest.approx(np.percentile(ratio, 95, method="higher"), rel=1e-12)
     assert table["rms_over_nominal"]["beyond_2x"] == int((ratio > 2).sum())
-    assert "RMS / nominal" in mc.format_table({"lq_servo": table})
+    assert "RMS / paired nominal" in mc.format_table({"lq_servo": table})
 
 
 def test_cli_corner_sweep(tmp_path, capsys):
@@ -252,3 +253,35 @@ def test_cli_corner_sweep(tmp_path, capsys):
     assert summary["modes"]["lq_servo"]["runs"] == 1024
     assert summary["modes"]["lq_servo"]["rms_over_nominal"]["worst"] >= 1.0
     assert "beyond 2× nominal" in capsys.readouterr().out
+
+
+@pytest.mark.filterwarnings("ignore:Badly conditioned filter coefficients")  # scipy's ss→tf on this model
+def test_required_plane_matches_a_second_method(model):
+    """1/|G_zδ(jω)| by python-control against scipy.signal.freqresp of the same model."""
+    import scipy.signal
+
+    from auv_controllers.design import required_plane
+
+    c = np.zeros((1, 4))
+    c[0, 3] = 1.0
+    for period in (5.0, 8.0, 12.0):
+        _, response = scipy.signal.freqresp((model.A, model.B[:, None], c, np.zeros((1, 1))), [2 * np.pi / period])
+        assert required_plane(model, 1.0, period) == pytest.approx(1.0 / abs(response[0]), rel=1e-9)
+    assert required_plane(model, 1.0, 8.0) == pytest.approx(0.2897, abs=1e-4)  # 1 m / 8 s: 72 % of 0.4 rad
+    with pytest.raises(ValueError):
+        required_plane(model, 1.0, 0.0)
+
+
+def test_summary_splits_runs_by_plane_authority(tmp_path):
+    code = auv_main(["montecarlo", "--runs", "30", "--mode", "lq_servo", "--reference", "sine:1.2:8",
+                     "--duration", "20", "--settle", "10", "--no-figures", "--progress", "off",
+                     "--out", str(tmp_path / "a")])
+    assert code == 0
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    split = summary["modes"]["lq_servo"]["authority"]
+    runs = np.load(tmp_path / "a" / "runs.npz")
+    required = runs["required_plane_rad"]
+    assert split["with_margin"]["runs"] == int((required <= 0.8 * 0.4).sum())
+    assert split["short_of_authority"]["runs"] == int((required > 0.4).sum())
+    assert sum(split[k]["runs"] for k in ("with_margin", "near_limit", "short_of_authority")) == 30
+    assert split["short_of_authority"]["runs"] > 0  # 1.2 m needs 0.35 rad nominally: some truths lack it

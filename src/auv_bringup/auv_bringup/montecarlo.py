@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from auv_cage_target.motions import SineMotion
+
 HELP = "Monte-Carlo robustness study: N perturbed truths + sensor noise, batched; summary.json + figures"
 
 MODES = ("lq_servo", "smc")
@@ -256,11 +258,12 @@ class Study:
         result["workers"] = len(shards)
         return result
 
-    def run_nominal(self, mode: str) -> dict:
-        """The same scenario with the design model as the truth (run 0's noise): the yardstick
-        of "within 2× of nominal"."""
-        nominal = replace(self, truths=[self.design_model])
-        return nominal._run_shard(mode, 0, 1, None, None)
+    def run_nominal(self, mode: str, workers: int = 1) -> dict:
+        """Every run again with the design model as its truth and the run's own noise stream:
+        the paired yardstick of "within 2× of nominal" (the ratio then measures the model
+        error alone, not one noise realization against another)."""
+        nominal = replace(self, truths=[self.design_model] * len(self.truths))
+        return nominal.run_mode(mode, keep_run=None, workers=workers)
 
     def _run_shard(self, mode: str, first: int, stop: int, progress, keep_run: int | None) -> dict:
         """Runs ``first`` … ``stop − 1`` as one batch."""
@@ -360,14 +363,16 @@ def merge_shards(parts: list[dict]) -> dict:
 def summarize(result: dict, nominal: dict | None = None) -> dict:
     """Median, 95th percentile and worst of every metric over the stable runs, and the unstable fraction.
 
-    With ``nominal`` (:meth:`Study.run_nominal`'s result): its metrics, and the RMS depth error
-    of every run over the nominal one (median/p95/worst over all runs; an unstable run is ∞)
-    with the count beyond 2×.
+    With ``nominal`` (:meth:`Study.run_nominal`'s result): the nominal RMS depth error, and
+    every run's RMS over its paired nominal run's (median/p95/worst over all runs; an
+    unstable run is ∞) with the count beyond 2×.
     """
     table = _summarize(result)
     if nominal is not None:
-        table["nominal"] = {name: float(np.asarray(nominal["metrics"][name], float)[0]) for name in METRICS}
-        reference = table["nominal"]["rms_depth_error_m"]
+        reference = np.asarray(nominal["metrics"]["rms_depth_error_m"], float)
+        table["nominal_rms_depth_error_m"] = {"median": float(np.median(reference)),
+                                              "p95": float(np.percentile(reference, 95)),
+                                              "worst": float(np.max(reference))}
         rms = np.asarray(result["metrics"]["rms_depth_error_m"], float)
         ratio = np.where(np.asarray(result["unstable"], bool) | ~np.isfinite(rms), np.inf, rms / reference)
         with np.errstate(invalid="ignore"):  # interpolating between two unstable (∞) runs
@@ -376,6 +381,36 @@ def summarize(result: dict, nominal: dict | None = None) -> dict:
         table["rms_over_nominal"] = {"median": finite(np.median(ratio)), "p95": finite(p95),
                                      "worst": finite(np.max(ratio)), "beyond_2x": int(np.count_nonzero(ratio > 2.0))}
     return table
+
+
+AUTHORITY_MARGIN = 0.8
+"""A truth is "within authority" of a sine cage when following it perfectly needs at most this
+share of the plane limit (:func:`~auv_controllers.design.required_plane`)."""
+
+
+def authority_split(table: dict, result: dict, nominal: dict, required: np.ndarray, limit: float) -> None:
+    """Add ``table["authority"]``: the RMS / paired nominal ratio over the runs whose truth can
+    follow the cage with a margin (required plane ≤ AUTHORITY_MARGIN × limit), those within
+    the limit without it, and those short of authority (required > limit)."""
+    rms = np.asarray(result["metrics"]["rms_depth_error_m"], float)
+    ratio = np.where(np.asarray(result["unstable"], bool) | ~np.isfinite(rms), np.inf,
+                     rms / np.asarray(nominal["metrics"]["rms_depth_error_m"], float))
+    classes = {"with_margin": required <= AUTHORITY_MARGIN * limit,
+               "near_limit": (required > AUTHORITY_MARGIN * limit) & (required <= limit),
+               "short_of_authority": required > limit}
+    split = {"margin": AUTHORITY_MARGIN, "plane_limit_rad": limit,
+             "required_plane_rad": {"median": float(np.median(required)), "worst": float(np.max(required))}}
+    for name, selected in classes.items():
+        values = ratio[selected]
+        entry = {"runs": int(selected.sum())}
+        if values.size:
+            worst = float(np.max(values))
+            entry.update({"rms_over_nominal_median": float(np.median(values)),
+                          "rms_over_nominal_worst": worst if np.isfinite(worst) else None,
+                          "beyond_2x": int(np.count_nonzero(values > 2.0)),
+                          "rms_worst_m": float(np.max(rms[selected]))})
+        split[name] = entry
+    table["authority"] = split
 
 
 def _summarize(result: dict) -> dict:
@@ -406,8 +441,10 @@ def format_table(tables: dict[str, dict]) -> str:
         if "rms_over_nominal" in table:
             ratio = table["rms_over_nominal"]
             cells = ["∞ (unstable)" if ratio[k] is None else f"{ratio[k]:.3g}" for k in ("median", "p95", "worst")]
-            lines.append(f"| {mode} | RMS / nominal {table['nominal']['rms_depth_error_m']:.4g} m | "
-                         + " | ".join(cells) + " |")
+            nominal = table["nominal_rms_depth_error_m"]
+            lines.append(f"| {mode} | nominal RMS (design model, same noise) | {nominal['median']:.4g} | "
+                         f"{nominal['p95']:.4g} | {nominal['worst']:.4g} |")
+            lines.append(f"| {mode} | RMS / paired nominal | " + " | ".join(cells) + " |")
             lines.append(f"| {mode} | beyond 2× nominal | {ratio['beyond_2x']} / {table['runs']} | | |")
     return "\n".join(lines)
 
@@ -604,13 +641,21 @@ def run(args: argparse.Namespace) -> int:
     modes = list(MODES) if args.mode == "both" else [args.mode]
     workers = default_workers(args.runs) if args.workers is None else args.workers
     enabled = None if args.progress == "auto" else args.progress == "on"
-    results, tables = {}, {}
+    results, tables, nominals = {}, {}, {}
     for mode in modes:
         bar = ProgressBar(f"{mode}, {args.runs} runs", enabled=enabled)
         results[mode] = study.run_mode(mode, progress=bar, workers=workers)
-        tables[mode] = summarize(results[mode], study.run_nominal(mode))
+        nominals[mode] = study.run_nominal(mode, workers)
+        tables[mode] = summarize(results[mode], nominals[mode])
         tables[mode]["wall_time_s"] = results[mode]["wall_time_s"]
         tables[mode]["workers"] = results[mode]["workers"]
+    if isinstance(study.motion, SineMotion):
+        from auv_controllers.design import required_plane
+
+        required = np.array([required_plane(t, study.motion.amplitude, study.motion.period) for t in study.truths])
+        limit = min(study.autopilot.plane_limit or study.design_model.plane_limit, study.design_model.plane_limit)
+        for mode in modes:
+            authority_split(tables[mode], results[mode], nominals[mode], required, limit)
     summary = {
         "config": {"runs": args.runs, "draw": args.draw, "modes": modes, "uncertainty": args.uncertainty,
                    "input_uncertainty": args.uncertainty if args.input_uncertainty is None else args.input_uncertainty,
@@ -626,6 +671,9 @@ def run(args: argparse.Namespace) -> int:
         for name in METRICS:
             arrays[f"{mode}.{name}"] = result["metrics"][name]
         arrays[f"{mode}.unstable"] = result["unstable"]
+        arrays[f"{mode}.nominal_rms_depth_error_m"] = nominals[mode]["metrics"]["rms_depth_error_m"]
+    if isinstance(study.motion, SineMotion):
+        arrays["required_plane_rad"] = required
     np.savez_compressed(out / "runs.npz", **arrays)
     written = [out / "summary.json", out / "runs.npz"]
     if not args.no_figures:
@@ -639,6 +687,16 @@ def run(args: argparse.Namespace) -> int:
                                           min(limit, study.design_model.plane_limit)))
     print(format_table(tables))
     for mode in modes:
+        if "authority" in tables[mode]:
+            split = tables[mode]["authority"]
+            parts = []
+            for name in ("with_margin", "near_limit", "short_of_authority"):
+                entry = split[name]
+                worst = entry.get("rms_over_nominal_worst")
+                parts.append(f"{name.replace('_', ' ')} {entry['runs']}" + (
+                    "" if not entry["runs"] else f" (worst {'∞' if worst is None else f'{worst:.3g}'}× nominal, "
+                    f"{entry['beyond_2x']} beyond 2×)"))
+            print(f"{mode}: plane needed for the cage, as share of the limit: " + "; ".join(parts))
         print(f"{mode}: {args.runs} runs in {tables[mode]['wall_time_s']:.2f} s")
     print("wrote " + ", ".join(str(p) for p in written))
     return 0

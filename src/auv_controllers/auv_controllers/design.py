@@ -115,3 +115,17 @@ def transmission_zeros(model: VehicleModel) -> np.ndarray:
     """Zeros of the δ → z transfer function."""
     system = control.ss(model.A, model.B[:, None], depth_output()[None, :], [[0.0]])
     return np.asarray(control.zeros(system) if hasattr(control, "zeros") else system.zeros())
+
+
+def required_plane(model: VehicleModel, amplitude: float, period: float) -> float:
+    """Plane amplitude (rad) the vehicle ``model`` needs to heave ``amplitude`` m at ``period`` s.
+
+    Perfect tracking of a sinusoidal cage in steady state: |δ| = amplitude / |G_zδ(jω)|,
+    G_zδ the depth-per-plane transfer function of the (linear) model, evaluated with
+    ``control.ss(...)(jω)``.  Above the plane limit no controller can follow the cage.
+    """
+    if not (amplitude >= 0 and period > 0):
+        raise ValueError(f"need amplitude >= 0 m and period > 0 s, got {amplitude}, {period}")
+    system = control.ss(model.A, model.B[:, None], depth_output()[None, :], 0.0)
+    gain = abs(complex(np.squeeze(system(2j * np.pi / period))))
+    return float(amplitude / gain) if gain > 0 else float("inf")
