@@ -689,14 +689,16 @@ def run(args: argparse.Namespace) -> int:
     for mode in modes:
         if "authority" in tables[mode]:
             split = tables[mode]["authority"]
+            labels = {"with_margin": f"needs ≤ {100 * AUTHORITY_MARGIN:.0f} % of the plane limit",
+                      "near_limit": "needs up to the limit", "short_of_authority": "needs more than the limit"}
             parts = []
-            for name in ("with_margin", "near_limit", "short_of_authority"):
+            for name, label in labels.items():
                 entry = split[name]
                 worst = entry.get("rms_over_nominal_worst")
-                parts.append(f"{name.replace('_', ' ')} {entry['runs']}" + (
+                parts.append(f"{label}: {entry['runs']} runs" + (
                     "" if not entry["runs"] else f" (worst {'∞' if worst is None else f'{worst:.3g}'}× nominal, "
                     f"{entry['beyond_2x']} beyond 2×)"))
-            print(f"{mode}: plane needed for the cage, as share of the limit: " + "; ".join(parts))
+            print(f"{mode}, by the plane the truth needs to follow the cage — " + "; ".join(parts))
         print(f"{mode}: {args.runs} runs in {tables[mode]['wall_time_s']:.2f} s")
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
