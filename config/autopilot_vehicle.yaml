@@ -10,7 +10,7 @@
 #   cancelled in both laws;
 # * the internal model is on, tuned to the heave period estimated from the cage
 #   (period: auto): under +-20 % model error the tracking stays within ~2x of nominal on a
-#   periodic cage within the plane's authority (README "Internal model").
+#   periodic cage within the plane's authority (README "Robustness to model error").
 lq:
   rho: 400.0                # control weight in J = int(z^2 + rho*delta^2) dt
 smc:
@@ -24,7 +24,7 @@ feedforward:
   tracking_rho: 1000.0      # rho_m of the slow LQR keeping the feasible reference on the exact inverse
   accel_filter_tau: 0.05    # s, time constant of the cage-acceleration estimate (d/dt of heave rate)
   capture_time: 10.0        # s, on engagement the reference blends from the vehicle's depth to the cage (0: off)
-  authority_governor: true  # shrink the reference's plane budget while the command sits at the limit (governor.py)
+  authority_governor: smc   # off | smc | always: shrink the reference's plane budget while the command sits at the limit (governor.py)
 estimator:                  # Kalman filter on the diving model (auv_controllers/estimator.py, README "Running on your vehicle")
   measured_states: [q, theta, z]      # w is not measured: the filter supplies it
   disturbances: [pitch_moment, heave_force]   # estimated and cancelled

@@ -41,18 +41,22 @@ def test_budget_follows_its_closed_form():
     at = int(round((crossing + 4.0) / step))
     assert budgets[at] == pytest.approx(1 - governor.DOWN_RATE * 4.0, abs=2 * governor.DOWN_RATE * step)
     assert budgets[-1] == governor.MINIMUM
-    # released: the average falls from ~1 below LOW after τ·ln(1/LOW), then g rises at UP_RATE
-    recovery = [float(gov.update(False, step)) for _ in range(8000)]
+    # released: the average falls from s0 below LOW after τ·ln(s0/LOW), then g rises at UP_RATE
+    s0 = float(gov.saturation)
+    assert s0 == pytest.approx(1 - np.exp(-30.0 / governor.TIME_CONSTANT), rel=1e-3)
+    recovery = [float(gov.update(False, step)) for _ in range(15000)]
     start = next(k for k, b in enumerate(recovery) if b > governor.MINIMUM) * step
-    assert start == pytest.approx(governor.TIME_CONSTANT * np.log(1 / governor.LOW), rel=0.01)
+    assert start == pytest.approx(governor.TIME_CONSTANT * np.log(s0 / governor.LOW), rel=0.01)
     assert recovery[int(round((start + 10.0) / step))] == pytest.approx(
         governor.MINIMUM + governor.UP_RATE * 10.0, abs=2 * governor.UP_RATE * step)
     assert recovery[-1] == 1.0
 
 
 def test_off_in_the_paper_design_on_in_the_profile_and_bad_values_rejected():
-    assert not load_settings(CONFIG_DIR / "autopilot.yaml").authority_governor
-    assert PROFILE.authority_governor
+    assert load_settings(CONFIG_DIR / "autopilot.yaml").authority_governor == "off"
+    assert PROFILE.authority_governor == "smc"
+    assert settings_from_mapping(yaml.safe_load("feedforward:\n  authority_governor: true\n")).authority_governor \
+        == "always"
     with pytest.raises(ConfigError, match="feedforward.authority_governor"):
         settings_from_mapping(yaml.safe_load("feedforward:\n  authority_governor: maybe\n"), "d.yaml")
     with pytest.raises(ConfigError, match="feedforward.governor"):
@@ -66,9 +70,9 @@ def run(settings, truths, amplitude, duration):
 
 @pytest.mark.parametrize("mode", ["lq_servo", "smc"])
 def test_no_effect_while_the_plane_stays_off_its_limit(mode):
-    settings = PROFILE.with_changes(mode=mode, internal_model_auto=False)
+    settings = PROFILE.with_changes(mode=mode, internal_model_auto=False, authority_governor="always")
     with_governor = run(settings, MODEL, 0.5, 60.0)
-    without = run(settings.with_changes(authority_governor=False), MODEL, 0.5, 60.0)
+    without = run(settings.with_changes(authority_governor="off"), MODEL, 0.5, 60.0)
     assert np.abs(with_governor.plane).max() < MODEL.plane_limit
     np.testing.assert_array_equal(with_governor.plane, without.plane)
 
@@ -77,7 +81,7 @@ def test_the_smc_no_longer_limit_cycles_short_of_plane_authority():
     truths = [sign_truth(s) for s in SHORT_OF_AUTHORITY]
     settings = PROFILE.with_changes(mode="smc", internal_model_auto=False)
     rms = {}
-    for label, s in (("governor", settings), ("none", settings.with_changes(authority_governor=False))):
+    for label, s in (("governor", settings), ("none", settings.with_changes(authority_governor="off"))):
         result = run(s, truths, 1.0, 200.0)
         selected = result.time >= 120.0
         rms[label] = np.sqrt(np.mean(result.depth_error[selected] ** 2, axis=0))
@@ -85,4 +89,22 @@ def test_the_smc_no_longer_limit_cycles_short_of_plane_authority():
     print(f"smc short of authority: governor {np.round(rms['governor'], 3)}, none {np.round(rms['none'], 3)}")
     assert rms["none"].max() > 0.4  # the limit cycle the governor is for
     # the 1 m / 8 s cage needs up to 0.47 rad here: a residual is physical, a limit cycle is not
-    assert rms["governor"].max() < 0.12
+    assert rms["governor"].max() < 0.1
+
+
+def test_with_smc_it_acts_in_smc_mode_only():
+    """``smc``: in LQ mode the budget stays full however long the plane saturates."""
+    from auv_controllers.autopilot import DepthAutopilot
+
+    truths = [sign_truth(s) for s in SHORT_OF_AUTHORITY]
+    from auv_bringup.simulation import run_loop
+    from auv_dynamics.plant import Plant
+
+    budgets = {}
+    for mode in ("lq_servo", "smc"):
+        autopilot = DepthAutopilot(MODEL, PROFILE.with_changes(mode=mode, internal_model_auto=False))
+        run_loop(Plant(truths, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0))), autopilot,
+                 SineMotion(10.0, 1.0, 8.0), 120.0)
+        budgets[mode] = np.asarray(autopilot.governor.budget)
+    assert np.all(budgets["lq_servo"] == 1.0)
+    assert np.all(budgets["smc"] < 1.0)

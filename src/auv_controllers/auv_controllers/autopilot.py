@@ -106,7 +106,7 @@ class DepthAutopilot:
         self.estimator = self._make_estimator(settings)
         self.period_estimator = HeavePeriodEstimator() if settings.internal_model_auto else None
         self.engagement = Engagement()
-        self.governor = AuthorityGovernor() if settings.authority_governor else None
+        self.governor = AuthorityGovernor() if settings.authority_governor != "off" else None
         self.resonator = self._make_resonator(settings)
         self.reset()
 
@@ -165,7 +165,7 @@ class DepthAutopilot:
         if keep_model.initialized:
             self.reference_model.reset(keep_model.state, keep_model.plane)
         if settings.authority_governor != old.authority_governor:
-            self.governor = AuthorityGovernor() if settings.authority_governor else None
+            self.governor = AuthorityGovernor() if settings.authority_governor != "off" else None
         if self.governor is not None:
             self.reference_model.budget = self.governor.budget
         self.reference_estimator.accel_filter_tau = settings.accel_filter_tau
@@ -342,8 +342,9 @@ class DepthAutopilot:
         at_limit = np.abs(plane) >= self.plane_limit * (1 - 1e-9)
         saturated = (np.abs(plane - law) > 1e-9) | at_limit
         governed = False
-        if self.governor is not None:
-            self.reference_model.budget = self.governor.update(at_limit, step)
+        if self.governor is not None:  # in LQ mode with "smc" it only recovers (bumpless after a switch)
+            acting = self.settings.authority_governor == "always" or self.settings.mode == "smc"
+            self.reference_model.budget = self.governor.update(at_limit & acting, step)
             governed = self.governor.active
         if resonator is not None:  # e_z held over the next step; frozen while the plane is limited
             self._resonator_input = (depth_error, saturated)

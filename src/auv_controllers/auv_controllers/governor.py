@@ -15,13 +15,21 @@ the command was at the angle limit (exponential average, :data:`TIME_CONSTANT`) 
 
 so the reference becomes what the real vehicle can follow and the loop works in its
 linear range again.  Per run of a batch; pure numpy.
+
+Where it acts (``feedforward.authority_governor``): ``smc`` (the vehicle profile), ``always``
+or ``off``.  Measured on the 164 corners short of authority for a 1 m / 8 s cage and on 200
+uniform ±20 % truths in sea state 4: the SMC needs it (limit cycles 0.65 m → 0.063 m worst;
+SS4 worst 0.47 → 0.44 m, nominal unchanged), the LQ servo does not (0.157 → 0.136 m worst
+short of authority, but SS4 p95 0.134 → 0.195 m), so the profile uses ``smc``.
 """
 from __future__ import annotations
 
 import numpy as np
 
-TIME_CONSTANT = 4.0
-"""s, of the saturated-time average."""
+TIME_CONSTANT = 20.0
+"""s, of the saturated-time average: long enough that the wave groups of a sea state (the
+plane at its limit for a few seconds) do not trigger it (4 s did: the SMC's nominal SS4 RMS
+went from 0.044 to 0.077 m), short enough for a cage the vehicle persistently cannot follow."""
 HIGH = 0.2
 """Saturated share above which the budget shrinks (0.3 is too late for the SMC: 49 of the
 164 corners still limit-cycle; 0.05 also shrinks it where the loop copes, doubling the LQ

@@ -92,7 +92,7 @@ class DepthAutopilotNode(Node):
         declare("smc_boundary_layer", base.smc_boundary_layer,
                 float_descriptor("SMC boundary layer phi (> 0), sigma units", 1e-6, 100.0))
         declare("internal_model_period", base.internal_model_period, float_descriptor(
-            "s, cage heave period of the internal-model resonator (0: off; README 'Internal model')", 0.0, 600.0))
+            "s, cage heave period of the internal-model resonator (0: off; README 'Internal model, heave-period estimate and authority governor')", 0.0, 600.0))
         declare("internal_model_auto", base.internal_model_auto, plain_descriptor(
             "tune the internal model to the heave period estimated from the cage (internal_model_period ignored)"))
         declare("reference_sync", False, plain_descriptor(

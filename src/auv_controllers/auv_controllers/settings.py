@@ -72,9 +72,10 @@ class AutopilotSettings:
     internal_model_period : float
         s, the cage heave period the internal-model resonator is tuned to
         (:mod:`auv_controllers.internal_model`); 0: no resonator (the paper's laws).
-    authority_governor : bool
-        Shrink the feasible reference's plane budget while the command sits at the angle
-        limit (:mod:`auv_controllers.governor`; ``feedforward.authority_governor``).
+    authority_governor : str
+        In which mode to shrink the feasible reference's plane budget while the command sits
+        at the angle limit (:mod:`auv_controllers.governor`; ``feedforward.authority_governor``):
+        ``off``, ``smc`` or ``always``.
     internal_model_auto : bool
         Tune the resonator to the heave period estimated online from the cage
         (:mod:`auv_controllers.heave_period`; ``period: auto`` in the design file);
@@ -101,7 +102,7 @@ class AutopilotSettings:
     ff_tracking_rho: float = 1000.0
     accel_filter_tau: float = 0.05
     capture_time: float = 10.0
-    authority_governor: bool = False
+    authority_governor: str = "off"
     switch_blend_time: float = 1.0
     measured_states: tuple[str, ...] = STATE_NAMES
     disturbances: tuple[str, ...] = ()
@@ -131,6 +132,9 @@ class AutopilotSettings:
             raise ConfigError(src, "internal_model.damping", f"must be in (0, 1), got {self.internal_model_damping}")
         if not (np.isfinite(self.internal_model_weight) and self.internal_model_weight > 0):
             raise ConfigError(src, "internal_model.weight", f"must be > 0, got {self.internal_model_weight}")
+        if self.authority_governor not in GOVERNOR_CHOICES:
+            raise ConfigError(src, "feedforward.authority_governor",
+                              f"must be one of {list(GOVERNOR_CHOICES)}, got {self.authority_governor!r}")
         if not 0 < self.ff_plane_share <= 1:
             raise ConfigError(src, "feedforward.plane_share", f"must be in (0, 1], got {self.ff_plane_share}")
         if self.plane_limit is not None and self.plane_limit <= 0:
@@ -168,6 +172,7 @@ class AutopilotSettings:
 
 
 SECTIONS = ("lq", "smc", "feedforward", "estimator", "internal_model")
+GOVERNOR_CHOICES = ("off", "smc", "always")
 FEEDFORWARD_KEYS = ("bandwidth", "damping", "plane_share", "tracking_rho", "accel_filter_tau", "capture_time",
                     "authority_governor")
 
@@ -204,10 +209,12 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> 
             values[name] = as_float(ff[key], source, f"feedforward.{key}", strictly_positive=positive,
                                     minimum=0.0)
     if "authority_governor" in ff:
-        if not isinstance(ff["authority_governor"], bool):
+        value = ff["authority_governor"]
+        value = {True: "always", False: "off"}.get(value, value) if isinstance(value, bool) else value
+        if value not in GOVERNOR_CHOICES:
             raise ConfigError(source, "feedforward.authority_governor",
-                              f"must be true or false, got {ff['authority_governor']!r}")
-        values["authority_governor"] = ff["authority_governor"]
+                              f"must be one of {list(GOVERNOR_CHOICES)}, got {ff['authority_governor']!r}")
+        values["authority_governor"] = value
     values.update(_estimator_values(est, source))
     internal = _section(data, "internal_model", source)
     for key in internal:
