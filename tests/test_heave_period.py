@@ -134,3 +134,42 @@ def test_engagement_is_per_run_in_a_batch():
         level = engagement.update(True, np.array([False, True]), 0.01)
     assert level[0] == 1.0 and level[1] == 0.0
     assert engagement.dropped == 1
+
+
+def test_repeated_drops_double_the_hold():
+    engagement = Engagement()
+    step = 0.1
+    holds = []
+    for _ in range(3):
+        while float(engagement.level) < 1.0:  # engage
+            engagement.update(True, np.zeros(()), step)
+        before = engagement.dropped
+        while engagement.dropped == before:  # saturate until dropped
+            engagement.update(True, np.ones((), bool), step)
+        holds.append(float(engagement.hold))
+    assert holds == pytest.approx([internal_model.DISENGAGED_HOLD * 2**k for k in range(3)])
+    # a long clean engagement forgives: the next drop holds DISENGAGED_HOLD again
+    while float(engagement.level) < 1.0:
+        engagement.update(True, np.zeros(()), step)
+    for _ in range(int(internal_model.FORGIVE_TIME / step) + 2):
+        engagement.update(True, np.zeros(()), step)
+    before = engagement.dropped
+    while engagement.dropped == before:
+        engagement.update(True, np.ones((), bool), step)
+    assert float(engagement.hold) == pytest.approx(internal_model.DISENGAGED_HOLD)
+
+
+def test_no_engagement_while_the_plane_keeps_saturating():
+    """A cage the plain law cannot follow either: the internal model is not (re)tried.
+
+    (As with ``period: auto``: not wanted until the period is known, by then the saturation
+    average tells whether the plane has a margin.)"""
+    engagement = Engagement()
+    step = 0.1
+    rng = np.random.default_rng(0)
+    for k in range(6000):  # saturated 40 % of the time; the period known after 100 s
+        level = engagement.update(k >= 1000, np.array(rng.random() < 0.4), step)
+    assert float(level) == 0.0 and engagement.dropped == 0
+    for _ in range(int(-internal_model.SATURATION_TIME_CONSTANT * np.log(0.05 / 0.4) / step) + 20):
+        level = engagement.update(True, np.zeros((), bool), step)
+    assert float(level) > 0.0  # margin back: it engages

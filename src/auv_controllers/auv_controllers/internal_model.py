@@ -223,7 +223,16 @@ SATURATION_TIME_CONSTANT = 10.0
 SATURATION_LIMIT = 0.25
 """The internal model is dropped when the plane was limited more than this share of the recent time."""
 DISENGAGED_HOLD = 120.0
-"""s, how long a run whose internal model was dropped for saturation stays without it."""
+"""s, how long a run whose internal model was dropped for saturation first stays without it;
+every further drop doubles the hold (a cage persistently beyond the plane's authority is not
+retried every two minutes: each retry costs a burst of error), up to :data:`MAX_HOLD`."""
+MAX_HOLD = 3600.0
+"""s, the longest hold."""
+ENGAGE_SATURATION = 0.05
+"""The internal model (re-)engages only while the plane was limited less than this share of
+the recent time: a cage the vehicle cannot follow with the plain law is not worth a retry."""
+FORGIVE_TIME = 300.0
+"""s fully engaged without a drop after which the hold starts again from DISENGAGED_HOLD."""
 
 
 class Engagement:
@@ -235,7 +244,9 @@ class Engagement:
     vehicle cannot follow it) is where the augmented loop's stiffer gain limit-cycles: when
     the plane was limited more than :data:`SATURATION_LIMIT` of the recent time
     (exponential average, :data:`SATURATION_TIME_CONSTANT`), the run drops the internal
-    model for :data:`DISENGAGED_HOLD` and then tries again.
+    model for :data:`DISENGAGED_HOLD` and then tries again (each further drop doubling the hold)
+    once the plane has had a margin again (saturated less than :data:`ENGAGE_SATURATION`,
+    which also holds for the first engagement).
     """
 
     def __init__(self) -> None:
@@ -246,6 +257,8 @@ class Engagement:
         self.level = np.zeros(())
         self.saturation = np.zeros(())
         self.hold = np.zeros(())
+        self.next_hold = np.full((), DISENGAGED_HOLD)
+        self.engaged_time = np.zeros(())
         self.dropped = 0
         """Times a run dropped the internal model for saturation (summed over the batch)."""
 
@@ -254,11 +267,14 @@ class Engagement:
         saturated = np.asarray(saturated, dtype=float)
         engaged = self.level > 0
         weight = min(1.0, step / SATURATION_TIME_CONSTANT)
-        self.saturation = np.where(engaged, self.saturation + weight * (saturated - self.saturation), 0.0)
+        self.saturation = self.saturation + weight * (saturated - self.saturation)
         overloaded = engaged & (self.saturation > SATURATION_LIMIT) & (self.hold <= 0)
         self.dropped += int(np.count_nonzero(overloaded))
-        self.hold = np.where(overloaded, DISENGAGED_HOLD, np.maximum(self.hold - step, 0.0))
-        target = wanted & (self.hold <= 0)
+        self.hold = np.where(overloaded, self.next_hold, np.maximum(self.hold - step, 0.0))
+        self.engaged_time = np.where(self.level >= 1.0, self.engaged_time + step, 0.0)
+        self.next_hold = np.where(overloaded, np.minimum(2.0 * self.next_hold, MAX_HOLD),
+                                  np.where(self.engaged_time >= FORGIVE_TIME, DISENGAGED_HOLD, self.next_hold))
+        target = wanted & (self.hold <= 0) & (engaged | (self.saturation < ENGAGE_SATURATION))
         rise = np.minimum(self.level + step / ENGAGE_TIME, 1.0)
         fall = np.maximum(self.level - step / DISENGAGE_TIME, 0.0)
         self.level = np.where(target, rise, fall)
