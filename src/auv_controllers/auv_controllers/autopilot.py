@@ -304,9 +304,10 @@ class DepthAutopilot:
         if self.period_estimator is not None:
             self._retune_to_estimate()
         resonator = self.resonator
-        level = self.engagement.level if resonator is not None else np.zeros(())
-        use_resonator = bool(np.any(level > 0))
+        use_resonator = False
         if resonator is not None:
+            level = self.engagement.level
+            use_resonator = bool(np.any(level > 0))
             depth = measured_depth if "z" in self.settings.measured_states else state[..., State.Z]
             depth_error = depth - self._tracked_depth
             if self._resonator_input is not None:
