@@ -360,6 +360,13 @@ def merge_shards(parts: list[dict]) -> dict:
             "kept": kept, "time": first["time"]}
 
 
+def nominal_ratio(result: dict, nominal: dict) -> np.ndarray:
+    """Each run's RMS depth error over its paired nominal run's (∞ for an unstable run)."""
+    rms = np.asarray(result["metrics"]["rms_depth_error_m"], float)
+    reference = np.asarray(nominal["metrics"]["rms_depth_error_m"], float)
+    return np.where(np.asarray(result["unstable"], bool) | ~np.isfinite(rms), np.inf, rms / reference)
+
+
 def summarize(result: dict, nominal: dict | None = None) -> dict:
     """Median, 95th percentile and worst of every metric over the stable runs, and the unstable fraction.
 
@@ -373,8 +380,7 @@ def summarize(result: dict, nominal: dict | None = None) -> dict:
         table["nominal_rms_depth_error_m"] = {"median": float(np.median(reference)),
                                               "p95": float(np.percentile(reference, 95)),
                                               "worst": float(np.max(reference))}
-        rms = np.asarray(result["metrics"]["rms_depth_error_m"], float)
-        ratio = np.where(np.asarray(result["unstable"], bool) | ~np.isfinite(rms), np.inf, rms / reference)
+        ratio = nominal_ratio(result, nominal)
         with np.errstate(invalid="ignore"):  # interpolating between two unstable (∞) runs
             p95 = float(np.percentile(ratio, 95, method="higher"))
         finite = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731  (JSON has no ∞: an unstable run)
@@ -393,8 +399,7 @@ def authority_split(table: dict, result: dict, nominal: dict, required: np.ndarr
     follow the cage with a margin (required plane ≤ AUTHORITY_MARGIN × limit), those within
     the limit without it, and those short of authority (required > limit)."""
     rms = np.asarray(result["metrics"]["rms_depth_error_m"], float)
-    ratio = np.where(np.asarray(result["unstable"], bool) | ~np.isfinite(rms), np.inf,
-                     rms / np.asarray(nominal["metrics"]["rms_depth_error_m"], float))
+    ratio = nominal_ratio(result, nominal)
     classes = {"with_margin": required <= AUTHORITY_MARGIN * limit,
                "near_limit": (required > AUTHORITY_MARGIN * limit) & (required <= limit),
                "short_of_authority": required > limit}

@@ -164,7 +164,7 @@ class DepthAutopilot:
         self.reference_model = self._make_reference_model()
         if keep_model.initialized:
             self.reference_model.reset(keep_model.state, keep_model.plane)
-        if settings.authority_governor != old.authority_governor:
+        if (settings.authority_governor == "off") != (old.authority_governor == "off"):
             self.governor = AuthorityGovernor() if settings.authority_governor != "off" else None
         if self.governor is not None:
             self.reference_model.budget = self.governor.budget
@@ -293,13 +293,14 @@ class DepthAutopilot:
         reference = self.reference_estimator.at(stamp_ns, self.settings.depth_offset)
         if disturbance is not None and disturbance.shape[-1]:
             trim_state, trim_plane = self.estimator.trim_for(disturbance)
-            ref_state, ref_rate, plane_ff = self._reference_trajectory(state - trim_state, reference,
-                                                                       previous - trim_plane, step_ns)
+            ref_state, ref_rate, plane_ff, tracked_depth = self._reference_trajectory(
+                state - trim_state, reference, previous - trim_plane, step_ns)
             ref_state = ref_state + trim_state
             plane_ff = plane_ff + trim_plane
             ref_rate = ref_rate - np.einsum("...j,ij->...i", disturbance, self.estimator.e)  # SMC: sᵀ(A·x̂ + E·d̂) − sᵀẋ_ref
         else:
-            ref_state, ref_rate, plane_ff = self._reference_trajectory(state, reference, previous, step_ns)
+            ref_state, ref_rate, plane_ff, tracked_depth = self._reference_trajectory(state, reference, previous,
+                                                                                      step_ns)
 
         if self.period_estimator is not None:
             self._retune_to_estimate()
@@ -309,7 +310,7 @@ class DepthAutopilot:
             level = self.engagement.level
             use_resonator = bool(np.any(level > 0))
             depth = measured_depth if "z" in self.settings.measured_states else state[..., State.Z]
-            depth_error = depth - self._tracked_depth
+            depth_error = depth - tracked_depth
             if self._resonator_input is not None:
                 error, frozen = self._resonator_input
                 resonator.advance(error, step_ns, frozen | (level <= 0), RESONATOR_PLANE_SHARE * self.plane_limit)
@@ -349,7 +350,7 @@ class DepthAutopilot:
             governed = self.governor.active
         if resonator is not None:  # e_z held over the next step; frozen while the plane is limited
             self._resonator_input = (depth_error, saturated)
-            wanted = self.settings.internal_model_auto is False or self.heave_period is not None
+            wanted = not self.settings.internal_model_auto or self.heave_period is not None
             # the internal model wants the cage itself: not while the governor holds the reference back
             self.engagement.update(wanted & ~np.asarray(governed), saturated, step)
         return AutopilotOutput(plane, law, reference, ref_state,
@@ -393,15 +394,14 @@ class DepthAutopilot:
                                origin_accel + blend * gap_accel + 2 * blend_rate * gap_rate + blend_accel * gap)
 
     def _reference_trajectory(self, state: np.ndarray, reference: ReferenceSignal, previous: np.ndarray,
-                              step_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """x_ref, ẋ_ref and δ_ff for this step."""
+                              step_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """x_ref, ẋ_ref, δ_ff for this step and the depth they lead to (the cage, captured)."""
         if not self.settings.feedforward:
-            self._tracked_depth = reference.depth
             ref_state = np.zeros(state.shape)
             ref_state[..., State.Z] = reference.depth
             ref_rate = np.zeros(state.shape)
             ref_rate[..., State.Z] = reference.rate
-            return ref_state, ref_rate, np.zeros(state.shape[:-1])
+            return ref_state, ref_rate, np.zeros(state.shape[:-1]), reference.depth
         model = self.reference_model
         if not model.initialized:
             model.reset(state, previous)
@@ -409,7 +409,6 @@ class DepthAutopilot:
                                     np.asarray(np.einsum("...j,j->...", state, self.model.A[State.Z]), dtype=float))
             step_ns = 0
         captured = self._captured(reference)
-        self._tracked_depth = captured.depth
         ref_state, plane_ff = model.step(captured, step_ns)
         ref_rate = np.einsum("...j,ij->...i", ref_state, self.model.A) + self.model.B * plane_ff[..., None]
-        return ref_state, ref_rate, plane_ff
+        return ref_state, ref_rate, plane_ff, captured.depth

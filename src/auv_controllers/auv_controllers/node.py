@@ -369,15 +369,16 @@ class DepthAutopilotNode(Node):
         self.saturated_steps += bool(output.saturated)
         self._last_error = float(state[State.Z] - output.reference.depth)
         self._publish_estimate(t_ns, output)
-        self._report_internal_model()
         if self.steps % 100 == 1:
+            self._report_internal_model()
             if self.diagnostics.level == "WARN" and not self.reference_lost and self.steps > 1:
                 self.diagnostics.update("OK", f"tracking ({self.autopilot.mode})", self._figures())
             else:
                 self.diagnostics.set_values(self._figures())
 
     def _report_internal_model(self) -> None:
-        """Log when the internal model is (re)tuned or dropped for saturation (rare events)."""
+        """Log when the internal model was (re)tuned or dropped for saturation (rare events; read
+        every 100 steps with the diagnostics, not per step)."""
         resonator = self.autopilot.resonator
         period = None if resonator is None else resonator.design.period
         if period != getattr(self, "_reported_period", None):
@@ -388,8 +389,9 @@ class DepthAutopilotNode(Node):
         dropped = self.autopilot.engagement.dropped
         if dropped != getattr(self, "_reported_drops", 0):
             self._reported_drops = dropped
-            self.get_logger().warn("internal model dropped for 120 s: plane limited > 25 % of the recent time "
-                                   "(cage beyond the plane's authority?)")
+            hold = float(np.max(self.autopilot.engagement.hold))
+            self.get_logger().warn(f"internal model dropped for {hold:.0f} s: plane limited > 25 % of the recent "
+                                   "time (cage beyond the plane's authority?)")
             self.diagnostics.update("WARN", "internal model dropped: plane saturating", self._figures())
 
     def _update_reference_health(self, t_ns: int, vehicle_depth: float) -> None:

@@ -184,9 +184,11 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> 
     smc = _section(data, "smc", source)
     ff = _section(data, "feedforward", source)
     est = _section(data, "estimator", source)
+    internal = _section(data, "internal_model", source)
     values: dict[str, Any] = {"source": source}
     for name, section, known in (("lq", lq, ("rho",)), ("smc", smc, ("poles", "eta", "boundary_layer")),
-                                 ("feedforward", ff, FEEDFORWARD_KEYS)):
+                                 ("feedforward", ff, FEEDFORWARD_KEYS),
+                                 ("internal_model", internal, ("period", "damping", "weight"))):
         for key in section:
             if key not in known:
                 raise ConfigError(source, f"{name}.{key}", f"unknown key (expected {', '.join(known)})")
@@ -208,18 +210,11 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> 
         if key in ff:
             values[name] = as_float(ff[key], source, f"feedforward.{key}", strictly_positive=positive,
                                     minimum=0.0)
-    if "authority_governor" in ff:
+    if "authority_governor" in ff:  # checked with the other fields in AutopilotSettings
         value = ff["authority_governor"]
-        value = {True: "always", False: "off"}.get(value, value) if isinstance(value, bool) else value
-        if value not in GOVERNOR_CHOICES:
-            raise ConfigError(source, "feedforward.authority_governor",
-                              f"must be one of {list(GOVERNOR_CHOICES)}, got {ff['authority_governor']!r}")
-        values["authority_governor"] = value
+        values["authority_governor"] = {True: "always", False: "off"}[value] if isinstance(value, bool) else value
     values.update(_estimator_values(est, source))
-    internal = _section(data, "internal_model", source)
     for key in internal:
-        if key not in ("period", "damping", "weight"):
-            raise ConfigError(source, f"internal_model.{key}", "unknown key (expected period, damping, weight)")
         if key == "period" and isinstance(internal[key], str):
             if internal[key] != "auto":
                 raise ConfigError(source, "internal_model.period",
