@@ -14,7 +14,9 @@ Sections (each can be skipped with --skip NAME):
 * ``scaling``: Monte-Carlo wall time against N (10 → 10 000) and against the horizon.
 * ``lockstep``: real-time factor of the three-node graph under ``auv launch --sim-time`` at
   50, 100, 200, 500 Hz (the plant reports its stepping time from its first step to end_time:
-  no start-up), and where the time goes: a py-spy profile of all three nodes
+  no start-up), the middleware's floor (:mod:`pingpong`: the round trips/s of a bare
+  Odometry → Float64 exchange between two processes, the ceiling of any lockstep loop of
+  these messages), and where the time goes: a py-spy profile of all three nodes
   (:mod:`profile_graph`, shares of busy time per node).
 * ``realtime``: the graph in real time at 100 and 200 Hz. Latency is the plant's own
   measurement (``latency_log``): steady clock from its odometry publish call to the first
@@ -219,10 +221,33 @@ def launch_lockstep(rate: float, duration: float, env: dict) -> tuple[float, int
     return wall, steps
 
 
+def middleware_floor(env: dict, round_trips: int) -> dict:
+    """Two-process Odometry → Float64 ping-pong with no work (:mod:`pingpong`): the loop's ceiling."""
+    script = str(Path(__file__).with_name("pingpong.py"))
+    pong = subprocess.Popen([sys.executable, script, "pong"], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        done = subprocess.run([sys.executable, script, "ping", "--round-trips", str(round_trips)], env=env,
+                              capture_output=True, text=True, timeout=120)
+    finally:
+        os.killpg(pong.pid, 2)
+        try:
+            pong.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(pong.pid, 9)
+            pong.wait(5)
+    if done.returncode != 0 or not done.stdout.strip():
+        raise RuntimeError(f"pingpong failed ({done.returncode}): {done.stderr[-2000:]}")
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    result["rtf_ceiling_at_100_hz"] = result["round_trips_per_s"] / 100.0
+    return result
+
+
 def bench_lockstep(quick: bool) -> dict:
     env = ros_env(_domain())
     rates = (100.0,) if quick else (50.0, 100.0, 200.0, 500.0)
     long = 2.0 if quick else 30.0
+    floor = [middleware_floor(env, 300 if quick else 5000) for _ in range(1 if quick else 3)]
     out = []
     for rate in rates:
         # the plant's own report: wall time from its first step to end_time (no start-up, no shutdown)
@@ -236,7 +261,11 @@ def bench_lockstep(quick: bool) -> dict:
         profile = {"error": "py-spy not installed (make setup installs it from requirements.txt)"}
     else:
         profile = profile_lockstep(str(VENV_BIN / "auv"), py_spy, env, duration=3.0 if quick else 20.0)
-    return {"runs": out, "profile": profile, "messages_per_step": 6,
+    best_floor = max(floor, key=lambda r: r["round_trips_per_s"])
+    return {"runs": out, "profile": profile, "middleware_floor": best_floor,
+            "middleware_floor_note": "best of 3: Odometry -> Float64 ping-pong between two processes, no work "
+                                     "(benchmarks/pingpong.py), the project's QoS and EventsExecutor",
+            "messages_per_step": 6,
             "messages_note": "/clock, /auv/odometry (plant); /auv/plane_angle_cmd, "
                              "depth_autopilot/state_estimate (autopilot); /cage/odometry, /cage/accel (cage)"}
 
@@ -424,6 +453,11 @@ def markdown(results: dict) -> str:
         for row in results["lockstep"]["runs"]:
             lines.append(f"| graph lockstep RTF at {row['rate_hz']:g} Hz | {row['rtf']:.1f}× "
                          f"({row['steps_per_wall_s']:.0f} steps/s) | ≥ 20× at 100 Hz |")
+        floor = results["lockstep"].get("middleware_floor")
+        if floor:
+            lines.append(f"| middleware floor: 2-process Odometry → Float64 ping-pong, no work | "
+                         f"{floor['round_trips_per_s']:.0f} round trips/s ({floor['round_trip_us']:.0f} µs) = "
+                         f"RTF ceiling {floor['rtf_ceiling_at_100_hz']:.0f}× at 100 Hz | |")
         profile = results["lockstep"].get("profile", {})
         for node, row in profile.get("nodes", {}).items():
             shares = ", ".join(f"{k} {100 * v:.0f} %" for k, v in row["share"].items() if v >= 0.005)

@@ -60,3 +60,15 @@ def test_profile_summary_attributes_samples_to_nodes_and_categories():
     assert autopilot["share"]["node wiring"] == 0.05
     assert out["plant"] == {"busy_samples": 10, "share": {**{k: 0.0 for k in autopilot["share"]}, "step code": 1.0},
                             "top_self_frames": [["Plant.step (auv_dynamics/plant.py:149)", 1.0]]}
+
+
+def test_middleware_floor_pingpong_runs_and_reports_round_trips(ros_env):
+    """benchmarks/pingpong.py in two processes (300 round trips): a finite rate and the RTF ceiling from it."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    from run import middleware_floor
+
+    floor = middleware_floor(ros_env, 300)
+    assert floor["round_trips"] == 300 and floor["wall_s"] > 0
+    assert math.isclose(floor["round_trips_per_s"], 300 / floor["wall_s"])
+    assert math.isclose(floor["rtf_ceiling_at_100_hz"], floor["round_trips_per_s"] / 100)
+    assert math.isclose(floor["round_trip_us"], 1e6 / floor["round_trips_per_s"])

@@ -102,7 +102,8 @@ def test_real_time_sine_matches_sine_motion_at_the_stamps(ros_env, processes, pr
 def test_sim_time_one_sample_per_clock_message_with_its_stamp(ros_env, processes, probe):
     params = {"motion": "sea_state", "sea_state": 5, "seed": 3, "depth": 20.0}
     proc = processes.start([CAGE, "--ros-args", "-p", "use_sim_time:=true", "-p", "motion:=sea_state",
-                            "-p", "sea_state:=5", "-p", "seed:=3", "-p", "depth:=20.0"], env=ros_env)
+                            "-p", "sea_state:=5", "-p", "seed:=3", "-p", "depth:=20.0",
+                            "-p", "lookahead_steps:=0"], env=ros_env)
     clock = probe.node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
     # the node's own /clock subscription and its time source's
     assert probe.spin_until(lambda: clock.get_subscription_count() >= 2, 15.0, proc)
@@ -124,6 +125,36 @@ def test_sim_time_one_sample_per_clock_message_with_its_stamp(ros_env, processes
         assert accel.accel.linear.z == pytest.approx(float(sample.heave_acceleration), abs=1e-9)
     depths = [m.pose.pose.position.z for m in probe.odometry]
     assert max(depths) - min(depths) > 1e-3  # it does move
+
+
+def test_sim_time_lookahead_sends_the_next_step_once_the_clock_steps_evenly(ros_env, processes, probe):
+    """lookahead_steps 1 (the default): after two equal clock steps h, /clock t also brings the
+    sample of t + h, which is not sent again; a resend or an irregular step sends nothing ahead."""
+    proc = processes.start([CAGE, "--ros-args", "-p", "use_sim_time:=true"], env=ros_env)
+    clock = probe.node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
+    assert probe.spin_until(lambda: clock.get_subscription_count() >= 2, 15.0, proc)
+    time.sleep(0.2)
+    ms = 1_000_000
+    ticks = [10 * ms, 20 * ms, 30 * ms, 40 * ms, 50 * ms, 60 * ms, 60 * ms, 70 * ms, 80 * ms, 123_456_789_000]
+    # what each tick must bring (ns), written out by hand from the rule above
+    answers = [[10 * ms], [20 * ms], [30 * ms, 40 * ms], [50 * ms], [60 * ms], [70 * ms],
+               [60 * ms], [70 * ms], [80 * ms, 90 * ms], [123_456_789_000]]
+    expected: list[int] = []
+    for tick, answer in zip(ticks, answers):
+        clock.publish(Clock(clock=Time(sec=tick // 10**9, nanosec=tick % 10**9)))
+        expected += answer
+        # the sample ahead is there before the next /clock goes out
+        assert probe.spin_until(lambda: len(probe.odometry) >= len(expected) and len(probe.accel) >= len(expected),
+                                5.0, proc)
+    probe.spin_until(lambda: False, 0.3)  # nothing more may arrive
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in probe.odometry]
+    assert stamps == expected
+    assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in probe.accel] == expected
+    motion = make_motion({"motion": "sine"}, "test")
+    for message in probe.odometry:
+        sample = motion.sample(_seconds(message.header.stamp))
+        assert message.pose.pose.position.z == pytest.approx(float(sample.depth), abs=1e-9)
+        assert message.twist.twist.linear.z == pytest.approx(float(sample.heave_rate), abs=1e-9)
 
 
 @pytest.mark.parametrize("args,name", [

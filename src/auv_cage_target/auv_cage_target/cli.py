@@ -32,6 +32,10 @@ TABLE_DURATION = 3.0 * 3600.0
 """s, length of the simulated series behind each row of ``--table`` (a standard 3-hour sea)."""
 
 
+NODE_ONLY = ("publish_rate_hz", "lookahead_steps")
+"""Parameters of the node's timing, not of the motion: no option here."""
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options: one per node parameter, plus duration, output and table."""
     parser.add_argument("--duration", type=float, default=600.0, help="series length [s]")
@@ -46,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-plot", action="store_true", help="skip the PNG")
     group = parser.add_argument_group("cage parameters (as the node's; defaults: config/cage.yaml)")
     for spec in PARAMETERS:
-        if spec.name == "publish_rate_hz":
+        if spec.name in NODE_ONLY:
             continue
         kwargs: dict[str, Any] = {"type": spec.kind, "default": None,
                                   "help": f"{spec.description} [{spec.unit}] (default {spec.default!r})"}

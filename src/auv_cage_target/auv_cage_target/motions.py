@@ -293,6 +293,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   2**31 - 1),
     ParameterSpec("publish_rate_hz", 100.0, "Hz", "real time: publication rate (sim time: one "
                   "sample per /clock message)", 0.0, 1000.0, positive=True),
+    ParameterSpec("lookahead_steps", 1, "-", "sim time: 1 also publishes the next step's sample "
+                  "(the clock's last step ahead, once two steps in a row were equal) so a lockstep "
+                  "autopilot holds it before the plant's odometry; 0 answers each /clock only", 0, 1),
 )
 """Every parameter, in the order of ``config/cage.yaml``."""
 

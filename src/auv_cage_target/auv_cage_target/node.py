@@ -12,8 +12,10 @@ float).  Under sim time the clock starts at 0 and the series is a pure function 
 * ``use_sim_time`` false: a wall timer at ``publish_rate_hz`` publishes the sample at
   the current time.
 * ``use_sim_time`` true: no timer; every message on ``/clock`` (reliable, depth 10) is
-  answered by exactly one sample stamped with that message's time — duplicates
-  included — so that a lockstep plant and the autopilot can pair samples by stamp.
+  answered by a sample stamped with that message's time — duplicates included — so
+  that a lockstep plant and the autopilot can pair samples by stamp.  With
+  ``lookahead_steps`` 1 (default) and an evenly stepping clock the sample of the next
+  step (t + h) is sent with it, and not again when that /clock comes.
 
 Topics: ``/cage/odometry`` (nav_msgs/Odometry: ``pose.pose.position.z`` depth m
 down, ``twist.twist.linear.z`` heave rate m/s, frames ``odom_ned`` / ``cage_frd``)
@@ -77,6 +79,9 @@ class CageTargetNode(Node):
         self._timer = None
         self._clock_subscription = None
         self._samples = 0
+        self._last_clock_ns: int | None = None
+        self._last_clock_step_ns: int | None = None
+        self._sent_ahead_ns: int | None = None
         self._odometry = Odometry()
         self._odometry.header.frame_id = WORLD_FRAME_NED
         self._odometry.child_frame_id = CAGE_FRAME_FRD
@@ -168,7 +173,24 @@ class CageTargetNode(Node):
         self._publish(stamp.sec, stamp.nanosec)
 
     def _on_clock(self, message: Clock) -> None:
-        self._publish(message.clock.sec, message.clock.nanosec)
+        """Answer ``/clock`` t with the sample of t, unless it was sent ahead; then look ahead.
+
+        With ``lookahead_steps`` 1 and the clock stepping evenly (the last two steps equal,
+        h), the sample of t + h goes out now: a lockstep autopilot then already holds it
+        when the plant's odometry of t + h arrives, and the cage is off the loop's critical
+        path (measured: ~0.2 ms of the ~0.9 ms step).  A resent (duplicate) or irregular
+        /clock is answered with its own stamp and nothing ahead.
+        """
+        t_ns = message.clock.sec * 1_000_000_000 + message.clock.nanosec
+        if t_ns != self._sent_ahead_ns:
+            self._publish(message.clock.sec, message.clock.nanosec)
+        self._sent_ahead_ns = None
+        last, step = self._last_clock_ns, self._last_clock_step_ns
+        self._last_clock_step_ns = None if last is None else t_ns - last
+        self._last_clock_ns = t_ns
+        if self._values["lookahead_steps"] and step is not None and step > 0 and t_ns - last == step:
+            self._sent_ahead_ns = t_ns + step
+            self._publish(*divmod(self._sent_ahead_ns, 1_000_000_000))
 
     def _publish(self, sec: int, nanosec: int) -> None:
         sample = self._motion.sample(sec + nanosec * 1e-9)

@@ -8,7 +8,7 @@ Two ways of stepping (see README "Time"):
   after a stall it runs the steps that are due at once (the simulated time stays locked to
   the wall clock), counted as ``late_steps`` in /diagnostics;
 * lockstep sim time (``lockstep: true``): the node owns ``/clock``; it publishes
-  ``/clock`` and the odometry of step k, and advances to k+1 only when the command
+  the odometry of step k, then ``/clock`` = its stamp, and advances to k+1 only when the command
   for it arrives.  Until the first command it re-sends step 0 every ``resend_period``
   s (wall), so start-up order does not matter.
 """
@@ -216,7 +216,6 @@ class PlantNode(Node):
         if self.lockstep:
             stamp = self._clock_message.clock
             stamp.sec, stamp.nanosec = divmod(t_ns, 1_000_000_000)
-            self.clock_pub.publish(self._clock_message)
             message.header.stamp = stamp
             self._awaiting = True
             self._last_publish = time.monotonic()
@@ -231,6 +230,10 @@ class PlantNode(Node):
         message.twist.twist.angular.y = fields.angular_y
         self._published_at_ns = time.perf_counter_ns()
         self.odometry_pub.publish(message)
+        if self.lockstep:
+            # odometry first: it is what the autopilot waits for; /clock (the cage and the
+            # time sources) follows ~0.1 ms later, off the loop's critical path
+            self.clock_pub.publish(self._clock_message)
         if self.plant.step_index % max(1, int(self.rate_hz)) == 0:
             self.diagnostics.set_values(self._figures())
 
@@ -247,8 +250,8 @@ class PlantNode(Node):
         if self.finished or time.monotonic() - self._last_publish < 0.5 * float(
                 self.get_parameter("resend_period").value):
             return
-        self.clock_pub.publish(self._clock_message)
         self.odometry_pub.publish(self._message)
+        self.clock_pub.publish(self._clock_message)
         self._last_publish = time.monotonic()
 
     def _finish(self) -> None:
