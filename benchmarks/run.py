@@ -195,12 +195,12 @@ def _domain() -> int:
     return 101 + os.getpid() % 100  # (ROS_DOMAIN_ID ≤ 232 on Linux)
 
 
-def launch_lockstep(rate: float, duration: float, env: dict) -> tuple[float, int]:
+def launch_lockstep(rate: float, duration: float, env: dict, extra: tuple[str, ...] = ()) -> tuple[float, int]:
     """Wall time of ``auv launch --sim-time --duration`` and the truth-log line count."""
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "truth.csv"
         command = [str(VENV_BIN / "auv"), "launch", "--sim-time", "--duration", repr(duration),
-                   "-p", f"auv_plant.rate_hz:={float(rate)!r}", "-p", f"auv_plant.truth_log:={log}"]
+                   "-p", f"auv_plant.rate_hz:={float(rate)!r}", "-p", f"auv_plant.truth_log:={log}", *extra]
         start = time.perf_counter()
         proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                 start_new_session=True)
@@ -261,8 +261,17 @@ def bench_lockstep(quick: bool) -> dict:
         profile = {"error": "py-spy not installed (make setup installs it from requirements.txt)"}
     else:
         profile = profile_lockstep(str(VENV_BIN / "auv"), py_spy, env, duration=3.0 if quick else 20.0)
+    # the cage back in the critical path (answering /clock only), interleaved with the default
+    without = []
+    for _ in range(1 if quick else 3):
+        for extra in ((), ("-p", "cage_target.lookahead_steps:=0")):
+            wall, steps = launch_lockstep(100.0, long, env, extra)
+            without.append({"lookahead_steps": 0 if extra else 1, "rtf": long / max(wall, 1e-9),
+                            "steps_per_wall_s": steps / max(wall, 1e-9)})
     best_floor = max(floor, key=lambda r: r["round_trips_per_s"])
-    return {"runs": out, "profile": profile, "middleware_floor": best_floor,
+    return {"runs": out, "profile": profile, "middleware_floor": best_floor, "lookahead_ab": without,
+            "lookahead_ab_note": "100 Hz, alternating cage lookahead_steps 1 (default) and 0 (the cage answers "
+                                 "/clock only and sits in the loop's critical path)",
             "middleware_floor_note": "best of 3: Odometry -> Float64 ping-pong between two processes, no work "
                                      "(benchmarks/pingpong.py), the project's QoS and EventsExecutor",
             "messages_per_step": 6,
@@ -453,6 +462,12 @@ def markdown(results: dict) -> str:
         for row in results["lockstep"]["runs"]:
             lines.append(f"| graph lockstep RTF at {row['rate_hz']:g} Hz | {row['rtf']:.1f}× "
                          f"({row['steps_per_wall_s']:.0f} steps/s) | ≥ 20× at 100 Hz |")
+        ab = results["lockstep"].get("lookahead_ab", [])
+        for k in (1, 0):
+            rows = [r["steps_per_wall_s"] for r in ab if r["lookahead_steps"] == k]
+            if rows:
+                lines.append(f"| lockstep 100 Hz, cage lookahead_steps {k} ({len(rows)} runs, interleaved) | "
+                             f"{min(rows):.0f}–{max(rows):.0f} steps/s (median {float(np.median(rows)):.0f}) | |")
         floor = results["lockstep"].get("middleware_floor")
         if floor:
             lines.append(f"| middleware floor: 2-process Odometry → Float64 ping-pong, no work | "
