@@ -16,7 +16,8 @@ Sections (each can be skipped with --skip NAME):
   50, 100, 200, 500 Hz (the plant reports its stepping time from its first step to end_time:
   no start-up), the middleware's floor (:mod:`pingpong`: the round trips/s of a bare
   Odometry → Float64 exchange between two processes, the ceiling of any lockstep loop of
-  these messages), and where the time goes: a py-spy profile of all three nodes
+  these messages), the loop's critical path segment by segment (:mod:`critical_path`: trace
+  points in the plant and the autopilot, ``AUV_TRACE_FILE``), and where the time goes: a py-spy profile of all three nodes
   (:mod:`profile_graph`, shares of busy time per node).
 * ``realtime``: the graph in real time at 100 and 200 Hz. Latency is the plant's own
   measurement (``latency_log``): steady clock from its odometry publish call to the first
@@ -268,8 +269,12 @@ def bench_lockstep(quick: bool) -> dict:
             wall, steps = launch_lockstep(100.0, long, env, extra)
             without.append({"lookahead_steps": 0 if extra else 1, "rtf": long / max(wall, 1e-9),
                             "steps_per_wall_s": steps / max(wall, 1e-9)})
+    from critical_path import trace_lockstep
+
+    critical = trace_lockstep(str(VENV_BIN / "auv"), env, 2.0 if quick else 30.0)
     best_floor = max(floor, key=lambda r: r["round_trips_per_s"])
     return {"runs": out, "profile": profile, "middleware_floor": best_floor, "lookahead_ab": without,
+            "critical_path": critical,
             "lookahead_ab_note": "100 Hz, alternating cage lookahead_steps 1 (default) and 0 (the cage answers "
                                  "/clock only and sits in the loop's critical path)",
             "middleware_floor_note": "best of 3: Odometry -> Float64 ping-pong between two processes, no work "
@@ -468,6 +473,15 @@ def markdown(results: dict) -> str:
             if rows:
                 lines.append(f"| lockstep 100 Hz, cage lookahead_steps {k} ({len(rows)} runs, interleaved) | "
                              f"{min(rows):.0f}–{max(rows):.0f} steps/s (median {float(np.median(rows)):.0f}) | |")
+        critical = results["lockstep"].get("critical_path")
+        if critical:
+            for label, row in critical["segments"].items():
+                if row["median_us"] is not None:
+                    lines.append(f"| lockstep 100 Hz critical path: {label} | median {row['median_us']:.0f} µs "
+                                 f"(p90 {row['p90_us']:.0f}) | |")
+            if critical["step"]["median_us"] is not None:
+                lines.append(f"| lockstep 100 Hz: one step (traced) | median {critical['step']['median_us']:.0f} µs; "
+                             f"path medians sum {critical['path_median_sum_us']:.0f} µs | |")
         floor = results["lockstep"].get("middleware_floor")
         if floor:
             lines.append(f"| middleware floor: 2-process Odometry → Float64 ping-pong, no work | "

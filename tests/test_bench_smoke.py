@@ -72,3 +72,43 @@ def test_middleware_floor_pingpong_runs_and_reports_round_trips(ros_env):
     assert math.isclose(floor["round_trips_per_s"], 300 / floor["wall_s"])
     assert math.isclose(floor["rtf_ceiling_at_100_hz"], floor["round_trips_per_s"] / 100)
     assert math.isclose(floor["round_trip_us"], 1e6 / floor["round_trips_per_s"])
+
+
+def test_critical_path_analysis_recovers_known_segment_durations():
+    """Synthetic trace points of 50 steps with known gaps (µs) → those medians, step = their sum."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    from critical_path import analyze
+
+    gaps = [("plant.command_in", 0), ("plant.odometry_out", 80), ("plant.odometry_sent", 70),
+            ("autopilot.odometry_in", 110), ("autopilot.law_in", 30), ("autopilot.law_out", 90),
+            ("autopilot.command_sent", 60), ]
+    events, t = [], 0
+    for _ in range(50):
+        for name, gap in gaps:
+            t += gap * 1000
+            events.append((name, t))
+        t += 70 * 1000  # command delivery back to the plant
+    result = analyze(events, trim=0.0)
+    seg = result["segments"]
+    assert seg["plant: command in → odometry publish call"]["median_us"] == 80
+    assert seg["plant: odometry publish call"]["median_us"] == 70
+    assert seg["odometry: publish call → autopilot callback"]["median_us"] == 180  # publish 70 + delivery 110
+    assert seg["autopilot: law (DepthAutopilot.compute)"]["median_us"] == 90
+    assert seg["command: publish call returned → plant callback"]["median_us"] == 70
+    step = sum(g for _, g in gaps) + 70
+    assert result["step"]["median_us"] == step == 510
+    assert result["path_median_sum_us"] == step
+
+
+def test_traced_lockstep_graph_reports_every_segment(ros_env):
+    """A 2 s traced lockstep run: every segment seen on most steps, positive, and the path ≈ the step."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    from critical_path import SEGMENTS, trace_lockstep
+
+    result = trace_lockstep(str(Path(sys.executable).parent / "auv"), ros_env, 2.0)
+    assert result["trace_files"] == 2  # plant and autopilot
+    for label, _, _ in SEGMENTS:
+        row = result["segments"][label]
+        assert row["count"] >= 100 and row["median_us"] > 0, label
+    # medians do not add exactly, but the path is the step: within a factor 2 either way
+    assert 0.5 < result["path_median_sum_us"] / result["step"]["median_us"] < 2.0

@@ -39,6 +39,7 @@ from std_msgs.msg import Float64
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.internal_model import design_internal_model
 from auv_controllers.settings import AutopilotSettings, load_settings
+from auv_dynamics import trace
 from auv_dynamics.actuator import limit_plane
 from auv_dynamics.contract import (AUTOPILOT_NODE, BODY_FRAME_FRD, CAGE_ODOMETRY_TOPIC, ODOMETRY_TOPIC,
                                    PLANE_COMMAND_TOPIC, STATE_ESTIMATE_SUFFIX, WORLD_FRAME_NED)
@@ -286,6 +287,8 @@ class DepthAutopilotNode(Node):
         self._step(t_ns, state)
 
     def _on_odometry(self, message: Odometry) -> None:
+        if trace.ENABLED:
+            trace.mark("autopilot.odometry_in")
         p = message.pose.pose
         t = message.twist.twist
         measured = self.autopilot.settings.measured_states
@@ -351,7 +354,11 @@ class DepthAutopilotNode(Node):
             self.failsafe_active = False
             self.autopilot.reset(plane=self.last_command)
         self._update_reference_health(t_ns, state[State.Z])
+        if trace.ENABLED:
+            trace.mark("autopilot.law_in")
         output = self.autopilot.compute(t_ns, np.asarray(state))
+        if trace.ENABLED:
+            trace.mark("autopilot.law_out")
         command = float(output.plane)
         if not math.isfinite(command):  # never publish garbage: hold the last good command
             self._drop("command: computed plane not finite, holding the last one")
@@ -365,6 +372,8 @@ class DepthAutopilotNode(Node):
         self.last_stamp_ns = t_ns
         self._command.data = command
         self.command_pub.publish(self._command)
+        if trace.ENABLED:
+            trace.mark("autopilot.command_sent")
         self.steps += 1
         self.saturated_steps += bool(output.saturated)
         self._last_error = float(state[State.Z] - output.reference.depth)

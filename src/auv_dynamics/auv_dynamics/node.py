@@ -25,6 +25,7 @@ from std_msgs.msg import Float64
 
 from auv_dynamics.contract import (BODY_FRAME_FRD, CLOCK_TOPIC, ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC,
                                    PLANT_NODE, WORLD_FRAME_NED)
+from auv_dynamics import trace
 from auv_dynamics.config_values import default_config_dir
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
@@ -156,6 +157,8 @@ class PlantNode(Node):
 
     # -- stepping -----------------------------------------------------------------------
     def _on_command(self, message: Float64) -> None:
+        if trace.ENABLED:
+            trace.mark("plant.command_in")
         if self._published_at_ns is not None:
             latency_ns = time.perf_counter_ns() - self._published_at_ns
             self._published_at_ns = None
@@ -228,8 +231,12 @@ class PlantNode(Node):
         message.twist.twist.linear.x = fields.linear_x
         message.twist.twist.linear.z = fields.linear_z
         message.twist.twist.angular.y = fields.angular_y
+        if trace.ENABLED:
+            trace.mark("plant.odometry_out")
         self._published_at_ns = time.perf_counter_ns()
         self.odometry_pub.publish(message)
+        if trace.ENABLED:
+            trace.mark("plant.odometry_sent")
         if self.lockstep:
             # odometry first: it is what the autopilot waits for; /clock (the cage and the
             # time sources) follows ~0.1 ms later, off the loop's critical path

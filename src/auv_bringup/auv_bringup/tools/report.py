@@ -7,7 +7,9 @@ From a bag: the vehicle state is /auv/odometry at its header stamps (θ from the
 quaternion about body y: θ = 2·atan2(qy, qw)); z_ref is the /cage/odometry depth
 (interpolated at the vehicle's stamps) + ``--depth-offset``; δ is the last
 /auv/plane_angle_cmd *received* before each odometry message was received (Float64
-has no stamp, so receive times in the bag are used to align them).
+has no stamp): the bag's message order, which is the recorder's receive order, also
+among messages of equal receive time (a recorder on sim time gives a whole step one
+time).
 
 Writes ``paper_stack.png`` (Figure 2/3), ``phase.png`` (Figure 4),
 ``tracking_error.png`` and ``summary.json``; prints a table.
@@ -64,10 +66,9 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from auv_bringup.tools.metrics import hold
-
     odom: list[tuple[int, float, float, float, float]] = []
-    odom_rx: list[int] = []
+    odom_delta: list[float] = []  # the last command received before each odometry
+    last_command = math.nan
     cage: list[tuple[int, float]] = []
     plane: list[tuple[int, float]] = []
     topics: dict[str, list[int]] = {}
@@ -84,12 +85,13 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
                 o = msg.pose.pose.orientation
                 odom.append((hs, msg.twist.twist.angular.y, 2.0 * math.atan2(o.y, o.w),
                              msg.twist.twist.linear.z, msg.pose.pose.position.z))
-                odom_rx.append(stamp)
+                odom_delta.append(last_command)
             elif conn.topic == CAGE:
                 hs = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 cage.append((hs, msg.pose.pose.position.z))
             else:
                 plane.append((stamp, msg.data))
+                last_command = float(msg.data)
     if not odom:
         raise ValueError(f"{path}: no {ODOMETRY} messages in the bag")
     # times as int64 ns, made relative before any conversion to float (1.8e18 ns in a
@@ -100,7 +102,6 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
     t = (stamps_ns[order] - t0) * 1e-9
     o = np.array([o[1:] for o in odom], dtype=float)[order]
     rx0 = min(min(s) for s in topics.values() if s)
-    rx = (np.asarray(odom_rx, dtype=np.int64)[order] - rx0) * 1e-9
     if cage:
         cage.sort()
         c_t = (np.array([c[0] for c in cage], dtype=np.int64) - t0) * 1e-9
@@ -109,8 +110,7 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
         print(f"auv report: warning: no {CAGE} in the bag; depth error not computed", file=sys.stderr)
         z_ref = np.full(t.shape, np.nan)
     if plane:
-        p_t = (np.array([p[0] for p in plane], dtype=np.int64) - rx0) * 1e-9
-        delta = hold(p_t, np.array([p[1] for p in plane], dtype=float), rx)
+        delta = np.asarray(odom_delta, dtype=float)[order]
     else:
         print(f"auv report: warning: no {PLANE} in the bag", file=sys.stderr)
         delta = np.full(t.shape, np.nan)

@@ -1,0 +1,87 @@
+"""Where one lockstep step goes: the loop's critical path, segment by segment.
+
+Runs ``auv launch --sim-time`` with ``AUV_TRACE_FILE`` set, so the plant and the autopilot
+record their trace points (:mod:`auv_dynamics.trace`, steady clock, comparable across
+processes), and pairs each point with the latest point before it on the path::
+
+    plant.command_in → plant.odometry_out → plant.odometry_sent
+                       plant.odometry_out → autopilot.odometry_in → autopilot.law_in
+    → autopilot.law_out → autopilot.command_sent → plant.command_in (next step)
+
+The segments' medians add up to about the median step (they are medians, not means).
+Tracing costs about 1 µs per point.
+"""
+from __future__ import annotations
+
+import glob
+import json
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+SEGMENTS = (
+    ("plant: command in → odometry publish call", "plant.command_in", "plant.odometry_out"),
+    ("plant: odometry publish call", "plant.odometry_out", "plant.odometry_sent"),
+    ("odometry: publish call → autopilot callback", "plant.odometry_out", "autopilot.odometry_in"),
+    ("autopilot: callback → law", "autopilot.odometry_in", "autopilot.law_in"),
+    ("autopilot: law (DepthAutopilot.compute)", "autopilot.law_in", "autopilot.law_out"),
+    ("autopilot: law → command publish call returned", "autopilot.law_out", "autopilot.command_sent"),
+    ("command: publish call returned → plant callback", "autopilot.command_sent", "plant.command_in"),
+)
+"""(label, from point, to point) of each segment of the path."""
+ON_PATH = (0, 2, 3, 4, 5, 6)
+"""Indices of :data:`SEGMENTS` that follow each other along the loop (their sum is one step)."""
+
+
+def analyze(events: list[tuple[str, int]], trim: float = 0.1) -> dict:
+    """Median / mean / p90 (µs) of every segment and of the step, from merged trace points.
+
+    ``events``: (name, ns) from all processes; the first and last ``trim`` of the
+    time-ordered points are left out (start-up and end).
+    """
+    events = sorted(events, key=lambda e: e[1])
+    cut = int(len(events) * trim)
+    events = events[cut:len(events) - cut] if cut else events
+    last: dict[str, int] = {}
+    durations: dict[str, list[int]] = {label: [] for label, _, _ in SEGMENTS}
+    steps: list[int] = []
+    for name, t in events:
+        for label, start, end in SEGMENTS:
+            if name == end and start in last:
+                durations[label].append(t - last[start])
+        if name == "plant.command_in" and name in last:
+            steps.append(t - last[name])
+        last[name] = t
+
+    def stats(values: list[int]) -> dict:
+        if not values:
+            return {"median_us": None, "mean_us": None, "p90_us": None, "count": 0}
+        v = np.asarray(values, float) * 1e-3
+        return {"median_us": float(np.median(v)), "mean_us": float(v.mean()),
+                "p90_us": float(np.percentile(v, 90)), "count": int(v.size)}
+
+    segments = {label: stats(durations[label]) for label, _, _ in SEGMENTS}
+    path = [segments[SEGMENTS[i][0]]["median_us"] for i in ON_PATH]
+    return {"segments": segments, "step": stats(steps),
+            "path_median_sum_us": float(sum(path)) if all(p is not None for p in path) else None}
+
+
+def trace_lockstep(auv: str, env: dict, duration: float, rate: float = 100.0) -> dict:
+    """Run the traced graph for ``duration`` simulated seconds and :func:`analyze` it."""
+    with tempfile.TemporaryDirectory() as tmp:
+        prefix = str(Path(tmp) / "trace")
+        run_env = dict(env, AUV_TRACE_FILE=prefix)
+        done = subprocess.run([auv, "launch", "--sim-time", "--duration", repr(duration),
+                               "-p", f"auv_plant.rate_hz:={float(rate)!r}"], env=run_env,
+                              capture_output=True, text=True, timeout=max(60.0, 10.0 + 5.0 * duration))
+        if done.returncode != 0:
+            raise RuntimeError(f"auv launch failed ({done.returncode}):\n{done.stdout[-2000:]}{done.stderr[-2000:]}")
+        events: list[tuple[str, int]] = []
+        files = glob.glob(prefix + ".*.json")
+        for name in files:
+            events += [(n, int(t)) for n, t in json.loads(Path(name).read_text())]
+    result = analyze(events)
+    result.update({"rate_hz": rate, "sim_s": duration, "trace_files": len(files), "points": len(events)})
+    return result
