@@ -1,7 +1,7 @@
 """Where one lockstep step goes: the loop's critical path, segment by segment.
 
-Runs ``auv launch --sim-time`` with ``AUV_TRACE_FILE`` set, so the plant and the autopilot
-record their trace points (:mod:`auv_dynamics.trace`, steady clock, comparable across
+``run.trace_critical_path`` runs ``auv launch --sim-time`` with ``AUV_TRACE_FILE`` set, so
+the plant and the autopilot record their trace points (:mod:`auv_dynamics.trace`, steady clock, comparable across
 processes), and pairs each point with the latest point before it on the path::
 
     plant.command_in → plant.odometry_out → plant.odometry_sent
@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import glob
 import json
-import subprocess
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -68,20 +66,10 @@ def analyze(events: list[tuple[str, int]], trim: float = 0.1) -> dict:
             "path_median_sum_us": float(sum(path)) if all(p is not None for p in path) else None}
 
 
-def trace_lockstep(auv: str, env: dict, duration: float, rate: float = 100.0) -> dict:
-    """Run the traced graph for ``duration`` simulated seconds and :func:`analyze` it."""
-    with tempfile.TemporaryDirectory() as tmp:
-        prefix = str(Path(tmp) / "trace")
-        run_env = dict(env, AUV_TRACE_FILE=prefix)
-        done = subprocess.run([auv, "launch", "--sim-time", "--duration", repr(duration),
-                               "-p", f"auv_plant.rate_hz:={float(rate)!r}"], env=run_env,
-                              capture_output=True, text=True, timeout=max(60.0, 10.0 + 5.0 * duration))
-        if done.returncode != 0:
-            raise RuntimeError(f"auv launch failed ({done.returncode}):\n{done.stdout[-2000:]}{done.stderr[-2000:]}")
-        events: list[tuple[str, int]] = []
-        files = glob.glob(prefix + ".*.json")
-        for name in files:
-            events += [(n, int(t)) for n, t in json.loads(Path(name).read_text())]
-    result = analyze(events)
-    result.update({"rate_hz": rate, "sim_s": duration, "trace_files": len(files), "points": len(events)})
-    return result
+def read_traces(prefix: str) -> tuple[list[tuple[str, int]], int]:
+    """The trace points of every ``PREFIX.<pid>.json`` the nodes wrote, merged, and the file count."""
+    files = glob.glob(prefix + ".*.json")
+    events: list[tuple[str, int]] = []
+    for name in files:
+        events += [(n, int(t)) for n, t in json.loads(Path(name).read_text())]
+    return events, len(files)

@@ -196,6 +196,23 @@ def _domain() -> int:
     return 101 + os.getpid() % 100  # (ROS_DOMAIN_ID ≤ 232 on Linux)
 
 
+def _stop_group(proc: subprocess.Popen, grace: float) -> None:
+    """SIGINT to the process group of ``proc``; SIGKILL if it is not gone after ``grace`` s."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, 2)
+    try:
+        proc.wait(grace)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, 9)
+        proc.wait(5)
+
+
+def _lockstep_row(rate: float, sim_s: float, wall: float, steps: int) -> dict:
+    """One lockstep run: RTF and steps per wall second from the plant's stepping time."""
+    return {"rate_hz": rate, "sim_s": sim_s, "wall_s": wall, "rtf": sim_s / max(wall, 1e-9),
+            "steps": steps, "steps_per_wall_s": steps / max(wall, 1e-9)}
+
+
 def launch_lockstep(rate: float, duration: float, env: dict, extra: tuple[str, ...] = ()) -> tuple[float, int]:
     """Wall time of ``auv launch --sim-time --duration`` and the truth-log line count."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -231,17 +248,23 @@ def middleware_floor(env: dict, round_trips: int) -> dict:
         done = subprocess.run([sys.executable, script, "ping", "--round-trips", str(round_trips)], env=env,
                               capture_output=True, text=True, timeout=120)
     finally:
-        os.killpg(pong.pid, 2)
-        try:
-            pong.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(pong.pid, 9)
-            pong.wait(5)
+        _stop_group(pong, 10.0)
     if done.returncode != 0 or not done.stdout.strip():
         raise RuntimeError(f"pingpong failed ({done.returncode}): {done.stderr[-2000:]}")
     result = json.loads(done.stdout.strip().splitlines()[-1])
     result["rtf_ceiling_at_100_hz"] = result["round_trips_per_s"] / 100.0
     return result
+
+
+def trace_critical_path(env: dict, duration: float, rate: float = 100.0) -> dict:
+    """A lockstep run with the nodes' trace points on (``AUV_TRACE_FILE``), analysed by :mod:`critical_path`."""
+    from critical_path import analyze, read_traces
+
+    with tempfile.TemporaryDirectory() as tmp:
+        prefix = str(Path(tmp) / "trace")
+        launch_lockstep(rate, duration, dict(env, AUV_TRACE_FILE=prefix))
+        events, files = read_traces(prefix)
+    return {**analyze(events), "rate_hz": rate, "sim_s": duration, "trace_files": files, "points": len(events)}
 
 
 def bench_lockstep(quick: bool) -> dict:
@@ -252,9 +275,7 @@ def bench_lockstep(quick: bool) -> dict:
     out = []
     for rate in rates:
         # the plant's own report: wall time from its first step to end_time (no start-up, no shutdown)
-        wall, steps = launch_lockstep(rate, long, env)
-        out.append({"rate_hz": rate, "sim_s": long, "wall_s": wall, "rtf": long / max(wall, 1e-9),
-                    "steps": steps, "steps_per_wall_s": steps / max(wall, 1e-9)})
+        out.append(_lockstep_row(rate, long, *launch_lockstep(rate, long, env)))
     from profile_graph import find_py_spy, profile_lockstep
 
     py_spy = find_py_spy(VENV_BIN)
@@ -266,12 +287,9 @@ def bench_lockstep(quick: bool) -> dict:
     without = []
     for _ in range(1 if quick else 3):
         for extra in ((), ("-p", "cage_target.lookahead_steps:=0")):
-            wall, steps = launch_lockstep(100.0, long, env, extra)
-            without.append({"lookahead_steps": 0 if extra else 1, "rtf": long / max(wall, 1e-9),
-                            "steps_per_wall_s": steps / max(wall, 1e-9)})
-    from critical_path import trace_lockstep
-
-    critical = trace_lockstep(str(VENV_BIN / "auv"), env, 2.0 if quick else 30.0)
+            row = _lockstep_row(100.0, long, *launch_lockstep(100.0, long, env, extra))
+            without.append({"lookahead_steps": 0 if extra else 1, **row})
+    critical = trace_critical_path(env, 2.0 if quick else 30.0)
     best_floor = max(floor, key=lambda r: r["round_trips_per_s"])
     return {"runs": out, "profile": profile, "middleware_floor": best_floor, "lookahead_ab": without,
             "critical_path": critical,
@@ -391,13 +409,7 @@ def bench_realtime_rate(rate: float, duration: float, env: dict) -> dict:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-        if proc.poll() is None:
-            os.killpg(proc.pid, 2)
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, 9)
-            proc.wait(5)
+        _stop_group(proc, 15.0)
     # the plant's own measurement (steady clock, publish call → first command after it)
     rows = np.loadtxt(latency_log, delimiter=",", skiprows=1, ndmin=2) if latency_log.exists() else np.zeros((0, 2))
     latency_dir.cleanup()

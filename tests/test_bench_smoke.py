@@ -101,11 +101,12 @@ def test_critical_path_analysis_recovers_known_segment_durations():
 
 
 def test_traced_lockstep_graph_reports_every_segment(ros_env):
-    """A 2 s traced lockstep run: every segment seen on most steps, positive, and the path ≈ the step."""
+    """A 5 s traced lockstep run: every segment seen on most steps, positive, and the path ≈ the step."""
     sys.path.insert(0, str(REPO / "benchmarks"))
-    from critical_path import SEGMENTS, trace_lockstep
+    from critical_path import SEGMENTS
+    from run import trace_critical_path
 
-    result = trace_lockstep(str(Path(sys.executable).parent / "auv"), ros_env, 2.0)
+    result = trace_critical_path(ros_env, 5.0)
     assert result["trace_files"] == 2  # plant and autopilot
     for label, _, _ in SEGMENTS:
         row = result["segments"][label]

@@ -70,7 +70,7 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
     odom_delta: list[float] = []  # the last command received before each odometry
     last_command = math.nan
     cage: list[tuple[int, float]] = []
-    plane: list[tuple[int, float]] = []
+    commands = 0
     topics: dict[str, list[int]] = {}
     with AnyReader([Path(path)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         for conn in reader.connections:
@@ -90,7 +90,7 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
                 hs = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 cage.append((hs, msg.pose.pose.position.z))
             else:
-                plane.append((stamp, msg.data))
+                commands += 1
                 last_command = float(msg.data)
     if not odom:
         raise ValueError(f"{path}: no {ODOMETRY} messages in the bag")
@@ -109,7 +109,7 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
     else:
         print(f"auv report: warning: no {CAGE} in the bag; depth error not computed", file=sys.stderr)
         z_ref = np.full(t.shape, np.nan)
-    if plane:
+    if commands:
         delta = np.asarray(odom_delta, dtype=float)[order]
     else:
         print(f"auv report: warning: no {PLANE} in the bag", file=sys.stderr)
