@@ -21,5 +21,9 @@ setup(
         "console_scripts": [
             'cage = auv_cage_target.node:main',
         ],
+        # composable node (`auv launch --composed`, `auv compose`): executable name -> Node class
+        "auv_bringup.components": [
+            'cage = auv_cage_target.node:CageTargetNode',
+        ],
     },
 )

@@ -21,5 +21,9 @@ setup(
         "console_scripts": [
             'depth_autopilot = auv_controllers.node:main',
         ],
+        # composable node (`auv launch --composed`, `auv compose`): executable name -> Node class
+        "auv_bringup.components": [
+            'depth_autopilot = auv_controllers.node:DepthAutopilotNode',
+        ],
     },
 )

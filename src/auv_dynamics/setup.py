@@ -21,5 +21,9 @@ setup(
         "console_scripts": [
             'plant = auv_dynamics.node:main',
         ],
+        # composable node (`auv launch --composed`, `auv compose`): executable name -> Node class
+        "auv_bringup.components": [
+            'plant = auv_dynamics.node:PlantNode',
+        ],
     },
 )

@@ -18,6 +18,7 @@ COMMANDS: dict[str, str] = {
     "demo": "auv_bringup.cmd_demo",
     "run": "auv_bringup.runner",
     "launch": "auv_bringup.launcher",
+    "compose": "auv_bringup.composition",
     "topic": "auv_bringup.tools.topic",
     "param": "auv_bringup.tools.param",
     "bag": "auv_bringup.tools.bag",

@@ -1,4 +1,4 @@
-"""``auv launch``: start the graph of config/graph.yaml, one process per node.
+"""``auv launch``: start the graph of config/graph.yaml, one process per node (or all in one).
 
 * logs of every node are prefixed with its name;
 * Ctrl-C / SIGTERM / ``--duration`` stop every node (SIGINT, SIGTERM, SIGKILL; all within 4.5 s), exit 0;
@@ -6,7 +6,9 @@
 * after an abnormal end, Fast DDS shared-memory files no process holds are removed
   (``fastdds shm clean``);
 * under ``--sim-time`` the plant runs lockstep and owns /clock; with ``--duration`` it stops
-  itself at that simulated time and the runner then stops the rest (exit 0).
+  itself at that simulated time and the runner then stops the rest (exit 0);
+* ``--composed`` starts the same nodes, with the same arguments, in one process and one
+  executor (:mod:`auv_bringup.composition`, ``auv compose``); the recorder stays apart.
 """
 from __future__ import annotations
 
@@ -36,6 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--only", nargs="+", metavar="NODE", help="start only these nodes")
     parser.add_argument("-p", dest="overrides", action="append", default=[], metavar="NODE.PARAM:=VALUE")
     parser.add_argument("--config-dir", help="directory of graph.yaml and the parameter files")
+    parser.add_argument("--composed", action="store_true",
+                        help="all nodes in one process and one executor (composition; faster lockstep)")
 
 
 def format_value(value: Any) -> str:
@@ -69,11 +73,28 @@ def graph_environment() -> dict[str, str]:
     return env
 
 
-class Child:
-    """One child process whose output is copied line by line with a ``[name]`` prefix."""
+COMPOSED = "composed"
+"""Name (log prefix) of the one process of ``--composed``."""
 
-    def __init__(self, name: str, command: list[str], env: dict[str, str]) -> None:
+
+def composed_command(specs, executables: dict[str, Path]) -> list[str]:
+    """``auv compose --node PKG EXE --ros-args ...`` holding every node of ``specs``."""
+    command = [str(Path(sys.prefix) / "bin" / "auv"), "compose"]
+    for spec in specs:
+        command += ["--node", spec.package, spec.executable, *node_command(spec, executables[spec.name])[1:]]
+    return command
+
+
+class Child:
+    """One child process whose output is copied line by line with a ``[name]`` prefix.
+
+    ``nodes`` are the graph nodes it holds (one, or all of them under ``--composed``).
+    """
+
+    def __init__(self, name: str, command: list[str], env: dict[str, str],
+                 nodes: tuple[str, ...] = ()) -> None:
         self.name = name
+        self.nodes = nodes or (name,)
         self.process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                         stdin=subprocess.DEVNULL, text=True, bufsize=1, start_new_session=True)
         self._reader = threading.Thread(target=self._copy, daemon=True)
@@ -214,8 +235,12 @@ def run(args: argparse.Namespace) -> int:
             if args.sim_time:
                 record.append("--use-sim-time")
             children.append(Child("recorder", record, env))
-        for spec in specs:
-            children.append(Child(spec.name, node_command(spec, executables[spec.name]), env))
+        if args.composed:
+            children.append(Child(COMPOSED, composed_command(specs, executables), env,
+                                  tuple(spec.name for spec in specs)))
+        else:
+            for spec in specs:
+                children.append(Child(spec.name, node_command(spec, executables[spec.name]), env))
         print(f"[auv launch] started {', '.join(c.name for c in children)} "
               f"(ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']})",
               flush=True)
@@ -225,11 +250,12 @@ def run(args: argparse.Namespace) -> int:
                 code = child.process.poll()
                 if code is None:
                     continue
-                if code == 0 and args.sim_time and args.duration and child.name == "auv_plant":
+                if code == 0 and args.sim_time and args.duration and "auv_plant" in child.nodes:
                     print(f"[auv launch] simulated time reached {args.duration} s: stopping", flush=True)
                     time.sleep(0.3)  # let the last messages reach the other nodes and the recorder
                 else:
-                    failure = f"node '{child.name}' died ({describe_exit(code)})"
+                    failure = (f"node '{child.name}' died ({describe_exit(code)})" if child.nodes == (child.name,)
+                               else f"{child.name} process of {', '.join(child.nodes)} died ({describe_exit(code)})")
                     print(f"[auv launch] {failure}: stopping the others", file=sys.stderr, flush=True)
                 stop.set()
                 break

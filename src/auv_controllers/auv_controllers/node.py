@@ -70,8 +70,8 @@ def stamp_ns(message) -> int:
 class DepthAutopilotNode(Node):
     """The autopilot node."""
 
-    def __init__(self) -> None:
-        super().__init__(AUTOPILOT_NODE)
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(AUTOPILOT_NODE, **kwargs)
         self._ready = False
         self.add_on_set_parameters_callback(self._validate)
         declare = self.declare_parameter

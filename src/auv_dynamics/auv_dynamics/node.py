@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -48,8 +49,8 @@ def default_vehicle_file() -> str:
 class PlantNode(Node):
     """The vehicle simulation node."""
 
-    def __init__(self) -> None:
-        super().__init__(PLANT_NODE)
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(PLANT_NODE, **kwargs)
         self.add_on_set_parameters_callback(self._validate)
         self.declare_parameter("vehicle_file", "", plain_descriptor(
             "vehicle YAML file (empty: config/vehicle.yaml); read at start", read_only=True))

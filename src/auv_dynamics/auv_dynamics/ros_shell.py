@@ -2,19 +2,23 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from auv_dynamics.contract import DIAGNOSTICS_TOPIC
 from auv_dynamics.qos import DIAGNOSTICS_QOS
 
+RCLError = _rclpy.RCLError
+"""rcl's error (e.g. an unparsable ``--ros-args`` rule when a node is created)."""
 LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
           "ERROR": DiagnosticStatus.ERROR, "STALE": DiagnosticStatus.STALE}
 
@@ -112,22 +116,52 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None,
     Returns the process exit code: 0 on Ctrl-C / SIGTERM or when the node sets its
     ``finished`` attribute, 1 if the node failed to start (bad configuration).
     """
+    return spin_nodes([("", factory)], args, executor_kind)
+
+
+def spin_nodes(factories: Sequence[tuple[str, Callable[[], Node]]], args: list[str] | None = None,
+               executor_kind: str = "single") -> int:
+    """:func:`spin_node` for several nodes in one process and one executor (composition).
+
+    Parameters
+    ----------
+    factories : sequence of (name, factory)
+        Built in order; ``name`` prefixes a construction error (empty: no prefix).
+    args : list of str, optional
+        Process arguments for ``rclpy.init`` (global ROS arguments).
+    executor_kind : str
+        ``"events"`` (rclpy's EventsExecutor) or ``"single"``; env ``AUV_EXECUTOR`` overrides.
+
+    Returns
+    -------
+    int
+        0 on Ctrl-C / SIGTERM or when any node sets its ``finished`` attribute (a lockstep
+        plant at ``end_time``), 1 if a node failed to start (the nodes built so far are
+        destroyed).
+    """
     import gc
     import os
 
     executor_kind = os.environ.get("AUV_EXECUTOR", executor_kind)
     rclpy.init(args=args)
-    node = None
+    nodes: list[Node] = []
     code = 0
+    name = ""
     try:
-        node = factory()
+        for name, factory in factories:
+            try:
+                nodes.append(factory())
+            except (ParameterException, RCLError) as exc:  # a --ros-args value the node rejects
+                raise ValueError(str(exc)) from None
+        name = ""
         if executor_kind == "events":
             from rclpy.experimental import EventsExecutor
             executor = EventsExecutor()
         else:
             from rclpy.executors import SingleThreadedExecutor
             executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         if os.environ.get("AUV_GC_FREEZE", "1") != "0":
             # Everything built so far (modules, the node, its designs) lives for the whole
             # process: move it out of the collector's sight, so a full collection scans only
@@ -136,15 +170,15 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None,
             gc.freeze()
         # spin_once in a loop, not spin(): rclpy 7.1's EventsExecutor.spin() does not
         # return on SIGINT/SIGTERM, spin_once() does (measured, see README "Time").
-        while rclpy.ok() and not getattr(node, "finished", False):
+        while rclpy.ok() and not any(getattr(node, "finished", False) for node in nodes):
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:  # configuration errors: say what was wrong, exit non-zero
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {name + ': ' if name else ''}{exc}", file=sys.stderr)
         code = 1
     finally:
-        if node is not None:
+        for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
     return code
