@@ -62,7 +62,7 @@ def classify(frames: list[str]) -> str:
             return "step code"
         if re.search(r"_msgs/msg/_\w+\.py", frame):
             return "messages"
-        if "spin_node (" in frame:
+        if re.search(r"spin_nodes? \(", frame):
             return "executor + DDS receive" if frame is inner else "node wiring"
         if any(m in frame for m in SHELL_MODULES):
             return "node wiring"

@@ -51,6 +51,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 SECTIONS = ("mc", "scaling", "lockstep", "realtime")
+COMPOSED = ("--composed",)
+"""``auv launch`` argument: the three nodes in one process (``auv compose``)."""
 
 
 # -- machine ----------------------------------------------------------------------------
@@ -256,13 +258,13 @@ def middleware_floor(env: dict, round_trips: int) -> dict:
     return result
 
 
-def trace_critical_path(env: dict, duration: float, rate: float = 100.0) -> dict:
+def trace_critical_path(env: dict, duration: float, rate: float = 100.0, extra: tuple[str, ...] = ()) -> dict:
     """A lockstep run with the nodes' trace points on (``AUV_TRACE_FILE``), analysed by :mod:`critical_path`."""
     from critical_path import analyze, read_traces
 
     with tempfile.TemporaryDirectory() as tmp:
         prefix = str(Path(tmp) / "trace")
-        launch_lockstep(rate, duration, dict(env, AUV_TRACE_FILE=prefix))
+        launch_lockstep(rate, duration, dict(env, AUV_TRACE_FILE=prefix), extra)
         events, files = read_traces(prefix)
     return {**analyze(events), "rate_hz": rate, "sim_s": duration, "trace_files": files, "points": len(events)}
 
@@ -276,6 +278,14 @@ def bench_lockstep(quick: bool) -> dict:
     for rate in rates:
         # the plant's own report: wall time from its first step to end_time (no start-up, no shutdown)
         out.append(_lockstep_row(rate, long, *launch_lockstep(rate, long, env)))
+    composed = [{"rate_hz": rate, **_lockstep_row(rate, long, *launch_lockstep(rate, long, env, COMPOSED))}
+                for rate in rates]
+    # one process per node against the composed graph, interleaved (the VM's speed drifts)
+    composed_ab = []
+    for _ in range(1 if quick else 3):
+        for extra in ((), COMPOSED):
+            row = _lockstep_row(100.0, long, *launch_lockstep(100.0, long, env, extra))
+            composed_ab.append({"composed": bool(extra), **row})
     from profile_graph import find_py_spy, profile_lockstep
 
     py_spy = find_py_spy(VENV_BIN)
@@ -290,9 +300,13 @@ def bench_lockstep(quick: bool) -> dict:
             row = _lockstep_row(100.0, long, *launch_lockstep(100.0, long, env, extra))
             without.append({"lookahead_steps": 0 if extra else 1, **row})
     critical = trace_critical_path(env, 2.0 if quick else 30.0)
+    critical_composed = trace_critical_path(env, 2.0 if quick else 30.0, extra=COMPOSED)
     best_floor = max(floor, key=lambda r: r["round_trips_per_s"])
     return {"runs": out, "profile": profile, "middleware_floor": best_floor, "lookahead_ab": without,
-            "critical_path": critical,
+            "critical_path": critical, "composed_runs": composed, "composed_ab": composed_ab,
+            "critical_path_composed": critical_composed,
+            "composed_note": "auv launch --composed: the same three nodes and arguments in one process and one "
+                             "EventsExecutor (auv compose); composed_ab alternates it with one process per node",
             "lookahead_ab_note": "100 Hz, alternating cage lookahead_steps 1 (default) and 0 (the cage answers "
                                  "/clock only and sits in the loop's critical path)",
             "middleware_floor_note": "best of 3: Odometry -> Float64 ping-pong between two processes, no work "
@@ -315,13 +329,17 @@ def _proc_stats(pid: int) -> tuple[float, int]:
 
 
 def _node_pids(launcher_pid: int) -> dict[str, int]:
-    """Children of the launcher, by executable name (a node is ``python <prefix>/lib/<pkg>/<exe>``)."""
+    """Children of the launcher, by executable name (a node is ``python <prefix>/lib/<pkg>/<exe>``;
+    the one process of ``--composed`` is ``python <prefix>/bin/auv compose ...``)."""
     from auv_bringup.procfs import child_processes
 
     pids = {}
     for pid, argv in child_processes(launcher_pid).items():
-        program = argv[1] if len(argv) > 1 and argv[0].endswith("python") else argv[0]
-        pids[Path(program).name] = pid
+        offset = 1 if len(argv) > 1 and argv[0].endswith("python") else 0
+        name = Path(argv[offset]).name
+        if name == "auv" and argv[offset + 1:offset + 2] == ["compose"]:
+            name = "composed (plant + depth_autopilot + cage)"
+        pids[name] = pid
     return pids
 
 
@@ -348,8 +366,9 @@ def _unanswered(published: np.ndarray, answered: np.ndarray) -> int:
     return int(np.setdiff1d(np.round(inner * 1e6).astype(np.int64), np.round(answered * 1e6).astype(np.int64)).size)
 
 
-def bench_realtime_rate(rate: float, duration: float, env: dict) -> dict:
-    """The graph in real time; this process measures odometry → command latency."""
+def bench_realtime_rate(rate: float, duration: float, env: dict, extra: tuple[str, ...] = ()) -> dict:
+    """The graph in real time (``extra``: more ``auv launch`` arguments); this process measures
+    odometry → command latency."""
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     import rclpy
     from nav_msgs.msg import Odometry
@@ -361,7 +380,7 @@ def bench_realtime_rate(rate: float, duration: float, env: dict) -> dict:
     latency_dir = tempfile.TemporaryDirectory()
     latency_log = Path(latency_dir.name) / "latency.csv"
     command = [str(VENV_BIN / "auv"), "launch", "--duration", repr(duration + 6.0),
-               "-p", f"auv_plant.rate_hz:={float(rate)!r}", "-p", f"auv_plant.latency_log:={latency_log}"]
+               "-p", f"auv_plant.rate_hz:={float(rate)!r}", "-p", f"auv_plant.latency_log:={latency_log}", *extra]
     proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
                             start_new_session=True)
     context = rclpy.Context()
@@ -422,7 +441,7 @@ def bench_realtime_rate(rate: float, duration: float, env: dict) -> dict:
     lat = np.array(latencies) * 1e3
     nodes = {name: {"cpu_percent": 100.0 * (after[name][0] - before[name][0]) / elapsed,
                     "rss_mb": after[name][1] / 2**20} for name in after}
-    return {"rate_hz": rate, "duration_s": elapsed, "odometry_messages": int(stamps.size),
+    return {"rate_hz": rate, "composed": bool(extra), "duration_s": elapsed, "odometry_messages": int(stamps.size),
             "commands": int(lat.size), "expected_steps": int(round(elapsed * rate)),
             "latency_ms": _stats_ms(plant_lat),
             "latency_note": "at the plant: steady clock from the odometry's publish call to the first command "
@@ -444,7 +463,9 @@ def bench_realtime(quick: bool) -> dict:
     env = ros_env(_domain() + 1)
     rates = (100.0,) if quick else (100.0, 200.0)
     duration = 3.0 if quick else 60.0
-    return {"runs": [bench_realtime_rate(rate, duration, env) for rate in rates],
+    runs = [bench_realtime_rate(rate, duration, env) for rate in rates]
+    runs += [bench_realtime_rate(rate, duration, env, COMPOSED) for rate in rates]
+    return {"runs": runs,
             "targets": "median <= 1 ms, p99 <= 2 ms, no missed steps at 100 Hz"}
 
 
@@ -479,6 +500,16 @@ def markdown(results: dict) -> str:
         for row in results["lockstep"]["runs"]:
             lines.append(f"| graph lockstep RTF at {row['rate_hz']:g} Hz | {row['rtf']:.1f}× "
                          f"({row['steps_per_wall_s']:.0f} steps/s) | ≥ 20× at 100 Hz |")
+        for row in results["lockstep"].get("composed_runs", []):
+            lines.append(f"| graph lockstep RTF at {row['rate_hz']:g} Hz, composed (one process) | {row['rtf']:.1f}× "
+                         f"({row['steps_per_wall_s']:.0f} steps/s) | ≥ 20× at 100 Hz |")
+        cab = results["lockstep"].get("composed_ab", [])
+        for flag, label in ((False, "one process per node"), (True, "composed")):
+            rows = [r["steps_per_wall_s"] for r in cab if r["composed"] == flag]
+            if rows:
+                lines.append(f"| lockstep 100 Hz, {label} ({len(rows)} runs, interleaved) | {min(rows):.0f}–"
+                             f"{max(rows):.0f} steps/s (median {float(np.median(rows)):.0f}, "
+                             f"{float(np.median(rows)) / 100:.1f}×) | ≥ 20× |")
         ab = results["lockstep"].get("lookahead_ab", [])
         for k in (1, 0):
             rows = [r["steps_per_wall_s"] for r in ab if r["lookahead_steps"] == k]
@@ -494,6 +525,14 @@ def markdown(results: dict) -> str:
             if critical["step"]["median_us"] is not None:
                 lines.append(f"| lockstep 100 Hz: one step (traced) | median {critical['step']['median_us']:.0f} µs; "
                              f"path medians sum {critical['path_median_sum_us']:.0f} µs | |")
+        critical = results["lockstep"].get("critical_path_composed")
+        if critical:
+            for label, row in critical["segments"].items():
+                if row["median_us"] is not None:
+                    lines.append(f"| composed, critical path: {label} | median {row['median_us']:.0f} µs "
+                                 f"(p90 {row['p90_us']:.0f}) | |")
+            if critical["step"]["median_us"] is not None:
+                lines.append(f"| composed: one step (traced) | median {critical['step']['median_us']:.0f} µs | |")
         floor = results["lockstep"].get("middleware_floor")
         if floor:
             lines.append(f"| middleware floor: 2-process Odometry → Float64 ping-pong, no work | "
@@ -505,20 +544,22 @@ def markdown(results: dict) -> str:
             lines.append(f"| lockstep profile, {node} (share of busy time) | {shares} | |")
     if "realtime" in results:
         for row in results["realtime"]["runs"]:
+            rate_label = f"{row['rate_hz']:g} Hz" + (", composed" if row.get("composed") else "")
+            row = dict(row, rate_hz=rate_label)
             lat = row["latency_ms"]
             fmt = lambda v: "—" if v is None else f"{v:.2f}"  # noqa: E731
-            lines.append(f"| real time {row['rate_hz']:g} Hz: latency median / p99 / max | {fmt(lat['median'])} / "
+            lines.append(f"| real time {row['rate_hz']}: latency median / p99 / max | {fmt(lat['median'])} / "
                          f"{fmt(lat['p99'])} / {fmt(lat['max'])} ms | ≤ 1 / ≤ 2 ms |")
             ext = row["latency_ms_seen_by_a_fourth_process"]
-            lines.append(f"| real time {row['rate_hz']:g} Hz: same, seen by a 4th process | {fmt(ext['median'])} / "
+            lines.append(f"| real time {row['rate_hz']}: same, seen by a 4th process | {fmt(ext['median'])} / "
                          f"{fmt(ext['p99'])} / {fmt(ext['max'])} ms | |")
-            lines.append(f"| real time {row['rate_hz']:g} Hz: missed / late / unanswered steps in "
+            lines.append(f"| real time {row['rate_hz']}: missed / late / unanswered steps in "
                          f"{row['duration_s']:.0f} s; jitter std / max | {row['missed_steps']} / "
                          f"{row.get('late_steps', '—')} / {row['unanswered_steps']}; "
                          f"{fmt(row['timer_jitter_ms']['std'])} / {fmt(row['timer_jitter_ms']['max_abs'])} ms "
                          f"| 0 at 100 Hz |")
             for name, n in row["nodes"].items():
-                lines.append(f"| real time {row['rate_hz']:g} Hz: {name} | {n['cpu_percent']:.1f} % CPU, "
+                lines.append(f"| real time {row['rate_hz']}: {name} | {n['cpu_percent']:.1f} % CPU, "
                              f"{n['rss_mb']:.0f} MB RSS | |")
     return "\n".join(lines)
 

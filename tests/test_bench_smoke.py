@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -100,14 +102,16 @@ def test_critical_path_analysis_recovers_known_segment_durations():
     assert result["path_median_sum_us"] == step
 
 
-def test_traced_lockstep_graph_reports_every_segment(ros_env):
-    """A 5 s traced lockstep run: every segment seen on most steps, positive, and the path ≈ the step."""
+@pytest.mark.parametrize("extra, files", [((), 2), (("--composed",), 1)])
+def test_traced_lockstep_graph_reports_every_segment(ros_env, extra, files):
+    """A 5 s traced lockstep run: every segment seen on most steps, positive, and the path ≈ the step;
+    one trace file per traced process (plant and autopilot, or the one composed process)."""
     sys.path.insert(0, str(REPO / "benchmarks"))
     from critical_path import SEGMENTS
     from run import trace_critical_path
 
-    result = trace_critical_path(ros_env, 5.0)
-    assert result["trace_files"] == 2  # plant and autopilot
+    result = trace_critical_path(ros_env, 5.0, extra=extra)
+    assert result["trace_files"] == files
     for label, _, _ in SEGMENTS:
         row = result["segments"][label]
         assert row["count"] >= 100 and row["median_us"] > 0, label

@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -85,12 +86,23 @@ def test_composed_graph_equals_offline_and_the_separate_processes(ros_env, tmp_p
     np.testing.assert_array_equal(runs[0].truth, runs[1].truth)
 
 
+def cpus_allowed(pid: int) -> set[str]:
+    """``Cpus_allowed_list`` of every thread of ``pid``."""
+    out = set()
+    for status in Path(f"/proc/{pid}/task").glob("*/status"):
+        for line in status.read_text().splitlines():
+            if line.startswith("Cpus_allowed_list:"):
+                out.add(line.split(":", 1)[1].strip())
+    return out
+
+
 def test_composed_graph_stops_on_sigint_and_reports_its_death(ros_env, processes):
-    started = processes.start([AUV, "launch", "--composed"], ros_env)
+    started = processes.start([AUV, "launch", "--composed", "--cpu", "0"], ros_env)
     time.sleep(6.0)
     assert started.poll() is None
     children = _children(started.pid)
     assert len(children) == 1, children  # one process holds the three nodes
+    assert cpus_allowed(children[0]) == {"0"}  # every thread, rclpy's and Fast DDS's included
     sent = time.monotonic()
     os.kill(started.pid, signal.SIGINT)
     output, _ = started.communicate(timeout=15)
@@ -122,3 +134,8 @@ def test_compose_names_a_rejected_argument(ros_env):
                             text=True, timeout=60)
     assert result.returncode == 2
     assert "'auv' of package 'auv_bringup' is not a composable node" in result.stderr
+    for extra, problem in ((["--cpu", "0"], "--cpu: only with --composed"),
+                           (["--composed", "--cpu", "99"], "--cpu 99: not a CPU this process may run on")):
+        result = subprocess.run([AUV, "launch", *extra], env=ros_env, capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2 and problem in result.stderr, result.stderr
+        assert "started" not in result.stdout

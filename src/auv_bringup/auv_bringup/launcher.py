@@ -40,6 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config-dir", help="directory of graph.yaml and the parameter files")
     parser.add_argument("--composed", action="store_true",
                         help="all nodes in one process and one executor (composition; faster lockstep)")
+    parser.add_argument("--cpu", type=int, metavar="N", help="with --composed: pin that process to CPU N")
 
 
 def format_value(value: Any) -> str:
@@ -77,9 +78,11 @@ COMPOSED = "composed"
 """Name (log prefix) of the one process of ``--composed``."""
 
 
-def composed_command(specs, executables: dict[str, Path]) -> list[str]:
-    """``auv compose --node PKG EXE --ros-args ...`` holding every node of ``specs``."""
+def composed_command(specs, executables: dict[str, Path], cpu: int | None = None) -> list[str]:
+    """``auv compose [--cpu N] --node PKG EXE --ros-args ...`` holding every node of ``specs``."""
     command = [str(Path(sys.prefix) / "bin" / "auv"), "compose"]
+    if cpu is not None:
+        command += ["--cpu", str(cpu)]
     for spec in specs:
         command += ["--node", spec.package, spec.executable, *node_command(spec, executables[spec.name])[1:]]
     return command
@@ -212,6 +215,11 @@ def run(args: argparse.Namespace) -> int:
 
     ensure_ament_prefix()
     config_dir = Path(args.config_dir) if args.config_dir else default_config_dir()
+    if args.cpu is not None:
+        if not args.composed:
+            raise ValueError("--cpu: only with --composed (one process per node is faster unpinned)")
+        if args.cpu not in os.sched_getaffinity(0):
+            raise ValueError(f"--cpu {args.cpu}: not a CPU this process may run on ({sorted(os.sched_getaffinity(0))})")
     specs = build_specs(args, config_dir)
     for spec in specs:  # bad configuration: fail before any node starts
         check_node_config(spec, config_dir)
@@ -236,7 +244,7 @@ def run(args: argparse.Namespace) -> int:
                 record.append("--use-sim-time")
             children.append(Child("recorder", record, env))
         if args.composed:
-            children.append(Child(COMPOSED, composed_command(specs, executables), env,
+            children.append(Child(COMPOSED, composed_command(specs, executables, args.cpu), env,
                                   tuple(spec.name for spec in specs)))
         else:
             for spec in specs:

@@ -27,6 +27,7 @@ from std_msgs.msg import Float64
 from auv_dynamics.contract import (BODY_FRAME_FRD, CLOCK_TOPIC, ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC,
                                    PLANT_NODE, WORLD_FRAME_NED)
 from auv_dynamics import trace
+from auv_dynamics.cdr import create_decoded_subscription
 from auv_dynamics.config_values import default_config_dir
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
@@ -96,7 +97,8 @@ class PlantNode(Node):
         self.finished = False
 
         self.odometry_pub = self.create_publisher(Odometry, ODOMETRY_TOPIC, PUBLISH_QOS)
-        self.create_subscription(Float64, PLANE_COMMAND_TOPIC, self._on_command, LOOP_QOS)
+        create_decoded_subscription(self, Float64, PLANE_COMMAND_TOPIC, self._on_command, LOOP_QOS,
+                                    self._on_bad_command)
         self.diagnostics = Diagnostics(self, "auv")
         self._message = Odometry()
         self._message.header.frame_id = WORLD_FRAME_NED
@@ -157,6 +159,11 @@ class PlantNode(Node):
             self.get_logger().info(f"plant settings changed: {sorted(names)}")
 
     # -- stepping -----------------------------------------------------------------------
+    def _on_bad_command(self, reason: str) -> None:
+        self.bad_commands += 1
+        self.diagnostics.update("WARN", f"plane command ignored: {reason} ({self.bad_commands} so far)",
+                                self._figures())
+
     def _on_command(self, message: Float64) -> None:
         if trace.ENABLED:
             trace.mark("plant.command_in")

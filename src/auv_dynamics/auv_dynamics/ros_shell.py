@@ -13,6 +13,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.task import Future
 
 from auv_dynamics.contract import DIAGNOSTICS_TOPIC
 from auv_dynamics.qos import DIAGNOSTICS_QOS
@@ -168,10 +169,13 @@ def spin_nodes(factories: Sequence[tuple[str, Callable[[], Node]]], args: list[s
             # what the loop allocates (no tens-of-ms pauses in the control loop).
             gc.collect()
             gc.freeze()
-        # spin_once in a loop, not spin(): rclpy 7.1's EventsExecutor.spin() does not
-        # return on SIGINT/SIGTERM, spin_once() does (measured, see README "Time").
+        # Bounded spins in a loop, not spin(): rclpy 7.1's EventsExecutor.spin() does not
+        # return on SIGINT/SIGTERM (measured, see README "Time"). Each call handles every
+        # event of up to 0.1 s inside the executor (C++ for the EventsExecutor), not one
+        # event per Python iteration as spin_once() does; the future never completes.
+        never = Future()
         while rclpy.ok() and not any(getattr(node, "finished", False) for node in nodes):
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_until_future_complete(never, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:  # configuration errors: say what was wrong, exit non-zero

@@ -1,0 +1,86 @@
+"""Raw subscriptions decoded by rosbags (auv_dynamics.cdr): the same fields as rclpy's own
+deserialization, and bytes that do not decode reported, not raised."""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import deserialize_message, serialize_message
+from std_msgs.msg import Float64
+
+from auv_dynamics.cdr import create_decoded_subscription, decoder, type_name
+from auv_dynamics.qos import LOOP_QOS
+
+
+def random_odometry(rng: np.random.Generator) -> Odometry:
+    m = Odometry()
+    m.header.stamp.sec, m.header.stamp.nanosec = 1234, 567_890_123
+    m.header.frame_id, m.child_frame_id = "odom", "base_link_flu"
+    p, t = m.pose.pose, m.twist.twist
+    p.position.x, p.position.y, p.position.z = rng.normal(size=3)
+    p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = rng.normal(size=4)
+    t.linear.x, t.linear.y, t.linear.z = rng.normal(size=3)
+    t.angular.x, t.angular.y, t.angular.z = rng.normal(size=3)
+    m.pose.covariance = rng.normal(size=36).tolist()
+    m.twist.covariance = rng.normal(size=36).tolist()
+    return m
+
+
+def test_type_names():
+    assert type_name(Odometry) == "nav_msgs/msg/Odometry"
+    assert type_name(Float64) == "std_msgs/msg/Float64"
+
+
+def test_decoded_odometry_equals_rclpy_deserialization():
+    rng = np.random.default_rng(5)
+    decode = decoder(Odometry)
+    for _ in range(20):
+        raw = serialize_message(random_odometry(rng))
+        ours, theirs = decode(raw), deserialize_message(raw, Odometry)
+        assert (ours.header.stamp.sec, ours.header.stamp.nanosec) == (theirs.header.stamp.sec, theirs.header.stamp.nanosec)
+        assert (ours.header.frame_id, ours.child_frame_id) == (theirs.header.frame_id, theirs.child_frame_id)
+        for a, b in ((ours.pose.pose.position, theirs.pose.pose.position), (ours.twist.twist.linear, theirs.twist.twist.linear),
+                     (ours.twist.twist.angular, theirs.twist.twist.angular)):
+            assert (a.x, a.y, a.z) == (b.x, b.y, b.z)
+        o, q = ours.pose.pose.orientation, theirs.pose.pose.orientation
+        assert (o.x, o.y, o.z, o.w) == (q.x, q.y, q.z, q.w)
+        np.testing.assert_array_equal(ours.pose.covariance, np.asarray(theirs.pose.covariance))
+        np.testing.assert_array_equal(ours.twist.covariance, np.asarray(theirs.twist.covariance))
+    assert math.isnan(decoder(Float64)(serialize_message(Float64(data=math.nan))).data)
+
+
+@pytest.fixture
+def node():
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("cdr_test", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    yield node, executor
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
+def test_subscription_delivers_decoded_messages_and_reports_bad_bytes(node, ros_env):
+    node, executor = node
+    received, errors = [], []
+    topic = "/cdr_test/command"
+    create_decoded_subscription(node, Float64, topic, received.append, LOOP_QOS, errors.append)
+    publisher = node.create_publisher(Float64, topic, LOOP_QOS)
+    deadline = time.monotonic() + 10
+    while publisher.get_subscription_count() < 1 and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    publisher.publish(Float64(data=0.125))
+    publisher.publish(b"\x00\x01\x00\x00\x01")  # a CDR header and one byte: not a float64
+    publisher.publish(Float64(data=-0.25))
+    deadline = time.monotonic() + 10
+    while len(received) + len(errors) < 3 and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    assert [m.data for m in received] == [0.125, -0.25]
+    assert len(errors) == 1 and errors[0].startswith(f"{topic}: undecodable std_msgs/msg/Float64 (5 bytes)"), errors
