@@ -18,7 +18,10 @@ Sections (each can be skipped with --skip NAME):
   Odometry → Float64 exchange between two processes, the ceiling of any lockstep loop of
   these messages), the loop's critical path segment by segment (:mod:`critical_path`: trace
   points in the plant and the autopilot, ``AUV_TRACE_FILE``), and where the time goes: a py-spy profile of all three nodes
-  (:mod:`profile_graph`, shares of busy time per node).
+  (:mod:`profile_graph`, shares of busy time per node). The same for the composed graph
+  (``--composed``: the three nodes in one process, :mod:`auv_bringup.composition`): per-rate
+  rows, 5 interleaved runs of one process per node / composed / composed with ``--cpu 0``,
+  and its critical path.
 * ``realtime``: the graph in real time at 100 and 200 Hz. Latency is the plant's own
   measurement (``latency_log``): steady clock from its odometry publish call to the first
   command arriving after it; "seen by a 4th process": this process subscribes to
@@ -27,7 +30,7 @@ Sections (each can be skipped with --skip NAME):
   steps = odometry arriving here > 1 period after its stamp (the plant caught up after a
   stall); unanswered steps = odometry with no command before the next one; timer jitter =
   std / max of the arrival lag around its median;
-  CPU % and RSS of every node from /proc.
+  CPU % and RSS of every node from /proc; then the same with ``--composed``.
 * The Monte Carlo runs with ``auv montecarlo``'s default processes (one per CPU from 200
   runs on); ``ours_one_process`` is the same study in one process.
 
@@ -53,6 +56,8 @@ VENV_BIN = Path(sys.executable).parent
 SECTIONS = ("mc", "scaling", "lockstep", "realtime")
 COMPOSED = ("--composed",)
 """``auv launch`` argument: the three nodes in one process (``auv compose``)."""
+PINNED = ("--cpu", "0")
+"""... and that process pinned to CPU 0 (``auv compose --cpu``)."""
 
 
 # -- machine ----------------------------------------------------------------------------
@@ -282,10 +287,10 @@ def bench_lockstep(quick: bool) -> dict:
                 for rate in rates]
     # one process per node against the composed graph, interleaved (the VM's speed drifts)
     composed_ab = []
-    for _ in range(1 if quick else 3):
-        for extra in ((), COMPOSED):
+    for _ in range(1 if quick else 5):
+        for extra in ((), COMPOSED, COMPOSED + PINNED):
             row = _lockstep_row(100.0, long, *launch_lockstep(100.0, long, env, extra))
-            composed_ab.append({"composed": bool(extra), **row})
+            composed_ab.append({"composed": bool(extra), "pinned": PINNED[0] in extra, **row})
     from profile_graph import find_py_spy, profile_lockstep
 
     py_spy = find_py_spy(VENV_BIN)
@@ -306,7 +311,8 @@ def bench_lockstep(quick: bool) -> dict:
             "critical_path": critical, "composed_runs": composed, "composed_ab": composed_ab,
             "critical_path_composed": critical_composed,
             "composed_note": "auv launch --composed: the same three nodes and arguments in one process and one "
-                             "EventsExecutor (auv compose); composed_ab alternates it with one process per node",
+                             "EventsExecutor (auv compose); composed_ab alternates one process per node, composed, and "
+                             "composed pinned to CPU 0 (--cpu 0)",
             "lookahead_ab_note": "100 Hz, alternating cage lookahead_steps 1 (default) and 0 (the cage answers "
                                  "/clock only and sits in the loop's critical path)",
             "middleware_floor_note": "best of 3: Odometry -> Float64 ping-pong between two processes, no work "
@@ -504,8 +510,9 @@ def markdown(results: dict) -> str:
             lines.append(f"| graph lockstep RTF at {row['rate_hz']:g} Hz, composed (one process) | {row['rtf']:.1f}× "
                          f"({row['steps_per_wall_s']:.0f} steps/s) | ≥ 20× at 100 Hz |")
         cab = results["lockstep"].get("composed_ab", [])
-        for flag, label in ((False, "one process per node"), (True, "composed")):
-            rows = [r["steps_per_wall_s"] for r in cab if r["composed"] == flag]
+        for flag, pinned, label in ((False, False, "one process per node"), (True, False, "composed"),
+                                    (True, True, "composed, --cpu 0")):
+            rows = [r["steps_per_wall_s"] for r in cab if r["composed"] == flag and r.get("pinned", False) == pinned]
             if rows:
                 lines.append(f"| lockstep 100 Hz, {label} ({len(rows)} runs, interleaved) | {min(rows):.0f}–"
                              f"{max(rows):.0f} steps/s (median {float(np.median(rows)):.0f}, "
