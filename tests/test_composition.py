@@ -139,3 +139,33 @@ def test_compose_names_a_rejected_argument(ros_env):
         result = subprocess.run([AUV, "launch", *extra], env=ros_env, capture_output=True, text=True, timeout=60)
         assert result.returncode == 2 and problem in result.stderr, result.stderr
         assert "started" not in result.stdout
+
+
+def test_recorder_holds_the_command_topic_until_it_has_the_started_nodes_topics():
+    from types import SimpleNamespace
+
+    from auv_bringup.launcher import recorder_hold
+
+    specs = [SimpleNamespace(name=n) for n in ("auv_plant", "depth_autopilot", "cage_target")]
+    assert recorder_hold(specs) == ["--hold", "/auv/plane_angle_cmd", "--hold-until", "/auv/odometry", "/clock",
+                                    "/depth_autopilot/state_estimate", "/cage/odometry", "/cage/accel"]
+    assert recorder_hold(specs[:2])[-1] == "/depth_autopilot/state_estimate"  # no cage started: not waited for
+    assert recorder_hold([specs[0], specs[2]]) == []  # no autopilot: nobody publishes the command
+
+
+def test_composed_lockstep_recording_is_complete_from_step_0(ros_env, tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    bag = tmp_path / "bag"
+    run = launch(ros_env, tmp_path, "--composed", "--sim-time", "--duration", "5", "--record", str(bag))
+    assert run.returncode == 0, run.output[-3000:]
+    stamps: dict[str, set[int]] = {}
+    with AnyReader([bag]) as reader:
+        for connection, _, raw in reader.messages():
+            message = reader.deserialize(raw, connection.msgtype)
+            header = getattr(message, "header", None)
+            if header is not None:
+                stamps.setdefault(connection.topic, set()).add(header.stamp.sec * 10**9 + header.stamp.nanosec)
+    for topic, count in (("/auv/odometry", 500), ("/depth_autopilot/state_estimate", 500),
+                         ("/cage/odometry", 501), ("/cage/accel", 501)):
+        assert stamps.get(topic) == {k * 10_000_000 for k in range(count)}, (topic, len(stamps.get(topic, ())))

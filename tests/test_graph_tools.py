@@ -51,8 +51,15 @@ def test_bag_has_every_graph_topic_with_its_type_and_rate(recorded):
     for topic, msgtype in GRAPH_TOPICS.items():
         assert types.get(topic) == msgtype, topic
     steps = 2000  # 20 s at 100 Hz; the plant stops at t = 20 s before publishing it
-    for topic in ("/auv/odometry", "/auv/plane_angle_cmd", "/cage/odometry", "/clock"):
-        assert abs(len(messages[topic]) - steps) <= 0.02 * steps, (topic, len(messages[topic]))
+    # complete from step 0: the recorder subscribes to the command topic (which the plant waits
+    # for) only once it holds every other graph topic (auv launch passes --hold/--hold-until)
+    assert len(messages["/auv/plane_angle_cmd"]) == steps
+    for topic, count in (("/auv/odometry", steps), ("/depth_autopilot/state_estimate", steps),
+                         ("/cage/odometry", steps + 1), ("/cage/accel", steps + 1)):  # the cage's sample 20 s ahead
+        stamps = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in messages[topic]}
+        assert stamps == {k * 10_000_000 for k in range(count)}, (topic, len(stamps))
+    clock = {m.clock.sec * 10**9 + m.clock.nanosec for _, m in messages["/clock"]}
+    assert clock == {k * 10_000_000 for k in range(steps)}
     for topic in GRAPH_TOPICS:
         stamps = np.array([t for t, _ in messages[topic]])
         assert np.all(np.diff(stamps) >= 0), f"{topic}: bag timestamps not monotonic"
@@ -74,9 +81,7 @@ def test_bag_values_equal_what_the_nodes_published(recorded):
         assert (m.header.frame_id, m.child_frame_id) == ("odom_ned", "base_link_frd")
     commands = np.array([m.data for _, m in messages["/auv/plane_angle_cmd"]])
     applied = truth[1:, 5]
-    # the recorder may subscribe to the command topic a few steps after the plant starts
-    assert 0.98 * len(applied) <= len(commands) <= len(applied)
-    np.testing.assert_array_equal(commands, applied[len(applied) - len(commands):])  # applied as sent
+    np.testing.assert_array_equal(commands, applied)  # every command, applied as sent
     cage = messages["/cage/odometry"]
     t = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in cage])
     np.testing.assert_allclose([m.pose.pose.position.z for _, m in cage], 10.0 + np.sin(2 * np.pi * t / 8.0),

@@ -278,3 +278,42 @@ def test_play_republishes_with_original_timing(session, processes, tmp_path):
     assert abs(span_new - span_orig / 2) < 0.05 * span_orig / 2 + 0.02, (span_new, span_orig)
     assert elapsed > 0.3 + span_orig / 2 * 0.95
     assert "/cage/odometry" not in replay
+
+
+def test_recorder_stopped_with_a_backlog_still_writes_every_message(tmp_path):
+    """A burst of 1900 reliable messages, all acknowledged by the recorder (so they sit in its
+    subscription), then SIGINT at once: the recorder drains its queue before it closes the bag."""
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64
+
+    env = tools_ros_env()
+    group = ProcessGroup()
+    context = rclpy.Context()
+    burst = 1900  # below the recorder subscription's depth (2000): none is overwritten in its queue
+    try:
+        os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+        rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
+        node = rclpy.create_node("burst", context=context)
+        publisher = node.create_publisher(Float64, "/burst", QoSProfile(depth=burst, reliability=ReliabilityPolicy.RELIABLE))
+        proc, reader = start(group, env, *auv_cmd("bag", "record", "-o", str(tmp_path / "burst"), "/burst"))
+        reader.wait_for("Subscribed to topic '/burst'")
+        deadline = time.monotonic() + 10
+        while publisher.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        for i in range(burst):
+            publisher.publish(Float64(data=float(i)))
+        assert publisher.wait_for_all_acked(Duration(seconds=10))
+        proc.send_signal(signal.SIGINT)
+        proc.wait(15)
+        output = "\n".join(reader.lines)
+        assert proc.returncode == 0, output
+    finally:
+        group.stop_all()
+        rclpy.try_shutdown(context=context)
+    values = [m.data for _, m in read_bag(tmp_path / "burst")["/burst"]]
+    import numpy as _np
+    gaps = _np.flatnonzero(_np.diff(values) != 1)
+    assert values == [float(i) for i in range(burst)], (len(values), values[:2], values[-2:], gaps[:5], output[-300:])
+    print(next((line for line in output.splitlines() if "Drained" in line), "nothing drained"))

@@ -166,6 +166,31 @@ def build_specs(args: argparse.Namespace, config_dir: Path):
     return specs
 
 
+GRAPH_TOPICS = {
+    "auv_plant": ("/auv/odometry", "/clock"),
+    "depth_autopilot": ("/auv/plane_angle_cmd", "/depth_autopilot/state_estimate"),
+    "cage_target": ("/cage/odometry", "/cage/accel"),
+}
+"""The contract topics each node publishes under lockstep sim time (README "Topic contract")."""
+
+
+def recorder_hold(specs) -> list[str]:
+    """Recorder arguments for a lockstep run: subscribe to the command topic last.
+
+    The lockstep plant starts once the recorder subscribes to the command topic
+    (``min_command_subscribers``); holding that subscription until the recorder has
+    matched a publisher on every other topic the started nodes publish makes the bag
+    complete from step 0 (without it, a fast run ended before the recorder had found the
+    cage's topics: 0 of 1000 /cage/odometry messages in a 10 s run).
+    """
+    from auv_dynamics.contract import PLANE_COMMAND_TOPIC
+
+    topics = [t for spec in specs for t in GRAPH_TOPICS.get(spec.name, ()) if t != PLANE_COMMAND_TOPIC]
+    if not topics or "depth_autopilot" not in {spec.name for spec in specs}:
+        return []
+    return ["--hold", PLANE_COMMAND_TOPIC, "--hold-until", *topics]
+
+
 def clean_shared_memory(env: dict[str, str]) -> None:
     """Remove Fast DDS shared-memory files that no live process holds (after a crash)."""
     fastdds = Path(sys.prefix) / "bin" / "fastdds"
@@ -241,7 +266,7 @@ def run(args: argparse.Namespace) -> int:
         if args.record:
             record = [str(Path(sys.prefix) / "bin" / "auv"), "bag", "record", "-o", args.record, "-a"]
             if args.sim_time:
-                record.append("--use-sim-time")
+                record += ["--use-sim-time", *recorder_hold(specs)]
             children.append(Child("recorder", record, env))
         if args.composed:
             children.append(Child(COMPOSED, composed_command(specs, executables, args.cpu), env,

@@ -110,6 +110,31 @@ def _format(value: Any) -> str:
     return str(value)
 
 
+FLUSH_TIMEOUT = 5.0
+"""Longest wait, s, for the readers to acknowledge the last messages when a node finishes."""
+
+
+def flush_publishers(nodes: Sequence[Node], timeout: float = FLUSH_TIMEOUT) -> bool:
+    """Wait until every reliable reader has acknowledged every message of ``nodes``' publishers.
+
+    A reader that fell behind (a bag recorder of a fast lockstep run) gets the samples it
+    missed re-sent by the writer, but only while the writer exists: without this, the end
+    of a composed lockstep run (1400 steps/s) lost up to 320 of 500 messages per topic of
+    a recording. Returns False if ``timeout`` (s, over all publishers) ran out first.
+    """
+    import time
+
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout
+    for node in nodes:
+        for publisher in list(node.publishers):
+            left = deadline - time.monotonic()
+            if left <= 0 or not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                return False
+    return True
+
+
 def spin_node(factory: Callable[[], Node], args: list[str] | None = None,
               executor_kind: str = "single") -> int:
     """Init rclpy, build the node, spin it, shut down cleanly (the ros2/demos idiom).
@@ -176,6 +201,8 @@ def spin_nodes(factories: Sequence[tuple[str, Callable[[], Node]]], args: list[s
         never = Future()
         while rclpy.ok() and not any(getattr(node, "finished", False) for node in nodes):
             executor.spin_until_future_complete(never, timeout_sec=0.1)
+        if rclpy.ok():  # a node finished (the lockstep plant at end_time): deliver what is in flight
+            flush_publishers(nodes)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:  # configuration errors: say what was wrong, exit non-zero

@@ -44,6 +44,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default: %(default)s)")
     p.add_argument("--polling-interval", type=float, default=0.25,
                    help="Seconds between topic discovery scans (default: %(default)s)")
+    p.add_argument("--hold", nargs="+", default=[], metavar="TOPIC",
+                   help="Subscribe to these topics only once every --hold-until topic is subscribed "
+                        "and matched to a publisher (a lockstep plant that waits for the recorder on "
+                        "TOPIC then cannot start before the recorder holds the whole graph)")
+    p.add_argument("--hold-until", nargs="+", default=[], metavar="TOPIC",
+                   help="The topics --hold waits for")
 
     p = verbs.add_parser("info", help="Print information about a bag")
     p.add_argument("bag_path")
@@ -130,7 +136,8 @@ class Recorder:
     """Subscribes (raw) to the wanted topics as they appear and writes them to a checkpointed bag."""
 
     def __init__(self, node: Any, writer: Any, typestore: Any, *, topics: list[str], record_all: bool,
-                 exclude: str | None, include_hidden: bool) -> None:
+                 exclude: str | None, include_hidden: bool, hold: list[str] | None = None,
+                 hold_until: list[str] | None = None) -> None:
         self.node = node
         self.writer = writer
         self.typestore = typestore
@@ -141,6 +148,21 @@ class Recorder:
         self.subscriptions: dict[str, Any] = {}
         self.skipped: set[str] = set()
         self.count = 0
+        self.hold = set(hold or [])
+        self.hold_until = list(hold_until or [])
+
+    def holding(self) -> bool:
+        """True while a --hold-until topic is not subscribed or has no matched publisher yet."""
+        if not self.hold:
+            return False
+        if all(t in self.subscriptions and self.subscriptions[t].get_publisher_count() >= 1
+               for t in self.hold_until):
+            if self.hold_until:
+                print(f"Matched {', '.join(self.hold_until)}: subscribing to {', '.join(sorted(self.hold))}",
+                      file=sys.stderr, flush=True)
+            self.hold = set()
+            return False
+        return True
 
     def wanted(self, topic: str) -> bool:
         if topic in self.subscriptions or topic in self.skipped:
@@ -156,8 +178,9 @@ class Recorder:
         from auv_bringup.tools.msgutil import (MessageTypeError, get_message_class,
                                                matching_subscription_qos, qos_to_rosbags)
 
+        holding = self.holding()
         for topic, types in self.node.get_topic_names_and_types():
-            if not self.wanted(topic):
+            if not self.wanted(topic) or (holding and topic in self.hold):
                 continue
             pubs = self.node.get_publishers_info_by_topic(topic)
             if not pubs:
@@ -212,13 +235,25 @@ def _record(args: argparse.Namespace) -> int:
     typestore = get_typestore(Stores.ROS2_JAZZY)
     status = 0
     try:
-        with tool_node("bag_record", use_sim_time=args.use_sim_time) as node:
+        stop: list[int] = []
+
+        def on_signal(signum, _frame):
+            stop.append(signum)
+
+        # our handlers, not rclpy's: rclpy's would shut the context down at once and lose
+        # every message still queued in the subscriptions (a lockstep graph outruns the
+        # recorder; its nodes may be gone already when the recorder is stopped)
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+        with tool_node("bag_record", use_sim_time=args.use_sim_time, signal_handlers=False) as node:
             recorder = Recorder(node, writer, typestore, topics=[full_name(t) for t in args.topics],
                                 record_all=args.all, exclude=args.exclude,
-                                include_hidden=args.include_hidden_topics)
+                                include_hidden=args.include_hidden_topics,
+                                hold=[full_name(t) for t in args.hold],
+                                hold_until=[full_name(t) for t in args.hold_until])
             steady = Clock(clock_type=ClockType.STEADY_TIME)  # fires without /clock too
-            node.create_timer(args.polling_interval, recorder.scan, clock=steady)
-            node.create_timer(args.flush_period, writer.checkpoint, clock=steady)
+            timers = [node.create_timer(args.polling_interval, recorder.scan, clock=steady),
+                      node.create_timer(args.flush_period, writer.checkpoint, clock=steady)]
             recorder.scan()
             writer.checkpoint()
             print(f"Recording to '{out}' ({args.storage}); stop with Ctrl-C or SIGTERM",
@@ -226,10 +261,14 @@ def _record(args: argparse.Namespace) -> int:
             executor = SingleThreadedExecutor(context=node.context)
             executor.add_node(node)
             try:
-                # spin_once with a timeout, not spin(): the loop re-checks the context every
-                # 0.1 s, so a shutdown by SIGINT/SIGTERM can never be missed by a blocked wait
-                while rclpy.ok(context=node.context):
+                # spin_once with a timeout, not spin(): the loop re-checks the flag every 0.1 s
+                while not stop and rclpy.ok(context=node.context):
                     executor.spin_once(timeout_sec=0.1)
+                for timer in timers:  # only the subscriptions run while draining
+                    timer.cancel()
+                drained = drain(executor, recorder, stop)
+                if drained:
+                    print(f"Drained {drained} queued messages", file=sys.stderr, flush=True)
             finally:
                 signal.signal(signal.SIGINT, signal.SIG_IGN)  # finalize without interruption
                 signal.signal(signal.SIGTERM, signal.SIG_IGN)
@@ -249,6 +288,33 @@ def _record(args: argparse.Namespace) -> int:
     print(f"Recording stopped: {sum(writer.counts.values())} messages on "
           f"{len(writer.connections)} topics in '{out}'", file=sys.stderr, flush=True)
     return status
+
+
+DRAIN_IDLE = 0.005
+"""A wait of this many seconds without a message ends the drain: the queues are empty."""
+DRAIN_MAX = 2.0
+"""Longest drain, s (a second signal ends it at once)."""
+
+
+def drain(executor: Any, recorder: Recorder, stop: list[int]) -> int:
+    """After the first stop signal: take what the subscriptions still hold; the number taken.
+
+    A queue with messages makes ``spin_once`` return at once; the first wait of
+    :data:`DRAIN_IDLE` s that brings none ends the drain (a live graph at 100 Hz leaves such
+    gaps between its steps, so the recorder stops within milliseconds there). Also ends after
+    :data:`DRAIN_MAX` s or at a second signal. Without it, a recorder that had fallen behind
+    (a burst, a fast lockstep run) lost what its subscriptions held when it was stopped
+    (tests/test_tools_bag.py: a burst of 1900 acknowledged messages, then SIGINT).
+    """
+    first = len(stop)
+    start = time.monotonic()
+    initial = recorder.count
+    while len(stop) == first and time.monotonic() - start < DRAIN_MAX:
+        before = recorder.count
+        executor.spin_once(timeout_sec=DRAIN_IDLE)
+        if recorder.count == before:  # nothing came in a full wait: the queues are empty
+            break
+    return recorder.count - initial
 
 
 # ------------------------------------------------------------------- info --

@@ -56,23 +56,29 @@ def native_stdout_to_stderr() -> Iterator[None]:
 
 
 @contextmanager
-def tool_node(verb: str, *, use_sim_time: bool = False) -> Iterator[Node]:
+def tool_node(verb: str, *, use_sim_time: bool = False, signal_handlers: bool = True) -> Iterator[Node]:
     """rclpy initialised + one hidden node (``_auv_<verb>_<pid>``); shut down on exit.
+
+    ``signal_handlers=False``: rclpy installs no SIGINT/SIGTERM handler (the caller's own
+    handlers decide when to stop; the recorder drains its queues first).
 
     The node has no parameter services and no /rosout publisher, so it stays out of
     ``auv param list`` and adds no topic to ``auv topic list``. While it lives,
     native writes to stdout go to stderr (:func:`native_stdout_to_stderr`).
     """
     with native_stdout_to_stderr():
-        with _tool_node(verb, use_sim_time=use_sim_time) as node:
+        with _tool_node(verb, use_sim_time=use_sim_time, signal_handlers=signal_handlers) as node:
             yield node
 
 
 @contextmanager
-def _tool_node(verb: str, *, use_sim_time: bool = False) -> Iterator[Node]:
+def _tool_node(verb: str, *, use_sim_time: bool = False, signal_handlers: bool = True) -> Iterator[Node]:
     import os
 
-    rclpy.init(args=[sys.argv[0] if sys.argv else "auv"])
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=[sys.argv[0] if sys.argv else "auv"],
+               signal_handler_options=SignalHandlerOptions.ALL if signal_handlers else SignalHandlerOptions.NO)
     node = None
     try:
         overrides = []
