@@ -476,6 +476,25 @@ def bench_realtime(quick: bool) -> dict:
 
 
 # -- report ------------------------------------------------------------------------------
+def _spread(rows: list[float]) -> str:
+    """``(N runs, interleaved) | min–max steps/s (median M`` of interleaved lockstep runs (row left open)."""
+    return (f"({len(rows)} runs, interleaved) | {min(rows):.0f}–{max(rows):.0f} steps/s "
+            f"(median {float(np.median(rows)):.0f}")
+
+
+def _critical_path_rows(critical: dict | None, segment_label: str, step_label: str, with_sum: bool) -> list[str]:
+    """Table rows of one traced run (:func:`trace_critical_path`): each segment, then the step."""
+    if not critical:
+        return []
+    rows = [f"| {segment_label}: {label} | median {row['median_us']:.0f} µs (p90 {row['p90_us']:.0f}) | |"
+            for label, row in critical["segments"].items() if row["median_us"] is not None]
+    step = critical["step"]["median_us"]
+    if step is not None:
+        tail = f"; path medians sum {critical['path_median_sum_us']:.0f} µs" if with_sum else ""
+        rows.append(f"| {step_label}: one step (traced) | median {step:.0f} µs{tail} | |")
+    return rows
+
+
 def markdown(results: dict) -> str:
     lines = []
     m = results["machine"]
@@ -514,32 +533,17 @@ def markdown(results: dict) -> str:
                                     (True, True, "composed, --cpu 0")):
             rows = [r["steps_per_wall_s"] for r in cab if r["composed"] == flag and r.get("pinned", False) == pinned]
             if rows:
-                lines.append(f"| lockstep 100 Hz, {label} ({len(rows)} runs, interleaved) | {min(rows):.0f}–"
-                             f"{max(rows):.0f} steps/s (median {float(np.median(rows)):.0f}, "
-                             f"{float(np.median(rows)) / 100:.1f}×) | ≥ 20× |")
+                lines.append(f"| lockstep 100 Hz, {label} {_spread(rows)}, {float(np.median(rows)) / 100:.1f}×) "
+                             "| ≥ 20× |")
         ab = results["lockstep"].get("lookahead_ab", [])
         for k in (1, 0):
             rows = [r["steps_per_wall_s"] for r in ab if r["lookahead_steps"] == k]
             if rows:
-                lines.append(f"| lockstep 100 Hz, cage lookahead_steps {k} ({len(rows)} runs, interleaved) | "
-                             f"{min(rows):.0f}–{max(rows):.0f} steps/s (median {float(np.median(rows)):.0f}) | |")
-        critical = results["lockstep"].get("critical_path")
-        if critical:
-            for label, row in critical["segments"].items():
-                if row["median_us"] is not None:
-                    lines.append(f"| lockstep 100 Hz critical path: {label} | median {row['median_us']:.0f} µs "
-                                 f"(p90 {row['p90_us']:.0f}) | |")
-            if critical["step"]["median_us"] is not None:
-                lines.append(f"| lockstep 100 Hz: one step (traced) | median {critical['step']['median_us']:.0f} µs; "
-                             f"path medians sum {critical['path_median_sum_us']:.0f} µs | |")
-        critical = results["lockstep"].get("critical_path_composed")
-        if critical:
-            for label, row in critical["segments"].items():
-                if row["median_us"] is not None:
-                    lines.append(f"| composed, critical path: {label} | median {row['median_us']:.0f} µs "
-                                 f"(p90 {row['p90_us']:.0f}) | |")
-            if critical["step"]["median_us"] is not None:
-                lines.append(f"| composed: one step (traced) | median {critical['step']['median_us']:.0f} µs | |")
+                lines.append(f"| lockstep 100 Hz, cage lookahead_steps {k} {_spread(rows)}) | |")
+        lines += _critical_path_rows(results["lockstep"].get("critical_path"), "lockstep 100 Hz critical path",
+                                     "lockstep 100 Hz", with_sum=True)
+        lines += _critical_path_rows(results["lockstep"].get("critical_path_composed"), "composed, critical path",
+                                     "composed", with_sum=False)
         floor = results["lockstep"].get("middleware_floor")
         if floor:
             lines.append(f"| middleware floor: 2-process Odometry → Float64 ping-pong, no work | "

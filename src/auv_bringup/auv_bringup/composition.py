@@ -104,6 +104,15 @@ def factories(specs: list[ComponentSpec]) -> list[tuple[str, Callable[[], object
     return out
 
 
+def check_cpu(cpu: int) -> None:
+    """ValueError naming ``--cpu`` if ``cpu`` is not one this process may run on."""
+    import os
+
+    allowed = sorted(os.sched_getaffinity(0))
+    if cpu not in allowed:
+        raise ValueError(f"--cpu {cpu}: not a CPU this process may run on ({allowed})")
+
+
 def pin_to_cpu(cpu: int) -> None:
     """Run this process, its threads and every thread it starts later (rclpy, Fast DDS) on ``cpu`` only.
 
@@ -118,9 +127,7 @@ def pin_to_cpu(cpu: int) -> None:
     """
     import os
 
-    allowed = sorted(os.sched_getaffinity(0))
-    if cpu not in allowed:
-        raise ValueError(f"--cpu {cpu}: not a CPU this process may run on ({allowed})")
+    check_cpu(cpu)
     # every thread that exists already (numpy's OpenBLAS pool is started at import), then
     # this one: threads started later (rclpy, Fast DDS) inherit its mask
     for task in os.listdir("/proc/self/task"):

@@ -23,6 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from auv_bringup.procfs import remove_unheld
+from auv_dynamics.contract import (AUTOPILOT_NODE, CAGE_ACCEL_TOPIC, CAGE_NODE, CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC,
+                                   ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC, PLANT_NODE, STATE_ESTIMATE_SUFFIX)
 
 HELP = "start the node graph (config/graph.yaml): plant, autopilot, cage"
 DEFAULT_DOMAIN_ID = "42"
@@ -167,9 +169,9 @@ def build_specs(args: argparse.Namespace, config_dir: Path):
 
 
 GRAPH_TOPICS = {
-    "auv_plant": ("/auv/odometry", "/clock"),
-    "depth_autopilot": ("/auv/plane_angle_cmd", "/depth_autopilot/state_estimate"),
-    "cage_target": ("/cage/odometry", "/cage/accel"),
+    PLANT_NODE: (ODOMETRY_TOPIC, CLOCK_TOPIC),
+    AUTOPILOT_NODE: (PLANE_COMMAND_TOPIC, f"/{AUTOPILOT_NODE}/{STATE_ESTIMATE_SUFFIX}"),
+    CAGE_NODE: (CAGE_ODOMETRY_TOPIC, CAGE_ACCEL_TOPIC),
 }
 """The contract topics each node publishes under lockstep sim time (README "Topic contract")."""
 
@@ -183,10 +185,8 @@ def recorder_hold(specs) -> list[str]:
     complete from step 0 (without it, a fast run ended before the recorder had found the
     cage's topics: 0 of 1000 /cage/odometry messages in a 10 s run).
     """
-    from auv_dynamics.contract import PLANE_COMMAND_TOPIC
-
     topics = [t for spec in specs for t in GRAPH_TOPICS.get(spec.name, ()) if t != PLANE_COMMAND_TOPIC]
-    if not topics or "depth_autopilot" not in {spec.name for spec in specs}:
+    if not topics or AUTOPILOT_NODE not in {spec.name for spec in specs}:
         return []
     return ["--hold", PLANE_COMMAND_TOPIC, "--hold-until", *topics]
 
@@ -243,8 +243,9 @@ def run(args: argparse.Namespace) -> int:
     if args.cpu is not None:
         if not args.composed:
             raise ValueError("--cpu: only with --composed (one process per node is faster unpinned)")
-        if args.cpu not in os.sched_getaffinity(0):
-            raise ValueError(f"--cpu {args.cpu}: not a CPU this process may run on ({sorted(os.sched_getaffinity(0))})")
+        from auv_bringup.composition import check_cpu
+
+        check_cpu(args.cpu)
     specs = build_specs(args, config_dir)
     for spec in specs:  # bad configuration: fail before any node starts
         check_node_config(spec, config_dir)

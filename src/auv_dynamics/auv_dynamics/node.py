@@ -159,10 +159,13 @@ class PlantNode(Node):
             self.get_logger().info(f"plant settings changed: {sorted(names)}")
 
     # -- stepping -----------------------------------------------------------------------
-    def _on_bad_command(self, reason: str) -> None:
+    def _ignore_command(self, what: str) -> None:
+        """Count a command that is not applied; WARN naming it."""
         self.bad_commands += 1
-        self.diagnostics.update("WARN", f"plane command ignored: {reason} ({self.bad_commands} so far)",
-                                self._figures())
+        self.diagnostics.update("WARN", f"{what} ignored ({self.bad_commands} so far)", self._figures())
+
+    def _on_bad_command(self, reason: str) -> None:
+        self._ignore_command(f"plane command ({reason})")
 
     def _on_command(self, message: Float64) -> None:
         if trace.ENABLED:
@@ -175,9 +178,7 @@ class PlantNode(Node):
                 self._latency_log.write(f"{stamp.sec + stamp.nanosec * 1e-9:.9f},{latency_ns * 1e-9:.9f}\n")
         value = message.data
         if not math.isfinite(value):
-            self.bad_commands += 1
-            self.diagnostics.update("WARN", f"non-finite plane command ignored ({self.bad_commands} so far)",
-                                    self._figures())
+            self._ignore_command("non-finite plane command")
             return
         self.command = value
         if self.lockstep and self._awaiting and self._started and not self.finished:
