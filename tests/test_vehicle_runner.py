@@ -155,7 +155,8 @@ def test_port_file_cleanup_is_limited_to_the_domain_and_to_unheld_files(tmp_path
         path.write_bytes(b"x")
     try:
         with open(held, "rb"):
-            assert remove_unheld_port_files(231) == 1
+            # >= 1, not == 1: once in CI a second unheld domain-231 file (not made by this test) was there
+            assert remove_unheld_port_files(231) >= 1
             assert held.exists() and not free.exists() and other_domain.exists()
     finally:
         for path in (held, free, other_domain):
