@@ -95,7 +95,7 @@ FAULTS = ["nan@6", "inf@7.5", "depth@9", "pitch@10.5", "frame@12", "duplicate@13
 def test_bad_input_and_stale_failsafe(processes, ros_env, tmp_path):
     """Each bad input for 0.3 s (dropped, no failsafe), then 1 s without odometry (failsafe surface), then good data."""
     log, diag, out = run_graph(
-        processes, ros_env, tmp_path, 34.0,
+        processes, ros_env, tmp_path, 40.0,
         ["--convention", "ned", "--rate", "50", "--faults", ",".join(FAULTS), "--fault-duration", "0.3"],
         ["-p", "depth_autopilot.failsafe:=surface", "-p", "depth_autopilot.input_timeout:=0.5"])
     assert_commands_sane(log)
@@ -118,9 +118,12 @@ def test_bad_input_and_stale_failsafe(processes, ros_env, tmp_path):
     def rms(a, b):
         window = (t >= a) & (t < b)
         return float(np.sqrt(np.mean((log["z"][window] - cage_depth(log["stamp"][window])) ** 2)))
-    # the 1 s of nose-up failsafe lifts the vehicle ~1 m; the paper's LQ servo settles in ~18 s
-    print(f"after the failsafe: RMS {rms(20, 24):.3f} m (20-24 s), {rms(29, 34):.3f} m (29-34 s)")
-    assert rms(29, 34) < 0.6 and rms(29, 34) < 0.7 * rms(20, 24)
+    # The 1 s of nose-up failsafe and the 10 s capture that follows move the vehicle 0.3-2 m off the
+    # cage (how far depends on the cage's phase at the silence: its sine runs on the wall clock);
+    # the paper's LQ servo settles in ~18 s, so 17-21 s after the silence it is back on the cage.
+    per_second = [rms(a, a + 1) for a in range(19, 40)]
+    print(f"after the failsafe: largest 1 s RMS {max(per_second):.3f} m, RMS {rms(36, 40):.3f} m (36-40 s)")
+    assert rms(36, 40) < 0.1 and rms(36, 40) < 0.25 * max(per_second)
 
 
 def test_parameter_rejection_through_the_service(processes, ros_env):
