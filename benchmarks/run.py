@@ -174,7 +174,7 @@ def bench_mc(quick: bool) -> dict:
     ours = time_batch(runs, duration, repeat=3)
     single = time_batch(runs, duration, workers=1, repeat=3)
     forced = baseline_forced_response(2 if quick else 20, duration)
-    ivp = baseline_solve_ivp(1, 1.0 if quick else 3.0, duration)
+    ivp = baseline_solve_ivp(1 if quick else 2, 1.0 if quick else 5.0, duration)
     return {"ours": ours, "ours_one_process": single, "forced_response": forced, "solve_ivp": ivp,
             "ratio_vs_forced_response": ours["runs_per_s"] / forced["runs_per_s"],
             "ratio_vs_solve_ivp": ours["runs_per_s"] / ivp["runs_per_s"],
