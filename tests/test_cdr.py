@@ -84,3 +84,21 @@ def test_subscription_delivers_decoded_messages_and_reports_bad_bytes(node, ros_
         executor.spin_once(timeout_sec=0.05)
     assert [m.data for m in received] == [0.125, -0.25]
     assert len(errors) == 1 and errors[0].startswith(f"{topic}: undecodable std_msgs/msg/Float64 (5 bytes)"), errors
+
+
+def test_undecodable_bytes_after_shutdown_are_dropped_silently(ros_env):
+    """A take racing the shutdown hands over an empty buffer: reporting it would publish on a
+    dead context (seen once: a FATAL from the autopilot's callback at SIGINT), so it is dropped."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("cdr_shutdown_test", context=context)
+    errors = []
+    subscription = create_decoded_subscription(node, Float64, "/cdr_test/late", errors.append, LOOP_QOS,
+                                               errors.append)
+    subscription.callback(b"")
+    assert len(errors) == 1 and "undecodable" in errors[0]  # while running: reported
+    rclpy.try_shutdown(context=context)
+    subscription.callback(b"")
+    subscription.callback(b"\x00\x01\x00\x00\x01")
+    assert len(errors) == 1  # after the shutdown: dropped, nothing raised
+    node.destroy_node()

@@ -61,15 +61,19 @@ def create_decoded_subscription(node: Node, msg_type: type, topic: str, callback
     message decoded by :func:`decoder`.
 
     Bytes that do not decode (never seen from a typed DDS writer) are reported to
-    ``on_error`` with the topic and the reason, not raised into the executor.
+    ``on_error`` with the topic and the reason, not raised into the executor.  Once the
+    node's context is shut down they are dropped silently: a take racing the shutdown can
+    hand over an empty buffer, and reporting it (a diagnostics publication) would fail.
     """
     decode = decoder(msg_type)
+    context = node.context
 
     def on_raw(raw: bytes) -> None:
         try:
             message = decode(raw)
         except Exception as exc:  # noqa: BLE001 - bad bytes must not stop the node
-            on_error(f"{topic}: undecodable {type_name(msg_type)} ({len(raw)} bytes): {exc}")
+            if context.ok():
+                on_error(f"{topic}: undecodable {type_name(msg_type)} ({len(raw)} bytes): {exc}")
             return
         callback(message)
 
