@@ -139,6 +139,25 @@ def test_bad_config_fails_before_any_node_starts(processes, ros_env, tmp_path, f
     assert str(config / file) in message and key in message and problem in message, message
 
 
+def test_a_misspelt_parameter_stops_the_node_naming_it(ros_env, tmp_path):
+    """Stock ROS 2 ignores a value for a parameter the node does not declare; ours exit 1 naming it."""
+    result = subprocess.run([AUV, "run", "auv_dynamics", "plant", "--ros-args", "-p", "rate_hzz:=50.0"],
+                            env=ros_env, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "error: node 'auv_plant' has no parameter 'rate_hzz'" in result.stderr and "'rate_hz'" in result.stderr
+    assert "Traceback" not in result.stderr
+    params = tmp_path / "cage.yaml"
+    params.write_text("cage_target:\n  ros__parameters:\n    amplitud: 2.0\n")
+    result = subprocess.run([AUV, "run", "auv_cage_target", "cage", "--ros-args", "--params-file", str(params)],
+                            env=ros_env, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 1 and "node 'cage_target' has no parameter 'amplitud'" in result.stderr, result.stderr
+    result = subprocess.run([AUV, "launch", "--duration", "5", "-p", "depth_autopilot.plane_limt:=0.3"],
+                            env=ros_env, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 1
+    assert "node 'depth_autopilot' has no parameter 'plane_limt'" in result.stdout, result.stdout[-3000:]
+    assert "node 'depth_autopilot' died (exit code 1): stopping the others" in result.stderr
+
+
 def test_port_file_cleanup_is_limited_to_the_domain_and_to_unheld_files(tmp_path):
     """domain_port_files on a fake directory; remove_unheld_port_files on real /dev/shm files."""
     from auv_bringup.launcher import remove_unheld_port_files

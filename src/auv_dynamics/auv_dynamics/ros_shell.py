@@ -135,6 +135,19 @@ def flush_publishers(nodes: Sequence[Node], timeout: float = FLUSH_TIMEOUT) -> b
     return True
 
 
+def check_overrides_declared(node: Node) -> None:
+    """Raise ValueError if a parameter given to ``node`` (``-p``, ``--params-file``) is one it does not declare.
+
+    Stock ROS 2 ignores such a value silently, so a misspelt ``-p depth_autopilot.plane_limt:=0.3``
+    would run with the default limit; here it stops the node at start, naming the parameter.
+    """
+    declared = set(node._parameters)  # rclpy has no public accessor for either mapping
+    unknown = sorted(set(node._parameter_overrides) - declared)
+    if unknown:
+        raise ValueError(f"node '{node.get_name()}' has no parameter {', '.join(repr(n) for n in unknown)} "
+                         f"(given by -p or a parameter file; misspelt?); its parameters: {sorted(declared)}")
+
+
 def spin_node(factory: Callable[[], Node], args: list[str] | None = None,
               executor_kind: str = "single") -> int:
     """Init rclpy, build the node, spin it, shut down cleanly (the ros2/demos idiom).
@@ -179,6 +192,7 @@ def spin_nodes(factories: Sequence[tuple[str, Callable[[], Node]]], args: list[s
                 nodes.append(factory())
             except (ParameterException, RCLError) as exc:  # a --ros-args value the node rejects
                 raise ValueError(str(exc)) from None
+            check_overrides_declared(nodes[-1])
         name = ""
         if executor_kind == "events":
             from rclpy.experimental import EventsExecutor
