@@ -158,6 +158,27 @@ def test_a_misspelt_parameter_stops_the_node_naming_it(ros_env, tmp_path):
     assert "node 'depth_autopilot' died (exit code 1): stopping the others" in result.stderr
 
 
+def test_a_bad_value_is_blamed_on_where_it_was_set(tmp_path):
+    """`-p` override or the parameter file that set it (not the last file of the node)."""
+    from auv_bringup.graph_config import check_node_config, load_graph
+    from auv_dynamics.errors import ConfigError
+
+    specs = {s.name: s for s in load_graph(CONFIG_DIR)}
+    cage, autopilot = specs["cage_target"], specs["depth_autopilot"]
+    cage.overrides["motion"] = "wobble"
+    with pytest.raises(ConfigError, match=r"^-p cage_target.motion:='wobble' \(cage_target\): key 'motion': must be one of"):
+        check_node_config(cage, CONFIG_DIR)
+    autopilot.overrides["plane_limit"] = 0.5
+    with pytest.raises(ConfigError, match=r"^-p depth_autopilot.plane_limit:=0.5 \(depth_autopilot\): key 'plane_limit': 0.5 rad is above"):
+        check_node_config(autopilot, CONFIG_DIR)
+    extra = tmp_path / "extra.yaml"
+    extra.write_text("depth_autopilot:\n  ros__parameters:\n    measured_states: [q]\n")
+    autopilot.overrides.clear()
+    autopilot.param_files.insert(0, extra)  # an earlier file: the node's own file does not set measured_states
+    with pytest.raises(ConfigError, match=f"^{extra} \\(depth_autopilot\\): key 'measured_states': depth 'z' must"):
+        check_node_config(autopilot, CONFIG_DIR)
+
+
 def test_port_file_cleanup_is_limited_to_the_domain_and_to_unheld_files(tmp_path):
     """domain_port_files on a fake directory; remove_unheld_port_files on real /dev/shm files."""
     from auv_bringup.launcher import remove_unheld_port_files

@@ -89,11 +89,31 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     return node, param, value
 
 
+def value_source(spec: NodeSpec, key: str) -> str:
+    """Where ``spec``'s value of ``key`` comes from: ``-p`` (an override), the last parameter
+    file that sets it, or (not set anywhere) the node's parameter files."""
+    if key in spec.overrides:
+        return f"-p {spec.name}.{key}:={spec.overrides[key]!r} ({spec.name})"
+    for path in reversed(spec.param_files):
+        if key in node_parameters(path, spec.name):
+            return f"{path} ({spec.name})"
+    return f"{', '.join(str(p) for p in spec.param_files) or '(no parameter file)'} ({spec.name})"
+
+
 def check_node_config(spec: NodeSpec, config_dir: Path) -> None:
     """Semantic checks of what a node will load: vehicle and design files, cage motion.
 
-    Raises ConfigError naming the file, the key and the problem.
+    Raises ConfigError naming the file (or the ``-p`` override), the key and the problem.
     """
+    try:
+        _check_node_config(spec, config_dir)
+    except ConfigError as exc:
+        if exc.source == spec.name:  # a parameter value: name where it was set
+            raise ConfigError(value_source(spec, exc.key), exc.key, exc.problem) from None
+        raise
+
+
+def _check_node_config(spec: NodeSpec, config_dir: Path) -> None:
     params = spec.parameters()
     if spec.name in ("auv_plant", "depth_autopilot"):
         from auv_dynamics.model import load_vehicle
@@ -108,11 +128,10 @@ def check_node_config(spec: NodeSpec, config_dir: Path) -> None:
         from auv_controllers.estimator import check_observable
 
         check_observable(model, design.measured_states, design.disturbances, str(design_file))
-        files = ", ".join(str(p) for p in spec.param_files) or "(no parameter file)"
-        check_parameters(params, model, f"{files} ({spec.name}, with -p overrides)")
+        check_parameters(params, model, spec.name)
     if spec.name == "cage_target":
         try:
             from auv_cage_target.motions import make_motion
         except ImportError:
             return
-        make_motion(params, f"{spec.param_files[-1] if spec.param_files else 'cage'} (cage_target)")
+        make_motion(params, spec.name)
