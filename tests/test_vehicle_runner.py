@@ -179,6 +179,15 @@ def test_a_bad_value_is_blamed_on_where_it_was_set(tmp_path):
         check_node_config(autopilot, CONFIG_DIR)
 
 
+def test_the_recorder_is_not_signalled_again_during_its_drain():
+    """A second signal ends the recorder's drain: the runner's SIGTERM must come after the longest drain."""
+    from auv_bringup.launcher import NODE_STOP, RECORDER_STOP
+    from auv_bringup.tools.bag import DRAIN_MAX
+
+    assert RECORDER_STOP[0] > DRAIN_MAX and RECORDER_STOP[1] > RECORDER_STOP[0]
+    assert NODE_STOP[1] > NODE_STOP[0] > 1.3  # a node stops in 0.3-1.3 s after SIGINT (measured)
+
+
 def test_port_file_cleanup_is_limited_to_the_domain_and_to_unheld_files(tmp_path):
     """domain_port_files on a fake directory; remove_unheld_port_files on real /dev/shm files."""
     from auv_bringup.launcher import remove_unheld_port_files

@@ -29,7 +29,12 @@ from auv_dynamics.contract import (AUTOPILOT_NODE, CAGE_ACCEL_TOPIC, CAGE_NODE, 
 HELP = "start the node graph (config/graph.yaml): plant, autopilot, cage"
 DEFAULT_DOMAIN_ID = "42"
 """ROS_DOMAIN_ID used when the user has not set one (README "Network exposure")."""
-STOP_TIMEOUT = 5.0
+NODE_STOP = (2.0, 4.0)
+"""s after SIGINT: SIGTERM, then SIGKILL, for a node still running (a Python node stops in
+0.3-1.3 s; one still importing or inside DDS set-up may miss the first signal)."""
+RECORDER_STOP = (2.5, 3.5)
+"""The same for the recorder, stopped after the nodes: its drain may take up to
+``tools.bag.DRAIN_MAX`` (2 s) and a second signal ends the drain, so SIGTERM comes later."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -311,16 +316,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 def shutdown(children: list[Child]) -> bool:
-    """Stop the nodes first and the recorder last, within :data:`STOP_TIMEOUT` in all.
+    """Stop the nodes first and the recorder last (within 7.5 s in all).
 
-    Each group gets SIGINT, then SIGTERM if still alive after half its budget, then SIGKILL
-    (a node still importing or inside DDS set-up may miss the first signal).
+    Each group gets SIGINT, then SIGTERM and SIGKILL if still alive at the times of
+    :data:`NODE_STOP` / :data:`RECORDER_STOP`.
     """
     nodes = [c for c in children if c.name != "recorder"]
     recorders = [c for c in children if c.name == "recorder"]
     clean = True
-    budgets = ((nodes, 0.6 * STOP_TIMEOUT), (recorders, 0.3 * STOP_TIMEOUT))
-    for group, budget in budgets:
+    for group, (escalate_after, budget) in ((nodes, NODE_STOP), (recorders, RECORDER_STOP)):
         start = time.monotonic()
         for child in group:
             child.signal(signal.SIGINT)
@@ -335,7 +339,7 @@ def shutdown(children: list[Child]) -> bool:
                         child.process.wait(2.0)
                         clean = False
                 break
-            if not escalated and elapsed >= budget / 2:
+            if not escalated and elapsed >= escalate_after:
                 for child in group:
                     child.signal(signal.SIGTERM)
                 escalated = True
