@@ -46,6 +46,9 @@ def test_graph_tracks_heaving_cage_and_equals_offline(ros_env, tmp_path, mode):
         assert np.abs(np.diff(plane)).max() <= RATE_STEP + 1e-12
         reference = offline(mode, SineMotion(10.0, amplitude, period), 90.0, 10.0)
         np.testing.assert_allclose(depth, reference.state[:, 3], atol=1e-9, rtol=0)
+        # the truth log's delta is the plane held over the step ending at t; offline, the command at t
+        assert plane[0] == 0.0
+        np.testing.assert_allclose(plane[1:], reference.plane[:-1], atol=1e-9, rtol=0)
 
 
 @pytest.mark.parametrize("mode", ["lq_servo", "smc"])

@@ -16,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vehicle", help="vehicle file (default config/vehicle.yaml)")
     parser.add_argument("--autopilot", help="design file (default config/autopilot.yaml)")
     parser.add_argument("--no-feedforward", action="store_true", help="the paper's laws exactly")
-    parser.add_argument("--plane-limit", type=float, help="rad (default: the vehicle file's)")
+    parser.add_argument("--plane-limit", type=float, help="rad, command limit, at most the vehicle file's (default: the vehicle file's)")
     parser.add_argument("--depth", type=float, default=10.0, help="cage mean depth for sine / sea_state, m")
     parser.add_argument("--initial-depth", type=float, help="vehicle depth at t = 0, m")
     parser.add_argument("--model", choices=["linear", "nonlinear"], default="linear", help="truth model")
@@ -36,8 +36,6 @@ def write_csv(path: Path, result) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
-
     from auv_bringup.paths import config_file
     from auv_bringup.references import parse_reference
     from auv_bringup.simulation import Scenario, simulate
@@ -48,10 +46,12 @@ def run(args: argparse.Namespace) -> int:
 
     model = load_vehicle(args.vehicle or config_file("vehicle.yaml"))
     settings = load_settings(args.autopilot or config_file("autopilot.yaml"))
+    if args.plane_limit is not None and not 0 < args.plane_limit <= model.plane_limit:
+        raise ValueError(f"--plane-limit {args.plane_limit} rad: must be > 0 and at most the vehicle file's "
+                         f"physical limit {model.plane_limit} rad ({model.source}); for a vehicle with larger "
+                         "planes, give --vehicle a file with a larger plane_limit")
     settings = settings.with_changes(mode=args.mode, feedforward=not args.no_feedforward,
                                      plane_limit=args.plane_limit)
-    if args.plane_limit is not None and args.plane_limit > model.plane_limit:
-        model = dataclasses.replace(model, plane_limit=args.plane_limit)
     motion, start_depth = parse_reference(args.reference, args.depth, args.seed)
     if args.initial_depth is not None:
         start_depth = args.initial_depth

@@ -79,7 +79,7 @@ class PlantNode(Node):
             "lockstep only: subscribers of the plane command besides this node (a recorder) to wait for "
             "before step 0", 0, 100))
         self.declare_parameter("truth_log", "", plain_descriptor(
-            "CSV file for the true state at every step (t,q,theta,w,z,delta); empty: none", read_only=True))
+            "CSV file for the true state at every step (t,q,theta,w,z,delta; delta: the plane held over the step that ended at t); empty: none", read_only=True))
         self.declare_parameter("latency_log", "", plain_descriptor(
             "CSV file: per odometry, the steady-clock time from its publication to the first command "
             "arriving after it (stamp_s,latency_s); empty: none", read_only=True))
