@@ -147,3 +147,47 @@ def test_parameter_rejection_through_the_service(processes, ros_env):
     finally:
         launch.send_signal(2)
         launch.communicate(timeout=15)
+
+
+def test_cage_late_then_lost_holds_the_depth(processes, ros_env, tmp_path):
+    """No cage at first (hold the vehicle's depth), then the cage (track it), then the cage gone
+    for reference_timeout (hold its last depth, reference_loss: hold)."""
+    import re
+
+    log_path = tmp_path / "driver.csv"
+    launch = processes.start([AUV, "launch", "--only", "depth_autopilot",
+                              "-p", "depth_autopilot.reference_timeout:=1.0"], ros_env)
+    time.sleep(4.0)
+    driver = processes.start([sys.executable, str(DRIVER), "--log", str(log_path), "--duration", "38",
+                              "--rate", "50", "--initial-depth", "6.0"], ros_env)
+    time.sleep(3.0)
+    cage = processes.start([AUV, "run", "auv_cage_target", "cage", "--ros-args", "--params-file",
+                            str(REPO / "config" / "cage.yaml")], ros_env)
+    time.sleep(14.0)
+    cage.send_signal(2)
+    cage.communicate(timeout=15)
+    try:
+        driver.wait(60)
+    finally:
+        launch.send_signal(2)
+        out, _ = launch.communicate(timeout=15)
+    assert launch.returncode == 0 and "died" not in out, out
+    log = read_log(log_path)
+    diag = (tmp_path / "driver.csv.diag").read_text()
+    assert_commands_sane(log)
+    messages = [line.split("\t", 2)[2] for line in diag.splitlines()]
+    first = next(i for i, m in enumerate(messages) if m.startswith("no cage sample yet: holding 6.00 m"))
+    back = next(i for i, m in enumerate(messages) if m == "cage reference back")
+    lost = next(i for i, m in enumerate(messages) if m.startswith("no cage reference for 1.0 s: holding"))
+    assert first < back < lost, messages
+    held = float(re.search(r"holding (-?[\d.]+) m", messages[lost]).group(1))
+    assert 9.0 - 1e-9 <= held <= 11.0 + 1e-9  # a depth of the 10 ± 1 m sine
+    t = (log["stamp"] - log["stamp"][0]) * 1e-9
+    before = (t >= 0.5) & (t < 2.5)
+    assert np.abs(log["z"][before] - 6.0).max() < 0.05  # no cage yet: holds its own depth
+    tracking = (t >= 11.0) & (t < 16.0)
+    cage_rms = float(np.sqrt(np.mean((log["z"][tracking] - cage_depth(log["stamp"][tracking])) ** 2)))
+    late = t >= 33.0
+    hold_rms = float(np.sqrt(np.mean((log["z"][late] - held) ** 2)))
+    print(f"cage late/lost: tracking RMS {cage_rms:.3f} m (11-16 s, capture of the 4 m gap under way), held {held:.2f} m: RMS {hold_rms:.3f} m (33-38 s)")
+    assert hold_rms < 0.1

@@ -421,8 +421,9 @@ class DepthAutopilotNode(Node):
             hold = float(vehicle_depth)
         estimator.hold(hold)
         self.reference_lost = True
-        self.diagnostics.update("WARN", f"no cage reference for {guards.reference_timeout} s: "
-                                f"holding {hold:.2f} m", self._figures())
+        # odometry before the first cage sample (the cage node started later): nothing was lost
+        why = f"no cage reference for {guards.reference_timeout} s" if estimator.has_sample else "no cage sample yet"
+        self.diagnostics.update("WARN", f"{why}: holding {hold:.2f} m", self._figures())
 
     def _publish_estimate(self, t_ns: int, output) -> None:
         """~/state_estimate: the state the law used (x̂, or the measurement), NED/FRD, with variances."""
