@@ -153,6 +153,10 @@ def test_report_from_bag_numbers_recomputed(recorded, tmp_path):
         assert st["count"] == len(stamps)
         assert st["rate_hz"] == pytest.approx((len(stamps) - 1) / (stamps[-1] - stamps[0]), rel=1e-6)
         assert st["max_gap_s"] == pytest.approx(np.max(np.diff(stamps)), rel=1e-6, abs=1e-6)
+    for topic in ("/auv/odometry", "/cage/odometry"):  # stamped: the largest gap between header stamps too
+        header = np.sort([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in bag[topic]])
+        assert summary["topics"][topic]["stamp_max_gap_s"] == pytest.approx(np.max(np.diff(header)) * 1e-9, abs=1e-9)
+    assert "stamp_max_gap_s" not in summary["topics"]["/diagnostics"]
     assert summary["topics"]["/auv/odometry"]["rate_hz"] == pytest.approx(100.0, rel=0.05)
     assert summary["topics"]["/diagnostics"]["rate_hz"] == pytest.approx(10.0, rel=0.1)
     assert f"RMS depth error after {SETTLE:g} s [m]" in r.stdout

@@ -60,7 +60,9 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
     """Vehicle state, reference and plane angle aligned on the /auv/odometry samples of a bag.
 
     Returns t (s from the first odometry stamp), q, theta, w, z, z_ref, delta
-    (numpy arrays) and ``topics``: {topic: bag receive times, s from the bag's first message}.
+    (numpy arrays), ``topics``: {topic: bag receive times, s from the bag's first message}
+    and ``header_stamps``: {topic: header stamps, s, sorted} of the stamped topics read
+    (/auv/odometry, /cage/odometry).
     """
     import numpy as np
     from rosbags.highlevel import AnyReader
@@ -116,7 +118,8 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
         delta = np.full(t.shape, np.nan)
     return {"t": t, "q": o[:, 0], "theta": o[:, 1], "w": o[:, 2], "z": o[:, 3],
             "z_ref": z_ref, "delta": delta,
-            "topics": {name: (np.asarray(s, dtype=np.int64) - rx0) * 1e-9 for name, s in topics.items()}}
+            "topics": {name: (np.asarray(s, dtype=np.int64) - rx0) * 1e-9 for name, s in topics.items()},
+            "header_stamps": {ODOMETRY: t, CAGE: c_t if cage else np.zeros(0)}}
 
 
 def load_run(source: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
@@ -145,6 +148,11 @@ def make_report(source: str | Path, out: str | Path, *, settle: float = 30.0,
     summary = run_summary(run["t"], run["z"], run["z_ref"], run["delta"], settle=settle,
                           plane_limit=plane_limit, topics=run["topics"])
     summary = {"source": str(source), "depth_offset_m": depth_offset, **summary}
+    for topic, stamps in (run.get("header_stamps") or {}).items():
+        if topic in summary.get("topics", {}) and len(stamps) >= 2:
+            # receive times bunch up when the recorder lags (a lockstep run): the stamps say
+            # whether the publisher skipped a step
+            summary["topics"][topic]["stamp_max_gap_s"] = float(np.max(np.diff(np.sort(stamps))))
     error = run["z"] - run["z_ref"]
     title = Path(source).name
     files = {
@@ -160,7 +168,6 @@ def make_report(source: str | Path, out: str | Path, *, settle: float = 30.0,
     if summary["samples_after_settle"] == 0:
         print(f"auv report: warning: the run ({summary['duration_s']:.1f} s) is not longer than the "
               f"settling window ({settle:g} s); use --settle", file=sys.stderr)
-    _ = np
     return summary
 
 
@@ -193,10 +200,11 @@ def format_table(summary: dict[str, Any]) -> str:
     if s.get("topics"):
         lines.append("")
         tw = max(len(t) for t in s["topics"])
-        lines.append(f"{'topic':<{tw}}  {'count':>7}  {'rate [Hz]':>9}  {'max gap [s]':>11}")
+        lines.append(f"{'topic':<{tw}}  {'count':>7}  {'rate [Hz]':>9}  {'max gap [s]':>11}  "
+                     f"{'max stamp gap [s]':>17}")
         for name, st in sorted(s["topics"].items()):
             lines.append(f"{name:<{tw}}  {st['count']:>7}  {f(st['rate_hz'], '9.2f'):>9}  "
-                         f"{f(st['max_gap_s'], '11.4f'):>11}")
+                         f"{f(st['max_gap_s'], '11.4f'):>11}  {f(st.get('stamp_max_gap_s'), '17.4f'):>17}")
     return "\n".join(lines)
 
 
