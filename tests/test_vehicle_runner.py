@@ -188,6 +188,25 @@ def test_the_recorder_is_not_signalled_again_during_its_drain():
     assert NODE_STOP[1] > NODE_STOP[0] > 1.3  # a node stops in 0.3-1.3 s after SIGINT (measured)
 
 
+@pytest.mark.parametrize("delay", [0.3, 0.8])
+def test_ctrl_c_while_a_node_starts_is_a_stop_not_a_traceback(ros_env, delay):
+    """SIGINT while the node module still imports (1-3 s: scipy, control, matplotlib)."""
+    executable = VENV_BIN.parent / "lib" / "auv_controllers" / "depth_autopilot"
+    proc = subprocess.Popen([str(executable)], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, out + err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert "auv_controllers.node: stopped while starting" in err  # the signal did land in the import
+
+
 def test_port_file_cleanup_is_limited_to_the_domain_and_to_unheld_files(tmp_path):
     """domain_port_files on a fake directory; remove_unheld_port_files on real /dev/shm files."""
     from auv_bringup.launcher import remove_unheld_port_files

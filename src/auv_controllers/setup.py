@@ -19,7 +19,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            'depth_autopilot = auv_controllers.node:main',
+            'depth_autopilot = auv_controllers.entry:main',
         ],
         # composable node (`auv launch --composed`, `auv compose`): executable name -> Node class
         "auv_bringup.components": [
