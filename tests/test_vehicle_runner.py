@@ -207,6 +207,44 @@ def test_ctrl_c_while_a_node_starts_is_a_stop_not_a_traceback(ros_env, delay):
     assert "auv_controllers.node: stopped while starting" in err  # the signal did land in the import
 
 
+def test_a_signal_under_a_running_callback_stops_the_node_cleanly(ros_env):
+    """A 1 kHz plant stopped by SIGINT / SIGTERM: exit 0, no FATAL, no traceback. With rclpy's
+    own handlers the context was shut down under a running timer callback, whose publish
+    then raised out of the executor (2 of 8 SIGINTs)."""
+    executable = VENV_BIN.parent / "lib" / "auv_dynamics" / "plant"
+    for i, signum in enumerate([signal.SIGINT, signal.SIGTERM] * 3):
+        proc = subprocess.Popen([str(executable), "--ros-args", "-p", "rate_hz:=1000.0"], env=ros_env,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        try:
+            time.sleep(2.5 + 0.13 * i)  # started and stepping (start-up takes 1-2 s)
+            sent = time.monotonic()
+            proc.send_signal(signum)
+            out, _ = proc.communicate(timeout=20)
+            stop = time.monotonic() - sent
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        assert "diagnostic OK: running" in out, out
+        assert proc.returncode == 0 and "FATAL" not in out and "Traceback" not in out, out
+        assert stop < 2.0, stop  # measured 0.12-0.20 s
+
+
+def test_clean_tool_leftovers_below_every_domain_are_removed(tmp_path):
+    """`fastdds shm clean` takes port 7000, or 7001 … while another runner's clean holds 7000."""
+    from auv_bringup.launcher import remove_clean_tool_files
+
+    # (high ports of the range: a file name some live process holds in /dev/shm is kept, and a
+    # concurrent clean may hold fastrtps_port7000 right now)
+    names = ["fastrtps_port6999", "fastrtps_port7390", "sem.fastrtps_port7390_mutex", "sem.fastrtps_port7393_mutex",
+             "fastrtps_port7399", "fastrtps_port7400", "sem.fastrtps_port7400_mutex", "fastrtps_7391"]
+    for name in names:
+        (tmp_path / name).write_bytes(b"x")
+    assert remove_clean_tool_files(tmp_path) == 4
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fastrtps_7391", "fastrtps_port6999", "fastrtps_port7400",
+                                                          "sem.fastrtps_port7400_mutex"]
+
+
 def test_port_file_cleanup_is_limited_to_the_domain_and_to_unheld_files(tmp_path):
     """domain_port_files on a fake directory; remove_unheld_port_files on real /dev/shm files."""
     from auv_bringup.launcher import remove_unheld_port_files

@@ -212,9 +212,19 @@ PORT_BASE, DOMAIN_GAIN = 7400, 250
 """RTPS port mapping (PB, DG): the ports of domain d are PB + DG·d … PB + DG·d + DG − 1."""
 
 
-def remove_clean_tool_files() -> None:
-    """``fastdds shm clean`` opens port 7000 (outside every domain's range) and leaves its files."""
-    remove_unheld([SHM_DIR / f"fastrtps_port{CLEAN_TOOL_PORT}", SHM_DIR / f"sem.fastrtps_port{CLEAN_TOOL_PORT}_mutex"])
+def remove_clean_tool_files(shm_dir: Path = SHM_DIR) -> int:
+    """``fastdds shm clean`` opens port 7000 (the next free one, 7001 …, when another clean
+    runs at the same time: two runners on two domains) and leaves its files; the number removed.
+
+    Every port below :data:`PORT_BASE` is outside every domain's range, so an unheld file
+    there is such a leftover.
+    """
+    files = []
+    for path in list(shm_dir.glob("fastrtps_port*")) + list(shm_dir.glob("sem.fastrtps_port*_mutex")):
+        digits = path.name.removeprefix("sem.").removeprefix("fastrtps_port").removesuffix("_mutex")
+        if digits.isdigit() and CLEAN_TOOL_PORT <= int(digits) < PORT_BASE:
+            files.append(path)
+    return remove_unheld(sorted(files))
 
 
 def domain_port_files(domain_id: int, shm_dir: Path = SHM_DIR) -> list[Path]:

@@ -180,9 +180,17 @@ def spin_nodes(factories: Sequence[tuple[str, Callable[[], Node]]], args: list[s
     """
     import gc
     import os
+    import signal
 
     executor_kind = os.environ.get("AUV_EXECUTOR", executor_kind)
-    rclpy.init(args=args)
+    # Our own SIGINT/SIGTERM handlers, not rclpy's: rclpy's shut the context down at once,
+    # under a running callback, whose next publish then raised "publisher's context is
+    # invalid" out of the executor (a FATAL log and exit 1 in 2 of 8 SIGINTs of a 1 kHz
+    # plant). Ours only ask the loop below to stop between two spins (within 0.1 s).
+    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    stop_requests: list[int] = []
+    handlers = {s: signal.signal(s, lambda signum, _frame: stop_requests.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
     nodes: list[Node] = []
     code = 0
     name = ""
@@ -213,10 +221,10 @@ def spin_nodes(factories: Sequence[tuple[str, Callable[[], Node]]], args: list[s
         # event of up to 0.1 s inside the executor (C++ for the EventsExecutor), not one
         # event per Python iteration as spin_once() does; the future never completes.
         never = Future()
-        while rclpy.ok() and not any(getattr(node, "finished", False) for node in nodes):
+        while not stop_requests and rclpy.ok() and not any(getattr(node, "finished", False) for node in nodes):
             executor.spin_until_future_complete(never, timeout_sec=0.1)
-        if rclpy.ok():  # a node finished (the lockstep plant at end_time): deliver what is in flight
-            flush_publishers(nodes)
+        if not stop_requests and rclpy.ok():
+            flush_publishers(nodes)  # a node finished (the lockstep plant at end_time): deliver what is in flight
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:  # configuration errors: say what was wrong, exit non-zero
@@ -226,4 +234,6 @@ def spin_nodes(factories: Sequence[tuple[str, Callable[[], Node]]], args: list[s
         for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
+        for signum, handler in handlers.items():
+            signal.signal(signum, handler)
     return code
