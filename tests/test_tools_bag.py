@@ -317,3 +317,84 @@ def test_recorder_stopped_with_a_backlog_still_writes_every_message(tmp_path):
     gaps = _np.flatnonzero(_np.diff(values) != 1)
     assert values == [float(i) for i in range(burst)], (len(values), values[:2], values[-2:], gaps[:5], output[-300:])
     print(next((line for line in output.splitlines() if "Drained" in line), "nothing drained"))
+
+
+def test_play_delivers_every_message_to_a_reliable_subscriber(session):
+    """The player waits for its reliable subscribers' acknowledgements before it destroys its
+    publishers: before, the last message was lost in 2 plays of 10 here (355 played, 354
+    received). Four plays into one reliable subscriber, each received in full and in order."""
+    import threading
+
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    bag = session["tmp"] / "all"
+    expected = [m.pose.pose.position.x for _, m in read_bag(bag)["/auv/odometry"]]
+    env = tools_ros_env()
+    context = rclpy.Context()
+    received: list[float] = []
+    stop = threading.Event()
+    thread = None
+    try:
+        rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
+        node = rclpy.create_node("play_counter", context=context)
+        node.create_subscription(Odometry, "/auv/odometry", lambda m: received.append(m.pose.pose.position.x),
+                                 QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=len(expected) + 10,
+                                            reliability=ReliabilityPolicy.RELIABLE))
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+
+        def spin() -> None:
+            while not stop.is_set():
+                executor.spin_once(timeout_sec=0.05)
+
+        thread = threading.Thread(target=spin, daemon=True)
+        thread.start()
+        counts = []
+        for _ in range(4):
+            r = auv(env, "bag", "play", str(bag), "--topics", "/auv/odometry", "--rate", "4",
+                    "--wait-for-subscribers", "15")
+            assert r.returncode == 0, r.stderr
+            assert f"Played {len(expected)} messages" in r.stderr, r.stderr
+            deadline = time.monotonic() + 2.0  # every message was acknowledged: only the take is left
+            while len(received) < len(expected) and time.monotonic() < deadline:
+                time.sleep(0.02)
+            time.sleep(0.1)
+            got = list(received)
+            received.clear()
+            counts.append(len(got))
+            assert got == expected, (counts, len(expected), got[-3:], expected[-3:])
+        print(f"\nplay into a reliable subscriber: {counts} of {len(expected)} messages")
+    finally:
+        stop.set()
+        if thread is not None:
+            thread.join(2)
+        rclpy.try_shutdown(context=context)
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def test_play_stops_cleanly_on_sigint_even_with_sigint_ignored(session, processes):
+    """As a shell's background job (SIGINT ignored at start): SIGINT while the player waits for
+    subscribers (before: exit 1, "publisher's context is invalid" traceback) and while it plays
+    in a loop ends it with exit 0, no traceback."""
+    env = tools_ros_env()
+    bag = str(session["tmp"] / "all")
+    waiting = processes.start(auv_cmd("bag", "play", bag, "--wait-for-subscribers", "60"), env,
+                              preexec_fn=_ignore_sigint)
+    looping = processes.start(auv_cmd("bag", "play", bag, "--loop", "--topics", "/standin/best_effort"),
+                              env, preexec_fn=_ignore_sigint)
+    time.sleep(4.0)  # started (about 1.5 s), the first waits for subscribers, the second plays
+    for proc in (waiting, looping):
+        assert proc.poll() is None, proc.communicate()[0]
+        proc.send_signal(signal.SIGINT)
+    for name, proc in (("waiting", waiting), ("looping", looping)):
+        output = proc.communicate(timeout=10)[0]
+        assert proc.returncode == 0 and "Traceback" not in output, (name, proc.returncode, output[-2000:])
+    assert "no subscriber" not in output
+    played = int(output.rsplit("Played ", 1)[1].split()[0])
+    assert played > 0, output

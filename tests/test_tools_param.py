@@ -12,7 +12,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import ProcessGroup  # noqa: E402
-from standin_nodes import tools_ros_env, auv_many, start_standin  # noqa: E402
+from standin_nodes import auv_many, start, start_standin, tools_ros_env  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -65,12 +65,125 @@ def test_list_get_set_round_trips(node_env):
 
 
 def test_unknown_node_and_parameter(node_env):
+    """Each error names the node and the parameter (rclpy's own reason for a set of an
+    undeclared parameter lists none: ``Invalid access to undeclared parameter(s): []``)."""
     t0 = time.monotonic()
-    no_node, no_param = auv_many(node_env, ("param", "get", "/no_such_node", "kp", "--timeout", "2"),
-                                 ("param", "get", "param_standin", "no_such_param"))
+    (no_node, set_no_node, describe_no_node, dump_no_node, no_param, set_no_param,
+     describe_no_param) = auv_many(
+        node_env, ("param", "get", "/no_such_node", "kp", "--timeout", "2"),
+        ("param", "set", "no_such_node", "kp", "1", "--timeout", "2"),
+        ("param", "describe", "no_such_node", "kp", "--timeout", "2"),
+        ("param", "dump", "no_such_node", "--timeout", "2"),
+        ("param", "get", "param_standin", "no_such_param"),
+        ("param", "set", "param_standin", "no_such_param", "1"),
+        ("param", "describe", "param_standin", "no_such_param"))
     assert no_node.returncode == 1 and "node '/no_such_node' not found" in no_node.stderr
+    for r in (set_no_node, describe_no_node, dump_no_node):
+        assert r.returncode == 1 and "node '/no_such_node' not found" in r.stderr, r.stderr
     assert time.monotonic() - t0 < 8.0
-    assert no_param.returncode == 1 and "Parameter not set." in no_param.stdout
+    for verb, r in (("get", no_param), ("set", set_no_param), ("describe", describe_no_param)):
+        assert r.returncode == 1, (verb, r.stdout, r.stderr)
+        assert r.stderr.strip() == (f"auv param {verb}: node '/param_standin' has no parameter "
+                                    f"'no_such_param' (list them with: auv param list /param_standin)")
+        assert r.stdout == "", (verb, r.stdout)
+
+
+DUMP_NODE = """
+import rclpy
+from rclpy.executors import ExternalShutdownException
+rclpy.init()  # reads --ros-args from sys.argv: -p and --params-file
+node = rclpy.create_node("dump_standin")
+for name, value in [("kp", 0.4), ("count", 3), ("mode", "pd"), ("enabled", True), ("gains", [1.0, 2.0]),
+                    ("ids", [1, 2]), ("flags", [True, False]), ("names", ["a", "b"]),
+                    ("limits.depth.max", 100.0), ("label", "0.5"), ("empty", "x"), ("tiny", 1.0)]:
+    node.declare_parameter(name, value)
+print("dump standin ready", flush=True)
+try:
+    rclpy.spin(node)
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+finally:
+    node.destroy_node()
+    rclpy.try_shutdown()
+"""
+
+DUMPED = """/dump_standin:
+  ros__parameters:
+    count: 5
+    empty: ''
+    enabled: false
+    flags:
+    - false
+    - true
+    gains:
+    - 3.5
+    - -4.0
+    ids:
+    - 7
+    kp: 0.7
+    label: 'true'
+    limits:
+      depth:
+        max: 50.0
+    mode: smc
+    names:
+    - x
+    - '1'
+    - ''
+    start_type_description_service: true
+    tiny: -1.5e-12
+    use_sim_time: false
+"""
+
+
+def test_dump_is_a_parameter_file_a_node_accepts(processes, tmp_path):
+    """``param dump``: ros2's layout on stdout; the file (--output) reads back through the
+    project's own loader and, given to a second node with --params-file, restores every value
+    and type (quoted strings that read as other types, nested dotted names, arrays)."""
+    from auv_bringup.graph_config import node_parameters
+
+    first, second = tools_ros_env(), tools_ros_env()
+    assert first["ROS_DOMAIN_ID"] != second["ROS_DOMAIN_ID"]
+    overrides = ["-p", "kp:=0.7", "-p", "count:=5", "-p", "mode:=smc", "-p", "enabled:=false",
+                 "-p", "gains:=[3.5, -4.0]", "-p", "ids:=[7]", "-p", "flags:=[false, true]",
+                 "-p", "names:=[x, '1', '']", "-p", "limits.depth.max:=50.0", "-p", "label:='true'",
+                 "-p", "empty:=''", "-p", "tiny:=-1.5e-12"]
+    start(processes, first, sys.executable, "-c", DUMP_NODE, "--ros-args",
+          *overrides)[1].wait_for("dump standin ready")
+    path = tmp_path / "dump_standin.yaml"
+    printed, written = auv_many(first, ("param", "dump", "dump_standin"),
+                                ("param", "dump", "/dump_standin", "--output", str(path)))
+    assert printed.returncode == 0, printed.stderr
+    assert printed.stdout == DUMPED + "\n"  # ros2 prints yaml.dump's text: a blank line after
+    assert written.returncode == 0, written.stderr
+    assert written.stdout == "" and path.read_text() == DUMPED
+    assert node_parameters(path, "dump_standin") == {
+        "count": 5, "empty": "", "enabled": False, "flags": [False, True], "gains": [3.5, -4.0],
+        "ids": [7], "kp": 0.7, "label": "true", "limits": {"depth": {"max": 50.0}}, "mode": "smc",
+        "names": ["x", "1", ""], "start_type_description_service": True, "tiny": -1.5e-12,
+        "use_sim_time": False}
+
+    start(processes, second, sys.executable, "-c", DUMP_NODE, "--ros-args", "--params-file",
+          str(path))[1].wait_for("dump standin ready")
+    again, kp, label, names, depth_max = auv_many(
+        second, ("param", "dump", "dump_standin"), ("param", "get", "dump_standin", "kp"),
+        ("param", "get", "dump_standin", "label"), ("param", "get", "dump_standin", "names"),
+        ("param", "get", "dump_standin", "limits.depth.max"))
+    assert again.returncode == 0, again.stderr
+    assert again.stdout == printed.stdout
+    assert kp.stdout.strip() == "Double value is: 0.7"
+    assert label.stdout.strip() == "String value is: true"
+    assert names.stdout.strip() == "String values are: ['x', '1', '']"
+    assert depth_max.stdout.strip() == "Double value is: 50.0"
+
+
+def test_parameter_file_text_without_ros():
+    from auv_bringup.tools.param import parameter_file_text
+
+    assert parameter_file_text("/n", {"b": 1, "a.x": "on", "a.y": [1.0]}) == (
+        "/n:\n  ros__parameters:\n    a:\n      x: 'on'\n      y:\n      - 1.0\n    b: 1\n")
+    with pytest.raises(ValueError, match="'a' and 'a.b' cannot both"):
+        parameter_file_text("/n", {"a": 1, "a.b": 2})
 
 
 def test_parameter_value_parsing_without_ros():

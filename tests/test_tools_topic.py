@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -10,7 +12,8 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import ProcessGroup  # noqa: E402
-from standin_nodes import tools_ros_env, auv_many, depth, heave, pitch, pitch_rate, plane, start_standin  # noqa: E402
+from standin_nodes import (LineReader, auv, auv_cmd, auv_many, depth, heave, pitch,  # noqa: E402
+                           pitch_rate, plane, start, start_standin, tools_ros_env)
 
 # ------------------------------------------------------ conversion, no ROS --
 
@@ -199,3 +202,79 @@ def test_echo_list_info_hz(graph):
     assert last[1].startswith("\tmin: ") and " std dev: " in last[1]
     window = int(last[1].rsplit("window: ", 1)[1])
     assert 170 <= window <= 205
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def test_stop_signals_end_hz_and_echo_cleanly_even_with_sigint_ignored(graph, processes):
+    """A shell starts a background job (``auv topic hz X &`` in a script) with SIGINT ignored,
+    and Python keeps it so: rclpy's handler then shut the context down under the tool (exit 1,
+    ``ExternalShutdownException`` traceback). Every verb must end with exit 0, no traceback,
+    after printing what it has, on SIGINT or SIGTERM, whatever the initial SIGINT disposition."""
+    cases = [("hz", signal.SIGINT, True), ("echo", signal.SIGINT, True), ("hz", signal.SIGTERM, False),
+             ("echo", signal.SIGTERM, True)]
+    running = []
+    for verb, sig, ignored in cases:
+        extra = ["--field", "header.stamp.sec"] if verb == "echo" else []
+        proc = processes.start(auv_cmd("topic", verb, "/auv/odometry", *extra), graph,
+                               preexec_fn=_ignore_sigint if ignored else None)
+        running.append((verb, sig, ignored, proc, LineReader(proc)))
+    for verb, _, _, _, reader in running:  # it receives messages: hz printed a rate, echo a value
+        reader.wait_for("average rate:" if verb == "hz" else "---", timeout=30)
+    for _, sig, _, proc, _ in running:
+        proc.send_signal(sig)
+    for verb, sig, ignored, proc, reader in running:
+        code = proc.wait(10)
+        reader.wait_for("<EOF>")
+        output = reader.text()
+        case = f"{verb}, {sig.name}, SIGINT {'ignored' if ignored else 'default'}"
+        assert code == 0 and "Traceback" not in output, (case, code, output[-2000:])
+        if verb == "hz":  # the statistics printed on the way out
+            assert output.splitlines()[-3].startswith("average rate: "), (case, output[-500:])
+        else:
+            assert output.endswith("---\n<EOF>"), (case, output[-500:])
+
+
+LISTENER = """
+import time
+import rclpy
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
+rclpy.init()
+node = rclpy.create_node("odom_listener")
+print("listener ready", flush=True)
+# subscribe a moment after the tool has come up, as a graph node that is still starting does
+while not any(name.startswith("_auv_topic_info_") for name, _ in node.get_node_names_and_namespaces()):
+    time.sleep(0.01)
+time.sleep(0.4)
+node.create_subscription(Odometry, "/auv/odometry", lambda msg: None, 10)
+print("listener subscribed", flush=True)
+try:
+    rclpy.spin(node)
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+finally:
+    node.destroy_node()
+    rclpy.try_shutdown()
+"""
+
+
+def test_info_counts_a_subscriber_that_appears_while_it_discovers(processes):
+    """``topic info`` run while the graph starts: it waits until discovery settles (the
+    endpoints unchanged for 0.5 s), so a subscription created 0.4 s after the listener saw the
+    tool come up is counted. Before, it printed ``Subscription count: 0`` in 4 runs of 6 here
+    (and in 2 of 6 with a publisher and a subscriber started 0.5 s before the tool)."""
+    env = tools_ros_env()
+    start_standin(processes, env, "publisher")
+    _, listener = start(processes, env, sys.executable, "-c", LISTENER)
+    listener.wait_for("listener ready")
+    t0 = time.monotonic()
+    r = auv(env, "topic", "info", "/auv/odometry")
+    elapsed = time.monotonic() - t0
+    assert r.returncode == 0, r.stderr
+    listener.wait_for("listener subscribed", timeout=1.0)
+    assert "Publisher count: 1\n" in r.stdout and "Subscription count: 1\n" in r.stdout, r.stdout
+    assert "Node name: standin_publisher" in r.stdout and "Node name: odom_listener" in r.stdout
+    print(f"\ntopic info: {elapsed:.2f} s with a subscription created during its discovery")

@@ -75,8 +75,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Dispatch to the verb."""
-    return {"record": _record, "info": _info, "play": _play, "reindex": _reindex}[args.verb](args)
+    """Dispatch to the verb.
+
+    ``play`` ends with exit 0 on SIGINT / SIGTERM whatever their initial disposition
+    (:func:`auv_bringup.tools.rosutil.run_stoppable`); ``record`` installs its own handlers.
+    """
+    if args.verb == "play":
+        from auv_bringup.tools.rosutil import run_stoppable
+
+        return run_stoppable(_play, args)
+    return {"record": _record, "info": _info, "reindex": _reindex}[args.verb](args)
 
 
 def _err(verb: str, text: str) -> int:
@@ -415,7 +423,18 @@ def _qos_from_offered(offered: list[Any]) -> Any:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
 
 
+PLAY_FLUSH_TIMEOUT = 5.0
+"""Longest wait, s, at the end of ``play`` for the reliable subscribers to acknowledge."""
+
+
 def _play(args: argparse.Namespace) -> int:
+    """Republish the bag; at the end, wait for the reliable subscribers' acknowledgements.
+
+    Destroying a publisher right after its last ``publish`` dropped that sample for a
+    reliable subscriber that had not acknowledged it yet (540 messages played, 539
+    received, 2 runs in 4): the node's publishers are flushed first (at most
+    :data:`PLAY_FLUSH_TIMEOUT` s). A stop signal ends the playing at once, without it.
+    """
     bag = Path(args.bag_path)
     if not (bag / "metadata.yaml").exists():
         return _err("play", f"'{bag}' has no metadata.yaml; run 'auv bag reindex {bag}' first")
@@ -425,8 +444,10 @@ def _play(args: argparse.Namespace) -> int:
     from rclpy.executors import ExternalShutdownException
     from rosbags.rosbag2 import Reader
 
+    from auv_dynamics.ros_shell import flush_publishers
+
     from auv_bringup.tools.msgutil import MessageTypeError, get_message_class
-    from auv_bringup.tools.rosutil import full_name, tool_node
+    from auv_bringup.tools.rosutil import full_name, sleep, tool_node
 
     wanted = None if args.topics is None else {full_name(t) for t in args.topics}
     with Reader(bag) as reader:
@@ -457,14 +478,15 @@ def _play(args: argparse.Namespace) -> int:
             deadline = time.monotonic() + args.wait_for_subscribers
             while time.monotonic() < deadline and not all(
                     p.get_subscription_count() > 0 for p in publishers.values()):
-                time.sleep(0.05)
+                sleep(0.05)
             missing = [t for t, p in publishers.items() if p.get_subscription_count() == 0]
             if missing:
                 print(f"[WARN] no subscriber on {missing} after {args.wait_for_subscribers:g} s; "
                       f"playing anyway", file=sys.stderr)
-        time.sleep(max(0.0, args.delay))
+        sleep(max(0.0, args.delay))
         t0 = messages[0][1]
         published = 0
+        stopped = False
         try:
             while True:
                 wall0 = time.monotonic()
@@ -487,7 +509,7 @@ def _play(args: argparse.Namespace) -> int:
                             wait = min(wait, next_clock - now)
                         if wait <= 0 and now >= target:
                             break
-                        time.sleep(min(max(wait, 0.0), 0.05))
+                        sleep(min(max(wait, 0.0), 0.05))
                     pub = publishers.get(topic)
                     if pub is not None:
                         pub.publish(raw)
@@ -495,6 +517,11 @@ def _play(args: argparse.Namespace) -> int:
                 if not args.loop:
                     break
         except (KeyboardInterrupt, ExternalShutdownException):
-            pass
+            stopped = True
+        if not stopped:
+            flushed = flush_publishers([node], PLAY_FLUSH_TIMEOUT)
+            if not flushed:
+                print(f"[WARN] a reliable subscriber had not acknowledged every message "
+                      f"{PLAY_FLUSH_TIMEOUT:g} s after the last one", file=sys.stderr)
     print(f"Played {published} messages from '{bag}'", file=sys.stderr)
     return 0

@@ -1,9 +1,11 @@
-"""``auv param list|get|set|describe``: the ros2 param verbs, through the standard parameter services.
+"""``auv param list|get|set|describe|dump``: the ros2 param verbs, through the standard parameter services.
 
 Works on any ROS 2 node (rcl_interfaces ListParameters / GetParameters /
 SetParameters / DescribeParameters). ``set`` parses VALUE as YAML like ros2, and
 converts integers to floats when the parameter is currently a double (ros2 would
-send an integer, which rclpy rejects for a double parameter).
+send an integer, which rclpy rejects for a double parameter). ``dump`` prints the
+node's parameters as a ROS parameter file (``ros2 param dump``'s layout), which
+``--ros-args --params-file`` accepts.
 """
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ import argparse
 import sys
 from typing import Any
 
-HELP = "Inspect and change node parameters: list, get, set, describe (like 'ros2 param')."
+HELP = "Inspect and change node parameters: list, get, set, describe, dump (like 'ros2 param')."
 
 _LABELS = {  # ParameterType value → ros2 param get label
     1: "Boolean value is:", 2: "Integer value is:", 3: "Double value is:", 4: "String value is:",
@@ -23,7 +25,7 @@ _TYPE_NAMES = {0: "not set", 1: "boolean", 2: "integer", 3: "double", 4: "string
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Sub-verbs ``list``, ``get``, ``set``, ``describe``."""
+    """Sub-verbs ``list``, ``get``, ``set``, ``describe``, ``dump``."""
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
     p = verbs.add_parser("list", help="Output a list of the parameters of a node (or of all nodes)")
     p.add_argument("node_name", nargs="?", default=None, help="e.g. /depth_autopilot or depth_autopilot")
@@ -41,11 +43,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("node_name")
     p.add_argument("parameter_name")
     p.add_argument("--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)")
+    p = verbs.add_parser("dump", help="Output the parameters of a node as a ROS parameter file (YAML), "
+                         "loadable with --ros-args --params-file")
+    p.add_argument("node_name")
+    p.add_argument("-o", "--output", default=None, metavar="FILE",
+                   help="Write the parameter file to FILE instead of stdout")
+    p.add_argument("--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Dispatch to the verb."""
-    return {"list": _list, "get": _get, "set": _set, "describe": _describe}[args.verb](args)
+    """Dispatch to the verb; SIGINT / SIGTERM end it with exit 0 (like Ctrl-C for ros2)."""
+    from auv_bringup.tools.rosutil import run_stoppable
+
+    return run_stoppable({"list": _list, "get": _get, "set": _set, "describe": _describe,
+                          "dump": _dump}[args.verb], args)
 
 
 class ServiceError(RuntimeError):
@@ -53,15 +64,15 @@ class ServiceError(RuntimeError):
 
 
 def _call(node: Any, srv_type: Any, node_name: str, service: str, request: Any, timeout: float) -> Any:
-    import rclpy
+    from auv_bringup.tools.rosutil import spin_until, wait_for_service
 
     client = node.create_client(srv_type, f"{node_name}/{service}")
     try:
-        if not client.wait_for_service(timeout_sec=timeout):
+        if not wait_for_service(client, timeout):
             raise ServiceError(f"node '{node_name}' not found (no '{node_name}/{service}' service "
                                f"after {timeout:g} s)")
         future = client.call_async(request)
-        rclpy.spin_until_future_complete(node, future, timeout_sec=max(timeout, 2.0))
+        spin_until(node, future.done, timeout=max(timeout, 2.0))
         if not future.done() or future.result() is None:
             raise ServiceError(f"'{node_name}/{service}' did not answer")
         return future.result()
@@ -135,9 +146,7 @@ def _list_names(node: Any, node_name: str, timeout: float) -> list[str]:
 
 
 def _list(args: argparse.Namespace) -> int:
-    import time
-
-    from auv_bringup.tools.rosutil import tool_node
+    from auv_bringup.tools.rosutil import sleep, tool_node
 
     with tool_node("param") as node:
         try:
@@ -145,7 +154,7 @@ def _list(args: argparse.Namespace) -> int:
                 for name in _list_names(node, _node_name(args.node_name), args.timeout):
                     print(f"  {name}")
                 return 0
-            time.sleep(1.0)  # discovery
+            sleep(1.0)  # discovery
             for name, ns in sorted(node.get_node_names_and_namespaces(), key=lambda x: (x[1], x[0])):
                 if name.startswith("_"):
                     continue
@@ -169,14 +178,29 @@ def _get_values(node: Any, node_name: str, names: list[str], timeout: float) -> 
     return list(_call(node, GetParameters, node_name, "get_parameters", req, timeout).values)
 
 
+def _declared(node: Any, node_name: str, name: str, timeout: float) -> bool:
+    """Whether the node lists ``name`` (a declared parameter without a value is listed)."""
+    return name in _list_names(node, node_name, timeout)
+
+
+def _no_parameter(verb: str, node_name: str, name: str) -> int:
+    return _fail(verb, f"node '{node_name}' has no parameter '{name}' "
+                 f"(list them with: auv param list {node_name})")
+
+
 def _get(args: argparse.Namespace) -> int:
     from auv_bringup.tools.rosutil import tool_node
 
+    node_name = _node_name(args.node_name)
     with tool_node("param") as node:
         try:
-            values = _get_values(node, _node_name(args.node_name), [args.parameter_name], args.timeout)
+            values = _get_values(node, node_name, [args.parameter_name], args.timeout)
+            # an empty answer: not declared, or (rclpy) declared without a value
+            declared = bool(values) or _declared(node, node_name, args.parameter_name, args.timeout)
         except ServiceError as exc:
             return _fail("get", str(exc))
+    if not declared:
+        return _no_parameter("get", node_name, args.parameter_name)
     if not values or values[0].type == 0:
         print("Parameter not set.")
         return 1
@@ -184,6 +208,10 @@ def _get(args: argparse.Namespace) -> int:
     value = value_of(pv)
     print(f"{_LABELS[pv.type]} {value}")
     return 0
+
+
+_UNDECLARED_REASON = "Invalid access to undeclared parameter"
+"""Start of rclpy's reason for a set of an undeclared parameter (it lists none of them)."""
 
 
 def _set(args: argparse.Namespace) -> int:
@@ -196,6 +224,9 @@ def _set(args: argparse.Namespace) -> int:
     with tool_node("param") as node:
         try:
             current = _get_values(node, node_name, [args.parameter_name], args.timeout)
+            # rclpy's own reason names no parameter ("undeclared parameter(s): []"): check first
+            if not current and not _declared(node, node_name, args.parameter_name, args.timeout):
+                return _no_parameter("set", node_name, args.parameter_name)
             current_type = current[0].type if current else None
             req = SetParameters.Request(parameters=[Parameter(
                 name=args.parameter_name, value=parameter_value(args.value, current_type))])
@@ -206,6 +237,8 @@ def _set(args: argparse.Namespace) -> int:
     if res.successful:
         print("Set parameter successful")
         return 0
+    if res.reason.startswith(_UNDECLARED_REASON):  # undeclared since the check
+        return _no_parameter("set", node_name, args.parameter_name)
     print(f"Setting parameter failed: {res.reason}", file=sys.stderr)
     return 1
 
@@ -215,15 +248,15 @@ def _describe(args: argparse.Namespace) -> int:
 
     from auv_bringup.tools.rosutil import tool_node
 
+    node_name = _node_name(args.node_name)
     with tool_node("param") as node:
         try:
             req = DescribeParameters.Request(names=[args.parameter_name])
-            result = _call(node, DescribeParameters, _node_name(args.node_name), "describe_parameters",
-                           req, args.timeout)
+            result = _call(node, DescribeParameters, node_name, "describe_parameters", req, args.timeout)
         except ServiceError as exc:
             return _fail("describe", str(exc))
     if not result.descriptors:
-        return _fail("describe", f"parameter '{args.parameter_name}' not declared")
+        return _no_parameter("describe", node_name, args.parameter_name)
     d = result.descriptors[0]
     print(f"Parameter name: {d.name}")
     print(f"  Type: {_TYPE_NAMES.get(d.type, d.type)}")
@@ -245,4 +278,87 @@ def _describe(args: argparse.Namespace) -> int:
     if constraints:
         print("  Constraints:")
         print("\n".join(constraints))
+    return 0
+
+
+def parameter_file_text(node_name: str, parameters: dict[str, Any]) -> str:
+    """One node's ROS parameter file, in ``ros2 param dump``'s layout (PyYAML block style).
+
+    Parameters
+    ----------
+    node_name : str
+        Fully qualified node name, e.g. ``/depth_autopilot`` (the file's top-level key).
+    parameters : dict
+        {parameter name: Python value}. Names are nested at each ``.``, as ros2 does
+        (``limits.max: 1.0`` becomes ``limits:`` / ``max: 1.0``); keys are sorted.
+
+    Returns
+    -------
+    str
+        ``/<node>:`` / ``  ros__parameters:`` / ``    name: value`` lines; strings that
+        read as another type are quoted, so ``--params-file`` restores every type.
+
+    Raises
+    ------
+    ValueError
+        Two names that cannot both be written (``a`` and ``a.b``).
+    """
+    import yaml
+
+    tree: dict[str, Any] = {}
+    for name in sorted(parameters):
+        *parents, leaf = name.split(".")
+        level = tree
+        for i, part in enumerate(parents):
+            level = level.setdefault(part, {})
+            if not isinstance(level, dict):
+                raise ValueError(f"parameters '{'.'.join(parents[:i + 1])}' and '{name}' cannot both "
+                                 f"be written to a parameter file")
+        if isinstance(level.get(leaf), dict):
+            raise ValueError(f"parameter '{name}' and the parameters under '{name}.' cannot both "
+                             f"be written to a parameter file")
+        level[leaf] = parameters[name]
+    return yaml.dump({node_name: {"ros__parameters": tree}}, default_flow_style=False)
+
+
+def _dump(args: argparse.Namespace) -> int:
+    """``ros2 param dump``: every listed parameter with its value, as a parameter file.
+
+    A declared parameter without a value is left out with a warning: ros2 writes ``null``,
+    which rcl reads back as the string ``"null"``.
+    """
+    from pathlib import Path
+
+    from auv_bringup.tools.rosutil import tool_node
+
+    node_name = _node_name(args.node_name)
+    with tool_node("param") as node:
+        try:
+            names = _list_names(node, node_name, args.timeout)
+            values = _get_values(node, node_name, names, args.timeout) if names else []
+            if len(values) != len(names):
+                # rclpy answers nothing at all if one of them has no value: ask one by one
+                values = [(_get_values(node, node_name, [name], args.timeout) or [None])[0]
+                          for name in names]
+        except ServiceError as exc:
+            return _fail("dump", str(exc))
+    parameters: dict[str, Any] = {}
+    for name, pv in zip(names, values):
+        if pv is None or pv.type == 0:
+            print(f"auv param dump: [WARN] parameter '{name}' of '{node_name}' has no value; "
+                  f"left out of the file", file=sys.stderr)
+            continue
+        parameters[name] = value_of(pv)
+    try:
+        text = parameter_file_text(node_name, parameters)
+    except ValueError as exc:
+        return _fail("dump", f"{node_name}: {exc}")
+    if args.output is None:
+        print(text)  # ros2 param dump prints yaml.dump's text the same way (blank line after)
+        return 0
+    try:
+        Path(args.output).write_text(text)
+    except OSError as exc:
+        return _fail("dump", f"cannot write '{args.output}': {exc}")
+    print(f"Wrote {len(parameters)} parameters of '{node_name}' to '{args.output}'", file=sys.stderr)
     return 0

@@ -5,6 +5,7 @@ import argparse
 import math
 import sys
 import time
+from typing import Any
 
 HELP = "Inspect topics: list, info, hz, echo (like 'ros2 topic')."
 
@@ -57,8 +58,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Dispatch to the verb."""
-    return {"list": _list, "info": _info, "hz": _hz, "echo": _echo}[args.verb](args)
+    """Dispatch to the verb; SIGINT / SIGTERM end every verb with exit 0 (like Ctrl-C for ros2)."""
+    from auv_bringup.tools.rosutil import run_stoppable
+
+    return run_stoppable({"list": _list, "info": _info, "hz": _hz, "echo": _echo}[args.verb], args)
 
 
 def _err(verb: str, text: str) -> int:
@@ -67,7 +70,7 @@ def _err(verb: str, text: str) -> int:
 
 
 def _list(args: argparse.Namespace) -> int:
-    from auv_bringup.tools.rosutil import tool_node, topic_types
+    from auv_bringup.tools.rosutil import sleep, tool_node, topic_types
 
     with tool_node("topic_list") as node:
         # no daemon: wait for discovery until the graph looks settled (unchanged for
@@ -75,13 +78,16 @@ def _list(args: argparse.Namespace) -> int:
         deadline = time.monotonic() + max(0.0, args.spin_time)
         topics = topic_types(node)
         stable_since = time.monotonic()
-        while time.monotonic() < deadline:
-            time.sleep(0.1)
-            now_topics = topic_types(node)
-            if now_topics != topics:
-                topics, stable_since = now_topics, time.monotonic()
-            elif set(topics) - {"/parameter_events", "/rosout"} and time.monotonic() - stable_since > 1.5:
-                break
+        try:
+            while time.monotonic() < deadline:
+                sleep(0.1)
+                now_topics = topic_types(node)
+                if now_topics != topics:
+                    topics, stable_since = now_topics, time.monotonic()
+                elif set(topics) - {"/parameter_events", "/rosout"} and time.monotonic() - stable_since > 1.5:
+                    break
+        except KeyboardInterrupt:
+            pass  # stopped during discovery: print what was found so far
     for name in sorted(topics):
         if args.show_types:
             print(f"{name} [{', '.join(topics[name])}]")
@@ -91,26 +97,13 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
-    from auv_bringup.tools.rosutil import full_name, tool_node, topic_types
+    from auv_bringup.tools.rosutil import full_name, tool_node
 
     topic = full_name(args.topic_name)
     with tool_node("topic_info") as node:
-        deadline = time.monotonic() + max(0.0, args.timeout)
-        types: list[str] = []
-        while time.monotonic() < deadline:
-            types = topic_types(node).get(topic, [])
-            pubs = node.get_publishers_info_by_topic(topic) if types else []
-            # endpoints can be discovered before their node's name: wait for the names too
-            if pubs and all(p.node_name != "_NODE_NAME_UNKNOWN_" for p in pubs + list(
-                    node.get_subscriptions_info_by_topic(topic))):
-                time.sleep(0.2)
-                break
-            time.sleep(0.05)
-        types = topic_types(node).get(topic, [])
+        types, pubs, subs = settled_endpoints(node, topic, args.timeout)
         if not types:
             return _err("info", f"Unknown topic '{topic}'")
-        pubs = node.get_publishers_info_by_topic(topic)
-        subs = node.get_subscriptions_info_by_topic(topic)
     print(f"Type: {'; '.join(types)}\n")
     print(f"Publisher count: {len(pubs)}\n")
     for info in pubs:
@@ -119,6 +112,51 @@ def _info(args: argparse.Namespace) -> int:
     for info in subs:
         print(f"{info}\n")
     return 0
+
+
+INFO_SETTLE = 0.5
+"""``topic info``: seconds the topic's endpoints (and the graph's nodes) must stay unchanged."""
+
+
+def settled_endpoints(node: Any, topic: str, timeout: float) -> tuple[list[str], list[Any], list[Any]]:
+    """(types, publisher infos, subscription infos) of ``topic`` once discovery has settled.
+
+    A fresh node discovers the graph's participants one by one, and a node that is still
+    starting creates its endpoints after its participant: right after a graph started,
+    ``topic info`` reported the publisher but ``Subscription count: 0``. Settled: the topic
+    has a publisher, every endpoint's node name is known, and the endpoints and the node
+    list have not changed for :data:`INFO_SETTLE` s. Gives up after ``timeout`` s with what
+    is known then (a topic with subscriptions only is reported after ``timeout``: its
+    publisher's participant may be discovered seconds late, Fast DDS re-announces it).
+    """
+    from auv_bringup.tools.rosutil import sleep, topic_types
+
+    def snapshot() -> tuple:
+        types = topic_types(node).get(topic, [])
+        pubs = node.get_publishers_info_by_topic(topic) if types else []
+        subs = node.get_subscriptions_info_by_topic(topic) if types else []
+        nodes = sorted(node.get_node_names_and_namespaces())
+        key = (tuple(types), nodes,
+               sorted((p.node_namespace, p.node_name, tuple(p.endpoint_gid)) for p in pubs),
+               sorted((p.node_namespace, p.node_name, tuple(p.endpoint_gid)) for p in subs))
+        return key, types, pubs, subs
+
+    start = time.monotonic()
+    deadline = start + max(0.0, timeout)
+    key, types, pubs, subs = snapshot()
+    stable_since = start
+    while time.monotonic() < deadline:
+        sleep(0.05)
+        now_key, types, pubs, subs = snapshot()
+        now = time.monotonic()
+        if now_key != key:
+            key, stable_since = now_key, now
+            continue
+        # endpoints can be discovered before their node's name: wait for the names too
+        names_known = all(p.node_name != "_NODE_NAME_UNKNOWN_" for p in pubs + subs)
+        if pubs and names_known and now - stable_since >= INFO_SETTLE:
+            break
+    return types, pubs, subs
 
 
 def hz_statistics(stamps_s: list[float]) -> tuple[float, float, float, float, int] | None:
@@ -190,14 +228,15 @@ def _hz(args: argparse.Namespace) -> int:
                 return True
             return args.duration is not None and now - start >= args.duration
 
+        stopped = False
         try:
             spin_until(node, done)
-        except KeyboardInterrupt:
-            pass
+        except KeyboardInterrupt:  # Ctrl-C, SIGINT or SIGTERM: the last statistics, exit 0
+            stopped = True
         report()
         if received[0] < 2:
             print(f"auv topic hz: fewer than 2 messages received on '{topic}'", file=sys.stderr)
-            return 1
+            return 0 if stopped else 1
     return 0
 
 
