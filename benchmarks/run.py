@@ -78,7 +78,24 @@ def machine() -> dict:
             versions[name] = "not installed"
     load = os.getloadavg()
     return {"nproc": os.cpu_count(), "cpu": cpu, "python": platform.python_version(),
-            "platform": platform.platform(), "packages": versions, "load_average_at_start": load[0]}
+            "platform": platform.platform(), "packages": versions, "load_average_at_start": load[0],
+            "yardstick": yardstick()}
+
+
+def yardstick() -> dict:
+    """Single-core speed, to compare results taken on different machines.
+
+    ``python_us``: ``sum(range(1000))``; ``numpy_us``: one ``(1000, 4) @ (4,)`` product, the
+    size of a Monte-Carlo step's operations (best of 5 timeit repeats, µs). Machines of this
+    project's sessions differed by 2-3x on both (Intel Xeon against AMD EPYC).
+    """
+    import timeit
+
+    def best_us(statement: str, setup: str, number: int) -> float:
+        return min(timeit.repeat(statement, setup, repeat=5, number=number)) / number * 1e6
+
+    return {"python_us": best_us("sum(range(1000))", "", 2000),
+            "numpy_us": best_us("a @ c", "import numpy as np; a = np.ones((1000, 4)); c = np.ones(4)", 2000)}
 
 
 # -- Monte Carlo -------------------------------------------------------------------------
@@ -500,7 +517,9 @@ def markdown(results: dict) -> str:
     m = results["machine"]
     lines.append(f"Machine: {m['nproc']} × {m['cpu']}, Python {m['python']}, "
                  + ", ".join(f"{k} {v}" for k, v in m["packages"].items())
-                 + f"; load average at start {m['load_average_at_start']:.2f}.")
+                 + f"; load average at start {m['load_average_at_start']:.2f}"
+                 + (f"; yardstick: sum(range(1000)) {m['yardstick']['python_us']:.1f} µs, "
+                    f"(1000, 4) @ (4,) {m['yardstick']['numpy_us']:.1f} µs." if "yardstick" in m else "."))
     lines.append("")
     lines.append("| benchmark | result | target |")
     lines.append("|---|---|---|")

@@ -22,6 +22,7 @@ def test_bench_harness_runs_with_tiny_sizes(tmp_path, ros_env):
     assert proc.returncode == 0, proc.stderr[-3000:]
     results = json.loads(out.read_text())
     assert results["quick"] is True and results["machine"]["nproc"] >= 1
+    assert all(0 < results["machine"]["yardstick"][k] < 1e4 for k in ("python_us", "numpy_us"))
     mc = results["mc"]
     for key in ("ours", "forced_response", "solve_ivp"):
         assert mc[key]["runs_per_s"] > 0 and math.isfinite(mc[key]["runs_per_s"])

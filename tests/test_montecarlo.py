@@ -91,6 +91,30 @@ def test_a_failing_worker_is_reported_not_hung(model, settings, monkeypatch):
         study.run_mode("lq_servo", workers=2)
 
 
+def test_every_worker_runs_blas_single_threaded_and_the_caller_gets_its_pools_back(model, settings, monkeypatch,
+                                                                                    tmp_path):
+    """The processes are the parallelism: BLAS pools of one thread in each shard, restored after."""
+    from threadpoolctl import threadpool_info
+
+    def blas_threads() -> list[int]:
+        return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+    study = make_study(model, settings, runs=4, duration=1.0)
+    original = mc.Study._run_shard
+
+    def noting_threads(self, mode, first, stop, progress, keep_run):
+        (tmp_path / f"shard_{first}").write_text(json.dumps(blas_threads()))
+        return original(self, mode, first, stop, progress, keep_run)
+
+    before = blas_threads()
+    assert before, "numpy's BLAS is not visible to threadpoolctl"
+    monkeypatch.setattr(mc.Study, "_run_shard", noting_threads)
+    study.run_mode("lq_servo", workers=2)  # shard 0 here, shard 2 in a forked child
+    for first in (0, 2):
+        assert json.loads((tmp_path / f"shard_{first}").read_text()) == [mc.BLAS_THREADS] * len(before), first
+    assert blas_threads() == before
+
+
 def test_truths_differ_from_the_design_within_the_uncertainty(model):
     draw = mc.draw_truths(500, 0.2, 1)
     assert np.all(np.abs(draw.factors - 1) <= 0.2) and np.all(np.abs(draw.input_factors - 1) <= 0.2)

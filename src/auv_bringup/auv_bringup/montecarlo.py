@@ -247,13 +247,19 @@ class Study:
         ``workers`` > 1 splits the runs into that many contiguous shards, each a batch in its
         own forked process (this one runs the first); every run keeps its truth and its noise
         stream (``run_index`` offset), so the result is identical to one batch.
+
+        BLAS runs single-threaded meanwhile (:data:`BLAS_THREADS`): the parallelism is the
+        processes.
         """
+        from threadpoolctl import threadpool_limits
+
         start = time.perf_counter()
         shards = shard_bounds(len(self.truths), workers)
-        if len(shards) == 1:
-            result = self._run_shard(mode, 0, len(self.truths), progress, keep_run)
-        else:
-            result = _run_forked(self, mode, shards, progress, keep_run)
+        with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):  # inherited by the forked workers
+            if len(shards) == 1:
+                result = self._run_shard(mode, 0, len(self.truths), progress, keep_run)
+            else:
+                result = _run_forked(self, mode, shards, progress, keep_run)
         result["wall_time_s"] = time.perf_counter() - start
         result["workers"] = len(shards)
         return result
@@ -290,6 +296,12 @@ def default_workers(runs: int) -> int:
 MIN_RUNS_PER_WORKER = 100
 """Runs below which a shard is not worth its own process."""
 
+BLAS_THREADS = 1
+"""OpenBLAS threads per process during a study. With its default (one per CPU) the pools of
+two forked workers spun against the workers' own threads: 1000 runs × 60 s took 4.2–6.3 s
+with both CPUs 100 % busy (12.6 CPU-s) in 3 of 4 tries, against 1.40–1.47 s at one thread
+(Intel Xeon); on a slower AMD EPYC, 4.0–6.2 s (7.6–12.3 CPU-s) against 3.6–4.0 s (7.2–7.8)."""
+
 
 def shard_bounds(runs: int, workers: int) -> list[tuple[int, int]]:
     """Contiguous (first, stop) run ranges, ``workers`` of them at most, sizes within one."""
@@ -308,7 +320,7 @@ def _run_forked(study: Study, mode: str, shards: list[tuple[int, int]], progress
     children = []
     for first, stop in shards[1:]:
         reader, writer = context.Pipe(duplex=False)
-        with warnings.catch_warnings():  # Python ≥ 3.12 warns about fork with threads (BLAS pools, idle here)
+        with warnings.catch_warnings():  # Python ≥ 3.12 warns about fork with threads (BLAS pools, limited to BLAS_THREADS)
             warnings.simplefilter("ignore", DeprecationWarning)
             child = context.Process(target=_shard_child, args=(study, mode, first, stop, keep_run, writer), daemon=True)
             child.start()
