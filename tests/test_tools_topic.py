@@ -250,7 +250,7 @@ while not any(name.startswith("_auv_topic_info_") for name, _ in node.get_node_n
     time.sleep(0.01)
 time.sleep(0.4)
 node.create_subscription(Odometry, "/auv/odometry", lambda msg: None, 10)
-print("listener subscribed", flush=True)
+print(f"listener subscribed at {time.monotonic():.3f}", flush=True)
 try:
     rclpy.spin(node)
 except (KeyboardInterrupt, ExternalShutdownException):
@@ -261,20 +261,40 @@ finally:
 """
 
 
+SUBSCRIBED_BEFORE_END = 0.3
+"""s: a subscription created this long before ``topic info`` exits falls inside its 0.5 s settle window."""
+
+
 def test_info_counts_a_subscriber_that_appears_while_it_discovers(processes):
     """``topic info`` run while the graph starts: it waits until discovery settles (the
     endpoints unchanged for 0.5 s), so a subscription created 0.4 s after the listener saw the
     tool come up is counted. Before, it printed ``Subscription count: 0`` in 4 runs of 6 here
-    (and in 2 of 6 with a publisher and a subscriber started 0.5 s before the tool)."""
+    (and in 2 of 6 with a publisher and a subscriber started 0.5 s before the tool).
+
+    The listener has to see the tool first: on a slow machine it sometimes saw it only after
+    the tool had finished (1 run in 4, an AMD EPYC VM), and then the case did not happen at
+    all. Such an attempt is told by the clocks (CLOCK_MONOTONIC is the machine's) and retried;
+    an attempt in which the subscription came in time must count it."""
     env = tools_ros_env()
     start_standin(processes, env, "publisher")
-    _, listener = start(processes, env, sys.executable, "-c", LISTENER)
-    listener.wait_for("listener ready")
-    t0 = time.monotonic()
-    r = auv(env, "topic", "info", "/auv/odometry")
-    elapsed = time.monotonic() - t0
-    assert r.returncode == 0, r.stderr
-    listener.wait_for("listener subscribed", timeout=1.0)
+    for attempt in range(4):
+        listener_proc, listener = start(processes, env, sys.executable, "-c", LISTENER)
+        listener.wait_for("listener ready")
+        t0 = time.monotonic()
+        r = auv(env, "topic", "info", "/auv/odometry")
+        ended = time.monotonic()
+        assert r.returncode == 0, r.stderr
+        try:
+            subscribed_at = float(listener.wait_for("listener subscribed", timeout=2.0).split()[-1])
+        except AssertionError:
+            subscribed_at = math.inf
+        if subscribed_at <= ended - SUBSCRIBED_BEFORE_END:
+            break
+        listener_proc.send_signal(signal.SIGINT)
+        listener_proc.wait(10)
+        print(f"\nattempt {attempt}: the listener subscribed {subscribed_at - ended:+.2f} s after topic info ended")
+    else:
+        pytest.fail("in 4 attempts the listener never subscribed while topic info was discovering")
     assert "Publisher count: 1\n" in r.stdout and "Subscription count: 1\n" in r.stdout, r.stdout
     assert "Node name: standin_publisher" in r.stdout and "Node name: odom_listener" in r.stdout
-    print(f"\ntopic info: {elapsed:.2f} s with a subscription created during its discovery")
+    print(f"\ntopic info: {ended - t0:.2f} s, the subscription created {ended - subscribed_at:.2f} s before its end")
