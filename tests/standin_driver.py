@@ -14,8 +14,9 @@ It honours only the README's topic contract, nothing of the plant node:
 Faults (``--faults``, a comma list of ``kind@start`` or ``kind@start/length`` with start
 in s after the first step, lasting ``length`` or ``--fault-duration`` s): ``nan`` (position.z NaN), ``inf`` (angular.y
 inf), ``depth`` (z = 5000 m), ``pitch`` (θ = 70°), ``frame`` (frame ids ``map_ned`` /
-``base_link``: mixed convention), ``duplicate`` (the previous stamp again), ``old``
-(stamp 0.2 s in the past), ``stale`` (nothing published).
+``base_link``: mixed convention), ``duplicate`` (the previous stamp again, with the new
+state), ``repeat`` (every message published twice, as the lockstep plant re-sends an
+unanswered step), ``old`` (stamp 0.2 s in the past), ``stale`` (nothing published).
 
 Run: ``python tests/standin_driver.py --log out.csv --convention enu --rate 50 --duration 30``.
 """
@@ -123,7 +124,10 @@ class StandinDriver(Node):
                 stamp = self.last_stamp - 200_000_000
             else:
                 self.last_stamp = stamp
-            self.pub.publish(self._odometry(stamp, measured, fault))
+            message = self._odometry(stamp, measured, fault)
+            self.pub.publish(message)
+            if fault == "repeat":
+                self.pub.publish(message)
         self.log.write(f"{time.time():.4f},{stamp},{','.join(f'{v:.6f}' for v in self.plant.state)},"
                        f"{self.plant.plane:.6f},{self.command!r},{self.commands},{fault},{self.estimate_z:.6f}\n")
         self.plant.step(self.command if math.isfinite(self.command) else 0.0)

@@ -39,7 +39,10 @@ def recorded(tmp_path_factory):
 
     tmp = tmp_path_factory.mktemp("record")
     bag = tmp / "bag"
-    run = launch(make_ros_env(), tmp, "--sim-time", "--duration", "20", "--mode", "smc", "--record", str(bag),
+    # 60 s: a recorder slower than the lockstep loop falls behind steadily; with rclpy's
+    # SingleThreadedExecutor it lost 20 % of a 60 s run on a slow VM (its 2000-message queues
+    # overflowed after ~30 s), none of a 20 s one
+    run = launch(make_ros_env(), tmp, "--sim-time", "--duration", "60", "--mode", "smc", "--record", str(bag),
                  "-p", "cage_target.motion:=sine", "-p", "auv_plant.initial_depth:=10.0")
     assert run.returncode == 0, run.output[-3000:]
     return bag, run, read_bag(bag)
@@ -50,12 +53,12 @@ def test_bag_has_every_graph_topic_with_its_type_and_rate(recorded):
     types = messages["_types"]
     for topic, msgtype in GRAPH_TOPICS.items():
         assert types.get(topic) == msgtype, topic
-    steps = 2000  # 20 s at 100 Hz; the plant stops at t = 20 s before publishing it
+    steps = 6000  # 60 s at 100 Hz; the plant stops at t = 60 s before publishing it
     # complete from step 0: the recorder subscribes to the command topic (which the plant waits
     # for) only once it holds every other graph topic (auv launch passes --hold/--hold-until)
     assert len(messages["/auv/plane_angle_cmd"]) == steps
     for topic, count in (("/auv/odometry", steps), ("/depth_autopilot/state_estimate", steps),
-                         ("/cage/odometry", steps + 1), ("/cage/accel", steps + 1)):  # the cage's sample 20 s ahead
+                         ("/cage/odometry", steps + 1), ("/cage/accel", steps + 1)):  # the cage's sample 60 s ahead
         stamps = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in messages[topic]}
         assert stamps == {k * 10_000_000 for k in range(count)}, (topic, len(stamps))
     clock = {m.clock.sec * 10**9 + m.clock.nanosec for _, m in messages["/clock"]}

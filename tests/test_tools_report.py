@@ -173,3 +173,61 @@ def test_report_depth_offset_and_errors(recorded, tmp_path):
     assert summary["peak_depth_error_m"] == pytest.approx(np.max(np.abs(e)), rel=1e-9)
     r = auv(tools_ros_env(), "report", str(tmp_path / "nothing"), "-o", str(tmp_path / "x"))
     assert r.returncode == 1 and "no such bag directory or CSV file" in r.stderr
+
+
+def test_a_repeated_stamp_counts_once_in_the_report(tmp_path):
+    """A bag holding one odometry twice (the lockstep plant's re-send of a slow step): the
+    report keeps the first copy, says so, and its phase plot's de/dt stays finite (both
+    copies gave a zero interval, a division by zero in np.gradient: seen in `auv demo`)."""
+    import warnings
+
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from auv_bringup.tools.report import format_table, load_bag, make_report
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    Odometry, Float64 = store.types["nav_msgs/msg/Odometry"], store.types["std_msgs/msg/Float64"]
+    Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    geo = {name: store.types[f"geometry_msgs/msg/{name}"] for name in (
+        "PoseWithCovariance", "Pose", "Point", "Quaternion", "TwistWithCovariance", "Twist", "Vector3")}
+
+    def odometry(stamp_ns: int, z: float):
+        pose = geo["Pose"](position=geo["Point"](x=0.0, y=0.0, z=z), orientation=geo["Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0))
+        twist = geo["Twist"](linear=geo["Vector3"](x=0.0, y=0.0, z=0.0), angular=geo["Vector3"](x=0.0, y=0.0, z=0.0))
+        return Odometry(header=Header(stamp=Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9), frame_id="odom_ned"),
+                        child_frame_id="base_link_frd",
+                        pose=geo["PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+                        twist=geo["TwistWithCovariance"](twist=twist, covariance=np.zeros(36)))
+
+    bag = tmp_path / "bag"
+    steps, repeated_step = 300, 120
+    with Writer(bag, version=9) as writer:
+        odom = writer.add_connection("/auv/odometry", "nav_msgs/msg/Odometry", typestore=store)
+        cage = writer.add_connection("/cage/odometry", "nav_msgs/msg/Odometry", typestore=store)
+        plane = writer.add_connection("/auv/plane_angle_cmd", "std_msgs/msg/Float64", typestore=store)
+        rx = 1_000_000_000
+        for k in range(steps):
+            stamp = k * 10_000_000
+            copies = 2 if k == repeated_step else 1
+            for _ in range(copies):
+                rx += 1_000_000
+                writer.write(odom, rx, store.serialize_cdr(odometry(stamp, 10.0 + 0.1 * np.sin(k / 30)), "nav_msgs/msg/Odometry"))
+            writer.write(cage, rx, store.serialize_cdr(odometry(stamp, 10.0), "nav_msgs/msg/Odometry"))
+            writer.write(plane, rx + 1, store.serialize_cdr(Float64(data=0.01 * k), "std_msgs/msg/Float64"))
+    run = load_bag(bag)
+    assert len(run["t"]) == steps and np.all(np.diff(run["t"]) > 0)
+    assert run["repeated_stamps"] == {"/auv/odometry": 1, "/cage/odometry": 0}
+    np.testing.assert_allclose(run["z"], 10.0 + 0.1 * np.sin(np.arange(steps) / 30), atol=1e-12)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a division by zero in de/dt would raise here
+        summary = make_report(bag, tmp_path / "report", settle=0.5)
+    assert summary["samples"] == steps
+    assert summary["topics"]["/auv/odometry"]["repeated_stamps"] == 1
+    assert summary["topics"]["/auv/odometry"]["count"] == steps + 1  # the bag's own count, copies included
+    assert "/auv/odometry: 1 message(s) with a stamp already seen" in format_table(summary)
+    from auv_bringup.tools.figures import plot_phase
+
+    with warnings.catch_warnings():  # a CSV with a repeated time: left out of de/dt, no warning
+        warnings.simplefilter("error")
+        assert plot_phase([0.0, 0.01, 0.01, 0.02], [0.0, 1.0, 1.0, 2.0], tmp_path / "phase.png").exists()

@@ -126,6 +126,19 @@ def test_bad_input_and_stale_failsafe(processes, ros_env, tmp_path):
     assert rms(36, 40) < 0.1 and rms(36, 40) < 0.25 * max(per_second)
 
 
+def test_a_repeated_message_is_answered_once_without_a_warning(processes, ros_env, tmp_path):
+    """Each odometry published twice for 3 s (the lockstep plant's re-send of an unanswered
+    step): the copy is ignored, not dropped with a WARN, and never answered a second time (the
+    plant would take that command for its next step)."""
+    log, diag, _ = run_graph(processes, ros_env, tmp_path, 20.0,
+                             ["--convention", "ned", "--rate", "50", "--faults", "repeat@4/3"])
+    assert_commands_sane(log)
+    assert "dropped odometry" not in diag, diag
+    steps = len(log["command"])
+    assert log["commands"][-1] <= steps  # one command per step (150 of them repeated)
+    print(f"repeat: {log['commands'][-1]} commands for {steps} steps")
+
+
 def test_parameter_rejection_through_the_service(processes, ros_env):
     launch = processes.start([AUV, "launch", "--only", "depth_autopilot"], ros_env)
     try:

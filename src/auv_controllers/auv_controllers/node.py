@@ -122,6 +122,9 @@ class DepthAutopilotNode(Node):
         self.autopilot = DepthAutopilot(self.model, self._settings(base))
         self.sync = bool(self.get_parameter("reference_sync").value)
         self.dropped: Counter[str] = Counter()
+        self.repeated_odometry = 0
+        """Odometry messages equal to the one taken last (stamp and fields), ignored."""
+        self._last_input: tuple[int, OdometryFields] | None = None
         self.last_stamp_ns: int | None = None
         self.last_command = 0.0
         self.failsafe_active = False
@@ -326,6 +329,12 @@ class DepthAutopilotNode(Node):
         if t_ns < 0 or (t_ns == 0 and not guards.sim_time):
             self._drop("header.stamp: zero or negative (unstamped odometry)")
             return
+        if self._last_input == (t_ns, fields):
+            # the very message taken last, again: the lockstep plant re-sends a step still
+            # unanswered after resend_period (a slow step). It was answered once; a second
+            # command would be taken for the next step (Float64 has no stamp).
+            self.repeated_odometry += 1
+            return
         if self.last_stamp_ns is not None:
             if t_ns <= self.last_stamp_ns:
                 self._drop(f"header.stamp: duplicate or out of order ({(t_ns - self.last_stamp_ns) * 1e-9:+.3f} s)")
@@ -334,6 +343,7 @@ class DepthAutopilotNode(Node):
             if jump * 1e9 > guards.input_timeout_ns and not self.failsafe_active:
                 self._drop(f"header.stamp: jumped {jump:.3f} s ahead while messages kept arriving")
                 return
+        self._last_input = (t_ns, fields)
         self._last_arrival_ns = self.get_clock().now().nanoseconds
         if self.sync:
             if t_ns in self._cage_queue:
@@ -482,6 +492,7 @@ class DepthAutopilotNode(Node):
             "reference_lost": getattr(self, "reference_lost", False),
             "measured_states": ",".join(self.get_parameter("measured_states").value or []),
             "recovery_jump_rad": getattr(self, "recovery_jump", 0.0),
+            "repeated_odometry": getattr(self, "repeated_odometry", 0),
         }
         if hasattr(self, "autopilot") and self.autopilot.settings.uses_internal_model:
             autopilot = self.autopilot

@@ -232,7 +232,9 @@ def _record(args: argparse.Namespace) -> int:
 
     import rclpy
     from rclpy.clock import Clock, ClockType
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+    from rclpy.task import Future
     from rosbags.typesys import Stores, get_typestore
 
     from auv_bringup.tools.bagfile import CheckpointWriter
@@ -266,12 +268,15 @@ def _record(args: argparse.Namespace) -> int:
             writer.checkpoint()
             print(f"Recording to '{out}' ({args.storage}); stop with Ctrl-C or SIGTERM",
                   file=sys.stderr, flush=True)
-            executor = SingleThreadedExecutor(context=node.context)
+            executor = EventsExecutor(context=node.context)
             executor.add_node(node)
             try:
-                # spin_once with a timeout, not spin(): the loop re-checks the flag every 0.1 s
+                # bounded spins, not spin(): the loop re-checks the flag every 0.1 s; each call
+                # takes every message of up to 0.1 s inside the executor (C++), not one per
+                # Python iteration as spin_once() does (the future never completes)
+                never = Future()
                 while not stop and rclpy.ok(context=node.context):
-                    executor.spin_once(timeout_sec=0.1)
+                    executor.spin_until_future_complete(never, timeout_sec=0.1)
                 for timer in timers:  # only the subscriptions run while draining
                     timer.cancel()
                 drained = drain(executor, recorder, stop)

@@ -65,6 +65,9 @@ def plot_phase(t: Sequence[float], error: Sequence[float], path: str | Path, *,
     """Figure 4: the depth error e (m) against its rate de/dt (m/s), start and end marked."""
     plt = _pyplot()
     t, e = np.asarray(t, float), np.asarray(error, float)
+    if t.size >= 2:  # de/dt needs increasing times: a repeated sample (a CSV with one) is left out
+        rising = np.concatenate(([True], np.diff(t) > 0))
+        t, e = t[rising], e[rising]
     de = np.gradient(e, t) if e.size >= 2 else np.zeros_like(e)
     fig, ax = plt.subplots(figsize=(6, 6))
     ax.plot(e, de, color="C0", linewidth=1)

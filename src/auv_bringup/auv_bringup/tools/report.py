@@ -9,7 +9,7 @@ quaternion about body y: θ = 2·atan2(qy, qw)); z_ref is the /cage/odometry dep
 /auv/plane_angle_cmd *received* before each odometry message was received (Float64
 has no stamp): the bag's message order, which is the recorder's receive order, also
 among messages of equal receive time (a recorder on sim time gives a whole step one
-time).
+time). A stamp seen again (the lockstep plant re-sends an unanswered step) counts once.
 
 Writes ``paper_stack.png`` (Figure 2/3), ``phase.png`` (Figure 4),
 ``tracking_error.png`` and ``summary.json``; prints a table.
@@ -99,15 +99,18 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
     # times as int64 ns, made relative before any conversion to float (1.8e18 ns in a
     # float64 would keep only ~256 ns)
     stamps_ns = np.array([o[0] for o in odom], dtype=np.int64)
-    order = np.argsort(stamps_ns, kind="stable")
+    order = first_of_each_stamp(stamps_ns)
     t0 = int(stamps_ns[order[0]])
     t = (stamps_ns[order] - t0) * 1e-9
     o = np.array([o[1:] for o in odom], dtype=float)[order]
+    repeated = {ODOMETRY: len(odom) - len(order)}
     rx0 = min(min(s) for s in topics.values() if s)
     if cage:
-        cage.sort()
-        c_t = (np.array([c[0] for c in cage], dtype=np.int64) - t0) * 1e-9
-        z_ref = np.interp(t, c_t, np.array([c[1] for c in cage], dtype=float)) + depth_offset
+        cage_ns = np.array([c[0] for c in cage], dtype=np.int64)
+        keep = first_of_each_stamp(cage_ns)
+        repeated[CAGE] = len(cage) - len(keep)
+        c_t = (cage_ns[keep] - t0) * 1e-9
+        z_ref = np.interp(t, c_t, np.array([c[1] for c in cage], dtype=float)[keep]) + depth_offset
     else:
         print(f"auv report: warning: no {CAGE} in the bag; depth error not computed", file=sys.stderr)
         z_ref = np.full(t.shape, np.nan)
@@ -119,7 +122,23 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
     return {"t": t, "q": o[:, 0], "theta": o[:, 1], "w": o[:, 2], "z": o[:, 3],
             "z_ref": z_ref, "delta": delta,
             "topics": {name: (np.asarray(s, dtype=np.int64) - rx0) * 1e-9 for name, s in topics.items()},
-            "header_stamps": {ODOMETRY: t, CAGE: c_t if cage else np.zeros(0)}}
+            "header_stamps": {ODOMETRY: t, CAGE: c_t if cage else np.zeros(0)}, "repeated_stamps": repeated}
+
+
+def first_of_each_stamp(stamps_ns):
+    """Indices that sort ``stamps_ns``, keeping only the first message of each stamp.
+
+    A stamp received twice is the same sample again: the lockstep plant re-sends an
+    unanswered odometry after ``resend_period`` (a slow step), and a recorder logs both.
+    Both copies would give the time series a zero interval (a NaN in de/dt).
+    """
+    import numpy as np
+
+    order = np.argsort(stamps_ns, kind="stable")
+    sorted_ns = stamps_ns[order]
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = sorted_ns[1:] != sorted_ns[:-1]
+    return order[first]
 
 
 def load_run(source: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
@@ -153,6 +172,9 @@ def make_report(source: str | Path, out: str | Path, *, settle: float = 30.0,
             # receive times bunch up when the recorder lags (a lockstep run): the stamps say
             # whether the publisher skipped a step
             summary["topics"][topic]["stamp_max_gap_s"] = float(np.max(np.diff(np.sort(stamps))))
+    for topic, count in (run.get("repeated_stamps") or {}).items():
+        if topic in summary.get("topics", {}):
+            summary["topics"][topic]["repeated_stamps"] = int(count)  # left out of the time series
     error = run["z"] - run["z_ref"]
     title = Path(source).name
     files = {
@@ -205,6 +227,10 @@ def format_table(summary: dict[str, Any]) -> str:
         for name, st in sorted(s["topics"].items()):
             lines.append(f"{name:<{tw}}  {st['count']:>7}  {f(st['rate_hz'], '9.2f'):>9}  "
                          f"{f(st['max_gap_s'], '11.4f'):>11}  {f(st.get('stamp_max_gap_s'), '17.4f'):>17}")
+        for name, st in sorted(s["topics"].items()):
+            if st.get("repeated_stamps"):
+                lines.append(f"{name}: {st['repeated_stamps']} message(s) with a stamp already seen "
+                             "(a re-send), left out of the figures and metrics")
     return "\n".join(lines)
 
 
