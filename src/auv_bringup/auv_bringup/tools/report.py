@@ -21,7 +21,10 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import numpy as np
 
 HELP = "Figures (paper Fig. 2/3/4 style, tracking error) and summary.json of a recorded run."
 
@@ -125,8 +128,8 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
             "header_stamps": {ODOMETRY: t, CAGE: c_t if cage else np.zeros(0)}, "repeated_stamps": repeated}
 
 
-def first_of_each_stamp(stamps_ns):
-    """Indices that sort ``stamps_ns``, keeping only the first message of each stamp.
+def first_of_each_stamp(stamps_ns: np.ndarray) -> np.ndarray:
+    """Indices that sort ``stamps_ns`` (int64 ns), keeping only the first message of each stamp.
 
     A stamp received twice is the same sample again: the lockstep plant re-sends an
     unanswered odometry after ``resend_period`` (a slow step), and a recorder logs both.
