@@ -124,8 +124,13 @@ def test_report_numbers_recomputed_from_the_bag(recorded, tmp_path):
             errors.append(m.pose.pose.position.z - cage[stamp])
     rms = float(np.sqrt(np.mean(np.square(errors))))
     assert summary["rms_depth_error_m"] == pytest.approx(rms, rel=0.05, abs=2e-4)
-    planes = np.array([m.data for _, m in messages["/auv/plane_angle_cmd"]])
-    assert summary["plane_rms_rad"] == pytest.approx(float(np.sqrt(np.mean(planes**2))), rel=0.02)
+    # step k + 1 holds command k (the last answer is never applied), whatever order the recorder
+    # took the two topics in (a lagging recorder had this 5 % off in CI)
+    held = np.array([m.data for _, m in messages["/auv/plane_angle_cmd"]])[:-1]
+    assert summary["plane_alignment"]["method"] == "lockstep" and summary["plane_alignment"]["lag"] == 0
+    assert summary["plane_rms_rad"] == pytest.approx(float(np.sqrt(np.mean(held**2))), rel=1e-9)
+    assert summary["plane_rate_rms_rad_s"] == pytest.approx(float(np.sqrt(np.mean((np.diff(held) / 0.01) ** 2))),
+                                                            rel=1e-6)
 
 
 def run_tool(env, *args, timeout=60.0) -> subprocess.CompletedProcess:

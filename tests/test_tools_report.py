@@ -175,16 +175,9 @@ def test_report_depth_offset_and_errors(recorded, tmp_path):
     assert r.returncode == 1 and "no such bag directory or CSV file" in r.stderr
 
 
-def test_a_repeated_stamp_counts_once_in_the_report(tmp_path):
-    """A bag holding one odometry twice (the lockstep plant's re-send of a slow step): the
-    report keeps the first copy, says so, and its phase plot's de/dt stays finite (both
-    copies gave a zero interval, a division by zero in np.gradient: seen in `auv demo`)."""
-    import warnings
-
-    from rosbags.rosbag2 import Writer
+def _synthetic_types():
+    """The Jazzy typestore, an Odometry factory (stamp ns, depth m) and Float64, for bags written here."""
     from rosbags.typesys import Stores, get_typestore
-
-    from auv_bringup.tools.report import format_table, load_bag, make_report
 
     store = get_typestore(Stores.ROS2_JAZZY)
     Odometry, Float64 = store.types["nav_msgs/msg/Odometry"], store.types["std_msgs/msg/Float64"]
@@ -199,6 +192,20 @@ def test_a_repeated_stamp_counts_once_in_the_report(tmp_path):
                         child_frame_id="base_link_frd",
                         pose=geo["PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
                         twist=geo["TwistWithCovariance"](twist=twist, covariance=np.zeros(36)))
+
+    return store, odometry, Float64
+
+
+def test_a_repeated_stamp_counts_once_in_the_report(tmp_path):
+    """A bag holding one odometry twice (the lockstep plant's re-send of a slow step): the
+    report keeps the first copy, says so, and its phase plot's de/dt stays finite (both
+    copies gave a zero interval, a division by zero in np.gradient: seen in `auv demo`)."""
+    import warnings
+
+    from auv_bringup.tools.report import format_table, load_bag, make_report
+
+    store, odometry, Float64 = _synthetic_types()
+    from rosbags.rosbag2 import Writer
 
     bag = tmp_path / "bag"
     steps, repeated_step = 300, 120
@@ -231,3 +238,68 @@ def test_a_repeated_stamp_counts_once_in_the_report(tmp_path):
     with warnings.catch_warnings():  # a CSV with a repeated time: left out of de/dt, no warning
         warnings.simplefilter("error")
         assert plot_phase([0.0, 0.01, 0.01, 0.02], [0.0, 1.0, 1.0, 2.0], tmp_path / "phase.png").exists()
+
+
+@pytest.mark.parametrize("with_clock", [True, False])
+def test_lockstep_plane_commands_pair_with_their_step_whatever_the_receive_order(tmp_path, with_clock):
+    """A lockstep bag whose recorder took the command queue in blocks behind the odometry
+    (a lagging recorder's EventsExecutor; CI saw the plane RMS 5 % off): with /clock in the
+    bag the report pairs command k with step k + 1, as the plant applied it, and the plane
+    metrics equal the commands' own; without /clock (a real-time bag) it keeps the receive
+    order, whose figures here are recomputed the receive-order way."""
+    from rosbags.rosbag2 import Writer
+
+    from auv_bringup.tools.report import make_report
+
+    store, odometry, Float64 = _synthetic_types()
+    steps, block, dt = 1000, 40, 0.01
+    k = np.arange(steps)
+    commands = np.clip(0.3 * np.sin(k / 25.0) + 0.1 * np.where(k % 2, 1.0, -1.0), -0.4, 0.4)  # chattering
+    bag = tmp_path / "bag"
+    order = []  # the recorder's receive order: ('o', k) and ('c', k) events
+    with Writer(bag, version=9) as writer:
+        odom = writer.add_connection("/auv/odometry", "nav_msgs/msg/Odometry", typestore=store)
+        cage = writer.add_connection("/cage/odometry", "nav_msgs/msg/Odometry", typestore=store)
+        plane = writer.add_connection("/auv/plane_angle_cmd", "std_msgs/msg/Float64", typestore=store)
+        clock = writer.add_connection("/clock", "rosgraph_msgs/msg/Clock", typestore=store) if with_clock else None
+        Clock, Time = store.types["rosgraph_msgs/msg/Clock"], store.types["builtin_interfaces/msg/Time"]
+        rx = 10**9
+        for first in range(0, steps, block):
+            late = (first // block) % 5 == 2  # 5 blocks of 40: odometries first, then their commands
+            for j in range(first, min(first + block, steps)):
+                rx += 10_000
+                writer.write(odom, rx, store.serialize_cdr(odometry(j * 10_000_000, 10.0), "nav_msgs/msg/Odometry"))
+                writer.write(cage, rx, store.serialize_cdr(odometry(j * 10_000_000, 10.0), "nav_msgs/msg/Odometry"))
+                if clock is not None:
+                    stamp = Time(sec=j // 100, nanosec=(j % 100) * 10_000_000)
+                    writer.write(clock, rx, store.serialize_cdr(Clock(clock=stamp), "rosgraph_msgs/msg/Clock"))
+                order.append(("o", j))
+                if not late:
+                    rx += 10_000
+                    writer.write(plane, rx, store.serialize_cdr(Float64(data=float(commands[j])), "std_msgs/msg/Float64"))
+                    order.append(("c", j))
+            for j in range(first, min(first + block, steps)) if late else ():
+                rx += 10_000
+                writer.write(plane, rx, store.serialize_cdr(Float64(data=float(commands[j])), "std_msgs/msg/Float64"))
+                order.append(("c", j))
+    summary = make_report(bag, tmp_path / "report", settle=0.5)
+    if with_clock:
+        held = commands[:-1]  # step k + 1 holds command k; the last answer is never applied
+        assert summary["plane_alignment"] == {"method": "lockstep", "lag": 0,
+                                              "differs_from_receive_order": 5 * (block - 1)}
+    else:
+        last, held_list = None, []
+        for kind, j in order:
+            if kind == "c":
+                last = commands[j]
+            elif last is not None:
+                held_list.append(last)
+        held = np.array(held_list)
+        assert summary["plane_alignment"] == {"method": "receive_order"}
+    assert summary["plane_rms_rad"] == pytest.approx(np.sqrt(np.mean(held ** 2)), rel=1e-12)
+    assert summary["plane_rate_rms_rad_s"] == pytest.approx(np.sqrt(np.mean((np.diff(held) / dt) ** 2)), rel=1e-9)
+    rate_true = np.sqrt(np.mean((np.diff(commands[:-1]) / dt) ** 2))
+    if with_clock:
+        assert summary["plane_rate_rms_rad_s"] == pytest.approx(rate_true, rel=1e-9)
+    else:  # what the lockstep pairing mends: the receive order's stale blocks hide the chattering there
+        assert summary["plane_rate_rms_rad_s"] < 0.95 * rate_true

@@ -5,11 +5,19 @@ Input: a rosbag2 bag directory (recorded by ``auv bag record``) or the CSV of
 
 From a bag: the vehicle state is /auv/odometry at its header stamps (θ from the
 quaternion about body y: θ = 2·atan2(qy, qw)); z_ref is the /cage/odometry depth
-(interpolated at the vehicle's stamps) + ``--depth-offset``; δ is the last
-/auv/plane_angle_cmd *received* before each odometry message was received (Float64
-has no stamp): the bag's message order, which is the recorder's receive order, also
-among messages of equal receive time (a recorder on sim time gives a whole step one
-time). A stamp seen again (the lockstep plant re-sends an unanswered step) counts once.
+(interpolated at the vehicle's stamps) + ``--depth-offset``; δ at each odometry sample
+is the plane command held over the step that ended there (Float64 has no stamp):
+
+- a real-time bag: the last /auv/plane_angle_cmd *received* before the odometry was
+  received, i.e. the bag's message order (the recorder's receive order, also among
+  messages of equal receive time);
+- a lockstep bag (``/clock`` recorded, one command per odometry step): the command that
+  answered the previous step, counted along the command topic. Receive order across two
+  topics is not reliable there: a recorder that falls behind takes one topic's queue
+  ahead of the other's (seen in CI: 5 % off in the plane RMS of a 60 s run). The count is
+  anchored at the receive order's most common pairing.
+
+A stamp seen again (the lockstep plant re-sends an unanswered step) counts once.
 
 Writes ``paper_stack.png`` (Figure 2/3), ``phase.png`` (Figure 4),
 ``tracking_error.png`` and ``summary.json``; prints a table.
@@ -72,10 +80,9 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
     from rosbags.typesys import Stores, get_typestore
 
     odom: list[tuple[int, float, float, float, float]] = []
-    odom_delta: list[float] = []  # the last command received before each odometry
-    last_command = math.nan
+    commands_before: list[int] = []  # how many commands the bag holds before each odometry
     cage: list[tuple[int, float]] = []
-    commands = 0
+    commands: list[float] = []
     topics: dict[str, list[int]] = {}
     with AnyReader([Path(path)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         for conn in reader.connections:
@@ -90,13 +97,12 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
                 o = msg.pose.pose.orientation
                 odom.append((hs, msg.twist.twist.angular.y, 2.0 * math.atan2(o.y, o.w),
                              msg.twist.twist.linear.z, msg.pose.pose.position.z))
-                odom_delta.append(last_command)
+                commands_before.append(len(commands))
             elif conn.topic == CAGE:
                 hs = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 cage.append((hs, msg.pose.pose.position.z))
             else:
-                commands += 1
-                last_command = float(msg.data)
+                commands.append(float(msg.data))
     if not odom:
         raise ValueError(f"{path}: no {ODOMETRY} messages in the bag")
     # times as int64 ns, made relative before any conversion to float (1.8e18 ns in a
@@ -117,15 +123,57 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
     else:
         print(f"auv report: warning: no {CAGE} in the bag; depth error not computed", file=sys.stderr)
         z_ref = np.full(t.shape, np.nan)
+    lockstep = bool(topics.get("/clock")) and abs(len(commands) - len(order)) <= 2
     if commands:
-        delta = np.asarray(odom_delta, dtype=float)[order]
+        delta, alignment = plane_at_odometry(np.asarray(commands_before, dtype=np.int64)[order],
+                                             np.asarray(commands, dtype=float), lockstep=lockstep)
     else:
         print(f"auv report: warning: no {PLANE} in the bag", file=sys.stderr)
-        delta = np.full(t.shape, np.nan)
+        delta, alignment = np.full(t.shape, np.nan), {"method": "none"}
     return {"t": t, "q": o[:, 0], "theta": o[:, 1], "w": o[:, 2], "z": o[:, 3],
             "z_ref": z_ref, "delta": delta,
             "topics": {name: (np.asarray(s, dtype=np.int64) - rx0) * 1e-9 for name, s in topics.items()},
-            "header_stamps": {ODOMETRY: t, CAGE: c_t if cage else np.zeros(0)}, "repeated_stamps": repeated}
+            "header_stamps": {ODOMETRY: t, CAGE: c_t if cage else np.zeros(0)}, "repeated_stamps": repeated,
+            "plane_alignment": alignment}
+
+
+def plane_at_odometry(commands_before: np.ndarray, commands: np.ndarray, *,
+                      lockstep: bool) -> tuple[np.ndarray, dict[str, Any]]:
+    """δ held at each odometry sample (rad; NaN where no command is known).
+
+    Parameters
+    ----------
+    commands_before : ndarray of int
+        For each odometry sample (sorted by stamp, one per stamp): how many plane
+        commands precede it in the bag.
+    commands : ndarray
+        The plane commands in bag order, rad (one publisher: its own order).
+    lockstep : bool
+        Exactly one command lies between two odometry steps (the lockstep plant waits
+        for the answer to step k before it publishes k + 1).
+
+    Returns
+    -------
+    delta, alignment
+        ``alignment``: ``method`` (``receive_order`` or ``lockstep``) and, for lockstep,
+        ``lag`` (the anchor: the most common k − commands_before[k]) and
+        ``differs_from_receive_order`` (samples whose command the receive order got wrong).
+    """
+    import numpy as np
+
+    padded = np.concatenate(([np.nan], commands))
+    received = padded[commands_before]  # the last command before each odometry, in bag order
+    if not lockstep or commands_before.size == 0:
+        return received, {"method": "receive_order"}
+    step = np.arange(commands_before.size)
+    lags, counts = np.unique(step - commands_before, return_counts=True)
+    lag = int(lags[np.argmax(counts)])
+    index = step - lag  # into padded: command k - 1 - lag answers step k - 1 - lag
+    valid = (index >= 0) & (index < padded.size)
+    delta = np.full(step.shape, np.nan)
+    delta[valid] = padded[index[valid]]
+    differs = int(np.sum(~((delta == received) | (np.isnan(delta) & np.isnan(received)))))
+    return delta, {"method": "lockstep", "lag": lag, "differs_from_receive_order": differs}
 
 
 def first_of_each_stamp(stamps_ns: np.ndarray) -> np.ndarray:
@@ -178,6 +226,8 @@ def make_report(source: str | Path, out: str | Path, *, settle: float = 30.0,
     for topic, count in (run.get("repeated_stamps") or {}).items():
         if topic in summary.get("topics", {}):
             summary["topics"][topic]["repeated_stamps"] = int(count)  # left out of the time series
+    if run.get("plane_alignment") is not None:
+        summary["plane_alignment"] = run["plane_alignment"]
     error = run["z"] - run["z_ref"]
     title = Path(source).name
     files = {
@@ -230,6 +280,10 @@ def format_table(summary: dict[str, Any]) -> str:
         for name, st in sorted(s["topics"].items()):
             lines.append(f"{name:<{tw}}  {st['count']:>7}  {f(st['rate_hz'], '9.2f'):>9}  "
                          f"{f(st['max_gap_s'], '11.4f'):>11}  {f(st.get('stamp_max_gap_s'), '17.4f'):>17}")
+        alignment = s.get("plane_alignment") or {}
+        if alignment.get("method") == "lockstep":
+            lines.append(f"{PLANE}: paired one command per odometry step (lockstep); the receive order "
+                         f"would have paired {alignment['differs_from_receive_order']} sample(s) differently")
         for name, st in sorted(s["topics"].items()):
             if st.get("repeated_stamps"):
                 lines.append(f"{name}: {st['repeated_stamps']} message(s) with a stamp already seen "
