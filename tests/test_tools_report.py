@@ -241,7 +241,7 @@ def test_a_repeated_stamp_counts_once_in_the_report(tmp_path):
 
 
 @pytest.mark.parametrize("with_clock", [True, False])
-def test_lockstep_plane_commands_pair_with_their_step_whatever_the_receive_order(tmp_path, with_clock):
+def test_lockstep_plane_commands_pair_with_their_step_whatever_the_receive_order(tmp_path, with_clock, capsys):
     """A lockstep bag whose recorder took the command queue in blocks behind the odometry
     (a lagging recorder's EventsExecutor; CI saw the plane RMS 5 % off): with /clock in the
     bag the report pairs command k with step k + 1, as the plant applied it, and the plane
@@ -283,6 +283,7 @@ def test_lockstep_plane_commands_pair_with_their_step_whatever_the_receive_order
                 writer.write(plane, rx, store.serialize_cdr(Float64(data=float(commands[j])), "std_msgs/msg/Float64"))
                 order.append(("c", j))
     summary = make_report(bag, tmp_path / "report", settle=0.5)
+    assert "warning" not in capsys.readouterr().err
     if with_clock:
         held = commands[:-1]  # step k + 1 holds command k; the last answer is never applied
         assert summary["plane_alignment"] == {"method": "lockstep", "lag": 0,
@@ -303,3 +304,33 @@ def test_lockstep_plane_commands_pair_with_their_step_whatever_the_receive_order
         assert summary["plane_rate_rms_rad_s"] == pytest.approx(rate_true, rel=1e-9)
     else:  # what the lockstep pairing mends: the receive order's stale blocks hide the chattering there
         assert summary["plane_rate_rms_rad_s"] < 0.95 * rate_true
+
+
+def test_a_sim_time_bag_that_lost_commands_is_paired_in_receive_order_with_a_warning(tmp_path, capsys):
+    """/clock recorded but 50 commands missing of 200 steps: not one command per step, so the
+    count cannot pair them; the receive order is used and the report says why."""
+    from rosbags.rosbag2 import Writer
+
+    from auv_bringup.tools.report import load_bag
+
+    store, odometry, Float64 = _synthetic_types()
+    Clock, Time = store.types["rosgraph_msgs/msg/Clock"], store.types["builtin_interfaces/msg/Time"]
+    bag = tmp_path / "bag"
+    with Writer(bag, version=9) as writer:
+        odom = writer.add_connection("/auv/odometry", "nav_msgs/msg/Odometry", typestore=store)
+        plane = writer.add_connection("/auv/plane_angle_cmd", "std_msgs/msg/Float64", typestore=store)
+        clock = writer.add_connection("/clock", "rosgraph_msgs/msg/Clock", typestore=store)
+        rx = 10**9
+        for j in range(200):
+            rx += 10_000
+            writer.write(clock, rx, store.serialize_cdr(Clock(clock=Time(sec=0, nanosec=j * 1_000_000)),
+                                                        "rosgraph_msgs/msg/Clock"))
+            writer.write(odom, rx, store.serialize_cdr(odometry(j * 1_000_000, 10.0), "nav_msgs/msg/Odometry"))
+            if not 100 <= j < 150:
+                writer.write(plane, rx + 1, store.serialize_cdr(Float64(data=float(j)), "std_msgs/msg/Float64"))
+    run = load_bag(bag)
+    err = capsys.readouterr().err
+    assert "holds 150 messages for 200 /auv/odometry steps" in err and "receive order" in err
+    assert run["plane_alignment"] == {"method": "receive_order"}
+    expected = [np.nan] + [float(min(j - 1, 99)) if j <= 150 else float(j - 1) for j in range(1, 200)]
+    np.testing.assert_array_equal(run["delta"], expected)

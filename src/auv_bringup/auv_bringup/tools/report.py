@@ -40,6 +40,9 @@ CSV_COLUMNS = ("t", "q", "theta", "w", "z", "z_ref", "delta")
 ODOMETRY = "/auv/odometry"
 CAGE = "/cage/odometry"
 PLANE = "/auv/plane_angle_cmd"
+LOCKSTEP_COUNT_SLACK = 2
+"""A bag with /clock is paired as lockstep when its command count is within this of its
+odometry steps (the first and last steps of a recording may lack their counterpart)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -123,7 +126,11 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
     else:
         print(f"auv report: warning: no {CAGE} in the bag; depth error not computed", file=sys.stderr)
         z_ref = np.full(t.shape, np.nan)
-    lockstep = bool(topics.get("/clock")) and abs(len(commands) - len(order)) <= 2
+    lockstep = bool(topics.get("/clock")) and abs(len(commands) - len(order)) <= LOCKSTEP_COUNT_SLACK
+    if commands and topics.get("/clock") and not lockstep:
+        print(f"auv report: warning: {path}: /clock is recorded but {PLANE} holds {len(commands)} messages "
+              f"for {len(order)} {ODOMETRY} steps (not one per step: lost messages, or not a lockstep "
+              "run); δ paired in receive order", file=sys.stderr)
     if commands:
         delta, alignment = plane_at_odometry(np.asarray(commands_before, dtype=np.int64)[order],
                                              np.asarray(commands, dtype=float), lockstep=lockstep)
