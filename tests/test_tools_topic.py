@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -298,3 +299,36 @@ def test_info_counts_a_subscriber_that_appears_while_it_discovers(processes):
     assert "Publisher count: 1\n" in r.stdout and "Subscription count: 1\n" in r.stdout, r.stdout
     assert "Node name: standin_publisher" in r.stdout and "Node name: odom_listener" in r.stdout
     print(f"\ntopic info: {ended - t0:.2f} s, the subscription created {ended - subscribed_at:.2f} s before its end")
+
+
+@pytest.mark.parametrize("qos_depth", [None, "5"])
+def test_echo_keeps_what_arrives_while_the_tool_is_held_back(graph, qos_depth):
+    """The echo stopped (SIGSTOP) for 0.5 s, about 50 messages at 100 Hz, as a loaded machine or
+    a slow terminal holds it back: its default queue (100) keeps every one of them, a queue of
+    5 does not (the reason for the default; with 10, CI-like load lost 5 of a --count 3)."""
+    extra = ("--qos-depth", qos_depth) if qos_depth else ()
+    group = ProcessGroup()
+    try:
+        proc = group.start(auv_cmd("topic", "echo", "/cage/odometry", "--count", "100", "--field",
+                                   "pose.pose.position.x", *extra), graph, stderr=subprocess.PIPE)
+        first = proc.stdout.readline()  # the tool has its subscription and prints
+        proc.send_signal(signal.SIGSTOP)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGCONT)
+        rest = proc.stdout.read()  # through the same buffer as readline (communicate() bypasses it)
+        assert proc.wait(timeout=30) == 0, proc.stderr.read()
+    finally:
+        group.stop_all()
+    ks = [int(v) for v in _docs(first + rest)]
+    assert len(ks) == 100 and all(b > a for a, b in zip(ks, ks[1:]))
+    lost = ks[-1] - ks[0] - 99
+    if qos_depth is None:
+        assert lost == 0, ks
+    else:
+        assert lost >= 20, ks  # ~50 arrived while stopped, 5 kept
+
+
+def test_echo_rejects_a_bad_queue_depth():
+    for value in ("0", "many"):
+        r = auv(tools_ros_env(), "topic", "echo", "/auv/odometry", "--qos-depth", value)
+        assert r.returncode == 2 and "--qos-depth must be" in r.stderr and value in r.stderr, r.stderr

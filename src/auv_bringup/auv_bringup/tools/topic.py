@@ -55,6 +55,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="Length to truncate arrays and strings to (default: %(default)s)")
     p.add_argument("--timeout", type=float, default=5.0,
                    help="Seconds to wait for the topic to appear (default: %(default)s)")
+    p.add_argument("--qos-depth", type=_queue_depth, default=ECHO_QUEUE_DEPTH,
+                   help="Queue depth of the subscription: messages kept while the terminal or a "
+                        "loaded machine holds the tool back (default: %(default)s)")
+
+
+ECHO_QUEUE_DEPTH = 100
+"""``auv topic echo``'s default queue: 1 s at 100 Hz before a message is lost. With 10 (the
+depth of most subscriptions) a tool starved for ~0.15 s on a loaded 2-core machine skipped
+5 consecutive /cage/odometry messages of a --count 3 echo."""
+
+
+def _queue_depth(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--qos-depth must be an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"--qos-depth must be >= 1, got {value}")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:
@@ -262,7 +281,7 @@ def _echo(args: argparse.Namespace) -> int:
         except MessageTypeError as exc:
             return _err("echo", f"cannot echo topic '{topic}': {exc}")
         # match the publishers' reliability/durability, learnt from discovery
-        qos = matching_subscription_qos([p.qos_profile for p in pubs])
+        qos = matching_subscription_qos([p.qos_profile for p in pubs], depth=args.qos_depth)
         printed = [0]
         failure: list[str] = []
 
