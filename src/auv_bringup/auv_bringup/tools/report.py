@@ -40,6 +40,7 @@ CSV_COLUMNS = ("t", "q", "theta", "w", "z", "z_ref", "delta")
 ODOMETRY = "/auv/odometry"
 CAGE = "/cage/odometry"
 PLANE = "/auv/plane_angle_cmd"
+CLOCK = "/clock"
 LOCKSTEP_COUNT_SLACK = 2
 """A bag with /clock is paired as lockstep when its command count is within this of its
 odometry steps (the first and last steps of a recording may lack their counterpart)."""
@@ -126,9 +127,10 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
     else:
         print(f"auv report: warning: no {CAGE} in the bag; depth error not computed", file=sys.stderr)
         z_ref = np.full(t.shape, np.nan)
-    lockstep = bool(topics.get("/clock")) and abs(len(commands) - len(order)) <= LOCKSTEP_COUNT_SLACK
-    if commands and topics.get("/clock") and not lockstep:
-        print(f"auv report: warning: {path}: /clock is recorded but {PLANE} holds {len(commands)} messages "
+    has_clock = bool(topics.get(CLOCK))
+    lockstep = has_clock and abs(len(commands) - len(order)) <= LOCKSTEP_COUNT_SLACK
+    if commands and has_clock and not lockstep:
+        print(f"auv report: warning: {path}: {CLOCK} is recorded but {PLANE} holds {len(commands)} messages "
               f"for {len(order)} {ODOMETRY} steps (not one per step: lost messages, or not a lockstep "
               "run); δ paired in receive order", file=sys.stderr)
     if commands:
@@ -164,7 +166,7 @@ def plane_at_odometry(commands_before: np.ndarray, commands: np.ndarray, *,
     delta, alignment
         ``alignment``: ``method`` (``receive_order`` or ``lockstep``) and, for lockstep,
         ``lag`` (the anchor: the most common k − commands_before[k]) and
-        ``differs_from_receive_order`` (samples whose command the receive order got wrong).
+        ``differs_from_receive_order`` (samples the receive order pairs with another command).
     """
     import numpy as np
 
@@ -179,7 +181,7 @@ def plane_at_odometry(commands_before: np.ndarray, commands: np.ndarray, *,
     valid = (index >= 0) & (index < padded.size)
     delta = np.full(step.shape, np.nan)
     delta[valid] = padded[index[valid]]
-    differs = int(np.sum(~((delta == received) | (np.isnan(delta) & np.isnan(received)))))
+    differs = int(np.count_nonzero(step - commands_before != lag))  # paired off the anchor
     return delta, {"method": "lockstep", "lag": lag, "differs_from_receive_order": differs}
 
 

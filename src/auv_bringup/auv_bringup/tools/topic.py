@@ -10,6 +10,22 @@ from typing import Any
 HELP = "Inspect topics: list, info, hz, echo (like 'ros2 topic')."
 
 
+ECHO_QUEUE_DEPTH = 100
+"""``auv topic echo``'s default queue: 1 s at 100 Hz before a message is lost. With 10 (the
+depth of most subscriptions) a tool starved for ~0.15 s on a loaded 2-core machine skipped
+5 consecutive /cage/odometry messages of a --count 3 echo."""
+
+
+def _queue_depth(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--qos-depth must be an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"--qos-depth must be >= 1, got {value}")
+    return value
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Sub-verbs ``list``, ``info``, ``hz``, ``echo``."""
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
@@ -58,22 +74,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--qos-depth", type=_queue_depth, default=ECHO_QUEUE_DEPTH,
                    help="Queue depth of the subscription: messages kept while the terminal or a "
                         "loaded machine holds the tool back (default: %(default)s)")
-
-
-ECHO_QUEUE_DEPTH = 100
-"""``auv topic echo``'s default queue: 1 s at 100 Hz before a message is lost. With 10 (the
-depth of most subscriptions) a tool starved for ~0.15 s on a loaded 2-core machine skipped
-5 consecutive /cage/odometry messages of a --count 3 echo."""
-
-
-def _queue_depth(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--qos-depth must be an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"--qos-depth must be >= 1, got {value}")
-    return value
 
 
 def run(args: argparse.Namespace) -> int:
