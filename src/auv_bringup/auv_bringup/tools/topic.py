@@ -10,10 +10,11 @@ from typing import Any
 HELP = "Inspect topics: list, info, hz, echo (like 'ros2 topic')."
 
 
-ECHO_QUEUE_DEPTH = 100
-"""``auv topic echo``'s default queue: 1 s at 100 Hz before a message is lost. With 10 (the
-depth of most subscriptions) a tool starved for ~0.15 s on a loaded 2-core machine skipped
-5 consecutive /cage/odometry messages of a --count 3 echo."""
+QUEUE_DEPTH = 100
+"""The queue of ``echo`` (its ``--qos-depth`` default) and ``hz``: 1 s at 100 Hz before a
+message is lost. With 10, a tool starved for ~0.15 s on a loaded 2-core machine skipped 5
+consecutive /cage/odometry messages of a --count 3 echo; hz with sensor_data's 5 read
+86-93 Hz of a 100 Hz /auv/odometry in a CI run."""
 
 
 def _queue_depth(text: str) -> int:
@@ -71,7 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="Length to truncate arrays and strings to (default: %(default)s)")
     p.add_argument("--timeout", type=float, default=5.0,
                    help="Seconds to wait for the topic to appear (default: %(default)s)")
-    p.add_argument("--qos-depth", type=_queue_depth, default=ECHO_QUEUE_DEPTH,
+    p.add_argument("--qos-depth", type=_queue_depth, default=QUEUE_DEPTH,
                    help="Queue depth of the subscription: messages kept while the terminal or a "
                         "loaded machine holds the tool back (default: %(default)s)")
 
@@ -203,7 +204,7 @@ def format_hz(stats: tuple[float, float, float, float, int]) -> str:
 def _hz(args: argparse.Namespace) -> int:
     from collections import deque
 
-    from rclpy.qos import qos_profile_sensor_data
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     from auv_bringup.tools.msgutil import MessageTypeError, get_message_class
     from auv_bringup.tools.rosutil import full_name, spin_until, tool_node, wait_for_publishers
@@ -225,7 +226,10 @@ def _hz(args: argparse.Namespace) -> int:
             received[0] += 1
 
         # best effort, like ros2 topic hz: it connects to reliable and best-effort publishers
-        node.create_subscription(msg_class, topic, on_message, qos_profile_sensor_data, raw=True)
+        # sensor_data (best effort: any publisher matches) with a deeper queue
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QUEUE_DEPTH,
+                         reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+        node.create_subscription(msg_class, topic, on_message, qos, raw=True)
         start = time.monotonic()
         next_report = [start + 1.0]
         last_printed = [-1]
