@@ -146,6 +146,17 @@ def discretize(model: VehicleModel, step_ns: int) -> tuple[np.ndarray, np.ndarra
     return zoh(model.A, model.B, step_ns)
 
 
+DISCRETE_MEMO_SIZE = 64
+"""Steps a reference model keeps discretized before it starts its memo afresh."""
+
+
+def _zoh_step(state: np.ndarray, plane: np.ndarray | float, ad: np.ndarray, bd: np.ndarray) -> np.ndarray:
+    """Ad·x + Bd·δ over leading batch axes (a new array; the sum in place, no (N, 4) temporary)."""
+    out = np.einsum("...j,ij->...i", state, ad)
+    out += bd * np.asarray(plane)[..., None]
+    return out
+
+
 class ReferenceModel:
     """The nominal diving model, driven so that its depth follows the reference.
 
@@ -183,6 +194,20 @@ class ReferenceModel:
         self.state = np.zeros(4)
         self.plane = np.zeros(())
         self.initialized = False
+        self._discrete: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def discrete(self, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
+        """(Ad, Bd) of the model over ``step_ns`` (:func:`discretize`, memoized per instance).
+
+        A dict lookup instead of the shared cache's hashing of the matrices: this runs
+        every step.  Bounded by :data:`DISCRETE_MEMO_SIZE` (real-time jitter gives new steps).
+        """
+        pair = self._discrete.get(step_ns)
+        if pair is None:
+            if len(self._discrete) >= DISCRETE_MEMO_SIZE:
+                self._discrete.clear()
+            pair = self._discrete[step_ns] = discretize(self.model, step_ns)
+        return pair
 
     def reset(self, state: np.ndarray, plane: np.ndarray | float = 0.0) -> None:
         """Start the model at ``state`` (…, 4) with plane ``plane`` (rad)."""
@@ -195,16 +220,17 @@ class ReferenceModel:
         z_m = self.state[..., State.Z]
         z_rate_m = np.einsum("...j,j->...", self.state, self._c_a)
         error = reference.depth - z_m
-        rate_command = reference.rate + np.clip(self.position_gain * error,
-                                                -self.max_depth_rate, self.max_depth_rate)
+        rate_command = self.position_gain * error
+        if self.max_depth_rate < np.inf:  # clipping at ±inf changes nothing, NaN included
+            rate_command = np.clip(rate_command, -self.max_depth_rate, self.max_depth_rate)
+        rate_command = reference.rate + rate_command
         accel = reference.acceleration + self.rate_gain * (rate_command - z_rate_m)
         wanted = (accel - np.einsum("...j,j->...", self.state, self._c_a2)) / self._c_ab
         return limit_plane(wanted, self.plane, self.plane_limit, self.plane_rate_limit, step)
 
     def advance(self, plane: np.ndarray, step_ns: int) -> None:
         """Hold ``plane`` over the next step of ``step_ns`` ns (exact ZOH of the nominal model)."""
-        ad, bd = discretize(self.model, step_ns)
-        self.state = np.einsum("...j,ij->...i", self.state, ad) + bd * np.asarray(plane)[..., None]
+        self.state = _zoh_step(self.state, plane, *self.discrete(step_ns))
         self.plane = np.asarray(plane, dtype=float)
 
 
@@ -257,8 +283,7 @@ class FeasibleReference:
         """
         if step_ns > 0:
             self.inverse.advance(self.inverse.plane, step_ns)
-            ad, bd = discretize(self.model, step_ns)
-            self.state = np.einsum("...j,ij->...i", self.state, ad) + bd * np.asarray(self.plane)[..., None]
+            self.state = _zoh_step(self.state, self.plane, *self.inverse.discrete(step_ns))
         step = (step_ns if step_ns > 0 else 10_000_000) * 1e-9
         plane_inverse = self.inverse.plane_for(reference, step)
         self.inverse.plane = plane_inverse

@@ -6,6 +6,11 @@ import math
 import numpy as np
 
 
+def _unbounded(bound: np.ndarray | float) -> bool:
+    """True for a scalar +inf bound (a per-run array of bounds is always applied)."""
+    return isinstance(bound, float) and bound == math.inf
+
+
 def limit_plane(command: np.ndarray | float, previous: np.ndarray | float, limit: float,
                 rate_limit: float, step: float) -> np.ndarray:
     """Plane angle reached after one step of ``step`` s from ``previous`` towards ``command``.
@@ -19,7 +24,7 @@ def limit_plane(command: np.ndarray | float, previous: np.ndarray | float, limit
         The plane angle held over the next step, rad.
     """
     max_move = rate_limit * step
-    if np.ndim(command) == 0 and np.ndim(previous) == 0:
+    if getattr(command, "ndim", 0) == 0 and getattr(previous, "ndim", 0) == 0:
         # one vehicle: Python floats (the same IEEE operations as the array path below, so a
         # run of a batch equals the single run bit for bit; ~10x faster than 0-d numpy)
         command, previous = float(command), float(previous)
@@ -29,16 +34,18 @@ def limit_plane(command: np.ndarray | float, previous: np.ndarray | float, limit
         return np.float64(min(max(moved, -limit), limit))
     command = np.asarray(command, dtype=float)
     previous = np.asarray(previous, dtype=float)
-    bad = ~np.isfinite(command)
-    if bad.any():
-        command = np.where(bad, previous, command)
+    finite = np.isfinite(command)
+    if not np.logical_and.reduce(finite, axis=None):  # the ufunc itself: ndarray.all's wrapper costs more here
+        command = np.where(finite, command, previous)
     moved = command - previous  # a fresh array: the clamps below work in place on it
     if moved.ndim == 0:
         moved = np.minimum(np.maximum(moved, -max_move), max_move) + previous
         return np.minimum(np.maximum(moved, -limit), limit)
-    np.maximum(moved, -max_move, out=moved)
-    np.minimum(moved, max_move, out=moved)
+    if not _unbounded(max_move):  # a clamp at ±inf changes nothing (NaN included): skipped
+        np.maximum(moved, -max_move, out=moved)
+        np.minimum(moved, max_move, out=moved)
     moved += previous
-    np.maximum(moved, -limit, out=moved)
-    np.minimum(moved, limit, out=moved)
+    if not _unbounded(limit):
+        np.maximum(moved, -limit, out=moved)
+        np.minimum(moved, limit, out=moved)
     return moved

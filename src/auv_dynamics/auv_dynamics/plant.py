@@ -118,10 +118,12 @@ class Plant:
             chunk = int(min(NOISE_CHUNK, max(16, BATCH_NOISE_VALUES // (N_STATES * self.batch_shape[0]))))
         else:
             chunk = NOISE_CHUNK
-        # Run-major buffer: each run's chunk is one contiguous block its generator fills in place
-        # (no temporary, no stack); a step's noise is the strided view [:, k].
-        self._noise_buffer = np.empty(self.batch_shape + (chunk if self._has_noise else 0, N_STATES))
-        self._noise_used = self._noise_buffer.shape[-2]
+        # Step-major buffer: a step's noise is the contiguous block [k] (a strided gather across
+        # runs cost ~20 µs per step at 500 runs); each generator fills one run's column
+        # [:, i] through a contiguous scratch block, once per chunk.
+        self._noise_buffer = np.empty((chunk if self._has_noise else 0,) + self.batch_shape + (N_STATES,))
+        self._noise_scratch = np.empty((chunk, N_STATES)) if self.batch_shape and self._has_noise else None
+        self._noise_used = self._noise_buffer.shape[0]
 
     @property
     def time_ns(self) -> int:
@@ -133,15 +135,17 @@ class Plant:
         if not self._has_noise:
             return self.state.copy()
         buffer = self._noise_buffer
-        if self._noise_used == buffer.shape[-2]:
+        if self._noise_used == buffer.shape[0]:
             if self.batch_shape:
-                for rng, block in zip(self._rngs, buffer):
-                    rng.standard_normal(out=block)
+                scratch = self._noise_scratch
+                for run, rng in enumerate(self._rngs):
+                    rng.standard_normal(out=scratch)
+                    buffer[:, run] = scratch
             else:
                 self._rngs[0].standard_normal(out=buffer)
             buffer *= self._noise_std
             self._noise_used = 0
-        noise = buffer[:, self._noise_used] if self.batch_shape else buffer[self._noise_used]
+        noise = buffer[self._noise_used]
         self._noise_used += 1
         return self.state + noise
 
