@@ -36,15 +36,24 @@ def make_study(model, settings, runs=6, uncertainty=0.2, noise=NOISE, duration=2
                     mc.draw_truths(runs, uncertainty, seed), settle=5.0)
 
 
-@pytest.mark.parametrize("mode, kind", [("lq_servo", "linear"), ("smc", "linear"), ("lq_servo", "nonlinear")])
-def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kind):
+@pytest.mark.parametrize("mode, kind, profile", [("lq_servo", "linear", "autopilot.yaml"),
+                                                 ("smc", "linear", "autopilot.yaml"),
+                                                 ("lq_servo", "nonlinear", "autopilot.yaml"),
+                                                 # Kalman filter (w unmeasured, 2 disturbances), resonator, governor
+                                                 ("lq_servo", "linear", "autopilot_vehicle.yaml"),
+                                                 ("smc", "linear", "autopilot_vehicle.yaml")])
+def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kind, profile):
+    """Run i of a batch is the single run i bit for bit (issue 7: "identical"), metrics included."""
+    if profile != "autopilot.yaml":
+        settings = load_settings(config_file(profile))
     study = make_study(model, settings, kind=kind)
     batch = simulate(study.scenario(mode))
     streamed = study.run_mode(mode, keep_run=4)
     for i in (0, 4, 5):
         single = simulate(study.scenario(mode, run=i))
-        np.testing.assert_allclose(batch.state[:, i], single.state, atol=1e-9, rtol=0)
-        np.testing.assert_allclose(batch.plane[:, i], single.plane, atol=1e-12, rtol=0)
+        np.testing.assert_array_equal(batch.state[:, i], single.state)
+        np.testing.assert_array_equal(batch.plane[:, i], single.plane)
+        np.testing.assert_array_equal(batch.sigma[:, i], single.sigma)
         # the streamed metrics of run i are those of the single run, computed by tools.metrics
         expected = tm.run_summary(single.time, single.state[:, 3], single.reference, single.plane,
                                   settle=study.settle, plane_limit=model.plane_limit)
@@ -55,8 +64,8 @@ def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kin
                                   settle=study.settle, plane_limit=model.plane_limit)
         for name in mc.METRICS:
             assert streamed["metrics"][name][i] == pytest.approx(expected[name], rel=1e-9, abs=1e-12), name
-    np.testing.assert_allclose(streamed["kept"]["state"], batch.state[:, 4], atol=1e-12, rtol=0)
-    np.testing.assert_allclose(streamed["kept"]["measured"], batch.measured[:, 4], atol=1e-12, rtol=0)
+    np.testing.assert_array_equal(streamed["kept"]["state"], batch.state[:, 4])
+    np.testing.assert_array_equal(streamed["kept"]["measured"], batch.measured[:, 4])
     if mode == "lq_servo":  # (SMC with ±20 % coefficients does go unstable: see README "auv montecarlo")
         assert not streamed["unstable"].any()
 

@@ -304,7 +304,9 @@ class DivingEstimator:
         ad, bd = self.discretize(step_ns)
         k, self.covariance = self.gain(step_ns)
         prior = np.einsum("...j,ij->...i", self.estimate, ad) + bd * np.asarray(applied_plane, dtype=float)[..., None]
-        innovation = measured[..., list(self.measured)] - prior[..., list(self.measured)]
+        # C order: indexing the last axis with a list gives a batch column-major strides, and
+        # einsum then sums in another order than for one vehicle (run i ≠ the single run by ~1 ulp)
+        innovation = np.ascontiguousarray(measured[..., list(self.measured)] - prior[..., list(self.measured)])
         posterior = prior + np.einsum("...j,ij->...i", innovation, k)
         if self.n_disturbances:
             posterior[..., N_STATES:] = np.clip(posterior[..., N_STATES:], -self.disturbance_limit,
