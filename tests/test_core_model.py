@@ -7,6 +7,7 @@ import yaml
 from scipy.integrate import solve_ivp
 
 from auv_dynamics.dynamics import DivingParams, linear_derivative, nonlinear_derivative
+from auv_dynamics.einsum import einsum
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.integrators import ZeroOrderHold, rk4_step
 from auv_dynamics.model import load_vehicle, vehicle_from_mapping
@@ -114,6 +115,19 @@ def test_noise_is_seeded_and_per_run(model):
     for _ in range(1500):  # across a chunk boundary
         np.testing.assert_array_equal(batch.measure()[2], single.measure())
     assert np.std(np.array([Plant(model, settings).measure() for _ in range(1)])[..., State.Z]) >= 0.0
+
+
+def test_step_einsum_is_numpys_bit_for_bit():
+    """auv_dynamics.einsum skips np.einsum's Python dispatch only: the same numbers, one vehicle or 500."""
+    rng = np.random.default_rng(7)
+    matrix, weights = rng.standard_normal((4, 4)), rng.standard_normal(4)
+    per_run = rng.standard_normal((500, 4, 4))
+    for vectors in (rng.standard_normal(4), rng.standard_normal((500, 4)), rng.standard_normal((500, 6))[:, :4]):
+        for subscripts, operands in (("...j,ij->...i", (vectors, matrix)), ("...j,j->...", (vectors, weights)),
+                                     ("...ij,...j->...i", (per_run[: len(vectors)] if vectors.ndim > 1 else matrix,
+                                                           vectors))):
+            np.testing.assert_array_equal(einsum(subscripts, *operands), np.einsum(subscripts, *operands))
+    np.testing.assert_allclose(einsum("...j,ij->...i", vectors, matrix), vectors @ matrix.T, rtol=1e-12, atol=1e-12)
 
 
 def _write(tmp_path, data, name="vehicle.yaml"):

@@ -33,6 +33,7 @@ from auv_controllers.laws import lq_servo_law, sliding_variable, smc_law
 from auv_controllers.reference import CageReferenceEstimator, FeasibleReference, ReferenceSignal
 from auv_controllers.settings import MODES, AutopilotSettings
 from auv_dynamics.actuator import limit_plane
+from auv_dynamics.einsum import einsum
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import VehicleModel
 from auv_dynamics.states import State
@@ -297,7 +298,7 @@ class DepthAutopilot:
                 state - trim_state, reference, previous - trim_plane, step_ns)
             ref_state = ref_state + trim_state
             plane_ff = plane_ff + trim_plane
-            ref_rate = ref_rate - np.einsum("...j,ij->...i", disturbance, self.estimator.e)  # SMC: sᵀ(A·x̂ + E·d̂) − sᵀẋ_ref
+            ref_rate = ref_rate - einsum("...j,ij->...i", disturbance, self.estimator.e)  # SMC: sᵀ(A·x̂ + E·d̂) − sᵀẋ_ref
         else:
             ref_state, ref_rate, plane_ff, tracked_depth = self._reference_trajectory(state, reference, previous,
                                                                                       step_ns)
@@ -406,9 +407,9 @@ class DepthAutopilot:
         if not model.initialized:
             model.reset(state, previous)
             self._capture_origin = (self._now_ns, np.array(state[..., State.Z], dtype=float),
-                                    np.asarray(np.einsum("...j,j->...", state, self.model.A[State.Z]), dtype=float))
+                                    np.asarray(einsum("...j,j->...", state, self.model.A[State.Z]), dtype=float))
             step_ns = 0
         captured = self._captured(reference)
         ref_state, plane_ff = model.step(captured, step_ns)
-        ref_rate = np.einsum("...j,ij->...i", ref_state, self.model.A) + self.model.B * plane_ff[..., None]
+        ref_rate = einsum("...j,ij->...i", ref_state, self.model.A) + self.model.B * plane_ff[..., None]
         return ref_state, ref_rate, plane_ff, captured.depth

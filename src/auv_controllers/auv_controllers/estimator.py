@@ -49,6 +49,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from auv_controllers.reference import zoh
+from auv_dynamics.einsum import einsum
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import VehicleModel
 from auv_dynamics.states import N_STATES, STATE_NAMES, State
@@ -303,11 +304,11 @@ class DivingEstimator:
             raise ValueError(f"stamp {stamp_ns} ns does not increase (last {self.last_stamp_ns} ns)")
         ad, bd = self.discretize(step_ns)
         k, self.covariance = self.gain(step_ns)
-        prior = np.einsum("...j,ij->...i", self.estimate, ad) + bd * np.asarray(applied_plane, dtype=float)[..., None]
+        prior = einsum("...j,ij->...i", self.estimate, ad) + bd * np.asarray(applied_plane, dtype=float)[..., None]
         # C order: indexing the last axis with a list gives a batch column-major strides, and
         # einsum then sums in another order than for one vehicle (run i ≠ the single run by ~1 ulp)
         innovation = np.ascontiguousarray(measured[..., list(self.measured)] - prior[..., list(self.measured)])
-        posterior = prior + np.einsum("...j,ij->...i", innovation, k)
+        posterior = prior + einsum("...j,ij->...i", innovation, k)
         if self.n_disturbances:
             posterior[..., N_STATES:] = np.clip(posterior[..., N_STATES:], -self.disturbance_limit,
                                                 self.disturbance_limit)
@@ -331,5 +332,5 @@ class DivingEstimator:
 
     def trim_for(self, disturbance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(x_trim (..., 4), δ_trim (...)): the equilibrium offset that cancels ``disturbance`` at constant depth."""
-        offset = np.einsum("...j,ij->...i", np.asarray(disturbance, float), self.trim)
+        offset = einsum("...j,ij->...i", np.asarray(disturbance, float), self.trim)
         return offset[..., :N_STATES], offset[..., N_STATES]

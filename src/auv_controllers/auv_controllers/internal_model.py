@@ -36,6 +36,7 @@ import numpy as np
 
 from auv_controllers.design import depth_output
 from auv_controllers.reference import zoh
+from auv_dynamics.einsum import einsum
 from auv_dynamics.model import VehicleModel
 from auv_dynamics.states import State
 
@@ -193,24 +194,24 @@ class Resonator:
         """
         phi, gamma = zoh(self.design.matrix, RESONATOR_INPUT, step_ns)
         error = np.asarray(depth_error, float)
-        new = np.einsum("...j,ij->...i", np.broadcast_to(self.state, error.shape + (2,)), phi) \
+        new = einsum("...j,ij->...i", np.broadcast_to(self.state, error.shape + (2,)), phi) \
             + gamma * error[..., None]
         new = np.where(np.asarray(frozen)[..., None], np.broadcast_to(self.state, new.shape), new)
         if np.isfinite(plane_cap):
-            action = np.abs(np.einsum("...j,j->...", new, self.design.resonator_gain))
+            action = np.abs(einsum("...j,j->...", new, self.design.resonator_gain))
             scale = np.minimum(1.0, plane_cap / np.maximum(action, 1e-300))
             new = new * scale[..., None]
         self.state = new
 
     def feedback(self) -> np.ndarray:
         """K_ξ·ξ, rad (batch shape)."""
-        return np.einsum("...j,j->...", self.state, self.design.resonator_gain)
+        return einsum("...j,j->...", self.state, self.design.resonator_gain)
 
     def sliding_terms(self, surface: ResonatorSurface, depth_error: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(s_rᵀ·ξ, s_rᵀ·ξ̇) with ξ̇ = A_r·ξ + b_r·e_z: the resonator's part of σ and σ̇."""
         s_r = surface.resonator_surface
-        sigma = np.einsum("...j,j->...", self.state, s_r)
-        rate = np.einsum("...j,j->...", self.state, s_r @ self.design.matrix) + s_r[1] * np.asarray(depth_error)
+        sigma = einsum("...j,j->...", self.state, s_r)
+        rate = einsum("...j,j->...", self.state, s_r @ self.design.matrix) + s_r[1] * np.asarray(depth_error)
         return sigma, rate
 
 

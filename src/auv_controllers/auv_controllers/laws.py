@@ -16,17 +16,18 @@ from __future__ import annotations
 import numpy as np
 
 from auv_controllers.design import SmcDesign
+from auv_dynamics.einsum import einsum
 
 
 def lq_servo_law(x: np.ndarray, x_ref: np.ndarray, plane_ff: np.ndarray | float,
                  gain: np.ndarray) -> np.ndarray:
     """δ = δ_ff − G·(x − x_ref), rad."""
-    return plane_ff - np.einsum("...j,j->...", x - x_ref, gain)
+    return plane_ff - einsum("...j,j->...", x - x_ref, gain)
 
 
 def sliding_variable(x: np.ndarray, x_ref: np.ndarray, surface: np.ndarray) -> np.ndarray:
     """σ = sᵀ(x − x_ref)."""
-    return np.einsum("...j,j->...", x - x_ref, surface)
+    return einsum("...j,j->...", x - x_ref, surface)
 
 
 def smc_law(x: np.ndarray, x_ref: np.ndarray, x_ref_rate: np.ndarray, design: SmcDesign,
@@ -42,7 +43,7 @@ def smc_law(x: np.ndarray, x_ref: np.ndarray, x_ref_rate: np.ndarray, design: Sm
         raise ValueError(f"boundary layer phi must be > 0, got {boundary_layer}")
     s = design.surface
     sigma = sliding_variable(x, x_ref, s)
-    drift = np.einsum("...j,j->...", x, s @ state_matrix) - np.einsum("...j,j->...", x_ref_rate, s)
+    drift = einsum("...j,j->...", x, s @ state_matrix) - einsum("...j,j->...", x_ref_rate, s)
     if extra is not None:
         sigma = sigma + extra[0]
         drift = drift + extra[1]

@@ -24,6 +24,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from auv_dynamics.actuator import limit_plane
+from auv_dynamics.einsum import einsum
 from auv_dynamics.model import VehicleModel
 from auv_dynamics.states import State
 
@@ -152,7 +153,7 @@ DISCRETE_MEMO_SIZE = 64
 
 def _zoh_step(state: np.ndarray, plane: np.ndarray | float, ad: np.ndarray, bd: np.ndarray) -> np.ndarray:
     """Ad·x + Bd·δ over leading batch axes (a new array; the sum in place, no (N, 4) temporary)."""
-    out = np.einsum("...j,ij->...i", state, ad)
+    out = einsum("...j,ij->...i", state, ad)
     out += bd * np.asarray(plane)[..., None]
     return out
 
@@ -218,14 +219,14 @@ class ReferenceModel:
     def plane_for(self, reference: ReferenceSignal, step: float) -> np.ndarray:
         """δ_m for the current model state, limited (does not advance the model)."""
         z_m = self.state[..., State.Z]
-        z_rate_m = np.einsum("...j,j->...", self.state, self._c_a)
+        z_rate_m = einsum("...j,j->...", self.state, self._c_a)
         error = reference.depth - z_m
         rate_command = self.position_gain * error
         if self.max_depth_rate < np.inf:  # clipping at ±inf changes nothing, NaN included
             rate_command = np.clip(rate_command, -self.max_depth_rate, self.max_depth_rate)
         rate_command = reference.rate + rate_command
         accel = reference.acceleration + self.rate_gain * (rate_command - z_rate_m)
-        wanted = (accel - np.einsum("...j,j->...", self.state, self._c_a2)) / self._c_ab
+        wanted = (accel - einsum("...j,j->...", self.state, self._c_a2)) / self._c_ab
         return limit_plane(wanted, self.plane, self.plane_limit, self.plane_rate_limit, step)
 
     def advance(self, plane: np.ndarray, step_ns: int) -> None:
@@ -287,6 +288,6 @@ class FeasibleReference:
         step = (step_ns if step_ns > 0 else 10_000_000) * 1e-9
         plane_inverse = self.inverse.plane_for(reference, step)
         self.inverse.plane = plane_inverse
-        wanted = plane_inverse + np.einsum("...j,j->...", self.inverse.state - self.state, self.tracking_gain)
+        wanted = plane_inverse + einsum("...j,j->...", self.inverse.state - self.state, self.tracking_gain)
         self.plane = limit_plane(wanted, self.plane, self.plane_limit * self.budget, self.plane_rate_limit, step)
         return self.state, self.plane

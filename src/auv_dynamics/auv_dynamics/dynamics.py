@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from auv_dynamics.einsum import einsum
 from auv_dynamics.model import VehicleModel
 from auv_dynamics.states import State
 
@@ -64,7 +65,7 @@ def _matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
     """``matrix @ vector`` over leading batch axes (matrix (..., n, n), vector (..., n))."""
     # einsum (no BLAS): the same summation order for one vehicle and for a batch, so run i of
     # a batch equals the single run bit for bit; ~2x faster than matmul on (N, 4, 4) @ (N, 4, 1).
-    return np.einsum("...ij,...j->...i", matrix, vector)
+    return einsum("...ij,...j->...i", matrix, vector)
 
 
 def linear_derivative(t: float, x: np.ndarray, u: np.ndarray | float, params: DivingParams) -> np.ndarray:
