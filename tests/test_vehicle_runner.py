@@ -5,12 +5,13 @@ import os
 import shutil
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from auv_bringup.launcher import domain_port_files
+from auv_bringup.launcher import Child, domain_port_files, failed_while_stopping, shutdown
 from auv_bringup.procfs import child_processes, held_shm_names
 from conftest import CONFIG_DIR, VENV_BIN
 
@@ -151,8 +152,10 @@ def test_a_misspelt_parameter_stops_the_node_naming_it(ros_env, tmp_path):
     result = subprocess.run([AUV, "run", "auv_cage_target", "cage", "--ros-args", "--params-file", str(params)],
                             env=ros_env, capture_output=True, text=True, timeout=60)
     assert result.returncode == 1 and "node 'cage_target' has no parameter 'amplitud'" in result.stderr, result.stderr
-    result = subprocess.run([AUV, "launch", "--duration", "5", "-p", "depth_autopilot.plane_limt:=0.3"],
-                            env=ros_env, capture_output=True, text=True, timeout=60)
+    # a long --duration: the failure stops the graph within ~0.1 s anyway (with 5 s, a slow start
+    # reached it first and the node was stopped while still importing)
+    result = subprocess.run([AUV, "launch", "--duration", "60", "-p", "depth_autopilot.plane_limt:=0.3"],
+                            env=ros_env, capture_output=True, text=True, timeout=90)
     assert result.returncode == 1
     assert "node 'depth_autopilot' has no parameter 'plane_limt'" in result.stdout, result.stdout[-3000:]
     assert "node 'depth_autopilot' died (exit code 1): stopping the others" in result.stderr
@@ -177,6 +180,31 @@ def test_a_bad_value_is_blamed_on_where_it_was_set(tmp_path):
     autopilot.param_files.insert(0, extra)  # an earlier file: the node's own file does not set measured_states
     with pytest.raises(ConfigError, match=f"^{extra} \\(depth_autopilot\\): key 'measured_states': depth 'z' must"):
         check_node_config(autopilot, CONFIG_DIR)
+
+
+def test_an_error_exit_while_stopping_is_a_failure(tmp_path):
+    """A stop answered with exit code 0 or death by the signal is clean; exit code 1 is the node's own error."""
+    script = ("import pathlib, signal, sys, time\n"
+              "signal.signal(signal.SIGINT, lambda *_: sys.exit({code}))\n"
+              "pathlib.Path(sys.argv[1]).touch()\n"
+              "time.sleep(60)\n")
+    ready = {code: tmp_path / f"ready{code}" for code in (0, 1, "dies")}
+    children = [Child(f"exits_{code}", [sys.executable, "-c", script.format(code=code), str(ready[code])],
+                      dict(os.environ)) for code in (0, 1)]
+    dies = "import pathlib, sys, time\npathlib.Path(sys.argv[1]).touch()\ntime.sleep(60)\n"  # KeyboardInterrupt
+    children.append(Child("dies", [sys.executable, "-c", dies, str(ready["dies"])], dict(os.environ)))
+    try:
+        deadline = time.monotonic() + 30
+        while not all(path.exists() for path in ready.values()) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert failed_while_stopping(children) is None  # all running
+        assert shutdown(children)
+        assert [c.process.returncode for c in children] == [0, 1, -signal.SIGINT]
+        assert failed_while_stopping(children) == "node 'exits_1' failed while stopping (exit code 1)"
+        assert failed_while_stopping([children[0], children[2]]) is None
+    finally:
+        for child in children:
+            child.signal(signal.SIGKILL)
 
 
 def test_the_recorder_is_not_signalled_again_during_its_drain():

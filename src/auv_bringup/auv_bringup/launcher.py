@@ -3,6 +3,7 @@
 * logs of every node are prefixed with its name;
 * Ctrl-C / SIGTERM / ``--duration`` stop every node (SIGINT, SIGTERM, SIGKILL; all within 4.5 s), exit 0;
 * a node that dies stops the rest; the runner exits 1 naming it (within ~0.1 s of the death);
+  so does a node that ends with an error of its own (exit code > 0) while the runner stops them;
 * after an abnormal end, Fast DDS shared-memory files no process holds are removed
   (``fastdds shm clean``);
 * under ``--sim-time`` the plant runs lockstep and owns /clock; with ``--duration`` it stops
@@ -316,6 +317,10 @@ def run(args: argparse.Namespace) -> int:
         stopped_cleanly = shutdown(children)
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+        if failure is None:
+            failure = failed_while_stopping(children)
+            if failure:
+                print(f"[auv launch] {failure}", file=sys.stderr, flush=True)
         if failure or not stopped_cleanly:
             clean_shared_memory(env)
         if env["ROS_DOMAIN_ID"].isdigit():
@@ -323,6 +328,21 @@ def run(args: argparse.Namespace) -> int:
     if failure:
         return 1
     return 0
+
+
+def failed_while_stopping(children: list[Child]) -> str | None:
+    """The first child that ended with an error of its own while the runner stopped the graph.
+
+    A node answers the stop signals with exit code 0 (SIGINT, SIGTERM) or dies by them
+    (a negative code); a positive code is its own failure, e.g. a bad parameter found after
+    ``--duration`` ran out on a slow start (it used to leave the runner's exit code at 0).
+    """
+    for child in children:
+        code = child.process.returncode
+        if code is not None and code > 0:
+            who = f"node '{child.name}'" if child.nodes == (child.name,) else f"{child.name} process"
+            return f"{who} failed while stopping ({describe_exit(code)})"
+    return None
 
 
 def shutdown(children: list[Child]) -> bool:

@@ -417,13 +417,25 @@ def _reindex(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------- play --
+PLAY_HISTORY_DEPTH = 1000
+"""Samples each player publisher keeps for retransmission.
+
+``--wait-for-subscribers`` sees the subscriber matched on the publisher's side; the
+subscriber may match the publisher a little later and drop what arrives before.  A
+reliable publisher resends those samples while it still holds them: with the recorded
+depth of 10 and odometry played at 4× (400 msg/s), 25 ms of discovery lag lost the first
+3 of 527 messages (a clean-clone test run on a loaded machine).  1000 covers 2.5 s of
+that; KEEP_LAST never blocks the player, and the depth does not enter QoS matching.
+"""
+
+
 def _qos_from_offered(offered: list[Any]) -> Any:
     """A publisher QoS reproducing the recorded publishers' reliability and durability."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     reliable = all(q.reliability.name != "BEST_EFFORT" for q in offered)
     transient = bool(offered) and all(q.durability.name == "TRANSIENT_LOCAL" for q in offered)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PLAY_HISTORY_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
 
