@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -98,18 +99,27 @@ def cpus_allowed(pid: int) -> set[str]:
 
 def test_composed_graph_stops_on_sigint_and_reports_its_death(ros_env, processes):
     started = processes.start([AUV, "launch", "--composed", "--cpu", "0"], ros_env)
-    time.sleep(6.0)
-    assert started.poll() is None
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: [lines.append(line) for line in started.stdout], daemon=True)
+    reader.start()
+    # until every node reports OK (a fixed 6 s was too short for a pinned start on a loaded machine)
+    deadline = time.monotonic() + 60.0
+    ok = [f"[{node}]: diagnostic OK" for node in ("auv_plant", "depth_autopilot", "cage_target")]
+    while not all(text in "".join(lines) for text in ok) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert started.poll() is None, "".join(lines)[-2000:]
     children = _children(started.pid)
     assert len(children) == 1, children  # one process holds the three nodes
     assert cpus_allowed(children[0]) == {"0"}  # every thread, rclpy's and Fast DDS's included
     sent = time.monotonic()
     os.kill(started.pid, signal.SIGINT)
-    output, _ = started.communicate(timeout=15)
+    started.wait(timeout=15)
     assert time.monotonic() - sent < 5.0
+    reader.join(timeout=5)
+    output = "".join(lines)
     assert started.returncode == 0, output[-2000:]
-    for node in ("auv_plant", "depth_autopilot", "cage_target"):
-        assert f"[{node}]: diagnostic OK" in output, node
+    for text in ok:
+        assert text in output, text
     time.sleep(0.2)
     assert not [pid for pid in children if _alive(pid)]
 
