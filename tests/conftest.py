@@ -6,6 +6,7 @@ test, and the Fast DDS shared-memory files of the run are removed.
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import signal
 import subprocess
@@ -14,6 +15,10 @@ import time
 from pathlib import Path
 
 import pytest
+from events import Watched
+from graphutil import SINE_1M_8S, noise_args, record
+
+from auv_bringup.launcher import remove_clean_tool_files, remove_unheld_port_files
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
@@ -21,12 +26,12 @@ CONFIG_DIR = REPO / "config"
 
 _DOMAIN_LOCKS: dict[int, object] = {}
 _LOCK_DIR = Path(os.environ.get("TMPDIR", "/tmp"))
+DOMAINS = range(10, 230)
+"""ROS_DOMAIN_IDs the tests may use (Fast DDS's ports stay below 65535 up to 232)."""
 
 
 def _claim_domain(candidate: int) -> bool:
-    """Hold an exclusive lock on ``candidate`` for this process's life (other test runs skip it)."""
-    import fcntl
-
+    """Hold an exclusive lock on ``candidate`` until released (other test runs skip it)."""
     handle = open(_LOCK_DIR / f"auv_ros_domain_{candidate}.lock", "w")
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -38,13 +43,21 @@ def _claim_domain(candidate: int) -> bool:
 
 
 def next_domain_id() -> int:
-    """A ROS_DOMAIN_ID (10..99) used by no other test of this run nor of a concurrent run."""
-    start = os.getpid() % 90
-    for offset in range(90):
-        candidate = 10 + (start + offset) % 90
+    """A ROS_DOMAIN_ID held by no other test of this run nor of a concurrent run (locked)."""
+    start = os.getpid() % len(DOMAINS)
+    for offset in range(len(DOMAINS)):
+        candidate = DOMAINS[(start + offset) % len(DOMAINS)]
         if candidate not in _DOMAIN_LOCKS and _claim_domain(candidate):
             return candidate
-    raise RuntimeError("no free ROS_DOMAIN_ID in 10..99")
+    raise RuntimeError(f"no free ROS_DOMAIN_ID in {DOMAINS.start}..{DOMAINS.stop - 1}")
+
+
+def release_domain(domain_id: int) -> None:
+    """Give ``domain_id`` back once its processes are stopped: its Fast DDS port files go too."""
+    remove_unheld_port_files(domain_id)
+    handle = _DOMAIN_LOCKS.pop(domain_id, None)
+    if handle is not None:
+        handle.close()  # closing releases the flock
 
 
 _BASE_DOMAIN = next_domain_id()
@@ -82,6 +95,10 @@ class ProcessGroup:
         self.procs.append(proc)
         return proc
 
+    def watch(self, cmd: list[str], env: dict[str, str], **kwargs) -> Watched:
+        """Start ``cmd`` with its merged output read as it comes (see :class:`events.Watched`)."""
+        return Watched(self.start(cmd, env, **kwargs))
+
     def stop_all(self, timeout: float = 5.0) -> None:
         for proc in self.procs:
             if proc.poll() is None:
@@ -105,6 +122,15 @@ class ProcessGroup:
                 pass
 
 
+@pytest.fixture(autouse=True)
+def _release_test_domains():
+    """Domains claimed during a test are released after it (after ``processes`` stopped)."""
+    before = set(_DOMAIN_LOCKS)
+    yield
+    for domain in set(_DOMAIN_LOCKS) - before:
+        release_domain(domain)
+
+
 @pytest.fixture
 def processes():
     group = ProcessGroup()
@@ -117,10 +143,31 @@ def ros_env() -> dict[str, str]:
     return make_ros_env()
 
 
-def pytest_sessionfinish(session, exitstatus):
-    """Remove the per-port Fast DDS files of every domain this run used (none is held any more)."""
-    from auv_bringup.launcher import remove_clean_tool_files, remove_unheld_port_files
+@pytest.fixture(scope="session")
+def recorded_graph(tmp_path_factory):
+    """One process per node, SMC on the 1 m / 8 s sine, no noise, 60 s, recorded (the bag and
+    graph tests share it; 60 s because a recorder slower than the loop falls behind steadily)."""
+    return record(make_ros_env(), tmp_path_factory.mktemp("recorded_graph"), "--duration", "60",
+                  "--mode", "smc", *SINE_1M_8S)
 
+
+@pytest.fixture(scope="session")
+def recorded_composed(tmp_path_factory):
+    """The three nodes composed in one process, SMC on the 1 m / 8 s sine with seeded sensor
+    noise, 15 s, recorded."""
+    return record(make_ros_env(), tmp_path_factory.mktemp("recorded_composed"), "--composed", "--duration", "15",
+                  "--mode", "smc", *SINE_1M_8S, *noise_args())
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test that starts ROS processes (it asks for ``ros_env`` or ``processes``) is a graph test."""
+    for item in items:
+        if {"ros_env", "processes", "recorded_graph", "recorded_composed"} & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.graph)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Release every domain this run still holds and remove the shared-memory files left."""
     for domain in list(_DOMAIN_LOCKS):
-        remove_unheld_port_files(domain)
+        release_domain(domain)
     remove_clean_tool_files()  # tests that call `fastdds shm clean` themselves

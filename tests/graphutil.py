@@ -2,15 +2,15 @@
 from __future__ import annotations
 
 import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from rosbags.highlevel import AnyReader
 
-from conftest import VENV_BIN
-
-AUV = str(VENV_BIN / "auv")
+AUV = str(Path(sys.executable).parent / "auv")
 
 
 @dataclass
@@ -40,3 +40,47 @@ def rms_window(time_s: np.ndarray, error: np.ndarray, start: float, end: float) 
     """RMS of ``error`` over start ≤ t ≤ end."""
     selected = (time_s >= start - 1e-9) & (time_s <= end + 1e-9)
     return float(np.sqrt(np.mean(error[selected] ** 2)))
+
+
+SINE_1M_8S = ["-p", "cage_target.motion:=sine", "-p", "cage_target.depth:=10.0",
+              "-p", "cage_target.heave_amplitude:=1.0", "-p", "cage_target.heave_period:=8.0",
+              "-p", "auv_plant.initial_depth:=10.0"]
+"""The cage node's default sine (1 m, 8 s about 10 m) with the vehicle starting at 10 m."""
+NOISE = (0.0005, 0.0, 0.0, 0.01)
+"""Sensor noise std of q, θ, w, z of the noisy runs (seeded: the same in the graph and offline)."""
+NOISE_SEED = 7
+
+
+def noise_args(seed: int = NOISE_SEED) -> list[str]:
+    """``-p`` overrides giving the plant node :data:`NOISE` with ``seed``."""
+    names = ("q", "theta", "w", "z")
+    return ["-p", f"auv_plant.noise_seed:={seed}",
+            *[a for name, std in zip(names, NOISE) for a in ("-p", f"auv_plant.noise_std_{name}:={std}")]]
+
+
+@dataclass
+class Recorded:
+    """A recorded lockstep run: the bag, the run, and the bag's messages by topic."""
+
+    bag: Path
+    run: GraphRun
+    messages: dict[str, list]
+
+
+def read_bag(path: Path) -> dict[str, list]:
+    """Topic → [(bag time ns, message)]; ``"_types"`` → topic → type name."""
+    out: dict[str, list] = {}
+    with AnyReader([path]) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        for connection, stamp, raw in reader.messages():
+            out.setdefault(connection.topic, []).append((stamp, reader.deserialize(raw, connection.msgtype)))
+    out["_types"] = types  # type: ignore[assignment]
+    return out
+
+
+def record(env: dict[str, str], tmp_path: Path, *args: str) -> Recorded:
+    """``auv launch --sim-time --record`` with ``args``; the bag read back."""
+    bag = tmp_path / "bag"
+    run = launch(env, tmp_path, "--sim-time", "--record", str(bag), *args)
+    assert run.returncode == 0, run.output[-3000:]
+    return Recorded(bag, run, read_bag(bag))

@@ -40,6 +40,8 @@ RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
 PLANE_LIMIT = 0.4
+PROGRESS_EVERY = 10
+"""The publisher prints ``standin published k`` every this many messages."""
 MODES = ("pd", "lqr", "smc")
 
 
@@ -162,6 +164,8 @@ class StandinPublisher(Node):
             if self._late_pub is None:
                 self._late_pub = self.create_publisher(self._string, "/standin/late", RELIABLE)
             self._late_pub.publish(self._string(data=f"late {k}"))
+        if k % PROGRESS_EVERY == 0:
+            print(f"standin published {k}", flush=True)  # the tests' clock: messages, not seconds
         self._k += 1
 
 
@@ -223,23 +227,35 @@ class LineReader:
                     raise AssertionError(f"no line with {text!r} in output: {self.lines[-20:]}")
                 self._cond.wait(remaining)
 
+    def wait_published(self, count: int, timeout: float = 60.0) -> int:
+        """Block until the stand-in publisher printed that it published message ``count``."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                done = [int(line.split()[-1]) for line in self.lines if line.startswith("standin published ")]
+                if done and done[-1] >= count:
+                    return done[-1]
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or "<EOF>" in self.lines:
+                    raise AssertionError(f"the stand-in did not publish message {count}: {self.lines[-5:]}")
+                self._cond.wait(remaining)
+
+    def published(self) -> int:
+        """The last message number the stand-in printed (-1 before any)."""
+        with self._cond:
+            done = [int(line.split()[-1]) for line in self.lines if line.startswith("standin published ")]
+        return done[-1] if done else -1
+
     def text(self) -> str:
         with self._cond:
             return "\n".join(self.lines)
 
 
-_domains = [0]
-
-
 def tools_ros_env() -> dict[str, str]:
-    """conftest's ``make_ros_env`` with a domain in 100..229: the tools' tests start many
-    processes; conftest hands out 10..99 to the other test files, which may run in parallel."""
-    import os
-
+    """conftest's ``make_ros_env``: a locked domain of its own, released after the test."""
     from conftest import make_ros_env
 
-    _domains[0] += 1
-    return make_ros_env(domain_id=100 + (os.getpid() * 11 + _domains[0] * 17) % 130)
+    return make_ros_env()
 
 
 def start(processes, env: dict[str, str], *cmd: str) -> tuple[subprocess.Popen, LineReader]:

@@ -7,24 +7,28 @@ reported; bad arguments named.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from auv_bringup.launcher import NODE_STOP
 from auv_bringup.composition import ComponentSpec, find_component, parse_components
+from auv_bringup.simulation import Scenario, simulate
 from auv_cage_target.motions import SineMotion
+from auv_dynamics.plant import PlantSettings
 from conftest import VENV_BIN
-from graphutil import launch, rms_window
+from events import wait_until
+from graphutil import NOISE, NOISE_SEED
 from test_graph_runtime import _alive, _children
-from test_graph_tracking import offline, sine_args
+from test_graph_tracking import MODEL, SETTINGS
 
 AUV = str(VENV_BIN / "auv")
-NOISE = ["-p", "auv_plant.noise_std_z:=0.01", "-p", "auv_plant.noise_std_q:=0.0005", "-p", "auv_plant.noise_seed:=3"]
+OK_LINES = [f"[{node}]: diagnostic OK" for node in ("auv_plant", "depth_autopilot", "cage_target")]
 
 
 # -- without ROS ------------------------------------------------------------------------
@@ -63,28 +67,20 @@ def test_find_component_returns_the_node_classes():
 
 
 # -- the composed graph -----------------------------------------------------------------
-def test_composed_graph_equals_offline_and_the_separate_processes(ros_env, tmp_path):
-    composed = launch(ros_env, tmp_path, "--composed", "--sim-time", "--duration", "40", "--mode", "lq_servo",
-                      *sine_args(1.0, 8.0), name="composed")
-    assert composed.returncode == 0, composed.output[-3000:]
-    assert "started composed" in composed.output
-    t, depth = composed.truth[:, 0], composed.truth[:, 4]
-    assert len(t) == 4001 and t[-1] == pytest.approx(40.0)
-    reference = offline("lq_servo", SineMotion(10.0, 1.0, 8.0), 40.0, 10.0)
-    np.testing.assert_allclose(depth, reference.state[:, 3], atol=1e-9, rtol=0)
-    rms = rms_window(t, depth - SineMotion(10.0, 1.0, 8.0).sample(t).depth, 20.0, 40.0)
-    assert rms <= 0.03, rms
-    match = [line for line in composed.output.splitlines() if "lockstep 4000 steps" in line]
-    assert match, composed.output[-2000:]
+def test_composed_graph_equals_offline(recorded_composed):
+    """Composed, SMC, seeded sensor noise: the offline simulation of the same scenario, hence
+    also the separate processes (which equal it, test_graph_tracking)."""
+    truth, output = recorded_composed.run.truth, recorded_composed.run.output
+    assert re.search(r"started (recorder, )?composed \(", output), output[-2000:]
+    assert len(truth) == 1501 and truth[-1, 0] == pytest.approx(15.0)
+    plant = PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0), noise_std=NOISE, noise_seed=NOISE_SEED)
+    reference = simulate(Scenario(MODEL, SETTINGS.with_changes(mode="smc"), SineMotion(10.0, 1.0, 8.0), 15.0,
+                                  plant=plant))
+    np.testing.assert_allclose(truth[:, 1:5], reference.state, atol=1e-9, rtol=0)
+    np.testing.assert_allclose(truth[1:, 5], reference.plane[:-1], atol=1e-9, rtol=0)
+    match = [line for line in output.splitlines() if "lockstep 1500 steps" in line]
+    assert match, output[-2000:]
     print(match[0])
-
-    # with noise and the SMC: one process per node gives the same truth, bit for bit
-    runs = [launch(ros_env, tmp_path, *extra, "--sim-time", "--duration", "15", "--mode", "smc",
-                   *sine_args(1.0, 8.0), *NOISE, name=f"noisy{i}") for i, extra in enumerate((["--composed"], []))]
-    for run in runs:
-        assert run.returncode == 0, run.output[-3000:]
-    assert len(runs[0].truth) == 1501
-    np.testing.assert_array_equal(runs[0].truth, runs[1].truth)
 
 
 def cpus_allowed(pid: int) -> set[str]:
@@ -98,38 +94,28 @@ def cpus_allowed(pid: int) -> set[str]:
 
 
 def test_composed_graph_stops_on_sigint_and_reports_its_death(ros_env, processes):
-    started = processes.start([AUV, "launch", "--composed", "--cpu", "0"], ros_env)
-    lines: list[str] = []
-    reader = threading.Thread(target=lambda: [lines.append(line) for line in started.stdout], daemon=True)
-    reader.start()
-    # until every node reports OK (a fixed 6 s was too short for a pinned start on a loaded machine)
-    deadline = time.monotonic() + 60.0
-    ok = [f"[{node}]: diagnostic OK" for node in ("auv_plant", "depth_autopilot", "cage_target")]
-    while not all(text in "".join(lines) for text in ok) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert started.poll() is None, "".join(lines)[-2000:]
+    started = processes.watch([AUV, "launch", "--composed", "--cpu", "0"], ros_env)
+    for text in OK_LINES:  # every node up and reporting OK
+        started.wait_for(re.escape(text))
+    assert started.poll() is None, started.output[-2000:]
     children = _children(started.pid)
     assert len(children) == 1, children  # one process holds the three nodes
     assert cpus_allowed(children[0]) == {"0"}  # every thread, rclpy's and Fast DDS's included
     sent = time.monotonic()
     os.kill(started.pid, signal.SIGINT)
-    started.wait(timeout=15)
-    assert time.monotonic() - sent < 5.0
-    reader.join(timeout=5)
-    output = "".join(lines)
-    assert started.returncode == 0, output[-2000:]
-    for text in ok:
-        assert text in output, text
-    time.sleep(0.2)
-    assert not [pid for pid in children if _alive(pid)]
+    code, output = started.finish()
+    assert time.monotonic() - sent < NODE_STOP[1] + 1.0  # the runner's SIGKILL bound, and its shm clean
+    assert code == 0, output[-2000:]
+    wait_until(lambda: not [pid for pid in children if _alive(pid)], "the composed process reaped")
 
-    dying = processes.start([AUV, "launch", "--composed"], ros_env)
-    time.sleep(6.0)
+    dying = processes.watch([AUV, "launch", "--composed"], ros_env)
+    for text in OK_LINES:
+        dying.wait_for(re.escape(text))
     victim = _children(dying.pid)
     assert len(victim) == 1
     os.kill(victim[0], signal.SIGKILL)
-    output, _ = dying.communicate(timeout=15)
-    assert dying.returncode == 1
+    code, output = dying.finish()
+    assert code == 1
     assert "composed process of auv_plant, depth_autopilot, cage_target died (killed by SIGKILL)" in output, output
 
 
@@ -163,19 +149,13 @@ def test_recorder_holds_the_command_topic_until_it_has_the_started_nodes_topics(
     assert recorder_hold([specs[0], specs[2]]) == []  # no autopilot: nobody publishes the command
 
 
-def test_composed_lockstep_recording_is_complete_from_step_0(ros_env, tmp_path):
-    from rosbags.highlevel import AnyReader
-
-    bag = tmp_path / "bag"
-    run = launch(ros_env, tmp_path, "--composed", "--sim-time", "--duration", "5", "--record", str(bag))
-    assert run.returncode == 0, run.output[-3000:]
+def test_composed_lockstep_recording_is_complete_from_step_0(recorded_composed):
     stamps: dict[str, set[int]] = {}
-    with AnyReader([bag]) as reader:
-        for connection, _, raw in reader.messages():
-            message = reader.deserialize(raw, connection.msgtype)
+    for topic, messages in recorded_composed.messages.items():
+        for _, message in messages if topic != "_types" else ():
             header = getattr(message, "header", None)
             if header is not None:
-                stamps.setdefault(connection.topic, set()).add(header.stamp.sec * 10**9 + header.stamp.nanosec)
-    for topic, count in (("/auv/odometry", 500), ("/depth_autopilot/state_estimate", 500),
-                         ("/cage/odometry", 501), ("/cage/accel", 501)):
+                stamps.setdefault(topic, set()).add(header.stamp.sec * 10**9 + header.stamp.nanosec)
+    for topic, count in (("/auv/odometry", 1500), ("/depth_autopilot/state_estimate", 1500),
+                         ("/cage/odometry", 1501), ("/cage/accel", 1501)):
         assert stamps.get(topic) == {k * 10_000_000 for k in range(count)}, (topic, len(stamps.get(topic, ())))

@@ -3,9 +3,10 @@
 The plant node runs a nonlinear truth 20 % off the design model (one of the worst corners
 of the 2^10-corner sweep, written as its own vehicle file) with sensor noise; the
 autopilot runs config/autopilot_vehicle.yaml (period auto).  Checked: the node estimates
-the cage's period and tunes the internal model to it (its log says so), the graph
-equals the offline simulation of the same scenario, and the settled error is within 2×
-of the nominal truth's (offline, the second method).
+the cage's period and tunes the internal model to it (its log says so) and the graph
+equals the offline simulation of the same scenario over the estimate, the engagement and
+20 s of tracking with the internal model. How well it then tracks (within 2× of the nominal
+truth's error after 160 s, both modes) is an offline claim: test_internal_model.py.
 """
 from __future__ import annotations
 
@@ -21,14 +22,15 @@ from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
 from conftest import CONFIG_DIR
-from graphutil import launch, rms_window
+from graphutil import launch
 from test_internal_model import SWEEP_WORST, sign_truth
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
 PROFILE_FILE = CONFIG_DIR / "autopilot_vehicle.yaml"
 PROFILE = load_settings(PROFILE_FILE)
 NOISE = (0.002, 0.002, 0.02, 0.02)
-DURATION = 200.0
+DURATION = 100.0
+"""s: the period is known at ~70 s and the internal model engaged by ~80 s."""
 
 
 def write_vehicle(model, path):
@@ -44,8 +46,8 @@ def plant_settings(seed: int) -> PlantSettings:
     return PlantSettings(model_kind="nonlinear", noise_std=NOISE, noise_seed=seed, initial_state=(0.0, 0.0, 0.0, 10.0))
 
 
-@pytest.mark.parametrize("mode", ["lq_servo", "smc"])
-def test_internal_model_engages_in_the_graph_and_equals_offline(ros_env, tmp_path, mode):
+def test_internal_model_engages_in_the_graph_and_equals_offline(ros_env, tmp_path):
+    mode = "lq_servo"  # each mode runs through the graph in test_graph_tracking
     truth = sign_truth(SWEEP_WORST[0])
     vehicle = write_vehicle(truth, tmp_path / "truth_vehicle.yaml")
     assert np.allclose(load_vehicle(vehicle).A, truth.A, rtol=1e-12, atol=0)
@@ -64,12 +66,6 @@ def test_internal_model_engages_in_the_graph_and_equals_offline(ros_env, tmp_pat
     settings = PROFILE.with_changes(mode=mode)
     offline = simulate(Scenario(MODEL, settings, motion, DURATION, plant=plant_settings(5), truth=truth))
     np.testing.assert_allclose(depth, offline.state[:, 3], atol=1e-9, rtol=0)
-    nominal = simulate(Scenario(MODEL, settings, motion, DURATION, plant=plant_settings(5)))
-    cage = motion.sample(t).depth
-    rms = rms_window(t, depth - cage, 160.0, DURATION)
-    rms_nominal = rms_window(nominal.time, nominal.depth_error, 160.0, DURATION)
-    print(f"{mode}: graph RMS {rms:.4f} m, nominal {rms_nominal:.4f} m ({rms / rms_nominal:.2f}x)")
-    assert rms <= 2.0 * rms_nominal
     tuned = re.findall(r"internal model tuned to heave period ([0-9.]+) s \(estimated from the cage\)", run.output)
     assert tuned, run.output[-3000:]
     assert float(tuned[-1]) == pytest.approx(8.0, rel=2e-3)

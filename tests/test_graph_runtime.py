@@ -11,43 +11,12 @@ import numpy as np
 import pytest
 import yaml
 
+from auv_bringup.launcher import NODE_STOP
 from conftest import CONFIG_DIR, VENV_BIN
+from events import file_rows, wait_until
+from ros_client import GraphClient
 
 AUV = str(VENV_BIN / "auv")
-
-
-def set_parameter(domain_id: int, node: str, name: str, value: str, timeout: float = 10.0) -> tuple[bool, str]:
-    """Set a string parameter through the standard SetParameters service."""
-    import rclpy
-    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
-
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    try:
-        client_node = rclpy.create_node("test_param_client", context=context)
-        client = client_node.create_client(SetParameters, f"/{node}/set_parameters")
-        assert client.wait_for_service(timeout_sec=timeout), f"/{node}/set_parameters not available"
-        request = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
-            type=ParameterType.PARAMETER_STRING, string_value=value))])
-        future = client.call_async(request)
-        executor = rclpy.executors.SingleThreadedExecutor(context=context)
-        executor.add_node(client_node)
-        executor.spin_until_future_complete(future, timeout_sec=timeout)
-        result = future.result().results[0]
-        client_node.destroy_node()
-        return result.successful, result.reason
-    finally:
-        rclpy.try_shutdown(context=context)
-
-
-def wait_rows(path, rows: int, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and path.stat().st_size > rows * 60:
-            return
-        time.sleep(0.2)
-    raise AssertionError(f"{path} did not grow to {rows} rows")
 
 
 def test_runtime_mode_switch_is_bumpless(ros_env, tmp_path, processes):
@@ -56,54 +25,59 @@ def test_runtime_mode_switch_is_bumpless(ros_env, tmp_path, processes):
     truth_vehicle = tmp_path / "truth_vehicle.yaml"
     truth_vehicle.write_text(yaml.safe_dump(vehicle))
     truth = tmp_path / "truth.csv"
-    launch = processes.start([AUV, "launch", "--sim-time", "--duration", "60", "--mode", "lq_servo",
+    launch = processes.watch([AUV, "launch", "--sim-time", "--duration", "30", "--mode", "lq_servo",
                               "-p", f"auv_plant.truth_log:={truth}", "-p", f"auv_plant.vehicle_file:={truth_vehicle}",
                               "-p", "cage_target.motion:=sine", "-p", "auv_plant.initial_depth:=10.0"], ros_env)
-    wait_rows(truth, 1500)
-    ok, reason = set_parameter(int(ros_env["ROS_DOMAIN_ID"]), "depth_autopilot", "mode", "smc")
-    assert ok, reason
-    bad, reason = set_parameter(int(ros_env["ROS_DOMAIN_ID"]), "depth_autopilot", "mode", "pid")
-    assert not bad and "mode must be one of" in reason
-    output, _ = launch.communicate(timeout=120)
-    assert launch.returncode == 0, output[-3000:]
+    wait_until(lambda: file_rows(truth) > 1000, f"1000 rows in {truth.name}")  # tracking, capture done
+    with GraphClient(int(ros_env["ROS_DOMAIN_ID"])) as client:
+        ok, reason = client.set_parameter("depth_autopilot", "mode", "smc")
+        assert ok, reason
+        bad, reason = client.set_parameter("depth_autopilot", "mode", "pid")
+        assert not bad and "mode must be one of" in reason
+    code, output = launch.finish()
+    assert code == 0, output[-3000:]
     assert "applied ['mode']; mode smc" in output
     data = np.loadtxt(truth, delimiter=",", skiprows=1)
     plane = data[:, 5]
-    assert len(plane) == 6001
+    assert len(plane) == 3001
     assert np.abs(np.diff(plane)).max() <= 1.0 * 0.01 + 1e-12  # never more than one rate-limit step
 
 
-def _start(ros_env, processes, *extra):
-    return processes.start([AUV, "launch", *extra], ros_env)
+NODES = ("auv_plant", "depth_autopilot", "cage_target")
+
+
+def _start_and_wait_up(ros_env, processes, *extra):
+    """``auv launch`` with every node past its start (each logged its first diagnostic)."""
+    launch = processes.watch([AUV, "launch", *extra], ros_env)
+    for node in NODES:
+        launch.wait_for(rf"\[{node}\]: diagnostic (OK|WARN)")
+    return launch
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_runner_stops_cleanly_on_signal(ros_env, processes, signum):
-    launch = _start(ros_env, processes)
-    time.sleep(6.0)
+    launch = _start_and_wait_up(ros_env, processes)
     assert launch.poll() is None
     children = _children(launch.pid)
     assert len(children) >= 3
     sent = time.monotonic()
     os.kill(launch.pid, signum)
-    output, _ = launch.communicate(timeout=15)
-    assert time.monotonic() - sent < 5.0
-    assert launch.returncode == 0, output[-2000:]
-    time.sleep(0.2)
-    assert not [pid for pid in children if _alive(pid)]
+    code, output = launch.finish()
+    assert time.monotonic() - sent < NODE_STOP[1] + 1.0  # the runner's SIGKILL bound, and its shm clean
+    assert code == 0, output[-2000:]
+    wait_until(lambda: not [pid for pid in children if _alive(pid)], "every node reaped")
 
 
 def test_runner_reports_a_dead_node(ros_env, processes):
-    launch = _start(ros_env, processes)
-    time.sleep(6.0)
+    launch = _start_and_wait_up(ros_env, processes)
     victims = [pid for pid in _children(launch.pid) if b"cage" in _cmdline(pid)]
     assert victims
     others = [pid for pid in _children(launch.pid) if pid not in victims]
     killed = time.monotonic()
     os.kill(victims[0], signal.SIGKILL)
-    output, _ = launch.communicate(timeout=15)
-    assert time.monotonic() - killed < 2.0 + 5.0  # reported at once, the others then stop within 5 s
-    assert launch.returncode == 1
+    code, output = launch.finish()
+    assert time.monotonic() - killed < 2.0 + NODE_STOP[1] + 1.0  # reported at once, the others stopped
+    assert code == 1
     assert "node 'cage_target' died (killed by SIGKILL)" in output
     assert not [pid for pid in others if _alive(pid)]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
-import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -21,31 +21,10 @@ GRAPH_TOPICS = {"/auv/odometry": "nav_msgs/msg/Odometry", "/auv/plane_angle_cmd"
                 "/depth_autopilot/state_estimate": "nav_msgs/msg/Odometry"}
 
 
-def read_bag(path: Path) -> dict[str, list]:
-    from rosbags.highlevel import AnyReader
-
-    out: dict[str, list] = {}
-    with AnyReader([path]) as reader:
-        types = {c.topic: c.msgtype for c in reader.connections}
-        for connection, stamp, raw in reader.messages():
-            out.setdefault(connection.topic, []).append((stamp, reader.deserialize(raw, connection.msgtype)))
-    out["_types"] = types  # type: ignore[assignment]
-    return out
-
-
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
-    from conftest import make_ros_env
-
-    tmp = tmp_path_factory.mktemp("record")
-    bag = tmp / "bag"
-    # 60 s: a recorder slower than the lockstep loop falls behind steadily; with rclpy's
-    # SingleThreadedExecutor it lost 20 % of a 60 s run on a slow VM (its 2000-message queues
-    # overflowed after ~30 s), none of a 20 s one
-    run = launch(make_ros_env(), tmp, "--sim-time", "--duration", "60", "--mode", "smc", "--record", str(bag),
-                 "-p", "cage_target.motion:=sine", "-p", "auv_plant.initial_depth:=10.0")
-    assert run.returncode == 0, run.output[-3000:]
-    return bag, run, read_bag(bag)
+def recorded(recorded_graph):
+    """The session's recorded 60 s SMC run (conftest ``recorded_graph``)."""
+    return recorded_graph.bag, recorded_graph.run, recorded_graph.messages
 
 
 def test_bag_has_every_graph_topic_with_its_type_and_rate(recorded):
@@ -133,39 +112,45 @@ def test_report_numbers_recomputed_from_the_bag(recorded, tmp_path):
                                                             rel=1e-6)
 
 
-def run_tool(env, *args, timeout=60.0) -> subprocess.CompletedProcess:
-    if args[0] == "param":  # discovery of a fresh tool node can take seconds on a loaded machine
-        args = (*args, "--timeout", "20")
-    return subprocess.run([AUV, *args], env=env, capture_output=True, text=True, timeout=timeout)
+def run_tools(env, *commands: tuple[str, ...], timeout=60.0) -> list[subprocess.CompletedProcess]:
+    """Run several ``auv`` commands at once (each mostly waits for discovery); results in order."""
+    def one(args):
+        if args[0] == "param":  # discovery of a fresh tool node can take seconds on a loaded machine
+            args = (*args, "--timeout", "20")
+        return subprocess.run([AUV, *args], env=env, capture_output=True, text=True, timeout=timeout)
+
+    with ThreadPoolExecutor(max_workers=len(commands)) as pool:
+        return list(pool.map(one, commands))
 
 
 def test_echo_hz_and_param_round_trips_on_the_live_graph(ros_env, processes):
-    graph = processes.start([AUV, "launch", "-p", "cage_target.motion:=sine"], ros_env)
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        once = run_tool(ros_env, "topic", "echo", "/auv/plane_angle_cmd", "--once", "--timeout", "10")
-        if once.returncode == 0:
-            break
+    graph = processes.watch([AUV, "launch", "-p", "cage_target.motion:=sine"], ros_env)
+    graph.wait_for(r"\[depth_autopilot\]: diagnostic OK: tracking")  # commands are flowing
+    once, field, hz, mode, listed = run_tools(
+        ros_env, ("topic", "echo", "/auv/plane_angle_cmd", "--once", "--timeout", "10"),
+        ("topic", "echo", "/cage/odometry", "--field", "pose.pose.position.z", "--count", "3"),
+        ("topic", "hz", "/auv/odometry", "--duration", "2"),
+        ("param", "get", "depth_autopilot", "mode"), ("param", "list", "depth_autopilot"))
     assert once.returncode == 0, once.stderr
     assert once.stdout.startswith("data: ") and once.stdout.rstrip().endswith("---")
-    value = float(once.stdout.split()[1])
-    assert abs(value) <= 0.4
-    field = run_tool(ros_env, "topic", "echo", "/cage/odometry", "--field", "pose.pose.position.z", "--count", "3")
+    assert abs(float(once.stdout.split()[1])) <= 0.4
     depths = [float(line) for line in field.stdout.split() if line != "---"]
     assert len(depths) == 3 and all(9.0 - 1e-9 <= d <= 11.0 + 1e-9 for d in depths)
-    hz = run_tool(ros_env, "topic", "hz", "/auv/odometry", "--duration", "4")
+    # the live rate is wall time on a shared machine; hz's arithmetic is proved offline
     rates = [float(line.split()[-1]) for line in hz.stdout.splitlines() if line.startswith("average rate")]
-    assert rates and rates[-1] == pytest.approx(100.0, rel=0.05)
-    assert run_tool(ros_env, "param", "get", "depth_autopilot", "mode").stdout.strip() == "String value is: lq_servo"
-    ok = run_tool(ros_env, "param", "set", "/depth_autopilot", "mode", "smc")
-    assert ok.returncode == 0 and "Set parameter successful" in ok.stdout
-    assert run_tool(ros_env, "param", "get", "depth_autopilot", "mode").stdout.strip() == "String value is: smc"
-    converted = run_tool(ros_env, "param", "set", "depth_autopilot", "depth_offset", "1")  # int for a double
-    assert converted.returncode == 0, converted.stdout + converted.stderr
-    assert run_tool(ros_env, "param", "get", "depth_autopilot", "depth_offset").stdout.strip() == "Double value is: 1.0"
-    refused = run_tool(ros_env, "param", "set", "depth_autopilot", "plane_limit", "0.6")
-    assert refused.returncode == 1 and "above the vehicle file's physical limit" in refused.stdout + refused.stderr
-    listed = run_tool(ros_env, "param", "list", "depth_autopilot").stdout
+    assert rates and 50.0 < rates[-1] < 200.0, hz.stdout
+    assert mode.stdout.strip() == "String value is: lq_servo"
     for name in ("mode", "feedforward", "plane_limit", "depth_offset", "input_timeout"):
-        assert name in listed
+        assert name in listed.stdout
+    ok, converted, refused = run_tools(
+        ros_env, ("param", "set", "/depth_autopilot", "mode", "smc"),
+        ("param", "set", "depth_autopilot", "depth_offset", "1"),  # an int for a double
+        ("param", "set", "depth_autopilot", "plane_limit", "0.6"))
+    assert ok.returncode == 0 and "Set parameter successful" in ok.stdout
+    assert converted.returncode == 0, converted.stdout + converted.stderr
+    assert refused.returncode == 1 and "above the vehicle file's physical limit" in refused.stdout + refused.stderr
+    mode, offset = run_tools(ros_env, ("param", "get", "depth_autopilot", "mode"),
+                             ("param", "get", "depth_autopilot", "depth_offset"))
+    assert mode.stdout.strip() == "String value is: smc"
+    assert offset.stdout.strip() == "Double value is: 1.0"
     assert graph.poll() is None  # nothing of this disturbed the graph

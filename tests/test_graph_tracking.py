@@ -1,28 +1,29 @@
-"""The three nodes as separate processes under lockstep sim time: targets, determinism,
-equality with the offline simulation (the same step code), runtime mode switch."""
+"""The three nodes as separate processes under lockstep sim time: they are the offline simulation.
+
+Control quality is proved offline (``test_tracking_offline.py``, 90 s runs). Here each cage
+motion the cage node builds (sine, fixed, sea state) and each mode runs once through the
+real graph, and the graph's truth log must equal the offline simulation of the same
+scenario to 1e-9: that carries every offline figure over to the graph. One run carries
+sensor noise with a seed: equal to the offline run, so the noisy graph is deterministic.
+The SMC sine is the session's recorded run (conftest ``recorded_graph``).
+"""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from auv_bringup.references import parse_reference
 from auv_bringup.simulation import Scenario, simulate
 from auv_cage_target.motions import FixedMotion, SineMotion
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
 from conftest import CONFIG_DIR
-from graphutil import launch, rms_window
+from graphutil import NOISE, NOISE_SEED, launch, noise_args
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
 SETTINGS = load_settings(CONFIG_DIR / "autopilot.yaml")
-RATE_STEP = MODEL.plane_rate_limit * 0.01
-
-SINES = [(1.0, 8.0, 0.03), (0.5, 6.0, 0.03), (2.0, 8.0, 0.35)]
-
-
-def offline(mode: str, motion, duration: float, initial_depth: float):
-    return simulate(Scenario(MODEL, SETTINGS.with_changes(mode=mode), motion, duration,
-                             plant=PlantSettings(initial_state=(0.0, 0.0, 0.0, initial_depth))))
+DURATION = 30.0
 
 
 def sine_args(amplitude: float, period: float) -> list[str]:
@@ -31,62 +32,46 @@ def sine_args(amplitude: float, period: float) -> list[str]:
             "-p", "auv_plant.initial_depth:=10.0"]
 
 
-@pytest.mark.parametrize("mode", ["lq_servo", "smc"])
-def test_graph_tracks_heaving_cage_and_equals_offline(ros_env, tmp_path, mode):
-    for i, (amplitude, period, bound) in enumerate(SINES):
-        run = launch(ros_env, tmp_path, "--sim-time", "--duration", "90", "--mode", mode,
-                     *sine_args(amplitude, period), name=f"sine{i}")
-        assert run.returncode == 0, run.output[-3000:]
-        t, depth, plane = run.truth[:, 0], run.truth[:, 4], run.truth[:, 5]
-        assert len(t) == 9001 and t[-1] == pytest.approx(90.0)
-        cage = SineMotion(10.0, amplitude, period).sample(t).depth
-        rms = rms_window(t, depth - cage, 30.0, 90.0)
-        assert rms <= bound, f"{mode} {amplitude} m {period} s: RMS {rms:.4f} m"
-        assert np.abs(plane).max() <= MODEL.plane_limit + 1e-12
-        assert np.abs(np.diff(plane)).max() <= RATE_STEP + 1e-12
-        reference = offline(mode, SineMotion(10.0, amplitude, period), 90.0, 10.0)
-        np.testing.assert_allclose(depth, reference.state[:, 3], atol=1e-9, rtol=0)
-        # the truth log's delta is the plane held over the step ending at t; offline, the command at t
-        assert plane[0] == 0.0
-        np.testing.assert_allclose(plane[1:], reference.plane[:-1], atol=1e-9, rtol=0)
-
-
-@pytest.mark.parametrize("mode", ["lq_servo", "smc"])
-def test_graph_ten_metre_step(ros_env, tmp_path, mode):
-    run = launch(ros_env, tmp_path, "--sim-time", "--duration", "60", "--mode", mode,
-                 "-p", "cage_target.motion:=fixed", "-p", "cage_target.depth:=10.0",
-                 "-p", "auv_plant.initial_depth:=0.0")
-    assert run.returncode == 0, run.output[-3000:]
-    t, depth = run.truth[:, 0], run.truth[:, 4]
-    assert (depth.max() - 10.0) / 10.0 <= 0.10
-    settled = np.abs(depth - 10.0) <= 0.2
-    assert settled[t >= 40.0].all()
-    np.testing.assert_allclose(depth, offline(mode, FixedMotion(10.0), 60.0, 0.0).state[:, 3], atol=1e-9, rtol=0)
-
-
-def test_graph_is_deterministic(ros_env, tmp_path):
-    runs = [launch(ros_env, tmp_path, "--sim-time", "--duration", "20", "--mode", "smc", *sine_args(1.0, 8.0),
-                   "-p", "auv_plant.noise_std_z:=0.01", "-p", "auv_plant.noise_std_q:=0.0005",
-                   "-p", "auv_plant.noise_seed:=7", name=f"run{i}") for i in range(2)]
-    for run in runs:
-        assert run.returncode == 0, run.output[-3000:]
-    np.testing.assert_array_equal(runs[0].truth, runs[1].truth)
-    print(f"lockstep wall time for 20 s simulated: {runs[0].wall_time:.1f} s, {runs[1].wall_time:.1f} s")
-
-
-@pytest.mark.parametrize("sea_state, mode, bound", [(3, "lq_servo", 0.01), (4, "smc", 0.05)])
-def test_graph_tracks_sea_state_cage(ros_env, tmp_path, sea_state, mode, bound):
-    """Ship stopped, head seas, stern A-frame: SS3 nearly perfect, SS4 small but non-zero."""
-    from auv_bringup.references import parse_reference
-
+def sea_state_args(sea_state: int) -> tuple[list[str], object, float]:
     motion, start_depth = parse_reference(f"sea_state:{sea_state}", 10.0, 0)
-    run = launch(ros_env, tmp_path, "--sim-time", "--duration", "90", "--mode", mode,
-                 "-p", "cage_target.motion:=sea_state", "-p", f"cage_target.sea_state:={sea_state}",
-                 "-p", "cage_target.depth:=10.0", "-p", "cage_target.seed:=0",
-                 "-p", f"auv_plant.initial_depth:={start_depth!r}")
+    return (["-p", "cage_target.motion:=sea_state", "-p", f"cage_target.sea_state:={sea_state}",
+             "-p", "cage_target.depth:=10.0", "-p", "cage_target.seed:=0",
+             "-p", f"auv_plant.initial_depth:={start_depth!r}"], motion, start_depth)
+
+
+def scenario(name: str):
+    """(launch arguments, cage motion, initial depth, plant noise) of a named graph scenario."""
+    if name == "sine_2m_8s":  # beyond the planes' authority: limits, governor, feasible reference
+        return sine_args(2.0, 8.0), SineMotion(10.0, 2.0, 8.0), 10.0, False
+    if name == "step_10m":
+        return (["-p", "cage_target.motion:=fixed", "-p", "cage_target.depth:=10.0",
+                 "-p", "auv_plant.initial_depth:=0.0"], FixedMotion(10.0), 0.0, False)
+    args, motion, start = sea_state_args(4)  # with seeded sensor noise
+    return args + noise_args(), motion, start, True
+
+
+@pytest.mark.parametrize("name, mode", [("sine_2m_8s", "lq_servo"), ("step_10m", "smc"),
+                                        ("sea_state_4_noisy", "lq_servo")])
+def test_graph_equals_the_offline_simulation(ros_env, tmp_path, name, mode):
+    args, motion, start_depth, noisy = scenario(name)
+    run = launch(ros_env, tmp_path, "--sim-time", "--duration", f"{DURATION:g}", "--mode", mode, *args)
     assert run.returncode == 0, run.output[-3000:]
     t, depth, plane = run.truth[:, 0], run.truth[:, 4], run.truth[:, 5]
-    rms = rms_window(t, depth - motion.sample(t).depth, 30.0, 90.0)
-    assert 0.0 < rms <= bound, f"SS{sea_state} {mode}: RMS {rms:.4f} m"
-    assert np.abs(plane).max() <= MODEL.plane_limit + 1e-12
-    np.testing.assert_allclose(depth, offline(mode, motion, 90.0, start_depth).state[:, 3], atol=1e-9, rtol=0)
+    assert len(t) == int(DURATION * 100) + 1 and t[-1] == pytest.approx(DURATION)
+    plant = PlantSettings(initial_state=(0.0, 0.0, 0.0, start_depth),
+                          noise_std=NOISE if noisy else (0.0,) * 4, noise_seed=NOISE_SEED if noisy else 0)
+    reference = simulate(Scenario(MODEL, SETTINGS.with_changes(mode=mode), motion, DURATION, plant=plant))
+    np.testing.assert_allclose(run.truth[:, 1:5], reference.state, atol=1e-9, rtol=0)
+    # the truth log's delta is the plane held over the step ending at t; offline, the command at t
+    assert plane[0] == 0.0
+    np.testing.assert_allclose(plane[1:], reference.plane[:-1], atol=1e-9, rtol=0)
+
+
+def test_recorded_smc_run_equals_the_offline_simulation(recorded_graph):
+    """The session's recorded 60 s SMC run on the 1 m / 8 s sine (its bag serves the tool tests)."""
+    truth = recorded_graph.run.truth
+    assert len(truth) == 6001
+    reference = simulate(Scenario(MODEL, SETTINGS.with_changes(mode="smc"), SineMotion(10.0, 1.0, 8.0), 60.0,
+                                  plant=PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0))))
+    np.testing.assert_allclose(truth[:, 1:5], reference.state, atol=1e-9, rtol=0)
+    np.testing.assert_allclose(truth[1:, 5], reference.plane[:-1], atol=1e-9, rtol=0)

@@ -19,11 +19,13 @@ STEP_NS = 10_000_000
 
 
 def feed(estimator, depth_of_time, duration, start=0.0, noise=0.0, seed=0, step=0.01):
+    """Feed ``depth_of_time`` (vectorised over an array of times, s) sampled every ``step`` s."""
     rng = np.random.default_rng(seed)
+    times = start + np.arange(int(round(duration / step))) * step
+    depths = np.broadcast_to(depth_of_time(times), times.shape)
     estimates = []
-    for k in range(int(round(duration / step))):
-        t = start + k * step
-        result = estimator.update(int(round(t * 1e9)), depth_of_time(t) + noise * rng.standard_normal())
+    for t, depth in zip(times.tolist(), depths.tolist()):
+        result = estimator.update(int(round(t * 1e9)), depth + noise * rng.standard_normal())
         if result is not None:
             estimates.append((t, result))
     return estimates
@@ -58,7 +60,7 @@ def test_sea_state_cage_is_not_periodic(sea_state):
         motion = make_motion({"motion": "sea_state", "depth": 10.0, "sea_state": sea_state, "seed": seed},
                              "test")
         estimator = HeavePeriodEstimator()
-        estimates = feed(estimator, lambda t: motion.sample(t).depth, 600.0, step=0.1)
+        estimates = feed(estimator, lambda t: np.asarray(motion.sample(t).depth), 600.0, step=0.1)
         assert len(estimates) >= 50
         assert not any(e.periodic for _, e in estimates), (sea_state, seed)
         full = [e.explained for t, e in estimates if t >= estimator.window]

@@ -22,6 +22,7 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import VENV_BIN, ProcessGroup  # noqa: E402
+from events import wait_until  # noqa: E402
 from standin_nodes import (tools_ros_env, auv, auv_cmd, depth, heave, pitch, pitch_rate, plane,  # noqa: E402
                            start, start_standin)
 
@@ -49,7 +50,7 @@ def session(tmp_path_factory):
     env = tools_ros_env()
     group = ProcessGroup()
     try:
-        start_standin(group, env, "publisher", "--late-after", "1.2")
+        _, standin = start_standin(group, env, "publisher", "--late-after", "1.2")
         recs = {}
         for name, extra in [("all", ["-a"]),
                             ("sql", ["--storage", "sqlite3", "/auv/odometry", "/standin/best_effort"]),
@@ -58,7 +59,8 @@ def session(tmp_path_factory):
         for proc, reader in recs.values():
             reader.wait_for("Recording to")
             reader.wait_for("Subscribed to topic '/auv/odometry'")
-        time.sleep(3.0)
+        recs["all"][1].wait_for("Subscribed to topic '/standin/late'")
+        standin.wait_published(standin.published() + 300)  # 3 s of messages in every bag
         kill_ns = time.time_ns()
         os.kill(recs["kill"][0].pid, signal.SIGKILL)
         recs["kill"][0].wait(5)
@@ -66,7 +68,7 @@ def session(tmp_path_factory):
         subprocess.run([str(VENV_BIN / "fastdds"), "shm", "clean"], capture_output=True, timeout=10)
         survivor = tmp / "kill_at_kill"  # the killed bag as it was the instant after the kill
         shutil.copytree(tmp / "kill", survivor)
-        time.sleep(0.3)
+        standin.wait_published(standin.published() + 30)  # the others record on
         recs["all"][0].send_signal(signal.SIGINT)
         recs["sql"][0].send_signal(signal.SIGTERM)
         codes = {}
@@ -261,8 +263,7 @@ def test_play_republishes_with_original_timing(session, processes, tmp_path):
             "--wait-for-subscribers", "15",
             "--topics", "/auv/odometry", "/standin/best_effort")
     elapsed = time.monotonic() - t0
-    assert r.returncode == 0, r.stderr
-    time.sleep(0.5)
+    assert r.returncode == 0, r.stderr  # the player waited for the recorder's acknowledgements
     rec.send_signal(signal.SIGINT)
     assert rec.wait(10) == 0
     original = read_bag(session["tmp"] / "all")
@@ -299,9 +300,7 @@ def test_recorder_stopped_with_a_backlog_still_writes_every_message(tmp_path):
         publisher = node.create_publisher(Float64, "/burst", QoSProfile(depth=burst, reliability=ReliabilityPolicy.RELIABLE))
         proc, reader = start(group, env, *auv_cmd("bag", "record", "-o", str(tmp_path / "burst"), "/burst"))
         reader.wait_for("Subscribed to topic '/burst'")
-        deadline = time.monotonic() + 10
-        while publisher.get_subscription_count() < 1 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: publisher.get_subscription_count() >= 1, "the recorder matched the burst")
         for i in range(burst):
             publisher.publish(Float64(data=float(i)))
         assert publisher.wait_for_all_acked(Duration(seconds=10))
@@ -358,10 +357,8 @@ def test_play_delivers_every_message_to_a_reliable_subscriber(session):
                     "--wait-for-subscribers", "15")
             assert r.returncode == 0, r.stderr
             assert f"Played {len(expected)} messages" in r.stderr, r.stderr
-            deadline = time.monotonic() + 2.0  # every message was acknowledged: only the take is left
-            while len(received) < len(expected) and time.monotonic() < deadline:
-                time.sleep(0.02)
-            time.sleep(0.1)
+            # every message was acknowledged: only the executor's take is left
+            wait_until(lambda: len(received) >= len(expected), f"{len(expected)} messages taken")
             got = list(received)
             received.clear()
             counts.append(len(got))
@@ -384,17 +381,18 @@ def test_play_stops_cleanly_on_sigint_even_with_sigint_ignored(session, processe
     in a loop ends it with exit 0, no traceback."""
     env = tools_ros_env()
     bag = str(session["tmp"] / "all")
-    waiting = processes.start(auv_cmd("bag", "play", bag, "--wait-for-subscribers", "60"), env,
+    waiting = processes.watch(auv_cmd("bag", "play", bag, "--wait-for-subscribers", "60"), env,
                               preexec_fn=_ignore_sigint)
-    looping = processes.start(auv_cmd("bag", "play", bag, "--loop", "--topics", "/standin/best_effort"),
+    looping = processes.watch(auv_cmd("bag", "play", bag, "--loop", "--topics", "/standin/best_effort"),
                               env, preexec_fn=_ignore_sigint)
-    time.sleep(4.0)  # started (about 1.5 s), the first waits for subscribers, the second plays
+    waiting.wait_for("Waiting up to 60 s for a subscriber")
+    looping.wait_for(r"\(pass 2\)")  # the first pass played every message
     for proc in (waiting, looping):
-        assert proc.poll() is None, proc.communicate()[0]
+        assert proc.poll() is None, proc.output
         proc.send_signal(signal.SIGINT)
     for name, proc in (("waiting", waiting), ("looping", looping)):
-        output = proc.communicate(timeout=10)[0]
-        assert proc.returncode == 0 and "Traceback" not in output, (name, proc.returncode, output[-2000:])
+        code, output = proc.finish(timeout=10)
+        assert code == 0 and "Traceback" not in output, (name, code, output[-2000:])
     assert "no subscriber" not in output
     played = int(output.rsplit("Played ", 1)[1].split()[0])
     assert played > 0, output

@@ -82,10 +82,10 @@ def recorded(tmp_path_factory):
     env = tools_ros_env()
     group = ProcessGroup()
     try:
-        start_standin(group, env, "publisher")
+        _, standin = start_standin(group, env, "publisher")
         rec, reader = start(group, env, *auv_cmd("bag", "record", "-o", str(tmp / "run"), "-a"))
         reader.wait_for("Subscribed to topic '/auv/plane_angle_cmd'")
-        time.sleep(3.0)
+        standin.wait_published(standin.published() + 300)  # 3 s of the 100 Hz stand-in
         rec.send_signal(signal.SIGINT)
         assert rec.wait(10) == 0
     finally:

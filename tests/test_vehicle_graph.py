@@ -1,13 +1,15 @@
-"""Ready for the real vehicle: `auv launch --only depth_autopilot cage_target` against a stand-in driver.
+"""Ready for the real vehicle: `auv launch --only depth_autopilot cage_target` against a foreign driver.
 
-Each test is a real multi-process run in real time: tests/standin_driver.py runs a
-different (nonlinear, perturbed) plant and honours only the topic contract.
+tests/foreign_vehicle.py is a vehicle the project did not write (its own nonlinear model and
+integrator, no import of the project) that honours only the topic contract. It owns /clock
+(lockstep sim time) wherever the claim is about control; the fault and cage-loss scenarios
+run on the wall clock, because the watchdog and the reference timeout are wall-time claims.
 """
 from __future__ import annotations
 
-import subprocess
+import re
+import signal
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -15,8 +17,10 @@ import pytest
 
 from auv_cage_target.motions import SineMotion
 from conftest import REPO, VENV_BIN
+from events import file_rows, wait_until
+from ros_client import GraphClient
 
-DRIVER = REPO / "tests" / "standin_driver.py"
+DRIVER = REPO / "tests" / "foreign_vehicle.py"
 AUV = str(VENV_BIN / "auv")
 PLANE_LIMIT = 0.4
 
@@ -26,19 +30,21 @@ def read_log(path: Path) -> dict[str, np.ndarray]:
     return {name: data[name] for name in data.dtype.names}
 
 
-def run_graph(processes, ros_env, tmp_path, duration: float, driver_args: list[str], launch_args: list[str] = ()):
-    """Start the driver and the autopilot + cage; wait for the driver to finish; return its log."""
+def run_graph(processes, ros_env, tmp_path, duration: float, driver_args: list[str], launch_args: list[str] = (),
+              clock: str = "sim"):
+    """The autopilot + cage and the driver (which starts stepping once the autopilot listens);
+    wait for the driver to finish; return its log, its diagnostics file and the runner's output."""
     log = tmp_path / "driver.csv"
-    launch = processes.start([AUV, "launch", "--only", "depth_autopilot", "cage_target", *launch_args], ros_env)
-    time.sleep(4.0)  # the autopilot is up before the vehicle moves (else: an open-loop start transient)
+    sim = ["--sim-time"] if clock == "sim" else []
+    launch = processes.watch([AUV, "launch", *sim, "--only", "depth_autopilot", "cage_target", *launch_args],
+                             ros_env)
     driver = processes.start([sys.executable, str(DRIVER), "--log", str(log), "--duration", str(duration),
-                              *driver_args], ros_env)
-    try:
-        driver.wait(duration + 30)
-    finally:
-        launch.send_signal(2)
-        out, _ = launch.communicate(timeout=15)
-    assert launch.returncode == 0, out
+                              "--clock", clock, "--wait-for-cage", *driver_args], ros_env)
+    driver.wait(timeout=240)
+    assert driver.returncode == 0, driver.stdout.read()
+    launch.send_signal(signal.SIGINT)
+    code, out = launch.finish()
+    assert code == 0, out
     assert "died" not in out, out
     return read_log(log), (tmp_path / "driver.csv.diag").read_text(), out
 
@@ -56,7 +62,8 @@ def assert_commands_sane(log):
 
 @pytest.mark.parametrize("convention", ["ned", "enu"])
 def test_driver_swap_both_conventions(processes, ros_env, tmp_path, convention):
-    """The nonlinear plant with 5 % coefficient errors, 50 Hz, NED/FRD or ENU/FLU: tracks the 1 m / 8 s cage."""
+    """The foreign nonlinear vehicle with 5 % coefficient errors, 50 Hz, NED/FRD or ENU/FLU: tracks the
+    1 m / 8 s cage (lockstep)."""
     log, diag, _ = run_graph(processes, ros_env, tmp_path, 22.0,
                              ["--convention", convention, "--rate", "50", "--perturb", "0.05"])
     assert_commands_sane(log)
@@ -92,12 +99,14 @@ FAULTS = ["nan@6", "inf@7.5", "depth@9", "pitch@10.5", "frame@12", "duplicate@13
 """0.3 s of each bad input (shorter than input_timeout: dropped, tracking goes on), then 1 s of silence."""
 
 
+@pytest.mark.realtime
 def test_bad_input_and_stale_failsafe(processes, ros_env, tmp_path):
-    """Each bad input for 0.3 s (dropped, no failsafe), then 1 s without odometry (failsafe surface), then good data."""
+    """Each bad input for 0.3 s (dropped, no failsafe), then 1 s without odometry (failsafe surface), then good
+    data. Wall clock: the input watchdog is a wall-time claim."""
     log, diag, out = run_graph(
         processes, ros_env, tmp_path, 40.0,
         ["--convention", "ned", "--rate", "50", "--faults", ",".join(FAULTS), "--fault-duration", "0.3"],
-        ["-p", "depth_autopilot.failsafe:=surface", "-p", "depth_autopilot.input_timeout:=0.5"])
+        ["-p", "depth_autopilot.failsafe:=surface", "-p", "depth_autopilot.input_timeout:=0.5"], clock="wall")
     assert_commands_sane(log)
     for field in ("pose.pose.position.z", "twist.twist.angular.y", "pose.pose.orientation",
                   "header.frame_id/child_frame_id", "header.stamp"):
@@ -129,64 +138,74 @@ def test_bad_input_and_stale_failsafe(processes, ros_env, tmp_path):
 def test_a_repeated_message_is_answered_once_without_a_warning(processes, ros_env, tmp_path):
     """Each odometry published twice for 3 s (the lockstep plant's re-send of an unanswered
     step): the copy is ignored, not dropped with a WARN, and never answered a second time (the
-    plant would take that command for its next step)."""
-    log, diag, _ = run_graph(processes, ros_env, tmp_path, 20.0,
+    plant would take that command for its next step). Lockstep: exactly one answer per step."""
+    log, diag, _ = run_graph(processes, ros_env, tmp_path, 10.0,
                              ["--convention", "ned", "--rate", "50", "--faults", "repeat@4/3"])
     assert_commands_sane(log)
     assert "dropped odometry" not in diag, diag
     steps = len(log["command"])
-    assert log["commands"][-1] <= steps  # one command per step (150 of them repeated)
+    assert log["commands"][-1] == steps  # one command per step (150 of them published twice)
     print(f"repeat: {log['commands'][-1]} commands for {steps} steps")
 
 
 def test_parameter_rejection_through_the_service(processes, ros_env):
-    launch = processes.start([AUV, "launch", "--only", "depth_autopilot"], ros_env)
-    try:
-        def param(*args):
-            return subprocess.run([AUV, "param", *args, "--timeout", "10"], env=ros_env, capture_output=True,
-                                  text=True, timeout=30)
-        result = param("set", "depth_autopilot", "plane_limit", "0.5")
-        assert "above the vehicle file's physical limit" in result.stdout + result.stderr
-        result = param("set", "depth_autopilot", "measured_states", "[q, theta]")
-        assert "'z' must be measured" in result.stdout + result.stderr
-        result = param("set", "depth_autopilot", "disturbances", "[pitch_moment, heave_force]")
-        assert "successful" in result.stdout, result.stdout + result.stderr
-        result = param("set", "depth_autopilot", "measured_states", "[z]")
-        assert "observability rank 5 < 6" in result.stdout + result.stderr, result.stdout + result.stderr
-        result = param("set", "depth_autopilot", "failsafe", "explode")
-        assert "failsafe must be one of" in result.stdout + result.stderr
-        result = param("get", "depth_autopilot", "plane_limit")
-        assert "0.4" in result.stdout
-    finally:
-        launch.send_signal(2)
-        launch.communicate(timeout=15)
+    """Bad values are refused through the standard SetParameters service, with the reason."""
+    launch = processes.watch([AUV, "launch", "--only", "depth_autopilot"], ros_env)
+    with GraphClient(int(ros_env["ROS_DOMAIN_ID"])) as client:
+        ok, reason = client.set_parameter("depth_autopilot", "plane_limit", 0.5)
+        assert not ok and "above the vehicle file's physical limit" in reason, reason
+        ok, reason = client.set_parameter("depth_autopilot", "measured_states", ["q", "theta"])
+        assert not ok and "'z' must be measured" in reason, reason
+        ok, reason = client.set_parameter("depth_autopilot", "disturbances", ["pitch_moment", "heave_force"])
+        assert ok, reason
+        ok, reason = client.set_parameter("depth_autopilot", "measured_states", ["z"])
+        assert not ok and "observability rank 5 < 6" in reason, reason
+        ok, reason = client.set_parameter("depth_autopilot", "failsafe", "explode")
+        assert not ok and "failsafe must be one of" in reason, reason
+        assert client.get_parameter("depth_autopilot", "plane_limit").double_value == 0.4
+    launch.send_signal(signal.SIGINT)
+    code, out = launch.finish()
+    assert code == 0, out
 
 
+@pytest.mark.realtime
 def test_cage_late_then_lost_holds_the_depth(processes, ros_env, tmp_path):
     """No cage at first (hold the vehicle's depth), then the cage (track it), then the cage gone
-    for reference_timeout (hold its last depth, reference_loss: hold)."""
-    import re
-
-    log_path = tmp_path / "driver.csv"
-    launch = processes.start([AUV, "launch", "--only", "depth_autopilot",
+    for reference_timeout (hold its last depth, reference_loss: hold). Wall clock: the
+    reference timeout is a wall-time claim; each phase starts on the event that ends the last."""
+    log_path, diag_path = tmp_path / "driver.csv", tmp_path / "driver.csv.diag"
+    launch = processes.watch([AUV, "launch", "--only", "depth_autopilot",
                               "-p", "depth_autopilot.reference_timeout:=1.0"], ros_env)
-    time.sleep(4.0)
-    driver = processes.start([sys.executable, str(DRIVER), "--log", str(log_path), "--duration", "38",
-                              "--rate", "50", "--initial-depth", "6.0"], ros_env)
-    time.sleep(3.0)
+    driver = processes.start([sys.executable, str(DRIVER), "--log", str(log_path), "--duration", "600",
+                              "--clock", "wall", "--rate", "50", "--initial-depth", "6.0"], ros_env)
+
+    def diag_line(text: str) -> str:
+        def found():
+            lines = diag_path.read_text().splitlines() if diag_path.exists() else []
+            return next((line for line in lines if line.split("\t", 2)[2].startswith(text)), None)
+        return wait_until(found, f"{text!r} in {diag_path.name}")
+
+    def rows_after(seconds: float) -> None:
+        target = file_rows(log_path) + int(seconds * 50)
+        wait_until(lambda: file_rows(log_path) >= target, f"{target} rows in {log_path.name}")
+
+    diag_line("no cage sample yet: holding 6.00 m")
+    rows_after(2.0)
     cage = processes.start([AUV, "run", "auv_cage_target", "cage", "--ros-args", "--params-file",
                             str(REPO / "config" / "cage.yaml")], ros_env)
-    time.sleep(14.0)
-    cage.send_signal(2)
+    diag_line("cage reference back")
+    rows_after(12.0)  # the 10 s capture of the 4 m gap, then tracking
+    cage.send_signal(signal.SIGINT)
     cage.communicate(timeout=15)
-    try:
-        driver.wait(60)
-    finally:
-        launch.send_signal(2)
-        out, _ = launch.communicate(timeout=15)
-    assert launch.returncode == 0 and "died" not in out, out
+    lost_line = diag_line("no cage reference for 1.0 s: holding")
+    rows_after(18.0)  # the paper's slow LQ servo settles in ~18 s
+    driver.send_signal(signal.SIGINT)
+    driver.wait(timeout=15)
+    launch.send_signal(signal.SIGINT)
+    code, out = launch.finish()
+    assert code == 0 and "died" not in out, out
     log = read_log(log_path)
-    diag = (tmp_path / "driver.csv.diag").read_text()
+    diag = diag_path.read_text()
     assert_commands_sane(log)
     messages = [line.split("\t", 2)[2] for line in diag.splitlines()]
     first = next(i for i, m in enumerate(messages) if m.startswith("no cage sample yet: holding 6.00 m"))
@@ -196,11 +215,12 @@ def test_cage_late_then_lost_holds_the_depth(processes, ros_env, tmp_path):
     held = float(re.search(r"holding (-?[\d.]+) m", messages[lost]).group(1))
     assert 9.0 - 1e-9 <= held <= 11.0 + 1e-9  # a depth of the 10 ± 1 m sine
     t = (log["stamp"] - log["stamp"][0]) * 1e-9
-    before = (t >= 0.5) & (t < 2.5)
+    back_t = float(diag.splitlines()[back].split("\t")[0])
+    lost_t = float(lost_line.split("\t")[0])
+    before = (t >= 0.5) & (t < back_t)
     assert np.abs(log["z"][before] - 6.0).max() < 0.05  # no cage yet: holds its own depth
-    tracking = (t >= 11.0) & (t < 16.0)
-    cage_rms = float(np.sqrt(np.mean((log["z"][tracking] - cage_depth(log["stamp"][tracking])) ** 2)))
-    late = t >= 33.0
+    late = t >= lost_t + 14.0
     hold_rms = float(np.sqrt(np.mean((log["z"][late] - held) ** 2)))
-    print(f"cage late/lost: tracking RMS {cage_rms:.3f} m (11-16 s, capture of the 4 m gap under way), held {held:.2f} m: RMS {hold_rms:.3f} m (33-38 s)")
+    print(f"cage late/lost: back at {back_t:.1f} s, lost at {lost_t:.1f} s, held {held:.2f} m: "
+          f"RMS {hold_rms:.3f} m (from {lost_t + 14:.1f} s)")
     assert hold_rms < 0.1

@@ -42,12 +42,12 @@ def test_profile_is_the_vehicle_configuration():
 def test_profile_is_robust_to_twenty_percent_model_error(mode, bound):
     settings = PROFILE.with_changes(mode=mode)
     plant = PlantSettings(model_kind="nonlinear", noise_std=NOISE, initial_state=(0.0, 0.0, 0.0, 10.0))
-    rms = []
-    for truth in [MODEL, *corners()]:
-        result = simulate(Scenario(MODEL, settings, SineMotion(10.0, 1.0, 8.0), 80.0, plant=plant, truth=truth))
-        assert np.all(np.isfinite(result.plane)) and np.abs(result.plane).max() <= MODEL.plane_limit + 1e-12
-        selected = result.time >= 40.0
-        rms.append(float(np.sqrt(np.mean(result.depth_error[selected] ** 2))))
+    # one batch: run i equals the single run of the same draw (test_montecarlo), at a ninth of the cost
+    result = simulate(Scenario(MODEL, settings, SineMotion(10.0, 1.0, 8.0), 80.0, plant=plant,
+                               truth=[MODEL, *corners()]))
+    assert np.all(np.isfinite(result.plane)) and np.abs(result.plane).max() <= MODEL.plane_limit + 1e-12
+    selected = result.time >= 40.0
+    rms = np.sqrt(np.mean(result.depth_error[selected] ** 2, axis=0)).tolist()
     print(f"{mode}: nominal {rms[0]:.4f} m, median {np.median(rms[1:]):.4f} m, worst {max(rms[1:]):.4f} m")
     assert rms[0] < 0.02
     assert max(rms[1:]) < bound

@@ -11,9 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from auv_bringup.launcher import Child, domain_port_files, failed_while_stopping, shutdown
+from auv_bringup.launcher import NODE_STOP, Child, domain_port_files, failed_while_stopping, shutdown
 from auv_bringup.procfs import child_processes, held_shm_names
 from conftest import CONFIG_DIR, VENV_BIN
+from events import Watched, wait_until
 
 AUV = str(VENV_BIN / "auv")
 SHM = Path("/dev/shm")
@@ -49,14 +50,10 @@ def held_shm_files() -> set[str]:
 
 
 def start_launch(processes, ros_env, *args):
-    proc = processes.start([AUV, "launch", "--only", "depth_autopilot", "cage_target", *args], ros_env)
-    deadline = time.monotonic() + 20
-    while time.monotonic() < deadline:
-        nodes = children_of(proc.pid)
-        if len(nodes) == 2 and all(len(children_of(p)) >= 0 for p in nodes):
-            break
-        time.sleep(0.1)
-    time.sleep(4.0)  # the nodes are up (rclpy init and discovery)
+    """``auv launch`` of the autopilot and the cage, returned once both nodes report."""
+    proc = processes.watch([AUV, "launch", "--only", "depth_autopilot", "cage_target", *args], ros_env)
+    for node in ("depth_autopilot", "cage_target"):
+        proc.wait_for(rf"\[{node}\]: diagnostic (OK|WARN)")
     return proc, children_of(proc.pid)
 
 
@@ -67,10 +64,10 @@ def test_sigkill_of_a_node_is_reported_and_the_rest_stopped(processes, ros_env):
     victim = next(pid for pid, cmd in nodes.items() if "depth_autopilot" in cmd)
     killed = time.monotonic()
     os.kill(victim, signal.SIGKILL)
-    out, _ = proc.communicate(timeout=15)
+    code, out = proc.finish()
     # the runner noticed within 2 s (it prints the death before stopping the others)
     assert "node 'depth_autopilot' died (killed by SIGKILL)" in out, out
-    assert proc.returncode != 0
+    assert code != 0
     detect = [line for line in out.splitlines() if "died" in line]
     assert detect
     elapsed = time.monotonic() - killed
@@ -86,15 +83,12 @@ def test_sigkill_detected_within_two_seconds(processes, ros_env):
     victim = next(pid for pid, cmd in nodes.items() if "cage" in cmd)
     os.kill(victim, signal.SIGKILL)
     killed = time.monotonic()
-    assert proc.stdout is not None
-    for line in proc.stdout:
-        if "died" in line:
-            break
+    proc.wait_for("died")
     detection = time.monotonic() - killed
     print(f"SIGKILL detection: {detection:.3f} s")
     assert detection < 2.0
-    proc.wait(15)
-    assert proc.returncode != 0
+    code, _ = proc.finish()
+    assert code != 0
     assert all(not alive(pid) for pid in nodes)
 
 
@@ -104,11 +98,11 @@ def test_signal_stops_everything_with_exit_0(processes, ros_env, signum):
     proc, nodes = start_launch(processes, ros_env)
     start = time.monotonic()
     proc.send_signal(signum)
-    out, _ = proc.communicate(timeout=15)
+    code, out = proc.finish()
     elapsed = time.monotonic() - start
-    print(f"{signal.Signals(signum).name}: exit {proc.returncode} in {elapsed:.2f} s")
-    assert proc.returncode == 0, out
-    assert elapsed < 5.0
+    print(f"{signal.Signals(signum).name}: exit {code} in {elapsed:.2f} s")
+    assert code == 0, out
+    assert elapsed < NODE_STOP[1] + 1.0  # the runner's SIGKILL bound, and its shm clean
     assert all(not alive(pid) for pid in nodes)
     leftover = (shm_files() - before) - held_shm_files()
     assert not leftover, sorted(leftover)
@@ -194,9 +188,7 @@ def test_an_error_exit_while_stopping_is_a_failure(tmp_path):
     dies = "import pathlib, sys, time\npathlib.Path(sys.argv[1]).touch()\ntime.sleep(60)\n"  # KeyboardInterrupt
     children.append(Child("dies", [sys.executable, "-c", dies, str(ready["dies"])], dict(os.environ)))
     try:
-        deadline = time.monotonic() + 30
-        while not all(path.exists() for path in ready.values()) and time.monotonic() < deadline:
-            time.sleep(0.02)
+        wait_until(lambda: all(path.exists() for path in ready.values()), "the three children started")
         assert failed_while_stopping(children) is None  # all running
         assert shutdown(children)
         assert [c.process.returncode for c in children] == [0, 1, -signal.SIGINT]
@@ -216,14 +208,23 @@ def test_the_recorder_is_not_signalled_again_during_its_drain():
     assert NODE_STOP[1] > NODE_STOP[0] > 1.3  # a node stops in 0.3-1.3 s after SIGINT (measured)
 
 
-@pytest.mark.parametrize("delay", [0.3, 0.8])
-def test_ctrl_c_while_a_node_starts_is_a_stop_not_a_traceback(ros_env, delay):
-    """SIGINT while the node module still imports (1-3 s: scipy, control, matplotlib)."""
+def maps_library(pid: int, name: str) -> bool:
+    """True once process ``pid`` has mapped a shared library whose path contains ``name``."""
+    try:
+        return name in Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("library", ["_multiarray_umath", "_flapack"])
+def test_ctrl_c_while_a_node_starts_is_a_stop_not_a_traceback(ros_env, library):
+    """SIGINT while the node module still imports: the moment numpy's core, then scipy's LAPACK,
+    is mapped (the node then still imports scipy, control and matplotlib for seconds)."""
     executable = VENV_BIN.parent / "lib" / "auv_controllers" / "depth_autopilot"
     proc = subprocess.Popen([str(executable)], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     try:
-        time.sleep(delay)
+        wait_until(lambda: maps_library(proc.pid, library), f"{library} mapped", poll=0.002)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=20)
     finally:
@@ -240,21 +241,21 @@ def test_a_signal_under_a_running_callback_stops_the_node_cleanly(ros_env):
     own handlers the context was shut down under a running timer callback, whose publish
     then raised out of the executor (2 of 8 SIGINTs)."""
     executable = VENV_BIN.parent / "lib" / "auv_dynamics" / "plant"
-    for i, signum in enumerate([signal.SIGINT, signal.SIGTERM] * 3):
-        proc = subprocess.Popen([str(executable), "--ros-args", "-p", "rate_hz:=1000.0"], env=ros_env,
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    for signum in [signal.SIGINT, signal.SIGTERM] * 3:
+        proc = Watched(subprocess.Popen([str(executable), "--ros-args", "-p", "rate_hz:=1000.0"], env=ros_env,
+                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                        start_new_session=True))
         try:
-            time.sleep(2.5 + 0.13 * i)  # started and stepping (start-up takes 1-2 s)
+            proc.wait_for("diagnostic OK: running")  # started and stepping at 1 kHz
             sent = time.monotonic()
             proc.send_signal(signum)
-            out, _ = proc.communicate(timeout=20)
+            code, out = proc.finish(timeout=20)
             stop = time.monotonic() - sent
         finally:
             if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-        assert "diagnostic OK: running" in out, out
-        assert proc.returncode == 0 and "FATAL" not in out and "Traceback" not in out, out
+                proc.proc.kill()
+                proc.proc.wait()
+        assert code == 0 and "FATAL" not in out and "Traceback" not in out, out
         assert stop < 2.0, stop  # measured 0.12-0.20 s
 
 

@@ -492,6 +492,8 @@ def _play(args: argparse.Namespace) -> int:
             from rclpy.qos import QoSProfile
             clock_pub = node.create_publisher(ClockMsg, "/clock", QoSProfile(depth=10))
         if args.wait_for_subscribers is not None:
+            print(f"Waiting up to {args.wait_for_subscribers:g} s for a subscriber on each of "
+                  f"{sorted(publishers)}", file=sys.stderr, flush=True)
             deadline = time.monotonic() + args.wait_for_subscribers
             while time.monotonic() < deadline and not all(
                     p.get_subscription_count() > 0 for p in publishers.values()):
@@ -504,8 +506,11 @@ def _play(args: argparse.Namespace) -> int:
         t0 = messages[0][1]
         published = 0
         stopped = False
+        passes = 0
         try:
             while True:
+                passes += 1
+                print(f"Playing {len(messages)} messages from '{bag}' (pass {passes})", file=sys.stderr, flush=True)
                 wall0 = time.monotonic()
                 next_clock = wall0
                 for topic, stamp, raw in messages:

@@ -1,0 +1,112 @@
+"""Waiting for events, never for fixed times: a child process's output read as it comes.
+
+:class:`Watched` wraps a :class:`subprocess.Popen` whose stdout (and stderr, merged) is
+read line by line on a thread; a test waits for a line (``wait_for``) or for the exit
+(``finish``), each with a timeout that is only a backstop for a hung run.
+"""
+from __future__ import annotations
+
+import re
+import subprocess
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+BACKSTOP = 120.0
+"""s, the longest a test waits for an event before it fails (a hung run, not a slow one)."""
+
+
+class Watched:
+    """A child process whose merged output is collected as it arrives.
+
+    Parameters
+    ----------
+    proc : subprocess.Popen
+        Started with ``stdout=PIPE`` (text mode) and ``stderr=STDOUT``.
+    """
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.proc = proc
+        self.pid = proc.pid
+        self._lines: list[str] = []
+        self._changed = threading.Condition()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            with self._changed:
+                self._lines.append(line)
+                self._changed.notify_all()
+        with self._changed:
+            self._lines.append("")  # end of output
+            self._changed.notify_all()
+
+    @property
+    def output(self) -> str:
+        """Everything printed so far."""
+        with self._changed:
+            return "".join(self._lines)
+
+    def _ended(self) -> bool:
+        return bool(self._lines) and self._lines[-1] == ""
+
+    def wait_for(self, pattern: str, timeout: float = BACKSTOP, count: int = 1) -> re.Match:
+        """Block until ``pattern`` (a regular expression) has matched ``count`` lines; the last match.
+
+        Raises AssertionError with the output's tail when the process ended first or the
+        backstop ran out.
+        """
+        regex = re.compile(pattern)
+        deadline = time.monotonic() + timeout
+        seen = 0
+        with self._changed:
+            while True:
+                matches = [m for m in map(regex.search, self._lines) if m]
+                if len(matches) >= count:
+                    return matches[count - 1]
+                remaining = deadline - time.monotonic()
+                if self._ended() or remaining <= 0:
+                    tail = "".join(self._lines)[-3000:]
+                    why = "the process ended" if self._ended() else f"{timeout} s passed"
+                    raise AssertionError(f"{why} before {count}× {pattern!r} ({seen} seen):\n{tail}")
+                seen = len(matches)
+                self._changed.wait(remaining)
+
+    def finish(self, timeout: float = BACKSTOP) -> tuple[int, str]:
+        """Wait for the exit and the end of the output: (return code, whole output)."""
+        self.proc.wait(timeout)
+        self._reader.join(timeout)
+        return self.proc.returncode, self.output
+
+    def send_signal(self, signum: int) -> None:
+        self.proc.send_signal(signum)
+
+    def poll(self) -> int | None:
+        return self.proc.poll()
+
+    @property
+    def returncode(self) -> int | None:
+        return self.proc.returncode
+
+
+def wait_until(condition: Callable[[], object], what: str, timeout: float = BACKSTOP,
+               poll: float = 0.02) -> object:
+    """Poll ``condition`` until it returns something truthy (a file row, a /proc state); its value."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{timeout} s passed before {what}")
+        time.sleep(poll)
+
+
+def file_rows(path: Path) -> int:
+    """Complete lines in ``path`` (0 when it does not exist yet)."""
+    try:
+        return path.read_bytes().count(b"\n")
+    except FileNotFoundError:
+        return 0
