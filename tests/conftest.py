@@ -76,6 +76,11 @@ def make_ros_env(domain_id: int | None = None) -> dict[str, str]:
     return env
 
 
+# A shell starts background jobs with SIGINT ignored, and the children of the tests would
+# inherit that: they must see a Ctrl-C as a vehicle's shell delivers it.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ["ROS_DOMAIN_ID"] = str(_BASE_DOMAIN)
 os.environ.setdefault("AMENT_PREFIX_PATH", str(VENV_BIN.parent))
@@ -160,10 +165,14 @@ def recorded_composed(tmp_path_factory):
 
 
 def pytest_collection_modifyitems(config, items):
-    """A test that starts ROS processes (it asks for ``ros_env`` or ``processes``) is a graph test."""
+    """A test that starts ROS processes (it asks for ``ros_env``, ``processes`` or a recorded run)
+    is a graph test."""
     for item in items:
         if {"ros_env", "processes", "recorded_graph", "recorded_composed"} & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.graph)
+            # under pytest-xdist (--dist loadgroup) the graph tests run one at a time on one
+            # worker, beside the offline tests on the other: never two graphs at once
+            item.add_marker(pytest.mark.xdist_group("graph"))
 
 
 def pytest_sessionfinish(session, exitstatus):

@@ -3,6 +3,7 @@ shutdown (Ctrl-C / SIGTERM / --duration) and dead-node handling."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import time
@@ -25,21 +26,25 @@ def test_runtime_mode_switch_is_bumpless(ros_env, tmp_path, processes):
     truth_vehicle = tmp_path / "truth_vehicle.yaml"
     truth_vehicle.write_text(yaml.safe_dump(vehicle))
     truth = tmp_path / "truth.csv"
-    launch = processes.watch([AUV, "launch", "--sim-time", "--duration", "30", "--mode", "lq_servo",
+    # no --duration: the graph runs until stopped, however fast the lockstep loop goes
+    launch = processes.watch([AUV, "launch", "--sim-time", "--mode", "lq_servo",
                               "-p", f"auv_plant.truth_log:={truth}", "-p", f"auv_plant.vehicle_file:={truth_vehicle}",
                               "-p", "cage_target.motion:=sine", "-p", "auv_plant.initial_depth:=10.0"], ros_env)
     wait_until(lambda: file_rows(truth) > 1000, f"1000 rows in {truth.name}")  # tracking, capture done
     with GraphClient(int(ros_env["ROS_DOMAIN_ID"])) as client:
         ok, reason = client.set_parameter("depth_autopilot", "mode", "smc")
         assert ok, reason
+        switched = file_rows(truth)
         bad, reason = client.set_parameter("depth_autopilot", "mode", "pid")
         assert not bad and "mode must be one of" in reason
+    launch.wait_for(re.escape("applied ['mode']; mode smc"))
+    wait_until(lambda: file_rows(truth) > switched + 500, "5 s after the switch")  # the blend is 1 s
+    launch.send_signal(signal.SIGINT)
     code, output = launch.finish()
     assert code == 0, output[-3000:]
-    assert "applied ['mode']; mode smc" in output
-    data = np.loadtxt(truth, delimiter=",", skiprows=1)
-    plane = data[:, 5]
-    assert len(plane) == 3001
+    lines = truth.read_text().splitlines()[1:]
+    plane = np.array([float(line.split(",")[5]) for line in lines if line.count(",") == 5])
+    assert len(plane) > switched + 500
     assert np.abs(np.diff(plane)).max() <= 1.0 * 0.01 + 1e-12  # never more than one rate-limit step
 
 

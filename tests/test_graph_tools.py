@@ -125,7 +125,7 @@ def run_tools(env, *commands: tuple[str, ...], timeout=60.0) -> list[subprocess.
 
 def test_echo_hz_and_param_round_trips_on_the_live_graph(ros_env, processes):
     graph = processes.watch([AUV, "launch", "-p", "cage_target.motion:=sine"], ros_env)
-    graph.wait_for(r"\[depth_autopilot\]: diagnostic OK: tracking")  # commands are flowing
+    graph.wait_for(r"\[depth_autopilot\]: diagnostic OK")  # commanding (tracking or cage back)
     once, field, hz, mode, listed = run_tools(
         ros_env, ("topic", "echo", "/auv/plane_angle_cmd", "--once", "--timeout", "10"),
         ("topic", "echo", "/cage/odometry", "--field", "pose.pose.position.z", "--count", "3"),
