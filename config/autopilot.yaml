@@ -21,3 +21,7 @@ estimator:                  # Kalman filter on the diving model (auv_controllers
   process_noise: [0.01, 0.05]         # model-error density of qdot [rad/s^2*sqrt(s)], wdot [m/s^2*sqrt(s)]
   disturbance_walk: [50.0, 50.0]      # random walk of [pitch_moment, heave_force], plant units per sqrt(s)
   disturbance_limit: [150.0, 150.0]   # |estimate| clamp of [pitch_moment, heave_force], plant units
+cage:                       # how cage samples become the reference (auv_controllers/cage_predictor.py)
+  estimator: predictor      # predictor (default: sparse, late, noisy, out-of-order samples) | latest
+  measured: [depth, rate]   # [depth, rate] or [depth]: use the cage's heave rate or not
+  depth_noise: 0.05         # m, cage depth noise allowed for (the 'locked' test: innovations <= 3x + 1 cm)

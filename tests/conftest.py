@@ -165,10 +165,14 @@ def recorded_composed(tmp_path_factory):
 
 
 def pytest_collection_modifyitems(config, items):
-    """A test that starts ROS processes (it asks for ``ros_env``, ``processes`` or a recorded run)
-    is a graph test."""
+    """A test that starts ROS processes (it asks for ``ros_env``, ``processes`` or a recorded run,
+    or its module starts them in a fixture of its own) is a graph test."""
     for item in items:
-        if {"ros_env", "processes", "recorded_graph", "recorded_composed"} & set(getattr(item, "fixturenames", ())):
+        fixtures = set(getattr(item, "fixturenames", ()))
+        module = getattr(item, "module", None)
+        # modules that start processes in their own module fixtures (the tools' stand-ins)
+        starts_processes = any(hasattr(module, name) for name in ("ProcessGroup", "tools_ros_env"))
+        if starts_processes or {"ros_env", "processes", "recorded_graph", "recorded_composed"} & fixtures:
             item.add_marker(pytest.mark.graph)
             # under pytest-xdist (--dist loadgroup) the graph tests run one at a time on one
             # worker, beside the offline tests on the other: never two graphs at once

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from auv_controllers.cage_predictor import CagePredictor
 from auv_controllers.design import LqDesign, SmcDesign, design_lq, design_smc
 from auv_controllers.estimator import DISTURBANCE_NAMES, DivingEstimator
 from auv_controllers.governor import AuthorityGovernor
@@ -102,7 +103,7 @@ class DepthAutopilot:
         self.lq: LqDesign = design_lq(model, settings.rho)
         self.smc: SmcDesign = design_smc(model, settings.smc_poles, settings.source)
         self.settings = settings
-        self.reference_estimator = CageReferenceEstimator(settings.accel_filter_tau)
+        self.reference_estimator = self._make_reference_estimator(settings)
         self.reference_model = self._make_reference_model()
         self.estimator = self._make_estimator(settings)
         self.period_estimator = HeavePeriodEstimator() if settings.internal_model_auto else None
@@ -126,6 +127,14 @@ class DepthAutopilot:
         except ValueError as exc:
             raise ConfigError(settings.source, "internal_model", str(exc)) from None
         return Resonator(design)
+
+    @staticmethod
+    def _make_reference_estimator(settings: AutopilotSettings) -> CageReferenceEstimator | CagePredictor:
+        """The cage reference (``cage.estimator``): the predictor, or the latest sample extrapolated."""
+        if settings.cage_estimator == "predictor":
+            return CagePredictor(measured=settings.cage_measured, depth_noise=settings.cage_depth_noise,
+                                 accel_filter_tau=settings.accel_filter_tau)
+        return CageReferenceEstimator(settings.accel_filter_tau)
 
     def _make_estimator(self, settings: AutopilotSettings) -> DivingEstimator | None:
         if not settings.uses_estimator:
@@ -169,6 +178,9 @@ class DepthAutopilot:
             self.governor = AuthorityGovernor() if settings.authority_governor != "off" else None
         if self.governor is not None:
             self.reference_model.budget = self.governor.budget
+        if any(getattr(settings, k) != getattr(old, k) for k in ("cage_estimator", "cage_measured",
+                                                                  "cage_depth_noise")):
+            self.reference_estimator = self._make_reference_estimator(settings)  # samples start afresh
         self.reference_estimator.accel_filter_tau = settings.accel_filter_tau
         estimation = ("measured_states", "disturbances", "noise_std", "process_noise", "disturbance_walk",
                       "disturbance_limit")
@@ -255,10 +267,21 @@ class DepthAutopilot:
         self._resonator_input: tuple[np.ndarray, np.ndarray] | None = None
 
     # -- inputs ----------------------------------------------------------------------
-    def update_reference(self, stamp_ns: int, depth: np.ndarray | float, rate: np.ndarray | float) -> bool:
-        """Take a cage sample (depth m, heave rate m/s, stamped ns)."""
-        accepted = self.reference_estimator.update(stamp_ns, depth, rate)
-        if accepted and self.period_estimator is not None:
+    def update_reference(self, stamp_ns: int, depth: np.ndarray | float, rate: np.ndarray | float,
+                         received_ns: int | None = None) -> bool:
+        """Take a cage sample (depth m, heave rate m/s, stamped ns at its measurement).
+
+        ``received_ns``: its arrival time, ns (the predictor's latency figure; optional).
+        With ``cage.estimator: predictor`` a late (out-of-order) sample is used too, and the heave
+        rate may be NaN (not measured).  Returns True if the sample was used.
+        """
+        estimator = self.reference_estimator
+        newest = estimator.stamp_ns
+        if isinstance(estimator, CagePredictor):
+            accepted = estimator.update(stamp_ns, depth, rate, received_ns)
+        else:
+            accepted = estimator.update(stamp_ns, depth, rate)
+        if accepted and (newest is None or stamp_ns > newest) and self.period_estimator is not None:
             self.period_estimator.update(stamp_ns, float(np.mean(depth)))
         return accepted
 

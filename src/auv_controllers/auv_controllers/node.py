@@ -36,6 +36,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 
+from auv_controllers.cage_predictor import CagePredictor
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.internal_model import design_internal_model
 from auv_controllers.settings import AutopilotSettings, load_settings
@@ -136,6 +137,7 @@ class DepthAutopilotNode(Node):
         self._hold_depth: float | None = None
         self._last_error = 0.0
         self._last_arrival_ns: int | None = None
+        self._cage_received_ns: int | None = None
         self._disturbance: dict[str, float] = {}
         self.recovery_jump = 0.0
 
@@ -259,7 +261,9 @@ class DepthAutopilotNode(Node):
     def _on_cage(self, message: Odometry) -> None:
         depth = message.pose.pose.position.z
         rate = message.twist.twist.linear.z
-        if not (math.isfinite(depth) and math.isfinite(rate)):
+        # the predictor takes depth-only samples (a non-finite rate is "not measured")
+        depth_only = isinstance(self.autopilot.reference_estimator, CagePredictor)
+        if not math.isfinite(depth) or not (depth_only or math.isfinite(rate)):
             self._drop("cage pose.pose.position.z/twist.twist.linear.z: not finite")
             return
         t_ns = stamp_ns(message)
@@ -276,12 +280,16 @@ class DepthAutopilotNode(Node):
         self._use_cage_sample(t_ns, depth, rate)
 
     def _use_cage_sample(self, t_ns: int, depth: float, rate: float) -> None:
-        """Give a cage sample to the autopilot; a cage that was lost is back."""
-        if not self.autopilot.update_reference(t_ns, depth, rate):
+        """Give a cage sample to the autopilot; a cage that was lost is back once it gives an
+        estimate again, and the vehicle is captured onto it afresh (no jump onto a moving cage)."""
+        received = self.get_clock().now().nanoseconds
+        if not self.autopilot.update_reference(t_ns, depth, rate, received_ns=received):
             self.dropped["cage header.stamp"] += 1
             return
-        if self.reference_lost:
+        self._cage_received_ns = received
+        if self.reference_lost and self.autopilot.has_reference:
             self.reference_lost = False
+            self.autopilot.reset(plane=self.last_command)
             self.diagnostics.update("OK", "cage reference back", self._figures())
 
     def _synchronized_step(self, t_ns: int, state: list[float]) -> None:
@@ -421,7 +429,10 @@ class DepthAutopilotNode(Node):
         if estimator.holding:
             return
         guards = self.input_guards
-        if estimator.has_sample and t_ns - estimator.stamp_ns <= guards.reference_timeout * 1e9:
+        # fresh: a sample *arrived* within reference_timeout (a late cage is not a lost cage)
+        received = self._cage_received_ns
+        if (estimator.has_sample and received is not None
+                and self.get_clock().now().nanoseconds - received <= guards.reference_timeout * 1e9):
             return
         if guards.reference_loss == "standoff":
             hold = guards.standoff_depth
@@ -501,6 +512,9 @@ class DepthAutopilotNode(Node):
             figures["heave_period_s"] = "unknown" if period is None else round(float(period), 4)
             figures["internal_model_level"] = float(np.max(autopilot.internal_model_level))
             figures["internal_model_dropped"] = autopilot.engagement.dropped
+        estimator = self.autopilot.reference_estimator if hasattr(self, "autopilot") else None
+        if isinstance(estimator, CagePredictor):
+            figures.update(estimator.figures())
         figures.update(getattr(self, "_disturbance", {}))
         for reason, count in getattr(self, "dropped", {}).items():
             figures[f"dropped[{reason}]"] = count

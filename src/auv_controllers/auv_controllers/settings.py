@@ -84,6 +84,16 @@ class AutopilotSettings:
         ζ_r of the resonator, in (0, 1).
     internal_model_weight : float
         q_r, LQ weight of the resonator state relative to the depth error.
+    cage_estimator : str
+        How cage samples become the reference (``cage.estimator``): ``"predictor"`` (default)
+        the cage-motion predictor (:class:`~auv_controllers.cage_predictor.CagePredictor`), for
+        real cage data: sparse, late, noisy, out of order; identical to ``"latest"`` on a dense
+        record on time. ``"latest"``: the newest sample extrapolated
+        (:class:`~auv_controllers.reference.CageReferenceEstimator`).
+    cage_measured : tuple of str
+        ``("depth", "rate")`` or ``("depth",)``: whether the cage's heave rate is used (``"predictor"``).
+    cage_depth_noise : float
+        m, the cage depth noise the predictor allows for (its ``locked`` criterion).
     source : str
         The design file, for error messages.
     """
@@ -114,6 +124,9 @@ class AutopilotSettings:
     internal_model_auto: bool = False
     internal_model_damping: float = 0.05
     internal_model_weight: float = 1.0
+    cage_estimator: str = "predictor"
+    cage_measured: tuple[str, ...] = ("depth", "rate")
+    cage_depth_noise: float = 0.05
     source: str = "<defaults>"
 
     def __post_init__(self) -> None:
@@ -139,6 +152,14 @@ class AutopilotSettings:
             raise ConfigError(src, "feedforward.plane_share", f"must be in (0, 1], got {self.ff_plane_share}")
         if self.plane_limit is not None and self.plane_limit <= 0:
             raise ConfigError(src, "plane_limit", f"must be > 0, got {self.plane_limit}")
+        if self.cage_estimator not in CAGE_ESTIMATORS:
+            raise ConfigError(src, "cage.estimator", f"must be one of {list(CAGE_ESTIMATORS)}, got {self.cage_estimator!r}")
+        object.__setattr__(self, "cage_measured", tuple(str(n) for n in self.cage_measured))
+        if self.cage_measured not in CAGE_MEASURED:
+            raise ConfigError(src, "cage.measured",
+                              f"must be one of {[list(c) for c in CAGE_MEASURED]}, got {list(self.cage_measured)}")
+        if not (np.isfinite(self.cage_depth_noise) and self.cage_depth_noise > 0):
+            raise ConfigError(src, "cage.depth_noise", f"must be > 0 m, got {self.cage_depth_noise}")
         object.__setattr__(self, "measured_states", tuple(str(n) for n in self.measured_states))
         object.__setattr__(self, "disturbances", tuple(str(n) for n in self.disturbances))
         measured_indices(self.measured_states, src)
@@ -171,7 +192,10 @@ class AutopilotSettings:
         return replace(self, **changes)
 
 
-SECTIONS = ("lq", "smc", "feedforward", "estimator", "internal_model")
+SECTIONS = ("lq", "smc", "feedforward", "estimator", "internal_model", "cage")
+CAGE_ESTIMATORS = ("latest", "predictor")
+CAGE_MEASURED = (("depth", "rate"), ("depth",))
+CAGE_KEYS = ("estimator", "measured", "depth_noise")
 GOVERNOR_CHOICES = ("off", "smc", "always")
 FEEDFORWARD_KEYS = ("bandwidth", "damping", "plane_share", "tracking_rho", "accel_filter_tau", "capture_time",
                     "authority_governor")
@@ -179,16 +203,18 @@ FEEDFORWARD_KEYS = ("bandwidth", "damping", "plane_share", "tracking_rho", "acce
 
 def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> AutopilotSettings:
     """Read the design file's sections ``lq``, ``smc``, ``feedforward``, ``estimator``,
-    ``internal_model`` (all optional)."""
+    ``internal_model``, ``cage`` (all optional)."""
     lq = _section(data, "lq", source)
     smc = _section(data, "smc", source)
     ff = _section(data, "feedforward", source)
     est = _section(data, "estimator", source)
     internal = _section(data, "internal_model", source)
+    cage = _section(data, "cage", source)
     values: dict[str, Any] = {"source": source}
     for name, section, known in (("lq", lq, ("rho",)), ("smc", smc, ("poles", "eta", "boundary_layer")),
                                  ("feedforward", ff, FEEDFORWARD_KEYS),
-                                 ("internal_model", internal, ("period", "damping", "weight"))):
+                                 ("internal_model", internal, ("period", "damping", "weight")),
+                                 ("cage", cage, CAGE_KEYS)):
         for key in section:
             if key not in known:
                 raise ConfigError(source, f"{name}.{key}", f"unknown key (expected {', '.join(known)})")
@@ -214,6 +240,16 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> 
         value = ff["authority_governor"]
         values["authority_governor"] = {True: "always", False: "off"}[value] if isinstance(value, bool) else value
     values.update(_estimator_values(est, source))
+    if "estimator" in cage:  # the choice itself is checked in AutopilotSettings
+        values["cage_estimator"] = cage["estimator"]
+    if "measured" in cage:
+        value = cage["measured"]
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(source, "cage.measured", f"must be a list of names, got {value!r}")
+        values["cage_measured"] = tuple(value)
+    if "depth_noise" in cage:
+        values["cage_depth_noise"] = as_float(cage["depth_noise"], source, "cage.depth_noise",
+                                              strictly_positive=True)
     for key in internal:
         if key == "period" and isinstance(internal[key], str):
             if internal[key] != "auto":

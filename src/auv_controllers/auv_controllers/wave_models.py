@@ -1,0 +1,169 @@
+"""Two models of a heaving cage's depth record, fitted to irregularly stamped samples.
+
+Both are pure numpy/scipy functions of a record (times s, depths m, rates m/s or NaN):
+
+* a **harmonic** model z(t) = c₀ + c₁·τ + Σₖ aₖ cos ωₖτ + bₖ sin ωₖτ (τ = t − t_anchor) whose
+  frequencies are found by a pre-whitened Lomb–Scargle periodogram refined by a golden-section
+  search of the least-squares residual, and whose coefficients are a weighted least-squares fit
+  with exponential forgetting (depth and, where measured, rate rows). It is the right model for a
+  regular heave: it averages the noise over many periods and extrapolates exactly.
+* an **autoregressive** predictor on a uniform grid (the record linearly interpolated), fitted by
+  ridge least squares: the right model for an irregular, narrow-band sea, which a few
+  sinusoids do not hold for long.
+
+References: Lomb (1976), Scargle (1982) for the periodogram (``scipy.signal.lombscargle``);
+Box, Jenkins & Reinsel, *Time Series Analysis*, ch. 3 and 5, for the AR predictor.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.signal import lombscargle
+
+FREQUENCIES = 2 * np.pi * np.linspace(0.03, 0.5, 800)
+"""rad/s, the periodogram's grid: periods of 2–33 s, every ship-heave period."""
+GOLDEN_STEPS = 30
+EXPLAINED_ENOUGH = 0.98
+"""Stop adding sinusoids once they explain this share of the detrended variance."""
+
+
+def _harmonic_columns(tau: np.ndarray, omegas: np.ndarray, derivative: int = 0) -> np.ndarray:
+    """Regressors (or their ``derivative``-th time derivative) of the harmonic model at ``tau``."""
+    tau = np.asarray(tau, dtype=float)
+    ones, zeros = np.ones_like(tau), np.zeros_like(tau)
+    trend = [ones, tau] if derivative == 0 else ([zeros, ones] if derivative == 1 else [zeros, zeros])
+    columns = []
+    for omega in omegas:
+        phase = omega * tau
+        cos, sin = np.cos(phase), np.sin(phase)
+        if derivative == 0:
+            columns += [cos, sin]
+        elif derivative == 1:
+            columns += [-omega * sin, omega * cos]
+        else:
+            columns += [-omega**2 * cos, -omega**2 * sin]
+    return np.column_stack(trend + columns)
+
+
+def _residual_power(tau: np.ndarray, depth: np.ndarray, omegas: list[float]) -> tuple[float, np.ndarray]:
+    """Sum of squares left by an unweighted fit with ``omegas``, and the residual."""
+    x = _harmonic_columns(tau, np.asarray(omegas))
+    coefficients = np.linalg.lstsq(x, depth, rcond=None)[0]
+    residual = depth - x @ coefficients
+    return float(residual @ residual), residual
+
+
+def identify_frequencies(times: np.ndarray, depths: np.ndarray, max_components: int) -> np.ndarray:
+    """Up to ``max_components`` heave frequencies (rad/s) in the record, strongest first.
+
+    Each is the periodogram peak of what the previous ones left, refined to the frequency
+    that minimises the least-squares residual of the joint fit.
+    """
+    tau = times - times[-1]
+    total, residual = _residual_power(tau, depths, [])
+    omegas: list[float] = []
+    step = FREQUENCIES[1] - FREQUENCIES[0]
+    for _ in range(max_components):
+        if total <= 0 or residual @ residual <= (1 - EXPLAINED_ENOUGH) * total:
+            break
+        peak = FREQUENCIES[int(np.argmax(lombscargle(tau, residual, FREQUENCIES)))]
+        low, high = peak - step, peak + step
+        ratio = (np.sqrt(5.0) - 1.0) / 2.0
+        a, b = low + (1 - ratio) * (high - low), low + ratio * (high - low)
+        fa, fb = _residual_power(tau, depths, omegas + [a])[0], _residual_power(tau, depths, omegas + [b])[0]
+        for _ in range(GOLDEN_STEPS):
+            if fa < fb:
+                high, b, fb = b, a, fa
+                a = low + (1 - ratio) * (high - low)
+                fa = _residual_power(tau, depths, omegas + [a])[0]
+            else:
+                low, a, fa = a, b, fb
+                b = low + ratio * (high - low)
+                fb = _residual_power(tau, depths, omegas + [b])[0]
+        omegas.append(0.5 * (low + high))
+        residual = _residual_power(tau, depths, omegas)[1]
+    return np.asarray(omegas)
+
+
+@dataclass
+class HarmonicFit:
+    """A fitted harmonic model; evaluate with :meth:`at`."""
+
+    anchor: float
+    omegas: np.ndarray
+    coefficients: np.ndarray
+
+    def at(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Depth (m), rate (m/s) and acceleration (m/s²) at times ``t`` (s)."""
+        tau = np.atleast_1d(np.asarray(t, dtype=float)) - self.anchor
+        return tuple(_harmonic_columns(tau, self.omegas, d) @ self.coefficients for d in range(3))
+
+
+def fit_harmonic(times: np.ndarray, depths: np.ndarray, rates: np.ndarray, omegas: np.ndarray,
+                 forgetting: float, rate_weight: float) -> HarmonicFit:
+    """Weighted least squares of the harmonic model with weights exp((t − t_newest)/forgetting).
+
+    ``rates`` rows (NaN: not measured) count ``rate_weight`` times a depth row (the ratio of
+    the depth to the rate noise variance).
+    """
+    anchor = float(times[-1])
+    tau = times - anchor
+    weight = np.sqrt(np.exp(tau / forgetting))
+    rows = [_harmonic_columns(tau, omegas) * weight[:, None]]
+    targets = [depths * weight]
+    measured = np.isfinite(rates)
+    if measured.any() and rate_weight > 0:
+        scale = weight[measured] * np.sqrt(rate_weight)
+        rows.append(_harmonic_columns(tau[measured], omegas, 1) * scale[:, None])
+        targets.append(rates[measured] * scale)
+    coefficients = np.linalg.lstsq(np.vstack(rows), np.concatenate(targets), rcond=None)[0]
+    return HarmonicFit(anchor, omegas, coefficients)
+
+
+def resample(times: np.ndarray, depths: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """The record on a uniform grid of ``step`` s ending at its newest sample (linear interpolation)."""
+    count = int((times[-1] - times[0]) / step) + 1
+    grid = times[-1] - step * np.arange(count)[::-1]
+    return grid, np.interp(grid, times, depths)
+
+
+def fit_autoregression(grid_depths: np.ndarray, order: int, ridge: float = 1e-8) -> np.ndarray:
+    """AR coefficients a (newest lag first): z_k − μ ≈ Σⱼ aⱼ·(z_{k−1−j} − μ), ridge least squares."""
+    centred = grid_depths - grid_depths.mean()
+    lags = np.column_stack([centred[order - 1 - j:len(centred) - 1 - j] for j in range(order)])
+    target = centred[order:]
+    gram = lags.T @ lags + ridge * len(target) * np.eye(order)
+    return np.linalg.solve(gram, lags.T @ target)
+
+
+@dataclass
+class AutoregressiveForecast:
+    """An AR forecast from a grid: a cubic spline through the last grid values and the forecast."""
+
+    spline: CubicSpline
+    last: float
+
+    def at(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Depth (m), rate (m/s) and acceleration (m/s²) at times ``t`` (s) (held past the forecast)."""
+        t = np.minimum(np.atleast_1d(np.asarray(t, dtype=float)), self.last)
+        return self.spline(t), self.spline(t, 1), self.spline(t, 2)
+
+
+def forecast_autoregression(grid: np.ndarray, grid_depths: np.ndarray, coefficients: np.ndarray,
+                            horizon: float, mean: float) -> AutoregressiveForecast:
+    """Iterate the AR recursion ``horizon`` s past the grid's end; spline it with the last 8 grid values."""
+    order = len(coefficients)
+    step = grid[1] - grid[0]
+    history = list((grid_depths[-order:] - mean)[::-1])
+    count = int(np.ceil(horizon / step)) + 2
+    future = []
+    for _ in range(count):
+        value = float(np.dot(coefficients, history[:order]))
+        future.append(value)
+        history.insert(0, value)
+    keep = min(8, len(grid))
+    times = np.concatenate([grid[-keep:], grid[-1] + step * np.arange(1, count + 1)])
+    values = np.concatenate([grid_depths[-keep:], np.asarray(future) + mean])
+    return AutoregressiveForecast(CubicSpline(times, values), float(times[-1]))

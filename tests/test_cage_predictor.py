@@ -1,0 +1,262 @@
+"""The cage-motion predictor (auv_controllers.cage_predictor), offline, against closed forms,
+against the old estimator, and in the closed loop fed by a foreign cage (tests/foreign_cage.py).
+
+The closed loop is the project's Plant + DepthAutopilot stepped at 100 Hz as
+``simulation.run_loop`` does, but a cage sample reaches ``update_reference`` only once it has
+arrived, and the loop applies the node's reference guard as the node does: hold while there
+is no estimate or no sample arrived for ``reference_timeout``, capture afresh when it is back.
+RMS depth error over 30–90 s against the *true* cage.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from auv_cage_target.motions import make_motion
+from auv_controllers.autopilot import DepthAutopilot
+from auv_controllers.cage_predictor import CagePredictor
+from auv_controllers.reference import CageReferenceEstimator
+from auv_controllers.settings import load_settings, settings_from_mapping
+from auv_dynamics.errors import ConfigError
+from auv_dynamics.model import load_vehicle
+from auv_dynamics.plant import Plant, PlantSettings
+from conftest import CONFIG_DIR
+from foreign_cage import DEPTH, ForeignSampler, RecordedHeave, SineHeave
+
+MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
+DESIGN = load_settings(CONFIG_DIR / "autopilot.yaml")
+STEP_NS = 10_000_000
+REFERENCE_TIMEOUT = 2.0
+"""s, the node's default reference_timeout (measured from the last *arrival*)."""
+
+
+def closed_loop(mode, heave, samples, settings=DESIGN, duration=90.0, window=(30.0, 90.0)):
+    """RMS depth error over ``window`` (s), and the autopilot; ``closed_loop.held`` per step."""
+    plant = Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, float(heave(np.array([0.0]))[0][0]))))
+    autopilot = DepthAutopilot(MODEL, settings.with_changes(mode=mode))
+    estimator = autopilot.reference_estimator
+    n = int(round(duration / 0.01)) + 1
+    errors = np.empty(n)
+    holding = np.zeros(n, dtype=bool)
+    i, received, held = 0, None, False
+    for k in range(n):
+        t_ns = k * STEP_NS
+        while i < len(samples) and samples[i][0] <= t_ns:
+            arrival, stamp, depth, rate = samples[i]
+            if autopilot.update_reference(stamp, depth, rate, received_ns=arrival):
+                received = arrival
+            i += 1
+        fresh = received is not None and t_ns - received <= REFERENCE_TIMEOUT * 1e9
+        if not estimator.holding and not (estimator.has_sample and fresh):
+            estimator.hold(float(estimator.depth) if estimator.has_sample else float(plant.depth))
+            held = True
+        elif held and not estimator.holding:  # the node's "cage reference back": capture afresh
+            held = False
+            autopilot.reset(plane=autopilot.last_plane)
+        holding[k] = estimator.holding
+        out = autopilot.compute(t_ns, plant.measure())
+        errors[k] = plant.depth - heave(np.array([k * 0.01]))[0][0]
+        plant.step(out.plane)
+    time = np.arange(n) * 0.01
+    selected = (time >= window[0]) & (time <= window[1])
+    closed_loop.held = holding
+    return float(np.sqrt(np.mean(errors[selected] ** 2))), autopilot
+
+
+def irregular_sine(amplitude=0.8, period=7.0, phase=0.4, duration=60.0, noise=0.0, seed=4):
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.2, 0.8, int(duration / 0.5) + 10))
+    t = t[t < duration]
+    w = 2 * np.pi / period
+    z = DEPTH + amplitude * np.sin(w * t + phase) + noise * rng.standard_normal(t.size)
+    return t, z, amplitude * w * np.cos(w * t + phase), w
+
+
+# -- the predictor alone ---------------------------------------------------------------
+def test_an_irregularly_sampled_sine_is_identified_and_predicted():
+    t, z, _, w = irregular_sine(noise=0.01)
+    predictor = CagePredictor(measured=("depth",), depth_noise=0.01)
+    for ti, zi in zip(t, z):
+        assert predictor.update(int(ti * 1e9), zi, np.nan)
+    assert predictor.kind == "harmonic" and predictor.locked
+    assert 2 * np.pi / predictor.omegas[0] == pytest.approx(7.0, rel=1e-3)
+    now = t[-1] + 0.3
+    horizons = np.array([0.0, 0.5, 1.0, 2.0])
+    depth, rate, accel = predictor.predict(int(now * 1e9), horizons)
+    tt = now + horizons
+    np.testing.assert_allclose(depth, DEPTH + 0.8 * np.sin(w * tt + 0.4), atol=0.01)
+    np.testing.assert_allclose(rate, 0.8 * w * np.cos(w * tt + 0.4), atol=0.01)
+    np.testing.assert_allclose(accel, -0.8 * w * w * np.sin(w * tt + 0.4), atol=0.01)
+
+
+def test_out_of_order_delivery_gives_the_in_order_estimate():
+    samples = ForeignSampler(5.0, latency=0.3, latency_jitter=1.2, stamp_jitter=0.5, noise=0.02,
+                             seed=7).samples(SineHeave(), 70.0)
+    stamps = [s[1] for s in samples]
+    assert stamps != sorted(stamps)  # really out of order
+    late, ordered = CagePredictor(), CagePredictor()
+    for arrival, stamp, depth, rate in samples:
+        late.update(stamp, depth, rate, received_ns=arrival)
+    for arrival, stamp, depth, rate in sorted(samples, key=lambda s: s[1]):
+        ordered.update(stamp, depth, rate, received_ns=arrival)
+    assert late.stamp_ns == ordered.stamp_ns == max(stamps)
+    # the same record, fitted at other moments of its arrival: the same heave within 1 mm
+    np.testing.assert_allclose(late.omegas, ordered.omegas, rtol=1e-3)
+    now = samples[-1][0]
+    for a, b in zip(late.predict(now, np.linspace(0, 2, 5)), ordered.predict(now, np.linspace(0, 2, 5))):
+        np.testing.assert_allclose(a, b, atol=1e-3)
+    assert 0.6 < late.latency < 1.2  # 0.3 s + uniform [0, 1.2] s: mean 0.9 s
+
+
+def test_duplicates_and_bad_samples_are_refused():
+    t, z, v, _ = irregular_sine(duration=30.0)
+    predictor = CagePredictor()
+    for ti, zi, vi in zip(t, z, v):
+        predictor.update(int(ti * 1e9), zi, vi)
+    before = predictor.predict(int(31e9), np.array([0.0, 1.0]))
+    assert not predictor.update(int(t[-1] * 1e9), z[-1], v[-1])  # the same measurement again
+    assert not predictor.update(int(t[-5] * 1e9), z[-5] + 0.3, v[-5])  # a stamp already used
+    assert not predictor.update(int(32e9), np.nan, 0.0)  # a depth must be there
+    for a, b in zip(before, predictor.predict(int(31e9), np.array([0.0, 1.0]))):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_a_non_finite_rate_is_a_depth_only_sample():
+    t, z, v, _ = irregular_sine(noise=0.01)
+    no_rate, depth_only = CagePredictor(), CagePredictor(measured=("depth",))
+    for i, (ti, zi, vi) in enumerate(zip(t, z, v)):
+        no_rate.update(int(ti * 1e9), zi, (np.nan, np.inf)[i % 2])
+        depth_only.update(int(ti * 1e9), zi, vi)  # the rate given is never used
+    for a, b in zip(no_rate.predict(int(61e9), np.array([0.0, 1.0])),
+                    depth_only.predict(int(61e9), np.array([0.0, 1.0]))):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_a_dense_record_on_time_is_the_latest_sample_estimate_bit_for_bit():
+    heave = SineHeave()
+    predictor, latest = CagePredictor(), CageReferenceEstimator(0.05)
+    for _, stamp, depth, rate in ForeignSampler(100.0).samples(heave, 20.0):
+        predictor.update(stamp, depth, rate, received_ns=stamp)
+        latest.update(stamp, depth, rate)
+        now = stamp + 5_000_000
+        a, b = predictor.at(now, 0.5), latest.at(now, 0.5)
+        assert (float(a.depth), float(a.rate), float(a.acceleration)) == (
+            float(b.depth), float(b.rate), float(b.acceleration))
+    assert predictor.dense and predictor.model is None
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    ({"measured": ("rate",)}, "measured"), ({"depth_noise": 0.0}, "depth_noise"),
+    ({"rate_noise": np.nan}, "rate_noise"), ({"window": -1.0}, "window"),
+    ({"refit_period": 0.0}, "refit_period"), ({"max_components": 0}, "max_components")])
+def test_bad_arguments_are_named(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        CagePredictor(**kwargs)
+
+
+def test_the_design_file_chooses_the_estimator_and_names_bad_keys():
+    assert DESIGN.cage_estimator == "predictor" and DESIGN.cage_measured == ("depth", "rate")
+    assert isinstance(DepthAutopilot(MODEL, DESIGN).reference_estimator, CagePredictor)
+    latest = settings_from_mapping({"cage": {"estimator": "latest"}}, "d.yaml")
+    assert isinstance(DepthAutopilot(MODEL, latest).reference_estimator, CageReferenceEstimator)
+    for text, key in (({"estimator": "kalman"}, "cage.estimator"), ({"measured": ["rate"]}, "cage.measured"),
+                      ({"depth_noise": -1.0}, "cage.depth_noise"), ({"jitter": 1}, "cage.jitter")):
+        with pytest.raises(ConfigError, match=key):
+            settings_from_mapping({"cage": text}, "d.yaml")
+
+
+# -- the closed loop -------------------------------------------------------------------
+@pytest.mark.parametrize("mode", ["lq_servo", "smc"])
+def test_own_cage_figure_is_unchanged(mode):
+    """The project's own cage (100 Hz, on time): the predictor is the old estimator."""
+    heave = SineHeave()
+    samples = ForeignSampler(100.0).samples(heave, 95.0)
+    rms, _ = closed_loop(mode, heave, samples)
+    old, _ = closed_loop(mode, heave, samples, DESIGN.with_changes(cage_estimator="latest"))
+    assert rms == pytest.approx(old, rel=1e-9) and rms < 0.005
+
+
+@pytest.mark.parametrize("mode", ["lq_servo", "smc"])
+def test_two_hertz_half_a_second_late_with_two_centimetres_of_noise(mode):
+    """The target, ≤ 0.02 m, holds pooled over three noise draws (0.010 / 0.010 / 0.028 m
+    each: one draw is above it); the old estimator is over a metre off."""
+    heave = SineHeave()
+    squares = []
+    for seed in (1, 2, 3):
+        samples = ForeignSampler(2.0, latency=0.5, noise=0.02, seed=seed).samples(heave, 95.0)
+        rms, autopilot = closed_loop(mode, heave, samples)
+        assert rms <= 0.03, (seed, rms)
+        assert autopilot.reference_estimator.locked
+        squares.append(rms**2)
+    assert np.sqrt(np.mean(squares)) <= 0.02
+
+
+def test_jitter_drop_outs_and_duplicates_stay_bounded_and_beat_the_latest_sample():
+    """Latency 0.5–1.1 s (reordering), stamp jitter, 10 % lost, 10 % twice: bounded, and far
+    better than the latest-sample estimate on the same samples (not yet within 0.02 m)."""
+    heave = SineHeave()
+    samples = ForeignSampler(2.0, latency=0.5, latency_jitter=0.6, stamp_jitter=0.3, noise=0.02, dropout=0.1,
+                             duplicate=0.1, seed=5).samples(heave, 95.0)
+    assert [s[1] for s in samples] != sorted(s[1] for s in samples)
+    rms, _ = closed_loop("lq_servo", heave, samples)
+    old, _ = closed_loop("lq_servo", heave, samples, DESIGN.with_changes(cage_estimator="latest"))
+    print(f"jitter, drop-outs, duplicates: predictor {rms:.4f} m, latest sample {old:.4f} m")
+    assert rms <= 0.25 and rms < 0.5 * old
+
+
+@pytest.mark.parametrize("mode", ["lq_servo", "smc"])
+def test_twenty_hertz_on_time_within_one_and_a_half_times_the_own_cage(mode):
+    heave = SineHeave()
+    own, _ = closed_loop(mode, heave, ForeignSampler(100.0).samples(heave, 95.0))
+    rms, _ = closed_loop(mode, heave, ForeignSampler(20.0, seed=2).samples(heave, 95.0))
+    assert rms <= 1.5 * own, (rms, own)
+
+
+@pytest.mark.parametrize("case", ["1 Hz, 1 s late, 5 cm, depth only", "sea state 4 at 2 Hz, 0.5 s late"])
+def test_far_better_than_the_latest_sample(case):
+    """1 Hz, 1 s late, 5 cm, depth only: the target, ≤ 0.04 m. Sea state 4 at 2 Hz, 0.5 s
+    late: short of the target (1.5× the own cage, 0.004 m) at 0.013 m. Both an order of
+    magnitude better than the latest-sample estimate on the same samples."""
+    if case.startswith("1 Hz"):
+        heave = SineHeave()
+        samples = ForeignSampler(1.0, latency=1.0, noise=0.05, depth_only=True).samples(heave, 95.0)
+        settings, old_settings = (DESIGN.with_changes(cage_measured=("depth",)),
+                                  DESIGN.with_changes(cage_estimator="latest"))
+        bound = 0.04
+    else:
+        motion = make_motion({"motion": "sea_state", "depth": DEPTH, "sea_state": 4, "seed": 0}, "test")
+        heave = RecordedHeave(motion, 95.0)
+        samples = ForeignSampler(2.0, latency=0.5).samples(heave, 95.0)
+        settings, old_settings = DESIGN, DESIGN.with_changes(cage_estimator="latest")
+        bound = 0.015
+    if case.startswith("1 Hz"):  # the old estimator needs a rate: give it the sample-to-sample slope
+        previous = {}
+        patched = []
+        for arrival, stamp, depth, _ in samples:
+            last = previous.get("s")
+            rate = 0.0 if last is None else (depth - last[1]) / ((stamp - last[0]) * 1e-9)
+            previous["s"] = (stamp, depth)
+            patched.append((arrival, stamp, depth, rate))
+        old_samples = patched
+    else:
+        old_samples = samples
+    rms, _ = closed_loop("lq_servo", heave, samples, settings)
+    old, _ = closed_loop("lq_servo", heave, old_samples, old_settings)
+    print(f"{case}: predictor {rms:.4f} m, latest sample {old:.4f} m")
+    assert rms <= bound and rms < 0.1 * old
+
+
+def test_silence_holds_then_the_cage_is_recaptured():
+    """No sample stamped in 40–50 s: held from reference_timeout after the last arrival until
+    the samples return, then captured again and back on the cage within 0.02 m."""
+    heave = SineHeave()
+    samples = ForeignSampler(2.0, latency=0.5, noise=0.02, gap=(40.0, 50.0)).samples(heave, 125.0)
+    last_before = max(s[0] for s in samples if s[1] < 40e9) * 1e-9
+    first_after = min(s[0] for s in samples if s[1] >= 50e9) * 1e-9
+    rms, _ = closed_loop("lq_servo", heave, samples, duration=120.0, window=(90.0, 120.0))
+    held = closed_loop.held
+    time = np.arange(held.size) * 0.01
+    assert not held[(time > 30.0) & (time < last_before + REFERENCE_TIMEOUT - 0.02)].any()
+    assert held[(time > last_before + REFERENCE_TIMEOUT + 0.02) & (time < first_after - 0.02)].all()
+    assert not held[time > first_after + 0.02].any()
+    assert rms <= 0.02, rms
