@@ -1,7 +1,7 @@
 """The internal-model resonator (auv_controllers/internal_model.py), offline, no ROS.
 
 Robustness claim checked here: with the vehicle profile (estimator trusting the model,
-internal model tuned to the heave period it estimates from the cage, README "Internal
+internal model tuned to the heave period it estimates from the cage, docs/vehicle.md, "Internal
 model, heave-period estimate and authority governor"), a nonlinear truth with the nine hydrodynamic entries and M_δ ±20 % tracks a cage
 motion within the plane's authority (0.5 m / 8 s) within 2× of the nominal RMS error
 (LQ servo; SMC within 2.5×) on two independent sets of corners plus the worst corners of

@@ -66,7 +66,7 @@ def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kin
             assert streamed["metrics"][name][i] == pytest.approx(expected[name], rel=1e-9, abs=1e-12), name
     np.testing.assert_array_equal(streamed["kept"]["state"], batch.state[:, 4])
     np.testing.assert_array_equal(streamed["kept"]["measured"], batch.measured[:, 4])
-    if mode == "lq_servo":  # (SMC with ±20 % coefficients does go unstable: see README "auv montecarlo")
+    if mode == "lq_servo":  # (SMC with ±20 % coefficients does go unstable: see docs/robustness.md)
         assert not streamed["unstable"].any()
 
 

@@ -7,7 +7,7 @@ EventsExecutor, the way a ``component_container`` holds rclcpp components.  The 
 topics, parameters and QoS are the same as one process per node; only the transport
 changes: messages between them stay inside the process (Fast DDS intra-process delivery,
 no shared memory hop, no process wake-up), which is what makes the lockstep loop faster
-(README "Benchmarks").
+(benchmarks/README.md).
 
 A composable node is a ``Node`` subclass registered under the entry-point group
 :data:`GROUP` with its executable's name (``plant = auv_dynamics.node:PlantNode`` in
@@ -41,7 +41,7 @@ class ComponentSpec:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cpu", type=int, metavar="N",
-                        help="pin the process and all its threads to CPU N (lockstep: ~1.3x faster, README)")
+                        help="pin the process and all its threads to CPU N (lockstep: ~1.3x faster, benchmarks/README.md)")
     # REMAINDER from the first --node on (later --node flags included): parse_components splits it
     parser.add_argument(NODE_FLAG, dest="nodes", nargs=argparse.REMAINDER, default=[], required=True,
                         metavar="PACKAGE EXECUTABLE [--ros-args ...]",

@@ -29,7 +29,7 @@ from auv_dynamics.contract import (AUTOPILOT_NODE, CAGE_ACCEL_TOPIC, CAGE_NODE, 
 
 HELP = "start the node graph (config/graph.yaml): plant, autopilot, cage"
 DEFAULT_DOMAIN_ID = "42"
-"""ROS_DOMAIN_ID used when the user has not set one (README "Network exposure")."""
+"""ROS_DOMAIN_ID used when the user has not set one (docs/vehicle.md, "Network exposure")."""
 NODE_STOP = (2.0, 4.0)
 """s after SIGINT: SIGTERM, then SIGKILL, for a node still running (a Python node stops in
 0.3-1.3 s; one still importing or inside DDS set-up may miss the first signal)."""
@@ -179,7 +179,7 @@ GRAPH_TOPICS = {
     AUTOPILOT_NODE: (PLANE_COMMAND_TOPIC, f"/{AUTOPILOT_NODE}/{STATE_ESTIMATE_SUFFIX}"),
     CAGE_NODE: (CAGE_ODOMETRY_TOPIC, CAGE_ACCEL_TOPIC),
 }
-"""The contract topics each node publishes under lockstep sim time (README "Topic contract")."""
+"""The contract topics each node publishes under lockstep sim time (docs/interfaces.md, "Topic contract")."""
 
 
 def recorder_hold(specs) -> list[str]:

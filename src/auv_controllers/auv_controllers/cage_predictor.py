@@ -9,7 +9,7 @@ forecast (irregular sea). Every :attr:`refit_period` seconds of record each mode
 it will be used, predicting samples ``latency + half a sample interval`` ahead from the record
 before them over the last ten seconds, and the better one is used until the next test.
 
-A dense record on time (samples every ≤ 20 ms, delivered within 20 ms, rate measured: the
+A dense record on time (samples every ≤ 30 ms, delivered within 30 ms, rate measured: the
 project's own cage, or a cage sensor on the vehicle's own bus) needs no model: the newest
 sample, extrapolated with its rate and a filtered derivative of the rate
 (:class:`~auv_controllers.reference.CageReferenceEstimator`), is then the estimate, exactly
@@ -48,8 +48,9 @@ SETTLE = 0.0
 ones may still be on their way)."""
 BLEND_TIME = 2.0
 """s over which a replaced model fades into its successor (quintic smoothstep)."""
-DENSE_INTERVAL = 0.02
-"""s: a record at least this dense and this fresh is used directly (no model)."""
+DENSE_INTERVAL = 0.03
+"""s: a record at least this dense (≥ ~33 Hz: 50 Hz with jitter) and this fresh is used
+directly (no model)."""
 MAX_HORIZON = 3.0
 """s, estimates further past the newest stamp are held at this horizon."""
 
@@ -158,7 +159,9 @@ class CagePredictor:
     @property
     def dense(self) -> bool:
         """The record is dense and on time, with rates: used directly (see the module docstring)."""
-        return (len(self._t) >= 3 and self.sample_interval <= DENSE_INTERVAL and self.latency <= DENSE_INTERVAL
+        # until two stamps give an interval a record with rates counts as dense: the node and the
+        # offline simulation then start on the first sample, as with the latest-sample estimate
+        return (bool(self._t) and self.sample_interval <= DENSE_INTERVAL and self.latency <= DENSE_INTERVAL
                 and bool(np.isfinite(self._v[-1])))
 
     @property

@@ -95,7 +95,7 @@ class DepthAutopilotNode(Node):
         declare("smc_boundary_layer", base.smc_boundary_layer,
                 float_descriptor("SMC boundary layer phi (> 0), sigma units", 1e-6, 100.0))
         declare("internal_model_period", base.internal_model_period, float_descriptor(
-            "s, cage heave period of the internal-model resonator (0: off; README 'Internal model, heave-period estimate and authority governor')", 0.0, 600.0))
+            "s, cage heave period of the internal-model resonator (0: off; docs/vehicle.md)", 0.0, 600.0))
         declare("internal_model_auto", base.internal_model_auto, plain_descriptor(
             "tune the internal model to the heave period estimated from the cage (internal_model_period ignored)"))
         declare("reference_sync", False, plain_descriptor(
@@ -114,7 +114,7 @@ class DepthAutopilotNode(Node):
         declare("max_pitch", math.radians(60.0), float_descriptor("|pitch| above this is rejected, rad", 0.01, math.pi / 2))
         declare("measured_states", list(base.measured_states), plain_descriptor(
             "states the vehicle measures, from [q, theta, w, z], z required; not all four (or a disturbance "
-            "estimate): a Kalman filter supplies the rest (README: Running on your vehicle)"))
+            "estimate): a Kalman filter supplies the rest (docs/vehicle.md)"))
         # an empty list cannot be typed by rclpy: declare the type, None means none
         declare("disturbances", list(base.disturbances) or Parameter.Type.STRING_ARRAY, plain_descriptor(
             "constant disturbances estimated and cancelled: pitch_moment, heave_force; unset/[none]: none"))

@@ -8,7 +8,7 @@ project's rosbag2 library) decodes the same CDR bytes into plain dataclasses in 
 the same field names (``header.stamp.sec``, ``pose.pose.position.z``, ``child_frame_id``,
 the covariances as float64 arrays), so a callback written for the rclpy message reads the
 decoded one unchanged.  Nothing changes on the wire: the subscription is the same topic,
-type and QoS, only taken ``raw=True``.  Measured on this machine (benchmarks in README
+type and QoS, only taken ``raw=True``.  Measured on this machine (benchmarks/README.md
 "Benchmarks"): Odometry 51.8 → 9.2 µs, Float64 2.7 → 0.8 µs per message.
 """
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The topic contract between the plant (or a vehicle driver), the autopilot and the cage.
 
 Plain data, no rclpy import: topic names, message type strings and frame ids that
-the README documents as the interface a vehicle team codes against.
+docs/interfaces.md documents as the interface a vehicle team codes against.
 """
 from __future__ import annotations
 

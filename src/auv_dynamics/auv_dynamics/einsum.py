@@ -3,7 +3,7 @@
 ``np.einsum(..., optimize=False)`` (the default) does nothing but call
 ``numpy._core.multiarray.c_einsum`` with the same operands, so this is the same
 computation, bit for bit.  Skipping the dispatch saves ~2.5 µs a call (numpy 2.4: 2.3
-against 4.8 µs for one 4-vector on the EPYC of README "Benchmarks"); a step of the plant
+against 4.8 µs for one 4-vector on the EPYC of benchmarks/README.md); a step of the plant
 and the autopilot makes ~9 calls, for one vehicle and for a Monte-Carlo batch alike.
 einsum rather than ``@``: it sums a row the same way for one vehicle and for a batch, so
 run i of a batch equals the single run bit for bit (BLAS's gemv and gemm do not).

@@ -1,7 +1,7 @@
 """``auv_dynamics plant``: the simulated vehicle as a ROS 2 node (``auv_plant``).
 
 Publishes ``/auv/odometry`` (measured state, NED/FRD), subscribes ``/auv/plane_angle_cmd``.
-Two ways of stepping (see README "Time"):
+Two ways of stepping (see docs/interfaces.md, "Time"):
 
 * real time (``lockstep: false``): a wall timer at ``rate_hz`` steps the model by
   exactly 1/rate_hz with the latest command, then publishes, stamped start + k/rate_hz;

@@ -1,4 +1,4 @@
-"""QoS of every topic of the graph, decided in one place (see README "Topic contract").
+"""QoS of every topic of the graph, decided in one place (see docs/interfaces.md, "Topic contract").
 
 All our publishers are RELIABLE, KEEP_LAST, VOLATILE, so both reliable and
 best-effort readers connect (a best-effort writer would never reach a reliable

@@ -217,7 +217,7 @@ def spin_nodes(factories: Sequence[tuple[str, Callable[[], Node]]], args: list[s
             gc.collect()
             gc.freeze()
         # Bounded spins in a loop, not spin(): rclpy 7.1's EventsExecutor.spin() does not
-        # return on SIGINT/SIGTERM (measured, see README "Time"). Each call handles every
+        # return on SIGINT/SIGTERM (measured, see docs/interfaces.md, "Time"). Each call handles every
         # event of up to 0.1 s inside the executor (C++ for the EventsExecutor), not one
         # event per Python iteration as spin_once() does; the future never completes.
         never = Future()
