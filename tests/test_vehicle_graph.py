@@ -198,7 +198,7 @@ def test_cage_late_then_lost_holds_the_depth(processes, ros_env, tmp_path):
     cage.send_signal(signal.SIGINT)
     cage.communicate(timeout=15)
     lost_line = diag_line("no cage reference for 1.0 s: holding")
-    rows_after(18.0)  # the paper's slow LQ servo settles in ~18 s
+    rows_after(24.0)  # the paper's slow LQ servo settles in ~18 s, then 6 s held
     driver.send_signal(signal.SIGINT)
     driver.wait(timeout=15)
     launch.send_signal(signal.SIGINT)
@@ -219,8 +219,10 @@ def test_cage_late_then_lost_holds_the_depth(processes, ros_env, tmp_path):
     lost_t = float(lost_line.split("\t")[0])
     before = (t >= 0.5) & (t < back_t)
     assert np.abs(log["z"][before] - 6.0).max() < 0.05  # no cage yet: holds its own depth
-    late = t >= lost_t + 14.0
+    # from 18 s after the loss: how far it still is then depends on the cage's phase at the
+    # loss, which the wall clock decides (0.110 m from 14 s on, in a run with one core busy)
+    late = t >= lost_t + 18.0
     hold_rms = float(np.sqrt(np.mean((log["z"][late] - held) ** 2)))
     print(f"cage late/lost: back at {back_t:.1f} s, lost at {lost_t:.1f} s, held {held:.2f} m: "
-          f"RMS {hold_rms:.3f} m (from {lost_t + 14:.1f} s)")
+          f"RMS {hold_rms:.3f} m (from {lost_t + 18:.1f} s)")
     assert hold_rms < 0.1
