@@ -189,9 +189,12 @@ def test_runtime_bad_value_is_rejected_and_good_value_applied(ros_env, processes
     assert not bad.successful and "lever_arm" in bad.reason and "ship_length" in bad.reason
     (good,) = call(_double("heave_amplitude", 0.25))
     assert good.successful
-    probe.odometry.clear()
-    assert probe.spin_until(lambda: len(probe.odometry) >= 5, 5.0, proc)
+    # the node applied the value before it answered: every sample stamped after the answer
+    # came has it (samples still queued from before may arrive later, with the old one)
+    answered = time.time()
+    applied = lambda: [m for m in probe.odometry if _seconds(m.header.stamp) > answered]  # noqa: E731
+    assert probe.spin_until(lambda: len(applied()) >= 5, 5.0, proc)
     expected = SineMotion(10.0, 0.25, 8.0)  # the other values are still the defaults
-    for message in probe.odometry[1:]:
+    for message in applied():
         depth = float(expected.sample(_seconds(message.header.stamp)).depth)
         assert message.pose.pose.position.z == pytest.approx(depth, abs=1e-9)
