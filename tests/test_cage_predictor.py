@@ -145,6 +145,25 @@ def test_a_dense_record_on_time_is_the_latest_sample_estimate_bit_for_bit():
     assert predictor.dense and predictor.model is None
 
 
+
+def test_a_dense_record_delivered_a_step_or_two_late_stays_direct():
+    """A 50 Hz record whose samples now and then arrive 20–40 ms late (a loaded link, or the
+    lockstep race of which message comes first): still the direct estimate, never "no estimate"
+    (which would make the node hold). A record that stays 100 ms late is no longer direct."""
+    heave = SineHeave()
+    predictor, latest = CagePredictor(), CageReferenceEstimator(0.05)
+    lags = np.random.default_rng(5).choice([0, 20_000_000, 40_000_000], size=500, p=[0.5, 0.3, 0.2])
+    lags[0] = 0  # (a first sample 40 ms late is judged late until the mean falls below 30 ms)
+    for (_, stamp, depth, rate), lag in zip(ForeignSampler(50.0).samples(heave, 10.0), lags):
+        predictor.update(stamp, depth, rate, received_ns=stamp + int(lag))
+        latest.update(stamp, depth, rate)
+        assert predictor.has_sample and predictor.dense, (stamp, predictor.latency)
+        assert float(predictor.at(stamp, 0.0).depth) == float(latest.at(stamp, 0.0).depth)
+    assert 0.01 < predictor.latency < 0.04  # the mean lag, 16 ms, seen
+    for _, stamp, depth, rate in ForeignSampler(50.0).samples(heave, 14.0)[500:]:
+        predictor.update(stamp, depth, rate, received_ns=stamp + 100_000_000)
+    assert not predictor.dense and predictor.latency > 0.06
+
 @pytest.mark.parametrize("kwargs, name", [
     ({"measured": ("rate",)}, "measured"), ({"depth_noise": 0.0}, "depth_noise"),
     ({"rate_noise": np.nan}, "rate_noise"), ({"window": -1.0}, "window"),

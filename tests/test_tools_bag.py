@@ -77,7 +77,10 @@ def session(tmp_path_factory):
                 codes[name] = recs[name][0].wait(10)
             except subprocess.TimeoutExpired:
                 os.kill(recs[name][0].pid, signal.SIGUSR1)  # the CLI dumps its stacks (faulthandler)
-                time.sleep(1.0)
+                try:
+                    recs[name][1].wait_for("most recent call first", timeout=5.0)
+                except AssertionError:
+                    pass  # no dump: the output so far is all there is
                 pytest.fail(f"recorder {name} still running 10 s after the signal:\n{recs[name][1].text()[-6000:]}")
         yield {"tmp": tmp, "env": env, "codes": codes, "kill_ns": kill_ns, "survivor": survivor,
                "logs": {n: r.text() for n, (_, r) in recs.items()}}

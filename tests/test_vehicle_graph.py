@@ -2,8 +2,9 @@
 
 tests/foreign_vehicle.py is a vehicle the project did not write (its own nonlinear model and
 integrator, no import of the project) that honours only the topic contract. It owns /clock
-(lockstep sim time) wherever the claim is about control; the fault and cage-loss scenarios
-run on the wall clock, because the watchdog and the reference timeout are wall-time claims.
+(lockstep sim time) wherever the claim is about control, the cage's loss included (a foreign
+cage node, tests/foreign_cage_node.py, scheduled in clock time); the fault scenario runs on
+the wall clock, because the stale-odometry watchdog is a wall-time claim.
 """
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from events import file_rows, wait_until
 from ros_client import GraphClient
 
 DRIVER = REPO / "tests" / "foreign_vehicle.py"
+FOREIGN_CAGE = REPO / "tests" / "foreign_cage_node.py"
 AUV = str(VENV_BIN / "auv")
 PLANE_LIMIT = 0.4
 
@@ -170,59 +172,49 @@ def test_parameter_rejection_through_the_service(processes, ros_env):
 
 @pytest.mark.realtime
 def test_cage_late_then_lost_holds_the_depth(processes, ros_env, tmp_path):
-    """No cage at first (hold the vehicle's depth), then the cage (track it), then the cage gone
-    for reference_timeout (hold its last depth, reference_loss: hold). Wall clock: the
-    reference timeout is a wall-time claim; each phase starts on the event that ends the last."""
+    """No cage at first (hold the vehicle's depth), then a foreign cage (track it), then the cage
+    gone for reference_timeout (hold its last depth, reference_loss: hold). Lockstep sim time:
+    the cage's presence is scheduled in clock time (samples stamped in [4, 20) s), so the loss
+    comes at the sine's fastest phase (0.79 m/s) in every run; the timeout runs on the node's
+    clock, the same code as on the wall clock."""
     log_path, diag_path = tmp_path / "driver.csv", tmp_path / "driver.csv.diag"
-    launch = processes.watch([AUV, "launch", "--only", "depth_autopilot",
+    launch = processes.watch([AUV, "launch", "--sim-time", "--only", "depth_autopilot",
                               "-p", "depth_autopilot.reference_timeout:=1.0"], ros_env)
-    driver = processes.start([sys.executable, str(DRIVER), "--log", str(log_path), "--duration", "600",
-                              "--clock", "wall", "--rate", "50", "--initial-depth", "6.0"], ros_env)
-
-    def diag_line(text: str) -> str:
-        def found():
-            lines = diag_path.read_text().splitlines() if diag_path.exists() else []
-            return next((line for line in lines if line.split("\t", 2)[2].startswith(text)), None)
-        return wait_until(found, f"{text!r} in {diag_path.name}")
-
-    def rows_after(seconds: float) -> None:
-        target = file_rows(log_path) + int(seconds * 50)
-        wait_until(lambda: file_rows(log_path) >= target, f"{target} rows in {log_path.name}")
-
-    diag_line("no cage sample yet: holding 6.00 m")
-    rows_after(2.0)
-    cage = processes.start([AUV, "run", "auv_cage_target", "cage", "--ros-args", "--params-file",
-                            str(REPO / "config" / "cage.yaml")], ros_env)
-    diag_line("cage reference back")
-    rows_after(12.0)  # the 10 s capture of the 4 m gap, then tracking
-    cage.send_signal(signal.SIGINT)
-    cage.communicate(timeout=15)
-    lost_line = diag_line("no cage reference for 1.0 s: holding")
-    rows_after(24.0)  # the paper's slow LQ servo settles in ~18 s, then 6 s held
-    driver.send_signal(signal.SIGINT)
-    driver.wait(timeout=15)
-    launch.send_signal(signal.SIGINT)
-    code, out = launch.finish()
-    assert code == 0 and "died" not in out, out
+    cage = processes.watch([sys.executable, str(FOREIGN_CAGE), "--clock", "sim", "--rate", "50",
+                            "--start", "4", "--stop", "20"], ros_env)
+    cage.wait_for(r"foreign cage: matched")  # the autopilot hears it before the clock starts
+    driver = processes.start([sys.executable, str(DRIVER), "--log", str(log_path), "--duration", "52",
+                              "--clock", "sim", "--rate", "50", "--initial-depth", "6.0", "--wait-for-cage"],
+                             ros_env)
+    driver.wait(timeout=240)
+    assert driver.returncode == 0, driver.stdout.read()
+    for process in (cage, launch):
+        process.send_signal(signal.SIGINT)
+        code, out = process.finish()
+        assert code == 0 and "died" not in out, out
     log = read_log(log_path)
-    diag = diag_path.read_text()
+    diag = diag_path.read_text().splitlines()
     assert_commands_sane(log)
-    messages = [line.split("\t", 2)[2] for line in diag.splitlines()]
+    messages = [line.split("\t", 2)[2] for line in diag]
     first = next(i for i, m in enumerate(messages) if m.startswith("no cage sample yet: holding 6.00 m"))
     back = next(i for i, m in enumerate(messages) if m == "cage reference back")
     lost = next(i for i, m in enumerate(messages) if m.startswith("no cage reference for 1.0 s: holding"))
     assert first < back < lost, messages
+    back_t, lost_t = float(diag[back].split("\t")[0]), float(diag[lost].split("\t")[0])
+    assert 4.0 <= back_t <= 4.2, back_t  # the first samples, stamped from 4 s, on time
+    assert 20.98 <= lost_t <= 21.1, lost_t  # the last sample (19.98 s) + 1.0 s, seen a step or two later
     held = float(re.search(r"holding (-?[\d.]+) m", messages[lost]).group(1))
     assert 9.0 - 1e-9 <= held <= 11.0 + 1e-9  # a depth of the 10 ± 1 m sine
-    t = (log["stamp"] - log["stamp"][0]) * 1e-9
-    back_t = float(diag.splitlines()[back].split("\t")[0])
-    lost_t = float(lost_line.split("\t")[0])
+    t = log["stamp"] * 1e-9
     before = (t >= 0.5) & (t < back_t)
     assert np.abs(log["z"][before] - 6.0).max() < 0.05  # no cage yet: holds its own depth
-    # from 18 s after the loss: how far it still is then depends on the cage's phase at the
-    # loss, which the wall clock decides (0.110 m from 14 s on, in a run with one core busy)
-    late = t >= lost_t + 18.0
+    tracking = (t >= 16.0) & (t < 20.0)  # 12 s after the cage came: the capture is over
+    track_rms = float(np.sqrt(np.mean((log["z"][tracking] - cage_depth(log["stamp"][tracking])) ** 2)))
+    # from 24 s after the loss: the paper's slow LQ servo stopping a vehicle that moved at up to
+    # 0.79 m/s; offline, the worst phase of the loss leaves 0.048 m RMS over [24, 30] s
+    late = t >= lost_t + 24.0
     hold_rms = float(np.sqrt(np.mean((log["z"][late] - held) ** 2)))
-    print(f"cage late/lost: back at {back_t:.1f} s, lost at {lost_t:.1f} s, held {held:.2f} m: "
-          f"RMS {hold_rms:.3f} m (from {lost_t + 18:.1f} s)")
+    print(f"cage late/lost: back at {back_t:.2f} s, lost at {lost_t:.2f} s, held {held:.2f} m: "
+          f"tracking RMS {track_rms:.3f} m, hold RMS {hold_rms:.3f} m (from {lost_t + 24:.1f} s)")
+    assert track_rms < 0.05
     assert hold_rms < 0.1

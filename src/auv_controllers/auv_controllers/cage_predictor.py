@@ -51,6 +51,9 @@ BLEND_TIME = 2.0
 DENSE_INTERVAL = 0.03
 """s: a record at least this dense (≥ ~33 Hz: 50 Hz with jitter) and this fresh is used
 directly (no model)."""
+DENSE_EXIT = 0.06
+"""s: a dense record stops being used directly only when its interval or latency passes this
+(hysteresis: a lockstep or loaded link that delivers a sample a step late does not flap)."""
 MAX_HORIZON = 3.0
 """s, estimates further past the newest stamp are held at this horizon."""
 
@@ -130,6 +133,7 @@ class CagePredictor:
         self._latency = 0.0  # s, running mean of arrival − stamp
         self._latencies_seen = 0
         self._innovations: deque[float] = deque(maxlen=50)
+        self._dense = self._dense_measured = False
         self.direct.reset()
 
     def _record(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -159,10 +163,16 @@ class CagePredictor:
     @property
     def dense(self) -> bool:
         """The record is dense and on time, with rates: used directly (see the module docstring)."""
+        return self._dense
+
+    def _update_dense(self) -> None:
         # until two stamps give an interval a record with rates counts as dense: the node and the
         # offline simulation then start on the first sample, as with the latest-sample estimate
-        return (bool(self._t) and self.sample_interval <= DENSE_INTERVAL and self.latency <= DENSE_INTERVAL
-                and bool(np.isfinite(self._v[-1])))
+        # (the hysteresis counts only once a measured interval has shown the record dense)
+        limit = DENSE_EXIT if self._dense and self._dense_measured else DENSE_INTERVAL
+        self._dense = (bool(self._t) and self.sample_interval <= limit and self.latency <= limit
+                       and bool(np.isfinite(self._v[-1])))
+        self._dense_measured = self._dense and self._interval is not None
 
     @property
     def holding(self) -> bool:
@@ -215,6 +225,7 @@ class CagePredictor:
             self._latency = delay if self._latencies_seen == 1 else 0.95 * self._latency + 0.05 * delay
         if np.isfinite(rate):
             self.direct.update(stamp_ns, depth, rate)
+        self._update_dense()
         self._refresh()
         if self.has_sample:
             self.held_depth = None  # an estimate again: the hold ends
