@@ -108,7 +108,7 @@ def _study(runs: int, duration: float, rate: float = 100.0, seed: int = 0):
     from auv_dynamics.plant import PlantSettings
 
     model = load_vehicle(config_file("vehicle.yaml"))
-    settings = load_settings(config_file("autopilot.yaml"))
+    settings = load_settings(config_file("autopilot_paper.yaml"))
     motion, z0 = parse_reference("sine:1:8", 10.0, seed)
     plant = PlantSettings(step_ns=int(round(1e9 / rate)), noise_std=DEFAULT_NOISE, noise_seed=seed,
                           initial_state=(0.0, 0.0, 0.0, z0))

@@ -9,14 +9,19 @@ time, sent when its arrival time has come, in arrival order.
 Clocks:
 
 * ``--clock sim``: follows ``/clock`` (owned by the vehicle); on each clock message it
-  sends every sample whose arrival is due by then. The heave is a function of clock time.
+  sends every sample whose arrival is due by then, then echoes the clock on
+  ``/foreign_cage/tick``: a clock owner that waits for the echo before its next step keeps
+  this cage in its lockstep (else a loaded machine lets the cage fall seconds of clock
+  behind). The heave is a function of clock time.
 * ``--clock wall``: a 1 kHz wall timer sends what is due; the heave is a function of
   epoch seconds, so a test can compute the truth from any stamp.
 
 ``--start``/``--stop`` (s of heave time) schedule when the cage is there: no sample is
 stamped before ``--start`` or from ``--stop`` on (a cage not yet up, then lost).
 It prints ``foreign cage: matched N subscriber(s)`` once its publisher has matched one: a
-test starts the clock's owner after that line, so no sample is lost to discovery.
+test starts the clock's owner after that line, so no sample is lost to discovery. With
+``--log-odometry`` it then also subscribes ``/auv/odometry`` and logs the vehicle's depth, so
+a lockstep plant waiting for that many subscribers starts only once the cage is heard.
 """
 from __future__ import annotations
 
@@ -37,6 +42,8 @@ from foreign_cage import ForeignSampler, SineHeave  # noqa: E402
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+TICK_TOPIC = "/foreign_cage/tick"
+"""sim clock: each /clock t is echoed here once the samples due by t are sent."""
 SIM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
 
@@ -59,6 +66,7 @@ class ForeignCageNode(Node):
         self.publisher = self.create_publisher(Odometry, "/cage/odometry", RELIABLE)
         if args.clock == "sim":
             self.create_subscription(Clock, "/clock", self._on_clock, SIM_QOS)
+            self.tick_publisher = self.create_publisher(Clock, TICK_TOPIC, RELIABLE)
         else:
             self.create_timer(0.001, self._on_timer)
         self._match_timer = self.create_timer(0.02, self._report_match)
@@ -69,6 +77,14 @@ class ForeignCageNode(Node):
         if count:
             print(f"foreign cage: matched {count} subscriber(s)", flush=True)
             self._match_timer.cancel()
+            if self.args.log_odometry:
+                self._log = open(self.args.log_odometry, "w", buffering=1)
+                self._log.write("stamp,z\n")
+                self.create_subscription(Odometry, "/auv/odometry", self._on_vehicle, RELIABLE)
+
+    def _on_vehicle(self, message: Odometry) -> None:
+        stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+        self._log.write(f"{stamp},{message.pose.pose.position.z!r}\n")
 
     @property
     def done(self) -> bool:
@@ -76,6 +92,7 @@ class ForeignCageNode(Node):
 
     def _on_clock(self, message: Clock) -> None:
         self._send_due(message.clock.sec * 1_000_000_000 + message.clock.nanosec)
+        self.tick_publisher.publish(message)  # "sent what was due by t": a clock owner may wait for it
 
     def _on_timer(self) -> None:
         self._send_due(time.time_ns())
@@ -111,6 +128,9 @@ def main() -> int:
     parser.add_argument("--start", type=float, default=0.0, help="s, first sample stamped at or after")
     parser.add_argument("--stop", type=float, default=600.0, help="s, no sample stamped from here on")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--log-odometry", default="",
+                        help="once matched, subscribe /auv/odometry and log stamp,z (NED) to this CSV; a "
+                             "lockstep plant told to wait for this subscriber then starts only after the match")
     args = parser.parse_args()
     rclpy.init()
     node = ForeignCageNode(args)

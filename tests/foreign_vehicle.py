@@ -14,7 +14,8 @@ Clocks:
   stamped t_k, then ``/clock`` = t_k, wait for the command that answers it, integrate
   over [t_k, t_k+1] with that command. An unanswered step is re-sent every
   ``RESEND`` wall seconds (a subscriber that matched late); the re-send is the same
-  message, which the autopilot ignores.
+  message, which the autopilot ignores. With ``--wait-for-cage-ticks`` a step is answered
+  only once the foreign cage node (tests/foreign_cage_node.py) has also echoed t_k.
 
 Topics: publishes ``/auv/odometry`` (nav_msgs/Odometry, RELIABLE) in NED/FRD (``odom_ned`` /
 ``base_link_frd``) or REP-103 ENU/FLU (``odom`` / ``base_link``); takes
@@ -138,6 +139,9 @@ class Driver(Node):
         if args.clock == "sim":
             self.clock_pub = self.create_publisher(Clock, "/clock", RELIABLE)
             self.start_ns = 0
+            self.cage_tick_ns = -1
+            if args.wait_for_cage_ticks:
+                self.create_subscription(Clock, "/foreign_cage/tick", self._on_cage_tick, RELIABLE)
         else:
             self.start_ns = None  # step 0 once the autopilot listens (see ready)
             self.create_timer(self.step_ns * 1e-9, self._on_timer)
@@ -151,6 +155,14 @@ class Driver(Node):
     @property
     def time_s(self) -> float:
         return self.k * self.step_ns * 1e-9
+
+    def _on_cage_tick(self, message: Clock) -> None:
+        self.cage_tick_ns = max(self.cage_tick_ns, message.clock.sec * 1_000_000_000 + message.clock.nanosec)
+
+    def answered(self, commands_before: int) -> bool:
+        """Step k is answered: a new command, and (with --wait-for-cage-ticks) the cage's tick of t_k."""
+        return self.commands != commands_before and (
+            not self.args.wait_for_cage_ticks or self.cage_tick_ns >= self.start_ns + self.k * self.step_ns)
 
     def _on_command(self, message: Float64) -> None:
         self.command = message.data
@@ -241,9 +253,9 @@ def run_lockstep(node: Driver, executor: SingleThreadedExecutor) -> None:
         node.publish_step()
         node.publish_clock()
         sent = time.monotonic()
-        while rclpy.ok() and node.commands == answered:
+        while rclpy.ok() and not node.answered(answered):
             executor.spin_once(timeout_sec=0.05)
-            if node.commands == answered and time.monotonic() - sent > RESEND:
+            if not node.answered(answered) and time.monotonic() - sent > RESEND:
                 node.odometry_pub.publish(node.message)
                 node.publish_clock()
                 sent = time.monotonic()
@@ -265,6 +277,9 @@ def main() -> int:
     parser.add_argument("--servo-tau", type=float, default=0.0)
     parser.add_argument("--initial-depth", type=float, default=10.0)
     parser.add_argument("--wait-for-cage", action="store_true", help="step 0 once /cage/odometry has a publisher")
+    parser.add_argument("--wait-for-cage-ticks", action="store_true",
+                        help="sim clock: step k+1 only once /foreign_cage/tick has echoed t_k (a foreign cage "
+                             "node kept in the lockstep)")
     parser.add_argument("--faults", default="")
     parser.add_argument("--fault-duration", type=float, default=1.0)
     args = parser.parse_args()

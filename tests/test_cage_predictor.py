@@ -52,7 +52,7 @@ def closed_loop(mode, heave, samples, settings=DESIGN, duration=90.0, window=(30
             held = True
         elif held and not estimator.holding:  # the node's "cage reference back": capture afresh
             held = False
-            autopilot.reset(plane=autopilot.last_plane)
+            autopilot.reset(plane=autopilot.last_plane, keep_estimate=True)
         holding[k] = estimator.holding
         out = autopilot.compute(t_ns, plant.measure())
         errors[k] = plant.depth - heave(np.array([k * 0.01]))[0][0]

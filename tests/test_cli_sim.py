@@ -22,13 +22,14 @@ def read_sim(path):
 
 def test_sim_csv_is_the_simulation_and_respects_the_plane_limit(tmp_path, capsys):
     assert main(["sim", "--reference", "step:10", "--duration", "40", "--plane-limit", "0.3",
-                 "--no-feedforward", "--out", str(tmp_path)]) == 0
+                 "--no-feedforward", "--autopilot", str(CONFIG_DIR / "autopilot_paper.yaml"),
+                 "--out", str(tmp_path)]) == 0
     assert "peak |plane| 0.300 rad" in capsys.readouterr().out
     data = read_sim(tmp_path / "sim.csv")
     assert len(data) == 4001 and data["t"][-1] == pytest.approx(40.0)
     assert np.abs(data["delta"]).max() == pytest.approx(0.3, abs=1e-12)
     assert np.abs(np.diff(data["delta"])).max() <= MODEL.plane_rate_limit * 0.01 + 1e-12
-    settings = load_settings(CONFIG_DIR / "autopilot.yaml").with_changes(feedforward=False, plane_limit=0.3)
+    settings = load_settings(CONFIG_DIR / "autopilot_paper.yaml").with_changes(feedforward=False, plane_limit=0.3)
     expected = simulate(Scenario(MODEL, settings, FixedMotion(10.0), 40.0, plant=PlantSettings()))
     np.testing.assert_array_equal(data["z"], expected.state[:, 3])  # repr() in the CSV: exact floats
     assert abs(data["z"][-1] - 10.0) < 0.1  # the paper's LQ servo settles a 10 m step in ~25 s

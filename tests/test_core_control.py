@@ -32,7 +32,7 @@ def model():
 
 @pytest.fixture(scope="module")
 def settings():
-    return load_settings(CONFIG_DIR / "autopilot.yaml")
+    return load_settings(CONFIG_DIR / "autopilot_paper.yaml")
 
 
 def unlimited(model):
@@ -175,6 +175,6 @@ def test_batch_equals_single_runs(model, settings):
 ])
 def test_bad_autopilot_settings_are_rejected(model, data, key):
     with pytest.raises(ConfigError) as info:
-        settings = settings_from_mapping(data, "autopilot.yaml")
+        settings = settings_from_mapping(data, "autopilot_paper.yaml")
         DepthAutopilot(model, settings)
-    assert "autopilot.yaml" in str(info.value) and f"'{key}'" in str(info.value)
+    assert "autopilot_paper.yaml" in str(info.value) and f"'{key}'" in str(info.value)

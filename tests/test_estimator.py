@@ -28,7 +28,7 @@ def model():
 
 @pytest.fixture(scope="module")
 def settings():
-    return load_settings(CONFIG_DIR / "autopilot.yaml")
+    return load_settings(CONFIG_DIR / "autopilot_paper.yaml")
 
 
 def test_scalar_kalman_gain_closed_form():

@@ -23,7 +23,7 @@ from conftest import CONFIG_DIR
 from test_internal_model import sign_truth
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
-PROFILE = load_settings(CONFIG_DIR / "autopilot_vehicle.yaml")
+PROFILE = load_settings(CONFIG_DIR / "autopilot.yaml")
 NOISE = (0.002, 0.002, 0.02, 0.02)
 SHORT_OF_AUTHORITY = ([1, 1, 1, -1, 1, -1, -1, -1, 1, -1], [1, -1, 1, 1, 1, 1, 1, -1, 1, -1],
                       [1, 1, 1, -1, 1, -1, 1, 1, -1, -1])
@@ -53,7 +53,7 @@ def test_budget_follows_its_closed_form():
 
 
 def test_off_in_the_paper_design_on_in_the_profile_and_bad_values_rejected():
-    assert load_settings(CONFIG_DIR / "autopilot.yaml").authority_governor == "off"
+    assert load_settings(CONFIG_DIR / "autopilot_paper.yaml").authority_governor == "off"
     assert PROFILE.authority_governor == "smc"
     assert settings_from_mapping(yaml.safe_load("feedforward:\n  authority_governor: true\n")).authority_governor \
         == "always"

@@ -2,7 +2,7 @@
 
 The plant node runs a nonlinear truth 20 % off the design model (one of the worst corners
 of the 2^10-corner sweep, written as its own vehicle file) with sensor noise; the
-autopilot runs config/autopilot_vehicle.yaml (period auto).  Checked: the node estimates
+autopilot runs config/autopilot.yaml (period auto).  Checked: the node estimates
 the cage's period and tunes the internal model to it (its log says so) and the graph
 equals the offline simulation of the same scenario over the estimate, the engagement and
 20 s of tracking with the internal model. How well it then tracks (within 2× of the nominal
@@ -26,7 +26,7 @@ from graphutil import launch
 from test_internal_model import SWEEP_WORST, sign_truth
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
-PROFILE_FILE = CONFIG_DIR / "autopilot_vehicle.yaml"
+PROFILE_FILE = CONFIG_DIR / "autopilot.yaml"
 PROFILE = load_settings(PROFILE_FILE)
 NOISE = (0.002, 0.002, 0.02, 0.02)
 DURATION = 100.0

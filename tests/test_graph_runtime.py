@@ -94,7 +94,7 @@ def test_runner_duration_and_bad_config(ros_env, tmp_path):
     assert "duration 4.0 s reached" in result.stdout
     config = tmp_path / "config"
     config.mkdir()
-    for name in ("graph.yaml", "plant.yaml", "depth_autopilot.yaml", "cage.yaml", "autopilot.yaml"):
+    for name in ("graph.yaml", "plant.yaml", "depth_autopilot.yaml", "cage.yaml", "autopilot.yaml", "autopilot_paper.yaml"):
         (config / name).write_text((CONFIG_DIR / name).read_text())
     vehicle = yaml.safe_load((CONFIG_DIR / "vehicle.yaml").read_text())
     vehicle["system_matrix"][0][0] = "fast"

@@ -175,3 +175,28 @@ def test_no_engagement_while_the_plane_keeps_saturating():
     for _ in range(int(-internal_model.SATURATION_TIME_CONSTANT * np.log(0.05 / 0.4) / step) + 20):
         level = engagement.update(True, np.zeros((), bool), step)
     assert float(level) > 0.0  # margin back: it engages
+
+
+def test_the_coarse_to_fine_search_finds_the_full_grid_peak():
+    """The fit's two passes give the period a full-grid Lomb–Scargle search gives (scipy on all
+    600 frequencies, then the same parabola), on sines and on sea-state records."""
+    from scipy.signal import lombscargle
+
+    def full_grid_period(estimator):
+        times, depths = np.asarray(estimator._times), np.asarray(estimator._depths)
+        depths = depths - depths.mean()
+        grid = estimator.frequencies
+        power = lombscargle(times - times[0], depths, grid, normalize=True, floating_mean=True)
+        peak = int(np.argmax(power))
+        left, centre, right = power[peak - 1:peak + 2]
+        omega = grid[peak] + 0.5 * (left - right) / (left - 2 * centre + right) * (grid[1] - grid[0])
+        return 2 * np.pi / omega
+
+    records = [lambda t, p=p: 10.0 + 0.5 * np.sin(2 * np.pi * t / p) for p in (3.4, 8.0, 13.7, 29.0)]
+    for sea_state in (3, 5):
+        motion = make_motion({"motion": "sea_state", "depth": 10.0, "sea_state": sea_state, "seed": 1}, "test")
+        records.append(lambda t, m=motion: np.asarray(m.sample(t).depth))
+    for depth_of_time in records:
+        estimator = HeavePeriodEstimator(update_interval=1e9)  # fill the window, fit once by hand
+        feed(estimator, depth_of_time, 120.0, step=0.1)
+        assert estimator.fit().period == pytest.approx(full_grid_period(estimator), rel=1e-12)

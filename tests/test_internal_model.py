@@ -24,7 +24,7 @@ from auv_dynamics.plant import PlantSettings
 from conftest import CONFIG_DIR
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
-PROFILE = load_settings(CONFIG_DIR / "autopilot_vehicle.yaml")
+PROFILE = load_settings(CONFIG_DIR / "autopilot.yaml")
 NOISE = (0.002, 0.002, 0.02, 0.02)
 VARIANT = PROFILE.with_changes(internal_model_auto=False, internal_model_period=8.0)
 """The vehicle profile with the resonator at a fixed 8 s period."""
@@ -69,7 +69,7 @@ def test_resonator_has_its_poles_at_the_period_and_the_augmented_loop_is_stable(
 
 
 def test_off_in_the_paper_design_auto_in_the_vehicle_profile():
-    paper = load_settings(CONFIG_DIR / "autopilot.yaml")
+    paper = load_settings(CONFIG_DIR / "autopilot_paper.yaml")
     assert paper.internal_model_period == 0.0 and not paper.uses_internal_model
     assert DepthAutopilot(MODEL, paper).resonator is None
     assert PROFILE.internal_model_auto

@@ -27,7 +27,7 @@ def model():
 
 @pytest.fixture(scope="module")
 def settings():
-    return load_settings(config_file("autopilot.yaml"))
+    return load_settings(config_file("autopilot_paper.yaml"))
 
 
 def make_study(model, settings, runs=6, uncertainty=0.2, noise=NOISE, duration=20.0, seed=3, kind="linear"):
@@ -36,15 +36,15 @@ def make_study(model, settings, runs=6, uncertainty=0.2, noise=NOISE, duration=2
                     mc.draw_truths(runs, uncertainty, seed), settle=5.0)
 
 
-@pytest.mark.parametrize("mode, kind, profile", [("lq_servo", "linear", "autopilot.yaml"),
-                                                 ("smc", "linear", "autopilot.yaml"),
-                                                 ("lq_servo", "nonlinear", "autopilot.yaml"),
+@pytest.mark.parametrize("mode, kind, profile", [("lq_servo", "linear", "autopilot_paper.yaml"),
+                                                 ("smc", "linear", "autopilot_paper.yaml"),
+                                                 ("lq_servo", "nonlinear", "autopilot_paper.yaml"),
                                                  # Kalman filter (w unmeasured, 2 disturbances), resonator, governor
-                                                 ("lq_servo", "linear", "autopilot_vehicle.yaml"),
-                                                 ("smc", "linear", "autopilot_vehicle.yaml")])
+                                                 ("lq_servo", "linear", "autopilot.yaml"),
+                                                 ("smc", "linear", "autopilot.yaml")])
 def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kind, profile):
     """Run i of a batch is the single run i bit for bit (issue 7: "identical"), metrics included."""
-    if profile != "autopilot.yaml":
+    if profile != "autopilot_paper.yaml":
         settings = load_settings(config_file(profile))
     study = make_study(model, settings, kind=kind)
     batch = simulate(study.scenario(mode))

@@ -21,7 +21,7 @@ from conftest import CONFIG_DIR
 from graphutil import rms_window
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
-SETTINGS = load_settings(CONFIG_DIR / "autopilot.yaml")
+SETTINGS = load_settings(CONFIG_DIR / "autopilot_paper.yaml")
 RATE_STEP = MODEL.plane_rate_limit * 0.01
 MODES = ["lq_servo", "smc"]
 

@@ -81,13 +81,13 @@ def test_driver_swap_both_conventions(processes, ros_env, tmp_path, convention):
 
 
 def test_partial_sensing_disturbance_steady_state(processes, ros_env, tmp_path):
-    """w not measured, buoyancy + trim, sensor noise, ENU driver, fixed cage: mean depth error ≤ 0.02 m."""
+    """w not measured, buoyancy + trim, sensor noise, ENU driver, fixed cage, the default design
+    (its disturbance estimate) with only measured_states given: mean depth error ≤ 0.02 m."""
     log, diag, out = run_graph(
         processes, ros_env, tmp_path, 44.0,
         ["--convention", "enu", "--rate", "50", "--heave-force", "50", "--pitch-moment", "20",
          "--noise", "0.002", "0.002", "0.02", "0.02"],
-        ["-p", "cage_target.motion:=fixed", "-p", "depth_autopilot.measured_states:=[q, theta, z]",
-         "-p", "depth_autopilot.disturbances:=[pitch_moment, heave_force]"])
+        ["-p", "cage_target.motion:=fixed", "-p", "depth_autopilot.measured_states:=[q, theta, z]"])
     assert_commands_sane(log)
     t = (log["stamp"] - log["stamp"][0]) * 1e-9
     late = t >= 32.0  # the paper's slow LQ servo settles in ~18 s after the estimator learned the trim
@@ -184,7 +184,8 @@ def test_cage_late_then_lost_holds_the_depth(processes, ros_env, tmp_path):
                             "--start", "4", "--stop", "20"], ros_env)
     cage.wait_for(r"foreign cage: matched")  # the autopilot hears it before the clock starts
     driver = processes.start([sys.executable, str(DRIVER), "--log", str(log_path), "--duration", "52",
-                              "--clock", "sim", "--rate", "50", "--initial-depth", "6.0", "--wait-for-cage"],
+                              "--clock", "sim", "--rate", "50", "--initial-depth", "6.0", "--wait-for-cage",
+                              "--wait-for-cage-ticks"],
                              ros_env)
     driver.wait(timeout=240)
     assert driver.returncode == 0, driver.stdout.read()

@@ -1,4 +1,4 @@
-"""config/autopilot_vehicle.yaml: the design profile for a real vehicle (estimator on, SMC retuned).
+"""config/autopilot.yaml: the design profile for a real vehicle (estimator on, SMC retuned).
 
 Offline, nonlinear truth with the nine hydrodynamic entries and M_δ ±20 % (all +, all −, six
 random sign patterns), sensor noise, w not measured, 1 m / 8 s cage: both laws stay bounded
@@ -18,7 +18,7 @@ from auv_dynamics.plant import PlantSettings
 from conftest import CONFIG_DIR
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
-PROFILE = load_settings(CONFIG_DIR / "autopilot_vehicle.yaml")
+PROFILE = load_settings(CONFIG_DIR / "autopilot.yaml")
 NOISE = (0.002, 0.002, 0.02, 0.02)
 
 
@@ -35,7 +35,7 @@ def test_profile_is_the_vehicle_configuration():
     assert set(PROFILE.disturbances) == {"pitch_moment", "heave_force"}
     smc = design_smc(MODEL, PROFILE.smc_poles)
     assert np.abs(smc.gain).max() < 2.0  # the paper's poles need |k_w| = 157
-    assert np.abs(design_smc(MODEL, load_settings(CONFIG_DIR / "autopilot.yaml").smc_poles).gain).max() > 100
+    assert np.abs(design_smc(MODEL, load_settings(CONFIG_DIR / "autopilot_paper.yaml").smc_poles).gain).max() > 100
 
 
 @pytest.mark.parametrize("mode, bound", [("lq_servo", 0.12), ("smc", 0.12)])

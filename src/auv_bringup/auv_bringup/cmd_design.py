@@ -13,7 +13,7 @@ HELP = "print the open-loop analysis and the LQ / SMC designs (paper section 4)"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="one JSON object instead of a table")
     parser.add_argument("--vehicle", help="vehicle file (default config/vehicle.yaml)")
-    parser.add_argument("--autopilot", help="design file (default config/autopilot.yaml)")
+    parser.add_argument("--autopilot", help="design file (default config/autopilot_paper.yaml: the paper's table)")
 
 
 def _pairs(values: np.ndarray) -> list[list[float]]:
@@ -94,6 +94,6 @@ def run(args: argparse.Namespace) -> int:
     from auv_bringup.paths import config_file
 
     report = design_report(str(args.vehicle or config_file("vehicle.yaml")),
-                           str(args.autopilot or config_file("autopilot.yaml")))
+                           str(args.autopilot or config_file("autopilot_paper.yaml")))
     print(json.dumps(report, indent=2) if args.json else _table(report))
     return 0

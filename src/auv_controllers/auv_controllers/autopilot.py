@@ -240,14 +240,18 @@ class DepthAutopilot:
         self.settings = self.settings.with_changes(mode=mode)
         self._pending_switch = True
 
-    def reset(self, plane: np.ndarray | float | None = None, keep_disturbance: bool = True) -> None:
+    def reset(self, plane: np.ndarray | float | None = None, keep_disturbance: bool = True,
+              keep_estimate: bool = False) -> None:
         """Forget the past: the next step re-initializes the reference model and the estimator.
 
         ``plane`` (rad) is the plane angle the vehicle holds now (e.g. a failsafe angle):
         the next command starts from it, within one rate-limit step.
         ``keep_disturbance``: the estimator keeps d̂ (see :meth:`DivingEstimator.reset`).
+        ``keep_estimate``: the estimator keeps its whole state and predicts over the gap with
+        ``plane`` (an input outage or a cage re-capture: re-initializing the unmeasured heave
+        rate as ż = 0 would throw away what the vehicle is doing, metres after a 1 s outage).
         """
-        if getattr(self, "estimator", None) is not None:
+        if getattr(self, "estimator", None) is not None and not keep_estimate:
             self.estimator.reset(keep_disturbance=keep_disturbance)
         self.last_stamp_ns: int | None = None
         self.last_plane: np.ndarray | None = None if plane is None else np.asarray(plane, dtype=float)

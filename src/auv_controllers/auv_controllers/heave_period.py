@@ -67,6 +67,10 @@ class HeavePeriodEstimator:
 
     GRID_POINTS = 600
     """Frequencies on the search grid (uniform in ω)."""
+    COARSENING = 4
+    """The first pass evaluates every COARSENING-th grid frequency."""
+    REFINE_POINTS = 6
+    """The second pass evaluates the full grid this many points either side of the coarse peak."""
     MIN_SPAN = 60.0
     """s of samples before the first fit (20–30 s of a sea can look like one sinusoid)."""
     MIN_CYCLES = 3.0
@@ -149,16 +153,24 @@ class HeavePeriodEstimator:
         variance = float(np.mean(depths**2))
         if variance <= 0.0:
             return PeriodEstimate(float("nan"), 0.0, 0.0, False)
-        power = lombscargle(times - times[0], depths, self.frequencies, normalize=True, floating_mean=True)
+        # coarse to fine: every COARSENING-th grid frequency, then the full grid around that peak
+        # (a window's peak is ~2π/window wide, several coarse steps: the same peak, 3.7x cheaper)
+        tau = times - times[0]
+        coarse = lombscargle(tau, depths, self.frequencies[::self.COARSENING], normalize=True, floating_mean=True)
+        centre_index = int(np.argmax(coarse)) * self.COARSENING
+        low = max(0, centre_index - self.REFINE_POINTS)
+        fine = self.frequencies[low:centre_index + self.REFINE_POINTS + 1]
+        power = lombscargle(tau, depths, fine, normalize=True, floating_mean=True)
         peak = int(np.argmax(power))
-        omega = self.frequencies[peak]
-        if 0 < peak < power.size - 1:  # parabola through the peak and its two neighbours
+        omega = fine[peak]
+        edge = (peak == 0 and low > 0) or (peak == power.size - 1 and low + peak < self.frequencies.size - 1)
+        if 0 < peak < power.size - 1 and not edge:  # parabola through the peak and its two neighbours
             left, centre, right = power[peak - 1:peak + 2]
             curvature = left - 2 * centre + right
             if curvature < 0:
                 shift = 0.5 * (left - right) / curvature
                 omega = omega + shift * (self.frequencies[1] - self.frequencies[0])
-        at_peak = lombscargle(times - times[0], depths, np.array([omega]), normalize=True, floating_mean=True)
+        at_peak = lombscargle(tau, depths, np.array([omega]), normalize=True, floating_mean=True)
         explained = float(np.clip(np.ravel(at_peak)[0], 0.0, 1.0))
         amplitude = float(np.sqrt(2.0 * explained * variance))
         period = float(2 * np.pi / omega)

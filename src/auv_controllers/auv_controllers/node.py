@@ -118,6 +118,8 @@ class DepthAutopilotNode(Node):
         # an empty list cannot be typed by rclpy: declare the type, None means none
         declare("disturbances", list(base.disturbances) or Parameter.Type.STRING_ARRAY, plain_descriptor(
             "constant disturbances estimated and cancelled: pitch_moment, heave_force; unset/[none]: none"))
+        declare("cage_measured", list(base.cage_measured), plain_descriptor(
+            "cage fields used: [depth, rate] or [depth] (a non-finite rate is never used)", read_only=True))
         self._check_startup()
 
         self.autopilot = DepthAutopilot(self.model, self._settings(base))
@@ -170,7 +172,8 @@ class DepthAutopilotNode(Node):
                                  internal_model_period=float(p("internal_model_period")),
                                  internal_model_auto=bool(p("internal_model_auto")),
                                  measured_states=tuple(p("measured_states")),
-                                 disturbances=_names(self._disturbance_parameter()))
+                                 disturbances=_names(self._disturbance_parameter()),
+                                 cage_measured=tuple(p("cage_measured")))
 
     def _disturbance_parameter(self) -> list[str] | None:
         """``disturbances`` (declared without a value when the design file has none)."""
@@ -289,7 +292,7 @@ class DepthAutopilotNode(Node):
         self._cage_received_ns = received
         if self.reference_lost and self.autopilot.has_reference:
             self.reference_lost = False
-            self.autopilot.reset(plane=self.last_command)
+            self.autopilot.reset(plane=self.last_command, keep_estimate=True)
             self.diagnostics.update("OK", "cage reference back", self._figures())
 
     def _synchronized_step(self, t_ns: int, state: list[float]) -> None:
@@ -373,7 +376,7 @@ class DepthAutopilotNode(Node):
         recovering = self.failsafe_active
         if recovering:
             self.failsafe_active = False
-            self.autopilot.reset(plane=self.last_command)
+            self.autopilot.reset(plane=self.last_command, keep_estimate=True)
         self._update_reference_health(t_ns, state[State.Z])
         if trace.ENABLED:
             trace.mark("autopilot.law_in")
