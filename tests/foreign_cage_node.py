@@ -13,8 +13,8 @@ Clocks:
   ``/foreign_cage/tick``: a clock owner that waits for the echo before its next step keeps
   this cage in its lockstep (else a loaded machine lets the cage fall seconds of clock
   behind). The heave is a function of clock time.
-* ``--clock wall``: a 1 kHz wall timer sends what is due; the heave is a function of
-  epoch seconds, so a test can compute the truth from any stamp.
+* ``--clock wall``: a 1 kHz wall timer sends what is due; the heave runs on the time since
+  an origin (the next whole epoch second, printed at start), stamps are epoch times.
 
 ``--start``/``--stop`` (s of heave time) schedule when the cage is there: no sample is
 stamped before ``--start`` or from ``--stop`` on (a cage not yet up, then lost).
@@ -30,6 +30,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import rclpy
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
@@ -39,6 +40,19 @@ from rosgraph_msgs.msg import Clock
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from foreign_cage import ForeignSampler, SineHeave  # noqa: E402
+
+
+class ReplayHeave:
+    """A heave recorded as CSV rows of time s, depth m (``auv cage`` writes one; a header row
+    is skipped), interpolated linearly; the rate is the table's own slope."""
+
+    def __init__(self, path: str) -> None:
+        table = np.genfromtxt(path, delimiter=",", names=True)
+        self.t, self.z = np.asarray(table[table.dtype.names[0]]), np.asarray(table[table.dtype.names[1]])
+        self.v = np.gradient(self.z, self.t)
+
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return np.interp(t, self.t, self.z), np.interp(t, self.t, self.v)
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -54,13 +68,13 @@ class ForeignCageNode(Node):
     def __init__(self, args: argparse.Namespace) -> None:
         super().__init__("foreign_cage")
         self.args = args
-        self.offset_s = 0.0 if args.clock == "sim" else float(int(time.time()))
-        heave = SineHeave(args.amplitude, args.period, 0.0, args.depth)
+        # the heave runs on time since the origin: 0 on the sim clock, a whole epoch second on the wall
+        self.origin_s = 0 if args.clock == "sim" else int(time.time()) + 1
+        heave = ReplayHeave(args.replay) if args.replay else SineHeave(args.amplitude, args.period, 0.0, args.depth)
         sampler = ForeignSampler(args.rate, args.latency, args.latency_jitter, args.stamp_jitter, args.noise,
                                  args.dropout, args.duplicate, args.depth_only, (0.0, args.start), args.seed)
-        offset = self.offset_s
-        self.record = sampler.samples(lambda t: heave(t + offset), args.stop)
-        self.offset_ns = int(offset) * 1_000_000_000
+        self.record = sampler.samples(heave, args.stop)
+        self.offset_ns = self.origin_s * 1_000_000_000
         self.next = 0
         self.sent = 0
         self.publisher = self.create_publisher(Odometry, "/cage/odometry", RELIABLE)
@@ -125,6 +139,7 @@ def main() -> int:
     parser.add_argument("--depth", type=float, default=10.0, help="m, mean depth (NED)")
     parser.add_argument("--amplitude", type=float, default=1.0, help="m")
     parser.add_argument("--period", type=float, default=8.0, help="s")
+    parser.add_argument("--replay", default="", help="CSV of time s, depth m (header row) instead of the sine")
     parser.add_argument("--start", type=float, default=0.0, help="s, first sample stamped at or after")
     parser.add_argument("--stop", type=float, default=600.0, help="s, no sample stamped from here on")
     parser.add_argument("--seed", type=int, default=1)
@@ -134,7 +149,7 @@ def main() -> int:
     args = parser.parse_args()
     rclpy.init()
     node = ForeignCageNode(args)
-    print(f"foreign cage: {len(node.record)} samples, {args.clock} clock", flush=True)
+    print(f"foreign cage: {len(node.record)} samples, {args.clock} clock, time origin {node.origin_s} s", flush=True)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -197,22 +197,21 @@ def test_own_cage_figure_is_unchanged(mode):
 
 @pytest.mark.parametrize("mode", ["lq_servo", "smc"])
 def test_two_hertz_half_a_second_late_with_two_centimetres_of_noise(mode):
-    """The target, ≤ 0.02 m, holds pooled over three noise draws (0.010 / 0.010 / 0.028 m
-    each: one draw is above it); the old estimator is over a metre off."""
+    """The target, ≤ 0.02 m, on each of three noise draws; the old estimator is over a metre off."""
     heave = SineHeave()
-    squares = []
     for seed in (1, 2, 3):
         samples = ForeignSampler(2.0, latency=0.5, noise=0.02, seed=seed).samples(heave, 95.0)
         rms, autopilot = closed_loop(mode, heave, samples)
-        assert rms <= 0.03, (seed, rms)
+        print(f"2 Hz, 0.5 s late, 2 cm, draw {seed}, {mode}: {rms:.4f} m")
+        assert rms <= 0.02, (seed, rms)
         assert autopilot.reference_estimator.locked
-        squares.append(rms**2)
-    assert np.sqrt(np.mean(squares)) <= 0.02
 
 
 def test_jitter_drop_outs_and_duplicates_stay_bounded_and_beat_the_latest_sample():
     """Latency 0.5–1.1 s (reordering), stamp jitter, 10 % lost, 10 % twice: bounded, and far
-    better than the latest-sample estimate on the same samples (not yet within 0.02 m)."""
+    better than the latest-sample estimate on the same samples. Each alone gives 0.0067 m; together
+    they leave one 2.35 s gap between arrivals, longer than reference_timeout (2 s): the node
+    holds, then captures the cage afresh, which is most of the error."""
     heave = SineHeave()
     samples = ForeignSampler(2.0, latency=0.5, latency_jitter=0.6, stamp_jitter=0.3, noise=0.02, dropout=0.1,
                              duplicate=0.1, seed=5).samples(heave, 95.0)

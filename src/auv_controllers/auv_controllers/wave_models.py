@@ -64,7 +64,10 @@ def identify_frequencies(times: np.ndarray, depths: np.ndarray, max_components: 
     tau = times - times[-1]
     total, residual = _residual_power(tau, depths, [])
     omegas: list[float] = []
-    step = FREQUENCIES[1] - FREQUENCIES[0]
+    # the periodogram's peak of a short record sits up to a fraction of its lobe (2π/span) off
+    # the least-squares frequency: search a quarter lobe either side, at least one grid step
+    span = float(tau[-1] - tau[0]) if tau.size > 1 else 1.0
+    step = max(FREQUENCIES[1] - FREQUENCIES[0], 0.5 * np.pi / span)
     for _ in range(max_components):
         if total <= 0 or residual @ residual <= (1 - EXPLAINED_ENOUGH) * total:
             break

@@ -1,0 +1,172 @@
+"""Re-measure the real-cage table (docs/cage.md): every cage source, both modes, offline, in the
+lockstep sim-time graph and in real time.
+
+The graph is the autopilot node between two processes the project did not write:
+tests/foreign_vehicle.py (its own nonlinear vehicle) and tests/foreign_cage_node.py (its own
+sine or a replayed ``auv cage`` record, with the row's rate, latency and noise), or the
+project's own cage node for the own-cage rows. RMS depth error over 30–90 s against the true
+cage. Offline is tests/test_cage_predictor.py's closed loop on the same samples.
+
+    python benchmarks/cage_table.py [--clocks sim wall] [--rows NAME ...] [--out FILE]
+
+Each graph run gets its own ROS domain (230, 231: outside the tests' locked 10–229).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))
+from foreign_cage import ForeignSampler, SineHeave  # noqa: E402
+from test_cage_predictor import closed_loop  # noqa: E402
+
+AUV = str(Path(sys.executable).parent / "auv")
+DURATION = 90.0
+ROWS = {
+    "own cage node, 100 Hz": dict(own=True),
+    "foreign, 100 Hz, on time": dict(rate_hz=100.0),
+    "foreign, 20 Hz, on time": dict(rate_hz=20.0, seed=2),
+    "foreign, 5 Hz": dict(rate_hz=5.0),
+    "foreign, 2 Hz": dict(rate_hz=2.0),
+    "foreign, 2 Hz, 0.5 s late": dict(rate_hz=2.0, latency=0.5),
+    "foreign, 2 Hz, 0.5 s late, 2 cm": dict(rate_hz=2.0, latency=0.5, noise=0.02),
+    "foreign, 1 Hz, 1 s late, 5 cm, depth only": dict(rate_hz=1.0, latency=1.0, noise=0.05, depth_only=True),
+    "own cage node, sea state 4, 100 Hz": dict(own=True, sea=True),
+    "foreign, sea state 4 replayed, 2 Hz, 0.5 s late": dict(rate_hz=2.0, latency=0.5, sea=True),
+}
+
+
+class ReplayTable:
+    """The ``auv cage`` CSV as the foreign node reads it (linear interpolation, its own slope)."""
+
+    def __init__(self, path: Path) -> None:
+        table = np.genfromtxt(path, delimiter=",", names=True)
+        self.t, self.z = np.asarray(table[table.dtype.names[0]]), np.asarray(table[table.dtype.names[1]])
+        self.v = np.gradient(self.z, self.t)
+
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return np.interp(t, self.t, self.z), np.interp(t, self.t, self.v)
+
+
+def sampler_of(row: dict) -> ForeignSampler:
+    keys = ("rate_hz", "latency", "noise", "depth_only", "seed")
+    return ForeignSampler(**{k: row[k] for k in keys if k in row})
+
+
+def offline(row: dict, mode: str, heave) -> float:
+    samples = (ForeignSampler(100.0) if row.get("own") else sampler_of(row)).samples(heave, DURATION + 5)
+    return closed_loop(mode, heave, samples)[0]
+
+
+def graph(row: dict, mode: str, clock: str, heave, sea_csv: Path, domain: int) -> float:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "driver.csv"
+        sim = ["--sim-time"] if clock == "sim" else []
+        start_depth = float(heave(np.array([0.0]))[0][0])
+        procs = []
+        try:
+            if row.get("own"):
+                motion = (["-p", "cage_target.motion:=replay", "-p", f"cage_target.replay_file:={sea_csv}"]
+                          if row.get("sea") else ["-p", "cage_target.motion:=sine", "-p", "cage_target.heave_period:=9.0"])
+                procs.append(subprocess.Popen([AUV, "launch", *sim, "--only", "depth_autopilot", "cage_target",
+                                               "--mode", mode, *motion], env=env, stdout=subprocess.DEVNULL,
+                                              stderr=subprocess.STDOUT, start_new_session=True))
+                origin, ticks = 0.0, []
+            else:
+                procs.append(subprocess.Popen([AUV, "launch", *sim, "--only", "depth_autopilot", "--mode", mode],
+                                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+                                              start_new_session=True))
+                source = ["--replay", str(sea_csv)] if row.get("sea") else ["--period", "9"]
+                cage = subprocess.Popen(
+                    [sys.executable, str(REPO / "tests" / "foreign_cage_node.py"), "--clock", clock,
+                     "--rate", str(row["rate_hz"]), "--latency", str(row.get("latency", 0.0)),
+                     "--noise", str(row.get("noise", 0.0)), "--seed", str(row.get("seed", 1)),
+                     "--stop", str(DURATION + 30), *source, *(["--depth-only"] if row.get("depth_only") else [])],
+                    env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+                procs.append(cage)
+                origin = float(cage.stdout.readline().rsplit("origin", 1)[1].split()[0])
+                while "matched" not in cage.stdout.readline():
+                    pass
+                ticks = ["--wait-for-cage-ticks"] if clock == "sim" else []
+            driver = subprocess.run(
+                [sys.executable, str(REPO / "tests" / "foreign_vehicle.py"), "--log", str(log), "--clock", clock,
+                 "--rate", "100", "--duration", f"{DURATION:g}", "--initial-depth", f"{start_depth!r}",
+                 "--wait-for-cage", *ticks], env=env, capture_output=True, text=True, timeout=600)
+            assert driver.returncode == 0, driver.stdout + driver.stderr
+        finally:
+            for proc in procs:
+                os.killpg(proc.pid, signal.SIGINT)
+            for proc in procs:
+                proc.wait(20)
+        data = np.genfromtxt(log, delimiter=",", names=True)
+    stamps = data["stamp"] * 1e-9
+    t = stamps - stamps[0]
+    window = (t >= 30.0) & (t <= 90.0)
+    truth = np.asarray(heave(stamps[window] - origin)[0])  # the own cage runs on the absolute clock (origin 0)
+    return float(np.sqrt(np.mean((data["z"][window] - truth) ** 2)))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--clocks", nargs="*", default=["sim", "wall"], choices=["sim", "wall"])
+    parser.add_argument("--rows", nargs="*", default=list(ROWS))
+    parser.add_argument("--modes", nargs="*", default=["lq_servo", "smc"])
+    parser.add_argument("--lanes", type=int, default=2, help="graph runs at once (one ROS domain each)")
+    parser.add_argument("--out", default=str(REPO / "benchmarks" / "cage_table.json"))
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        sea_csv = Path(tmp) / "sea_state_4.csv"
+        subprocess.run([AUV, "cage", "--motion", "sea_state", "--sea-state", "4", "--depth", "10", "--seed", "0",
+                        "--duration", str(DURATION + 40), "--rate", "100", "--no-plot", "--out", tmp],
+                       check=True, capture_output=True)
+        produced = sorted(Path(tmp).glob("*.csv"))[0]
+        produced.rename(sea_csv)
+        results: dict[str, dict[str, float]] = {}
+        jobs = []
+        for name in args.rows:
+            row = ROWS[name]
+            heave = ReplayTable(sea_csv) if row.get("sea") else SineHeave(period=9.0)
+            for mode in args.modes:
+                results.setdefault(name, {})[f"offline {mode}"] = round(offline(row, mode, heave), 4)
+                jobs += [(name, mode, clock, heave) for clock in args.clocks]
+        # own-cage replay runs on the absolute clock: in real time (epoch seconds) it is past its table
+        jobs = [j for j in jobs if not (ROWS[j[0]].get("own") and ROWS[j[0]].get("sea") and j[2] == "wall")]
+        domains: queue.Queue[int] = queue.Queue()
+        for i in range(args.lanes):
+            domains.put(230 + i)
+
+        def run(name: str, mode: str, clock: str, heave) -> float:
+            domain = domains.get()
+            try:
+                return graph(ROWS[name], mode, clock, heave, sea_csv, domain)
+            finally:
+                domains.put(domain)
+
+        with ThreadPoolExecutor(args.lanes) as pool:
+            futures = {(name, mode, clock): pool.submit(run, name, mode, clock, heave)
+                       for name, mode, clock, heave in jobs}
+            for (name, mode, clock), future in futures.items():
+                results[name][f"{clock} {mode}"] = round(future.result(), 4)
+                print(f"{name:48s} {clock:4s} {mode:8s} {results[name][f'{clock} {mode}']:.4f} m", flush=True)
+    Path(args.out).write_text(json.dumps({"measured": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                                          "rms_30_90_s_m": results}, indent=2) + "\n")
+    for name, figures in results.items():
+        print(f"| {name} | " + " | ".join(f"{k} {v:.4f}" for k, v in figures.items()) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
