@@ -1,21 +1,17 @@
-"""The step code's ``einsum``: numpy's own C routine, without its Python dispatch.
+"""The step code's ``einsum``: numpy's public :func:`numpy.einsum`, in one place.
 
-``np.einsum(..., optimize=False)`` (the default) does nothing but call
-``numpy._core.multiarray.c_einsum`` with the same operands, so this is the same
-computation, bit for bit.  Skipping the dispatch saves ~2.5 µs a call (numpy 2.4: 2.3
-against 4.8 µs for one 4-vector on the EPYC of benchmarks/README.md); a step of the plant
-and the autopilot makes ~9 calls, for one vehicle and for a Monte-Carlo batch alike.
-einsum rather than ``@``: it sums a row the same way for one vehicle and for a batch, so
-run i of a batch equals the single run bit for bit (BLAS's gemv and gemm do not).
-If a numpy release drops the private name, this falls back to ``np.einsum``.
+The plant and the autopilot compute every matrix-vector product and dot product of a
+step with ``einsum`` rather than ``@``: einsum sums a row the same way for one vehicle
+and for a batch, so run i of a Monte-Carlo batch equals the single run bit for bit
+(BLAS's gemv and gemm do not, and neither does ``np.matvec`` for every memory layout).
+``optimize`` stays at its default (False): a contraction of two operands has no better
+path, and the path search would only add time.
 """
 from __future__ import annotations
 
 import numpy as np
 
-try:
-    from numpy._core.multiarray import c_einsum as einsum
-except ImportError:  # pragma: no cover - another numpy layout
-    einsum = np.einsum
+einsum = np.einsum
+"""``numpy.einsum`` itself (public API, no private numpy module)."""
 
 __all__ = ["einsum"]
