@@ -9,17 +9,17 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rcl_interfaces.srv import ListParameters
+# rclpy 7.1 re-exports its C extension's RCLError (a RuntimeError) from this module only
+from rclpy.action.server import RCLError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.task import Future
 
 from auv_dynamics.contract import DIAGNOSTICS_TOPIC
 from auv_dynamics.qos import DIAGNOSTICS_QOS
 
-RCLError = _rclpy.RCLError
-"""rcl's error (e.g. an unparsable ``--ros-args`` rule when a node is created)."""
 LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
           "ERROR": DiagnosticStatus.ERROR, "STALE": DiagnosticStatus.STALE}
 
@@ -141,9 +141,11 @@ def check_overrides_declared(node: Node) -> None:
     Stock ROS 2 ignores such a value silently, so a misspelt ``-p depth_autopilot.plane_limt:=0.3``
     would run with the default limit; here it stops the node at start, naming the parameter.
     """
-    declared = set(node._parameters)  # rclpy has no public accessor for either mapping
-    unknown = sorted(set(node._parameter_overrides) - declared)
+    # rclpy 7.1 has no public accessor for the overrides rcl resolved for this node (the
+    # -p values and parameter-file entries): Node keeps them only in _parameter_overrides
+    unknown = sorted(name for name in node._parameter_overrides if not node.has_parameter(name))
     if unknown:
+        declared = node.list_parameters([], ListParameters.Request.DEPTH_RECURSIVE).names
         raise ValueError(f"node '{node.get_name()}' has no parameter {', '.join(repr(n) for n in unknown)} "
                          f"(given by -p or a parameter file; misspelt?); its parameters: {sorted(declared)}")
 
