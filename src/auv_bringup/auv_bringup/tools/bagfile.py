@@ -37,6 +37,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v8, dump_qos_v9
 from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+from ruamel.yaml import YAML
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 
@@ -167,9 +168,8 @@ class CheckpointWriter(Writer):
         """Make everything written so far survive a SIGKILL: storage commit, then metadata.yaml."""
         if self.storage is None:
             return
-        from ruamel.yaml import YAML
-
         info = self.metadata_dict()
+        # the YAML rosbags' Writer.close() writes (PyYAML would wrap and quote differently)
         yaml = YAML(typ="safe")
         yaml.default_flow_style = False
         embedded, text = StringIO(), StringIO()
