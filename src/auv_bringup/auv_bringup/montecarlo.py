@@ -31,8 +31,10 @@ import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
+from tqdm import tqdm
 
 from auv_cage_target.motions import SineMotion
 
@@ -467,23 +469,43 @@ def format_table(tables: dict[str, dict]) -> str:
 
 
 # -- progress bar ---------------------------------------------------------------------
-class ProgressBar:
-    """``[#####.....]  50 %  lq_servo  1.2 s`` on a terminal (stderr); silent otherwise."""
+BAR_ROWS = 20
+"""Screen rows told to tqdm (its own fallback); one bar uses the first."""
 
-    def __init__(self, label: str, stream=None, enabled: bool | None = None, width: int = 30) -> None:
-        self.stream = sys.stderr if stream is None else stream
-        self.enabled = self.stream.isatty() if enabled is None else enabled
-        self.label, self.width, self.start = label, width, time.perf_counter()
+
+class ProgressBar:
+    """``[#####.....]  50.0 %  lq_servo  1.2 s`` on a terminal (stderr), drawn by tqdm; silent otherwise.
+
+    Parameters
+    ----------
+    label : str
+        What runs, shown after the percentage.
+    stream : file-like, optional
+        Where to draw (default ``sys.stderr``).
+    enabled : bool or None
+        True: draw; False: never; None: only if ``stream`` is a terminal (``--progress auto``).
+    width : int
+        Characters of the bar between the brackets.
+    """
+
+    def __init__(self, label: str, stream: TextIO | None = None, enabled: bool | None = None,
+                 width: int = 30) -> None:
+        # tqdm's disable=None is "disable unless the stream is a terminal". ncols and nrows
+        # given: tqdm then never asks the terminal its size (a 0 x 0 pty made it draw nothing)
+        # and never trims the line (40 columns hold percentage, spacing and elapsed time).
+        self._bar = tqdm(total=1.0, desc=label, file=sys.stderr if stream is None else stream,
+                         disable=None if enabled is None else not enabled, ascii=".#", leave=True,
+                         bar_format="[{bar:%d}] {percentage:5.1f} %%  {desc}  {elapsed_s:6.1f} s" % width,
+                         ncols=width + len(label) + 40, nrows=BAR_ROWS)
 
     def __call__(self, fraction: float) -> None:
-        if not self.enabled:
+        """Draw the bar at ``fraction`` (0..1) of the run; at 1 finish the line."""
+        if self._bar.disable:
             return
-        filled = int(round(self.width * fraction))
-        self.stream.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {100 * fraction:5.1f} %  "
-                          f"{self.label}  {time.perf_counter() - self.start:6.1f} s")
+        self._bar.n = fraction
+        self._bar.refresh()  # every call draws: about 50 calls over a run
         if fraction >= 1.0:
-            self.stream.write("\n")
-        self.stream.flush()
+            self._bar.close()
 
 
 # -- figures --------------------------------------------------------------------------
