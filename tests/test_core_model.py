@@ -117,16 +117,21 @@ def test_noise_is_seeded_and_per_run(model):
     assert np.std(np.array([Plant(model, settings).measure() for _ in range(1)])[..., State.Z]) >= 0.0
 
 
-def test_step_einsum_is_numpys_bit_for_bit():
-    """auv_dynamics.einsum skips np.einsum's Python dispatch only: the same numbers, one vehicle or 500."""
+def test_step_einsum_gives_a_batch_row_the_single_vehicle_result_bit_for_bit():
+    """The reason the step code uses einsum: row i of a batch product equals the product of
+    vehicle i alone, exactly, for C-ordered and row-sliced batches (BLAS's gemv/gemm do not
+    promise it; a Fortran-ordered batch is summed in another order, so the step code keeps C order)."""
     rng = np.random.default_rng(7)
     matrix, weights = rng.standard_normal((4, 4)), rng.standard_normal(4)
     per_run = rng.standard_normal((500, 4, 4))
-    for vectors in (rng.standard_normal(4), rng.standard_normal((500, 4)), rng.standard_normal((500, 6))[:, :4]):
-        for subscripts, operands in (("...j,ij->...i", (vectors, matrix)), ("...j,j->...", (vectors, weights)),
-                                     ("...ij,...j->...i", (per_run[: len(vectors)] if vectors.ndim > 1 else matrix,
-                                                           vectors))):
-            np.testing.assert_array_equal(einsum(subscripts, *operands), np.einsum(subscripts, *operands))
+    for vectors in (rng.standard_normal((500, 4)), rng.standard_normal((500, 6))[:, :4]):
+        batches = (("...j,ij->...i", lambda v, i: (v, matrix)), ("...j,j->...", lambda v, i: (v, weights)),
+                   ("...ij,...j->...i", lambda v, i: (per_run if i is None else per_run[i], v)))
+        for subscripts, operands in batches:
+            batch = einsum(subscripts, *operands(vectors, None))
+            for i in (0, 17, 499):
+                single = einsum(subscripts, *operands(np.array(vectors[i]), i))
+                np.testing.assert_array_equal(batch[i], single)
     np.testing.assert_allclose(einsum("...j,ij->...i", vectors, matrix), vectors @ matrix.T, rtol=1e-12, atol=1e-12)
 
 
