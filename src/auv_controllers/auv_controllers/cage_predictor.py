@@ -324,7 +324,11 @@ class CagePredictor:
             return
         times, depths = self.times[:settled], self.depths[:settled]
         self._settled_interval = float(np.median(np.diff(times)))
-        self.omegas = identify_frequencies(times, depths, self.max_components)
+        # identified on at most HARMONIC_RATE samples per second, as the harmonic fit uses: a
+        # 20–100 Hz record costs then what a 4 Hz one does (the refit runs on the control step)
+        stride = max(1, int(round(1.0 / (HARMONIC_RATE * self._settled_interval))))
+        picked = np.arange(settled - 1, -1, -stride)[::-1]
+        self.omegas = identify_frequencies(times[picked], depths[picked], self.max_components)
         step = max(AR_STEP_MIN, self._settled_interval)
         _, grid_depths = resample(times, depths, step)
         self._ar_mean = float(grid_depths.mean())
