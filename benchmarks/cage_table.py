@@ -112,6 +112,10 @@ def graph(row: dict, mode: str, clock: str, heave, sea_csv: Path, domain: int) -
             for proc in procs:
                 proc.wait(20)
         data = np.genfromtxt(log, delimiter=",", names=True)
+        diag = Path(f"{log}.diag").read_text().splitlines()
+        events = sorted({line.split("\t", 2)[2].split(":")[0] for line in diag if "\t0\t" not in line})
+        if events:
+            print(f"  ({clock}, domain {domain}) warnings: {events}", flush=True)
     stamps = data["stamp"] * 1e-9
     t = stamps - stamps[0]
     window = (t >= 30.0) & (t <= 90.0)
