@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -15,7 +16,10 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import ProcessGroup  # noqa: E402
 from standin_nodes import (LineReader, auv, auv_cmd, auv_many, depth, heave, pitch,  # noqa: E402
-                           pitch_rate, plane, start, start_standin, tools_ros_env)
+                           pitch_rate, plane, start_standin, tools_ros_env)
+
+from auv_bringup.tools import rosutil  # noqa: E402
+from auv_bringup.tools import topic as topic_tool  # noqa: E402
 
 # ------------------------------------------------------ conversion, no ROS --
 
@@ -255,67 +259,66 @@ def test_stop_signals_end_hz_and_echo_cleanly_even_with_sigint_ignored(graph, pr
             assert output.endswith("---\n<EOF>"), (case, output[-500:])
 
 
-LISTENER = """
-import time
-import rclpy
-from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
-rclpy.init()
-node = rclpy.create_node("odom_listener")
-print("listener ready", flush=True)
-# subscribe a moment after the tool has come up, as a graph node that is still starting does
-while not any(name.startswith("_auv_topic_info_") for name, _ in node.get_node_names_and_namespaces()):
-    time.sleep(0.01)
-time.sleep(0.4)
-node.create_subscription(Odometry, "/auv/odometry", lambda msg: None, 10)
-print(f"listener subscribed at {time.monotonic():.3f}", flush=True)
-try:
-    rclpy.spin(node)
-except (KeyboardInterrupt, ExternalShutdownException):
-    pass
-finally:
-    node.destroy_node()
-    rclpy.try_shutdown()
-"""
+class _Clock:
+    """A fake monotonic clock that ``sleep`` advances (no wall time passes)."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def sleep(self, seconds: float, step: float = 0.05) -> None:
+        self.now += seconds
 
 
-SUBSCRIBED_BEFORE_END = 0.3
-"""s: a subscription created this long before ``topic info`` exits falls inside its 0.5 s settle window."""
+class _DiscoveringGraph:
+    """What a fresh node sees of a graph that is still starting: the publisher at once, a
+    subscriber only from ``subscriber_at`` s on (the clock's time since the start)."""
+
+    def __init__(self, clock: _Clock, subscriber_at: float) -> None:
+        self.clock, self.start, self.subscriber_at = clock, clock.now, subscriber_at
+
+    def _endpoint(self, name: str, gid: int) -> SimpleNamespace:
+        return SimpleNamespace(node_namespace="/", node_name=name, endpoint_gid=[gid])
+
+    def _subscribed(self) -> bool:
+        return self.clock.now - self.start >= self.subscriber_at
+
+    def get_topic_names_and_types(self):
+        return [("/auv/odometry", ["nav_msgs/msg/Odometry"])]
+
+    def get_publishers_info_by_topic(self, topic):
+        return [self._endpoint("standin_publisher", 1)]
+
+    def get_subscriptions_info_by_topic(self, topic):
+        return [self._endpoint("odom_listener", 2)] if self._subscribed() else []
+
+    def get_node_names_and_namespaces(self):
+        return [("standin_publisher", "/")] + ([("odom_listener", "/")] if self._subscribed() else [])
 
 
-def test_info_counts_a_subscriber_that_appears_while_it_discovers(processes):
-    """``topic info`` run while the graph starts: it waits until discovery settles (the
-    endpoints unchanged for 0.5 s), so a subscription created 0.4 s after the listener saw the
-    tool come up is counted. Before, it printed ``Subscription count: 0`` in 4 runs of 6 here
-    (and in 2 of 6 with a publisher and a subscriber started 0.5 s before the tool).
-
-    The listener has to see the tool first: on a slow machine it sometimes saw it only after
-    the tool had finished (1 run in 4, an AMD EPYC VM), and then the case did not happen at
-    all. Such an attempt is told by the clocks (CLOCK_MONOTONIC is the machine's) and retried;
-    an attempt in which the subscription came in time must count it."""
-    env = tools_ros_env()
-    start_standin(processes, env, "publisher")
-    for attempt in range(4):
-        listener_proc, listener = start(processes, env, sys.executable, "-c", LISTENER)
-        listener.wait_for("listener ready")
-        t0 = time.monotonic()
-        r = auv(env, "topic", "info", "/auv/odometry")
-        ended = time.monotonic()
-        assert r.returncode == 0, r.stderr
-        try:
-            subscribed_at = float(listener.wait_for("listener subscribed", timeout=2.0).split()[-1])
-        except AssertionError:
-            subscribed_at = math.inf
-        if subscribed_at <= ended - SUBSCRIBED_BEFORE_END:
-            break
-        listener_proc.send_signal(signal.SIGINT)
-        listener_proc.wait(10)
-        print(f"\nattempt {attempt}: the listener subscribed {subscribed_at - ended:+.2f} s after topic info ended")
-    else:
-        pytest.fail("in 4 attempts the listener never subscribed while topic info was discovering")
-    assert "Publisher count: 1\n" in r.stdout and "Subscription count: 1\n" in r.stdout, r.stdout
-    assert "Node name: standin_publisher" in r.stdout and "Node name: odom_listener" in r.stdout
-    print(f"\ntopic info: {ended - t0:.2f} s, the subscription created {ended - subscribed_at:.2f} s before its end")
+@pytest.mark.parametrize("subscriber_at", [0.0, 0.3, 0.45, 1.2])
+def test_info_waits_until_discovery_settles(monkeypatch, subscriber_at):
+    """``topic info``'s settle rule, on a graph still starting (offline, a fake clock): any
+    change of the endpoints restarts the INFO_SETTLE (0.5 s) window, so a subscription that
+    appears while it is discovering (0.3, 0.45 s, or 1.2 s after a change at 0.9 s) is counted,
+    and the answer comes INFO_SETTLE after the last change. (On the live graph this was raced:
+    4 of 6 runs printed ``Subscription count: 0``.)"""
+    clock = _Clock()
+    monkeypatch.setattr(topic_tool.time, "monotonic", clock.monotonic)
+    monkeypatch.setattr(rosutil, "sleep", clock.sleep)
+    graph = _DiscoveringGraph(clock, subscriber_at)
+    if subscriber_at > topic_tool.INFO_SETTLE:  # a node-list change before it keeps the window open
+        original = graph.get_node_names_and_namespaces
+        graph.get_node_names_and_namespaces = lambda: original() + (
+            [("starting", "/")] if 0.4 <= clock.now - graph.start < 0.9 else [])
+    types, pubs, subs = topic_tool.settled_endpoints(graph, "/auv/odometry", timeout=10.0)
+    assert types == ["nav_msgs/msg/Odometry"] and len(pubs) == 1
+    assert [s.node_name for s in subs] == ["odom_listener"]
+    # seen at the first 50 ms poll after it, then INFO_SETTLE unchanged (plus float steps)
+    answered = clock.now - graph.start
+    assert subscriber_at + topic_tool.INFO_SETTLE <= answered <= subscriber_at + topic_tool.INFO_SETTLE + 0.1 + 1e-9
 
 
 @pytest.mark.parametrize("qos_depth", [None, "5"])
