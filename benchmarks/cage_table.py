@@ -29,7 +29,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
-from foreign_cage import ForeignSampler, SineHeave  # noqa: E402
+from foreign_cage import ForeignSampler, ReplayHeave, SineHeave  # noqa: E402
 from test_cage_predictor import closed_loop  # noqa: E402
 
 AUV = str(Path(sys.executable).parent / "auv")
@@ -46,18 +46,6 @@ ROWS = {
     "own cage node, sea state 4, 100 Hz": dict(own=True, sea=True),
     "foreign, sea state 4 replayed, 2 Hz, 0.5 s late": dict(rate_hz=2.0, latency=0.5, sea=True),
 }
-
-
-class ReplayTable:
-    """The ``auv cage`` CSV as the foreign node reads it (linear interpolation, its own slope)."""
-
-    def __init__(self, path: Path) -> None:
-        table = np.genfromtxt(path, delimiter=",", names=True)
-        self.t, self.z = np.asarray(table[table.dtype.names[0]]), np.asarray(table[table.dtype.names[1]])
-        self.v = np.gradient(self.z, self.t)
-
-    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return np.interp(t, self.t, self.z), np.interp(t, self.t, self.v)
 
 
 def sampler_of(row: dict) -> ForeignSampler:
@@ -142,7 +130,7 @@ def main() -> int:
         jobs = []
         for name in args.rows:
             row = ROWS[name]
-            heave = ReplayTable(sea_csv) if row.get("sea") else SineHeave(period=9.0)
+            heave = ReplayHeave(str(sea_csv)) if row.get("sea") else SineHeave(period=9.0)
             for mode in args.modes:
                 results.setdefault(name, {})[f"offline {mode}"] = round(offline(row, mode, heave), 4)
                 jobs += [(name, mode, clock, heave) for clock in args.clocks]

@@ -44,6 +44,19 @@ class RecordedHeave:
         return np.interp(t, self.t, self.z), np.interp(t, self.t, self.v)
 
 
+class ReplayHeave:
+    """A heave recorded as CSV rows of time s, depth m (``auv cage`` writes one; a header row
+    is skipped), interpolated linearly; the rate is the table's own slope."""
+
+    def __init__(self, path: str) -> None:
+        table = np.genfromtxt(path, delimiter=",", names=True)
+        self.t, self.z = np.asarray(table[table.dtype.names[0]]), np.asarray(table[table.dtype.names[1]])
+        self.v = np.gradient(self.z, self.t)
+
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return np.interp(t, self.t, self.z), np.interp(t, self.t, self.v)
+
+
 @dataclass
 class ForeignSampler:
     """What a real cage sends: (arrival_ns, stamp_ns, depth, rate), in arrival order."""

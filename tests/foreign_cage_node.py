@@ -30,7 +30,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import rclpy
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
@@ -39,20 +38,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from foreign_cage import ForeignSampler, SineHeave  # noqa: E402
+from foreign_cage import ForeignSampler, ReplayHeave, SineHeave  # noqa: E402
 
-
-class ReplayHeave:
-    """A heave recorded as CSV rows of time s, depth m (``auv cage`` writes one; a header row
-    is skipped), interpolated linearly; the rate is the table's own slope."""
-
-    def __init__(self, path: str) -> None:
-        table = np.genfromtxt(path, delimiter=",", names=True)
-        self.t, self.z = np.asarray(table[table.dtype.names[0]]), np.asarray(table[table.dtype.names[1]])
-        self.v = np.gradient(self.z, self.t)
-
-    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return np.interp(t, self.t, self.z), np.interp(t, self.t, self.v)
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)

@@ -1,6 +1,7 @@
 """Running the real graph (``auv launch``) from tests and reading what it did."""
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 import time
@@ -11,6 +12,9 @@ import numpy as np
 from rosbags.highlevel import AnyReader
 
 AUV = str(Path(sys.executable).parent / "auv")
+TESTS = Path(__file__).resolve().parent
+FOREIGN_CAGE = TESTS / "foreign_cage_node.py"
+FOREIGN_VEHICLE = TESTS / "foreign_vehicle.py"
 
 
 @dataclass
@@ -84,3 +88,21 @@ def record(env: dict[str, str], tmp_path: Path, *args: str) -> Recorded:
     run = launch(env, tmp_path, "--sim-time", "--record", str(bag), *args)
     assert run.returncode == 0, run.output[-3000:]
     return Recorded(bag, run, read_bag(bag))
+
+
+def run_foreign_lockstep(processes, env: dict[str, str], launch_args: list[str], cage_args: list[str],
+                         driver_args: list[str], timeout: float = 240.0) -> None:
+    """The autopilot (``auv launch --sim-time --only depth_autopilot LAUNCH_ARGS``) between the
+    foreign cage node and the foreign vehicle in lockstep: the vehicle starts once the cage's
+    publisher has matched and steps on the cage's ticks; all three end cleanly (exit 0)."""
+    launch = processes.watch([AUV, "launch", "--sim-time", "--only", "depth_autopilot", *launch_args], env)
+    cage = processes.watch([sys.executable, str(FOREIGN_CAGE), "--clock", "sim", *cage_args], env)
+    cage.wait_for(r"foreign cage: matched")  # the autopilot hears it before the clock starts
+    driver = processes.start([sys.executable, str(FOREIGN_VEHICLE), "--clock", "sim", "--wait-for-cage",
+                              "--wait-for-cage-ticks", *driver_args], env)
+    driver.wait(timeout=timeout)
+    assert driver.returncode == 0, driver.stdout.read()
+    for process in (cage, launch):
+        process.send_signal(signal.SIGINT)
+        code, out = process.finish()
+        assert code == 0 and "died" not in out, out

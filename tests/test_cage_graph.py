@@ -10,20 +10,13 @@ but the autopilot, must meet the same targets and land near the offline figure.
 """
 from __future__ import annotations
 
-import signal
-import sys
-
 import numpy as np
 import pytest
 
-from conftest import REPO, VENV_BIN
 from foreign_cage import ForeignSampler, SineHeave
-from graphutil import rms_window
+from graphutil import rms_window, run_foreign_lockstep
 from test_cage_predictor import closed_loop
 
-FOREIGN_CAGE = REPO / "tests" / "foreign_cage_node.py"
-DRIVER = REPO / "tests" / "foreign_vehicle.py"
-AUV = str(VENV_BIN / "auv")
 DURATION = 90.0
 CASES = {
     "2 Hz, 0.5 s late, 2 cm": (dict(rate_hz=2.0, latency=0.5, noise=0.02, seed=1), 0.02),
@@ -42,18 +35,8 @@ def cage_args(rate_hz: float, latency: float = 0.0, noise: float = 0.0, depth_on
 def test_the_graph_follows_a_foreign_cage_as_offline(processes, ros_env, tmp_path, case, mode):
     kwargs, target = CASES[case]
     log = tmp_path / "driver.csv"
-    launch = processes.watch([AUV, "launch", "--sim-time", "--only", "depth_autopilot", "--mode", mode], ros_env)
-    cage = processes.watch([sys.executable, str(FOREIGN_CAGE), "--clock", "sim", *cage_args(**kwargs)], ros_env)
-    cage.wait_for(r"foreign cage: matched")  # the autopilot hears it before the clock starts
-    driver = processes.start([sys.executable, str(DRIVER), "--log", str(log), "--duration", f"{DURATION:g}",
-                              "--clock", "sim", "--rate", "100", "--wait-for-cage", "--wait-for-cage-ticks"],
-                             ros_env)
-    driver.wait(timeout=240)
-    assert driver.returncode == 0, driver.stdout.read()
-    for process in (cage, launch):
-        process.send_signal(signal.SIGINT)
-        code, out = process.finish()
-        assert code == 0 and "died" not in out, out
+    run_foreign_lockstep(processes, ros_env, ["--mode", mode], cage_args(**kwargs),
+                         ["--log", str(log), "--duration", f"{DURATION:g}", "--rate", "100"])
     data = np.genfromtxt(log, delimiter=",", names=True)
     t, depth = data["stamp"] * 1e-9, data["z"]
     assert len(t) == int(DURATION * 100)

@@ -19,10 +19,10 @@ import pytest
 from auv_cage_target.motions import SineMotion
 from conftest import REPO, VENV_BIN
 from events import file_rows, wait_until
+from graphutil import run_foreign_lockstep
 from ros_client import GraphClient
 
 DRIVER = REPO / "tests" / "foreign_vehicle.py"
-FOREIGN_CAGE = REPO / "tests" / "foreign_cage_node.py"
 AUV = str(VENV_BIN / "auv")
 PLANE_LIMIT = 0.4
 
@@ -178,21 +178,9 @@ def test_cage_late_then_lost_holds_the_depth(processes, ros_env, tmp_path):
     comes at the sine's fastest phase (0.79 m/s) in every run; the timeout runs on the node's
     clock, the same code as on the wall clock."""
     log_path, diag_path = tmp_path / "driver.csv", tmp_path / "driver.csv.diag"
-    launch = processes.watch([AUV, "launch", "--sim-time", "--only", "depth_autopilot",
-                              "-p", "depth_autopilot.reference_timeout:=1.0"], ros_env)
-    cage = processes.watch([sys.executable, str(FOREIGN_CAGE), "--clock", "sim", "--rate", "50",
-                            "--start", "4", "--stop", "20"], ros_env)
-    cage.wait_for(r"foreign cage: matched")  # the autopilot hears it before the clock starts
-    driver = processes.start([sys.executable, str(DRIVER), "--log", str(log_path), "--duration", "52",
-                              "--clock", "sim", "--rate", "50", "--initial-depth", "6.0", "--wait-for-cage",
-                              "--wait-for-cage-ticks"],
-                             ros_env)
-    driver.wait(timeout=240)
-    assert driver.returncode == 0, driver.stdout.read()
-    for process in (cage, launch):
-        process.send_signal(signal.SIGINT)
-        code, out = process.finish()
-        assert code == 0 and "died" not in out, out
+    run_foreign_lockstep(processes, ros_env, ["-p", "depth_autopilot.reference_timeout:=1.0"],
+                         ["--rate", "50", "--start", "4", "--stop", "20"],
+                         ["--log", str(log_path), "--duration", "52", "--rate", "50", "--initial-depth", "6.0"])
     log = read_log(log_path)
     diag = diag_path.read_text().splitlines()
     assert_commands_sane(log)

@@ -178,14 +178,14 @@ def test_a_bad_value_is_blamed_on_where_it_was_set(tmp_path):
 
 def test_an_error_exit_while_stopping_is_a_failure(tmp_path):
     """A stop answered with exit code 0 or death by the signal is clean; exit code 1 is the node's own error."""
-    script = ("import pathlib, signal, sys, time\n"
+    script = ("import pathlib, signal, sys\n"
               "signal.signal(signal.SIGINT, lambda *_: sys.exit({code}))\n"
               "pathlib.Path(sys.argv[1]).touch()\n"
-              "time.sleep(60)\n")
+              "signal.pause()\n")  # until the stop's signal
     ready = {code: tmp_path / f"ready{code}" for code in (0, 1, "dies")}
     children = [Child(f"exits_{code}", [sys.executable, "-c", script.format(code=code), str(ready[code])],
                       dict(os.environ)) for code in (0, 1)]
-    dies = "import pathlib, sys, time\npathlib.Path(sys.argv[1]).touch()\ntime.sleep(60)\n"  # KeyboardInterrupt
+    dies = "import pathlib, signal, sys\npathlib.Path(sys.argv[1]).touch()\nsignal.pause()\n"  # KeyboardInterrupt
     children.append(Child("dies", [sys.executable, "-c", dies, str(ready["dies"])], dict(os.environ)))
     try:
         wait_until(lambda: all(path.exists() for path in ready.values()), "the three children started")
