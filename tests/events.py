@@ -7,6 +7,7 @@ read line by line on a thread; a test waits for a line (``wait_for``) or for the
 from __future__ import annotations
 
 import re
+import signal
 import subprocess
 import threading
 import time
@@ -89,6 +90,31 @@ class Watched:
     @property
     def returncode(self) -> int | None:
         return self.proc.returncode
+
+
+def wait_for_exit(main: subprocess.Popen, beside: dict[str, "Watched"], timeout: float = 240.0) -> int:
+    """Wait for ``main`` to exit while the processes ``beside`` it (by name) keep running.
+
+    Raises AssertionError with every process's output when one of ``beside`` ends first or
+    ``timeout`` s pass (a hung run: the output says which side never came up).
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return main.wait(timeout=0.1)
+        except subprocess.TimeoutExpired:
+            pass
+        ended = [name for name, proc in beside.items() if proc.poll() is not None]
+        if ended or time.monotonic() >= deadline:
+            why = f"{', '.join(ended)} ended" if ended else f"{timeout} s passed"
+            for proc in beside.values():
+                if proc.poll() is None:
+                    proc.send_signal(signal.SIGINT)
+            main.kill()
+            main.wait()
+            report = [f"--- {name} ---\n{proc.finish(10)[1][-3000:]}" for name, proc in beside.items()]
+            raise AssertionError(f"{why} before the driver finished\n--- driver ---\n"
+                                 f"{main.stdout.read()[-3000:] if main.stdout else ''}\n" + "\n".join(report))
 
 
 def wait_until(condition: Callable[[], object], what: str, timeout: float = BACKSTOP,

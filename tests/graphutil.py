@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from events import wait_for_exit
 from rosbags.highlevel import AnyReader
 
 AUV = str(Path(sys.executable).parent / "auv")
@@ -100,8 +101,8 @@ def run_foreign_lockstep(processes, env: dict[str, str], launch_args: list[str],
     cage.wait_for(r"foreign cage: matched")  # the autopilot hears it before the clock starts
     driver = processes.start([sys.executable, str(FOREIGN_VEHICLE), "--clock", "sim", "--wait-for-cage",
                               "--wait-for-cage-ticks", *driver_args], env)
-    driver.wait(timeout=timeout)
-    assert driver.returncode == 0, driver.stdout.read()
+    code = wait_for_exit(driver, {"launch": launch, "foreign cage": cage}, timeout)
+    assert code == 0, driver.stdout.read()
     for process in (cage, launch):
         process.send_signal(signal.SIGINT)
         code, out = process.finish()

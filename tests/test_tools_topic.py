@@ -15,6 +15,7 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import ProcessGroup  # noqa: E402
+from events import BACKSTOP  # noqa: E402
 from standin_nodes import (LineReader, auv, auv_cmd, auv_many, depth, heave, pitch,  # noqa: E402
                            pitch_rate, plane, start_standin, tools_ros_env)
 
@@ -248,7 +249,7 @@ def test_stop_signals_end_hz_and_echo_cleanly_even_with_sigint_ignored(graph, pr
     for _, sig, _, proc, _ in running:
         proc.send_signal(sig)
     for verb, sig, ignored, proc, reader in running:
-        code = proc.wait(10)
+        code = proc.wait(BACKSTOP)  # the claim is a clean exit, not how fast it comes under load
         reader.wait_for("<EOF>")
         output = reader.text()
         case = f"{verb}, {sig.name}, SIGINT {'ignored' if ignored else 'default'}"

@@ -17,14 +17,18 @@ import numpy as np
 import pytest
 
 from auv_cage_target.motions import SineMotion
+from auv_controllers.node import WATCHDOG_PERIOD
+from auv_dynamics.model import load_vehicle
+from auv_dynamics.node import default_vehicle_file
 from conftest import REPO, VENV_BIN
-from events import file_rows, wait_until
+from events import file_rows, wait_for_exit, wait_until
 from graphutil import run_foreign_lockstep
 from ros_client import GraphClient
 
 DRIVER = REPO / "tests" / "foreign_vehicle.py"
 AUV = str(VENV_BIN / "auv")
 PLANE_LIMIT = 0.4
+PLANE_RATE_LIMIT = load_vehicle(default_vehicle_file()).plane_rate_limit
 
 
 def read_log(path: Path) -> dict[str, np.ndarray]:
@@ -42,8 +46,8 @@ def run_graph(processes, ros_env, tmp_path, duration: float, driver_args: list[s
                              ros_env)
     driver = processes.start([sys.executable, str(DRIVER), "--log", str(log), "--duration", str(duration),
                               "--clock", clock, "--wait-for-cage", *driver_args], ros_env)
-    driver.wait(timeout=240)
-    assert driver.returncode == 0, driver.stdout.read()
+    code = wait_for_exit(driver, {"launch": launch})
+    assert code == 0, driver.stdout.read()
     launch.send_signal(signal.SIGINT)
     code, out = launch.finish()
     assert code == 0, out
@@ -124,8 +128,13 @@ def test_bad_input_and_stale_failsafe(processes, ros_env, tmp_path):
     assert log["command"][stale][-1] == pytest.approx(-0.2, abs=0.06)  # moving to the nose-up surface plane
     around = (t >= 17.5) & (t < 21.0)
     jumps = np.abs(np.diff(log["command"][around]))
-    print(f"failsafe and recovery: largest command change {jumps.max():.4f} rad per 20 ms step")
-    assert jumps.max() <= 1.0 * 0.05 + 1e-9  # within the rate limit (1 rad/s) of the 20 Hz watchdog
+    # each command moves the plane at most one rate-limit step: 1 rad/s × the 50 ms watchdog
+    # period (failsafe), × 20 ms (control); a driver step that comes late receives several
+    commands = np.maximum(1, np.diff(log["commands"][around]))
+    worst = int(np.argmax(jumps / commands))
+    print(f"failsafe and recovery: largest command change {jumps[worst]:.4f} rad "
+          f"over {commands[worst]} command(s) in one driver step")
+    assert np.all(jumps <= PLANE_RATE_LIMIT * WATCHDOG_PERIOD * commands + 1e-9)
     def rms(a, b):
         window = (t >= a) & (t < b)
         return float(np.sqrt(np.mean((log["z"][window] - cage_depth(log["stamp"][window])) ** 2)))
