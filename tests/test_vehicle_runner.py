@@ -58,9 +58,9 @@ def start_launch(processes, ros_env, *args):
 
 
 def test_sigkill_of_a_node_is_reported_and_the_rest_stopped(processes, ros_env):
-    before = shm_files()
     proc, nodes = start_launch(processes, ros_env)
     assert len(nodes) == 2, nodes
+    ours = held_shm_names(nodes)  # only this run's files: other runs may share /dev/shm
     victim = next(pid for pid, cmd in nodes.items() if "depth_autopilot" in cmd)
     killed = time.monotonic()
     os.kill(victim, signal.SIGKILL)
@@ -73,8 +73,8 @@ def test_sigkill_of_a_node_is_reported_and_the_rest_stopped(processes, ros_env):
     elapsed = time.monotonic() - killed
     print(f"SIGKILL: runner exited {proc.returncode} after {elapsed:.2f} s (incl. stopping the cage and shm clean)")
     assert all(not alive(pid) for pid in nodes), "orphan node process"
-    leftover = (shm_files() - before) - held_shm_files()
-    assert not leftover, f"Fast DDS shared memory left by the run: {sorted(leftover)}"
+    leftover = (ours & shm_files()) - held_shm_files()
+    assert ours and not leftover, f"Fast DDS shared memory left by the run: {sorted(leftover)}"
     assert not stale_port_files(ros_env)
 
 
@@ -94,8 +94,8 @@ def test_sigkill_detected_within_two_seconds(processes, ros_env):
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_signal_stops_everything_with_exit_0(processes, ros_env, signum):
-    before = shm_files()
     proc, nodes = start_launch(processes, ros_env)
+    ours = held_shm_names(nodes)
     start = time.monotonic()
     proc.send_signal(signum)
     code, out = proc.finish()
@@ -104,8 +104,8 @@ def test_signal_stops_everything_with_exit_0(processes, ros_env, signum):
     assert code == 0, out
     assert elapsed < NODE_STOP[1] + 1.0  # the runner's SIGKILL bound, and its shm clean
     assert all(not alive(pid) for pid in nodes)
-    leftover = (shm_files() - before) - held_shm_files()
-    assert not leftover, sorted(leftover)
+    leftover = (ours & shm_files()) - held_shm_files()
+    assert ours and not leftover, sorted(leftover)
     assert not stale_port_files(ros_env)
 
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from pathlib import Path
 
 PROC = Path("/proc")
@@ -23,10 +24,11 @@ def child_processes(pid: int) -> dict[int, list[str]]:
     return found
 
 
-def held_shm_names() -> set[str]:
-    """Names of the /dev/shm files some live process has mapped or open."""
+def held_shm_names(pids: Iterable[int] | None = None) -> set[str]:
+    """Names of the /dev/shm files some live process (of ``pids``, default any) has mapped or open."""
     held: set[str] = set()
-    for entry in PROC.iterdir():
+    entries = PROC.iterdir() if pids is None else (PROC / str(pid) for pid in pids)
+    for entry in entries:
         if not entry.name.isdigit():
             continue
         try:
