@@ -28,6 +28,7 @@ demo: setup
 	$(VENV)/bin/auv demo --out demo_out
 
 bench: setup
+	$(PY) -m pytest -q -m slow tests
 	$(PY) benchmarks/run.py --out benchmarks/results.json
 
 clean:

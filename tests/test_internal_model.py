@@ -91,11 +91,30 @@ def test_resonator_removes_the_model_error_at_the_cage_period(mode):
     assert with_resonator[0] < 0.5 * without[0]
 
 
+CORNERS = [MODEL, *corner_truths(0), *corner_truths(1), *map(sign_truth, SWEEP_WORST)]
+"""The nominal vehicle, two independent sets of ±20 % corners and the sweep's worst corners."""
+
+
+@pytest.mark.parametrize("mode, ratio", [("lq_servo", 2.0), ("smc", 2.5)])
+def test_the_resonator_keeps_corners_within_twice_the_nominal_error(mode, ratio):
+    """The resonator at the cage's period from the start (the auto period's value, proved
+    below): RMS over 40–80 s. The shipped profile, which first identifies the period, is the
+    240 s sweep below (``make bench``)."""
+    rms = settled_rms(VARIANT.with_changes(mode=mode), CORNERS)
+    nominal, worst = rms[0], rms[1:].max()
+    print(f"{mode}: nominal {nominal:.4f} m, worst {worst:.4f} m ({worst / nominal:.2f}x)")
+    assert nominal < 0.005
+    assert worst <= ratio * nominal
+    plain = settled_rms(PLAIN.with_changes(mode=mode), CORNERS[1:])
+    assert np.median(plain) > 2 * np.median(rms[1:])  # what the internal model buys
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("mode, ratio", [("lq_servo", 2.0), ("smc", 2.5)])
 def test_within_twice_the_nominal_error_under_twenty_percent_model_error(mode, ratio):
     """The profile as shipped (period auto): period known at 70 s, engaged by 80 s, settled
     by ~160 s (RMS over 160–240 s)."""
-    truths = [MODEL, *corner_truths(0), *corner_truths(1), *map(sign_truth, SWEEP_WORST)]
+    truths = CORNERS
     rms = settled_rms(PROFILE.with_changes(mode=mode), truths, duration=240.0, settle=160.0)
     nominal, worst = rms[0], rms[1:].max()
     print(f"{mode}: nominal {nominal:.4f} m, median {np.median(rms[1:]):.4f} m, worst {worst:.4f} m "
@@ -118,17 +137,24 @@ def test_the_period_is_estimated_from_the_cage():
     assert float(autopilot.internal_model_level) == 1.0
 
 
-@pytest.mark.parametrize("mode", ["lq_servo", "smc"])
-def test_beyond_the_planes_authority_the_internal_model_stands_aside(mode):
+@pytest.mark.parametrize("mode, settings, duration", [
+    ("lq_servo", "fixed period", 120.0), ("smc", "fixed period", 120.0),
+    pytest.param("lq_servo", "shipped", 240.0, marks=pytest.mark.slow),
+    pytest.param("smc", "shipped", 240.0, marks=pytest.mark.slow)])
+def test_beyond_the_planes_authority_the_internal_model_stands_aside(mode, settings, duration):
     """1 m / 8 s on corners that need 0.40–0.47 rad of plane for it (limit 0.4): the
     governor holds the reference back and the internal model stands aside, so the profile
     does as well as without it (the fixed-period resonator alone, without these guards:
-    1.1 m RMS LQ limit cycle)."""
+    1.1 m RMS LQ limit cycle). RMS over the second half; the shipped profile (period auto)
+    over 240 s runs in ``make bench``."""
     from test_governor import SHORT_OF_AUTHORITY
 
     truths = [sign_truth(s) for s in SHORT_OF_AUTHORITY]
-    with_model = settled_rms(PROFILE.with_changes(mode=mode), truths, amplitude=1.0, duration=240.0, settle=160.0)
-    plain = settled_rms(PLAIN.with_changes(mode=mode), truths, amplitude=1.0, duration=240.0, settle=160.0)
+    design = PROFILE if settings == "shipped" else VARIANT
+    with_model = settled_rms(design.with_changes(mode=mode), truths, amplitude=1.0, duration=duration,
+                             settle=duration / 2)
+    plain = settled_rms(PLAIN.with_changes(mode=mode), truths, amplitude=1.0, duration=duration,
+                        settle=duration / 2)
     print(f"{mode}: profile {np.round(with_model, 4)}, without internal model {np.round(plain, 4)}")
     assert np.all(with_model < 1.25 * plain + 0.005)
     assert with_model.max() < 0.15
