@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV := $(CURDIR)/.venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-PACKAGES := src/auv_dynamics src/auv_controllers src/auv_cage_target src/auv_bringup
+PACKAGES := src/auv_ros src/auv_dynamics src/auv_controllers src/auv_cage_target src/auv_sim src/auv_bringup
 
 # What the PyPI ROS wheels need: the ament index lives in the venv prefix.
 export AMENT_PREFIX_PATH := $(VENV)

@@ -1,7 +1,7 @@
 """Where one lockstep step goes: the loop's critical path, segment by segment.
 
 ``run.trace_critical_path`` runs ``auv launch --sim-time`` with ``AUV_TRACE_FILE`` set, so
-the plant and the autopilot record their trace points (:mod:`auv_dynamics.trace`, steady clock, comparable across
+the plant and the autopilot record their trace points (:mod:`auv_ros.trace`, steady clock, comparable across
 processes), and pairs each point with the latest point before it on the path::
 
     plant.command_in → plant.odometry_out → plant.odometry_sent

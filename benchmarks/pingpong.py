@@ -2,7 +2,7 @@
 
 ``ping`` publishes a ``nav_msgs/Odometry`` (as the plant does), ``pong`` answers each one
 with a ``std_msgs/Float64`` (as the autopilot does); both with the project's QoS
-(:data:`auv_dynamics.qos.PUBLISH_QOS` / :data:`~auv_dynamics.qos.LOOP_QOS`) and rclpy's
+(:data:`auv_ros.qos.PUBLISH_QOS` / :data:`~auv_ros.qos.LOOP_QOS`) and rclpy's
 EventsExecutor, as the nodes.  The round trips per second are what the three-node graph
 could step at if the nodes did nothing but take and publish these two messages: the
 ceiling of the lockstep real-time factor on the machine (100 Hz: RTF = round trips/s / 100).
@@ -25,7 +25,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from std_msgs.msg import Float64
 
-from auv_dynamics.qos import LOOP_QOS, PUBLISH_QOS
+from auv_ros.qos import LOOP_QOS, PUBLISH_QOS
 
 WARM_UP = 200
 """Round trips left out of the timing (discovery, first allocations)."""

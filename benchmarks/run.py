@@ -100,8 +100,8 @@ def yardstick() -> dict:
 
 # -- Monte Carlo -------------------------------------------------------------------------
 def _study(runs: int, duration: float, rate: float = 100.0, seed: int = 0):
-    from auv_bringup.montecarlo import DEFAULT_NOISE, Study, draw_truths
-    from auv_bringup.paths import config_file
+    from auv_sim.montecarlo import DEFAULT_NOISE, Study, draw_truths
+    from auv_ros.paths import config_file
     from auv_bringup.references import parse_reference
     from auv_controllers.settings import load_settings
     from auv_dynamics.model import load_vehicle
@@ -122,7 +122,7 @@ def time_batch(runs: int, duration: float, mode: str = "lq_servo", repeat: int =
     ``workers``: processes sharing the runs (default: ``auv montecarlo``'s, one per CPU
     from 200 runs on); ``cpu_s`` counts this process only.
     """
-    from auv_bringup.montecarlo import default_workers
+    from auv_sim.montecarlo import default_workers
 
     workers = default_workers(runs) if workers is None else workers
     study = _study(runs, duration)
@@ -398,7 +398,7 @@ def bench_realtime_rate(rate: float, duration: float, env: dict, extra: tuple[st
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64
 
-    from auv_dynamics.qos import LOOP_QOS
+    from auv_ros.qos import LOOP_QOS
 
     latency_dir = tempfile.TemporaryDirectory()
     latency_log = Path(latency_dir.name) / "latency.csv"

@@ -22,7 +22,8 @@ from auv_bringup.launcher import remove_clean_tool_files, remove_unheld_port_fil
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
-CONFIG_DIR = REPO / "config"
+CONFIG_DIR = REPO / "src" / "auv_bringup" / "config"
+"""The source tree's config/ (auv_bringup package data; auv_ros.paths.default_config_dir finds it installed)."""
 
 _DOMAIN_LOCKS: dict[int, object] = {}
 _LOCK_DIR = Path(os.environ.get("TMPDIR", "/tmp"))

@@ -40,17 +40,17 @@ def test_profile_summary_attributes_samples_to_nodes_and_categories():
 
     node = 'process 7:"/v/bin/python /v/lib/auv_controllers/depth_autopilot --ros-args"'
     plant = 'process 8:"/v/bin/python /v/lib/auv_dynamics/plant --ros-args"'
-    spin = "spin_node (auv_dynamics/ros_shell.py:133)"
+    spin = "spin_node (auv_ros/ros_shell.py:133)"
     raw = "\n".join([
-        f'process 1:"auv launch";{node};main (auv_controllers/node.py:461);{spin} 50',
-        f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._step (auv_controllers/node.py:366);'
+        f'process 1:"auv launch";{node};main (auv_controllers/autopilot_node.py:461);{spin} 50',
+        f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._step (auv_controllers/autopilot_node.py:366);'
         f'Publisher.publish (rclpy/publisher.py:70) 30',
-        f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._step (auv_controllers/node.py:353);'
+        f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._step (auv_controllers/autopilot_node.py:353);'
         f'DepthAutopilot.compute (auv_controllers/autopilot.py:211);einsum (numpy/_core/einsumfunc.py:1610) 15',
-        f'process 1:"auv launch";{node};main (x);DepthAutopilotNode.__init__ (auv_controllers/node.py:72) 99',
+        f'process 1:"auv launch";{node};main (x);DepthAutopilotNode.__init__ (auv_controllers/autopilot_node.py:72) 99',
         f'process 1:"auv launch";{node};<module> (x);_find_and_load (<frozen importlib._bootstrap>:1176) 500',
-        f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._on_odometry (auv_controllers/node.py:300) 5',
-        f'process 1:"auv launch";{plant};main (x);{spin};PlantNode._on_command (auv_dynamics/node.py:148);'
+        f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._on_odometry (auv_controllers/autopilot_node.py:300) 5',
+        f'process 1:"auv launch";{plant};main (x);{spin};PlantNode._on_command (auv_dynamics/plant_node.py:148);'
         f'Plant.step (auv_dynamics/plant.py:149) 10',
         "not a stack line",
     ])

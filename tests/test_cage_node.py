@@ -18,8 +18,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 
 from auv_cage_target.motions import SineMotion, make_motion
-from auv_dynamics.contract import CAGE_ACCEL_TOPIC, CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC
-from auv_dynamics.qos import CLOCK_QOS, LOOP_QOS
+from auv_ros.contract import CAGE_ACCEL_TOPIC, CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC
+from auv_ros.qos import CLOCK_QOS, LOOP_QOS
 from conftest import VENV_BIN
 
 CAGE = str(VENV_BIN / "cage")

@@ -1,4 +1,4 @@
-"""Raw subscriptions decoded by rosbags (auv_dynamics.cdr): the same fields as rclpy's own
+"""Raw subscriptions decoded by rosbags (auv_ros.cdr): the same fields as rclpy's own
 deserialization, and bytes that do not decode reported, not raised."""
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Float64
 
-from auv_dynamics.cdr import create_decoded_subscription, decoder, type_name
-from auv_dynamics.qos import LOOP_QOS
+from auv_ros.cdr import create_decoded_subscription, decoder, type_name
+from auv_ros.qos import LOOP_QOS
 
 
 def random_odometry(rng: np.random.Generator) -> Odometry:

@@ -18,7 +18,7 @@ import pytest
 
 from auv_bringup.launcher import NODE_STOP
 from auv_bringup.composition import ComponentSpec, find_component, parse_components
-from auv_bringup.simulation import Scenario, simulate
+from auv_sim.simulation import Scenario, simulate
 from auv_cage_target.motions import SineMotion
 from auv_dynamics.plant import PlantSettings
 from conftest import VENV_BIN
@@ -51,9 +51,9 @@ def test_parse_components_names_what_is_wrong(argv, problem):
 
 
 def test_find_component_returns_the_node_classes():
-    from auv_cage_target.node import CageTargetNode
-    from auv_controllers.node import DepthAutopilotNode
-    from auv_dynamics.node import PlantNode
+    from auv_cage_target.cage_node import CageTargetNode
+    from auv_controllers.autopilot_node import DepthAutopilotNode
+    from auv_dynamics.plant_node import PlantNode
 
     assert find_component("auv_dynamics", "plant") is PlantNode
     assert find_component("auv_controllers", "depth_autopilot") is DepthAutopilotNode

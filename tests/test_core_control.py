@@ -7,7 +7,7 @@ import control
 import numpy as np
 import pytest
 
-from auv_bringup.simulation import ModeSwitch, Scenario, simulate, run_loop
+from auv_sim.simulation import ModeSwitch, Scenario, simulate, run_loop
 from auv_cage_target.motions import FixedMotion, SineMotion
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.design import design_lq, design_smc, transmission_zeros

@@ -5,7 +5,7 @@ import control
 import numpy as np
 import pytest
 
-from auv_bringup.simulation import Scenario, simulate
+from auv_sim.simulation import Scenario, simulate
 from auv_cage_target.motions import FixedMotion, SineMotion
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.estimator import DivingEstimator, check_observable, trim_matrix

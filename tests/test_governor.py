@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from auv_bringup.simulation import Scenario, simulate
+from auv_sim.simulation import Scenario, simulate
 from auv_cage_target.motions import SineMotion
 from auv_controllers import governor
 from auv_controllers.governor import AuthorityGovernor
@@ -97,7 +97,7 @@ def test_with_smc_it_acts_in_smc_mode_only():
     from auv_controllers.autopilot import DepthAutopilot
 
     truths = [sign_truth(s) for s in SHORT_OF_AUTHORITY]
-    from auv_bringup.simulation import run_loop
+    from auv_sim.simulation import run_loop
     from auv_dynamics.plant import Plant
 
     budgets = {}

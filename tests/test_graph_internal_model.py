@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import yaml
 
-from auv_bringup.simulation import Scenario, simulate
+from auv_sim.simulation import Scenario, simulate
 from auv_cage_target.motions import SineMotion
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle

@@ -6,7 +6,7 @@ import pkgutil
 
 import pytest
 
-PACKAGES = ["auv_dynamics", "auv_controllers", "auv_cage_target", "auv_bringup"]
+PACKAGES = ["auv_ros", "auv_dynamics", "auv_controllers", "auv_cage_target", "auv_sim", "auv_bringup"]
 
 
 def _modules():
@@ -30,7 +30,7 @@ def test_core_has_no_rclpy():
     core = ["auv_dynamics.model", "auv_dynamics.dynamics", "auv_dynamics.integrators", "auv_dynamics.plant",
             "auv_dynamics.odometry", "auv_controllers.design", "auv_controllers.laws", "auv_controllers.autopilot",
             "auv_controllers.estimator", "auv_controllers.reference", "auv_cage_target.motions",
-            "auv_cage_target.sea_state", "auv_bringup.simulation", "auv_bringup.montecarlo"]
+            "auv_cage_target.sea_state", "auv_sim.simulation", "auv_sim.montecarlo"]
     code = "import sys\n" + "".join(f"import {m}\n" for m in core) + "print('rclpy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr

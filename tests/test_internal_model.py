@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from auv_bringup.simulation import Scenario, simulate
+from auv_sim.simulation import Scenario, simulate
 from auv_cage_target.motions import SineMotion
 from auv_controllers.autopilot import RESONATOR_PLANE_SHARE, DepthAutopilot
 from auv_controllers.internal_model import design_resonator, resonator_matrix
@@ -108,7 +108,7 @@ def test_within_twice_the_nominal_error_under_twenty_percent_model_error(mode, r
 
 def test_the_period_is_estimated_from_the_cage():
     autopilot = DepthAutopilot(MODEL, PROFILE)
-    from auv_bringup.simulation import run_loop
+    from auv_sim.simulation import run_loop
     from auv_dynamics.plant import Plant
 
     run_loop(Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0))), autopilot,
@@ -157,7 +157,7 @@ def test_resonator_action_is_capped(monkeypatch, share):
     autopilot = DepthAutopilot(MODEL, VARIANT)
     plant_settings = PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0))
     truth = corner_truths(0)[0]  # every entry +20 %, M_delta −20 %
-    from auv_bringup.simulation import run_loop
+    from auv_sim.simulation import run_loop
     from auv_dynamics.plant import Plant
 
     class Probe:

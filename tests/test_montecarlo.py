@@ -1,4 +1,4 @@
-"""Monte-Carlo study: batch == single run, statistics, unstable runs, CLI (no ROS)."""
+"""Monte-Carlo study: batch == single run, statistics, unstable runs (no ROS; the CLI: test_cli_montecarlo)."""
 from __future__ import annotations
 
 import dataclasses
@@ -7,27 +7,27 @@ import json
 import numpy as np
 import pytest
 
-from auv_bringup import montecarlo as mc
-from auv_bringup.cli import main as auv_main
-from auv_bringup.paths import config_file
-from auv_bringup.simulation import simulate
-from auv_bringup.tools import metrics as tm
+from conftest import CONFIG_DIR
+
 from auv_cage_target.motions import SineMotion
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
+from auv_sim import metrics as tm
+from auv_sim import montecarlo as mc
+from auv_sim.simulation import simulate
 
 NOISE = (0.001, 0.001, 0.005, 0.02)
 
 
 @pytest.fixture(scope="module")
 def model():
-    return load_vehicle(config_file("vehicle.yaml"))
+    return load_vehicle(CONFIG_DIR / "vehicle.yaml")
 
 
 @pytest.fixture(scope="module")
 def settings():
-    return load_settings(config_file("autopilot_paper.yaml"))
+    return load_settings(CONFIG_DIR / "autopilot_paper.yaml")
 
 
 def make_study(model, settings, runs=6, uncertainty=0.2, noise=NOISE, duration=20.0, seed=3, kind="linear"):
@@ -45,7 +45,7 @@ def make_study(model, settings, runs=6, uncertainty=0.2, noise=NOISE, duration=2
 def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kind, profile):
     """Run i of a batch is the single run i bit for bit (issue 7: "identical"), metrics included."""
     if profile != "autopilot_paper.yaml":
-        settings = load_settings(config_file(profile))
+        settings = load_settings(CONFIG_DIR / profile)
     study = make_study(model, settings, kind=kind)
     batch = simulate(study.scenario(mode))
     streamed = study.run_mode(mode, keep_run=4)
@@ -189,67 +189,6 @@ def test_growing_error_counts_as_unstable(model, settings):
     assert result["unstable"].tolist() == [False, True]
 
 
-def test_cli_writes_summary_and_figures_whose_statistics_match(tmp_path, capsys):
-    out = tmp_path / "mc"
-    code = auv_main(["montecarlo", "--runs", "40", "--mode", "both", "--duration", "20", "--settle", "5",
-                     "--reference", "sine:1:8", "--seed", "2", "--out", str(out), "--progress", "off"])
-    assert code == 0
-    printed = capsys.readouterr().out
-    assert "| lq_servo | rms_depth_error_m |" in printed and "| smc | unstable runs |" in printed
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["config"]["runs"] == 40 and summary["config"]["noise_std"] == list(mc.DEFAULT_NOISE)
-    runs = np.load(out / "runs.npz")
-    assert runs["factors"].shape == (40, 9)
-    for mode in ("lq_servo", "smc"):
-        table = summary["modes"][mode]
-        stable = ~runs[f"{mode}.unstable"]
-        assert table["unstable_fraction"] == pytest.approx(1 - stable.mean())
-        for name in mc.METRICS:
-            values = runs[f"{mode}.{name}"][stable]
-            assert table[name]["median"] == pytest.approx(np.median(values))
-            assert table[name]["p95"] == pytest.approx(np.quantile(values, 0.95))
-            assert table[name]["worst"] == pytest.approx(values.max())
-        assert 0 < table["rms_depth_error_m"]["median"] < 5
-        assert (out / f"noisy_run_{mode}.png").stat().st_size > 20_000
-    assert (out / "error_distribution.png").stat().st_size > 20_000
-
-
-@pytest.mark.parametrize("options, message", [
-    (["--runs", "0"], "--runs"),
-    (["--uncertainty", "1.5"], "--uncertainty"),
-    (["--uncertainty", "-0.1"], "--uncertainty"),
-    (["--noise", "0.1,0.2"], "--noise"),
-    (["--noise", "a,b,c,d"], "--noise"),
-    (["--noise", "0,0,-1,0"], "--noise"),
-    (["--reference", "wave:3"], "--reference"),
-    (["--settle", "100"], "--settle"),
-    (["--duration", "0"], "--duration"),
-])
-def test_bad_options_give_clear_errors(tmp_path, capsys, options, message):
-    code = auv_main(["montecarlo", "--runs", "2", "--out", str(tmp_path / "x"), *options])
-    err = capsys.readouterr().err
-    assert code == 2
-    assert message in err and "error" in err
-
-
-def test_noise_option_parsing():
-    assert mc.parse_noise("0") == (0.0, 0.0, 0.0, 0.0)
-    assert mc.parse_noise("0.001,0.002,0.003,0.04") == (0.001, 0.002, 0.003, 0.04)
-
-
-def test_progress_bar_draws_on_a_terminal_only():
-    import io
-
-    stream = io.StringIO()
-    bar = mc.ProgressBar("x", stream=stream, enabled=True, width=10)
-    bar(0.5)
-    bar(1.0)
-    assert "[#####.....]" in stream.getvalue() and "100.0 %" in stream.getvalue()
-    quiet = io.StringIO()
-    mc.ProgressBar("x", stream=quiet)(0.5)  # StringIO is not a terminal
-    assert quiet.getvalue() == ""
-
-
 def test_corner_draw_is_every_sign_pattern_once(model):
     draw = mc.corner_truths(0.2)
     assert draw.factors.shape == (1024, 9) and draw.input_factors.shape == (1024,)
@@ -277,17 +216,6 @@ def test_nominal_ratio_matches_a_recomputation(model, settings):
     assert "RMS / paired nominal" in mc.format_table({"lq_servo": table})
 
 
-def test_cli_corner_sweep(tmp_path, capsys):
-    code = auv_main(["montecarlo", "--draw", "corners", "--mode", "lq_servo", "--duration", "2", "--settle", "1",
-                     "--no-figures", "--progress", "off", "--out", str(tmp_path / "c")])
-    assert code == 0
-    summary = json.loads((tmp_path / "c" / "summary.json").read_text())
-    assert summary["config"]["runs"] == 1024 and summary["config"]["draw"] == "corners"
-    assert summary["modes"]["lq_servo"]["runs"] == 1024
-    assert summary["modes"]["lq_servo"]["rms_over_nominal"]["worst"] >= 1.0
-    assert "beyond 2× nominal" in capsys.readouterr().out
-
-
 @pytest.mark.filterwarnings("ignore:Badly conditioned filter coefficients")  # scipy's ss→tf on this model
 def test_required_plane_matches_a_second_method(model):
     """1/|G_zδ(jω)| by python-control against scipy.signal.freqresp of the same model."""
@@ -305,16 +233,3 @@ def test_required_plane_matches_a_second_method(model):
         required_plane(model, 1.0, 0.0)
 
 
-def test_summary_splits_runs_by_plane_authority(tmp_path):
-    code = auv_main(["montecarlo", "--runs", "30", "--mode", "lq_servo", "--reference", "sine:1.2:8",
-                     "--duration", "20", "--settle", "10", "--no-figures", "--progress", "off",
-                     "--out", str(tmp_path / "a")])
-    assert code == 0
-    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
-    split = summary["modes"]["lq_servo"]["authority"]
-    runs = np.load(tmp_path / "a" / "runs.npz")
-    required = runs["required_plane_rad"]
-    assert split["with_margin"]["runs"] == int((required <= 0.8 * 0.4).sum())
-    assert split["short_of_authority"]["runs"] == int((required > 0.4).sum())
-    assert sum(split[k]["runs"] for k in ("with_margin", "near_limit", "short_of_authority")) == 30
-    assert split["short_of_authority"]["runs"] > 0  # 1.2 m needs 0.35 rad nominally: some truths lack it

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from auv_bringup.references import parse_reference
-from auv_bringup.simulation import Scenario, simulate
+from auv_sim.simulation import Scenario, simulate
 from auv_cage_target.motions import FixedMotion, SineMotion
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle

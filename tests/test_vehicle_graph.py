@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from auv_cage_target.motions import SineMotion
-from auv_controllers.node import WATCHDOG_PERIOD
+from auv_controllers.autopilot_node import WATCHDOG_PERIOD
 from auv_dynamics.model import load_vehicle
-from auv_dynamics.node import default_vehicle_file
+from auv_dynamics.plant_node import default_vehicle_file
 from conftest import REPO, VENV_BIN
 from events import file_rows, wait_for_exit, wait_until
 from graphutil import run_foreign_lockstep

@@ -233,7 +233,7 @@ def test_ctrl_c_while_a_node_starts_is_a_stop_not_a_traceback(ros_env, library):
             proc.wait()
     assert proc.returncode == 0, out + err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
-    assert "auv_controllers.node: stopped while starting" in err  # the signal did land in the import
+    assert "auv_controllers.autopilot_node: stopped while starting" in err  # the signal did land in the import
 
 
 def test_a_signal_under_a_running_callback_stops_the_node_cleanly(ros_env):

@@ -3,7 +3,7 @@
 <package format="3">
   <name>auv_bringup</name>
   <version>0.1.0</version>
-  <description>Runner (auv run / auv launch), offline simulation, tools and reports.</description>
+  <description>The auv command: runner (auv run / auv launch), tools, reports and config/.</description>
   <maintainer email="controls@example.com">AUV controls team</maintainer>
   <license>Apache-2.0</license>
 
@@ -14,9 +14,11 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>auv_ros</exec_depend>
   <exec_depend>auv_dynamics</exec_depend>
   <exec_depend>auv_controllers</exec_depend>
   <exec_depend>auv_cage_target</exec_depend>
+  <exec_depend>auv_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

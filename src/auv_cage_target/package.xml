@@ -9,6 +9,7 @@
 
   <exec_depend>auv_dynamics</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>auv_ros</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>

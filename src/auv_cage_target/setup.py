@@ -18,12 +18,13 @@ setup(
     description="Heaving recovery-cage motion (sea state, ship RAO, tether) and its node.",
     license="Apache-2.0",
     entry_points={
+        # a Ctrl-C while the node module imports is a stop (auv_ros.entry), not a traceback
         "console_scripts": [
-            'cage = auv_cage_target.entry:main',
+            'cage = auv_ros.entry:cage',
         ],
         # composable node (`auv launch --composed`, `auv compose`): executable name -> Node class
         "auv_bringup.components": [
-            'cage = auv_cage_target.node:CageTargetNode',
+            'cage = auv_cage_target.cage_node:CageTargetNode',
         ],
     },
 )

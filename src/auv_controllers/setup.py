@@ -18,12 +18,13 @@ setup(
     description="LQ servo and sliding-mode depth autopilot and its node.",
     license="Apache-2.0",
     entry_points={
+        # a Ctrl-C while the node module imports is a stop (auv_ros.entry), not a traceback
         "console_scripts": [
-            'depth_autopilot = auv_controllers.entry:main',
+            'depth_autopilot = auv_ros.entry:depth_autopilot',
         ],
         # composable node (`auv launch --composed`, `auv compose`): executable name -> Node class
         "auv_bringup.components": [
-            'depth_autopilot = auv_controllers.node:DepthAutopilotNode',
+            'depth_autopilot = auv_controllers.autopilot_node:DepthAutopilotNode',
         ],
     },
 )

@@ -18,12 +18,13 @@ setup(
     description="Linearized and nonlinear AUV diving model and the plant node.",
     license="Apache-2.0",
     entry_points={
+        # a Ctrl-C while the node module imports is a stop (auv_ros.entry), not a traceback
         "console_scripts": [
-            'plant = auv_dynamics.entry:main',
+            'plant = auv_ros.entry:plant',
         ],
         # composable node (`auv launch --composed`, `auv compose`): executable name -> Node class
         "auv_bringup.components": [
-            'plant = auv_dynamics.node:PlantNode',
+            'plant = auv_dynamics.plant_node:PlantNode',
         ],
     },
 )

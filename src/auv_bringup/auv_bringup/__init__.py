@@ -1,1 +1,1 @@
-"""Runner (auv run / auv launch), offline simulation, tools and reports."""
+"""The auv command: runner (auv run / auv launch), tools, reports and config/."""

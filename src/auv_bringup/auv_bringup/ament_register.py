@@ -4,7 +4,9 @@ pip's editable installs (PEP 660) drop ``data_files``, so the resource marker,
 ``share/<pkg>/package.xml`` and the ``lib/<pkg>/<executable>`` layout that
 ``colcon build`` produces (and that ``ros2 run`` / ``auv run`` look up) are
 missing.  This module writes exactly that layout into the venv prefix: the
-marker file, a copy of ``package.xml`` and one symlink per console script.
+marker file, a copy of ``package.xml``, one symlink per console script and, for a
+package with a ``config/`` folder (auv_bringup), ``share/<pkg>/config`` as a symlink to
+it (as ``colcon build --symlink-install`` does: edits in the source tree are seen at once).
 
 Usage: ``python -m auv_bringup.ament_register PREFIX SRC_DIR [SRC_DIR ...]``.
 """
@@ -28,6 +30,15 @@ def register_package(prefix: Path, source_dir: Path) -> list[Path]:
     share.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(source_dir / "package.xml", share / "package.xml")
     written.append(share / "package.xml")
+    config = source_dir / "config"
+    if config.is_dir():
+        link = share / "config"
+        if link.is_symlink() or link.is_file():
+            link.unlink()
+        elif link.is_dir():
+            shutil.rmtree(link)
+        link.symlink_to(config, target_is_directory=True)
+        written.append(link)
     lib = prefix / "lib" / name
     lib.mkdir(parents=True, exist_ok=True)
     for entry in metadata.distribution(name).entry_points:

@@ -24,7 +24,7 @@ COMMANDS: dict[str, str] = {
     "bag": "auv_bringup.tools.bag",
     "report": "auv_bringup.tools.report",
     "cage": "auv_cage_target.cli",
-    "montecarlo": "auv_bringup.montecarlo",
+    "montecarlo": "auv_bringup.cmd_montecarlo",
 }
 
 

@@ -91,7 +91,7 @@ def _table(report: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from auv_bringup.paths import config_file
+    from auv_ros.paths import config_file
 
     report = design_report(str(args.vehicle or config_file("vehicle.yaml")),
                            str(args.autopilot or config_file("autopilot_paper.yaml")))

@@ -36,9 +36,9 @@ def write_csv(path: Path, result) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from auv_bringup.paths import config_file
+    from auv_ros.paths import config_file
     from auv_bringup.references import parse_reference
-    from auv_bringup.simulation import Scenario, simulate
+    from auv_sim.simulation import Scenario, simulate
     from auv_bringup.tools.figures import plot_paper_stack, plot_phase
     from auv_controllers.settings import load_settings
     from auv_dynamics.model import load_vehicle

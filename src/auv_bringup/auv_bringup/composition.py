@@ -10,7 +10,7 @@ no shared memory hop, no process wake-up), which is what makes the lockstep loop
 (benchmarks/README.md).
 
 A composable node is a ``Node`` subclass registered under the entry-point group
-:data:`GROUP` with its executable's name (``plant = auv_dynamics.node:PlantNode`` in
+:data:`GROUP` with its executable's name (``plant = auv_dynamics.plant_node:PlantNode`` in
 ``setup.py``); its constructor accepts ``rclpy.node.Node`` keyword arguments.
 
 The process ends (exit 0) on SIGINT/SIGTERM or when a node finishes (the lockstep plant at
@@ -151,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
     built = factories(specs)  # unknown components: fail before rclpy starts
     if args.cpu is not None:
         pin_to_cpu(args.cpu)
-    from auv_dynamics.ros_shell import spin_nodes
+    from auv_ros.ros_shell import spin_nodes
 
     sys.stdout.flush()
     # no global ROS arguments: each node's --ros-args are its own (cli_args), not the process's

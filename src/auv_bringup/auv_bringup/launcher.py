@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from auv_bringup.procfs import remove_unheld
-from auv_dynamics.contract import (AUTOPILOT_NODE, CAGE_ACCEL_TOPIC, CAGE_NODE, CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC,
+from auv_ros.contract import (AUTOPILOT_NODE, CAGE_ACCEL_TOPIC, CAGE_NODE, CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC,
                                    ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC, PLANT_NODE, STATE_ESTIMATE_SUFFIX)
 
 HELP = "start the node graph (config/graph.yaml): plant, autopilot, cage"
@@ -251,7 +251,7 @@ def remove_unheld_port_files(domain_id: int, shm_dir: Path = SHM_DIR) -> int:
 
 def run(args: argparse.Namespace) -> int:
     from auv_bringup.graph_config import check_node_config
-    from auv_bringup.paths import default_config_dir
+    from auv_ros.paths import default_config_dir
     from auv_bringup.runner import ensure_ament_prefix, find_executable
 
     ensure_ament_prefix()

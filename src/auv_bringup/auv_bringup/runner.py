@@ -11,6 +11,8 @@ import os
 import sys
 from pathlib import Path
 
+from auv_ros.paths import ensure_ament_prefix
+
 HELP = "start one node like `ros2 run PACKAGE EXECUTABLE [--ros-args ...]`"
 
 
@@ -42,12 +44,6 @@ def find_executable(package: str, executable: str) -> Path:
         have = sorted(p.name for p in lib.iterdir()) if lib.is_dir() else []
         raise ValueError(f"no executable '{executable}' in package '{package}' (found: {have or 'none'})")
     return path
-
-
-def ensure_ament_prefix() -> None:
-    """Set AMENT_PREFIX_PATH to this interpreter's prefix when it is not set (PyPI wheels need it)."""
-    if not os.environ.get("AMENT_PREFIX_PATH"):
-        os.environ["AMENT_PREFIX_PATH"] = sys.prefix
 
 
 def run(args: argparse.Namespace) -> int:

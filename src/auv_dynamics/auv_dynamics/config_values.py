@@ -69,25 +69,3 @@ def as_array(value: Any, shape: tuple[int, ...], source: str, key: str) -> np.nd
         raise ConfigError(source, key, "must contain only finite numbers")
     return array
 
-
-def default_config_dir() -> Path:
-    """The project's ``config/`` directory.
-
-    ``$AUV_CONFIG_DIR`` if set; else the source tree's ``config/`` (pip editable install,
-    or colcon ``--symlink-install``); else ``share/auv_bringup/config`` of an installed
-    workspace, found through the ament index (``colcon build`` installs it there).
-    """
-    import os
-
-    env = os.environ.get("AUV_CONFIG_DIR")
-    if env:
-        return Path(env)
-    source_tree = Path(__file__).resolve().parents[3] / "config"
-    if (source_tree / "vehicle.yaml").exists():
-        return source_tree
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        return Path(get_package_share_directory("auv_bringup")) / "config"
-    except (ImportError, LookupError, OSError, ValueError):
-        return source_tree

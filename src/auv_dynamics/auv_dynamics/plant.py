@@ -1,7 +1,7 @@
 """The simulated vehicle: model + integrator + plane actuator + sensor noise, one step at a time.
 
 The plant node and the offline simulation both drive this class, so a graph run
-under lockstep sim time and :func:`auv_bringup.simulation.simulate` follow the
+under lockstep sim time and :func:`auv_sim.simulation.simulate` follow the
 same arithmetic.
 """
 from __future__ import annotations

@@ -461,7 +461,7 @@ def _play(args: argparse.Namespace) -> int:
     from rclpy.executors import ExternalShutdownException
     from rosbags.rosbag2 import Reader
 
-    from auv_dynamics.ros_shell import flush_publishers
+    from auv_ros.ros_shell import flush_publishers
 
     from auv_bringup.tools.msgutil import MessageTypeError, get_message_class
     from auv_bringup.tools.rosutil import full_name, sleep, tool_node

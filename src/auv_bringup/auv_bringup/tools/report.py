@@ -219,7 +219,7 @@ def make_report(source: str | Path, out: str | Path, *, settle: float = 30.0,
     import numpy as np
 
     from auv_bringup.tools import figures
-    from auv_bringup.tools.metrics import run_summary
+    from auv_sim.metrics import run_summary
 
     run = load_run(source, depth_offset)
     out = Path(out)

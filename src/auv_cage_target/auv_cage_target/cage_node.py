@@ -20,7 +20,7 @@ float).  Under sim time the clock starts at 0 and the series is a pure function 
 Topics: ``/cage/odometry`` (nav_msgs/Odometry: ``pose.pose.position.z`` depth m
 down, ``twist.twist.linear.z`` heave rate m/s, frames ``odom_ned`` / ``cage_frd``)
 and ``/cage/accel`` (geometry_msgs/AccelStamped: ``accel.linear.z`` m/s²), both with
-:data:`auv_dynamics.qos.PUBLISH_QOS`; ``/diagnostics``.
+:data:`auv_ros.qos.PUBLISH_QOS`; ``/diagnostics``.
 """
 from __future__ import annotations
 
@@ -37,11 +37,11 @@ from rosgraph_msgs.msg import Clock
 
 from auv_cage_target.motions import (PARAMETERS, CageMotion, ParameterSpec, make_motion,
                                      validate_parameters)
-from auv_dynamics.contract import (CAGE_ACCEL_TOPIC, CAGE_FRAME_FRD, CAGE_NODE,
+from auv_ros.contract import (CAGE_ACCEL_TOPIC, CAGE_FRAME_FRD, CAGE_NODE,
                                    CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC, WORLD_FRAME_NED)
 from auv_dynamics.errors import ConfigError
-from auv_dynamics.qos import CLOCK_QOS, PUBLISH_QOS
-from auv_dynamics.ros_shell import (Diagnostics, float_descriptor, int_descriptor,
+from auv_ros.qos import CLOCK_QOS, PUBLISH_QOS
+from auv_ros.ros_shell import (Diagnostics, float_descriptor, int_descriptor,
                                     plain_descriptor, set_result, spin_node)
 
 PARAMETER_SOURCE = f"{CAGE_NODE} parameters"

@@ -17,8 +17,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 
-from auv_dynamics.contract import DIAGNOSTICS_TOPIC
-from auv_dynamics.qos import DIAGNOSTICS_QOS
+from auv_ros.contract import DIAGNOSTICS_TOPIC
+from auv_ros.qos import DIAGNOSTICS_QOS
 
 LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
           "ERROR": DiagnosticStatus.ERROR, "STALE": DiagnosticStatus.STALE}

@@ -1,12 +1,12 @@
-"""``auv montecarlo``: robustness of the depth autopilot (the paper's section 4.4, and beyond).
+"""Monte-Carlo robustness study of the depth autopilot (the paper's section 4.4, and beyond).
 
 N closed-loop runs, each with its own *truth*: the design (vehicle-file) model with every
 hydrodynamic entry of MM and AA (:data:`~auv_dynamics.model.HYDRODYNAMIC_ENTRIES`)
 multiplied by ``1 + U(−u, u)`` and the plane derivative M_δ by ``1 + U(−u_δ, u_δ)``,
 white sensor noise on the measured [q, θ, w, z], and the autopilot designed on the
-nominal model.  All N runs go through :func:`auv_bringup.simulation.run_loop` at once
+nominal model.  All N runs go through :func:`auv_sim.simulation.run_loop` at once
 (one batch of N vehicles, the same step code as ``auv sim`` and the ROS graph), so run
-``i`` of the batch equals :func:`~auv_bringup.simulation.simulate` of the single scenario
+``i`` of the batch equals :func:`~auv_sim.simulation.simulate` of the single scenario
 with truth ``i`` and ``PlantSettings(run_index=i)``.
 
 Per-run metrics (reduced step by step, so no (steps × runs × 4) history is kept):
@@ -15,7 +15,7 @@ Per-run metrics (reduced step by step, so no (steps × runs × 4) history is kep
   window (``--settle``), true depth (not the measured one);
 * ``plane_rms_rad``, ``saturation_fraction`` (time with |δ| ≥ 0.999·limit),
   ``plane_rate_rms_rad_s`` (RMS of Δδ/Δt): of the commanded plane over the whole run.
-  Same definitions as :mod:`auv_bringup.tools.metrics`.
+  Same definitions as :mod:`auv_sim.metrics`.
 
 A run is **unstable** when, at any step, its state is not finite or |e| exceeds
 ``--divergence`` (50 m), or when its error grows: the peak |e| of the last quarter of
@@ -37,8 +37,6 @@ import numpy as np
 from tqdm import tqdm
 
 from auv_cage_target.motions import SineMotion
-
-HELP = "Monte-Carlo robustness study: N perturbed truths + sensor noise, batched; summary.json + figures"
 
 MODES = ("lq_servo", "smc")
 DEFAULT_NOISE = (0.001, 0.001, 0.005, 0.02)
@@ -130,7 +128,7 @@ class MetricsRecorder:
         self.progress = progress
 
     def start(self, times_ns: np.ndarray, cage, batch_shape: tuple[int, ...]) -> None:
-        from auv_bringup.tools.metrics import SATURATION_TOLERANCE
+        from auv_sim.metrics import SATURATION_TOLERANCE
 
         n = len(times_ns)
         shape = batch_shape
@@ -233,8 +231,8 @@ class Study:
             self.truths = self.draw.truths(self.design_model)
 
     def scenario(self, mode: str, run: int | None = None):
-        """The :class:`~auv_bringup.simulation.Scenario` of the batch, or of run ``run`` alone."""
-        from auv_bringup.simulation import Scenario
+        """The :class:`~auv_sim.simulation.Scenario` of the batch, or of run ``run`` alone."""
+        from auv_sim.simulation import Scenario
 
         settings = self.autopilot.with_changes(mode=mode)
         if run is None:
@@ -275,7 +273,7 @@ class Study:
 
     def _run_shard(self, mode: str, first: int, stop: int, progress, keep_run: int | None) -> dict:
         """Runs ``first`` … ``stop − 1`` as one batch."""
-        from auv_bringup.simulation import run_loop
+        from auv_sim.simulation import run_loop
         from auv_controllers.autopilot import DepthAutopilot
         from auv_dynamics.plant import Plant
 
@@ -466,278 +464,3 @@ def format_table(tables: dict[str, dict]) -> str:
             lines.append(f"| {mode} | RMS / paired nominal | " + " | ".join(cells) + " |")
             lines.append(f"| {mode} | beyond 2× nominal | {ratio['beyond_2x']} / {table['runs']} | | |")
     return "\n".join(lines)
-
-
-# -- progress bar ---------------------------------------------------------------------
-BAR_ROWS = 20
-"""Screen rows told to tqdm (its own fallback); one bar uses the first."""
-
-
-class ProgressBar:
-    """``[#####.....]  50.0 %  lq_servo  1.2 s`` on a terminal (stderr), drawn by tqdm; silent otherwise.
-
-    Parameters
-    ----------
-    label : str
-        What runs, shown after the percentage.
-    stream : file-like, optional
-        Where to draw (default ``sys.stderr``).
-    enabled : bool or None
-        True: draw; False: never; None: only if ``stream`` is a terminal (``--progress auto``).
-    width : int
-        Characters of the bar between the brackets.
-    """
-
-    def __init__(self, label: str, stream: TextIO | None = None, enabled: bool | None = None,
-                 width: int = 30) -> None:
-        # tqdm's disable=None is "disable unless the stream is a terminal". ncols and nrows
-        # given: tqdm then never asks the terminal its size (a 0 x 0 pty made it draw nothing)
-        # and never trims the line (40 columns hold percentage, spacing and elapsed time).
-        self._bar = tqdm(total=1.0, desc=label, file=sys.stderr if stream is None else stream,
-                         disable=None if enabled is None else not enabled, ascii=".#", leave=True,
-                         bar_format="[{bar:%d}] {percentage:5.1f} %%  {desc}  {elapsed_s:6.1f} s" % width,
-                         ncols=width + len(label) + 40, nrows=BAR_ROWS)
-
-    def __call__(self, fraction: float) -> None:
-        """Draw the bar at ``fraction`` (0..1) of the run; at 1 finish the line."""
-        if self._bar.disable:
-            return
-        self._bar.n = fraction
-        self._bar.refresh()  # every call draws: about 50 calls over a run
-        if fraction >= 1.0:
-            self._bar.close()
-
-
-# -- figures --------------------------------------------------------------------------
-def plot_distribution(results: dict[str, dict], path: Path, title: str) -> Path:
-    """Histograms of RMS and peak depth error per mode, and the |e|(t) envelope (median, p95, max)."""
-    from auv_bringup.tools.figures import _pyplot, _save
-
-    plt = _pyplot()
-    fig, axes = plt.subplots(3, 1, figsize=(8, 10))
-    bins = {}
-    for name in ("rms_depth_error_m", "peak_depth_error_m"):  # common log bins for every mode
-        values = np.concatenate([r["metrics"][name][~r["unstable"]] for r in results.values()])
-        values = values[np.isfinite(values) & (values > 0)]
-        low, high = (values.min(), values.max()) if values.size else (1e-3, 1.0)
-        bins[name] = np.geomspace(low / 1.05, high * 1.05 if high > low else low * 2, 41)
-    for i, (mode, result) in enumerate(results.items()):
-        stable = ~result["unstable"]
-        color = f"C{i}"
-        for ax, name in zip(axes[:2], ("rms_depth_error_m", "peak_depth_error_m")):
-            values = result["metrics"][name][stable]
-            if values.size:
-                ax.hist(values, bins=bins[name], alpha=0.55, color=color,
-                        label=f"{mode} (median {np.median(values):.3g} m, p95 {np.percentile(values, 95):.3g} m)")
-            ax.set_xscale("log")
-        env = result["envelope"][:, stable]
-        if env.shape[1]:
-            t = result["envelope_time"]
-            axes[2].fill_between(t, np.median(env, axis=1), np.percentile(env, 95, axis=1), color=color,
-                                 alpha=0.3, label=f"{mode}: median – p95")
-            axes[2].plot(t, env.max(axis=1), color=color, linewidth=0.8, label=f"{mode}: worst")
-    unstable = ", ".join(f"{m}: {int(r['unstable'].sum())}" for m, r in results.items())
-    axes[0].set_title(f"stable runs only (unstable runs: {unstable})", fontsize="small")
-    axes[0].set_xlabel("RMS depth error after settling [m]")
-    axes[1].set_xlabel("peak |depth error| after settling [m]")
-    for ax in axes[:2]:
-        ax.set_ylabel("runs")
-    axes[2].set_xlabel("time [s]")
-    axes[2].set_ylabel("|z − z_ref| [m]")
-    axes[2].set_yscale("log")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(loc="best", fontsize="small")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return _save(fig, path)
-
-
-def plot_noisy_run(result: dict, path: Path, title: str, plane_limit: float) -> Path:
-    """Figure-5 style: one run with noise, true and measured depth against the reference, and δ."""
-    from auv_bringup.tools.figures import _pyplot, _save
-
-    plt = _pyplot()
-    kept, t = result["kept"], result["time"]
-    state, measured = kept["state"], kept["measured"]
-    fig, axes = plt.subplots(5, 1, sharex=True, figsize=(8, 10))
-    labels = ("pitch rate q [deg/s]", "pitch θ [deg]", "heave w [m/s]")
-    for ax, col, label, scale in zip(axes[:3], (0, 1, 2), labels, (np.degrees(1.0), np.degrees(1.0), 1.0)):
-        ax.plot(t, measured[:, col] * scale, color="0.7", linewidth=0.6, label="measured")
-        ax.plot(t, state[:, col] * scale, color=f"C{col}", label="true")
-        ax.set_ylabel(label)
-    axes[3].plot(t, measured[:, 3], color="0.7", linewidth=0.6, label="measured z")
-    axes[3].plot(t, state[:, 3], color="C3", label="true z")
-    axes[3].plot(t, kept["reference"], "k--", label="reference")
-    axes[3].set_ylabel("depth [m]")
-    axes[3].invert_yaxis()
-    axes[4].plot(t, np.degrees(kept["plane"]), color="C4")
-    for sign in (-1, 1):
-        axes[4].axhline(sign * np.degrees(plane_limit), color="gray", linestyle=":", linewidth=1)
-    axes[4].set_ylabel("plane δ [deg]")
-    axes[4].set_xlabel("time [s]")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-    for ax in axes[:4]:
-        ax.legend(loc="upper right", fontsize="x-small")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return _save(fig, path)
-
-
-# -- command line ---------------------------------------------------------------------
-def parse_noise(text: str) -> tuple[float, float, float, float]:
-    """``q,theta,w,z`` standard deviations (rad/s, rad, m/s, m), or ``0`` for no noise."""
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        raise ValueError(f"--noise {text!r}: expected 4 numbers q,theta,w,z (rad/s, rad, m/s, m) or 0") from None
-    if values == [0.0]:
-        values = [0.0] * 4
-    if len(values) != 4 or not all(np.isfinite(v) and v >= 0 for v in values):
-        raise ValueError(f"--noise {text!r}: expected 4 finite values >= 0: q,theta,w,z (rad/s, rad, m/s, m) or 0")
-    return tuple(values)  # type: ignore[return-value]
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--runs", type=int, default=1000, help="number of runs N (default 1000)")
-    parser.add_argument("--mode", choices=["lq_servo", "smc", "both"], default="both")
-    parser.add_argument("--draw", choices=["uniform", "corners"], default="uniform",
-                        help="uniform: N random truths; corners: every corner of the box, 2^10 = 1024 runs "
-                             "(--runs ignored)")
-    parser.add_argument("--uncertainty", type=float, default=0.2,
-                        help="each hydrodynamic coefficient of MM and AA is multiplied by 1+U(-u,u) (default 0.2)")
-    parser.add_argument("--input-uncertainty", type=float,
-                        help="the same for the plane derivative M_delta (default: --uncertainty)")
-    parser.add_argument("--noise", default=",".join(repr(v) for v in DEFAULT_NOISE),
-                        help="sensor noise std q,theta,w,z in rad/s,rad,m/s,m, or 0 (default %(default)s)")
-    parser.add_argument("--reference", default="sine:1:8", help="step:DEPTH | sine:AMPLITUDE:PERIOD | sea_state:N")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the draw, the noise and the sea state")
-    parser.add_argument("--duration", type=float, default=60.0, help="s (default 60)")
-    parser.add_argument("--rate", type=float, default=100.0, help="step rate, Hz (default 100)")
-    parser.add_argument("--settle", type=float, default=10.0, help="s left out of the depth-error metrics")
-    parser.add_argument("--model", choices=["linear", "nonlinear"], default="linear",
-                        help="truth: linear (exact ZOH) or nonlinear (eq. 11, 13, RK4)")
-    parser.add_argument("--depth", type=float, default=10.0, help="cage mean depth, m")
-    parser.add_argument("--divergence", type=float, default=DIVERGENCE_LIMIT,
-                        help="|depth error| (m) above which a run counts as unstable")
-    parser.add_argument("--vehicle", help="vehicle file (default config/vehicle.yaml)")
-    parser.add_argument("--autopilot", help="design file (default config/autopilot.yaml)")
-    parser.add_argument("--no-feedforward", action="store_true", help="the paper's laws exactly")
-    parser.add_argument("--out", required=True, help="output directory")
-    parser.add_argument("--no-figures", action="store_true", help="summary.json and runs.npz only")
-    parser.add_argument("--workers", type=int,
-                        help="processes sharing the runs (default: one per CPU from 200 runs on; "
-                             "results are identical for any number)")
-    parser.add_argument("--progress", choices=["auto", "on", "off"], default="auto",
-                        help="progress bar on stderr (auto: when it is a terminal)")
-
-
-def build_study(args: argparse.Namespace) -> Study:
-    """Validate the options and build the study (raises ValueError naming the option)."""
-    from auv_bringup.paths import config_file
-    from auv_bringup.references import parse_reference
-    from auv_controllers.settings import load_settings
-    from auv_dynamics.model import load_vehicle
-    from auv_dynamics.plant import PlantSettings
-
-    if args.runs < 1:
-        raise ValueError(f"--runs must be >= 1, got {args.runs}")
-    if args.workers is not None and not 1 <= args.workers <= 64:
-        raise ValueError(f"--workers must be in 1..64, got {args.workers}")
-    for name in ("uncertainty", "input_uncertainty"):
-        value = getattr(args, name)
-        if value is not None and not (np.isfinite(value) and 0.0 <= value < 1.0):
-            raise ValueError(f"--{name.replace('_', '-')} must be in [0, 1) (a fraction), got {value}")
-    if not (args.duration > 0 and np.isfinite(args.duration)):
-        raise ValueError(f"--duration must be > 0 s, got {args.duration}")
-    if not (args.rate > 0 and np.isfinite(args.rate)):
-        raise ValueError(f"--rate must be > 0 Hz, got {args.rate}")
-    if not (0 <= args.settle < args.duration):
-        raise ValueError(f"--settle must be in [0, duration={args.duration}) s, got {args.settle}")
-    if not args.divergence > 0:
-        raise ValueError(f"--divergence must be > 0 m, got {args.divergence}")
-    noise = parse_noise(args.noise)
-    model = load_vehicle(args.vehicle or config_file("vehicle.yaml"))
-    settings = load_settings(args.autopilot or config_file("autopilot.yaml"))
-    settings = settings.with_changes(feedforward=not args.no_feedforward)
-    motion, start_depth = parse_reference(args.reference, args.depth, args.seed)
-    plant = PlantSettings(model_kind=args.model, step_ns=int(round(1e9 / args.rate)), noise_std=noise,
-                          noise_seed=args.seed, initial_state=(0.0, 0.0, 0.0, start_depth))
-    if args.draw == "corners":
-        draw = corner_truths(args.uncertainty, args.input_uncertainty)
-        args.runs = len(draw.input_factors)
-    else:
-        draw = draw_truths(args.runs, args.uncertainty, args.seed, args.input_uncertainty)
-    return Study(model, settings, motion, args.duration, plant, draw, args.settle, args.divergence)
-
-
-def run(args: argparse.Namespace) -> int:
-    study = build_study(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    modes = list(MODES) if args.mode == "both" else [args.mode]
-    workers = default_workers(args.runs) if args.workers is None else args.workers
-    enabled = None if args.progress == "auto" else args.progress == "on"
-    results, tables, nominals = {}, {}, {}
-    for mode in modes:
-        bar = ProgressBar(f"{mode}, {args.runs} runs", enabled=enabled)
-        results[mode] = study.run_mode(mode, progress=bar, workers=workers)
-        nominals[mode] = study.run_nominal(mode, workers)
-        tables[mode] = summarize(results[mode], nominals[mode])
-        tables[mode]["wall_time_s"] = results[mode]["wall_time_s"]
-        tables[mode]["workers"] = results[mode]["workers"]
-    if isinstance(study.motion, SineMotion):
-        from auv_controllers.design import required_plane
-
-        required = np.array([required_plane(t, study.motion.amplitude, study.motion.period) for t in study.truths])
-        limit = min(study.autopilot.plane_limit or study.design_model.plane_limit, study.design_model.plane_limit)
-        for mode in modes:
-            authority_split(tables[mode], results[mode], nominals[mode], required, limit)
-    summary = {
-        "config": {"runs": args.runs, "draw": args.draw, "modes": modes, "uncertainty": args.uncertainty,
-                   "input_uncertainty": args.uncertainty if args.input_uncertainty is None else args.input_uncertainty,
-                   "noise_std": list(study.plant.noise_std), "reference": args.reference, "seed": args.seed,
-                   "duration_s": args.duration, "rate_hz": args.rate, "settle_s": args.settle,
-                   "model": args.model, "feedforward": not args.no_feedforward,
-                   "divergence_m": args.divergence, "growth_factor": GROWTH_FACTOR, "growth_floor_m": GROWTH_FLOOR},
-        "modes": tables,
-    }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    arrays = {"factors": study.draw.factors, "input_factors": study.draw.input_factors}
-    for mode, result in results.items():
-        for name in METRICS:
-            arrays[f"{mode}.{name}"] = result["metrics"][name]
-        arrays[f"{mode}.unstable"] = result["unstable"]
-        arrays[f"{mode}.nominal_rms_depth_error_m"] = nominals[mode]["metrics"]["rms_depth_error_m"]
-    if isinstance(study.motion, SineMotion):
-        arrays["required_plane_rad"] = required
-    np.savez_compressed(out / "runs.npz", **arrays)
-    written = [out / "summary.json", out / "runs.npz"]
-    if not args.no_figures:
-        title = (f"{args.runs} runs, ±{100 * args.uncertainty:g} % coefficients, noise {args.noise}, "
-                 f"reference {args.reference}")
-        written.append(plot_distribution(results, out / "error_distribution.png", title))
-        for mode, result in results.items():
-            limit = study.autopilot.plane_limit or study.design_model.plane_limit
-            written.append(plot_noisy_run(result, out / f"noisy_run_{mode}.png",
-                                          f"{mode}: run 0 with sensor noise {args.noise} (Figure 5 style)",
-                                          min(limit, study.design_model.plane_limit)))
-    print(format_table(tables))
-    for mode in modes:
-        if "authority" in tables[mode]:
-            split = tables[mode]["authority"]
-            labels = {"with_margin": f"needs ≤ {100 * AUTHORITY_MARGIN:.0f} % of the plane limit",
-                      "near_limit": "needs up to the limit", "short_of_authority": "needs more than the limit"}
-            parts = []
-            for name, label in labels.items():
-                entry = split[name]
-                worst = entry.get("rms_over_nominal_worst")
-                parts.append(f"{label}: {entry['runs']} runs" + (
-                    "" if not entry["runs"] else f" (worst {'∞' if worst is None else f'{worst:.3g}'}× nominal, "
-                    f"{entry['beyond_2x']} beyond 2×)"))
-            print(f"{mode}, by the plane the truth needs to follow the cage — " + "; ".join(parts))
-        print(f"{mode}: {args.runs} runs in {tables[mode]['wall_time_s']:.2f} s")
-    print("wrote " + ", ".join(str(p) for p in written))
-    return 0
