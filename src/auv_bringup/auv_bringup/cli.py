@@ -1,8 +1,14 @@
 """The ``auv`` command: one entry point, one module per sub-command.
 
 Each sub-command module defines ``HELP`` (one line), ``add_arguments(parser)`` and
-``run(args) -> int``; heavy imports (rclpy, matplotlib) happen inside ``run`` so
-that ``auv --help`` stays fast.
+``run(args) -> int``, and imports what it needs at its top. The dispatcher imports only
+the module of the command given, by name (:data:`COMMANDS`, the one deliberately lazy
+import of the package, in :func:`load_command`), and does so under
+:func:`~auv_bringup.tools.stopping.stop_on_signals`: importing a module that brings rclpy,
+scipy or python-control takes 1-3 s, and a Ctrl-C or SIGTERM in that window ends the
+command with exit 0 and ``stopped while starting`` instead of a traceback. The ROS tools
+(:data:`STOPPABLE`) stay under those handlers while they run, so their waits end on the
+signal. ``auv --help`` (or an unknown command) imports every module to list them.
 """
 from __future__ import annotations
 
@@ -11,6 +17,9 @@ import faulthandler
 import importlib
 import signal
 import sys
+from types import ModuleType
+
+from auv_bringup.tools.stopping import stop_on_signals, stop_requested
 
 COMMANDS: dict[str, str] = {
     "design": "auv_bringup.cmd_design",
@@ -26,20 +35,32 @@ COMMANDS: dict[str, str] = {
     "cage": "auv_cage_target.cli",
     "montecarlo": "auv_bringup.cmd_montecarlo",
 }
+STOPPABLE = frozenset({"topic", "param"})
+"""Commands whose ``run`` works under :func:`~auv_bringup.tools.stopping.stop_on_signals`
+(its waits raise ``KeyboardInterrupt`` on a stop signal); the others restore the handlers
+they found before ``run`` (``auv bag record`` and ``auv launch`` install their own)."""
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of every sub-command whose module is installed."""
+def load_command(name: str) -> ModuleType | None:
+    """The module of sub-command ``name``; None if its package is not installed."""
+    module_name = COMMANDS[name]
+    try:
+        return importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name and module_name.startswith(exc.name):
+            return None  # sub-command not built yet
+        raise
+
+
+def build_parser(names: list[str] | None = None) -> argparse.ArgumentParser:
+    """The argument parser of the sub-commands ``names`` (default: every installed one)."""
     parser = argparse.ArgumentParser(prog="auv", description="AUV depth autopilot: design, simulation, "
                                      "ROS 2 graph runner and tools.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name, module_name in COMMANDS.items():
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name and module_name.startswith(exc.name):
-                continue  # sub-command not built yet
-            raise
+    for name in COMMANDS if names is None else names:
+        module = load_command(name)
+        if module is None:
+            continue
         command_parser = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(command_parser)
         command_parser.set_defaults(_module=module)
@@ -49,8 +70,21 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run ``auv COMMAND ...``; returns the exit code."""
     argv = sys.argv[1:] if argv is None else argv
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    name = argv[0] if argv and argv[0] in COMMANDS else None
+    try:
+        with stop_on_signals(keep=name in STOPPABLE):
+            args = build_parser(None if name is None else [name]).parse_args(argv)
+            if name in STOPPABLE:
+                return _run(args)  # a signal noted meanwhile ends it at its first wait, exit 0
+            if stop_requested():
+                print(f"auv {args.command}: stopped while starting", file=sys.stderr)
+                return 0
+        return _run(args)
+    except KeyboardInterrupt:
+        return 130
+
+
+def _run(args: argparse.Namespace) -> int:
     # `kill -USR1 <pid>` prints every thread's Python stack to stderr (diagnosing a hang)
     try:
         faulthandler.register(signal.SIGUSR1, file=sys.__stderr__, all_threads=True)

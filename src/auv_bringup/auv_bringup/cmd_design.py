@@ -5,7 +5,14 @@ import argparse
 import json
 from typing import Any
 
+import control
 import numpy as np
+
+from auv_controllers.design import design_lq, design_smc, transmission_zeros
+from auv_controllers.settings import load_settings
+from auv_dynamics.model import load_vehicle
+from auv_dynamics.states import STATE_NAMES, State
+from auv_ros.paths import config_file
 
 HELP = "print the open-loop analysis and the LQ / SMC designs (paper section 4)"
 
@@ -24,13 +31,6 @@ def _pairs(values: np.ndarray) -> list[list[float]]:
 
 def design_report(vehicle_path: str, autopilot_path: str) -> dict[str, Any]:
     """Everything ``auv design --json`` prints."""
-    import control
-
-    from auv_controllers.design import design_lq, design_smc, transmission_zeros
-    from auv_controllers.settings import load_settings
-    from auv_dynamics.model import load_vehicle
-    from auv_dynamics.states import STATE_NAMES, State
-
     model = load_vehicle(vehicle_path)
     settings = load_settings(autopilot_path)
     lq = design_lq(model, settings.rho)
@@ -91,8 +91,6 @@ def _table(report: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from auv_ros.paths import config_file
-
     report = design_report(str(args.vehicle or config_file("vehicle.yaml")),
                            str(args.autopilot or config_file("autopilot_paper.yaml")))
     print(json.dumps(report, indent=2) if args.json else _table(report))

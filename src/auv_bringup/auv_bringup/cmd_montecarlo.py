@@ -11,7 +11,6 @@ from typing import TextIO
 import numpy as np
 from tqdm import tqdm
 
-from auv_ros.paths import config_file
 from auv_bringup.references import parse_reference
 from auv_bringup.tools.figures import _pyplot, _save
 from auv_cage_target.motions import SineMotion
@@ -19,6 +18,7 @@ from auv_controllers.design import required_plane
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
+from auv_ros.paths import config_file
 from auv_sim.montecarlo import (AUTHORITY_MARGIN, DEFAULT_NOISE, DIVERGENCE_LIMIT, GROWTH_FACTOR,
                                 GROWTH_FLOOR, METRICS, MODES, Study, authority_split, corner_truths,
                                 default_workers, draw_truths, format_table, summarize)
@@ -69,8 +69,6 @@ class ProgressBar:
 # -- figures --------------------------------------------------------------------------
 def plot_distribution(results: dict[str, dict], path: Path, title: str) -> Path:
     """Histograms of RMS and peak depth error per mode, and the |e|(t) envelope (median, p95, max)."""
-    from auv_bringup.tools.figures import _pyplot, _save
-
     plt = _pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(8, 10))
     bins = {}
@@ -114,8 +112,6 @@ def plot_distribution(results: dict[str, dict], path: Path, title: str) -> Path:
 
 def plot_noisy_run(result: dict, path: Path, title: str, plane_limit: float) -> Path:
     """Figure-5 style: one run with noise, true and measured depth against the reference, and δ."""
-    from auv_bringup.tools.figures import _pyplot, _save
-
     plt = _pyplot()
     kept, t = result["kept"], result["time"]
     state, measured = kept["state"], kept["measured"]
@@ -194,12 +190,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def build_study(args: argparse.Namespace) -> Study:
     """Validate the options and build the study (raises ValueError naming the option)."""
-    from auv_ros.paths import config_file
-    from auv_bringup.references import parse_reference
-    from auv_controllers.settings import load_settings
-    from auv_dynamics.model import load_vehicle
-    from auv_dynamics.plant import PlantSettings
-
     if args.runs < 1:
         raise ValueError(f"--runs must be >= 1, got {args.runs}")
     if args.workers is not None and not 1 <= args.workers <= 64:
@@ -247,8 +237,6 @@ def run(args: argparse.Namespace) -> int:
         tables[mode]["wall_time_s"] = results[mode]["wall_time_s"]
         tables[mode]["workers"] = results[mode]["workers"]
     if isinstance(study.motion, SineMotion):
-        from auv_controllers.design import required_plane
-
         required = np.array([required_plane(t, study.motion.amplitude, study.motion.period) for t in study.truths])
         limit = min(study.autopilot.plane_limit or study.design_model.plane_limit, study.design_model.plane_limit)
         for mode in modes:

@@ -5,6 +5,14 @@ import argparse
 import csv
 from pathlib import Path
 
+from auv_bringup.references import parse_reference
+from auv_bringup.tools.figures import plot_paper_stack, plot_phase
+from auv_controllers.settings import load_settings
+from auv_dynamics.model import load_vehicle
+from auv_dynamics.plant import PlantSettings
+from auv_ros.paths import config_file
+from auv_sim.simulation import Scenario, simulate
+
 HELP = "offline closed loop (same step code as the nodes): CSV + Figure 2/3 stack + Figure 4 phase plot"
 
 
@@ -36,14 +44,6 @@ def write_csv(path: Path, result) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from auv_ros.paths import config_file
-    from auv_bringup.references import parse_reference
-    from auv_sim.simulation import Scenario, simulate
-    from auv_bringup.tools.figures import plot_paper_stack, plot_phase
-    from auv_controllers.settings import load_settings
-    from auv_dynamics.model import load_vehicle
-    from auv_dynamics.plant import PlantSettings
-
     model = load_vehicle(args.vehicle or config_file("vehicle.yaml"))
     settings = load_settings(args.autopilot or config_file("autopilot.yaml"))
     if args.plane_limit is not None and not 0 < args.plane_limit <= model.plane_limit:

@@ -19,10 +19,15 @@ The process ends (exit 0) on SIGINT/SIGTERM or when a node finishes (the lockste
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
+
+from auv_bringup.runner import DEFAULT_DOMAIN_ID
+from auv_ros.paths import ensure_ament_prefix
+from auv_ros.ros_shell import spin_nodes
 
 HELP = "run several nodes in one process (composition): --node PACKAGE EXECUTABLE [--ros-args ...] ..."
 GROUP = "auv_bringup.components"
@@ -106,8 +111,6 @@ def factories(specs: list[ComponentSpec]) -> list[tuple[str, Callable[[], object
 
 def check_cpu(cpu: int) -> None:
     """ValueError naming ``--cpu`` if ``cpu`` is not one this process may run on."""
-    import os
-
     allowed = sorted(os.sched_getaffinity(0))
     if cpu not in allowed:
         raise ValueError(f"--cpu {cpu}: not a CPU this process may run on ({allowed})")
@@ -125,8 +128,6 @@ def pin_to_cpu(cpu: int) -> None:
     ValueError
         If ``cpu`` is not one this process may run on (the message lists them).
     """
-    import os
-
     check_cpu(cpu)
     # every thread that exists already (numpy's OpenBLAS pool is started at import), then
     # this one: threads started later (rclpy, Fast DDS) inherit its mask
@@ -139,11 +140,6 @@ def pin_to_cpu(cpu: int) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import os
-
-    from auv_bringup.launcher import DEFAULT_DOMAIN_ID
-    from auv_bringup.runner import ensure_ament_prefix
-
     ensure_ament_prefix()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID)
@@ -151,7 +147,6 @@ def run(args: argparse.Namespace) -> int:
     built = factories(specs)  # unknown components: fail before rclpy starts
     if args.cpu is not None:
         pin_to_cpu(args.cpu)
-    from auv_ros.ros_shell import spin_nodes
 
     sys.stdout.flush()
     # no global ROS arguments: each node's --ros-args are its own (cli_args), not the process's

@@ -8,8 +8,13 @@ from typing import Any
 
 import yaml
 
+from auv_cage_target.motions import make_motion
+from auv_controllers.estimator import check_observable
+from auv_controllers.parameters import check_parameters
+from auv_controllers.settings import load_settings
 from auv_dynamics.config_values import load_yaml_mapping
 from auv_dynamics.errors import ConfigError
+from auv_dynamics.model import load_vehicle
 
 
 @dataclass
@@ -116,22 +121,12 @@ def check_node_config(spec: NodeSpec, config_dir: Path) -> None:
 def _check_node_config(spec: NodeSpec, config_dir: Path) -> None:
     params = spec.parameters()
     if spec.name in ("auv_plant", "depth_autopilot"):
-        from auv_dynamics.model import load_vehicle
-
         model = load_vehicle(params.get("vehicle_file") or config_dir / "vehicle.yaml")
     if spec.name == "depth_autopilot":
-        from auv_controllers.parameters import check_parameters
-        from auv_controllers.settings import load_settings
-
         design_file = params.get("autopilot_file") or config_dir / "autopilot.yaml"
         design = load_settings(design_file)
-        from auv_controllers.estimator import check_observable
 
         check_observable(model, design.measured_states, design.disturbances, str(design_file))
         check_parameters(params, model, spec.name)
     if spec.name == "cage_target":
-        try:
-            from auv_cage_target.motions import make_motion
-        except ImportError:
-            return
         make_motion(params, spec.name)

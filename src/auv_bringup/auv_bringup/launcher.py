@@ -23,13 +23,15 @@ import time
 from pathlib import Path
 from typing import Any
 
+from auv_bringup.composition import check_cpu
+from auv_bringup.graph_config import check_node_config, load_graph, parse_override
 from auv_bringup.procfs import remove_unheld
+from auv_bringup.runner import DEFAULT_DOMAIN_ID, find_executable
 from auv_ros.contract import (AUTOPILOT_NODE, CAGE_ACCEL_TOPIC, CAGE_NODE, CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC,
-                                   ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC, PLANT_NODE, STATE_ESTIMATE_SUFFIX)
+                              ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC, PLANT_NODE, STATE_ESTIMATE_SUFFIX)
+from auv_ros.paths import default_config_dir, ensure_ament_prefix
 
 HELP = "start the node graph (config/graph.yaml): plant, autopilot, cage"
-DEFAULT_DOMAIN_ID = "42"
-"""ROS_DOMAIN_ID used when the user has not set one (docs/vehicle.md, "Network exposure")."""
 NODE_STOP = (2.0, 4.0)
 """s after SIGINT: SIGTERM, then SIGKILL, for a node still running (a Python node stops in
 0.3-1.3 s; one still importing or inside DDS set-up may miss the first signal)."""
@@ -137,8 +139,6 @@ def describe_exit(code: int) -> str:
 
 def build_specs(args: argparse.Namespace, config_dir: Path):
     """The node specs to start, with the runner's parameter overrides applied."""
-    from auv_bringup.graph_config import load_graph, parse_override
-
     specs = load_graph(config_dir)
     names = [s.name for s in specs]
     if args.only:
@@ -250,16 +250,11 @@ def remove_unheld_port_files(domain_id: int, shm_dir: Path = SHM_DIR) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from auv_bringup.graph_config import check_node_config
-    from auv_ros.paths import default_config_dir
-    from auv_bringup.runner import ensure_ament_prefix, find_executable
-
     ensure_ament_prefix()
     config_dir = Path(args.config_dir) if args.config_dir else default_config_dir()
     if args.cpu is not None:
         if not args.composed:
             raise ValueError("--cpu: only with --composed (one process per node is faster unpinned)")
-        from auv_bringup.composition import check_cpu
 
         check_cpu(args.cpu)
     specs = build_specs(args, config_dir)

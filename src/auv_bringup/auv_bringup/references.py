@@ -1,7 +1,7 @@
 """Parse the ``--reference`` option of ``auv sim`` / ``auv montecarlo`` into a cage motion."""
 from __future__ import annotations
 
-from auv_cage_target.motions import CageMotion, FixedMotion, SineMotion
+from auv_cage_target.motions import CageMotion, FixedMotion, SineMotion, make_motion
 
 REFERENCE_FORMS = "step:DEPTH | sine:AMPLITUDE:PERIOD | sea_state:N"
 
@@ -28,8 +28,6 @@ def parse_reference(text: str, depth: float = 10.0, seed: int = 0) -> tuple[Cage
                 raise ValueError("period must be > 0")
             return SineMotion(depth, amplitude, period), depth
         if parts[0] == "sea_state" and len(parts) == 2:
-            from auv_cage_target.motions import make_motion
-
             motion = make_motion({"motion": "sea_state", "depth": depth, "sea_state": int(parts[1]),
                                   "seed": seed}, "--reference")
             return motion, float(motion.sample(0.0).depth)

@@ -11,9 +11,13 @@ import os
 import sys
 from pathlib import Path
 
+from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
 from auv_ros.paths import ensure_ament_prefix
 
 HELP = "start one node like `ros2 run PACKAGE EXECUTABLE [--ros-args ...]`"
+DEFAULT_DOMAIN_ID = "42"
+"""ROS_DOMAIN_ID used when the user has not set one (docs/vehicle.md, "Network exposure")."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -31,8 +35,6 @@ def find_executable(package: str, executable: str) -> Path:
         If the package is not in the ament index or has no such executable (the
         message lists the ones it has).
     """
-    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-
     try:
         prefix = Path(get_package_prefix(package))
     except PackageNotFoundError:
@@ -49,8 +51,6 @@ def find_executable(package: str, executable: str) -> Path:
 def run(args: argparse.Namespace) -> int:
     ensure_ament_prefix()
     path = find_executable(args.package, args.executable)
-    from auv_bringup.launcher import DEFAULT_DOMAIN_ID
-
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID)
     sys.stdout.flush()

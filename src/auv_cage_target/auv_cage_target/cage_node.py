@@ -37,12 +37,12 @@ from rosgraph_msgs.msg import Clock
 
 from auv_cage_target.motions import (PARAMETERS, CageMotion, ParameterSpec, make_motion,
                                      validate_parameters)
-from auv_ros.contract import (CAGE_ACCEL_TOPIC, CAGE_FRAME_FRD, CAGE_NODE,
-                                   CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC, WORLD_FRAME_NED)
 from auv_dynamics.errors import ConfigError
+from auv_ros.contract import (CAGE_ACCEL_TOPIC, CAGE_FRAME_FRD, CAGE_NODE,
+                              CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC, WORLD_FRAME_NED)
 from auv_ros.qos import CLOCK_QOS, PUBLISH_QOS
 from auv_ros.ros_shell import (Diagnostics, float_descriptor, int_descriptor,
-                                    plain_descriptor, set_result, spin_node)
+                               plain_descriptor, set_result, spin_node)
 
 PARAMETER_SOURCE = f"{CAGE_NODE} parameters"
 """``source`` of the ConfigErrors raised for bad parameter values."""

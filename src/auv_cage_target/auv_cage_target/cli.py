@@ -21,8 +21,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.signal import welch
 
 from auv_cage_target.motions import DEFAULTS, PARAMETERS, make_motion, sea_conditions
+from auv_cage_target.sea_state import SeaStateMotion, heave_statistics
+from auv_cage_target.spectrum import SEA_STATES
 from auv_dynamics.config_values import load_yaml_mapping
 from auv_dynamics.errors import ConfigError
 
@@ -103,7 +106,6 @@ def run(args: argparse.Namespace) -> int:
           f"{stats['std']:.3f} m, rate std {np.std(rate_z):.3f} m/s, accel std {np.std(accel):.3f} m/s^2, "
           f"zero-crossing period {stats['zero_crossing_period']:.2f} s")
     if params["motion"] == "sea_state":
-        from auv_cage_target.sea_state import heave_statistics
         spectral = heave_statistics(sea_conditions(params, SOURCE))
         print(f"  spectral: 4*sqrt(m0) = {spectral.significant_heave:.3f} m, T1 = "
               f"{spectral.mean_period:.2f} s, Tz = {spectral.zero_crossing_period:.2f} s, rate std "
@@ -137,9 +139,6 @@ def sea_state_table(params: Mapping[str, Any], duration: float = TABLE_DURATION)
     quadrature, and ``4·std`` and the up-crossing period of a simulated series of
     ``duration`` s sampled at 2 Hz with the given seed.
     """
-    from auv_cage_target.sea_state import SeaStateMotion, heave_statistics
-    from auv_cage_target.spectrum import SEA_STATES
-
     rows = ["| sea state | Hs (m) | T0 (s) | cage 4·√m0 (m) | cage std (m) | T1 (s) | Tz (s) | "
             "heave-rate std (m/s) | accel std (m/s²) | series 4·std (m) | series Tz (s) |",
             "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -163,7 +162,6 @@ def plot_series(t: np.ndarray, depth: np.ndarray, params: Mapping[str, Any], pat
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from scipy.signal import welch
 
     fig, (ax_t, ax_s) = plt.subplots(2, 1, figsize=(9.0, 7.0))
     ax_t.plot(t, depth, lw=0.8)

@@ -14,42 +14,18 @@ import csv
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
+from auv_cage_target.sample import CageMotion, CageSample
+from auv_cage_target.sea_state import SeaConditions, SeaStateMotion
+from auv_cage_target.ship import BoxHull
+from auv_cage_target.spectrum import sea_state_parameters
+from auv_cage_target.tether import Tether
 from auv_dynamics.config_values import as_float
 from auv_dynamics.errors import ConfigError
-
-if TYPE_CHECKING:
-    from auv_cage_target.sea_state import SeaConditions
-
-
-@dataclass(frozen=True)
-class CageSample:
-    """Cage kinematics at one or more times.
-
-    Attributes
-    ----------
-    depth : float or ndarray
-        m, NED, positive down.
-    heave_rate : float or ndarray
-        m/s, d(depth)/dt.
-    heave_acceleration : float or ndarray
-        m/s², d²(depth)/dt².
-    """
-
-    depth: np.ndarray | float
-    heave_rate: np.ndarray | float
-    heave_acceleration: np.ndarray | float
-
-
-class CageMotion(Protocol):
-    """Anything that gives the cage's kinematics at time ``t`` (s)."""
-
-    def sample(self, t: np.ndarray | float) -> CageSample:
-        """Cage depth, heave rate and acceleration at ``t``."""
-        ...
 
 
 @dataclass(frozen=True)
@@ -122,8 +98,6 @@ class ReplayMotion:
     """
 
     def __init__(self, time: np.ndarray, depth: np.ndarray) -> None:
-        from scipy.interpolate import CubicSpline
-
         self.time = np.asarray(time, dtype=float)
         self.depth = np.asarray(depth, dtype=float)
         if self.time.ndim != 1 or self.time.shape != self.depth.shape or self.time.size < 2:
@@ -408,18 +382,12 @@ def make_motion(params: Mapping[str, Any], source: str) -> CageMotion:
         return SineMotion(depth, values["heave_amplitude"], values["heave_period"])
     if motion == "replay":
         return ReplayMotion.from_csv(values["replay_file"], source)
-    from auv_cage_target.sea_state import SeaStateMotion
     return SeaStateMotion(depth, sea_conditions(values, source), values["n_components"],
                           values["seed"])
 
 
 def sea_conditions(params: Mapping[str, Any], source: str) -> SeaConditions:
     """The :class:`~auv_cage_target.sea_state.SeaConditions` of a (validated) parameter mapping."""
-    from auv_cage_target.sea_state import SeaConditions
-    from auv_cage_target.ship import BoxHull
-    from auv_cage_target.spectrum import sea_state_parameters
-    from auv_cage_target.tether import Tether
-
     values = validate_parameters(params, source)
     if values["sea_state"] == 0:
         hs, t0 = values["significant_wave_height"], values["modal_period"]

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from auv_cage_target.motions import CageSample
+from auv_cage_target.sample import CageSample
 from auv_cage_target.ship import BoxHull, tip_heave_rao
 from auv_cage_target.spectrum import deep_water_wavenumber, encounter_frequency, wave_spectrum
 from auv_cage_target.tether import Tether

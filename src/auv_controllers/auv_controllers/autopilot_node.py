@@ -36,22 +36,22 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 
-from auv_controllers.cage_predictor import CagePredictor
 from auv_controllers.autopilot import DepthAutopilot
+from auv_controllers.cage_predictor import CagePredictor
 from auv_controllers.internal_model import design_internal_model
 from auv_controllers.settings import AutopilotSettings, load_settings
-from auv_ros import trace
 from auv_dynamics.actuator import limit_plane
-from auv_ros.cdr import create_decoded_subscription
-from auv_ros.contract import (AUTOPILOT_NODE, BODY_FRAME_FRD, CAGE_ODOMETRY_TOPIC, ODOMETRY_TOPIC,
-                                   PLANE_COMMAND_TOPIC, STATE_ESTIMATE_SUFFIX, WORLD_FRAME_NED)
-from auv_ros.paths import default_config_dir
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import OdometryFields, pitch_quaternion, state_from_fields
+from auv_dynamics.states import State
+from auv_ros import trace
+from auv_ros.cdr import create_decoded_subscription
+from auv_ros.contract import (AUTOPILOT_NODE, BODY_FRAME_FRD, CAGE_ODOMETRY_TOPIC, ODOMETRY_TOPIC,
+                              PLANE_COMMAND_TOPIC, STATE_ESTIMATE_SUFFIX, WORLD_FRAME_NED)
+from auv_ros.paths import default_config_dir
 from auv_ros.qos import LOOP_QOS, PUBLISH_QOS, subscription_qos
 from auv_ros.ros_shell import Diagnostics, float_descriptor, plain_descriptor, set_result, spin_node
-from auv_dynamics.states import State
 
 UNKNOWN_VARIANCE = 1e6
 """Covariance diagonal of the ~/state_estimate entries the filter does not estimate (x, y, roll, ...)."""

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import control
 import numpy as np
 
 from auv_controllers.reference import zoh
@@ -233,8 +234,6 @@ class DivingEstimator:
         """
         key = max(1, int(round(step_ns / GAIN_RESOLUTION_NS)))
         if key not in self._gains:
-            import control  # local: keep module import light
-
             h = key * GAIN_RESOLUTION_NS
             ad, _ = self.discretize(h)
             qd = np.diag(self._process_density() * h * 1e-9)

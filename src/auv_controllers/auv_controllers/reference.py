@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
+import control
 import numpy as np
 from scipy.linalg import expm
 
@@ -253,8 +254,6 @@ class FeasibleReference:
 
     def __init__(self, model: VehicleModel, bandwidth: float, damping: float, tracking_rho: float,
                  plane_limit: float, plane_rate_limit: float) -> None:
-        import control  # local: keep module import light
-
         self.model = model
         self.inverse = ReferenceModel(model, bandwidth, damping)
         q = np.zeros((4, 4))

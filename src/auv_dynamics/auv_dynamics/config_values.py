@@ -68,4 +68,3 @@ def as_array(value: Any, shape: tuple[int, ...], source: str, key: str) -> np.nd
     if not np.all(np.isfinite(array)):
         raise ConfigError(source, key, "must contain only finite numbers")
     return array
-

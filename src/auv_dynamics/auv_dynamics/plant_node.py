@@ -24,18 +24,18 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
-from auv_ros.contract import (BODY_FRAME_FRD, CLOCK_TOPIC, ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC,
-                                   PLANT_NODE, WORLD_FRAME_NED)
-from auv_ros import trace
-from auv_ros.cdr import create_decoded_subscription
-from auv_ros.paths import default_config_dir
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import fields_from_state
 from auv_dynamics.plant import MODEL_KINDS, Plant, PlantSettings
+from auv_ros import trace
+from auv_ros.cdr import create_decoded_subscription
+from auv_ros.contract import (BODY_FRAME_FRD, CLOCK_TOPIC, ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC,
+                              PLANT_NODE, WORLD_FRAME_NED)
+from auv_ros.paths import default_config_dir
 from auv_ros.qos import CLOCK_QOS, LOOP_QOS, PUBLISH_QOS
 from auv_ros.ros_shell import (Diagnostics, float_descriptor, int_descriptor, plain_descriptor,
-                                    set_result, spin_node)
+                               set_result, spin_node)
 
 NOISE_NAMES = ("noise_std_q", "noise_std_theta", "noise_std_w", "noise_std_z")
 MAX_CATCH_UP = 0.5

@@ -19,6 +19,7 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.subscription import Subscription
+from rosbags.typesys import Stores, get_typestore
 
 _TYPESTORE = None
 
@@ -27,8 +28,6 @@ def typestore():
     """The ``rosbags`` type store of ROS 2 Jazzy (built once per process)."""
     global _TYPESTORE
     if _TYPESTORE is None:
-        from rosbags.typesys import Stores, get_typestore
-
         _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
     return _TYPESTORE
 

@@ -46,7 +46,7 @@ def default_config_dir() -> Path:
         raise ValueError(f"package '{CONFIG_PACKAGE}' not found in the ament index "
                          f"(AMENT_PREFIX_PATH={os.environ.get('AMENT_PREFIX_PATH', '')!r}): "
                          f"run `make setup` or `colcon build`, or set {CONFIG_ENV}") from None
-    return share / "config"
+    return (share / "config").resolve()  # make setup links it: name the source tree's files
 
 
 def config_file(name: str, config_dir: str | Path | None = None) -> Path:

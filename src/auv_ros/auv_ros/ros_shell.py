@@ -1,7 +1,11 @@
 """Small rclpy helpers shared by the three nodes: diagnostics, descriptors, main idiom."""
 from __future__ import annotations
 
+import gc
+import os
+import signal
 import sys
+import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -12,8 +16,10 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rcl_interfaces.srv import ListParameters
 # rclpy 7.1 re-exports its C extension's RCLError (a RuntimeError) from this module only
 from rclpy.action.server import RCLError
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.task import Future
 
@@ -122,10 +128,6 @@ def flush_publishers(nodes: Sequence[Node], timeout: float = FLUSH_TIMEOUT) -> b
     of a composed lockstep run (1400 steps/s) lost up to 320 of 500 messages per topic of
     a recording. Returns False if ``timeout`` (s, over all publishers) ran out first.
     """
-    import time
-
-    from rclpy.duration import Duration
-
     deadline = time.monotonic() + timeout
     for node in nodes:
         for publisher in list(node.publishers):
@@ -180,10 +182,6 @@ def spin_nodes(factories: Sequence[tuple[str, Callable[[], Node]]], args: list[s
         plant at ``end_time``), 1 if a node failed to start (the nodes built so far are
         destroyed).
     """
-    import gc
-    import os
-    import signal
-
     executor_kind = os.environ.get("AUV_EXECUTOR", executor_kind)
     # Our own SIGINT/SIGTERM handlers, not rclpy's: rclpy's shut the context down at once,
     # under a running callback, whose next publish then raised "publisher's context is
@@ -205,10 +203,8 @@ def spin_nodes(factories: Sequence[tuple[str, Callable[[], Node]]], args: list[s
             check_overrides_declared(nodes[-1])
         name = ""
         if executor_kind == "events":
-            from rclpy.experimental import EventsExecutor
             executor = EventsExecutor()
         else:
-            from rclpy.executors import SingleThreadedExecutor
             executor = SingleThreadedExecutor()
         for node in nodes:
             executor.add_node(node)

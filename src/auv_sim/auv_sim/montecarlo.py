@@ -25,18 +25,23 @@ are masked: the table's median / 95th percentile / worst are over the stable run
 """
 from __future__ import annotations
 
-import argparse
-import json
-import sys
+import itertools
+import multiprocessing
+import os
+import pickle
 import time
+import traceback
+import warnings
 from dataclasses import dataclass, field, replace
-from pathlib import Path
-from typing import TextIO
 
 import numpy as np
-from tqdm import tqdm
+from threadpoolctl import threadpool_limits
 
-from auv_cage_target.motions import SineMotion
+from auv_controllers.autopilot import DepthAutopilot
+from auv_dynamics.model import HYDRODYNAMIC_ENTRIES
+from auv_dynamics.plant import Plant
+from auv_sim.metrics import SATURATION_TOLERANCE
+from auv_sim.simulation import Scenario, run_loop
 
 MODES = ("lq_servo", "smc")
 DEFAULT_NOISE = (0.001, 0.001, 0.005, 0.02)
@@ -78,8 +83,6 @@ def draw_truths(runs: int, uncertainty: float, seed: int, input_uncertainty: flo
 
     Run 0 of a draw does not depend on N: factors are drawn run by run (row-major).
     """
-    from auv_dynamics.model import HYDRODYNAMIC_ENTRIES
-
     u_input = uncertainty if input_uncertainty is None else input_uncertainty
     rng = np.random.default_rng(seed)
     raw = rng.uniform(-1.0, 1.0, (runs, len(HYDRODYNAMIC_ENTRIES) + 1))
@@ -92,10 +95,6 @@ def corner_truths(uncertainty: float, input_uncertainty: float | None = None) ->
     2^(n+1) runs (1024 for the nine entries and M_δ) in ``itertools.product`` order of the
     signs (−1 before +1, the last column M_δ): the extremes a uniform draw rarely reaches.
     """
-    import itertools
-
-    from auv_dynamics.model import HYDRODYNAMIC_ENTRIES
-
     u_input = uncertainty if input_uncertainty is None else input_uncertainty
     signs = np.array(list(itertools.product((-1.0, 1.0), repeat=len(HYDRODYNAMIC_ENTRIES) + 1)))
     return Draw(1.0 + uncertainty * signs[:, :-1], 1.0 + u_input * signs[:, -1])
@@ -128,8 +127,6 @@ class MetricsRecorder:
         self.progress = progress
 
     def start(self, times_ns: np.ndarray, cage, batch_shape: tuple[int, ...]) -> None:
-        from auv_sim.metrics import SATURATION_TOLERANCE
-
         n = len(times_ns)
         shape = batch_shape
         self.n_steps = n
@@ -232,8 +229,6 @@ class Study:
 
     def scenario(self, mode: str, run: int | None = None):
         """The :class:`~auv_sim.simulation.Scenario` of the batch, or of run ``run`` alone."""
-        from auv_sim.simulation import Scenario
-
         settings = self.autopilot.with_changes(mode=mode)
         if run is None:
             return Scenario(self.design_model, settings, self.motion, self.duration, plant=self.plant,
@@ -251,8 +246,6 @@ class Study:
         BLAS runs single-threaded meanwhile (:data:`BLAS_THREADS`): the parallelism is the
         processes.
         """
-        from threadpoolctl import threadpool_limits
-
         start = time.perf_counter()
         shards = shard_bounds(len(self.truths), workers)
         with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):  # inherited by the forked workers
@@ -273,10 +266,6 @@ class Study:
 
     def _run_shard(self, mode: str, first: int, stop: int, progress, keep_run: int | None) -> dict:
         """Runs ``first`` … ``stop − 1`` as one batch."""
-        from auv_sim.simulation import run_loop
-        from auv_controllers.autopilot import DepthAutopilot
-        from auv_dynamics.plant import Plant
-
         scenario = self.scenario(mode)
         plant = Plant(self.truths[first:stop], replace(scenario.plant, run_index=first))
         autopilot = DepthAutopilot(scenario.design_model, scenario.autopilot, scenario.plant.step_ns)
@@ -288,8 +277,6 @@ class Study:
 
 def default_workers(runs: int) -> int:
     """Processes for ``runs`` runs: one per CPU (at most 8), one below 200 runs (a fork costs more)."""
-    import os
-
     return 1 if runs < MIN_RUNS_PER_WORKER * 2 else max(1, min(8, os.cpu_count() or 1, runs // MIN_RUNS_PER_WORKER))
 
 
@@ -312,10 +299,6 @@ def shard_bounds(runs: int, workers: int) -> list[tuple[int, int]]:
 
 def _run_forked(study: Study, mode: str, shards: list[tuple[int, int]], progress, keep_run: int | None) -> dict:
     """Shard 0 here (with the progress bar), the others in forked children; results merged in run order."""
-    import multiprocessing
-    import pickle
-    import warnings
-
     context = multiprocessing.get_context("fork")  # the study and its imports are inherited, not re-imported
     children = []
     for first, stop in shards[1:]:
@@ -348,9 +331,6 @@ def _run_forked(study: Study, mode: str, shards: list[tuple[int, int]], progress
 
 
 def _shard_child(study: Study, mode: str, first: int, stop: int, keep_run: int | None, writer) -> None:
-    import pickle
-    import traceback
-
     try:
         payload = ("ok", study._run_shard(mode, first, stop, None, keep_run))
     except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises

@@ -18,6 +18,24 @@ import time
 from pathlib import Path
 from typing import Any
 
+import rclpy
+import yaml
+from ament_index_python.packages import get_package_share_directory
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+from rosbags.rosbag2 import Reader, ReaderError
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from auv_bringup.tools.bagfile import CheckpointWriter, reindex
+from auv_bringup.tools.msgutil import (MessageTypeError, get_message_class, matching_subscription_qos,
+                                       qos_to_rosbags)
+from auv_bringup.tools.rosutil import full_name, run_stoppable, sleep, tool_node
+from auv_ros.ros_shell import flush_publishers
+
 HELP = "Record, inspect and play rosbag2 bags (like 'ros2 bag'), crash-safe recording."
 
 
@@ -81,8 +99,6 @@ def run(args: argparse.Namespace) -> int:
     (:func:`auv_bringup.tools.rosutil.run_stoppable`); ``record`` installs its own handlers.
     """
     if args.verb == "play":
-        from auv_bringup.tools.rosutil import run_stoppable
-
         return run_stoppable(_play, args)
     return {"record": _record, "info": _info, "reindex": _reindex}[args.verb](args)
 
@@ -99,8 +115,6 @@ def ensure_type(typestore: Any, msgtype: str) -> None:
     The Jazzy store already has the standard types; a project type is read from
     ``share/<pkg>/msg/<Type>.msg`` through the ament index.
     """
-    from rosbags.typesys import get_types_from_msg
-
     pending = [msgtype]
     for _ in range(100):
         if not pending:
@@ -109,7 +123,6 @@ def ensure_type(typestore: Any, msgtype: str) -> None:
         if name in typestore.fielddefs:
             pending.pop()
             continue
-        from ament_index_python.packages import get_package_share_directory
 
         pkg, kind, tname = name.split("/")
         text = (Path(get_package_share_directory(pkg)) / kind / f"{tname}.msg").read_text()
@@ -183,9 +196,6 @@ class Recorder:
 
     def scan(self) -> None:
         """Subscribe to every wanted topic that has a publisher now."""
-        from auv_bringup.tools.msgutil import (MessageTypeError, get_message_class,
-                                               matching_subscription_qos, qos_to_rosbags)
-
         holding = self.holding()
         for topic, types in self.node.get_topic_names_and_types():
             if not self.wanted(topic) or (holding and topic in self.hold):
@@ -229,16 +239,6 @@ def _record(args: argparse.Namespace) -> int:
         return _err("record", f"output folder '{out}' already exists")
     if args.flush_period <= 0:
         return _err("record", "--flush-period must be > 0")
-
-    import rclpy
-    from rclpy.clock import Clock, ClockType
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.experimental import EventsExecutor
-    from rclpy.task import Future
-    from rosbags.typesys import Stores, get_typestore
-
-    from auv_bringup.tools.bagfile import CheckpointWriter
-    from auv_bringup.tools.rosutil import full_name, tool_node
 
     writer = CheckpointWriter(out, args.storage)
     writer.open()
@@ -347,8 +347,6 @@ def _size(nbytes: int) -> str:
 
 def bag_info_text(bag: Path) -> str:
     """The text of ``auv bag info`` (the layout of ``ros2 bag info``)."""
-    from rosbags.rosbag2 import Reader
-
     with Reader(bag) as reader:
         files = [bag / Path(name).name for name in _bag_info(bag)["relative_file_paths"]]
         size = sum(p.stat().st_size for p in files if p.exists())
@@ -380,8 +378,6 @@ def bag_info_text(bag: Path) -> str:
 
 
 def _bag_info(bag: Path) -> dict[str, Any]:
-    import yaml
-
     return yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
 
 
@@ -394,7 +390,6 @@ def _info(args: argparse.Namespace) -> int:
     if not (bag / "metadata.yaml").exists():
         return _err("info", f"'{bag}' has no metadata.yaml; if its recorder was killed, "
                     f"run 'auv bag reindex {bag}'")
-    from rosbags.rosbag2 import ReaderError
 
     try:
         print(bag_info_text(bag))
@@ -404,8 +399,6 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _reindex(args: argparse.Namespace) -> int:
-    from auv_bringup.tools.bagfile import reindex
-
     try:
         counts = reindex(args.bag_path)
     except (ValueError, OSError) as exc:
@@ -431,8 +424,6 @@ that; KEEP_LAST never blocks the player, and the depth does not enter QoS matchi
 
 def _qos_from_offered(offered: list[Any]) -> Any:
     """A publisher QoS reproducing the recorded publishers' reliability and durability."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
     reliable = all(q.reliability.name != "BEST_EFFORT" for q in offered)
     transient = bool(offered) and all(q.durability.name == "TRANSIENT_LOCAL" for q in offered)
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PLAY_HISTORY_DEPTH,
@@ -457,14 +448,6 @@ def _play(args: argparse.Namespace) -> int:
         return _err("play", f"'{bag}' has no metadata.yaml; run 'auv bag reindex {bag}' first")
     if args.rate <= 0:
         return _err("play", "--rate must be > 0")
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rosbags.rosbag2 import Reader
-
-    from auv_ros.ros_shell import flush_publishers
-
-    from auv_bringup.tools.msgutil import MessageTypeError, get_message_class
-    from auv_bringup.tools.rosutil import full_name, sleep, tool_node
 
     wanted = None if args.topics is None else {full_name(t) for t in args.topics}
     with Reader(bag) as reader:
@@ -488,8 +471,6 @@ def _play(args: argparse.Namespace) -> int:
                 cls, c.topic, _qos_from_offered(c.ext.offered_qos_profiles))
         clock_pub = None
         if args.clock is not None and "/clock" not in publishers:
-            from rosgraph_msgs.msg import Clock as ClockMsg
-            from rclpy.qos import QoSProfile
             clock_pub = node.create_publisher(ClockMsg, "/clock", QoSProfile(depth=10))
         if args.wait_for_subscribers is not None:
             print(f"Waiting up to {args.wait_for_subscribers:g} s for a subscriber on each of "
@@ -520,7 +501,6 @@ def _play(args: argparse.Namespace) -> int:
                             raise ExternalShutdownException()
                         now = time.monotonic()
                         if clock_pub is not None and now >= next_clock:
-                            from rosgraph_msgs.msg import Clock as ClockMsg
                             bag_ns = t0 + int((now - wall0) * args.rate * 1e9)
                             msg = ClockMsg()
                             msg.clock.sec, msg.clock.nanosec = divmod(bag_ns, 1_000_000_000)

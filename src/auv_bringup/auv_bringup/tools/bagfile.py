@@ -26,17 +26,20 @@ from __future__ import annotations
 
 import os
 import shutil
+import sqlite3
 import struct
 from collections import defaultdict
 from io import StringIO
 from pathlib import Path
 from typing import Any
 
+import yaml
 from rosbags.interfaces import ConnectionExtRosbag2
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.rosbag2.metadata import dump_qos_v8, dump_qos_v9
-from rosbags.rosbag2.storage_mcap import McapWriter
+from rosbags.rosbag2.metadata import dump_qos_v8, dump_qos_v9, parse_qos
+from rosbags.rosbag2.storage_mcap import McapWriter, decompress, get_qos
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+from rosbags.typesys import Stores, get_typestore
 from ruamel.yaml import YAML
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
@@ -214,8 +217,6 @@ def scan_mcap(path: Path) -> tuple[dict[int, tuple[str, str, str]], dict[int, tu
     encoding, metadata bytes)}, messages [(channel id, log time ns, data)]). A
     chunk that is cut off or whose CRC is wrong ends the scan.
     """
-    from rosbags.rosbag2.storage_mcap import decompress
-
     data = path.read_bytes()
     if not data.startswith(_MAGIC):
         raise ValueError(f"{path} is not an MCAP file")
@@ -267,9 +268,6 @@ def reindex(bag: Path | str) -> dict[str, int]:
     for MCAP, when the file's end is torn. Returns {topic: message count} of the
     repaired bag. The original storage file is kept as ``<name>.orig``.
     """
-    from rosbags.rosbag2.storage_mcap import get_qos
-    from rosbags.typesys import Stores, get_typestore
-
     bag = Path(bag)
     mcaps = sorted(bag.glob("*.mcap"))
     dbs = sorted(bag.glob("*.db3"))
@@ -278,7 +276,6 @@ def reindex(bag: Path | str) -> dict[str, int]:
     old_hashes: dict[tuple[str, str], str] = {}
     meta = bag / "metadata.yaml"
     if meta.exists():
-        import yaml
         try:
             info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
             for t in info.get("topics_with_message_count", []):
@@ -315,7 +312,6 @@ def reindex(bag: Path | str) -> dict[str, int]:
         src_file = mcaps[0]
         new_file = tmp / f"{tmp.name}.mcap"
     else:
-        import sqlite3
         src_file = dbs[0]
         # opening read-write rolls back a hot journal left by a killed writer
         conn = sqlite3.connect(src_file)
@@ -324,7 +320,6 @@ def reindex(bag: Path | str) -> dict[str, int]:
                               "type_description_hash FROM topics").fetchall()
         defs = {r[0]: r[1] for r in conn.execute(
             "SELECT topic_type, encoded_message_definition FROM message_definitions")}
-        from rosbags.rosbag2.metadata import parse_qos
         writer = Writer(tmp, version=9, storage_plugin=StoragePlugin.SQLITE3)
         writer.open()
         conns = {}
@@ -345,7 +340,6 @@ def reindex(bag: Path | str) -> dict[str, int]:
     backup = src_file.with_name(src_file.name + ".orig")
     src_file.replace(backup)
     new_file.replace(src_file)
-    import yaml
     info = yaml.safe_load((tmp / "metadata.yaml").read_text())
     bi = info["rosbag2_bagfile_information"]
     bi["relative_file_paths"] = [src_file.name]

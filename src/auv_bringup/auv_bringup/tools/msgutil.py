@@ -15,6 +15,10 @@ import importlib
 import sys
 from typing import Any
 
+import yaml
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
 DEFAULT_TRUNCATE_LENGTH = 128
 
 
@@ -106,8 +110,6 @@ def _is_ndarray(value: Any) -> bool:
 
 def to_yaml(value: Any, truncate_length: int | None = DEFAULT_TRUNCATE_LENGTH) -> str:
     """YAML text of a message (or field) the way ``ros2 topic echo`` prints it (without ``---``)."""
-    import yaml
-
     plain = to_plain(value, truncate_length)
     if not isinstance(plain, (dict, list)):
         return _scalar_text(plain) + "\n"
@@ -183,9 +185,6 @@ def walk_fields(msg_class: type, prefix: str = "") -> list[tuple[str, str]]:
 # ---------------------------------------------------------------- QoS -----
 def qos_to_rosbags(profile: Any) -> Any:
     """An rclpy ``QoSProfile`` (e.g. a publisher's from discovery) as a ``rosbags.interfaces.Qos``."""
-    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
-                                    QosReliability, QosTime)
-
     def duration(d: Any) -> Any:
         ns = int(d.nanoseconds)
         if ns >= 2**63 - 1 or ns < 0:  # rmw "infinite"
@@ -211,8 +210,6 @@ def matching_subscription_qos(publisher_profiles: list[Any], depth: int = 10) ->
     Reliable only if every publisher is reliable (a reliable reader never matches a
     best-effort writer); transient-local only if every publisher is.
     """
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
     reliable = bool(publisher_profiles) and all(
         p.reliability == ReliabilityPolicy.RELIABLE for p in publisher_profiles)
     transient = bool(publisher_profiles) and all(

@@ -11,7 +11,14 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
+
+import yaml
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
+
+from auv_bringup.tools.rosutil import run_stoppable, sleep, spin_until, tool_node, wait_for_service
 
 HELP = "Inspect and change node parameters: list, get, set, describe, dump (like 'ros2 param')."
 
@@ -53,8 +60,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Dispatch to the verb; SIGINT / SIGTERM end it with exit 0 (like Ctrl-C for ros2)."""
-    from auv_bringup.tools.rosutil import run_stoppable
-
     return run_stoppable({"list": _list, "get": _get, "set": _set, "describe": _describe,
                           "dump": _dump}[args.verb], args)
 
@@ -64,8 +69,6 @@ class ServiceError(RuntimeError):
 
 
 def _call(node: Any, srv_type: Any, node_name: str, service: str, request: Any, timeout: float) -> Any:
-    from auv_bringup.tools.rosutil import spin_until, wait_for_service
-
     client = node.create_client(srv_type, f"{node_name}/{service}")
     try:
         if not wait_for_service(client, timeout):
@@ -92,9 +95,6 @@ def value_of(pv: Any) -> Any:
 
 def parameter_value(text: str, current_type: int | None = None) -> Any:
     """``ParameterValue`` of a command-line VALUE: YAML like ros2, int → float for a double parameter."""
-    import yaml
-    from rcl_interfaces.msg import ParameterType, ParameterValue
-
     try:
         value = yaml.safe_load(text)
     except yaml.YAMLError:
@@ -138,16 +138,12 @@ def _fail(verb: str, text: str) -> int:
 
 
 def _list_names(node: Any, node_name: str, timeout: float) -> list[str]:
-    from rcl_interfaces.srv import ListParameters
-
     req = ListParameters.Request()
     req.depth = ListParameters.Request.DEPTH_RECURSIVE
     return sorted(_call(node, ListParameters, node_name, "list_parameters", req, timeout).result.names)
 
 
 def _list(args: argparse.Namespace) -> int:
-    from auv_bringup.tools.rosutil import sleep, tool_node
-
     with tool_node("param") as node:
         try:
             if args.node_name is not None:
@@ -172,8 +168,6 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _get_values(node: Any, node_name: str, names: list[str], timeout: float) -> list[Any]:
-    from rcl_interfaces.srv import GetParameters
-
     req = GetParameters.Request(names=names)
     return list(_call(node, GetParameters, node_name, "get_parameters", req, timeout).values)
 
@@ -189,8 +183,6 @@ def _no_parameter(verb: str, node_name: str, name: str) -> int:
 
 
 def _get(args: argparse.Namespace) -> int:
-    from auv_bringup.tools.rosutil import tool_node
-
     node_name = _node_name(args.node_name)
     with tool_node("param") as node:
         try:
@@ -215,11 +207,6 @@ _UNDECLARED_REASON = "Invalid access to undeclared parameter"
 
 
 def _set(args: argparse.Namespace) -> int:
-    from rcl_interfaces.msg import Parameter
-    from rcl_interfaces.srv import SetParameters
-
-    from auv_bringup.tools.rosutil import tool_node
-
     node_name = _node_name(args.node_name)
     with tool_node("param") as node:
         try:
@@ -244,10 +231,6 @@ def _set(args: argparse.Namespace) -> int:
 
 
 def _describe(args: argparse.Namespace) -> int:
-    from rcl_interfaces.srv import DescribeParameters
-
-    from auv_bringup.tools.rosutil import tool_node
-
     node_name = _node_name(args.node_name)
     with tool_node("param") as node:
         try:
@@ -303,8 +286,6 @@ def parameter_file_text(node_name: str, parameters: dict[str, Any]) -> str:
     ValueError
         Two names that cannot both be written (``a`` and ``a.b``).
     """
-    import yaml
-
     tree: dict[str, Any] = {}
     for name in sorted(parameters):
         *parents, leaf = name.split(".")
@@ -327,10 +308,6 @@ def _dump(args: argparse.Namespace) -> int:
     A declared parameter without a value is left out with a warning: ros2 writes ``null``,
     which rcl reads back as the string ``"null"``.
     """
-    from pathlib import Path
-
-    from auv_bringup.tools.rosutil import tool_node
-
     node_name = _node_name(args.node_name)
     with tool_node("param") as node:
         try:

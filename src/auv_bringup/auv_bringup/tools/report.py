@@ -29,10 +29,14 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-if TYPE_CHECKING:
-    import numpy as np
+import numpy as np
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from auv_bringup.tools import figures
+from auv_sim.metrics import run_summary
 
 HELP = "Figures (paper Fig. 2/3/4 style, tracking error) and summary.json of a recorded run."
 
@@ -60,8 +64,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def load_csv(path: str | Path) -> dict[str, Any]:
     """The columns of an ``auv sim`` CSV as numpy arrays (``topics`` is None)."""
-    import numpy as np
-
     data = np.genfromtxt(path, delimiter=",", names=True)
     missing = [c for c in CSV_COLUMNS if c not in (data.dtype.names or ())]
     if missing:
@@ -79,10 +81,6 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
     and ``header_stamps``: {topic: header stamps, s, sorted} of the stamped topics read
     (/auv/odometry, /cage/odometry).
     """
-    import numpy as np
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
     odom: list[tuple[int, float, float, float, float]] = []
     commands_before: list[int] = []  # how many commands the bag holds before each odometry
     cage: list[tuple[int, float]] = []
@@ -168,8 +166,6 @@ def plane_at_odometry(commands_before: np.ndarray, commands: np.ndarray, *,
         ``lag`` (the anchor: the most common k − commands_before[k]) and
         ``differs_from_receive_order`` (samples the receive order pairs with another command).
     """
-    import numpy as np
-
     padded = np.concatenate(([np.nan], commands))
     received = padded[commands_before]  # the last command before each odometry, in bag order
     if not lockstep or commands_before.size == 0:
@@ -192,8 +188,6 @@ def first_of_each_stamp(stamps_ns: np.ndarray) -> np.ndarray:
     unanswered odometry after ``resend_period`` (a slow step), and a recorder logs both.
     Both copies would give the time series a zero interval (a NaN in de/dt).
     """
-    import numpy as np
-
     order = np.argsort(stamps_ns, kind="stable")
     sorted_ns = stamps_ns[order]
     first = np.ones(len(order), dtype=bool)
@@ -216,11 +210,6 @@ def load_run(source: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
 def make_report(source: str | Path, out: str | Path, *, settle: float = 30.0,
                 plane_limit: float = 0.4, depth_offset: float = 0.0) -> dict[str, Any]:
     """Write the figures and summary.json of a run into ``out``; return the summary."""
-    import numpy as np
-
-    from auv_bringup.tools import figures
-    from auv_sim.metrics import run_summary
-
     run = load_run(source, depth_offset)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,23 +1,26 @@
-"""Small rclpy helpers of the tools: a short-lived hidden node, waiting for discovery, stopping.
+"""Small rclpy helpers of the tools: a short-lived hidden node, waiting for discovery.
 
-Imported from the tools' ``run`` functions. rclpy is imported by the functions that
-use it, so :func:`stop_on_signals` can be installed before the slow rclpy import.
+Stopping on SIGINT / SIGTERM is :mod:`auv_bringup.tools.stopping` (no rclpy), re-exported
+here; the ``auv`` command installs it before it imports a tool and rclpy (:mod:`auv_bringup.cli`).
 """
 from __future__ import annotations
 
-import signal
+import os
 import sys
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from typing import TYPE_CHECKING, Any
+from contextlib import contextmanager, nullcontext
+from typing import Any
 
-if TYPE_CHECKING:
-    from rclpy.node import Node
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-"""The signals that end a tool like Ctrl-C (``kill`` sends SIGTERM)."""
-_stop: dict[str, Any] = {"depth": 0, "signal": None}
+# run_stoppable and STOP_SIGNALS re-exported: the tools import their helpers from here
+from auv_bringup.tools.stopping import (STOP_SIGNALS, check_stop, run_stoppable, sleep,  # noqa: F401
+                                        stop_on_signals)
 
 
 def full_name(name: str) -> str:
@@ -34,8 +37,6 @@ def native_stdout_to_stderr() -> Iterator[None]:
     failed", after a crashed process left a lock in /dev/shm) on stdout, which would
     break ``auv topic echo | ...`` and YAML parsing of the output.
     """
-    import os
-
     try:
         sys.stdout.flush()
         fd = sys.stdout.fileno()
@@ -61,82 +62,6 @@ def native_stdout_to_stderr() -> Iterator[None]:
             os.close(saved)
 
 
-def _on_stop_signal(signum: int, _frame: Any) -> None:
-    # only noted here: an exception raised from a signal handler surfaces wherever the main
-    # thread happens to be, e.g. inside rclpy's C++ message conversion, which turned a
-    # KeyboardInterrupt into "RuntimeError: Unable to convert call argument" (1 Ctrl-C in 30)
-    if _stop["signal"] is None:
-        _stop["signal"] = signum
-
-
-def check_stop() -> None:
-    """Raise ``KeyboardInterrupt`` if a stop signal was received (every call after it)."""
-    if _stop["signal"] is not None:
-        raise KeyboardInterrupt(signal.Signals(_stop["signal"]).name)
-
-
-def sleep(seconds: float, step: float = 0.05) -> None:
-    """``time.sleep`` in slices of ``step`` s, calling :func:`check_stop` after each."""
-    end = time.monotonic() + max(0.0, seconds)
-    while True:
-        check_stop()
-        left = end - time.monotonic()
-        if left <= 0:
-            return
-        time.sleep(min(step, left))
-
-
-@contextmanager
-def stop_on_signals(keep: bool = False) -> Iterator[None]:
-    """Note SIGINT and SIGTERM, whatever their disposition was when the process started.
-
-    A shell runs a background job (``auv topic hz X &`` in a script) with SIGINT ignored,
-    and Python keeps it ignored; rclpy's own handler then only shut the context down under
-    the running tool (``ExternalShutdownException`` or "context is invalid" tracebacks, exit
-    1). Here rclpy never installs its handlers (:func:`tool_node`): the signal is noted,
-    and every wait of the tools (:func:`sleep`, :func:`spin_until`, :func:`wait_for_service`)
-    calls :func:`check_stop` at least every 0.05 s, which raises ``KeyboardInterrupt`` in
-    the tool's own code. The context stays valid for the clean-up; later signals change
-    nothing. Nested uses share the state; on exit each restores the handlers it found,
-    unless ``keep`` (the handlers stay: a signal while the process exits changes nothing).
-    A no-op outside the main thread.
-    """
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    if _stop["depth"] == 0:
-        _stop["signal"] = None
-    saved = {signum: signal.getsignal(signum) for signum in STOP_SIGNALS}
-    for signum in STOP_SIGNALS:
-        signal.signal(signum, _on_stop_signal)
-    _stop["depth"] += 1
-    try:
-        yield
-    finally:
-        _stop["depth"] -= 1
-        if not keep:
-            for signum, handler in saved.items():
-                signal.signal(signum, signal.SIG_DFL if handler is None else handler)
-
-
-def run_stoppable(verb: Callable[[Any], int], args: Any) -> int:
-    """``verb(args)`` under :func:`stop_on_signals`; a stop signal ends it with exit code 0.
-
-    A verb that has something to print when stopped (``hz`` statistics, ``list`` topics)
-    catches the ``KeyboardInterrupt`` itself; one stopped earlier (while rclpy loads or
-    discovery runs) just ends, as a ros2 tool does on Ctrl-C. The handlers stay installed
-    afterwards: a signal that comes while the process exits (the verb done, its output
-    printed) does not turn the exit code into -2 / -15 (seen with ``topic info``).
-    """
-    with stop_on_signals(keep=True):
-        try:
-            return verb(args)
-        except KeyboardInterrupt:
-            return 0
-
-
 @contextmanager
 def tool_node(verb: str, *, use_sim_time: bool = False, signal_handlers: bool = True) -> Iterator[Node]:
     """rclpy initialised + one hidden node (``_auv_<verb>_<pid>``); shut down on exit.
@@ -150,8 +75,6 @@ def tool_node(verb: str, *, use_sim_time: bool = False, signal_handlers: bool = 
     ``auv param list`` and adds no topic to ``auv topic list``. While it lives,
     native writes to stdout go to stderr (:func:`native_stdout_to_stderr`).
     """
-    from contextlib import nullcontext
-
     with stop_on_signals() if signal_handlers else nullcontext(), native_stdout_to_stderr():
         with _tool_node(verb, use_sim_time=use_sim_time) as node:
             yield node
@@ -159,17 +82,11 @@ def tool_node(verb: str, *, use_sim_time: bool = False, signal_handlers: bool = 
 
 @contextmanager
 def _tool_node(verb: str, *, use_sim_time: bool = False) -> Iterator[Node]:
-    import os
-
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
     rclpy.init(args=[sys.argv[0] if sys.argv else "auv"], signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         overrides = []
         if use_sim_time:
-            from rclpy.parameter import Parameter
             overrides = [Parameter("use_sim_time", Parameter.Type.BOOL, True)]
         node = rclpy.create_node(f"_auv_{verb}_{os.getpid()}", start_parameter_services=False,
                                  enable_rosout=False, parameter_overrides=overrides)
@@ -227,8 +144,6 @@ def spin_until(node: Node, done: Callable[[], bool], timeout: float | None = Non
     so a stop signal raises ``KeyboardInterrupt`` within ``period``. A context shut down
     from outside raises it too (the tool stops as on Ctrl-C).
     """
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     deadline = None if timeout is None else time.monotonic() + timeout

@@ -5,7 +5,15 @@ import argparse
 import math
 import sys
 import time
+from collections import deque
 from typing import Any
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from auv_bringup.tools.msgutil import (MessageTypeError, get_field, get_message_class,
+                                       matching_subscription_qos, to_csv, to_yaml)
+from auv_bringup.tools.rosutil import (full_name, run_stoppable, sleep, spin_until, tool_node, topic_types,
+                                       wait_for_publishers)
 
 HELP = "Inspect topics: list, info, hz, echo (like 'ros2 topic')."
 
@@ -79,8 +87,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Dispatch to the verb; SIGINT / SIGTERM end every verb with exit 0 (like Ctrl-C for ros2)."""
-    from auv_bringup.tools.rosutil import run_stoppable
-
     return run_stoppable({"list": _list, "info": _info, "hz": _hz, "echo": _echo}[args.verb], args)
 
 
@@ -90,8 +96,6 @@ def _err(verb: str, text: str) -> int:
 
 
 def _list(args: argparse.Namespace) -> int:
-    from auv_bringup.tools.rosutil import sleep, tool_node, topic_types
-
     with tool_node("topic_list") as node:
         # no daemon: wait for discovery until the graph looks settled (unchanged for
         # 1.5 s with some other node's topic seen) or --spin-time has passed
@@ -117,8 +121,6 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
-    from auv_bringup.tools.rosutil import full_name, tool_node
-
     topic = full_name(args.topic_name)
     with tool_node("topic_info") as node:
         types, pubs, subs = settled_endpoints(node, topic, args.timeout)
@@ -149,8 +151,6 @@ def settled_endpoints(node: Any, topic: str, timeout: float) -> tuple[list[str],
     is known then (a topic with subscriptions only is reported after ``timeout``: its
     publisher's participant may be discovered seconds late, Fast DDS re-announces it).
     """
-    from auv_bringup.tools.rosutil import sleep, topic_types
-
     def snapshot() -> tuple:
         types = topic_types(node).get(topic, [])
         pubs = node.get_publishers_info_by_topic(topic) if types else []
@@ -202,13 +202,6 @@ def format_hz(stats: tuple[float, float, float, float, int]) -> str:
 
 
 def _hz(args: argparse.Namespace) -> int:
-    from collections import deque
-
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    from auv_bringup.tools.msgutil import MessageTypeError, get_message_class
-    from auv_bringup.tools.rosutil import full_name, spin_until, tool_node, wait_for_publishers
-
     topic = full_name(args.topic_name)
     with tool_node("topic_hz") as node:
         types, _ = wait_for_publishers(node, topic, args.timeout)
@@ -264,10 +257,6 @@ def _hz(args: argparse.Namespace) -> int:
 
 
 def _echo(args: argparse.Namespace) -> int:
-    from auv_bringup.tools.msgutil import (MessageTypeError, get_field, get_message_class,
-                                           matching_subscription_qos, to_csv, to_yaml)
-    from auv_bringup.tools.rosutil import full_name, spin_until, tool_node, wait_for_publishers
-
     topic = full_name(args.topic_name)
     limit = 1 if args.once else args.count
     truncate = None if args.full_length else args.truncate_length
