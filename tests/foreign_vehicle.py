@@ -49,7 +49,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
-VEHICLE_FILE = Path(__file__).resolve().parents[1] / "config" / "vehicle.yaml"
+VEHICLE_FILE = Path(__file__).resolve().parents[1] / "src" / "auv_bringup" / "config" / "vehicle.yaml"
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 RESEND = 0.5

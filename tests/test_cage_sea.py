@@ -2,11 +2,11 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from conftest import CONFIG_DIR
 from scipy.signal import welch
 
 from auv_cage_target.motions import (DEFAULTS, PARAMETERS, FixedMotion, ReplayMotion, SineMotion,
@@ -18,7 +18,6 @@ from auv_cage_target.spectrum import (SEA_STATES, encounter_frequency, jonswap,
 from auv_cage_target.tether import Tether
 from auv_dynamics.errors import ConfigError
 
-REPO = Path(__file__).resolve().parents[1]
 G = 9.81
 
 
@@ -297,7 +296,7 @@ def test_bad_parameters_are_rejected_with_the_reason(params, key, fragment):
 
 
 def test_config_file_holds_every_parameter_with_its_typed_default():
-    data = yaml.safe_load((REPO / "config" / "cage.yaml").read_text())
+    data = yaml.safe_load((CONFIG_DIR / "cage.yaml").read_text())
     params = data["cage_target"]["ros__parameters"]
     assert list(params) == [spec.name for spec in PARAMETERS]
     for name, value in params.items():

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from auv_bringup.cli import main
-from auv_sim.simulation import Scenario, simulate
 from auv_cage_target.motions import FixedMotion
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
+from auv_sim.simulation import Scenario, simulate
 from conftest import CONFIG_DIR
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")

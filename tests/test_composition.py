@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from auv_bringup.launcher import NODE_STOP
 from auv_bringup.composition import ComponentSpec, find_component, parse_components
-from auv_sim.simulation import Scenario, simulate
+from auv_bringup.launcher import NODE_STOP
 from auv_cage_target.motions import SineMotion
 from auv_dynamics.plant import PlantSettings
+from auv_sim.simulation import Scenario, simulate
 from conftest import VENV_BIN
 from events import wait_until
 from graphutil import NOISE, NOISE_SEED

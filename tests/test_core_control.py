@@ -7,7 +7,6 @@ import control
 import numpy as np
 import pytest
 
-from auv_sim.simulation import ModeSwitch, Scenario, simulate, run_loop
 from auv_cage_target.motions import FixedMotion, SineMotion
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.design import design_lq, design_smc, transmission_zeros
@@ -16,6 +15,7 @@ from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import HYDRODYNAMIC_ENTRIES, load_vehicle
 from auv_dynamics.plant import Plant, PlantSettings
 from auv_dynamics.states import State
+from auv_sim.simulation import ModeSwitch, Scenario, simulate, run_loop
 from conftest import CONFIG_DIR
 
 PAPER_G = np.array([-0.7250, -1.0930, -0.0371, 0.0500])

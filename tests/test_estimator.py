@@ -5,7 +5,6 @@ import control
 import numpy as np
 import pytest
 
-from auv_sim.simulation import Scenario, simulate
 from auv_cage_target.motions import FixedMotion, SineMotion
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.estimator import DivingEstimator, check_observable, trim_matrix
@@ -14,6 +13,7 @@ from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import Plant, PlantSettings
 from auv_dynamics.states import State
+from auv_sim.simulation import Scenario, simulate
 from conftest import CONFIG_DIR
 
 NOISE = (0.002, 0.002, 0.02, 0.02)

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 import yaml
 
-from auv_sim.simulation import Scenario, simulate
 from auv_cage_target.motions import SineMotion
 from auv_controllers import governor
 from auv_controllers.governor import AuthorityGovernor
@@ -19,6 +18,7 @@ from auv_controllers.settings import load_settings, settings_from_mapping
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
+from auv_sim.simulation import Scenario, simulate
 from conftest import CONFIG_DIR
 from test_internal_model import sign_truth
 

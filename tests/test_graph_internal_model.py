@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 import yaml
 
-from auv_sim.simulation import Scenario, simulate
 from auv_cage_target.motions import SineMotion
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
+from auv_sim.simulation import Scenario, simulate
 from conftest import CONFIG_DIR
 from graphutil import launch
 from test_internal_model import SWEEP_WORST, sign_truth

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from auv_bringup.references import parse_reference
-from auv_sim.simulation import Scenario, simulate
 from auv_cage_target.motions import FixedMotion, SineMotion
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
+from auv_sim.simulation import Scenario, simulate
 from conftest import CONFIG_DIR
 from graphutil import NOISE, NOISE_SEED, launch, noise_args
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from auv_sim.simulation import Scenario, simulate
 from auv_cage_target.motions import SineMotion
 from auv_controllers.autopilot import RESONATOR_PLANE_SHARE, DepthAutopilot
 from auv_controllers.internal_model import design_resonator, resonator_matrix
@@ -21,6 +20,7 @@ from auv_controllers.settings import load_settings, settings_from_mapping
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import HYDRODYNAMIC_ENTRIES, load_vehicle
 from auv_dynamics.plant import PlantSettings
+from auv_sim.simulation import Scenario, simulate
 from conftest import CONFIG_DIR
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")

@@ -26,7 +26,7 @@ LIMIT = 0.4
 # ------------------------------------------------------- metrics, no ROS --
 def test_metrics_closed_form():
     from auv_sim.metrics import (depth_error_metrics, hold, plane_metrics, rms,
-                                           run_summary, topic_stats)
+                                 run_summary, topic_stats)
 
     t = np.arange(0.0, 10.0, 0.01)  # 1000 samples
     z_ref = np.full_like(t, 5.0)

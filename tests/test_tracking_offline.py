@@ -11,12 +11,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from auv_bringup.references import parse_reference
-from auv_sim.simulation import Scenario, simulate
-from auv_cage_target.motions import FixedMotion, SineMotion
+from auv_cage_target.motions import FixedMotion, SineMotion, make_motion
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
+from auv_sim.simulation import Scenario, simulate
 from conftest import CONFIG_DIR
 from graphutil import rms_window
 
@@ -52,7 +51,8 @@ def test_ten_metre_step(mode):
 @pytest.mark.parametrize("sea_state, mode, bound", [(3, "lq_servo", 0.01), (4, "smc", 0.05)])
 def test_tracks_a_sea_state_cage(sea_state, mode, bound):
     """Ship stopped, head seas, stern A-frame."""
-    motion, start_depth = parse_reference(f"sea_state:{sea_state}", 10.0, 0)
+    motion = make_motion({"motion": "sea_state", "depth": 10.0, "sea_state": sea_state, "seed": 0}, "test")
+    start_depth = float(motion.sample(0.0).depth)
     result = run(mode, motion, 90.0, start_depth)
     rms = rms_window(result.time, result.depth_error, 30.0, 90.0)
     assert 0.0 < rms <= bound, f"SS{sea_state} {mode}: RMS {rms:.4f} m"

@@ -9,12 +9,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from auv_sim.simulation import Scenario, simulate
 from auv_cage_target.motions import FixedMotion, SineMotion
 from auv_controllers.design import design_smc
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import HYDRODYNAMIC_ENTRIES, load_vehicle
 from auv_dynamics.plant import PlantSettings
+from auv_sim.simulation import Scenario, simulate
 from conftest import CONFIG_DIR
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
