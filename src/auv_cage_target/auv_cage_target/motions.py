@@ -20,6 +20,7 @@ import numpy as np
 
 from auv_dynamics.config_values import as_float
 from auv_dynamics.errors import ConfigError
+from auv_dynamics.parameter_schema import ParameterSpec
 
 if TYPE_CHECKING:
     from auv_cage_target.sea_state import SeaConditions
@@ -212,44 +213,8 @@ def _is_number(text: str) -> bool:
 MOTIONS: tuple[str, ...] = ("fixed", "step", "sine", "sea_state", "replay")
 """Values of the ``motion`` parameter."""
 
-
-@dataclass(frozen=True)
-class ParameterSpec:
-    """One parameter of the cage (node parameter, ``auv cage`` option, key of ``cage.yaml``).
-
-    Attributes
-    ----------
-    name : str
-        Parameter name.
-    default : float, int or str
-        Typed default (floats are floats).
-    unit : str
-        Unit, ``"-"`` if dimensionless.
-    description : str
-        What it is.
-    low, high : float or None
-        Inclusive bounds (also the ROS descriptor's range).
-    positive : bool
-        Strictly greater than 0 (checked beyond ``low``).
-    choices : tuple of str or int, or None
-        Allowed values.
-    """
-
-    name: str
-    default: float | int | str
-    unit: str
-    description: str
-    low: float | None = None
-    high: float | None = None
-    positive: bool = False
-    choices: tuple[str | int, ...] | None = None
-
-    @property
-    def kind(self) -> type:
-        """``float``, ``int`` or ``str``."""
-        return type(self.default)
-
-
+# The cage's parameter schema (:class:`auv_dynamics.parameter_schema.ParameterSpec` rows): node
+# parameters, ``auv cage`` options and the keys of ``cage.yaml``.
 PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("motion", "sine", "-", "cage motion: fixed | step | sine | sea_state | replay",
                   choices=MOTIONS),

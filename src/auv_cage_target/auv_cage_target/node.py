@@ -29,34 +29,24 @@ from typing import Any
 
 from geometry_msgs.msg import AccelStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
-from auv_cage_target.motions import (PARAMETERS, CageMotion, ParameterSpec, make_motion,
-                                     validate_parameters)
+from auv_cage_target.motions import PARAMETERS, CageMotion, make_motion, validate_parameters
 from auv_dynamics.contract import (CAGE_ACCEL_TOPIC, CAGE_FRAME_FRD, CAGE_NODE,
                                    CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC, WORLD_FRAME_NED)
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.qos import CLOCK_QOS, PUBLISH_QOS
-from auv_dynamics.ros_shell import (Diagnostics, float_descriptor, int_descriptor,
-                                    plain_descriptor, set_result, spin_node)
+from auv_dynamics.ros_parameters import declaration
+from auv_dynamics.ros_shell import Diagnostics, set_result, spin_node
 
 PARAMETER_SOURCE = f"{CAGE_NODE} parameters"
 """``source`` of the ConfigErrors raised for bad parameter values."""
 DIAGNOSTICS_EVERY = 100
 """Samples between two refreshes of the diagnostic key figures."""
-
-
-def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
-    text = f"{spec.description} [{spec.unit}]"
-    if spec.kind is float:
-        return float_descriptor(text, spec.low, spec.high)
-    if spec.kind is int:
-        return int_descriptor(text, int(spec.low), int(spec.high))
-    return plain_descriptor(text)
 
 
 class CageTargetNode(Node):
@@ -97,8 +87,7 @@ class CageTargetNode(Node):
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         try:
-            self.declare_parameters("", [(spec.name, spec.default, _descriptor(spec))
-                                         for spec in PARAMETERS])
+            self.declare_parameters("", [declaration(spec) for spec in PARAMETERS])
         except ParameterException as exc:
             if self._rejection is not None:
                 raise self._rejection from None

@@ -32,12 +32,14 @@ from auv_dynamics.config_values import default_config_dir
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import fields_from_state
-from auv_dynamics.plant import MODEL_KINDS, Plant, PlantSettings
+from auv_dynamics.plant import Plant, PlantSettings
 from auv_dynamics.qos import CLOCK_QOS, LOOP_QOS, PUBLISH_QOS
-from auv_dynamics.ros_shell import (Diagnostics, float_descriptor, int_descriptor, plain_descriptor,
-                                    set_result, spin_node)
+from auv_dynamics.plant_parameters import NOISE_NAMES, PARAMETERS, plant_settings
+from auv_dynamics.parameter_schema import by_name
+from auv_dynamics.ros_parameters import declare
+from auv_dynamics.ros_shell import Diagnostics, set_result, spin_node
 
-NOISE_NAMES = ("noise_std_q", "noise_std_theta", "noise_std_w", "noise_std_z")
+MODEL_CHOICES = by_name(PARAMETERS)["model"].choices
 MAX_CATCH_UP = 0.5
 """s: a real-time plant further behind than this skips ahead instead of catching up."""
 
@@ -53,36 +55,7 @@ class PlantNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(PLANT_NODE, **kwargs)
         self.add_on_set_parameters_callback(self._validate)
-        self.declare_parameter("vehicle_file", "", plain_descriptor(
-            "vehicle YAML file (empty: config/vehicle.yaml); read at start", read_only=True))
-        self.declare_parameter("rate_hz", 100.0, float_descriptor("integration and publication rate, Hz", 1.0, 1000.0))
-        self.declare_parameter("initial_depth", 0.0, float_descriptor("depth at t = 0, m (down positive)", -10.0, 6000.0))
-        self.declare_parameter("initial_pitch", 0.0, float_descriptor("pitch at t = 0, rad (nose-up positive)", -1.0, 1.0))
-        self.declare_parameter("model", "linear", plain_descriptor("truth model: linear (exact ZOH) or nonlinear (RK4)"))
-        for name, unit in zip(NOISE_NAMES, ("rad/s", "rad", "m/s", "m")):
-            self.declare_parameter(name, 0.0, float_descriptor(f"std of white measurement noise, {unit}", 0.0, 10.0))
-        self.declare_parameter("noise_seed", 0, int_descriptor("seed of the measurement noise", 0, 2**31 - 1))
-        self.declare_parameter("heave_force", 0.0, float_descriptor(
-            "constant heave force disturbance (residual buoyancy), heave-row units of MM·xdot, down positive",
-            -1000.0, 1000.0))
-        self.declare_parameter("pitch_moment", 0.0, float_descriptor(
-            "constant pitch moment disturbance (trim), pitch-row units, nose-up positive", -1000.0, 1000.0))
-        self.declare_parameter("lockstep", False, plain_descriptor(
-            "own /clock and advance only when the command for the last odometry arrived", read_only=True))
-        self.declare_parameter("end_time", 0.0, float_descriptor(
-            "lockstep only: stop (exit 0) at this simulated time, s; 0 runs forever", 0.0, 1e7))
-        self.declare_parameter("resend_period", 0.2, float_descriptor(
-            "lockstep only: wall s between re-sends of an unanswered odometry", 0.01, 10.0))
-        self.declare_parameter("min_subscribers", 1, int_descriptor(
-            "lockstep only: odometry subscribers (autopilot, recorder) to wait for before step 0", 0, 100))
-        self.declare_parameter("min_command_subscribers", 0, int_descriptor(
-            "lockstep only: subscribers of the plane command besides this node (a recorder) to wait for "
-            "before step 0", 0, 100))
-        self.declare_parameter("truth_log", "", plain_descriptor(
-            "CSV file for the true state at every step (t,q,theta,w,z,delta; delta: the plane held over the step that ended at t); empty: none", read_only=True))
-        self.declare_parameter("latency_log", "", plain_descriptor(
-            "CSV file: per odometry, the steady-clock time from its publication to the first command "
-            "arriving after it (stamp_s,latency_s); empty: none", read_only=True))
+        declare(self, PARAMETERS)
 
         vehicle_file = self.get_parameter("vehicle_file").value or default_vehicle_file()
         self.model = load_vehicle(vehicle_file)
@@ -131,16 +104,12 @@ class PlantNode(Node):
 
     # -- parameters ---------------------------------------------------------------------
     def _plant_settings(self) -> PlantSettings:
-        p = lambda name: self.get_parameter(name).value  # noqa: E731
-        return PlantSettings(model_kind=p("model"), step_ns=int(round(1e9 / p("rate_hz"))),
-                             noise_std=tuple(float(p(n)) for n in NOISE_NAMES), noise_seed=int(p("noise_seed")),
-                             heave_force=float(p("heave_force")), pitch_moment=float(p("pitch_moment")),
-                             initial_state=(0.0, float(p("initial_pitch")), 0.0, float(p("initial_depth"))))
+        return plant_settings({spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS})
 
     def _validate(self, parameters: list[Parameter]):
         for parameter in parameters:
-            if parameter.name == "model" and parameter.value not in MODEL_KINDS:
-                return set_result(f"model must be one of {list(MODEL_KINDS)}, got {parameter.value!r}")
+            if parameter.name == "model" and parameter.value not in MODEL_CHOICES:
+                return set_result(f"model must be one of {list(MODEL_CHOICES)}, got {parameter.value!r}")
             if parameter.name == "rate_hz" and hasattr(self, "plant"):
                 return set_result("rate_hz is fixed once the plant runs (restart the node to change it)")
             if parameter.name == "vehicle_file" and parameter.value:
