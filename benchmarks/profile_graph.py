@@ -10,8 +10,9 @@ to one category, by the innermost frame that matches (checked in this order):
 * ``messages``: building or reading message objects in Python (``*_msgs/msg/_*.py``,
   rclpy's ``Time``/``Clock`` conversions);
 * ``step code``: the functional core (``auv_dynamics``/``auv_controllers``/``auv_cage_target``
-  modules other than ``node.py``/``ros_shell.py``): model, laws, reference, wave model;
-* ``node wiring``: the nodes' own callbacks (``node.py``, ``ros_shell.py`` apart from the spin call);
+  modules other than ``node.py``/``guards.py``/``ros_shell.py``): model, laws, reference, wave model;
+* ``node wiring``: the nodes' own callbacks (``node.py``, the autopilot's input guards ``guards.py``,
+  ``ros_shell.py`` apart from the spin call);
 * ``executor + DDS receive``: the ``spin_once`` call itself, i.e. rclpy's EventsExecutor
   in C++: waiting-free work of taking messages, deserializing, dispatching;
 * ``start-up``: imports and node construction (left out of the shares).
@@ -31,7 +32,7 @@ from pathlib import Path
 
 CATEGORIES = ("publish", "messages", "step code", "node wiring", "executor + DDS receive", "other")
 CORE_PACKAGES = ("auv_dynamics/", "auv_controllers/", "auv_cage_target/")
-SHELL_MODULES = ("node.py", "ros_shell.py")
+SHELL_MODULES = ("node.py", "guards.py", "ros_shell.py")
 
 
 def find_py_spy(venv_bin: Path) -> str | None:

@@ -81,7 +81,7 @@ def test_state_exists_before_any_input():
 
 def test_failsafe_after_input_timeout_ramps_to_the_surface_plane_then_recovers():
     g, out = guarded(failsafe="surface", surface_plane_angle=-0.2, input_timeout=0.5)
-    run(g, 10, 1010, z=10.0, cage=11.0)  # 1 m above the cage: the law pitches down (plane > 0)
+    run(g, 10, 1010, z=10.0, cage=11.0)  # 1 m above the cage
     assert len(out.commands) == 100 and not g.failsafe_active
     last_arrival_ms, held = 1000, g.last_command
     # the watchdog at exactly input_timeout after the last arrival does nothing (age <= timeout)
@@ -90,8 +90,9 @@ def test_failsafe_after_input_timeout_ramps_to_the_surface_plane_then_recovers()
     ticks = [last_arrival_ms + 500 + 50 * k for k in range(1, 21)]
     for t in ticks:
         g.watchdog(t * MS)
-    ramp = out.commands[100:]
     step = MODEL.plane_rate_limit * 0.05  # rad per watchdog tick
+    assert abs(held + 0.2) > 2 * step  # the ramp to -0.2 takes several ticks
+    ramp = out.commands[100:]
     expected = [max(-0.2, held - step * k) if held > -0.2 else min(-0.2, held + step * k)
                 for k in range(1, len(ticks) + 1)]
     assert ramp == pytest.approx(expected, abs=1e-12)
@@ -109,16 +110,16 @@ def test_failsafe_after_input_timeout_ramps_to_the_surface_plane_then_recovers()
 
 
 def test_neutral_failsafe_goes_to_zero_within_the_plane_limit():
-    g, out = guarded(failsafe="neutral", input_timeout=0.1, plane_limit=0.05)
-    g.autopilot.apply_settings(g.autopilot.settings.with_changes(plane_limit=0.05))  # both, as the node does
+    g, out = guarded(failsafe="neutral", input_timeout=0.1, plane_limit=0.2)
+    g.autopilot.apply_settings(g.autopilot.settings.with_changes(plane_limit=0.2))  # both, as the node does
     run(g, 10, 300, z=5.0, cage=10.0)  # 5 m above: the law wants the full limit
-    assert max(abs(c) for c in out.commands) <= 0.05 + 1e-12
+    assert max(abs(c) for c in out.commands) == pytest.approx(0.2)
     held = g.last_command
-    for k in range(1, 4):
+    assert abs(held) == pytest.approx(0.2)
+    for k in range(1, 6):
         g.watchdog((290 + 100 + 50 * k) * MS)
-    assert out.commands[-3:] == pytest.approx([held - math.copysign(min(0.05 * k, abs(held)), held)
-                                                for k in (1, 2, 3)], abs=1e-12)
-    assert out.commands[-1] == 0.0
+    assert out.commands[-5:] == pytest.approx([math.copysign(v, held) for v in (0.15, 0.1, 0.05, 0.0, 0.0)],
+                                              abs=1e-12)
 
 
 def test_dropped_inputs_are_counted_by_reason_and_warned_once_per_reason():
@@ -144,7 +145,7 @@ def test_dropped_inputs_are_counted_by_reason_and_warned_once_per_reason():
     warnings = [m for level, m in out.reports if level == "WARN" and m.startswith("dropped odometry")]
     assert [w.split(": ")[1] for w in warnings] == ["pose.pose.position.z", "pose.pose.orientation",
                                                     "header.frame_id/child_frame_id", "header.stamp"]
-    assert "outside the envelope [-5.0, 1000.0] m" in warnings[0] or "not finite" in warnings[0]
+    assert warnings[0] == "dropped odometry: pose.pose.position.z: not finite (nan)"
     assert g.figures()["dropped[header.stamp]"] == 4
     g.odometry(100 * MS, at_depth(10.0), 160 * MS)  # good again: answered
     assert len(out.commands) == n + 1

@@ -21,6 +21,7 @@ from typing import Any
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rosbags.typesys.stores.ros2_jazzy import std_msgs__msg__Float64 as DecodedFloat64
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
@@ -136,7 +137,8 @@ class PlantNode(Node):
     def _on_bad_command(self, reason: str) -> None:
         self._ignore_command(f"plane command ({reason})")
 
-    def _on_command(self, message: Float64) -> None:
+    def _on_command(self, message: DecodedFloat64) -> None:
+        """A plane command, decoded by rosbags (see :mod:`auv_dynamics.cdr`)."""
         if trace.ENABLED:
             trace.mark("plant.command_in")
         if self._published_at_ns is not None:
