@@ -4,6 +4,7 @@ No subprocess: the node and a probe node share one Context on a locked ROS domai
 probe publishes odometry and cage samples and collects the commands and diagnostics; the
 first command is compared with the core (:class:`DepthAutopilot`) fed the same numbers.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
@@ -23,8 +24,13 @@ from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.node import DepthAutopilotNode
 from auv_controllers.parameters import PARAMETERS, settings_changes
 from auv_controllers.settings import load_settings
-from auv_dynamics.contract import (AUTOPILOT_NODE, CAGE_ODOMETRY_TOPIC, DIAGNOSTICS_TOPIC, ODOMETRY_TOPIC,
-                                   PLANE_COMMAND_TOPIC)
+from auv_dynamics.contract import (
+    AUTOPILOT_NODE,
+    CAGE_ODOMETRY_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    ODOMETRY_TOPIC,
+    PLANE_COMMAND_TOPIC,
+)
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import pitch_quaternion
 from auv_dynamics.qos import DIAGNOSTICS_QOS, LOOP_QOS, PUBLISH_QOS
@@ -49,9 +55,12 @@ class Graph:
         self.statuses: list = []
         self.odometry = self.probe.create_publisher(Odometry, ODOMETRY_TOPIC, PUBLISH_QOS)
         self.cage = self.probe.create_publisher(Odometry, CAGE_ODOMETRY_TOPIC, PUBLISH_QOS)
-        self.probe.create_subscription(Float64, PLANE_COMMAND_TOPIC, lambda m: self.commands.append(m.data),
-                                       LOOP_QOS)
-        self.probe.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, DIAGNOSTICS_QOS)
+        self.probe.create_subscription(
+            Float64, PLANE_COMMAND_TOPIC, lambda m: self.commands.append(m.data), LOOP_QOS
+        )
+        self.probe.create_subscription(
+            DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, DIAGNOSTICS_QOS
+        )
 
     def _on_diagnostics(self, message: DiagnosticArray) -> None:
         self.statuses += [s for s in message.status if s.name == AUTOPILOT_NODE]
@@ -65,8 +74,11 @@ class Graph:
         return True
 
     def connected(self) -> bool:
-        return (self.odometry.get_subscription_count() >= 1 and self.cage.get_subscription_count() >= 1
-                and self.node.command_pub.get_subscription_count() >= 1)
+        return (
+            self.odometry.get_subscription_count() >= 1
+            and self.cage.get_subscription_count() >= 1
+            and self.node.command_pub.get_subscription_count() >= 1
+        )
 
     def now_ns(self) -> int:
         return self.node.get_clock().now().nanoseconds
@@ -86,7 +98,9 @@ def graph(request) -> Iterator[Graph]:
     g.close()
 
 
-def odometry(t_ns: int, depth: float, theta: float = 0.0, w: float = 0.0, q: float = 0.0) -> Odometry:
+def odometry(
+    t_ns: int, depth: float, theta: float = 0.0, w: float = 0.0, q: float = 0.0
+) -> Odometry:
     m = Odometry()
     m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
     m.header.frame_id, m.child_frame_id = "odom_ned", "base_link_frd"
@@ -111,9 +125,15 @@ def cage(t_ns: int, depth: float, rate: float = 0.0) -> Odometry:
 def test_parameters_are_the_schema_with_its_descriptors(graph):
     node = graph.node
     names = set(node.list_parameters([], 10).names)
-    assert names == {spec.name for spec in PARAMETERS} | {"use_sim_time", "start_type_description_service"}
+    assert names == {spec.name for spec in PARAMETERS} | {
+        "use_sim_time",
+        "start_type_description_service",
+    }
     timeout = node.describe_parameter("input_timeout")
-    assert (timeout.floating_point_range[0].from_value, timeout.floating_point_range[0].to_value) == (0.02, 60.0)
+    assert (
+        timeout.floating_point_range[0].from_value,
+        timeout.floating_point_range[0].to_value,
+    ) == (0.02, 60.0)
     assert "[s]" in timeout.description
     assert node.describe_parameter("reference_sync").read_only
     assert "neutral" in node.describe_parameter("failsafe").additional_constraints
@@ -121,7 +141,10 @@ def test_parameters_are_the_schema_with_its_descriptors(graph):
     design = load_settings(CONFIG_DIR / "autopilot.yaml")
     assert node.get_parameter("lq_rho").value == design.rho
     assert node.get_parameter("measured_states").value == list(design.measured_states)
-    assert node.get_parameter("plane_limit").value == load_vehicle(CONFIG_DIR / "vehicle.yaml").plane_limit
+    assert (
+        node.get_parameter("plane_limit").value
+        == load_vehicle(CONFIG_DIR / "vehicle.yaml").plane_limit
+    )
     assert node.get_parameter("input_timeout").value == 0.3  # the override
 
 
@@ -156,7 +179,9 @@ def check_command_of_the_core(graph: Graph) -> None:
     core.update_reference(t0, 10.0, 0.0, received_ns=t0)
     expected = float(core.compute(t0, np.array([0.01, 0.02, 0.0, 8.0])).plane)
     assert graph.commands[0] == pytest.approx(expected, abs=1e-12)
-    assert 0.0 < graph.commands[0] <= graph.node.get_parameter("plane_limit").value  # 2 m above: pitch down
+    assert (
+        0.0 < graph.commands[0] <= graph.node.get_parameter("plane_limit").value
+    )  # 2 m above: pitch down
     assert graph.node.guarded.steps == 1 and not graph.node.guarded.dropped
 
 
@@ -165,35 +190,53 @@ def test_a_bad_parameter_is_rejected_with_its_reason_and_a_good_one_applied(grap
     [result] = node.set_parameters([Parameter("plane_limit", value=0.5)])
     assert not result.successful and "above the vehicle file's physical limit" in result.reason
     [result] = node.set_parameters([Parameter("failsafe", value="explode")])
-    assert not result.successful and "failsafe must be one of ['neutral', 'surface']" in result.reason
-    [result] = node.set_parameters([Parameter("input_timeout", value=100.0)])  # the descriptor's range
+    assert (
+        not result.successful and "failsafe must be one of ['neutral', 'surface']" in result.reason
+    )
+    [result] = node.set_parameters(
+        [Parameter("input_timeout", value=100.0)]
+    )  # the descriptor's range
     assert not result.successful and node.get_parameter("input_timeout").value == 0.3
     [result] = node.set_parameters([Parameter("reference_sync", value=True)])  # read-only
     assert not result.successful
-    results = node.set_parameters([Parameter("mode", value="smc"), Parameter("lq_rho", value=50.0)])
+    results = node.set_parameters(
+        [Parameter("mode", value="smc"), Parameter("lq_rho", value=50.0)]
+    )
     assert all(r.successful for r in results), results
     assert node.autopilot.mode == "smc" and node.autopilot.settings.rho == 50.0
     assert node.autopilot.settings == load_settings(CONFIG_DIR / "autopilot.yaml").with_changes(
-        **settings_changes({spec.name: node.get_parameter(spec.name).value for spec in PARAMETERS
-                            if spec.name != "disturbances"}),
-        disturbances=node.autopilot.settings.disturbances)
+        **settings_changes(
+            {
+                spec.name: node.get_parameter(spec.name).value
+                for spec in PARAMETERS
+                if spec.name != "disturbances"
+            }
+        ),
+        disturbances=node.autopilot.settings.disturbances,
+    )
     [result] = node.set_parameters([Parameter("failsafe", value="surface")])
     assert result.successful and node.guarded.config.failsafe == "surface"
 
 
 def test_diagnostics_report_tracking_then_the_failsafe(graph):
     assert graph.spin_until(graph.connected)
-    assert graph.spin_until(lambda: any(s.message == "waiting for odometry and cage" for s in graph.statuses))
+    assert graph.spin_until(
+        lambda: any(s.message == "waiting for odometry and cage" for s in graph.statuses)
+    )
     t0 = graph.now_ns()
     for k in range(5):  # 10 ms apart in stamp, sent as fast as they are answered
         t = t0 + k * 10_000_000
         graph.cage.publish(cage(t, 10.0))
         graph.odometry.publish(odometry(t, 10.0))
-        assert graph.spin_until(lambda: len(graph.commands) == k + 1)
+        assert graph.spin_until(lambda n=k + 1: len(graph.commands) == n)
     # no more odometry: the watchdog (node clock) fails safe after input_timeout 0.3 s
-    assert graph.spin_until(lambda: any(s.level == b"\x02" or s.level == 2 for s in graph.statuses))
+    assert graph.spin_until(
+        lambda: any(s.level == b"\x02" or s.level == 2 for s in graph.statuses)
+    )
     error = next(s for s in graph.statuses if s.level in (b"\x02", 2))
-    assert error.message.startswith("no odometry for ") and error.message.endswith("failsafe neutral (+0.000 rad)")
+    assert error.message.startswith("no odometry for ") and error.message.endswith(
+        "failsafe neutral (+0.000 rad)"
+    )
     values = {v.key: v.value for v in error.values}
     assert values["failsafe"] == "True" and values["steps"] == "5"
     assert len(graph.commands) > 5  # the failsafe publishes every watchdog period

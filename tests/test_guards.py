@@ -1,9 +1,10 @@
-"""The autopilot's input guards, watchdog, failsafe, reference loss and lockstep queue, without ROS.
+"""The autopilot's input guards, watchdog, failsafe, reference loss and lockstep queue (no ROS).
 
 :class:`GuardedAutopilot` takes stamps and clock readings as numbers; a recorder stands in
 for the node's publishers and diagnostics. Expectations are worked out by hand from the
 parameters (rate-limited ramps, counts per reason), not read back from the class.
 """
+
 from __future__ import annotations
 
 import math
@@ -12,7 +13,12 @@ from dataclasses import replace
 import pytest
 
 from auv_controllers.autopilot import AutopilotOutput, DepthAutopilot
-from auv_controllers.guards import CAGE_QUEUE_LENGTH, GuardConfig, GuardedAutopilot, fields_from_message
+from auv_controllers.guards import (
+    CAGE_QUEUE_LENGTH,
+    GuardConfig,
+    GuardedAutopilot,
+    fields_from_message,
+)
 from auv_controllers.settings import AutopilotSettings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import OdometryFields, fields_from_state
@@ -53,16 +59,24 @@ def guarded(sync: bool = False, **config) -> tuple[GuardedAutopilot, Recorder]:
     settings = AutopilotSettings(mode="lq_servo", cage_estimator="latest", capture_time=0.0)
     outputs = Recorder()
     base = GuardConfig(plane_limit=MODEL.plane_limit, plane_rate_limit=MODEL.plane_rate_limit)
-    return GuardedAutopilot(DepthAutopilot(MODEL, settings), replace(base, **config), outputs, sync=sync), outputs
+    return GuardedAutopilot(
+        DepthAutopilot(MODEL, settings), replace(base, **config), outputs, sync=sync
+    ), outputs
 
 
 def at_depth(z: float, theta: float = 0.0, **changes) -> OdometryFields:
     return replace(fields_from_state([0.0, theta, 0.0, z], MODEL.forward_speed), **changes)
 
 
-def run(g: GuardedAutopilot, start_ms: int, stop_ms: int, z: float = 10.0, cage: float | None = 10.0,
-        period_ms: int = 10) -> None:
-    """Odometry at ``z`` (and the cage at ``cage``) every ``period_ms``, each arriving at its stamp."""
+def run(
+    g: GuardedAutopilot,
+    start_ms: int,
+    stop_ms: int,
+    z: float = 10.0,
+    cage: float | None = 10.0,
+    period_ms: int = 10,
+) -> None:
+    """Odometry at ``z`` (and the cage at ``cage``) every ``period_ms``, arriving at its stamp."""
     for t in range(start_ms, stop_ms, period_ms):
         if cage is not None:
             g.cage(t * MS, cage, 0.0, t * MS)
@@ -93,13 +107,17 @@ def test_failsafe_after_input_timeout_ramps_to_the_surface_plane_then_recovers()
     step = MODEL.plane_rate_limit * 0.05  # rad per watchdog tick
     assert abs(held + 0.2) > 2 * step  # the ramp to -0.2 takes several ticks
     ramp = out.commands[100:]
-    expected = [max(-0.2, held - step * k) if held > -0.2 else min(-0.2, held + step * k)
-                for k in range(1, len(ticks) + 1)]
+    expected = [
+        max(-0.2, held - step * k) if held > -0.2 else min(-0.2, held + step * k)
+        for k in range(1, len(ticks) + 1)
+    ]
     assert ramp == pytest.approx(expected, abs=1e-12)
     assert ramp[-1] == pytest.approx(-0.2)
     assert g.failsafe_active and g.figures()["failsafe"] is True
     errors = [m for level, m in out.reports if level == "ERROR"]
-    assert errors == ["no odometry for 0.55 s: failsafe surface (-0.200 rad)"]  # once, at the first tick
+    assert errors == [
+        "no odometry for 0.55 s: failsafe surface (-0.200 rad)"
+    ]  # once, at the first tick
     # recovery: any stamp (even one older than the last taken) resumes, from the failsafe plane
     g.odometry(900 * MS, at_depth(10.0), ticks[-1] * MS + 1)
     assert not g.failsafe_active
@@ -111,15 +129,18 @@ def test_failsafe_after_input_timeout_ramps_to_the_surface_plane_then_recovers()
 
 def test_neutral_failsafe_goes_to_zero_within_the_plane_limit():
     g, out = guarded(failsafe="neutral", input_timeout=0.1, plane_limit=0.2)
-    g.autopilot.apply_settings(g.autopilot.settings.with_changes(plane_limit=0.2))  # both, as the node does
+    g.autopilot.apply_settings(
+        g.autopilot.settings.with_changes(plane_limit=0.2)
+    )  # both, as the node does
     run(g, 10, 300, z=5.0, cage=10.0)  # 5 m above: the law wants the full limit
     assert max(abs(c) for c in out.commands) == pytest.approx(0.2)
     held = g.last_command
     assert abs(held) == pytest.approx(0.2)
     for k in range(1, 6):
         g.watchdog((290 + 100 + 50 * k) * MS)
-    assert out.commands[-5:] == pytest.approx([math.copysign(v, held) for v in (0.15, 0.1, 0.05, 0.0, 0.0)],
-                                              abs=1e-12)
+    assert out.commands[-5:] == pytest.approx(
+        [math.copysign(v, held) for v in (0.15, 0.1, 0.05, 0.0, 0.0)], abs=1e-12
+    )
 
 
 def test_dropped_inputs_are_counted_by_reason_and_warned_once_per_reason():
@@ -131,7 +152,10 @@ def test_dropped_inputs_are_counted_by_reason_and_warned_once_per_reason():
         (110, at_depth(2000.0)),  # outside [-5, 1000] m
         (120, at_depth(-6.0)),
         (130, at_depth(10.0, theta=math.radians(61.0))),  # |pitch| > 60 deg
-        (140, at_depth(10.0, frame_id="odom_ned", child_frame_id="base_link_flu")),  # mixed conventions
+        (
+            140,
+            at_depth(10.0, frame_id="odom_ned", child_frame_id="base_link_flu"),
+        ),  # mixed conventions
         (0, at_depth(10.0)),  # zero stamp in real time
         (90, at_depth(10.0, linear_z=0.1)),  # duplicate stamp, other fields
         (50, at_depth(10.0)),  # out of order
@@ -140,11 +164,21 @@ def test_dropped_inputs_are_counted_by_reason_and_warned_once_per_reason():
     for t, fields in bad:
         g.odometry(t * MS, fields, 150 * MS)
     assert len(out.commands) == n  # none answered
-    assert dict(g.dropped) == {"pose.pose.position.z": 3, "pose.pose.orientation": 1,
-                               "header.frame_id/child_frame_id": 1, "header.stamp": 4}
-    warnings = [m for level, m in out.reports if level == "WARN" and m.startswith("dropped odometry")]
-    assert [w.split(": ")[1] for w in warnings] == ["pose.pose.position.z", "pose.pose.orientation",
-                                                    "header.frame_id/child_frame_id", "header.stamp"]
+    assert dict(g.dropped) == {
+        "pose.pose.position.z": 3,
+        "pose.pose.orientation": 1,
+        "header.frame_id/child_frame_id": 1,
+        "header.stamp": 4,
+    }
+    warnings = [
+        m for level, m in out.reports if level == "WARN" and m.startswith("dropped odometry")
+    ]
+    assert [w.split(": ")[1] for w in warnings] == [
+        "pose.pose.position.z",
+        "pose.pose.orientation",
+        "header.frame_id/child_frame_id",
+        "header.stamp",
+    ]
     assert warnings[0] == "dropped odometry: pose.pose.position.z: not finite (nan)"
     assert g.figures()["dropped[header.stamp]"] == 4
     g.odometry(100 * MS, at_depth(10.0), 160 * MS)  # good again: answered
@@ -176,12 +210,15 @@ def test_reference_hold_and_standoff_and_recovery():
     g.cage(20 * MS, 12.0, 0.0, 20 * MS)
     assert out.reports[-1] == ("OK", "cage reference back") and not g.reference_lost
     run(g, 30, 200, z=12.0, cage=12.25)
-    # the cage stops; the odometry goes on: lost once reference_timeout has passed since the last arrival
+    # the cage stops, the odometry goes on: lost once reference_timeout passed since its arrival
     last_cage = 190
     g.odometry((last_cage + 200) * MS, at_depth(12.0), (last_cage + 200) * MS)
     assert not g.reference_lost
     g.odometry((last_cage + 210) * MS, at_depth(12.0), (last_cage + 210) * MS + 1)
-    assert g.reference_lost and out.reports[-1] == ("WARN", "no cage reference for 0.2 s: holding 12.25 m")
+    assert g.reference_lost and out.reports[-1] == (
+        "WARN",
+        "no cage reference for 0.2 s: holding 12.25 m",
+    )
 
     s, out_s = guarded(reference_timeout=0.2, reference_loss="standoff", standoff_depth=5.0)
     run(s, 10, 100, z=12.0, cage=12.0)
@@ -218,9 +255,19 @@ def test_fields_of_unmeasured_states_are_not_read():
             self.__dict__.update(kw)
 
     message = Namespace(
-        header=Namespace(frame_id="odom_ned"), child_frame_id="base_link_frd",
-        pose=Namespace(pose=Namespace(position=Namespace(z=3.0), orientation=Namespace(
-            x=math.nan, y=math.nan, z=math.nan, w=math.nan))),
-        twist=Namespace(twist=Namespace(linear=Namespace(x=1.5, z=math.nan), angular=Namespace(y=0.1))))
+        header=Namespace(frame_id="odom_ned"),
+        child_frame_id="base_link_frd",
+        pose=Namespace(
+            pose=Namespace(
+                position=Namespace(z=3.0),
+                orientation=Namespace(x=math.nan, y=math.nan, z=math.nan, w=math.nan),
+            )
+        ),
+        twist=Namespace(
+            twist=Namespace(linear=Namespace(x=1.5, z=math.nan), angular=Namespace(y=0.1))
+        ),
+    )
     fields = fields_from_message(message, ("q", "z"))
-    assert fields == OdometryFields("odom_ned", "base_link_frd", 3.0, (0.0, 0.0, 0.0, 1.0), 1.5, 0.0, 0.1)
+    assert fields == OdometryFields(
+        "odom_ned", "base_link_frd", 3.0, (0.0, 0.0, 0.0, 1.0), 1.5, 0.0, 0.1
+    )

@@ -4,6 +4,7 @@ The plant publishes step 0, advances one step per command, and its odometry is t
 offline :class:`Plant` stepped with the same commands; a non-finite command is counted,
 a bad parameter is refused with the reason.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
@@ -31,9 +32,14 @@ class PlantGraph:
     def __init__(self) -> None:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=next_domain_id())
-        self.node = PlantNode(context=self.context, parameter_overrides=[
-            Parameter("lockstep", value=True), Parameter("initial_depth", value=3.0),
-            Parameter("resend_period", value=0.05)])
+        self.node = PlantNode(
+            context=self.context,
+            parameter_overrides=[
+                Parameter("lockstep", value=True),
+                Parameter("initial_depth", value=3.0),
+                Parameter("resend_period", value=0.05),
+            ],
+        )
         self.probe = rclpy.create_node("plant_probe", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         for node in (self.node, self.probe):
@@ -57,6 +63,10 @@ class PlantGraph:
         rclpy.try_shutdown(context=self.context)
 
 
+def stamps(messages: list[Odometry]) -> set[tuple[int, int]]:
+    return {(m.header.stamp.sec, m.header.stamp.nanosec) for m in messages}
+
+
 @pytest.fixture
 def plant() -> Iterator[PlantGraph]:
     g = PlantGraph()
@@ -68,12 +78,14 @@ def test_lockstep_steps_once_per_command_like_the_offline_plant(plant):
     assert plant.spin_until(lambda: len(plant.odometry) >= 1)  # step 0, once the probe subscribed
     assert plant.odometry[0].pose.pose.position.z == 3.0
     commands = [0.1, 0.2, -0.1, 0.0]
-    offline = Plant(load_vehicle(CONFIG_DIR / "vehicle.yaml"), PlantSettings(initial_state=(0.0, 0.0, 0.0, 3.0)))
+    offline = Plant(
+        load_vehicle(CONFIG_DIR / "vehicle.yaml"),
+        PlantSettings(initial_state=(0.0, 0.0, 0.0, 3.0)),
+    )
     for k, delta in enumerate(commands, start=1):
-        seen = {(m.header.stamp.sec, m.header.stamp.nanosec) for m in plant.odometry}
+        seen = stamps(plant.odometry)
         plant.command.publish(Float64(data=delta))
-        assert plant.spin_until(lambda: len({(m.header.stamp.sec, m.header.stamp.nanosec)
-                                              for m in plant.odometry} - seen) == 1), k
+        assert plant.spin_until(lambda seen=seen: len(stamps(plant.odometry) - seen) == 1), k
         offline.step(delta)
         last = plant.odometry[-1]
         assert last.header.stamp.sec * 10**9 + last.header.stamp.nanosec == k * 10_000_000
@@ -87,8 +99,13 @@ def test_non_finite_command_is_counted_and_bad_parameters_refused(plant):
     assert plant.spin_until(lambda: plant.node.bad_commands == 1)
     assert plant.node.plant.step_index == 0  # not applied, no step
     [result] = plant.node.set_parameters([Parameter("model", value="quadratic")])
-    assert not result.successful and result.reason == "model must be one of ['linear', 'nonlinear'], got 'quadratic'"
-    [result] = plant.node.set_parameters([Parameter("noise_std_z", value=20.0)])  # the schema's range
+    assert (
+        not result.successful
+        and result.reason == "model must be one of ['linear', 'nonlinear'], got 'quadratic'"
+    )
+    [result] = plant.node.set_parameters(
+        [Parameter("noise_std_z", value=20.0)]
+    )  # the schema's range
     assert not result.successful
     [result] = plant.node.set_parameters([Parameter("heave_force", value=5.0)])
     assert result.successful and plant.node.plant.settings.heave_force == 5.0

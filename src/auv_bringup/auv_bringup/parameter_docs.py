@@ -4,6 +4,7 @@
 source tree's ``docs/interfaces.md``) in place; ``--check`` only says whether they are
 current (exit 1 if not). ``tests/test_parameter_schema.py`` fails when they are not.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -16,9 +17,11 @@ from auv_dynamics.contract import AUTOPILOT_NODE, CAGE_NODE, PLANT_NODE
 from auv_dynamics.parameter_schema import ParameterSpec, markdown_table, replace_table
 from auv_dynamics.plant_parameters import PARAMETERS as PLANT_PARAMETERS
 
-SCHEMAS: dict[str, tuple[ParameterSpec, ...]] = {PLANT_NODE: PLANT_PARAMETERS,
-                                                 AUTOPILOT_NODE: AUTOPILOT_PARAMETERS,
-                                                 CAGE_NODE: CAGE_PARAMETERS}
+SCHEMAS: dict[str, tuple[ParameterSpec, ...]] = {
+    PLANT_NODE: PLANT_PARAMETERS,
+    AUTOPILOT_NODE: AUTOPILOT_PARAMETERS,
+    CAGE_NODE: CAGE_PARAMETERS,
+}
 """Node name → its parameter schema."""
 DEFAULT_PAGE = Path(__file__).resolve().parents[3] / "docs" / "interfaces.md"
 
@@ -35,14 +38,19 @@ def main(argv: list[str] | None = None) -> int:
     """Rewrite (or ``--check``) the parameter tables of a Markdown page."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("page", nargs="?", type=Path, default=DEFAULT_PAGE)
-    parser.add_argument("--check", action="store_true", help="exit 1 if the tables are not current")
+    parser.add_argument(
+        "--check", action="store_true", help="exit 1 if the tables are not current"
+    )
     args = parser.parse_args(argv)
     text = args.page.read_text()
     current = render(text)
     if args.check:
         if current != text:
-            print(f"{args.page}: parameter tables differ from the schemas (run python -m "
-                  "auv_bringup.parameter_docs)", file=sys.stderr)
+            print(
+                f"{args.page}: parameter tables differ from the schemas (run python -m "
+                "auv_bringup.parameter_docs)",
+                file=sys.stderr,
+            )
             return 1
         return 0
     if current != text:

@@ -21,6 +21,7 @@ results to a :class:`GuardOutputs` (the node publishes them, a test records them
 * lockstep (``sync``): an odometry is answered only once the cage sample of the same stamp
   is there (up to :data:`CAGE_QUEUE_LENGTH` samples are kept), whichever arrives first.
 """
+
 from __future__ import annotations
 
 import math
@@ -94,14 +95,25 @@ class GuardConfig:
     watchdog_period: float = WATCHDOG_PERIOD
 
     @classmethod
-    def from_parameters(cls, values: Mapping[str, Any], model: VehicleModel, sim_time: bool) -> GuardConfig:
+    def from_parameters(
+        cls, values: Mapping[str, Any], model: VehicleModel, sim_time: bool
+    ) -> GuardConfig:
         """The config of the node's parameter values (``values``: name → value, all guard rows)."""
         fields = {field: values[name] for name, field in GUARD_FIELDS.items()}
-        for name in ("input_timeout", "surface_plane_angle", "reference_timeout", "standoff_depth",
-                     "depth_envelope_min", "depth_envelope_max", "max_pitch"):
+        for name in (
+            "input_timeout",
+            "surface_plane_angle",
+            "reference_timeout",
+            "standoff_depth",
+            "depth_envelope_min",
+            "depth_envelope_max",
+            "max_pitch",
+        ):
             fields[name] = float(fields[name])
         fields["plane_limit"] = min(float(fields["plane_limit"]), model.plane_limit)
-        return cls(**fields, plane_rate_limit=float(model.plane_rate_limit), sim_time=bool(sim_time))
+        return cls(
+            **fields, plane_rate_limit=float(model.plane_rate_limit), sim_time=bool(sim_time)
+        )
 
     @property
     def failsafe_plane(self) -> float:
@@ -136,15 +148,24 @@ def fields_from_message(message: Any, measured: tuple[str, ...]) -> OdometryFiel
     """
     p = message.pose.pose
     t = message.twist.twist
-    orientation = ((p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w)
-                   if "theta" in measured else (0.0, 0.0, 0.0, 1.0))
-    return OdometryFields(message.header.frame_id, message.child_frame_id, p.position.z, orientation,
-                          t.linear.x, t.linear.z if "w" in measured else 0.0,
-                          t.angular.y if "q" in measured else 0.0)
+    orientation = (
+        (p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w)
+        if "theta" in measured
+        else (0.0, 0.0, 0.0, 1.0)
+    )
+    return OdometryFields(
+        message.header.frame_id,
+        message.child_frame_id,
+        p.position.z,
+        orientation,
+        t.linear.x,
+        t.linear.z if "w" in measured else 0.0,
+        t.angular.y if "q" in measured else 0.0,
+    )
 
 
 class GuardedAutopilot:
-    """:class:`DepthAutopilot` behind the input guards, watchdog, reference health and lockstep queue.
+    """:class:`DepthAutopilot` behind input guards, watchdog, reference health, lockstep queue.
 
     Parameters
     ----------
@@ -178,9 +199,15 @@ class GuardedAutopilot:
         rad, command step at the last recovery from the failsafe.
     """
 
-    def __init__(self, autopilot: DepthAutopilot, config: GuardConfig, outputs: GuardOutputs, *,
-                 sync: bool = False,
-                 compute: Callable[[int, np.ndarray], AutopilotOutput] | None = None) -> None:
+    def __init__(
+        self,
+        autopilot: DepthAutopilot,
+        config: GuardConfig,
+        outputs: GuardOutputs,
+        *,
+        sync: bool = False,
+        compute: Callable[[int, np.ndarray], AutopilotOutput] | None = None,
+    ) -> None:
         self.autopilot = autopilot
         self.config = config
         self.outputs = outputs
@@ -239,11 +266,15 @@ class GuardedAutopilot:
         config = self.config
         low, high = config.depth_envelope_min, config.depth_envelope_max
         if not low <= depth <= high:
-            self.drop(f"pose.pose.position.z: depth {depth:.3f} m outside the envelope [{low}, {high}] m")
+            self.drop(
+                f"pose.pose.position.z: depth {depth:.3f} m outside the envelope [{low}, {high}] m"
+            )
             return
         if "theta" in measured and abs(state[State.THETA]) > config.max_pitch:
-            self.drop(f"pose.pose.orientation: |pitch| {math.degrees(abs(state[State.THETA])):.1f} deg "
-                      f"above max_pitch {math.degrees(config.max_pitch):.1f} deg")
+            self.drop(
+                f"pose.pose.orientation: |pitch| {math.degrees(abs(state[State.THETA])):.1f} deg "
+                f"above max_pitch {math.degrees(config.max_pitch):.1f} deg"
+            )
             return
         # t = 0 is legitimate under sim time (the plant's first lockstep step); in real time
         # a zero stamp means an unstamped message.
@@ -257,7 +288,10 @@ class GuardedAutopilot:
             return
         if self.last_stamp_ns is not None:
             if t_ns <= self.last_stamp_ns:
-                self.drop(f"header.stamp: duplicate or out of order ({(t_ns - self.last_stamp_ns) * 1e-9:+.3f} s)")
+                self.drop(
+                    "header.stamp: duplicate or out of order "
+                    f"({(t_ns - self.last_stamp_ns) * 1e-9:+.3f} s)"
+                )
                 return
             jump = (t_ns - self.last_stamp_ns) * 1e-9
             if jump > config.input_timeout and not self.failsafe_active:
@@ -293,7 +327,7 @@ class GuardedAutopilot:
         self._use_cage_sample(t_ns, depth, rate, now_ns)
 
     def watchdog(self, now_ns: int) -> None:
-        """The watchdog tick (every ``config.watchdog_period`` s): failsafe once the odometry is stale."""
+        """A watchdog tick (each ``watchdog_period``): failsafe once odometry is stale."""
         if self._last_arrival_ns is None:
             return
         age = now_ns - self._last_arrival_ns
@@ -301,14 +335,25 @@ class GuardedAutopilot:
         if age <= config.input_timeout * 1e9:
             return
         target = config.failsafe_plane
-        self.last_command = float(limit_plane(target, self.last_command, config.plane_limit,
-                                              config.plane_rate_limit, config.watchdog_period))
+        self.last_command = float(
+            limit_plane(
+                target,
+                self.last_command,
+                config.plane_limit,
+                config.plane_rate_limit,
+                config.watchdog_period,
+            )
+        )
         self.outputs.publish_command(self.last_command)
         if not self.failsafe_active:
             self.failsafe_active = True
             self.last_stamp_ns = None  # the next good message resumes, whatever its stamp
             self._pending = None
-            self.report("ERROR", f"no odometry for {age * 1e-9:.2f} s: failsafe {config.failsafe} ({target:+.3f} rad)")
+            self.report(
+                "ERROR",
+                f"no odometry for {age * 1e-9:.2f} s: "
+                f"failsafe {config.failsafe} ({target:+.3f} rad)",
+            )
 
     # -- the step -------------------------------------------------------------------------
     def _use_cage_sample(self, t_ns: int, depth: float, rate: float, now_ns: int) -> None:
@@ -345,7 +390,9 @@ class GuardedAutopilot:
             command = self.last_command
         if recovering:
             self.recovery_jump = command - self.last_command
-            self.report("OK", f"odometry back: tracking resumed (plane step {self.recovery_jump:+.4f} rad)")
+            self.report(
+                "OK", f"odometry back: tracking resumed (plane step {self.recovery_jump:+.4f} rad)"
+            )
         self.last_command = command
         self.last_stamp_ns = t_ns
         self.outputs.publish_command(command)
@@ -354,8 +401,14 @@ class GuardedAutopilot:
         self.last_error = float(state[State.Z] - output.reference.depth)
         self.outputs.publish_estimate(t_ns, output)
         if output.disturbance is not None:
-            self.disturbance = {f"disturbance_{name}": float(value) for name, value in
-                                zip(self.autopilot.settings.disturbances, np.ravel(output.disturbance))}
+            self.disturbance = {
+                f"disturbance_{name}": float(value)
+                for name, value in zip(
+                    self.autopilot.settings.disturbances,
+                    np.ravel(output.disturbance),
+                    strict=False,
+                )
+            }
         if self.steps % REPORT_EVERY == 1:
             self._report_internal_model()
             if self.level == "WARN" and not self.reference_lost and self.steps > 1:
@@ -370,14 +423,23 @@ class GuardedAutopilot:
         if period != self._reported_period:
             self._reported_period = period
             if period is not None:
-                source = "estimated from the cage" if self.autopilot.settings.internal_model_auto else "fixed"
-                self.outputs.log("info", f"internal model tuned to heave period {period:.3f} s ({source})")
+                source = (
+                    "estimated from the cage"
+                    if self.autopilot.settings.internal_model_auto
+                    else "fixed"
+                )
+                self.outputs.log(
+                    "info", f"internal model tuned to heave period {period:.3f} s ({source})"
+                )
         dropped = self.autopilot.engagement.dropped
         if dropped != self._reported_drops:
             self._reported_drops = dropped
             hold = float(np.max(self.autopilot.engagement.hold))
-            self.outputs.log("warn", f"internal model dropped for {hold:.0f} s: plane limited > 25 % of the "
-                             "recent time (cage beyond the plane's authority?)")
+            self.outputs.log(
+                "warn",
+                f"internal model dropped for {hold:.0f} s: plane limited > 25 % of the "
+                "recent time (cage beyond the plane's authority?)",
+            )
             self.report("WARN", "internal model dropped: plane saturating")
 
     def _update_reference_health(self, vehicle_depth: float, now_ns: int) -> None:
@@ -387,7 +449,11 @@ class GuardedAutopilot:
         config = self.config
         # fresh: a sample *arrived* within reference_timeout (a late cage is not a lost cage)
         received = self._cage_received_ns
-        if estimator.has_sample and received is not None and now_ns - received <= config.reference_timeout * 1e9:
+        if (
+            estimator.has_sample
+            and received is not None
+            and now_ns - received <= config.reference_timeout * 1e9
+        ):
             return
         if config.reference_loss == "standoff":
             hold = config.standoff_depth
@@ -398,12 +464,16 @@ class GuardedAutopilot:
         estimator.hold(hold)
         self.reference_lost = True
         # odometry before the first cage sample (the cage node started later): nothing was lost
-        why = f"no cage reference for {config.reference_timeout} s" if estimator.has_sample else "no cage sample yet"
+        why = (
+            f"no cage reference for {config.reference_timeout} s"
+            if estimator.has_sample
+            else "no cage sample yet"
+        )
         self.report("WARN", f"{why}: holding {hold:.2f} m")
 
-    # -- key figures ----------------------------------------------------------------------
+    # -- key figures -------------------------------------------------------------------
     def figures(self) -> dict[str, object]:
-        """The key figures of the diagnostics (command, error, counters, internal model, predictor)."""
+        """Key figures of the diagnostics: command, error, counters, internal model, predictor."""
         autopilot = self.autopilot
         settings = autopilot.settings
         figures: dict[str, object] = {
@@ -420,7 +490,11 @@ class GuardedAutopilot:
             "repeated_odometry": self.repeated_odometry,
         }
         if settings.uses_internal_model:
-            period = autopilot.heave_period if settings.internal_model_auto else settings.internal_model_period
+            period = (
+                autopilot.heave_period
+                if settings.internal_model_auto
+                else settings.internal_model_period
+            )
             figures["heave_period_s"] = "unknown" if period is None else round(float(period), 4)
             figures["internal_model_level"] = float(np.max(autopilot.internal_model_level))
             figures["internal_model_dropped"] = autopilot.engagement.dropped

@@ -7,6 +7,7 @@ descriptors (``auv_dynamics.ros_parameters``), the type/range/choice checks of
 ``config/<node>.yaml`` against the defaults (:func:`yaml_mismatches`) and the parameter
 tables of ``docs/interfaces.md`` (:func:`markdown_table`, :func:`replace_table`).
 """
+
 from __future__ import annotations
 
 import math
@@ -20,8 +21,13 @@ from auv_dynamics.errors import ConfigError
 Value = bool | int | float | str | tuple[str, ...]
 """A parameter value: the ROS types the nodes use (string arrays as tuples)."""
 
-TYPE_NAMES: dict[type, str] = {bool: "bool", int: "int", float: "double", str: "string",
-                               tuple: "string[]"}
+TYPE_NAMES: dict[type, str] = {
+    bool: "bool",
+    int: "int",
+    float: "double",
+    str: "string",
+    tuple: "string[]",
+}
 """Python type of a default → the ROS parameter type's name in the docs."""
 
 
@@ -69,8 +75,10 @@ class ParameterSpec:
 
     def __post_init__(self) -> None:
         if type(self.default) not in TYPE_NAMES:
-            raise TypeError(f"parameter {self.name!r}: default {self.default!r} is not one of "
-                            f"{[t.__name__ for t in TYPE_NAMES]}")
+            raise TypeError(
+                f"parameter {self.name!r}: default {self.default!r} is not one of "
+                f"{[t.__name__ for t in TYPE_NAMES]}"
+            )
         if (self.low is not None or self.high is not None) and self.kind not in (int, float):
             raise TypeError(f"parameter {self.name!r}: a range needs an int or double parameter")
 
@@ -87,7 +95,7 @@ class ParameterSpec:
     def targets(self, core: str) -> list[str]:
         """Fields of class ``core`` this parameter maps to (``maps_to`` entries ``core.field``)."""
         prefix = f"{core}."
-        return [t[len(prefix):] for t in self.maps_to.split(", ") if t.startswith(prefix)]
+        return [t[len(prefix) :] for t in self.maps_to.split(", ") if t.startswith(prefix)]
 
 
 def by_name(specs: Iterable[ParameterSpec]) -> dict[str, ParameterSpec]:
@@ -128,22 +136,28 @@ def check_value(spec: ParameterSpec, value: Any, source: str) -> Value:
         raise ConfigError(source, spec.name, f"must be one of {list(spec.choices)}, got {value!r}")
     if spec.positive and value <= 0:
         raise ConfigError(source, spec.name, f"must be > 0, got {value}")
-    if (spec.low is not None and value < spec.low) or (spec.high is not None and value > spec.high):
-        raise ConfigError(source, spec.name, f"must be in [{spec.low:g}, {spec.high:g}] {spec.unit}, "
-                          f"got {value}")
+    if (spec.low is not None and value < spec.low) or (
+        spec.high is not None and value > spec.high
+    ):
+        raise ConfigError(
+            source, spec.name, f"must be in [{spec.low:g}, {spec.high:g}] {spec.unit}, got {value}"
+        )
     return value
 
 
 def check_values(specs: Iterable[ParameterSpec], params: Mapping[str, Any], source: str) -> None:
-    """:func:`check_value` for every key of ``params`` the schema has (other keys pass; None is unset)."""
+    """:func:`check_value` for every key of ``params`` in the schema (others pass; None: unset)."""
     table = by_name(specs)
     for key, value in params.items():
         if key in table and value is not None:
             check_value(table[key], value, source)
 
 
-def yaml_mismatches(specs: Sequence[ParameterSpec], params: Mapping[str, Any],
-                    defaults: Mapping[str, Any] | None = None) -> list[str]:
+def yaml_mismatches(
+    specs: Sequence[ParameterSpec],
+    params: Mapping[str, Any],
+    defaults: Mapping[str, Any] | None = None,
+) -> list[str]:
     """Where a parameter file that should hold the defaults disagrees with the schema.
 
     Parameters
@@ -203,16 +217,20 @@ def markdown_table(specs: Iterable[ParameterSpec], maps_to: str = "–") -> str:
 
     ``maps_to`` is the text of the last column for a spec without ``maps_to``.
     """
-    rows = ["| parameter | type | default | unit | range | description | maps to |",
-            "|---|---|---|---|---|---|---|"]
+    rows = [
+        "| parameter | type | default | unit | range | description | maps to |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for spec in specs:
         kind = spec.type_name + (", read-only" if spec.read_only else "")
         default = _format(spec.default)
         if spec.default_from:
             default += f" (from {spec.default_from})"
         maps = ", ".join(f"`{t}`" for t in spec.maps_to.split(", ")) if spec.maps_to else maps_to
-        rows.append(f"| `{spec.name}` | {kind} | {default} | {spec.unit} | {_range(spec)} | "
-                    f"{spec.description.replace('|', chr(92) + '|')} | {maps} |")
+        rows.append(
+            f"| `{spec.name}` | {kind} | {default} | {spec.unit} | {_range(spec)} | "
+            f"{spec.description.replace('|', chr(92) + '|')} | {maps} |"
+        )
     return "\n".join(rows) + "\n"
 
 

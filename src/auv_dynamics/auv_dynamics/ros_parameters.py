@@ -1,4 +1,5 @@
-"""ROS parameter descriptors and declarations built from a :mod:`~auv_dynamics.parameter_schema`."""
+"""ROS parameter descriptors and declarations built from :mod:`auv_dynamics.parameter_schema`."""
+
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
@@ -21,14 +22,19 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     if spec.choices is not None:
         result.additional_constraints = f"one of {list(spec.choices)}"
     if spec.kind is float and spec.low is not None and spec.high is not None:
-        result.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
-                                                          to_value=float(spec.high), step=0.0)]
+        result.floating_point_range = [
+            FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)
+        ]
     elif spec.kind is int and spec.low is not None and spec.high is not None:
-        result.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
+        result.integer_range = [
+            IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)
+        ]
     return result
 
 
-def declaration(spec: ParameterSpec, value: Any | None = None) -> tuple[str, Any, ParameterDescriptor]:
+def declaration(
+    spec: ParameterSpec, value: Any | None = None
+) -> tuple[str, Any, ParameterDescriptor]:
     """``(name, value, descriptor)`` for ``Node.declare_parameters``; ``value`` None: the default.
 
     Tuples become lists (rclpy's arrays); an empty array is declared by its type (no value).
@@ -39,8 +45,10 @@ def declaration(spec: ParameterSpec, value: Any | None = None) -> tuple[str, Any
     return spec.name, value, descriptor(spec)
 
 
-def declare(node: Node, specs: Iterable[ParameterSpec], values: Mapping[str, Any] | None = None) -> None:
-    """Declare ``specs`` on ``node`` in order, with ``values[name]`` instead of a default if given."""
+def declare(
+    node: Node, specs: Iterable[ParameterSpec], values: Mapping[str, Any] | None = None
+) -> None:
+    """Declare ``specs`` on ``node`` in order; ``values[name]``, if given, replaces the default."""
     values = values or {}
     for spec in specs:
         node.declare_parameter(*declaration(spec, values.get(spec.name)))
