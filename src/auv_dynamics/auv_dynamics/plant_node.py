@@ -28,10 +28,15 @@ from std_msgs.msg import Float64
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import fields_from_state
-from auv_dynamics.plant import Plant, PlantSettings
-from auv_ros.qos import CLOCK_QOS, LOOP_QOS, PUBLISH_QOS
-from auv_dynamics.plant_parameters import NOISE_NAMES, PARAMETERS, plant_settings
 from auv_dynamics.parameter_schema import by_name
+from auv_dynamics.plant import Plant, PlantSettings
+from auv_dynamics.plant_parameters import NOISE_NAMES, PARAMETERS, plant_settings
+from auv_ros import trace
+from auv_ros.cdr import create_decoded_subscription
+from auv_ros.contract import (BODY_FRAME_FRD, CLOCK_TOPIC, ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC,
+                              PLANT_NODE, WORLD_FRAME_NED)
+from auv_ros.paths import default_config_dir
+from auv_ros.qos import CLOCK_QOS, LOOP_QOS, PUBLISH_QOS
 from auv_ros.ros_parameters import declare
 from auv_ros.ros_shell import Diagnostics, set_result, spin_node
 
