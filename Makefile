@@ -11,8 +11,10 @@ export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export MPLBACKEND := Agg
 
+NODE_STAMP := tests/node_modules/.installed
+
 .PHONY: setup test demo bench clean
-setup: $(STAMP)
+setup: $(STAMP) $(NODE_STAMP)
 
 $(STAMP): requirements.txt $(foreach p,$(PACKAGES),$(p)/setup.py)
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -20,6 +22,13 @@ $(STAMP): requirements.txt $(foreach p,$(PACKAGES),$(p)/setup.py)
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation $(foreach p,$(PACKAGES),-e $(p))
 	$(PY) -m auv_bringup.ament_register $(VENV) $(PACKAGES) >/dev/null
 	@touch $(STAMP)
+
+# Foxglove's reference client for tests/test_foxglove.py: the lock file's exact versions, from
+# npm's cache when it has them (no registry needed then); skipped where the machine has no npm.
+$(NODE_STAMP): tests/package.json tests/package-lock.json
+	@if command -v npm >/dev/null; then \
+	  cd tests && npm ci --prefer-offline --no-audit --no-fund --loglevel=error && touch node_modules/.installed; \
+	else echo "make setup: no npm on this machine: tests/test_foxglove.py will skip its client tests"; fi
 
 test: setup
 	$(PY) -m pytest -q tests
@@ -31,4 +40,4 @@ bench: setup
 	$(PY) benchmarks/run.py --out benchmarks/results.json
 
 clean:
-	rm -rf $(VENV) demo_out
+	rm -rf $(VENV) demo_out tests/node_modules

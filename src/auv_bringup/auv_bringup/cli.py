@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "param": "auv_bringup.tools.param",
     "bag": "auv_bringup.tools.bag",
     "report": "auv_bringup.tools.report",
+    "foxglove": "auv_bringup.cmd_foxglove",
     "cage": "auv_cage_target.cli",
     "montecarlo": "auv_bringup.montecarlo",
 }

@@ -9,7 +9,8 @@
 * under ``--sim-time`` the plant runs lockstep and owns /clock; with ``--duration`` it stops
   itself at that simulated time and the runner then stops the rest (exit 0);
 * ``--composed`` starts the same nodes, with the same arguments, in one process and one
-  executor (:mod:`auv_bringup.composition`, ``auv compose``); the recorder stays apart.
+  executor (:mod:`auv_bringup.composition`, ``auv compose``); the recorder stays apart;
+* ``--foxglove [PORT]`` starts the Foxglove bridge beside the graph (``auv foxglove``).
 """
 from __future__ import annotations
 
@@ -49,6 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--composed", action="store_true",
                         help="all nodes in one process and one executor (composition; faster lockstep)")
     parser.add_argument("--cpu", type=int, metavar="N", help="with --composed: pin that process to CPU N")
+    parser.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
+                        help="also serve the topics to Foxglove on ws://127.0.0.1:PORT (default 8765; "
+                             "auv foxglove, docs/foxglove.md)")
 
 
 def format_value(value: Any) -> str:
@@ -197,6 +201,13 @@ def recorder_hold(specs) -> list[str]:
     return ["--hold", PLANE_COMMAND_TOPIC, "--hold-until", *topics]
 
 
+def foxglove_command(port: int, sim_time: bool) -> list[str]:
+    """``auv foxglove --port PORT [--use-sim-time]``: the bridge of ``--foxglove`` (a viewer: the
+    lockstep plant does not wait for it)."""
+    command = [str(Path(sys.prefix) / "bin" / "auv"), "foxglove", "--port", str(port)]
+    return command + ["--use-sim-time"] if sim_time else command
+
+
 def clean_shared_memory(env: dict[str, str]) -> None:
     """Remove Fast DDS shared-memory files that no live process holds (after a crash)."""
     fastdds = Path(sys.prefix) / "bin" / "fastdds"
@@ -285,6 +296,8 @@ def run(args: argparse.Namespace) -> int:
             if args.sim_time:
                 record += ["--use-sim-time", *recorder_hold(specs)]
             children.append(Child("recorder", record, env))
+        if args.foxglove is not None:
+            children.append(Child("foxglove", foxglove_command(args.foxglove, args.sim_time), env))
         if args.composed:
             children.append(Child(COMPOSED, composed_command(specs, executables, args.cpu), env,
                                   tuple(spec.name for spec in specs)))

@@ -1,0 +1,64 @@
+// Foxglove's reference client (@foxglove/ws-protocol) and ROS 2 decoders, for tests/test_foxglove.py.
+//
+//   node client.js ws://127.0.0.1:PORT /auv/odometry /cage/odometry
+//
+// Connects, prints one JSON line {"event": "advertised", ...} for every advertise message,
+// subscribes to the named topics when they are advertised ({"event": "subscribed"} once all
+// are), decodes every message with the channel's ros2msg schema (CDR), and when the server
+// closes the connection prints {"event": "summary", ...}: per topic the header stamps, the
+// log times and pose.pose.position.z of what it received, and the server times announced.
+"use strict";
+
+const { FoxgloveClient } = require("@foxglove/ws-protocol");
+const { parse } = require("@foxglove/rosmsg");
+const { MessageReader } = require("@foxglove/rosmsg2-serialization");
+const WebSocket = require("ws");
+
+// foxglove-sdk servers speak "foxglove.sdk.v1" (the current app offers it); the messages are
+// those of the ws-protocol spec, which FoxgloveClient implements.
+const SUBPROTOCOL = "foxglove.sdk.v1";
+
+const [url, ...wanted] = process.argv.slice(2);
+if (!url || wanted.length === 0) {
+  console.error("usage: node client.js URL TOPIC...");
+  process.exit(2);
+}
+const print = (object) => process.stdout.write(JSON.stringify(object) + "\n");
+
+const client = new FoxgloveClient({ ws: new WebSocket(url, [SUBPROTOCOL]) });
+const subscriptions = new Map(); // subscription id -> {topic, reader}
+const received = Object.fromEntries(wanted.map((t) => [t, { stamp_ns: [], log_ns: [], z: [] }]));
+const times = [];
+let serverInfo = null;
+const errors = [];
+let announced = false;
+
+client.on("serverInfo", (info) => { serverInfo = info; });
+client.on("time", (event) => { times.push(Number(event.timestamp)); });
+client.on("error", (error) => { errors.push(String(error && error.message ? error.message : error)); });
+client.on("advertise", (channels) => {
+  print({ event: "advertised", channels: channels.map((c) => ({
+    topic: c.topic, encoding: c.encoding, schemaName: c.schemaName, schemaEncoding: c.schemaEncoding })) });
+  for (const channel of channels) {
+    if (!wanted.includes(channel.topic)) continue;
+    const reader = new MessageReader(parse(channel.schema, { ros2: true }));
+    subscriptions.set(client.subscribe(channel.id), { topic: channel.topic, reader });
+  }
+  const topics = new Set([...subscriptions.values()].map((s) => s.topic));
+  if (!announced && wanted.every((t) => topics.has(t))) {
+    announced = true;
+    print({ event: "subscribed", topics: wanted });
+  }
+});
+client.on("message", (event) => {
+  const subscription = subscriptions.get(event.subscriptionId);
+  const message = subscription.reader.readMessage(event.data);
+  const out = received[subscription.topic];
+  out.stamp_ns.push(message.header.stamp.sec * 1e9 + message.header.stamp.nanosec);
+  out.log_ns.push(Number(event.timestamp));
+  out.z.push(message.pose.pose.position.z);
+});
+client.on("close", (event) => {
+  print({ event: "summary", serverInfo, received, times, errors, closeCode: event && event.code });
+  process.exit(0);
+});
