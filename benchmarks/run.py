@@ -31,6 +31,9 @@ Sections (each can be skipped with --skip NAME):
   stall); unanswered steps = odometry with no command before the next one; timer jitter =
   std / max of the arrival lag around its median;
   CPU % and RSS of every node from /proc; then the same with ``--composed``.
+* ``foxglove``: what the Foxglove bridge costs (:mod:`foxglove_cost`): interleaved 100 Hz
+  lockstep runs alone, with ``--foxglove`` and no client, and with Foxglove's reference
+  client subscribed to every channel: RTF, the bridge's CPU %, each channel's rate.
 * The Monte Carlo runs with ``auv montecarlo``'s default processes (one per CPU from 200
   runs on); ``ours_one_process`` is the same study in one process.
 
@@ -53,7 +56,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
-SECTIONS = ("mc", "scaling", "lockstep", "realtime")
+SECTIONS = ("mc", "scaling", "lockstep", "realtime", "foxglove")
 COMPOSED = ("--composed",)
 """``auv launch`` argument: the three nodes in one process (``auv compose``)."""
 PINNED = ("--cpu", "0")
@@ -493,6 +496,12 @@ def bench_realtime(quick: bool) -> dict:
 
 
 # -- report ------------------------------------------------------------------------------
+def bench_foxglove(quick: bool) -> dict:
+    from foxglove_cost import bench_foxglove as cost
+
+    return cost(str(VENV_BIN / "auv"), ros_env(_domain()), quick)
+
+
 def _spread(rows: list[float]) -> str:
     """``(N runs, interleaved) | min–max steps/s (median M`` of interleaved lockstep runs (row left open)."""
     return (f"({len(rows)} runs, interleaved) | {min(rows):.0f}–{max(rows):.0f} steps/s "
@@ -591,6 +600,14 @@ def markdown(results: dict) -> str:
             for name, n in row["nodes"].items():
                 lines.append(f"| real time {row['rate_hz']}: {name} | {n['cpu_percent']:.1f} % CPU, "
                              f"{n['rss_mb']:.0f} MB RSS | |")
+    if "foxglove" in results and "median" in results["foxglove"]:
+        median = results["foxglove"]["median"]
+        for setup, label in (("none", "alone"), ("idle", "with --foxglove, no client"),
+                             ("client", "with --foxglove and a client on every channel")):
+            row = median[setup]
+            cpu = f", bridge {row['bridge_cpu_percent']:.0f} % CPU" if "bridge_cpu_percent" in row else ""
+            lines.append(f"| lockstep RTF at 100 Hz, {label} | {row['rtf']:.1f}× "
+                         f"({row['rtf_range'][0]:.1f}–{row['rtf_range'][1]:.1f}){cpu} | |")
     return "\n".join(lines)
 
 
@@ -603,7 +620,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     sections = [s for s in (args.only or SECTIONS) if s not in args.skip]
     results: dict = {"machine": machine(), "quick": args.quick, "sections": sections}
-    runners = {"mc": bench_mc, "scaling": bench_scaling, "lockstep": bench_lockstep, "realtime": bench_realtime}
+    runners = {"mc": bench_mc, "scaling": bench_scaling, "lockstep": bench_lockstep, "realtime": bench_realtime,
+               "foxglove": bench_foxglove}
     for name in sections:
         start = time.perf_counter()
         print(f"benchmark {name} ...", file=sys.stderr, flush=True)

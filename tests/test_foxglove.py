@@ -25,6 +25,8 @@ import pytest
 import yaml
 from conftest import CONFIG_DIR
 from graphutil import AUV, SINE_1M_8S, read_bag
+from rosbags.highlevel import AnyReader
+from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Nodetype
 
@@ -297,6 +299,15 @@ def test_reference_client_sees_the_lockstep_run(ros_env, tmp_path, processes):
     subscribed = set(re.findall(r"\[foxglove\] Subscribed to '([^']+)'", output))
     assert subscribed == {"/auv/odometry", "/cage/odometry"}
 
+    # the bag (auv bag record): rosbag2 in MCAP, each topic CDR with the ros2msg schema the bridge serves
+    assert yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"][
+        "storage_identifier"] == "mcap"
+    with AnyReader([bag]) as reader:
+        for connection in reader.connections:
+            if connection.topic in advertised:
+                assert connection.ext.serialization_format == "cdr"
+                assert connection.msgdef.format == MessageDefinitionFormat.MSG
+                assert connection.msgdef.data.encode() == ros2msg_schema(TYPESTORE, connection.msgtype)
     truth = np.loadtxt(truth_file, delimiter=",", skiprows=1, ndmin=2)
     recorded = read_bag(bag)
     for topic in ("/auv/odometry", "/cage/odometry"):

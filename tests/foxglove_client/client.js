@@ -1,12 +1,14 @@
 // Foxglove's reference client (@foxglove/ws-protocol) and ROS 2 decoders, for tests/test_foxglove.py.
 //
 //   node client.js ws://127.0.0.1:PORT /auv/odometry /cage/odometry
+//   node client.js ws://127.0.0.1:PORT '*'          (every channel: counts only, benchmarks/)
 //
 // Connects, prints one JSON line {"event": "advertised", ...} for every advertise message,
 // subscribes to the named topics when they are advertised ({"event": "subscribed"} once all
 // are), decodes every message with the channel's ros2msg schema (CDR), and when the server
-// closes the connection prints {"event": "summary", ...}: per topic the header stamps, the
-// log times and pose.pose.position.z of what it received, and the server times announced.
+// closes the connection prints {"event": "summary", ...}: per named (Odometry) topic the header
+// stamps, the log times and pose.pose.position.z of what it received; per topic the count and
+// the first and last log time; and the server times announced.
 "use strict";
 
 const { FoxgloveClient } = require("@foxglove/ws-protocol");
@@ -27,7 +29,9 @@ const print = (object) => process.stdout.write(JSON.stringify(object) + "\n");
 
 const client = new FoxgloveClient({ ws: new WebSocket(url, [SUBPROTOCOL]) });
 const subscriptions = new Map(); // subscription id -> {topic, reader}
-const received = Object.fromEntries(wanted.map((t) => [t, { stamp_ns: [], log_ns: [], z: [] }]));
+const everything = wanted.length === 1 && wanted[0] === "*";
+const received = everything ? {} : Object.fromEntries(wanted.map((t) => [t, { stamp_ns: [], log_ns: [], z: [] }]));
+const counts = {}; // topic -> {count, first_log_ns, last_log_ns}
 const times = [];
 let serverInfo = null;
 const errors = [];
@@ -40,12 +44,12 @@ client.on("advertise", (channels) => {
   print({ event: "advertised", channels: channels.map((c) => ({
     topic: c.topic, encoding: c.encoding, schemaName: c.schemaName, schemaEncoding: c.schemaEncoding })) });
   for (const channel of channels) {
-    if (!wanted.includes(channel.topic)) continue;
+    if (!everything && !wanted.includes(channel.topic)) continue;
     const reader = new MessageReader(parse(channel.schema, { ros2: true }));
     subscriptions.set(client.subscribe(channel.id), { topic: channel.topic, reader });
   }
   const topics = new Set([...subscriptions.values()].map((s) => s.topic));
-  if (!announced && wanted.every((t) => topics.has(t))) {
+  if (!announced && !everything && wanted.every((t) => topics.has(t))) {
     announced = true;
     print({ event: "subscribed", topics: wanted });
   }
@@ -53,12 +57,18 @@ client.on("advertise", (channels) => {
 client.on("message", (event) => {
   const subscription = subscriptions.get(event.subscriptionId);
   const message = subscription.reader.readMessage(event.data);
+  const log = Number(event.timestamp);
+  const count = counts[subscription.topic] || (counts[subscription.topic] = { count: 0, first_log_ns: log });
+  count.count += 1;
+  count.last_log_ns = log;
   const out = received[subscription.topic];
+  if (out === undefined) return;
   out.stamp_ns.push(message.header.stamp.sec * 1e9 + message.header.stamp.nanosec);
-  out.log_ns.push(Number(event.timestamp));
+  out.log_ns.push(log);
   out.z.push(message.pose.pose.position.z);
 });
 client.on("close", (event) => {
-  print({ event: "summary", serverInfo, received, times, errors, closeCode: event && event.code });
-  process.exit(0);
+  // exit once the line is written: a pipe takes it in pieces, and exit() would cut it at 64 KiB
+  const summary = { event: "summary", serverInfo, received, counts, times, errors, closeCode: event && event.code };
+  process.stdout.write(JSON.stringify(summary) + "\n", () => process.exit(0));
 });

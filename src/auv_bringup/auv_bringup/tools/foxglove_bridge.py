@@ -20,16 +20,17 @@ from __future__ import annotations
 import sys
 import threading
 from collections.abc import Iterable
-from typing import Any
 
 import foxglove
 from foxglove import Channel, Schema
-from foxglove.websocket import Capability
+from foxglove.websocket import Capability, ChannelView, Client
 from rclpy.clock import Clock, ClockType
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 from rclpy.task import Future
 from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys.store import Typestore
 
 from auv_bringup.tools.bag import ensure_type
 from auv_bringup.tools.msgutil import MessageTypeError, get_message_class, matching_subscription_qos
@@ -52,7 +53,7 @@ def served(topic: str, selected: set[str] | None, include_hidden: bool) -> bool:
     return include_hidden or not any(part.startswith("_") for part in topic.split("/"))
 
 
-def ros2msg_schema(typestore: Any, msgtype: str) -> bytes:
+def ros2msg_schema(typestore: Typestore, msgtype: str) -> bytes:
     """The ``ros2msg`` schema of ``msgtype`` (e.g. ``nav_msgs/msg/Odometry``).
 
     Its .msg text, then each type it uses after a line of 80 ``=`` and ``MSG: pkg/Type``:
@@ -110,10 +111,10 @@ class Listener:
     def __init__(self, counts: SubscriberCount) -> None:
         self._counts = counts
 
-    def on_subscribe(self, client: Any, channel: Any) -> None:
+    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
         self._counts.add(channel.id, client.id)
 
-    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+    def on_unsubscribe(self, client: Client, channel: ChannelView) -> None:
         self._counts.remove(channel.id, client.id)
 
 
@@ -124,7 +125,7 @@ class Bridge:
     ----------
     node : rclpy.node.Node
         The tool node; its clock (ROS time: ``/clock`` under ``use_sim_time``) stamps the log time.
-    typestore : rosbags.typesys.store.Typestore
+    typestore : Typestore
         Where the ``ros2msg`` schemas come from.
     counts : SubscriberCount
         The clients' subscriptions, kept by :class:`Listener`.
@@ -134,7 +135,7 @@ class Bridge:
         With ``topics`` None, also hidden topics.
     """
 
-    def __init__(self, node: Node, typestore: Any, counts: SubscriberCount, *, topics: Iterable[str] | None,
+    def __init__(self, node: Node, typestore: Typestore, counts: SubscriberCount, *, topics: Iterable[str] | None,
                  include_hidden: bool) -> None:
         self.node = node
         self.typestore = typestore
@@ -143,7 +144,7 @@ class Bridge:
         self.include_hidden = include_hidden
         self.channels: dict[str, Channel] = {}
         self.types: dict[str, str] = {}
-        self.subscriptions: dict[str, Any] = {}
+        self.subscriptions: dict[str, Subscription] = {}
         self.skipped: set[str] = set()
         self.forwarded = 0
 
