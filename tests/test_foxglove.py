@@ -18,6 +18,7 @@ import re
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -342,3 +343,27 @@ def test_a_taken_port_is_an_error(ros_env, processes):
     first.send_signal(2)
     code, output = first.finish()
     assert code == 0 and "forwarded 0 messages" in output, output[-2000:]
+
+
+def test_real_time_bridge_logs_wall_time(ros_env, processes):
+    """Without sim time: no time capability, and each message's log time is the wall clock at receipt."""
+    node = need_client()
+    launch = processes.watch([AUV, "launch", "--duration", "4", "--foxglove", "0", *SINE_1M_8S], ros_env)
+    url = launch.wait_for(r"\[foxglove\] Foxglove bridge listening on (ws://127\.0\.0\.1:\d+)$").group(1)
+    before_ns = time.time_ns()
+    client = processes.watch([node, str(CLIENT), url, "/auv/odometry", "/cage/odometry"], ros_env, cwd=TESTS)
+    code, output = launch.finish()
+    after_ns = time.time_ns()
+    assert code == 0, output[-3000:]
+    client_code, client_output = client.finish()
+    summary = json.loads(client_output.strip().splitlines()[-1])
+    assert client_code == 0 and summary["errors"] == [], client_output[-2000:]
+    assert summary["serverInfo"]["capabilities"] == [] and summary["times"] == []
+    for topic in ("/auv/odometry", "/cage/odometry"):
+        got = summary["received"][topic]
+        assert len(got["z"]) > 50, topic  # 100 Hz for most of the 4 s
+        log = np.asarray(got["log_ns"], dtype=np.int64)
+        stamps = np.asarray(got["stamp_ns"], dtype=np.int64)
+        assert before_ns <= log.min() and log.max() <= after_ns
+        # received within a few periods of the plant's stamp (the plant's clock is the wall clock)
+        assert np.median(log - stamps) < 50e6
