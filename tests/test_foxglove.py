@@ -16,6 +16,7 @@ import json
 import math
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -348,10 +349,12 @@ def test_a_taken_port_is_an_error(ros_env, processes):
 def test_real_time_bridge_logs_wall_time(ros_env, processes):
     """Without sim time: no time capability, and each message's log time is the wall clock at receipt."""
     node = need_client()
-    launch = processes.watch([AUV, "launch", "--duration", "4", "--foxglove", "0", *SINE_1M_8S], ros_env)
+    launch = processes.watch([AUV, "launch", "--foxglove", "0", *SINE_1M_8S], ros_env)
     url = launch.wait_for(r"\[foxglove\] Foxglove bridge listening on (ws://127\.0\.0\.1:\d+)$").group(1)
     before_ns = time.time_ns()
     client = processes.watch([node, str(CLIENT), url, "/auv/odometry", "/cage/odometry"], ros_env, cwd=TESTS)
+    client.wait_for(r'"event":"received"')  # 100 messages on each topic, then stop the graph
+    launch.send_signal(signal.SIGINT)
     code, output = launch.finish()
     after_ns = time.time_ns()
     assert code == 0, output[-3000:]
@@ -361,7 +364,7 @@ def test_real_time_bridge_logs_wall_time(ros_env, processes):
     assert summary["serverInfo"]["capabilities"] == [] and summary["times"] == []
     for topic in ("/auv/odometry", "/cage/odometry"):
         got = summary["received"][topic]
-        assert len(got["z"]) > 50, topic  # 100 Hz for most of the 4 s
+        assert len(got["z"]) >= 100, topic
         log = np.asarray(got["log_ns"], dtype=np.int64)
         stamps = np.asarray(got["stamp_ns"], dtype=np.int64)
         assert before_ns <= log.min() and log.max() <= after_ns

@@ -5,7 +5,7 @@
 //
 // Connects, prints one JSON line {"event": "advertised", ...} for every advertise message,
 // subscribes to the named topics when they are advertised ({"event": "subscribed"} once all
-// are), decodes every message with the channel's ros2msg schema (CDR), and when the server
+// are, {"event": "received"} once each has 100 messages), decodes every message with the channel's ros2msg schema (CDR), and when the server
 // closes the connection prints {"event": "summary", ...}: per named (Odometry) topic the header
 // stamps, the log times and pose.pose.position.z of what it received; per topic the count and
 // the first and last log time; and the server times announced.
@@ -36,6 +36,8 @@ const times = [];
 let serverInfo = null;
 const errors = [];
 let announced = false;
+let enough = false;
+const ENOUGH = 100; // messages on every named topic: the "received" event
 
 client.on("serverInfo", (info) => { serverInfo = info; });
 client.on("time", (event) => { times.push(Number(event.timestamp)); });
@@ -66,6 +68,10 @@ client.on("message", (event) => {
   out.stamp_ns.push(message.header.stamp.sec * 1e9 + message.header.stamp.nanosec);
   out.log_ns.push(log);
   out.z.push(message.pose.pose.position.z);
+  if (!enough && Object.values(received).every((r) => r.z.length >= ENOUGH)) {
+    enough = true;
+    print({ event: "received", count: ENOUGH });
+  }
 });
 client.on("close", (event) => {
   // exit once the line is written: a pipe takes it in pieces, and exit() would cut it at 64 KiB

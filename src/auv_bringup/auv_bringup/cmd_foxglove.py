@@ -1,7 +1,8 @@
 """``auv foxglove [--port 8765] [--topics ...] [--expose [ADDRESS]] [--use-sim-time]``.
 
 Serves the live graph's topics to the Foxglove app (:mod:`auv_bringup.tools.foxglove_bridge`);
-``auv launch --foxglove`` starts it beside the graph. How to open it, live and on a bag:
+``auv launch --foxglove`` starts it beside the graph; ``--write-layout`` writes the layout
+(:mod:`auv_bringup.tools.foxglove_layout`). How to open both, live and on a bag:
 docs/foxglove.md.
 """
 from __future__ import annotations
@@ -22,22 +23,26 @@ DEFAULT_PORT = 8765
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", type=int, default=DEFAULT_PORT,
-                        help="TCP port of the WebSocket server (default: %(default)s; 0: any free port)")
+                        help="TCP port of the WebSocket server (default: %(default)s; "
+                             "0: any free port)")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC",
                         help="serve only these topics (default: every topic with a publisher)")
-    parser.add_argument("--expose", nargs="?", const=EXPOSE_DEFAULT, default=None, metavar="ADDRESS",
-                        help=f"bind ADDRESS (without one: {EXPOSE_DEFAULT}, every interface) instead of "
-                             f"{LOOPBACK}; whoever reaches that address sees the graph")
+    parser.add_argument("--expose", nargs="?", const=EXPOSE_DEFAULT, default=None,
+                        metavar="ADDRESS",
+                        help=f"bind ADDRESS (without one: {EXPOSE_DEFAULT}, every interface) "
+                             f"instead of {LOOPBACK}; whoever reaches it sees the graph")
     parser.add_argument("--use-sim-time", action="store_true",
-                        help="log time and server time from /clock (a lockstep graph: auv launch --sim-time)")
+                        help="log time and server time from /clock (auv launch --sim-time)")
     parser.add_argument("--include-hidden-topics", action="store_true",
                         help="also serve hidden topics (a name part starting with '_')")
     parser.add_argument("--polling-interval", type=float, default=0.5,
                         help="seconds between topic discovery scans (default: %(default)s)")
     parser.add_argument("--write-layout", metavar="FILE",
-                        help="write the Foxglove layout for the configuration (plane limit, depth offset) "
-                             "to FILE and exit (config/foxglove_layout.json is the default configuration's)")
-    parser.add_argument("--config-dir", help="with --write-layout: directory of vehicle.yaml and depth_autopilot.yaml")
+                        help="write the Foxglove layout of the configuration (plane limit, depth "
+                             "offset) to FILE and exit")
+    parser.add_argument("--config-dir",
+                        help="with --write-layout: the directory of vehicle.yaml and "
+                             "depth_autopilot.yaml")
 
 
 def bind_address(expose: str | None) -> str:
@@ -59,23 +64,26 @@ def write_layout(out: Path, config_dir: str | None) -> int:
 
     settings = settings_from_config(Path(config_dir) if config_dir else default_config_dir())
     out.write_text(layout_json(settings))
-    print(f"wrote {out} (plane limit {settings.plane_limit:g} rad, depth offset {settings.depth_offset:g} m)")
+    print(f"wrote {out} (plane limit {settings.plane_limit:g} rad, "
+          f"depth offset {settings.depth_offset:g} m)")
     return 0
 
 
 def run(args: argparse.Namespace) -> int:
-    """Serve until SIGINT / SIGTERM (exit 0); exit 1 if the server cannot start (e.g. port taken)."""
+    """Serve until SIGINT / SIGTERM (exit 0); exit 1 if the server cannot start (port taken)."""
     check_arguments(args)
     if args.write_layout:
         return write_layout(Path(args.write_layout), args.config_dir)
-    from auv_bringup.tools.foxglove_bridge import serve  # rclpy and foxglove: only when serving
+    # rclpy and foxglove-sdk load only to serve (`auv --help` stays fast)
+    from auv_bringup.tools.foxglove_bridge import serve
     from auv_bringup.tools.rosutil import full_name, run_stoppable
 
     host = bind_address(args.expose)
     if host != LOOPBACK:
-        print(f"[WARN] auv foxglove: binding {host}: every machine that reaches it sees the graph's topics",
-              flush=True)
+        print(f"[WARN] auv foxglove: binding {host}: every machine that reaches it sees the "
+              f"graph's topics", flush=True)
     topics = None if args.topics is None else [full_name(t) for t in args.topics]
-    return run_stoppable(lambda a: serve(host=host, port=a.port, topics=topics, use_sim_time=a.use_sim_time,
-                                         include_hidden=a.include_hidden_topics,
-                                         polling_interval=a.polling_interval), args)
+    return run_stoppable(
+        lambda a: serve(host=host, port=a.port, topics=topics, use_sim_time=a.use_sim_time,
+                        include_hidden=a.include_hidden_topics,
+                        polling_interval=a.polling_interval), args)

@@ -1,4 +1,4 @@
-"""The Foxglove bridge (``auv foxglove``): the live graph's topics over Foxglove's WebSocket protocol.
+"""The Foxglove bridge (``auv foxglove``): the graph's topics over Foxglove's WebSocket protocol.
 
 The bridge is a hidden tool node and a ``foxglove-sdk`` WebSocket server. Every graph
 topic with a publisher becomes a channel, advertised with the topic's type as a
@@ -33,11 +33,12 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 from auv_bringup.tools.bag import ensure_type
-from auv_bringup.tools.msgutil import MessageTypeError, get_message_class, matching_subscription_qos
+from auv_bringup.tools.msgutil import (MessageTypeError, get_message_class,
+                                       matching_subscription_qos)
 from auv_bringup.tools.rosutil import check_stop, tool_node
 
 TIME_BROADCAST_HZ = 30.0
-"""Hz (steady clock) at which the sim time is announced to the clients (the app draws at ≤ 60 Hz)."""
+"""Hz (steady clock) at which the sim time is announced to the clients (the app draws ≤ 60)."""
 SUBSCRIPTION_DEPTH = 1000
 """Queue of each ROS subscription: a lockstep graph outruns the bridge in bursts."""
 RECONCILE_PERIOD = 0.05
@@ -47,7 +48,7 @@ guard conditions to be woken by)."""
 
 # ------------------------------------------------------------------ functional core --
 def served(topic: str, selected: set[str] | None, include_hidden: bool) -> bool:
-    """Whether ``topic`` becomes a channel: one of ``selected`` (None: all), hidden ones on request."""
+    """Whether ``topic`` becomes a channel: one of ``selected`` (None: all); hidden on request."""
     if selected is not None:
         return topic in selected
     return include_hidden or not any(part.startswith("_") for part in topic.split("/"))
@@ -66,7 +67,7 @@ def ros2msg_schema(typestore: Typestore, msgtype: str) -> bytes:
 
 
 class SubscriberCount:
-    """Which channels have at least one client: written from the server's thread, read by the node's.
+    """Which channels have a client: written from the server's thread, read by the node's.
 
     The WebSocket server calls :meth:`add` and :meth:`remove` from its own thread (a client
     subscribing, unsubscribing or disconnecting); the ROS executor reads :meth:`changed` and
@@ -135,8 +136,8 @@ class Bridge:
         With ``topics`` None, also hidden topics.
     """
 
-    def __init__(self, node: Node, typestore: Typestore, counts: SubscriberCount, *, topics: Iterable[str] | None,
-                 include_hidden: bool) -> None:
+    def __init__(self, node: Node, typestore: Typestore, counts: SubscriberCount, *,
+                 topics: Iterable[str] | None, include_hidden: bool) -> None:
         self.node = node
         self.typestore = typestore
         self.counts = counts
@@ -149,25 +150,28 @@ class Bridge:
         self.forwarded = 0
 
     def scan(self) -> None:
-        """Advertise a channel for every served topic with a publisher; close those left without one."""
+        """Advertise a channel for each served topic with a publisher; close those left without."""
         names = dict(self.node.get_topic_names_and_types())
         for topic, types in names.items():
-            if topic in self.channels or topic in self.skipped or not served(topic, self.selected,
-                                                                              self.include_hidden):
+            if (topic in self.channels or topic in self.skipped
+                    or not served(topic, self.selected, self.include_hidden)):
                 continue
             if not self.node.get_publishers_info_by_topic(topic):
                 continue
             msgtype = types[0]
             try:
-                schema = Schema(name=msgtype, encoding="ros2msg", data=ros2msg_schema(self.typestore, msgtype))
+                schema = Schema(name=msgtype, encoding="ros2msg",
+                                data=ros2msg_schema(self.typestore, msgtype))
             except (MessageTypeError, ValueError, OSError, LookupError) as exc:
-                print(f"[WARN] not serving '{topic}' [{msgtype}]: {exc}", file=sys.stderr, flush=True)
+                print(f"[WARN] not serving '{topic}' [{msgtype}]: {exc}", file=sys.stderr,
+                      flush=True)
                 self.skipped.add(topic)
                 continue
             self.channels[topic] = Channel(topic, message_encoding="cdr", schema=schema)
             self.types[topic] = msgtype
             print(f"Serving '{topic}' [{msgtype}]", file=sys.stderr, flush=True)
-        for topic in [t for t in self.channels if t not in names or not self.node.count_publishers(t)]:
+        gone = [t for t in self.channels if t not in names or not self.node.count_publishers(t)]
+        for topic in gone:
             self._unsubscribe(topic)
             self.channels.pop(topic).close()
             print(f"Closed '{topic}' (no publisher left)", file=sys.stderr, flush=True)
@@ -188,7 +192,8 @@ class Bridge:
                 self._unsubscribe(topic)
 
     def _subscribe(self, topic: str, channel: Channel) -> None:
-        # the publishers' reliability and durability: a reliable reader never matches a best-effort writer
+        # the publishers' reliability and durability (a reliable reader never matches a
+        # best-effort writer)
         profiles = [p.qos_profile for p in self.node.get_publishers_info_by_topic(topic)]
         qos = matching_subscription_qos(profiles, depth=SUBSCRIPTION_DEPTH)
         clock = self.node.get_clock()
@@ -199,7 +204,8 @@ class Bridge:
 
         self.subscriptions[topic] = self.node.create_subscription(
             get_message_class(self.types[topic]), topic, forward, qos, raw=True)
-        print(f"Subscribed to '{topic}' ({qos.reliability.name.lower()})", file=sys.stderr, flush=True)
+        print(f"Subscribed to '{topic}' ({qos.reliability.name.lower()})", file=sys.stderr,
+              flush=True)
 
     def _unsubscribe(self, topic: str) -> None:
         subscription = self.subscriptions.pop(topic, None)
@@ -208,8 +214,8 @@ class Bridge:
             print(f"Unsubscribed from '{topic}'", file=sys.stderr, flush=True)
 
 
-def serve(*, host: str, port: int, topics: list[str] | None, use_sim_time: bool, include_hidden: bool,
-          polling_interval: float) -> int:
+def serve(*, host: str, port: int, topics: list[str] | None, use_sim_time: bool,
+          include_hidden: bool, polling_interval: float) -> int:
     """Run the bridge until a stop signal (``KeyboardInterrupt`` from :func:`check_stop`).
 
     Prints ``Foxglove bridge listening on ws://HOST:PORT`` on stdout once the server is up
@@ -217,11 +223,13 @@ def serve(*, host: str, port: int, topics: list[str] | None, use_sim_time: bool,
     """
     with tool_node("foxglove", use_sim_time=use_sim_time) as node:
         counts = SubscriberCount()
-        bridge = Bridge(node, get_typestore(Stores.ROS2_JAZZY), counts, topics=topics, include_hidden=include_hidden)
+        bridge = Bridge(node, get_typestore(Stores.ROS2_JAZZY), counts, topics=topics,
+                        include_hidden=include_hidden)
         try:
-            server = foxglove.start_server(name="auv", host=host, port=port,
-                                           capabilities=[Capability.Time] if use_sim_time else [],
-                                           supported_encodings=["cdr"], server_listener=Listener(counts))
+            server = foxglove.start_server(
+                name="auv", host=host, port=port,
+                capabilities=[Capability.Time] if use_sim_time else [],
+                supported_encodings=["cdr"], server_listener=Listener(counts))
         except RuntimeError as exc:
             print(f"auv foxglove: error: cannot serve on {host}:{port}: {exc}", file=sys.stderr)
             return 1
@@ -232,10 +240,11 @@ def serve(*, host: str, port: int, topics: list[str] | None, use_sim_time: bool,
             if use_sim_time:
                 clock = node.get_clock()
                 node.create_timer(1.0 / TIME_BROADCAST_HZ,
-                                  lambda: server.broadcast_time(clock.now().nanoseconds), clock=steady)
+                                  lambda: server.broadcast_time(clock.now().nanoseconds),
+                                  clock=steady)
             bridge.scan()
-            print(f"Foxglove bridge listening on ws://{host}:{server.port}{' (sim time)' if use_sim_time else ''}",
-                  flush=True)
+            mode = " (sim time)" if use_sim_time else ""
+            print(f"Foxglove bridge listening on ws://{host}:{server.port}{mode}", flush=True)
             executor = EventsExecutor(context=node.context)
             executor.add_node(node)
             never = Future()
@@ -247,6 +256,6 @@ def serve(*, host: str, port: int, topics: list[str] | None, use_sim_time: bool,
                 executor.shutdown(timeout_sec=0)
         finally:
             server.stop()
-            print(f"auv foxglove: forwarded {bridge.forwarded} messages on {len(bridge.channels)} channels",
-                  file=sys.stderr, flush=True)
+            print(f"auv foxglove: forwarded {bridge.forwarded} messages on "
+                  f"{len(bridge.channels)} channels", file=sys.stderr, flush=True)
     return 0

@@ -29,8 +29,8 @@ from typing import Any
 import foxglove.layouts as fl
 import yaml
 
-from auv_dynamics.contract import (AUTOPILOT_NODE, CAGE_ODOMETRY_TOPIC, DIAGNOSTICS_TOPIC, ODOMETRY_TOPIC,
-                                   PLANE_COMMAND_TOPIC)
+from auv_dynamics.contract import (AUTOPILOT_NODE, CAGE_ODOMETRY_TOPIC, DIAGNOSTICS_TOPIC,
+                                   ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC)
 from auv_dynamics.model import load_vehicle
 
 CAPTURE_READY_TOPIC = f"/{AUTOPILOT_NODE}/capture_ready"
@@ -52,7 +52,8 @@ class LayoutSettings:
     Attributes
     ----------
     plane_limit : float
-        rad, the autopilot's command limit: min of the vehicle file's and ``depth_autopilot.plane_limit``.
+        rad, the autopilot's command limit: the smaller of the vehicle file's and
+        ``depth_autopilot.plane_limit``.
     depth_offset : float
         m, the autopilot tracks cage depth + this (``depth_autopilot.depth_offset``).
     """
@@ -71,12 +72,13 @@ def settings_from_config(config_dir: Path) -> LayoutSettings:
     vehicle_file = Path(params.get("vehicle_file") or config_dir / "vehicle.yaml")
     vehicle = load_vehicle(vehicle_file)
     plane_limit = min(float(params.get("plane_limit", vehicle.plane_limit)), vehicle.plane_limit)
-    return LayoutSettings(plane_limit=plane_limit, depth_offset=float(params.get("depth_offset", 0.0)))
+    return LayoutSettings(plane_limit=plane_limit,
+                          depth_offset=float(params.get("depth_offset", 0.0)))
 
 
 def depth_error_script(depth_offset: float) -> str:
-    """TypeScript of the user script: vehicle depth − (cage depth + offset) per shared header stamp."""
-    return f"""// Depth error (m): vehicle depth - (cage depth + depth_offset), for the samples of one stamp.
+    """TypeScript of the user script: vehicle depth − (cage depth + offset) per header stamp."""
+    return f"""// Depth error (m): vehicle depth - (cage depth + depth_offset), at one stamp.
 import {{ Input }} from "./types";
 
 export const inputs = ["{ODOMETRY_TOPIC}", "{CAGE_ODOMETRY_TOPIC}"];
@@ -120,7 +122,7 @@ export default function script(
 
 def plane_limits_script(plane_limit: float) -> str:
     """TypeScript of the user script: the plane command with its limits ±plane_limit (rad)."""
-    return f"""// Plane angle command (rad) with its limits +-plane_limit (depth_autopilot.plane_limit).
+    return f"""// Plane angle command (rad) and its limits +-depth_autopilot.plane_limit.
 import {{ Input }} from "./types";
 
 export const inputs = ["{PLANE_COMMAND_TOPIC}"];
@@ -148,7 +150,8 @@ def _config(model: Any, title: str) -> dict[str, Any]:
 
 
 def _split(direction: str, first: Any, second: Any, percentage: float) -> dict[str, Any]:
-    return {"direction": direction, "first": first, "second": second, "splitPercentage": percentage}
+    return {"direction": direction, "first": first, "second": second,
+            "splitPercentage": percentage}
 
 
 def _column(items: list[tuple[str, float]]) -> Any:
@@ -160,54 +163,63 @@ def _column(items: list[tuple[str, float]]) -> Any:
     return _split("column", first, _column(rest), round(100.0 * weight / total, 3))
 
 
-def _series(value: str, label: str, timestamp: str = "headerStamp", color: str | None = None) -> fl.PlotSeries:
-    return fl.PlotSeries(value=value, label=label, enabled=True, timestamp_method=timestamp, color=color)
+def _series(value: str, label: str, color: str, timestamp: str = "headerStamp") -> fl.PlotSeries:
+    return fl.PlotSeries(value=value, label=label, enabled=True, timestamp_method=timestamp,
+                         color=color)
 
 
 def build_layout(settings: LayoutSettings) -> dict[str, Any]:
-    """The layout (a JSON-ready dict) for ``settings``; see the module docstring for its panels."""
+    """The layout (a JSON-ready dict) for ``settings``; the module docstring lists its panels."""
     limit = settings.plane_limit
     plot = {"show_legend": True, "legend_display": "floating", "show_plot_values_in_legend": True,
             "is_synced": True, "x_axis_val": "timestamp"}
+    depth = "pose.pose.position.z"
+    # Float64 has no header: the plane series use the receive time
+    plane = [_series(f"{PLANE_LIMITS_TOPIC}.delta_rad", "plane command δ (rad)", "#2e7d32",
+                     "receiveTime"),
+             _series(f"{PLANE_LIMITS_TOPIC}.upper_rad", f"+limit {limit:g} rad", "#c62828",
+                     "receiveTime"),
+             _series(f"{PLANE_LIMITS_TOPIC}.lower_rad", f"−limit {limit:g} rad", "#c62828",
+                     "receiveTime")]
+    capture = [fl.IndicatorRule(operator="=", raw_value="true", color=GO, label="capture: GO"),
+               fl.IndicatorRule(operator="=", raw_value="false", color=NO_GO,
+                                label="capture: NO-GO")]
     panels = {
         "Plot!depth": _config(fl.PlotConfig(
-            paths=[_series(f"{ODOMETRY_TOPIC}.pose.pose.position.z", "vehicle depth (m, down +)", color="#1565c0"),
-                   _series(f"{CAGE_ODOMETRY_TOPIC}.pose.pose.position.z", "cage depth (m, down +)", color="#ef6c00")],
+            paths=[_series(f"{ODOMETRY_TOPIC}.{depth}", "vehicle depth (m, down +)", "#1565c0"),
+                   _series(f"{CAGE_ODOMETRY_TOPIC}.{depth}", "cage depth (m, down +)", "#ef6c00")],
             y_axis_label="depth (m, down +)", **plot), "Depth: vehicle and cage"),
         "Plot!deptherror": _config(fl.PlotConfig(
-            paths=[_series(f"{DEPTH_ERROR_TOPIC}.error_m", "vehicle − (cage + offset) (m)", color="#6a1b9a")],
+            paths=[_series(f"{DEPTH_ERROR_TOPIC}.error_m", "vehicle − (cage + offset) (m)",
+                           "#6a1b9a")],
             y_axis_label="depth error (m)", **plot), "Depth error"),
         "Plot!plane": _config(fl.PlotConfig(
-            paths=[_series(f"{PLANE_LIMITS_TOPIC}.delta_rad", "plane command δ (rad)", "receiveTime", "#2e7d32"),
-                   _series(f"{PLANE_LIMITS_TOPIC}.upper_rad", f"+limit {limit:g} rad", "receiveTime", "#c62828"),
-                   _series(f"{PLANE_LIMITS_TOPIC}.lower_rad", f"−limit {limit:g} rad", "receiveTime", "#c62828")],
-            min_y_value=-AXIS_MARGIN * limit, max_y_value=AXIS_MARGIN * limit, y_axis_label="plane angle (rad)",
-            **plot), "Plane angle and its limits"),
+            paths=plane, min_y_value=-AXIS_MARGIN * limit, max_y_value=AXIS_MARGIN * limit,
+            y_axis_label="plane angle (rad)", **plot), "Plane angle and its limits"),
         "Indicator!capture": _config(fl.IndicatorConfig(
-            path=f"{CAPTURE_READY_TOPIC}.data", style="background",
-            rules=[fl.IndicatorRule(operator="=", raw_value="true", color=GO, label="capture: GO"),
-                   fl.IndicatorRule(operator="=", raw_value="false", color=NO_GO, label="capture: NO-GO")],
-            fallback_color=NO_DATA, fallback_label=f"capture: no data ({CAPTURE_READY_TOPIC} not published)"),
+            path=f"{CAPTURE_READY_TOPIC}.data", style="background", rules=capture,
+            fallback_color=NO_DATA,
+            fallback_label=f"capture: no data ({CAPTURE_READY_TOPIC} not published)"),
             "Capture go/no-go"),
         "Gauge!plane": _config(fl.GaugeConfig(
-            path=f"{PLANE_COMMAND_TOPIC}.data", min_value=-limit, max_value=limit, color_map="red-yellow-green",
-            color_mode="colormap", reverse=False), "Plane angle (rad)"),
+            path=f"{PLANE_COMMAND_TOPIC}.data", min_value=-limit, max_value=limit,
+            color_map="red-yellow-green", color_mode="colormap", reverse=False),
+            "Plane angle (rad)"),
         "DiagnosticSummary!all": _config(fl.DiagnosticsSummaryConfig(
             topic_to_render=DIAGNOSTICS_TOPIC, sort_by_level=True, min_level=0), "Diagnostics"),
         "DiagnosticStatusPanel!autopilot": _config(fl.DiagnosticsDetailConfig(
-            topic_to_render=DIAGNOSTICS_TOPIC, selected_hardware_id="auv", selected_name=AUTOPILOT_NODE,
-            numeric_precision=4), f"{AUTOPILOT_NODE} status"),
+            topic_to_render=DIAGNOSTICS_TOPIC, selected_hardware_id="auv",
+            selected_name=AUTOPILOT_NODE, numeric_precision=4), f"{AUTOPILOT_NODE} status"),
     }
     left = _column([("Plot!depth", 2.0), ("Plot!deptherror", 1.0), ("Plot!plane", 1.5)])
-    right = _column([("Indicator!capture", 0.6), ("Gauge!plane", 1.2), ("DiagnosticSummary!all", 1.5),
-                     ("DiagnosticStatusPanel!autopilot", 1.5)])
+    right = _column([("Indicator!capture", 0.6), ("Gauge!plane", 1.2),
+                     ("DiagnosticSummary!all", 1.5), ("DiagnosticStatusPanel!autopilot", 1.5)])
+    scripts = {"depth_error": depth_error_script(settings.depth_offset),
+               "plane_limits": plane_limits_script(limit)}
     return {
         "configById": panels,
         "globalVariables": {},
-        "userNodes": {
-            "depth_error": {"name": "depth_error", "sourceCode": depth_error_script(settings.depth_offset)},
-            "plane_limits": {"name": "plane_limits", "sourceCode": plane_limits_script(limit)},
-        },
+        "userNodes": {name: {"name": name, "sourceCode": code} for name, code in scripts.items()},
         "linkedGlobalVariables": [],
         "playbackConfig": {"speed": 1.0},
         "layout": _split("row", left, right, 62.0),
