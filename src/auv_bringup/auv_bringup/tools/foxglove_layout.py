@@ -79,7 +79,7 @@ def settings_from_config(config_dir: Path) -> LayoutSettings:
 def depth_error_script(depth_offset: float) -> str:
     """TypeScript of the user script: vehicle depth − (cage depth + offset) per header stamp."""
     return f"""// Depth error (m): vehicle depth - (cage depth + depth_offset), at one stamp.
-import {{ Input }} from "./types";
+import {{ Input }} from "./types.ts";
 
 export const inputs = ["{ODOMETRY_TOPIC}", "{CAGE_ODOMETRY_TOPIC}"];
 export const output = "{DEPTH_ERROR_TOPIC}";
@@ -123,7 +123,7 @@ export default function script(
 def plane_limits_script(plane_limit: float) -> str:
     """TypeScript of the user script: the plane command with its limits ±plane_limit (rad)."""
     return f"""// Plane angle command (rad) and its limits +-depth_autopilot.plane_limit.
-import {{ Input }} from "./types";
+import {{ Input }} from "./types.ts";
 
 export const inputs = ["{PLANE_COMMAND_TOPIC}"];
 export const output = "{PLANE_LIMITS_TOPIC}";
