@@ -10,6 +10,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from auv_bringup.tools.foxglove_bridge import serve
+from auv_bringup.tools.foxglove_layout import layout_json, settings_from_config
+from auv_bringup.tools.rosutil import full_name, run_stoppable
 from auv_ros.paths import default_config_dir
 
 HELP = "serve the graph's topics to Foxglove over its WebSocket protocol (foxglove-sdk)"
@@ -60,8 +63,6 @@ def check_arguments(args: argparse.Namespace) -> None:
 
 def write_layout(out: Path, config_dir: str | None) -> int:
     """Write the layout of ``config_dir`` (default: the installed config) to ``out``."""
-    from auv_bringup.tools.foxglove_layout import layout_json, settings_from_config
-
     settings = settings_from_config(Path(config_dir) if config_dir else default_config_dir())
     out.write_text(layout_json(settings))
     print(f"wrote {out} (plane limit {settings.plane_limit:g} rad, "
@@ -74,10 +75,6 @@ def run(args: argparse.Namespace) -> int:
     check_arguments(args)
     if args.write_layout:
         return write_layout(Path(args.write_layout), args.config_dir)
-    # rclpy and foxglove-sdk load only to serve (`auv --help` stays fast)
-    from auv_bringup.tools.foxglove_bridge import serve
-    from auv_bringup.tools.rosutil import full_name, run_stoppable
-
     host = bind_address(args.expose)
     if host != LOOPBACK:
         print(f"[WARN] auv foxglove: binding {host}: every machine that reaches it sees the "
