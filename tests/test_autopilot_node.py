@@ -18,13 +18,14 @@ from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from std_msgs.msg import Float64
+from std_msgs.msg import Bool, Float64
 
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.autopilot_node import DepthAutopilotNode
 from auv_controllers.parameters import PARAMETERS, settings_changes
 from auv_controllers.settings import load_settings
 from auv_ros.contract import (
+    CAPTURE_READY_TOPIC,
     AUTOPILOT_NODE,
     CAGE_ODOMETRY_TOPIC,
     DIAGNOSTICS_TOPIC,
@@ -33,7 +34,7 @@ from auv_ros.contract import (
 )
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import pitch_quaternion
-from auv_ros.qos import DIAGNOSTICS_QOS, LOOP_QOS, PUBLISH_QOS
+from auv_ros.qos import DIAGNOSTICS_QOS, LATCHED_QOS, LOOP_QOS, PUBLISH_QOS
 from conftest import CONFIG_DIR, next_domain_id
 
 TIMEOUT = 10.0
@@ -240,3 +241,15 @@ def test_diagnostics_report_tracking_then_the_failsafe(graph):
     values = {v.key: v.value for v in error.values}
     assert values["failsafe"] == "True" and values["steps"] == "5"
     assert len(graph.commands) > 5  # the failsafe publishes every watchdog period
+
+
+def test_capture_ready_is_latched_and_repeated(graph):
+    """A subscriber that joins late still gets ``~/capture_ready`` (transient local, reliable),
+    false before any step, and again at the 1 Hz repeat."""
+    received: list[bool] = []
+    graph.probe.create_subscription(Bool, CAPTURE_READY_TOPIC, lambda m: received.append(m.data),
+                                    LATCHED_QOS)
+    assert graph.spin_until(lambda: len(received) >= 1)
+    assert received[0] is False
+    assert graph.spin_until(lambda: len(received) >= 2)  # the repeat (node clock, 1 s)
+    assert set(received) == {False}

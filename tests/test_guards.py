@@ -38,6 +38,10 @@ class Recorder:
         self.reports: list[tuple[str, str]] = []
         self.refreshes = 0
         self.logs: list[tuple[str, str]] = []
+        self.captures: list[bool] = []
+
+    def publish_capture(self, ready: bool) -> None:
+        self.captures.append(ready)
 
     def publish_command(self, plane: float) -> None:
         self.commands.append(plane)
@@ -271,3 +275,24 @@ def test_fields_of_unmeasured_states_are_not_read():
     assert fields == OdometryFields(
         "odom_ned", "base_link_frd", 3.0, (0.0, 0.0, 0.0, 1.0), 1.5, 0.0, 0.1
     )
+
+
+def test_capture_ready_after_the_hold_false_at_once_on_cage_loss_and_failsafe():
+    """At the cage, still: true exactly ``capture_hold`` after the first step, published once on
+    each change; false at the first step after reference_timeout without a cage sample, and at
+    the failsafe's first tick."""
+    g, out = guarded(capture_hold=1.0, reference_timeout=0.5, input_timeout=0.5)
+    run(g, 10, 1000)  # steps at 10..990 ms: held 0.98 s at the last
+    assert out.captures == [] and not g.capture.ready and g.capture.reason == "holding"
+    assert g.capture.held == pytest.approx(0.98)
+    run(g, 1000, 1020)
+    assert out.captures == [True] and g.capture.ready  # at 1010 ms: held 1.0 s
+    assert g.figures()["capture_ready"] is True
+    run(g, 1020, 1511, cage=None)  # the last cage sample arrived at 1010 ms
+    assert out.captures == [True]  # 1510 - 1010 = 500 ms: still fresh (age <= timeout)
+    run(g, 1520, 1530, cage=None)
+    assert out.captures == [True, False] and g.capture.reason == "cage estimate stale"
+    run(g, 1530, 3000)  # the cage back: captured afresh, true again after a full hold
+    assert out.captures == [True, False, True]
+    g.watchdog(3600 * MS)  # last odometry at 2990 ms: 610 ms > input_timeout
+    assert out.captures == [True, False, True, False] and g.capture.reason == "failsafe: no odometry"

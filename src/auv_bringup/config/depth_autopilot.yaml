@@ -12,6 +12,9 @@ depth_autopilot:
     failsafe: neutral           # neutral (0 rad) | surface (surface_plane_angle)
     surface_plane_angle: -0.2   # rad, nose-up plane (M_delta < 0: negative plane pitches up)
     reference_timeout: 2.0      # s without a cage sample before holding
+    capture_tolerance: 0.10     # m: capture go/no-go, largest |depth - reference|
+    capture_rate_tolerance: 0.10  # m/s: capture go/no-go, largest |depth rate - reference rate|
+    capture_hold: 10.0          # s: how long both must hold (plane off its limit, cage locked, fresh)
     reference_loss: hold        # hold (last cage depth) | standoff (standoff_depth)
     standoff_depth: 5.0         # m
     depth_envelope_min: -5.0    # m, odometry outside [min, max] is rejected

@@ -22,7 +22,7 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosbags.typesys.stores.ros2_jazzy import nav_msgs__msg__Odometry as DecodedOdometry
-from std_msgs.msg import Float64
+from std_msgs.msg import Bool, Float64
 
 from auv_controllers.autopilot import AutopilotOutput, DepthAutopilot
 from auv_controllers.guards import WATCHDOG_PERIOD, GuardConfig, GuardedAutopilot, fields_from_message
@@ -32,13 +32,14 @@ from auv_controllers.parameters import (FILE_PARAMETERS, GUARD_FIELDS, PARAMETER
 from auv_controllers.settings import AutopilotSettings, load_settings
 from auv_ros import trace
 from auv_ros.cdr import create_decoded_subscription
-from auv_ros.contract import (AUTOPILOT_NODE, BODY_FRAME_FRD, CAGE_ODOMETRY_TOPIC, ODOMETRY_TOPIC,
+from auv_ros.contract import (AUTOPILOT_NODE, BODY_FRAME_FRD, CAGE_ODOMETRY_TOPIC, CAPTURE_READY_SUFFIX,
+                              CAPTURE_REPEAT_PERIOD, ODOMETRY_TOPIC,
                                    PLANE_COMMAND_TOPIC, STATE_ESTIMATE_SUFFIX, WORLD_FRAME_NED)
 from auv_ros.paths import default_config_dir
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import pitch_quaternion
-from auv_ros.qos import LOOP_QOS, PUBLISH_QOS, subscription_qos
+from auv_ros.qos import LATCHED_QOS, LOOP_QOS, PUBLISH_QOS, subscription_qos
 from auv_ros.ros_parameters import declare
 from auv_ros.ros_shell import Diagnostics, set_result, spin_node
 from auv_dynamics.states import State
@@ -88,6 +89,8 @@ class DepthAutopilotNode(Node):
                                         sync=bool(self.get_parameter("reference_sync").value), compute=compute)
         self.command_pub = self.create_publisher(Float64, PLANE_COMMAND_TOPIC, PUBLISH_QOS)
         self.estimate_pub = self.create_publisher(Odometry, f"~/{STATE_ESTIMATE_SUFFIX}", PUBLISH_QOS)
+        self.capture_pub = self.create_publisher(Bool, f"~/{CAPTURE_READY_SUFFIX}", LATCHED_QOS)
+        self._capture = Bool()
         self.diagnostics = Diagnostics(self, "auv")
         self._command = Float64()
         self._estimate = Odometry()
@@ -100,8 +103,10 @@ class DepthAutopilotNode(Node):
                                     self.guarded.drop)
         create_decoded_subscription(self, Odometry, CAGE_ODOMETRY_TOPIC, self._on_cage, LOOP_QOS, self.guarded.drop)
         self.create_timer(WATCHDOG_PERIOD, self._watchdog)
+        self.create_timer(CAPTURE_REPEAT_PERIOD, self._repeat_capture)
         self.add_post_set_parameters_callback(self._apply)
         self._ready = self._running = True
+        self.publish_capture(False)
         self.guarded.report("WARN", "waiting for odometry and cage")
 
     # -- parameters ---------------------------------------------------------------------
@@ -197,6 +202,9 @@ class DepthAutopilotNode(Node):
     def _watchdog(self) -> None:
         self.guarded.watchdog(self.get_clock().now().nanoseconds)
 
+    def _repeat_capture(self) -> None:
+        self.capture_pub.publish(self._capture)
+
     # -- GuardOutputs: what the state machine sends ---------------------------------------
     def publish_command(self, plane: float) -> None:
         """``/auv/plane_angle_cmd``."""
@@ -204,6 +212,11 @@ class DepthAutopilotNode(Node):
         self.command_pub.publish(self._command)
         if trace.ENABLED:
             trace.mark("autopilot.command_sent")
+
+    def publish_capture(self, ready: bool) -> None:
+        """``~/capture_ready`` (reliable, transient local): on change here, at 1 Hz by the timer."""
+        self._capture.data = bool(ready)
+        self.capture_pub.publish(self._capture)
 
     def publish_estimate(self, t_ns: int, output: AutopilotOutput) -> None:
         """~/state_estimate: the state the law used (x̂, or the measurement), NED/FRD, with variances."""

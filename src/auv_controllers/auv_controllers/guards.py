@@ -34,6 +34,7 @@ import numpy as np
 
 from auv_controllers.autopilot import AutopilotOutput, DepthAutopilot
 from auv_controllers.cage_predictor import CagePredictor
+from auv_controllers.capture import CaptureCriterion, CaptureMonitor, CaptureStatus
 from auv_controllers.parameters import GUARD_FIELDS
 from auv_dynamics.actuator import limit_plane
 from auv_dynamics.model import VehicleModel
@@ -78,6 +79,8 @@ class GuardConfig:
         Sim time: a zero stamp is the first lockstep step, not an unstamped message.
     watchdog_period : float
         s between two :meth:`GuardedAutopilot.watchdog` calls.
+    capture_tolerance, capture_rate_tolerance, capture_hold : float
+        m, m/s and s: the capture go/no-go's criterion (:class:`CaptureCriterion`).
     """
 
     input_timeout: float = 0.5
@@ -93,6 +96,14 @@ class GuardConfig:
     plane_rate_limit: float = 1.0
     sim_time: bool = False
     watchdog_period: float = WATCHDOG_PERIOD
+    capture_tolerance: float = 0.10
+    capture_rate_tolerance: float = 0.10
+    capture_hold: float = 10.0
+
+    @property
+    def capture(self) -> CaptureCriterion:
+        """The go/no-go criterion of these values."""
+        return CaptureCriterion(self.capture_tolerance, self.capture_rate_tolerance, self.capture_hold)
 
     @classmethod
     def from_parameters(
@@ -108,6 +119,9 @@ class GuardConfig:
             "depth_envelope_min",
             "depth_envelope_max",
             "max_pitch",
+            "capture_tolerance",
+            "capture_rate_tolerance",
+            "capture_hold",
         ):
             fields[name] = float(fields[name])
         fields["plane_limit"] = min(float(fields["plane_limit"]), model.plane_limit)
@@ -126,6 +140,9 @@ class GuardOutputs(Protocol):
 
     def publish_command(self, plane: float) -> None:
         """Send the plane command, rad."""
+
+    def publish_capture(self, ready: bool) -> None:
+        """``~/capture_ready`` changed (the node also repeats it at 1 Hz)."""
 
     def publish_estimate(self, t_ns: int, output: AutopilotOutput) -> None:
         """Send the state the law used at stamp ``t_ns``."""
@@ -234,6 +251,9 @@ class GuardedAutopilot:
         self._cage_queue: dict[int, tuple[float, float]] = {}
         self._reported_period: float | None = None
         self._reported_drops = 0
+        self.capture_monitor = CaptureMonitor(config.capture)
+        self.capture = CaptureStatus(False, 0.0, 0.0, 0.0, "no step yet")
+        """The last go/no-go evaluation (``capture.ready`` is what ``capture_ready`` says)."""
 
     # -- status ---------------------------------------------------------------------------
     def report(self, level: str, message: str) -> None:
@@ -349,6 +369,9 @@ class GuardedAutopilot:
             self.failsafe_active = True
             self.last_stamp_ns = None  # the next good message resumes, whatever its stamp
             self._pending = None
+            self.capture_monitor.reset()
+            self._set_capture(CaptureStatus(False, self.capture.depth_error, self.capture.rate_error,
+                                            0.0, "failsafe: no odometry"))
             self.report(
                 "ERROR",
                 f"no odometry for {age * 1e-9:.2f} s: "
@@ -400,6 +423,7 @@ class GuardedAutopilot:
         self.saturated_steps += bool(output.saturated)
         self.last_error = float(state[State.Z] - output.reference.depth)
         self.outputs.publish_estimate(t_ns, output)
+        self._update_capture(t_ns, np.asarray(state) if output.state is None else output.state, output)
         if output.disturbance is not None:
             self.disturbance = {
                 f"disturbance_{name}": float(value)
@@ -415,6 +439,32 @@ class GuardedAutopilot:
                 self.report("OK", f"tracking ({self.autopilot.mode})")
             else:
                 self.outputs.refresh()
+
+    def _update_capture(self, t_ns: int, state: np.ndarray, output: AutopilotOutput) -> None:
+        """The go/no-go on the state the law used against its reference (cage + depth_offset)."""
+        config = self.config
+        if self.capture_monitor.criterion != config.capture:
+            self.capture_monitor.criterion = config.capture
+        estimator = self.autopilot.reference_estimator
+        locked = bool(getattr(estimator, "locked", estimator.has_sample))
+        fresh = not self.reference_lost and not estimator.holding
+        depth_rate = float(self.autopilot.model.A[State.Z] @ np.ravel(state)[:4])  # ż = A_z · x
+        status = self.capture_monitor.update(
+            t_ns * 1e-9,
+            float(np.ravel(state)[State.Z] - output.reference.depth),
+            depth_rate - float(output.reference.rate),
+            float(output.plane),
+            config.plane_limit,
+            locked,
+            fresh,
+        )
+        self._set_capture(status)
+
+    def _set_capture(self, status: CaptureStatus) -> None:
+        changed = status.ready != self.capture.ready
+        self.capture = status
+        if changed:
+            self.outputs.publish_capture(status.ready)
 
     def _report_internal_model(self) -> None:
         """Log when the internal model was (re)tuned or dropped for saturation (rare events)."""
@@ -488,6 +538,11 @@ class GuardedAutopilot:
             "measured_states": ",".join(settings.measured_states),
             "recovery_jump_rad": self.recovery_jump,
             "repeated_odometry": self.repeated_odometry,
+            "capture_ready": self.capture.ready,
+            "capture_depth_error_m": round(self.capture.depth_error, 4),
+            "capture_rate_error_mps": round(self.capture.rate_error, 4),
+            "capture_held_s": round(self.capture.held, 2),
+            "capture_reason": self.capture.reason,
         }
         if settings.uses_internal_model:
             period = (

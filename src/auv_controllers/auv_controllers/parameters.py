@@ -75,6 +75,12 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "M_delta < 0", -math.pi / 2, math.pi / 2, maps_to="GuardConfig.surface_plane_angle"),
     ParameterSpec("reference_timeout", 2.0, "s", "time without a cage sample before holding", 0.05, 600.0,
                   maps_to="GuardConfig.reference_timeout"),
+    ParameterSpec("capture_tolerance", 0.10, "m", "capture go/no-go: largest |depth − reference|",
+                  0.0, 100.0, positive=True, maps_to="GuardConfig.capture_tolerance"),
+    ParameterSpec("capture_rate_tolerance", 0.10, "m/s", "capture go/no-go: largest |depth rate − "
+                  "reference rate|", 0.0, 100.0, positive=True, maps_to="GuardConfig.capture_rate_tolerance"),
+    ParameterSpec("capture_hold", 10.0, "s", "capture go/no-go: how long both must have held (plane off "
+                  "its limit, cage locked and fresh)", 0.0, 3600.0, maps_to="GuardConfig.capture_hold"),
     ParameterSpec("reference_loss", "hold", "-", "hold (last cage depth) or standoff (standoff_depth)",
                   choices=REFERENCE_LOSSES, maps_to="GuardConfig.reference_loss"),
     ParameterSpec("standoff_depth", 5.0, "m", "safe depth while the cage is lost", -10.0, 6000.0,

@@ -19,6 +19,11 @@ CLOCK_TOPIC = "/clock"
 """rosgraph_msgs/msg/Clock, plant in sim-time mode."""
 STATE_ESTIMATE_SUFFIX = "state_estimate"
 """``~/state_estimate`` of the autopilot: nav_msgs/msg/Odometry of the estimated state."""
+CAPTURE_READY_SUFFIX = "capture_ready"
+"""``~/capture_ready`` of the autopilot: std_msgs/msg/Bool, the capture go/no-go (latched)."""
+CAPTURE_READY_TOPIC = f"/depth_autopilot/{CAPTURE_READY_SUFFIX}"
+CAPTURE_REPEAT_PERIOD = 1.0
+"""s: ``~/capture_ready`` is published on change and repeated at this period (node clock)."""
 
 TOPIC_TYPES: dict[str, str] = {
     ODOMETRY_TOPIC: "nav_msgs/msg/Odometry",

@@ -39,6 +39,12 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 """/clock from the plant (rclpy's time source reads it best-effort, depth 1)."""
 
 
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""A latched state (``~/capture_ready``): a late subscriber gets the last value at once."""
+
+
 def subscription_qos(reliability: str) -> QoSProfile:
     """Loop-topic QoS for a subscriber: ``"reliable"`` or ``"best_effort"``."""
     if reliability == "reliable":
