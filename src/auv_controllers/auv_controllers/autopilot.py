@@ -31,6 +31,7 @@ from auv_controllers.governor import AuthorityGovernor
 from auv_controllers.heave_period import HeavePeriodEstimator
 from auv_controllers.internal_model import Engagement, Resonator, ResonatorSurface, design_internal_model
 from auv_controllers.laws import lq_servo_law, sliding_variable, smc_law
+from auv_controllers.mpc import PlanePlanner
 from auv_controllers.reference import CageReferenceEstimator, FeasibleReference, ReferenceSignal
 from auv_controllers.settings import MODES, AutopilotSettings
 from auv_dynamics.actuator import limit_plane
@@ -74,6 +75,12 @@ class AutopilotOutput:
     disturbance: np.ndarray | None = None
 
 
+PREVIEW_ANCHOR_TIME = 2.0
+"""s: the MPC's preview is the predictor's model ahead plus the gap between the current reference
+and the model now, fading with this time constant (the preview starts where the laws' reference is)."""
+PREVIEW_EXTRAPOLATION = 0.5
+"""s: without a model (cage estimator ``latest``, or before a fit) the preview extrapolates the
+current reference with its rate this far, then holds."""
 RESONATOR_PLANE_SHARE = 0.25
 """|K_ξ·ξ|, the internal-model resonator's own plane action, is kept within this share of the plane limit."""
 PERIOD_RETUNE_TOLERANCE = 0.0005
@@ -85,7 +92,7 @@ PERIOD_KEEP_STATE = 0.05
 
 
 class DepthAutopilot:
-    """LQ servo or SMC depth autopilot tracking the cage, for one vehicle or a batch.
+    """LQ servo, SMC or MPC depth autopilot tracking the cage, for one vehicle or a batch.
 
     Parameters
     ----------
@@ -110,6 +117,8 @@ class DepthAutopilot:
         self.engagement = Engagement()
         self.governor = AuthorityGovernor() if settings.authority_governor != "off" else None
         self.resonator = self._make_resonator(settings)
+        self.planners: list[PlanePlanner] = []
+        """The MPC of each vehicle of the batch (built at the first ``mpc`` step)."""
         self.reset()
 
     def _make_resonator(self, settings: AutopilotSettings, period: float | None = None) -> Resonator | None:
@@ -133,7 +142,7 @@ class DepthAutopilot:
         """The cage reference (``cage.estimator``): the predictor, or the latest sample extrapolated."""
         if settings.cage_estimator == "predictor":
             return CagePredictor(measured=settings.cage_measured, depth_noise=settings.cage_depth_noise,
-                                 accel_filter_tau=settings.accel_filter_tau)
+                                 accel_filter_tau=settings.accel_filter_tau, fit_dense=settings.mode == "mpc")
         return CageReferenceEstimator(settings.accel_filter_tau)
 
     def _make_estimator(self, settings: AutopilotSettings) -> DivingEstimator | None:
@@ -153,7 +162,7 @@ class DepthAutopilot:
 
     @property
     def mode(self) -> str:
-        """Active law: ``"lq_servo"`` or ``"smc"``."""
+        """Active law: ``"lq_servo"``, ``"smc"`` or ``"mpc"``."""
         return self.settings.mode
 
     def _make_reference_model(self) -> FeasibleReference:
@@ -193,6 +202,8 @@ class DepthAutopilot:
         if any(getattr(settings, k) != getattr(old, k) for k in internal):
             period = self.heave_period if settings.internal_model_auto else None
             self._replace_resonator(self._make_resonator(settings, period))
+        if settings.mpc != old.mpc or settings.plane_limit != old.plane_limit:
+            self.planners = []  # rebuilt at the next mpc step
         if settings.mode != old.mode:
             self.set_mode(settings.mode)
 
@@ -239,6 +250,8 @@ class DepthAutopilot:
             return
         self.settings = self.settings.with_changes(mode=mode)
         self._pending_switch = True
+        if mode == "mpc" and isinstance(self.reference_estimator, CagePredictor):
+            self.reference_estimator.fit_dense = True  # the preview needs a model of the cage
 
     def reset(self, plane: np.ndarray | float | None = None, keep_disturbance: bool = True,
               keep_estimate: bool = False) -> None:
@@ -269,6 +282,8 @@ class DepthAutopilot:
             self.governor.reset()
             self.reference_model.budget = self.governor.budget
         self._resonator_input: tuple[np.ndarray, np.ndarray] | None = None
+        for planner in getattr(self, "planners", []):
+            planner.reset()
 
     # -- inputs ----------------------------------------------------------------------
     def update_reference(self, stamp_ns: int, depth: np.ndarray | float, rate: np.ndarray | float,
@@ -319,6 +334,7 @@ class DepthAutopilot:
             state = estimate[..., :4]
             disturbance = estimate[..., 4:]
         reference = self.reference_estimator.at(stamp_ns, self.settings.depth_offset)
+        trim_state, trim_plane = np.zeros(()), np.zeros(())
         if disturbance is not None and disturbance.shape[-1]:
             trim_state, trim_plane = self.estimator.trim_for(disturbance)
             ref_state, ref_rate, plane_ff, tracked_depth = self._reference_trajectory(
@@ -349,6 +365,10 @@ class DepthAutopilot:
             law = lq_servo_law(state, ref_state, plane_ff, self.lq.gain)
             if use_resonator:
                 augmented = lq_servo_law(state, ref_state, plane_ff, resonator.design.state_gain) - resonator.feedback()
+        elif self.settings.mode == "mpc":
+            use_resonator = False
+            law = self._mpc_law(stamp_ns, state, previous, reference, trim_state, trim_plane,
+                                lq_servo_law(state, ref_state, plane_ff, self.lq.gain))
         else:
             law = smc_law(state, ref_state, ref_rate, self.smc, self.model.A,
                           self.settings.smc_eta, self.settings.smc_boundary_layer)
@@ -358,6 +378,9 @@ class DepthAutopilot:
                                     self.settings.smc_eta, self.settings.smc_boundary_layer, extra)
         if use_resonator:
             law = law + level * (augmented - law)
+        if self._pending_switch and self.settings.mode == "mpc":
+            self._pending_switch = False  # the plan starts from the applied plane: bumpless as it is
+            self._blend_remaining = 0.0
         if self._pending_switch:
             self._blend_offset = self._last_law_output - law
             self._blend_remaining = self.settings.switch_blend_time
@@ -383,6 +406,76 @@ class DepthAutopilot:
             self.engagement.update(wanted & ~np.asarray(governed), saturated, step)
         return AutopilotOutput(plane, law, reference, ref_state,
                                sliding_variable(state, ref_state, self.smc.surface), saturated, state, disturbance)
+
+    # -- mode: mpc ---------------------------------------------------------------------
+    def _planners_for(self, count: int) -> list[PlanePlanner]:
+        """One :class:`PlanePlanner` per vehicle of the batch (built once, kept across steps)."""
+        if len(self.planners) != count:
+            step = self.nominal_step_ns * 1e-9
+            self.planners = [PlanePlanner(self.model, step, self.plane_limit, self.model.plane_rate_limit,
+                                          self.settings.mpc) for _ in range(count)]
+        return self.planners
+
+    def _preview(self, stamp_ns: int, times: np.ndarray, reference: ReferenceSignal) -> np.ndarray:
+        """m, the depth reference at ``stamp_ns`` + ``times`` (s): the predictor's model ahead
+        (never the future truth), anchored on the current ``reference``, captured like the laws'."""
+        estimator = self.reference_estimator
+        offset = self.settings.depth_offset
+        if isinstance(estimator, CagePredictor) and estimator.model is not None and not estimator.holding:
+            depths = estimator.predict(stamp_ns, np.concatenate(([0.0], times)), limit=times[-1] + 1.0)[0]
+            ahead, now = depths[1:], depths[0]
+            depth = ahead + offset + (np.asarray(reference.depth)[..., None] - offset - now) * np.exp(
+                -times / PREVIEW_ANCHOR_TIME)
+        else:
+            depth = (np.asarray(reference.depth)[..., None]
+                     + np.asarray(reference.rate)[..., None] * np.minimum(times, PREVIEW_EXTRAPOLATION))
+        return self._captured_depth(depth, times)
+
+    def _captured_depth(self, depth: np.ndarray, ahead: np.ndarray) -> np.ndarray:
+        """The capture blend of :meth:`_captured` applied to depths ``ahead`` s from now (…, N)."""
+        duration = self.settings.capture_time
+        if duration <= 0 or self._capture_origin is None:
+            return depth
+        start_ns, depth0, rate0 = self._capture_origin
+        elapsed = (self._now_ns - start_ns) * 1e-9 + ahead
+        tau = np.minimum(elapsed / duration, 1.0)
+        decay = self.CAPTURE_RATE_DECAY
+        origin = np.asarray(depth0)[..., None] + np.asarray(rate0)[..., None] * decay * (1.0 - np.exp(-elapsed / decay))
+        blend = tau**3 * (10 - 15 * tau + 6 * tau**2)
+        return origin + blend * (depth - origin)
+
+    def _mpc_law(self, stamp_ns: int, state: np.ndarray, previous: np.ndarray, reference: ReferenceSignal,
+                 trim_state: np.ndarray, trim_plane: np.ndarray, lq_fallback: np.ndarray) -> np.ndarray:
+        """δ of ``mode: mpc`` for every vehicle; the LQ servo's where no plan gives one."""
+        batch = state.shape[:-1]
+        deviation = np.broadcast_to(state - trim_state, state.shape).reshape(-1, 4)
+        count = deviation.shape[0]
+        planners = self._planners_for(count)
+        preview = self._preview(stamp_ns, planners[0].knot_times, reference)
+        preview = np.broadcast_to(preview, batch + preview.shape[-1:]).reshape(count, -1)
+        previous = np.broadcast_to(previous, batch).reshape(-1)
+        trim = np.broadcast_to(trim_plane, batch).reshape(-1)
+        fallback = np.broadcast_to(lq_fallback, batch).reshape(-1)
+        law = np.empty(count)
+        for i, planner in enumerate(planners):
+            move = planner.solve(stamp_ns, deviation[i], float(previous[i]), float(trim[i]), preview[i])
+            law[i] = fallback[i] if move is None else move
+        return law.reshape(batch) if batch else law[0]
+
+    def mpc_figures(self) -> dict[str, float | int]:
+        """The MPC's solve times (ms: median and p99 over the recent solves of all vehicles) and
+        counters (solves, failures, fallbacks to the last plan and to the LQ servo); empty before
+        the first ``mpc`` step."""
+        if not self.planners:
+            return {}
+        if len(self.planners) == 1:
+            return self.planners[0].figures()
+        times = np.concatenate([np.asarray(p.solve_times) for p in self.planners]) * 1e3
+        figures: dict[str, float | int] = {"mpc_solve_ms_median": round(float(np.median(times)), 4),
+                                           "mpc_solve_ms_p99": round(float(np.percentile(times, 99)), 4)}
+        for key in ("mpc_solves", "mpc_solve_failures", "mpc_fallback_plan", "mpc_fallback_lq"):
+            figures[key] = int(sum(p.figures()[key] for p in self.planners))
+        return figures
 
     CAPTURE_RATE_DECAY = 1.5
     """s, time constant with which the vehicle's own depth rate at engagement fades out of the capture."""

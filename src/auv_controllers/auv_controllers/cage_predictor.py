@@ -82,12 +82,14 @@ class CagePredictor:
         sinusoids of the harmonic model.
     accel_filter_tau : float
         s, the direct estimate's filter on d(rate)/dt (dense records).
+    fit_dense : bool
+        Fit the models on a dense record too (see :attr:`fit_dense`).
     """
 
     def __init__(self, depth_noise: float = 0.05, rate_noise: float = 0.05,
                  measured: tuple[str, ...] = ("depth", "rate"), window: float = 90.0, forgetting: float = 30.0,
                  refit_period: float = 2.0, min_span: float = 12.0, max_components: int = 3,
-                 accel_filter_tau: float = 0.05) -> None:
+                 accel_filter_tau: float = 0.05, fit_dense: bool = False) -> None:
         for name, value in (("depth_noise", depth_noise), ("rate_noise", rate_noise), ("window", window),
                             ("forgetting", forgetting), ("refit_period", refit_period), ("min_span", min_span)):
             if not np.isfinite(value) or value <= 0:
@@ -102,6 +104,9 @@ class CagePredictor:
         self.refit_period, self.min_span = float(refit_period), float(min_span)
         self.max_components = int(max_components)
         self.direct = CageReferenceEstimator(accel_filter_tau)
+        self.fit_dense = bool(fit_dense)
+        """Fit the models on a dense record too: ``at`` still uses the direct estimate, ``predict``
+        ahead the model (the MPC's preview)."""
         self.reset()
 
     @property
@@ -244,12 +249,14 @@ class CagePredictor:
         return ReferenceSignal(np.asarray(depth[0] + depth_offset), np.asarray(rate[0]), np.asarray(acceleration[0]))
 
     # -- prediction --------------------------------------------------------------------
-    def predict(self, now_ns: int, horizons: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Depth (m), rate (m/s), acceleration (m/s²) at ``now_ns`` + ``horizons`` (s)."""
+    def predict(self, now_ns: int, horizons: np.ndarray,
+                limit: float = MAX_HORIZON) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Depth (m), rate (m/s), acceleration (m/s²) at ``now_ns`` + ``horizons`` (s), held
+        ``limit`` s past the newest stamp."""
         if self.stamp_ns is None:
             raise RuntimeError("no cage sample yet")
         newest = self._t[-1]
-        t = np.minimum(now_ns * 1e-9 + np.asarray(horizons, dtype=float), newest + MAX_HORIZON)
+        t = np.minimum(now_ns * 1e-9 + np.asarray(horizons, dtype=float), newest + limit)
         if self.model is None:  # a dense record not fitted yet: the direct estimate, extrapolated
             return tuple(np.broadcast_to(np.asarray(v, dtype=float), t.shape).copy() for v in (
                 lambda r: (r.depth, r.rate, r.acceleration))(self.direct.at(now_ns)))
@@ -295,7 +302,7 @@ class CagePredictor:
 
     def _refresh(self) -> None:
         """Refit the models when due; rebuild the one in use with the newest sample."""
-        if self.dense:
+        if self.dense and not self.fit_dense:
             self.model = None  # nothing to fit: the direct estimate is exact
             return
         span = self._t[-1] - self._t[0]
@@ -311,6 +318,9 @@ class CagePredictor:
             self.previous = (self.model, slot * self.refit_period)  # fade the old model out
         if self.kind == "none":
             return  # nothing identified yet
+        if (self.dense and self.previous is None and isinstance(self.model, HarmonicFit)
+                and self.kind == "harmonic" and self._t[-1] - self.model.anchor < 1.0 / HARMONIC_RATE):
+            return  # a dense record fitted for the preview only: refitted HARMONIC_RATE times a second
         horizon = self.latency + self._settled_interval + MAX_HORIZON
         self.model = (self._harmonic(self.times.size) if self.kind == "harmonic"
                       else self._autoregressive(self.times.size, horizon))

@@ -9,11 +9,12 @@ from typing import Any
 import numpy as np
 
 from auv_controllers.estimator import DISTURBANCE_NAMES, measured_indices
+from auv_controllers.mpc import MpcSettings
 from auv_dynamics.config_values import as_array, as_float, load_yaml_mapping, require
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.states import STATE_NAMES
 
-MODES = ("lq_servo", "smc")
+MODES = ("lq_servo", "smc", "mpc")
 
 
 @dataclass(frozen=True)
@@ -23,7 +24,7 @@ class AutopilotSettings:
     Attributes
     ----------
     mode : str
-        ``"lq_servo"`` or ``"smc"``.
+        ``"lq_servo"``, ``"smc"`` or ``"mpc"`` (the constrained planner of :mod:`auv_controllers.mpc`).
     feedforward : bool
         True: track the reference model's state and plane (model inversion of the cage
         motion). False: the paper's laws exactly, x_com = [0, 0, 0, z_ref].
@@ -94,6 +95,8 @@ class AutopilotSettings:
         ``("depth", "rate")`` or ``("depth",)``: whether the cage's heave rate is used (``"predictor"``).
     cage_depth_noise : float
         m, the cage depth noise the predictor allows for (its ``locked`` criterion).
+    mpc : MpcSettings
+        Horizon, weights and solver limits of ``mode: mpc`` (the ``mpc:`` section).
     source : str
         The design file, for error messages.
     """
@@ -127,6 +130,7 @@ class AutopilotSettings:
     cage_estimator: str = "predictor"
     cage_measured: tuple[str, ...] = ("depth", "rate")
     cage_depth_noise: float = 0.05
+    mpc: MpcSettings = MpcSettings()
     source: str = "<defaults>"
 
     def __post_init__(self) -> None:
@@ -160,6 +164,7 @@ class AutopilotSettings:
                               f"must be one of {[list(c) for c in CAGE_MEASURED]}, got {list(self.cage_measured)}")
         if not (np.isfinite(self.cage_depth_noise) and self.cage_depth_noise > 0):
             raise ConfigError(src, "cage.depth_noise", f"must be > 0 m, got {self.cage_depth_noise}")
+        _check_mpc(self.mpc, src)
         object.__setattr__(self, "measured_states", tuple(str(n) for n in self.measured_states))
         object.__setattr__(self, "disturbances", tuple(str(n) for n in self.disturbances))
         measured_indices(self.measured_states, src)
@@ -192,7 +197,8 @@ class AutopilotSettings:
         return replace(self, **changes)
 
 
-SECTIONS = ("lq", "smc", "feedforward", "estimator", "internal_model", "cage")
+SECTIONS = ("lq", "smc", "feedforward", "estimator", "internal_model", "cage", "mpc")
+MPC_KEYS = ("horizon", "knot_step", "plane_weight", "rate_weight", "max_iter", "time_limit", "eps")
 CAGE_ESTIMATORS = ("latest", "predictor")
 CAGE_MEASURED = (("depth", "rate"), ("depth",))
 CAGE_KEYS = ("estimator", "measured", "depth_noise")
@@ -203,18 +209,19 @@ FEEDFORWARD_KEYS = ("bandwidth", "damping", "plane_share", "tracking_rho", "acce
 
 def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> AutopilotSettings:
     """Read the design file's sections ``lq``, ``smc``, ``feedforward``, ``estimator``,
-    ``internal_model``, ``cage`` (all optional)."""
+    ``internal_model``, ``cage``, ``mpc`` (all optional)."""
     lq = _section(data, "lq", source)
     smc = _section(data, "smc", source)
     ff = _section(data, "feedforward", source)
     est = _section(data, "estimator", source)
     internal = _section(data, "internal_model", source)
     cage = _section(data, "cage", source)
+    mpc = _section(data, "mpc", source)
     values: dict[str, Any] = {"source": source}
     for name, section, known in (("lq", lq, ("rho",)), ("smc", smc, ("poles", "eta", "boundary_layer")),
                                  ("feedforward", ff, FEEDFORWARD_KEYS),
                                  ("internal_model", internal, ("period", "damping", "weight")),
-                                 ("cage", cage, CAGE_KEYS)):
+                                 ("cage", cage, CAGE_KEYS), ("mpc", mpc, MPC_KEYS)):
         for key in section:
             if key not in known:
                 raise ConfigError(source, f"{name}.{key}", f"unknown key (expected {', '.join(known)})")
@@ -259,10 +266,33 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> 
             continue
         values[f"internal_model_{key}"] = as_float(internal[key], source, f"internal_model.{key}",
                                                    strictly_positive=key != "period", minimum=0.0)
+    if mpc:
+        changes: dict[str, Any] = {}
+        for key in mpc:
+            value = as_float(mpc[key], source, f"mpc.{key}", minimum=0.0)
+            changes[key] = int(value) if key == "max_iter" else value
+        values["mpc"] = replace(MpcSettings(), **changes)
     for key in data:
         if key not in SECTIONS:
             raise ConfigError(source, str(key), f"unknown section (expected {', '.join(SECTIONS)})")
     return AutopilotSettings(**values)
+
+
+def _check_mpc(mpc: MpcSettings, source: str) -> None:
+    """Raise :class:`ConfigError` naming the ``mpc.`` key whose value is out of range."""
+    checks = (("horizon", mpc.horizon > mpc.knot_step, "must exceed mpc.knot_step (s)"),
+              ("knot_step", 0.0 < mpc.knot_step <= 1.0, "must be in (0, 1] s"),
+              ("plane_weight", mpc.plane_weight >= 0.0, "must be >= 0"),
+              ("rate_weight", mpc.rate_weight >= 0.0, "must be >= 0"),
+              ("max_iter", mpc.max_iter >= 1, "must be >= 1"),
+              ("time_limit", mpc.time_limit >= 0.0, "must be >= 0 s (0: none)"),
+              ("eps", 0.0 < mpc.eps < 1.0, "must be in (0, 1)"))
+    for key, ok, why in checks:
+        value = getattr(mpc, key)
+        if not (np.isfinite(value) and ok):
+            raise ConfigError(source, f"mpc.{key}", f"{why}, got {value!r}")
+    if mpc.horizon / mpc.knot_step > 400:
+        raise ConfigError(source, "mpc.horizon", f"more than 400 knots ({mpc.horizon} s / {mpc.knot_step} s)")
 
 
 def load_settings(path: str | Path) -> AutopilotSettings:
