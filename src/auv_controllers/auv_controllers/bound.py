@@ -1,0 +1,131 @@
+"""The physical bound: the best RMS depth error any bounded plane history reaches on a periodic cage.
+
+For a cage heave z_c(t) = A·sin(ωt) and the linear diving model (eq. 14), find the periodic
+plane δ(t) with |δ| ≤ δ_max and |δ̇| ≤ δ̇_max that minimises the mean-square depth error over
+one period in periodic steady state, (1/T)·∫₀ᵀ (z − z_c)² dt.  The depth's mean is free (z is an
+integrator); δ's mean must be 0 (a constant plane makes the depth drift, z would not be periodic).
+
+Two independent formulations, both solved by scipy's SLSQP (not the MPC's OSQP):
+
+* :func:`periodic_bound` (the bound): δ piecewise linear between ``knots`` equally spaced knots,
+  so the limits hold exactly at every instant (|δ_k| ≤ δ_max, |δ_{k+1} − δ_k| ≤ δ̇_max·T/N); the
+  cost is exact by Parseval, the Fourier coefficients of a periodic piecewise-linear signal being
+  DFT(δ)_n·sinc²(n/N)/N and the depth's G(jnω) times those (harmonics to ``harmonics_per_knot``·N).
+  Its value is an achievable RMS; it decreases towards the infimum as the knots get finer.
+* :func:`fourier_bound` (the check): δ a truncated Fourier series, the limits imposed at sample
+  instants, the cost Σ|G(jnω)·δ_n − z_c,n|²: the frequency-domain least-squares form.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from auv_dynamics.model import VehicleModel
+from auv_dynamics.states import State
+
+
+@dataclass
+class BoundResult:
+    """The optimum over one period.
+
+    Attributes
+    ----------
+    rms : float
+        m, the RMS depth error in periodic steady state.
+    times : ndarray
+        s, instants over one period.
+    plane : ndarray
+        rad, the optimal plane at ``times``.
+    exact_plane : float
+        rad, the peak plane exact tracking would need (|A / G(jω)|).
+    converged : bool
+        SLSQP's success flag.
+    """
+
+    rms: float
+    times: np.ndarray
+    plane: np.ndarray
+    exact_plane: float
+    converged: bool
+
+
+def depth_response(model: VehicleModel, omegas: np.ndarray) -> np.ndarray:
+    """G(jω) = c_z·(jωI − A)⁻¹·B, the depth per unit plane (m/rad) at the frequencies ``omegas`` (rad/s > 0)."""
+    eye = np.eye(model.A.shape[0])
+    return np.array([np.linalg.solve(1j * w * eye - model.A, model.B)[State.Z] for w in np.atleast_1d(omegas)])
+
+
+def _solve(cost_matrix: np.ndarray, target: np.ndarray, constraint_matrix: np.ndarray, bounds: np.ndarray,
+           equality: np.ndarray | None) -> tuple[np.ndarray, bool]:
+    """min ‖M·x − b‖² s.t. |C·x| ≤ bounds (and E·x = 0) by SLSQP (its objective is the mean square, m²)."""
+    hessian = cost_matrix.T @ cost_matrix
+    linear = cost_matrix.T @ target
+    offset = float(target @ target)
+    constraints = [{"type": "ineq", "fun": lambda x: bounds - constraint_matrix @ x, "jac": lambda x: -constraint_matrix},
+                   {"type": "ineq", "fun": lambda x: bounds + constraint_matrix @ x, "jac": lambda x: constraint_matrix}]
+    if equality is not None:
+        constraints.append({"type": "eq", "fun": lambda x: equality @ x, "jac": lambda x: equality})
+    result = minimize(lambda x: x @ hessian @ x - 2 * linear @ x + offset, np.zeros(cost_matrix.shape[1]),
+                      jac=lambda x: 2 * (hessian @ x - linear), constraints=constraints, method="SLSQP",
+                      options={"maxiter": 300, "ftol": 1e-12})
+    return result.x, bool(result.success)
+
+
+def periodic_bound(model: VehicleModel, amplitude: float, period: float, plane_limit: float,
+                   plane_rate_limit: float, knots: int = 200, harmonics_per_knot: int = 4) -> BoundResult:
+    """The bound over piecewise-linear periodic planes (see the module docstring).
+
+    Parameters
+    ----------
+    model : VehicleModel
+    amplitude, period : float
+        m and s of the cage heave A·sin(2πt/T).
+    plane_limit, plane_rate_limit : float
+        rad and rad/s.
+    knots : int
+        Knots per period.
+    harmonics_per_knot : int
+        Harmonics kept in the cost, per knot.
+    """
+    omega = 2 * np.pi / period
+    n = np.arange(1, harmonics_per_knot * knots + 1)
+    times = np.arange(knots) * period / knots
+    gain = depth_response(model, n * omega)
+    coefficient = (np.exp(-1j * np.outer(n * omega, times)) / knots) * np.sinc(n / knots)[:, None] ** 2
+    depth = gain[:, None] * coefficient  # depth phasor of harmonic n per knot value, (n, knots)
+    target = np.zeros(n.size, complex)
+    target[0] = -0.5j * amplitude  # A·sin(ωt) = (−jA/2)·e^{jωt} + c.c.
+    # mean square error = 2·Σ_{n≥1} |e_n|²
+    cost_matrix = np.sqrt(2.0) * np.vstack([depth.real, depth.imag])
+    cost_target = np.sqrt(2.0) * np.concatenate([target.real, target.imag])
+    difference = np.eye(knots) - np.roll(np.eye(knots), -1, axis=1)
+    constraint_matrix = np.vstack([np.eye(knots), difference])
+    bounds = np.concatenate([np.full(knots, plane_limit), np.full(knots, plane_rate_limit * period / knots)])
+    plane, converged = _solve(cost_matrix, cost_target, constraint_matrix, bounds, np.ones((1, knots)))
+    error = cost_matrix @ plane - cost_target
+    return BoundResult(float(np.sqrt(max(error @ error, 0.0))), times, plane,
+                       float(amplitude / abs(gain[0])), converged)
+
+
+def fourier_bound(model: VehicleModel, amplitude: float, period: float, plane_limit: float,
+                  plane_rate_limit: float, harmonics: int = 40, samples: int = 600) -> BoundResult:
+    """The bound over truncated Fourier series, limits at ``samples`` instants (the second method)."""
+    omega = 2 * np.pi / period
+    n = np.arange(1, harmonics + 1)
+    times = np.arange(samples) * period / samples
+    gain = depth_response(model, n * omega)
+    cos, sin = np.cos(np.outer(times, n * omega)), np.sin(np.outer(times, n * omega))
+    # δ = Σ a_n·cos + b_n·sin, phasor (a_n − j·b_n)/2; the cage's phasor at n = 1 is −jA/2
+    phasor = np.hstack([np.diag(gain), -1j * np.diag(gain)]) / 2
+    target = np.zeros(harmonics, complex)
+    target[0] = -0.5j * amplitude
+    cost_matrix = np.sqrt(2.0) * np.vstack([phasor.real, phasor.imag])
+    cost_target = np.sqrt(2.0) * np.concatenate([target.real, target.imag])
+    constraint_matrix = np.vstack([np.hstack([cos, sin]), np.hstack([-sin * n * omega, cos * n * omega])])
+    bounds = np.concatenate([np.full(samples, plane_limit), np.full(samples, plane_rate_limit)])
+    coefficients, converged = _solve(cost_matrix, cost_target, constraint_matrix, bounds, None)
+    error = cost_matrix @ coefficients - cost_target
+    return BoundResult(float(np.sqrt(max(error @ error, 0.0))), times, constraint_matrix[:samples] @ coefficients,
+                       float(amplitude / abs(gain[0])), converged)

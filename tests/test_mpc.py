@@ -1,0 +1,166 @@
+"""mode: mpc offline (no ROS): the bound it is held to, its targets, fallbacks and bumpless switches.
+
+The bound (issue 18's table) is computed by :mod:`auv_controllers.bound` with SLSQP, two ways
+(piecewise-linear planes with exact limits and exact cost; truncated Fourier series with the
+limits at samples): independent of the MPC (OSQP, receding horizon, time domain).
+The MPC runs the offline simulation (the node's step code) with the default design (estimator,
+w not measured, disturbance estimate) and the project's own cage (100 Hz, on time); RMS over
+two whole periods from 30 s (the full 30–90 s figures are in ``benchmarks/run.py --only mpc``).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from auv_bringup.simulation import HistoryRecorder, ModeSwitch, run_loop
+from auv_cage_target.motions import SineMotion
+from auv_controllers.autopilot import DepthAutopilot
+from auv_controllers.bound import fourier_bound, periodic_bound
+from auv_controllers.mpc import MpcSettings
+from auv_controllers.settings import MODES, load_settings, settings_from_mapping
+from auv_dynamics.errors import ConfigError
+from auv_dynamics.model import load_vehicle
+from auv_dynamics.plant import Plant, PlantSettings
+from conftest import CONFIG_DIR
+from graphutil import rms_window
+
+MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
+SETTINGS = load_settings(CONFIG_DIR / "autopilot.yaml").with_changes(mpc=MpcSettings(time_limit=0.0))
+"""The default design; no solve time limit, so that the runs do not depend on the machine's load."""
+LIMIT, RATE = MODEL.plane_limit, MODEL.plane_rate_limit
+RATE_STEP = RATE * 0.01
+CASES = [  # amplitude m, period s, the issue's bound m, the issue's plane for exact tracking rad
+    (2.0, 8.0, 0.193, 0.58), (1.0, 6.0, 0.081, 0.56), (1.0, 8.0, 0.0, 0.29)]
+
+
+class UnlimitedRecorder(HistoryRecorder):
+    """Also keeps the law's output before the actuator limits."""
+
+    def start(self, times_ns, cage, batch_shape):
+        super().start(times_ns, cage, batch_shape)
+        self.unlimited = np.empty_like(self.plane)
+
+    def record(self, k, state, measured, out):
+        super().record(k, state, measured, out)
+        self.unlimited[k] = out.unlimited
+
+
+def closed_loop(settings, motion, duration, switches=(), before=None):
+    plant = Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)))
+    autopilot = DepthAutopilot(MODEL, settings)
+    if before is not None:
+        before(autopilot)
+    recorder = UnlimitedRecorder()
+    result = run_loop(plant, autopilot, motion, duration, switches, recorder=recorder)
+    return result, recorder.unlimited, autopilot
+
+
+@pytest.mark.parametrize("amplitude, period, table, exact", CASES)
+def test_bound_reproduces_the_table_by_two_methods(amplitude, period, table, exact):
+    pwl = periodic_bound(MODEL, amplitude, period, LIMIT, RATE, knots=100)
+    assert pwl.converged
+    assert pwl.exact_plane == pytest.approx(exact, abs=0.005)
+    assert np.abs(pwl.plane).max() <= LIMIT + 1e-9
+    assert np.abs(np.diff(np.append(pwl.plane, pwl.plane[0]))).max() <= RATE * period / 100 + 1e-9
+    if table == 0.0:  # within the authority: the exact inverse, zero error
+        assert pwl.rms < 1e-4
+        return
+    assert pwl.rms == pytest.approx(table, rel=0.01)
+    fourier = fourier_bound(MODEL, amplitude, period, LIMIT, RATE, harmonics=40, samples=500)
+    assert fourier.rms == pytest.approx(pwl.rms, rel=0.01)
+
+
+def test_bound_without_limits_is_zero():
+    assert periodic_bound(MODEL, 2.0, 8.0, 10.0, 100.0, knots=60).rms < 1e-6
+
+
+@pytest.mark.parametrize("amplitude, period, table, exact", CASES)
+def test_mpc_reaches_the_bound(amplitude, period, table, exact):
+    bound = periodic_bound(MODEL, amplitude, period, LIMIT, RATE, knots=100).rms
+    end = 30.0 + 2 * period  # two whole periods from 30 s
+    result, _, autopilot = closed_loop(SETTINGS.with_changes(mode="mpc"), SineMotion(10.0, amplitude, period), end)
+    rms = rms_window(result.time, result.depth_error, 30.0, end)
+    target = max(1.1 * bound, 0.005)
+    assert rms <= target, f"{amplitude} m / {period} s: RMS {rms:.4f} m, bound {bound:.4f} m"
+    assert np.abs(result.plane).max() <= LIMIT + 1e-12
+    assert np.abs(np.diff(result.plane)).max() <= RATE_STEP + 1e-12
+    figures = autopilot.mpc_figures()
+    assert figures["mpc_solves"] == result.time.size
+    assert figures["mpc_fallback_lq"] <= 1  # a cold first solve may run out of time
+
+
+def test_failed_solves_fall_back_to_the_plan_then_to_the_lq_servo():
+    """Forced failures: the plan's next move for as long as the plan lasts (its 2 s horizon), then the LQ
+    servo; always within the limits, and the MPC takes over again when solves succeed."""
+    settings = SETTINGS.with_changes(mode="mpc", mpc=MpcSettings(horizon=2.0, knot_step=0.25, time_limit=0.0))
+    motion = SineMotion(10.0, 1.0, 8.0)
+    failing = 300  # 3 s of failed solves from 20 s: 2 s on the plan, 1 s on the LQ servo
+
+    class Failing(UnlimitedRecorder):
+        def record(self, k, state, measured, out):
+            super().record(k, state, measured, out)
+            if k == 2000:
+                self.autopilot.planners[0].fail_next = failing
+
+    plant = Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)))
+    autopilot = DepthAutopilot(MODEL, settings)
+    recorder = Failing()
+    recorder.autopilot = autopilot
+    result = run_loop(plant, autopilot, motion, 30.0, recorder=recorder)
+    figures = autopilot.mpc_figures()
+    assert figures["mpc_solve_failures"] >= failing
+    plan_steps = int(round((2.0 - 0.01) / 0.01))  # the plan's knots reach 2.0 s − one step ahead
+    assert figures["mpc_fallback_plan"] >= plan_steps - 1
+    assert figures["mpc_fallback_lq"] >= failing - plan_steps - 1
+    assert np.abs(result.plane).max() <= LIMIT + 1e-12
+    assert np.abs(np.diff(result.plane)).max() <= RATE_STEP + 1e-12
+    after = rms_window(result.time, result.depth_error, 26.0, 30.0)
+    assert after < 0.01, f"after the failures: RMS {after:.4f} m"
+
+
+def test_plan_fallback_replays_the_last_plan():
+    """One failed solve: the command is the last plan read one step on (not a stale hold)."""
+    settings = SETTINGS.with_changes(mode="mpc", mpc=MpcSettings(time_limit=0.0))  # no late solve: exact counts
+    autopilot = DepthAutopilot(MODEL, settings)
+    plant = Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)))
+    motion = SineMotion(10.0, 1.0, 8.0)
+    cage = motion.sample(np.arange(1501) * 0.01)
+    for k in range(1501):
+        t_ns = k * 10_000_000
+        autopilot.update_reference(t_ns, cage.depth[k], cage.heave_rate[k])
+        if k == 1500:
+            plan = autopilot.planners[0].plan
+            expected = plan.at(t_ns + 10_000_000)
+            autopilot.planners[0].fail_next = 1
+        out = autopilot.compute(t_ns, plant.measure())
+        plant.step(out.plane)
+    assert autopilot.mpc_figures()["mpc_fallback_plan"] == 1
+    assert float(out.unlimited) == pytest.approx(expected, abs=1e-12)
+    assert expected != pytest.approx(float(plan.planes[0]), abs=1e-6)  # it moved on
+
+
+def test_switches_between_all_modes_are_bumpless():
+    """mpc → lq_servo → smc → mpc → smc → lq_servo → mpc on the saturating 2 m / 8 s heave: at
+    every switch the command moves by at most one rate step, and the law's own output (before the
+    limiter) by at most one rate step beyond the old law's distance from the applied plane (the
+    MPC plans from the applied plane; a rate-limited old law may have been ahead of it)."""
+    order = ["lq_servo", "smc", "mpc", "smc", "lq_servo", "mpc"]
+    switches = [ModeSwitch(20.0 + 3.7 * i, mode) for i, mode in enumerate(order)]
+    result, unlimited, _ = closed_loop(SETTINGS.with_changes(mode="mpc"), SineMotion(10.0, 2.0, 8.0), 44.0, switches)
+    steps = [int(round(s.time / 0.01)) for s in switches]
+    jumps = np.array([abs(unlimited[k] - unlimited[k - 1]) for k in steps])
+    ahead = np.array([abs(unlimited[k - 1] - result.plane[k - 1]) for k in steps])
+    assert np.all(jumps <= RATE_STEP + ahead + 1e-9), f"law jumps at the switches {np.round(jumps, 5)} rad"
+    assert max(abs(result.plane[k] - result.plane[k - 1]) for k in steps) <= RATE_STEP + 1e-12
+
+
+def test_mode_and_mpc_section_from_the_design_file():
+    assert "mpc" in MODES
+    settings = settings_from_mapping({"mpc": {"horizon": 6.0, "knot_step": 0.2, "max_iter": 100}}, "x.yaml")
+    assert settings.mpc == MpcSettings(horizon=6.0, knot_step=0.2, max_iter=100)
+    with pytest.raises(ConfigError, match=r"x.yaml.*mpc.knot_step"):
+        settings_from_mapping({"mpc": {"knot_step": 0.0}}, "x.yaml")
+    with pytest.raises(ConfigError, match=r"mpc.horizon"):
+        settings_from_mapping({"mpc": {"horizon": 0.1, "knot_step": 0.25}}, "x.yaml")
+    with pytest.raises(ConfigError, match=r"mpc.solver"):
+        settings_from_mapping({"mpc": {"solver": 1.0}}, "x.yaml")
