@@ -31,6 +31,8 @@ Sections (each can be skipped with --skip NAME):
   stall); unanswered steps = odometry with no command before the next one; timer jitter =
   std / max of the arrival lag around its median;
   CPU % and RSS of every node from /proc; then the same with ``--composed``.
+* ``mpc``: issue 18 (:mod:`mpc_bench`): the MPC's RMS beside the bound and LQ/SMC, its solve
+  times at 100 Hz, and the condensed QP against the sparse one.
 * The Monte Carlo runs with ``auv montecarlo``'s default processes (one per CPU from 200
   runs on); ``ours_one_process`` is the same study in one process.
 
@@ -50,10 +52,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+from mpc_bench import bench_mpc, markdown_rows
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
-SECTIONS = ("mc", "scaling", "lockstep", "realtime")
+SECTIONS = ("mc", "scaling", "lockstep", "realtime", "mpc")
 COMPOSED = ("--composed",)
 """``auv launch`` argument: the three nodes in one process (``auv compose``)."""
 PINNED = ("--cpu", "0")
@@ -591,6 +594,8 @@ def markdown(results: dict) -> str:
             for name, n in row["nodes"].items():
                 lines.append(f"| real time {row['rate_hz']}: {name} | {n['cpu_percent']:.1f} % CPU, "
                              f"{n['rss_mb']:.0f} MB RSS | |")
+    if "mpc" in results:
+        lines += markdown_rows(results["mpc"])
     return "\n".join(lines)
 
 
@@ -603,7 +608,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     sections = [s for s in (args.only or SECTIONS) if s not in args.skip]
     results: dict = {"machine": machine(), "quick": args.quick, "sections": sections}
-    runners = {"mc": bench_mc, "scaling": bench_scaling, "lockstep": bench_lockstep, "realtime": bench_realtime}
+    runners = {"mc": bench_mc, "scaling": bench_scaling, "lockstep": bench_lockstep, "realtime": bench_realtime,
+               "mpc": lambda quick: bench_mpc(REPO, quick)}
     for name in sections:
         start = time.perf_counter()
         print(f"benchmark {name} ...", file=sys.stderr, flush=True)

@@ -15,7 +15,7 @@ setup(
     zip_safe=True,
     maintainer="AUV controls team",
     maintainer_email="controls@example.com",
-    description="LQ servo and sliding-mode depth autopilot and its node.",
+    description="LQ servo, sliding-mode and model-predictive depth autopilot and its node.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

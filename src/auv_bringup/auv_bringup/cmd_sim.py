@@ -9,7 +9,7 @@ HELP = "offline closed loop (same step code as the nodes): CSV + Figure 2/3 stac
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--mode", choices=["lq_servo", "smc"], default="lq_servo")
+    parser.add_argument("--mode", choices=["lq_servo", "smc", "mpc"], default="lq_servo")
     parser.add_argument("--reference", default="step:10", help="step:DEPTH | sine:AMPLITUDE:PERIOD | sea_state:N")
     parser.add_argument("--duration", type=float, default=60.0, help="s")
     parser.add_argument("--out", required=True, help="output directory")

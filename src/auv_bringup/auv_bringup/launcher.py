@@ -39,7 +39,7 @@ RECORDER_STOP = (2.5, 3.5)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--mode", choices=["lq_servo", "smc"], help="autopilot law")
+    parser.add_argument("--mode", choices=["lq_servo", "smc", "mpc"], help="autopilot law")
     parser.add_argument("--duration", type=float, help="stop after S seconds (simulated under --sim-time)")
     parser.add_argument("--sim-time", action="store_true", help="lockstep simulated time owned by the plant")
     parser.add_argument("--record", metavar="DIR", help="record every graph topic into a rosbag2 bag")

@@ -84,7 +84,7 @@ class DepthAutopilotNode(Node):
         self.model = load_vehicle(vehicle_file)
         base = load_settings(design_file)
         limit = self.model.plane_limit
-        declare("mode", "lq_servo", plain_descriptor("control law: lq_servo or smc (bumpless switch at run time)"))
+        declare("mode", "lq_servo", plain_descriptor("control law: lq_servo, smc or mpc (bumpless switch at run time)"))
         declare("feedforward", True, plain_descriptor("track the feasible inverse of the cage motion; "
                                                       "false: the paper's laws exactly"))
         declare("depth_offset", 0.0, float_descriptor("track cage depth + this, m (negative: above)", -100.0, 100.0))
@@ -519,6 +519,8 @@ class DepthAutopilotNode(Node):
         if isinstance(estimator, CagePredictor):
             figures.update(estimator.figures())
         figures.update(getattr(self, "_disturbance", {}))
+        if hasattr(self, "autopilot"):
+            figures.update(self.autopilot.mpc_figures())  # solve times and fallbacks (empty before mode mpc)
         for reason, count in getattr(self, "dropped", {}).items():
             figures[f"dropped[{reason}]"] = count
         return figures
