@@ -14,6 +14,7 @@ import sys
 
 COMMANDS: dict[str, str] = {
     "design": "auv_bringup.cmd_design",
+    "bound": "auv_bringup.cmd_bound",
     "sim": "auv_bringup.cmd_sim",
     "demo": "auv_bringup.cmd_demo",
     "run": "auv_bringup.runner",
