@@ -219,3 +219,50 @@ def markdown_rows(results: dict) -> list[str]:
                      f"{f['nonzeros_P_A']} non-zeros | solve median {f['solve']['median_ms']:.3f} ms, p99 "
                      f"{f['solve']['p99_ms']:.3f} ms | |")
     return lines
+
+
+def figure(repo, path, duration: float = 60.0) -> None:
+    """docs figure: the 2 m / 8 s heave, the vehicle under LQ, SMC and MPC, the plane against its limits."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    model = load_vehicle(repo / "config" / "vehicle.yaml")
+    settings = load_settings(repo / "config" / "autopilot.yaml")
+    fig, (ax_depth, ax_error, ax_plane) = plt.subplots(3, 1, sharex=True, figsize=(9, 8))
+    for mode, style in (("lq_servo", "C0"), ("smc", "C2"), ("mpc", "C3")):
+        plant = Plant(model, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)))
+        result = run_loop(plant, DepthAutopilot(model, settings.with_changes(mode=mode)),
+                          SineMotion(10.0, 2.0, 8.0), duration)
+        rms = _rms(result.time, result.depth_error, 30.0, duration)
+        if mode == "lq_servo":
+            ax_depth.plot(result.time, result.reference, "k", lw=1.5, label="cage")
+        ax_depth.plot(result.time, result.state[:, 3], style, lw=1, label=f"{mode} (RMS {rms:.3f} m from 30 s)")
+        ax_error.plot(result.time, result.depth_error, style, lw=1, label=mode)
+        ax_plane.plot(result.time, result.plane, style, lw=1, label=mode)
+    for limit in (-model.plane_limit, model.plane_limit):
+        ax_plane.axhline(limit, color="k", ls="--", lw=0.8)
+    ax_depth.invert_yaxis()
+    ax_depth.set_ylabel("depth z, m (down)")
+    ax_error.set_ylabel("z − z_cage, m")
+    ax_plane.set_ylabel("plane δ, rad")
+    ax_plane.set_xlabel("time, s")
+    ax_depth.legend(loc="upper right", fontsize=8)
+    ax_plane.legend(loc="upper right", fontsize=8)
+    ax_depth.set_title("2 m / 8 s heave (needs 0.58 rad): |δ| ≤ 0.4 rad, |δ̇| ≤ 1 rad/s")
+    for ax in (ax_depth, ax_error, ax_plane):
+        ax.set_xlim(20.0, duration)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+if __name__ == "__main__":
+    import argparse
+    from pathlib import Path
+
+    parser = argparse.ArgumentParser(description="the docs figure of mode mpc (docs/design.md)")
+    parser.add_argument("--figure", default="docs/mpc_2m_8s.png")
+    args = parser.parse_args()
+    figure(Path(__file__).resolve().parents[1], args.figure)

@@ -133,6 +133,7 @@ class CagePredictor:
         self.ar_coefficients: np.ndarray | None = None
         self.backtest_rms = float("nan")
         self._last_refit = -1  # the refit slot (refit_period s of stamps) last fitted
+        self._model_time = -np.inf  # s, the newest stamp when the model in use was built
         self._interval: float | None = None  # s, running mean of the newest-stamp increments
         self._settled_interval = 0.01  # s, median interval of the record the models were fitted to
         self._latency = 0.0  # s, running mean of arrival − stamp
@@ -310,7 +311,8 @@ class CagePredictor:
             return
         kind, omegas = self.kind, self.omegas
         slot = int(np.floor(self._t[-1] / self.refit_period))
-        if slot > self._last_refit:
+        refitted = slot > self._last_refit
+        if refitted:
             self._last_refit = slot
             self._refit(slot * self.refit_period - SETTLE)
         if self.model is not None and (self.kind != kind or omegas.shape != self.omegas.shape
@@ -318,12 +320,13 @@ class CagePredictor:
             self.previous = (self.model, slot * self.refit_period)  # fade the old model out
         if self.kind == "none":
             return  # nothing identified yet
-        if (self.dense and self.previous is None and isinstance(self.model, HarmonicFit)
-                and self.kind == "harmonic" and self._t[-1] - self.model.anchor < 1.0 / HARMONIC_RATE):
+        if (self.dense and not refitted and self.model is not None
+                and self._t[-1] - self._model_time < 1.0 / HARMONIC_RATE):
             return  # a dense record fitted for the preview only: refitted HARMONIC_RATE times a second
         horizon = self.latency + self._settled_interval + MAX_HORIZON
         self.model = (self._harmonic(self.times.size) if self.kind == "harmonic"
                       else self._autoregressive(self.times.size, horizon))
+        self._model_time = self._t[-1]
 
     def _refit(self, cutoff: float) -> None:
         """Re-identify the frequencies, refit the AR coefficients and test both models on the
