@@ -231,7 +231,7 @@ def figure(repo, path, duration: float = 60.0) -> None:
     model = load_vehicle(repo / "config" / "vehicle.yaml")
     settings = load_settings(repo / "config" / "autopilot.yaml")
     fig, (ax_depth, ax_error, ax_plane) = plt.subplots(3, 1, sharex=True, figsize=(9, 8))
-    for mode, style in (("lq_servo", "C0"), ("smc", "C2"), ("mpc", "C3")):
+    for mode, style in (("lq_servo", "C0--"), ("smc", "C2"), ("mpc", "C3")):  # LQ dashed: SMC lies on it
         plant = Plant(model, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)))
         result = run_loop(plant, DepthAutopilot(model, settings.with_changes(mode=mode)),
                           SineMotion(10.0, 2.0, 8.0), duration)
@@ -243,6 +243,7 @@ def figure(repo, path, duration: float = 60.0) -> None:
         ax_plane.plot(result.time, result.plane, style, lw=1, label=mode)
     for limit in (-model.plane_limit, model.plane_limit):
         ax_plane.axhline(limit, color="k", ls="--", lw=0.8)
+    ax_error.set_ylim(-0.6, 0.6)
     ax_depth.invert_yaxis()
     ax_depth.set_ylabel("depth z, m (down)")
     ax_error.set_ylabel("z − z_cage, m")

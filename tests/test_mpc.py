@@ -9,9 +9,12 @@ two whole periods from 30 s (the full 30–90 s figures are in ``benchmarks/run.
 """
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
+from auv_bringup.cli import main as cli_main
 from auv_bringup.simulation import HistoryRecorder, ModeSwitch, run_loop
 from auv_cage_target.motions import SineMotion
 from auv_controllers.autopilot import DepthAutopilot
@@ -164,3 +167,13 @@ def test_mode_and_mpc_section_from_the_design_file():
         settings_from_mapping({"mpc": {"horizon": 0.1, "knot_step": 0.25}}, "x.yaml")
     with pytest.raises(ConfigError, match=r"mpc.solver"):
         settings_from_mapping({"mpc": {"solver": 1.0}}, "x.yaml")
+
+
+def test_auv_bound_prints_the_table_row(capsys):
+    assert cli_main(["bound", "--reference", "sine:1:6", "--knots", "60", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["converged"] and report["exact_plane_rad"] == pytest.approx(0.56, abs=0.005)
+    assert report["bound_rms_m"] == pytest.approx(0.081, rel=0.01)
+    assert report["fourier_check_rms_m"] == pytest.approx(report["bound_rms_m"], rel=0.01)
+    assert cli_main(["bound", "--reference", "sea_state:4"]) == 2
+    assert "sine:AMPLITUDE:PERIOD" in capsys.readouterr().err
