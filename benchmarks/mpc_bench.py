@@ -24,7 +24,8 @@ from auv_bringup.simulation import run_loop
 from auv_cage_target.motions import SineMotion
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.bound import periodic_bound
-from auv_controllers.mpc import CondensedProblem, MpcSettings, PlanePlanner, _hold_matrices, _zero_hold
+from auv_controllers.mpc import CondensedProblem, MpcSettings, PlanePlanner, first_order_hold
+from auv_controllers.reference import zoh
 from auv_controllers.settings import load_settings
 from auv_dynamics.actuator import limit_plane
 from auv_dynamics.model import load_vehicle
@@ -78,7 +79,7 @@ def table(repo, duration: float) -> dict:
                 autopilot = DepthAutopilot(model, settings.with_changes(mode=mode))
                 cpu = None
                 if mode == "mpc":
-                    autopilot._planners_for(1)
+                    autopilot.planners_for(1)
                     cpu = _CpuTimed(autopilot.planners[0])
                 start = time.perf_counter()
                 result = run_loop(plant, autopilot, SineMotion(10.0, amplitude, period), duration)
@@ -103,8 +104,8 @@ class SparseForm:
         condensed = CondensedProblem(model, control_step, settings)
         self.n = n = condensed.n
         w = condensed.intervals
-        phi0, gamma0 = _zero_hold(model.A, model.B, control_step)
-        phi, gamma_a, gamma_b = _hold_matrices(model.A, model.B, settings.knot_step)
+        phi0, gamma0 = zoh(model.A, model.B, int(round(control_step * 1e9)))
+        phi, gamma_a, gamma_b = first_order_hold(model.A, model.B, settings.knot_step)
         self.phi0 = phi0
         c = np.zeros((1, 4))
         c[0, State.Z] = 1.0
@@ -162,7 +163,7 @@ def forms(repo, duration: float) -> dict:
     for name in ("condensed", "sparse"):
         planner = PlanePlanner(model, step, model.plane_limit, model.plane_rate_limit, settings)
         form = SparseForm(model, step, settings, model.plane_limit, model.plane_rate_limit) if name == "sparse" else None
-        phi, gamma = _zero_hold(model.A, model.B, step)
+        phi, gamma = zoh(model.A, model.B, int(round(step * 1e9)))
         x = np.array([0.0, 0.0, 0.0, 0.0])
         previous = 0.0
         walls, iterations, errors = [], [], []

@@ -408,7 +408,7 @@ class DepthAutopilot:
                                sliding_variable(state, ref_state, self.smc.surface), saturated, state, disturbance)
 
     # -- mode: mpc ---------------------------------------------------------------------
-    def _planners_for(self, count: int) -> list[PlanePlanner]:
+    def planners_for(self, count: int) -> list[PlanePlanner]:
         """One :class:`PlanePlanner` per vehicle of the batch (built once, kept across steps)."""
         if len(self.planners) != count:
             step = self.nominal_step_ns * 1e-9
@@ -450,7 +450,7 @@ class DepthAutopilot:
         batch = state.shape[:-1]
         deviation = np.broadcast_to(state - trim_state, state.shape).reshape(-1, 4)
         count = deviation.shape[0]
-        planners = self._planners_for(count)
+        planners = self.planners_for(count)
         preview = self._preview(stamp_ns, planners[0].knot_times, reference)
         preview = np.broadcast_to(preview, batch + preview.shape[-1:]).reshape(count, -1)
         previous = np.broadcast_to(previous, batch).reshape(-1)

@@ -38,6 +38,7 @@ import osqp
 from scipy import sparse
 from scipy.linalg import expm
 
+from auv_controllers.reference import zoh
 from auv_dynamics.model import VehicleModel
 from auv_dynamics.states import N_STATES, State
 
@@ -78,7 +79,7 @@ class MpcSettings:
     eps: float = 1e-4
 
 
-def _hold_matrices(a: np.ndarray, b: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def first_order_hold(a: np.ndarray, b: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Φ, Γ_a, Γ_b) of ẋ = A·x + b·δ over ``step`` s with δ linear from δ_a to δ_b (first-order hold).
 
     From ``expm`` of [[A, b, 0], [0, 0, 1/h], [0, 0, 0]]·h: x(h) = Φ·x + Γ₁·δ_a + Γ₂·(δ_b − δ_a).
@@ -91,15 +92,6 @@ def _hold_matrices(a: np.ndarray, b: np.ndarray, step: float) -> tuple[np.ndarra
     phi = expm(block)
     gamma1, gamma2 = phi[:n, n], phi[:n, n + 1]
     return phi[:n, :n], gamma1 - gamma2, gamma2
-
-
-def _zero_hold(a: np.ndarray, b: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
-    n = a.shape[0]
-    block = np.zeros((n + 1, n + 1))
-    block[:n, :n] = a * step
-    block[:n, n] = b * step
-    phi = expm(block)
-    return phi[:n, :n], phi[:n, n]
 
 
 @dataclass
@@ -137,8 +129,8 @@ class CondensedProblem:
         self.intervals = np.concatenate(([control_step], np.full(n_knots - 1, h)))
         self.times = np.cumsum(self.intervals)
         a, b = model.A, model.B
-        phi0, gamma0 = _zero_hold(a, b, control_step)
-        phi, gamma_a, gamma_b = _hold_matrices(a, b, h)
+        phi0, gamma0 = zoh(a, b, int(round(control_step * 1e9)))
+        phi, gamma_a, gamma_b = first_order_hold(a, b, h)
         # state at knot j as  X_x[j]·x0 + X_u[j]·u   (δ_prev does not act: u₁ is held over Δ)
         x_x = np.zeros((n_knots, N_STATES, N_STATES))
         x_u = np.zeros((n_knots, N_STATES, n_knots))
