@@ -162,7 +162,8 @@ def forms(repo, duration: float) -> dict:
     out = {}
     for name in ("condensed", "sparse"):
         planner = PlanePlanner(model, step, model.plane_limit, model.plane_rate_limit, settings)
-        form = SparseForm(model, step, settings, model.plane_limit, model.plane_rate_limit) if name == "sparse" else None
+        form = (SparseForm(model, step, settings, model.plane_limit, model.plane_rate_limit)
+                if name == "sparse" else None)
         phi, gamma = zoh(model.A, model.B, int(round(step * 1e9)))
         x = np.array([0.0, 0.0, 0.0, 0.0])
         previous = 0.0

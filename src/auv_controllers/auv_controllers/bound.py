@@ -52,7 +52,7 @@ class BoundResult:
 
 
 def depth_response(model: VehicleModel, omegas: np.ndarray) -> np.ndarray:
-    """G(jω) = c_z·(jωI − A)⁻¹·B, the depth per unit plane (m/rad) at the frequencies ``omegas`` (rad/s > 0)."""
+    """G(jω) = c_z·(jωI − A)⁻¹·B, the depth per unit plane (m/rad) at ``omegas`` (rad/s > 0)."""
     eye = np.eye(model.A.shape[0])
     return np.array([np.linalg.solve(1j * w * eye - model.A, model.B)[State.Z] for w in np.atleast_1d(omegas)])
 
@@ -63,8 +63,9 @@ def _solve(cost_matrix: np.ndarray, target: np.ndarray, constraint_matrix: np.nd
     hessian = cost_matrix.T @ cost_matrix
     linear = cost_matrix.T @ target
     offset = float(target @ target)
-    constraints = [{"type": "ineq", "fun": lambda x: bounds - constraint_matrix @ x, "jac": lambda x: -constraint_matrix},
-                   {"type": "ineq", "fun": lambda x: bounds + constraint_matrix @ x, "jac": lambda x: constraint_matrix}]
+    c = constraint_matrix
+    constraints = [{"type": "ineq", "fun": lambda x: bounds - c @ x, "jac": lambda x: -c},
+                   {"type": "ineq", "fun": lambda x: bounds + c @ x, "jac": lambda x: c}]
     if equality is not None:
         constraints.append({"type": "eq", "fun": lambda x: equality @ x, "jac": lambda x: equality})
     result = minimize(lambda x: x @ hessian @ x - 2 * linear @ x + offset, np.zeros(cost_matrix.shape[1]),

@@ -190,10 +190,11 @@ class PlanePlanner:
         self._lower[n:], self._upper[n:] = -self._rate_bound, self._rate_bound
         self.solver = osqp.OSQP()
         self._lower[:n], self._upper[:n] = -plane_limit, plane_limit
+        time_limit = float(settings.time_limit) if settings.time_limit > 0 else 1e10  # OSQP: > 0 required
         self.solver.setup(sparse.triu(self.problem.hessian, format="csc"), np.zeros(n), self.problem.constraints,
                           self._lower.copy(), self._upper.copy(), verbose=False, warm_starting=True,
                           polishing=False, eps_abs=settings.eps, eps_rel=settings.eps,
-                          max_iter=int(settings.max_iter), time_limit=float(settings.time_limit) if settings.time_limit > 0 else 1e10,
+                          max_iter=int(settings.max_iter), time_limit=time_limit,
                           check_termination=5, adaptive_rho=True)
         self.solve_times: deque[float] = deque(maxlen=TIMING_WINDOW)
         self.solves = 0
