@@ -34,6 +34,8 @@ Sections (each can be skipped with --skip NAME):
 * ``foxglove``: what the Foxglove bridge costs (:mod:`foxglove_cost`): interleaved 100 Hz
   lockstep runs alone, with ``--foxglove`` and no client, and with Foxglove's reference
   client subscribed to every channel: RTF, the bridge's CPU %, each channel's rate.
+* ``mpc``: issue 18 (:mod:`mpc_bench`): the MPC's RMS beside the bound and LQ/SMC, its solve
+  times at 100 Hz, and the condensed QP against the sparse one.
 * The Monte Carlo runs with ``auv montecarlo``'s default processes (one per CPU from 200
   runs on); ``ours_one_process`` is the same study in one process.
 
@@ -53,10 +55,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+from mpc_bench import bench_mpc, markdown_rows
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
-SECTIONS = ("mc", "scaling", "lockstep", "realtime", "foxglove")
+SECTIONS = ("mc", "scaling", "lockstep", "realtime", "foxglove", "mpc")
 COMPOSED = ("--composed",)
 """``auv launch`` argument: the three nodes in one process (``auv compose``)."""
 PINNED = ("--cpu", "0")
@@ -608,6 +611,8 @@ def markdown(results: dict) -> str:
             cpu = f", bridge {row['bridge_cpu_percent']:.0f} % CPU" if "bridge_cpu_percent" in row else ""
             lines.append(f"| lockstep RTF at 100 Hz, {label} | {row['rtf']:.1f}× "
                          f"({row['rtf_range'][0]:.1f}–{row['rtf_range'][1]:.1f}){cpu} | |")
+    if "mpc" in results:
+        lines += markdown_rows(results["mpc"])
     return "\n".join(lines)
 
 
@@ -621,7 +626,8 @@ def main(argv: list[str] | None = None) -> int:
     sections = [s for s in (args.only or SECTIONS) if s not in args.skip]
     results: dict = {"machine": machine(), "quick": args.quick, "sections": sections}
     runners = {"mc": bench_mc, "scaling": bench_scaling, "lockstep": bench_lockstep, "realtime": bench_realtime,
-               "foxglove": bench_foxglove}
+               "foxglove": bench_foxglove,
+               "mpc": lambda quick: bench_mpc(REPO, quick)}
     for name in sections:
         start = time.perf_counter()
         print(f"benchmark {name} ...", file=sys.stderr, flush=True)

@@ -23,6 +23,7 @@ from auv_bringup.tools.stopping import stop_on_signals, stop_requested
 
 COMMANDS: dict[str, str] = {
     "design": "auv_bringup.cmd_design",
+    "bound": "auv_bringup.cmd_bound",
     "sim": "auv_bringup.cmd_sim",
     "demo": "auv_bringup.cmd_demo",
     "run": "auv_bringup.runner",

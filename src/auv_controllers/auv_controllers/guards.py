@@ -556,6 +556,7 @@ class GuardedAutopilot:
         if isinstance(autopilot.reference_estimator, CagePredictor):
             figures.update(autopilot.reference_estimator.figures())
         figures.update(self.disturbance)
+        figures.update(autopilot.mpc_figures())  # solve times and fallbacks (empty before mode mpc)
         for reason, count in self.dropped.items():
             figures[f"dropped[{reason}]"] = count
         return figures

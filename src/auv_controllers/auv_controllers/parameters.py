@@ -38,7 +38,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   maps_to="VehicleModel (load_vehicle)"),
     ParameterSpec("autopilot_file", "", "-", "design YAML (empty: config/autopilot.yaml)", read_only=True,
                   maps_to="AutopilotSettings (load_settings)"),
-    ParameterSpec("mode", _DEFAULTS.mode, "-", "control law: lq_servo or smc (bumpless switch at run time)",
+    ParameterSpec("mode", _DEFAULTS.mode, "-", "control law: lq_servo, smc or mpc (bumpless switch at run time)",
                   choices=MODES, maps_to="AutopilotSettings.mode"),
     ParameterSpec("feedforward", _DEFAULTS.feedforward, "-", "track the feasible inverse of the cage motion; "
                   "false: the paper's laws exactly", maps_to="AutopilotSettings.feedforward"),
