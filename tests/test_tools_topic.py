@@ -19,7 +19,6 @@ from events import BACKSTOP  # noqa: E402
 from standin_nodes import (LineReader, auv, auv_cmd, auv_many, depth, heave, pitch,  # noqa: E402
                            pitch_rate, plane, start_standin, tools_ros_env)
 
-from auv_bringup.tools import rosutil  # noqa: E402
 from auv_bringup.tools import topic as topic_tool  # noqa: E402
 
 # ------------------------------------------------------ conversion, no ROS --
@@ -308,7 +307,7 @@ def test_info_waits_until_discovery_settles(monkeypatch, subscriber_at):
     4 of 6 runs printed ``Subscription count: 0``.)"""
     clock = _Clock()
     monkeypatch.setattr(topic_tool.time, "monotonic", clock.monotonic)
-    monkeypatch.setattr(rosutil, "sleep", clock.sleep)
+    monkeypatch.setattr(topic_tool, "sleep", clock.sleep)  # topic imports it from rosutil at its top
     graph = _DiscoveringGraph(clock, subscriber_at)
     if subscriber_at > topic_tool.INFO_SETTLE:  # a node-list change before it keeps the window open
         original = graph.get_node_names_and_namespaces
