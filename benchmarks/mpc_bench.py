@@ -20,7 +20,7 @@ import numpy as np
 import osqp
 from scipy import sparse
 
-from auv_bringup.simulation import run_loop
+from auv_sim.simulation import run_loop
 from auv_cage_target.motions import SineMotion
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.bound import periodic_bound

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from auv_bringup.cli import main as cli_main
-from auv_bringup.simulation import HistoryRecorder, ModeSwitch, run_loop
+from auv_sim.simulation import HistoryRecorder, ModeSwitch, run_loop
 from auv_cage_target.motions import SineMotion
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.bound import fourier_bound, periodic_bound

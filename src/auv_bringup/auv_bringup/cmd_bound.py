@@ -4,7 +4,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from auv_bringup.paths import config_file
+from auv_controllers.bound import fourier_bound, periodic_bound
+from auv_dynamics.model import load_vehicle
+from auv_ros.paths import config_file
 
 HELP = "the physical bound of the depth error on a periodic cage (issue 18's table; --reference sine:A:T)"
 
@@ -17,9 +19,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from auv_controllers.bound import fourier_bound, periodic_bound
-    from auv_dynamics.model import load_vehicle
-
     parts = args.reference.split(":")
     if parts[0] != "sine" or len(parts) != 3:
         raise ValueError(f"--reference: expected sine:AMPLITUDE:PERIOD, got {args.reference!r} "
