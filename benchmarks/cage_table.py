@@ -8,6 +8,12 @@ project's own cage node for the own-cage rows. RMS depth error over 30–90 s ag
 cage. Offline is tests/test_cage_predictor.py's closed loop on the same samples.
 
     python benchmarks/cage_table.py [--clocks sim wall] [--rows NAME ...] [--out FILE]
+    python benchmarks/cage_table.py --bound [--out FILE]
+
+``--bound`` measures instead what the sea-state row can reach at best: the optimal linear
+(Wiener / kriging) prediction of the cage from its 2 Hz samples 0.5 s late given the *true*
+spectrum of the sea (auv_cage_target: the ITTC spectrum times the cage's RAO), and the closed
+loop fed that prediction, at depth noise 0, 0.1 and 1 mm.
 
 Each graph run gets its own ROS domain (230, 231: outside the tests' locked 10–229).
 """
@@ -22,15 +28,19 @@ import subprocess
 import sys
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
-from foreign_cage import ForeignSampler, ReplayHeave, SineHeave  # noqa: E402
-from test_cage_predictor import closed_loop  # noqa: E402
+from auv_cage_target.motions import make_motion  # noqa: E402
+from auv_cage_target.sea_state import BAND_HIGH, BAND_LOW  # noqa: E402
+from auv_controllers.cage_predictor import CagePredictor  # noqa: E402
+from auv_controllers.reference import ReferenceSignal  # noqa: E402
+from foreign_cage import ForeignSampler, RecordedHeave, ReplayHeave, SineHeave  # noqa: E402
+from test_cage_predictor import DESIGN, closed_loop  # noqa: E402
 
 AUV = str(Path(sys.executable).parent / "auv")
 DURATION = 90.0
@@ -111,6 +121,104 @@ def graph(row: dict, mode: str, clock: str, heave, sea_csv: Path, domain: int) -
     return float(np.sqrt(np.mean((data["z"][window] - truth) ** 2)))
 
 
+# -- the bound: optimal linear prediction given the true spectrum ----------------------
+SEA = {"motion": "sea_state", "depth": 10.0, "sea_state": 4, "seed": 0}
+SHIPPED = 2
+"""bound_job measures the kriging predictor and (2) the shipped one on the same samples."""
+BOUND_PAST = 40
+"""samples (depth and rate each) the kriging predictor uses: 20 s at 2 Hz (30 s gains < 10 %)."""
+
+
+def kriging_weights(horizon: float, noise: float, step: float = 0.5, count: int = BOUND_PAST) -> np.ndarray:
+    """Weights (2·count, 3): depth, rate and acceleration ``horizon`` s after the newest of
+    ``count`` samples of depth and rate ``step`` s apart (newest first, depths before rates),
+    Gaussian conditioning on the true cage-heave spectrum with white noise ``noise`` (m, m/s)."""
+    conditions = make_motion(SEA, "bound").conditions
+    peak = 2 * np.pi / conditions.modal_period
+    omega = np.linspace(BAND_LOW * peak, BAND_HIGH * peak, 8001)  # the band auv_cage_target synthesises
+    root = np.sqrt(np.abs(conditions.cage_rao(omega)) ** 2 * conditions.wave_density(omega) * (omega[1] - omega[0]))
+
+    def features(order: int, t: np.ndarray) -> np.ndarray:  # d^order/dt^order of Re Σ √(S Δω) ξ e^{iωt}
+        return root[:, None] * (1j * omega[:, None]) ** order * np.exp(1j * omega[:, None] * t[None, :])
+
+    past = -step * np.arange(count)
+    observed = np.hstack([features(0, past), features(1, past)])
+    gram = np.real(observed.conj().T @ observed) + noise**2 * np.eye(2 * count)
+    query = np.hstack([features(d, np.array([horizon])) for d in range(3)])
+    return np.linalg.solve(gram, np.real(observed.conj().T @ query))
+
+
+class KrigingPredictor(CagePredictor):
+    """The cage predictor with its estimate replaced by kriging on the true spectrum (regular
+    2 Hz stamps, the sea's mean depth known); the shipped estimate until BOUND_PAST samples."""
+
+    def __init__(self, noise: float) -> None:
+        super().__init__(measured=DESIGN.cage_measured, depth_noise=DESIGN.cage_depth_noise)
+        self.noise, self.weights = noise, {}
+
+    def at(self, stamp_ns: int, depth_offset: float = 0.0) -> ReferenceSignal:
+        if self.held_depth is not None or not self.has_sample or self.times.size < BOUND_PAST:
+            return super().at(stamp_ns, depth_offset)
+        horizon = round(stamp_ns * 1e-9 - float(self.times[-1]), 2)
+        if horizon not in self.weights:
+            self.weights[horizon] = kriging_weights(horizon, self.noise)
+        mean = SEA["depth"]
+        observed = np.concatenate([self.depths[::-1][:BOUND_PAST] - mean, self.rates[::-1][:BOUND_PAST]])
+        depth, rate, acceleration = observed @ self.weights[horizon]
+        return ReferenceSignal(np.asarray(depth + mean + depth_offset), np.asarray(rate), np.asarray(acceleration))
+
+
+def reference_error(predictor: CagePredictor, samples: list, motion, duration: float = DURATION) -> list[float]:
+    """RMS error of the predictor's estimate (depth m, rate m/s, acceleration m/s²) at the
+    100 Hz control steps over 30–90 s, the samples delivered at their arrival."""
+    times = np.arange(int(round(duration / 0.01)) + 1) * 0.01
+    estimate = np.full((times.size, 3), np.nan)
+    i = 0
+    for k, t in enumerate(times):
+        while i < len(samples) and samples[i][0] <= round(t * 1e9):
+            arrival, stamp, depth, rate = samples[i]
+            predictor.update(stamp, depth, rate, received_ns=arrival)
+            i += 1
+        if predictor.has_sample:
+            r = predictor.at(int(round(t * 1e9)))
+            estimate[k] = float(r.depth), float(r.rate), float(r.acceleration)
+    truth = motion.sample(times)
+    error = estimate - np.column_stack([truth.depth, truth.heave_rate, truth.heave_acceleration])
+    window = (times >= 30.0) & (times <= 90.0)
+    return [round(float(np.sqrt(np.mean(e**2))), 6) for e in error[window].T]
+
+
+def bound_job(noise: float) -> dict[str, object]:
+    motion = make_motion(SEA, "bound")
+    heave = RecordedHeave(motion, DURATION + 5)  # (test_cage_predictor's sea-state record)
+    samples = ForeignSampler(2.0, latency=0.5, noise=noise).samples(heave, DURATION + 5)
+    regularised = max(noise, 1e-5)  # noise-free: 10 µm keeps the conditioning
+    out: dict[str, object] = {}
+    for name, make in (("kriging on the true spectrum", lambda: KrigingPredictor(regularised)),
+                       ("shipped predictor", lambda: CagePredictor(measured=DESIGN.cage_measured,
+                                                                   depth_noise=DESIGN.cage_depth_noise)))[:SHIPPED]:
+        rms, _ = closed_loop("lq_servo", heave, samples, estimator=make())
+        out[name] = {"closed loop lq_servo m": round(rms, 5),
+                     "reference error depth m, rate m/s, accel m/s2": reference_error(make(), samples, motion)}
+        print(f"noise {noise:g} m, {name}: {out[name]}", flush=True)
+    return out
+
+
+def bound(out: Path) -> int:
+    noises = (0.0, 1e-4, 1e-3)
+    with ProcessPoolExecutor(len(noises)) as pool:
+        figures = dict(zip((f"noise {n:g} m" for n in noises), pool.map(bound_job, noises)))
+    own, _ = closed_loop("lq_servo", RecordedHeave(make_motion(SEA, "b"), DURATION + 5),
+                         ForeignSampler(100.0).samples(RecordedHeave(make_motion(SEA, "b"), DURATION + 5), DURATION + 5))
+    figures["own cage, 100 Hz, lq_servo m"] = round(own, 5)
+    print(json.dumps(figures, indent=2))
+    previous = json.loads(out.read_text()) if out.exists() else {}
+    previous["bound, sea state 4, 2 Hz, 0.5 s late"] = {
+        "measured": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), **figures}
+    out.write_text(json.dumps(previous, indent=2) + "\n")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clocks", nargs="*", default=["sim", "wall"], choices=["sim", "wall"])
@@ -118,7 +226,10 @@ def main() -> int:
     parser.add_argument("--modes", nargs="*", default=["lq_servo", "smc"])
     parser.add_argument("--lanes", type=int, default=2, help="graph runs at once (one ROS domain each)")
     parser.add_argument("--out", default=str(REPO / "benchmarks" / "cage_table.json"))
+    parser.add_argument("--bound", action="store_true", help="the sea-state row's bound (see the module docstring)")
     args = parser.parse_args()
+    if args.bound:
+        return bound(Path(args.out))
     with tempfile.TemporaryDirectory() as tmp:
         sea_csv = Path(tmp) / "sea_state_4.csv"
         subprocess.run([AUV, "cage", "--motion", "sea_state", "--sea-state", "4", "--depth", "10", "--seed", "0",
@@ -153,8 +264,10 @@ def main() -> int:
             for (name, mode, clock), future in futures.items():
                 results[name][f"{clock} {mode}"] = round(future.result(), 4)
                 print(f"{name:48s} {clock:4s} {mode:8s} {results[name][f'{clock} {mode}']:.4f} m", flush=True)
-    Path(args.out).write_text(json.dumps({"measured": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-                                          "rms_30_90_s_m": results}, indent=2) + "\n")
+    out = Path(args.out)
+    kept = {k: v for k, v in (json.loads(out.read_text()) if out.exists() else {}).items() if k.startswith("bound")}
+    out.write_text(json.dumps({"measured": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                               "rms_30_90_s_m": results, **kept}, indent=2) + "\n")
     for name, figures in results.items():
         print(f"| {name} | " + " | ".join(f"{k} {v:.4f}" for k, v in figures.items()) + " |")
     return 0

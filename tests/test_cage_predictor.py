@@ -17,6 +17,7 @@ from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.cage_predictor import CagePredictor
 from auv_controllers.reference import CageReferenceEstimator
 from auv_controllers.settings import load_settings, settings_from_mapping
+from auv_controllers.wave_models import fit_vector_autoregression
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import Plant, PlantSettings
@@ -30,10 +31,14 @@ REFERENCE_TIMEOUT = 2.0
 """s, the node's default reference_timeout (measured from the last *arrival*)."""
 
 
-def closed_loop(mode, heave, samples, settings=DESIGN, duration=90.0, window=(30.0, 90.0)):
-    """RMS depth error over ``window`` (s), and the autopilot; ``closed_loop.held`` per step."""
+def closed_loop(mode, heave, samples, settings=DESIGN, duration=90.0, window=(30.0, 90.0), estimator=None):
+    """RMS depth error over ``window`` (s), and the autopilot; ``closed_loop.held`` per step.
+
+    ``estimator``: a cage estimator to use instead of the design's (benchmarks/cage_table.py's bound)."""
     plant = Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, float(heave(np.array([0.0]))[0][0]))))
     autopilot = DepthAutopilot(MODEL, settings.with_changes(mode=mode))
+    if estimator is not None:
+        autopilot.reference_estimator = estimator
     estimator = autopilot.reference_estimator
     n = int(round(duration / 0.01)) + 1
     errors = np.empty(n)
@@ -164,6 +169,32 @@ def test_a_dense_record_delivered_a_step_or_two_late_stays_direct():
         predictor.update(stamp, depth, rate, received_ns=stamp + 100_000_000)
     assert not predictor.dense and predictor.latency > 0.06
 
+def test_the_vector_autoregression_of_a_sine_is_its_rotation():
+    """Depth and rate of a sine one grid step on are the previous pair rotated by ωΔ (closed
+    form): z_k = cos(ωΔ)·z_{k−1} + sin(ωΔ)/ω·v_{k−1}, v_k = −ω·sin(ωΔ)·z_{k−1} + cos(ωΔ)·v_{k−1}."""
+    step, w = 0.5, 2 * np.pi / 9.0
+    t = np.arange(120) * step
+    coefficients = fit_vector_autoregression(DEPTH + np.sin(w * t + 0.3), w * np.cos(w * t + 0.3), 1, ridge=0.0)
+    c, s = np.cos(w * step), np.sin(w * step)
+    np.testing.assert_allclose(coefficients, [[c, -w * s], [s / w, c]], atol=1e-9)
+
+
+def test_an_autoregressive_forecast_is_not_faded_from_a_stale_one():
+    """While the AR model stays in use, a refit (new coefficients, the unused harmonic model's
+    frequencies moved) starts no fade: the AR forecast is rebuilt from each new sample, and a fade
+    would mix in the forecast of up to 2 s before (that fade doubled the reference's error here)."""
+    heave = RecordedHeave(make_motion({"motion": "sea_state", "depth": DEPTH, "sea_state": 4, "seed": 0},
+                                      "test"), 60.0)
+    predictor, fades = CagePredictor(), []
+    for arrival, stamp, depth, rate in ForeignSampler(2.0, latency=0.5).samples(heave, 60.0):
+        kind, previous = predictor.kind, predictor.previous
+        predictor.update(stamp, depth, rate, received_ns=arrival)
+        if predictor.previous is not None and predictor.previous is not previous:
+            fades.append((kind, predictor.kind))
+    assert predictor.kind == "autoregressive"
+    assert ("autoregressive", "autoregressive") not in fades, fades
+
+
 @pytest.mark.parametrize("kwargs, name", [
     ({"measured": ("rate",)}, "measured"), ({"depth_noise": 0.0}, "depth_noise"),
     ({"rate_noise": np.nan}, "rate_noise"), ({"window": -1.0}, "window"),
@@ -233,8 +264,8 @@ def test_twenty_hertz_on_time_within_one_and_a_half_times_the_own_cage(mode):
 @pytest.mark.parametrize("case", ["1 Hz, 1 s late, 5 cm, depth only", "sea state 4 at 2 Hz, 0.5 s late"])
 def test_far_better_than_the_latest_sample(case):
     """1 Hz, 1 s late, 5 cm, depth only: the target, ≤ 0.04 m. Sea state 4 at 2 Hz, 0.5 s
-    late: short of the target (1.5× the own cage, 0.004 m) at 0.013 m. Both an order of
-    magnitude better than the latest-sample estimate on the same samples."""
+    late: the target, ≤ 1.5× the same record at 100 Hz on time (the own cage). Both an order
+    of magnitude better than the latest-sample estimate on the same samples."""
     if case.startswith("1 Hz"):
         heave = SineHeave()
         samples = ForeignSampler(1.0, latency=1.0, noise=0.05, depth_only=True).samples(heave, 95.0)
@@ -246,7 +277,7 @@ def test_far_better_than_the_latest_sample(case):
         heave = RecordedHeave(motion, 95.0)
         samples = ForeignSampler(2.0, latency=0.5).samples(heave, 95.0)
         settings, old_settings = DESIGN, DESIGN.with_changes(cage_estimator="latest")
-        bound = 0.015
+        bound = 1.5 * closed_loop("lq_servo", heave, ForeignSampler(100.0).samples(heave, 95.0))[0]
     if case.startswith("1 Hz"):  # the old estimator needs a rate: give it the sample-to-sample slope
         previous = {}
         patched = []

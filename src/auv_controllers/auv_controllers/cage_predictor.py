@@ -32,7 +32,8 @@ import numpy as np
 
 from auv_controllers.reference import CageReferenceEstimator, ReferenceSignal
 from auv_controllers.wave_models import (AutoregressiveForecast, HarmonicFit, fit_autoregression, fit_harmonic,
-                                         forecast_autoregression, identify_frequencies, resample)
+                                         fit_vector_autoregression, forecast_autoregression, identify_frequencies,
+                                         resample)
 
 AR_ORDER = 8
 AR_STEP_MIN = 0.25
@@ -126,6 +127,7 @@ class CagePredictor:
         self.kind = "none"
         self.omegas = np.zeros(0)
         self.ar_coefficients: np.ndarray | None = None
+        self._ar_rates = False  # the AR model is a vector AR of depth and rate
         self.backtest_rms = float("nan")
         self._last_refit = -1  # the refit slot (refit_period s of stamps) last fitted
         self._interval: float | None = None  # s, running mean of the newest-stamp increments
@@ -291,7 +293,10 @@ class CagePredictor:
         step = max(AR_STEP_MIN, self._settled_interval)
         tail = self.times[end - 1] - step * np.arange(AR_ORDER + 8)[::-1]
         grid_depths = np.interp(tail, self.times[:end], self.depths[:end])
-        return forecast_autoregression(tail, grid_depths, self.ar_coefficients, horizon, self._ar_mean)
+        grid_rates = np.interp(tail, self.times[:end], self.rates[:end]) if self._ar_rates else None
+        if grid_rates is not None and not np.all(np.isfinite(grid_rates)):  # a sample since the fit without one
+            grid_rates = np.where(np.isfinite(grid_rates), grid_rates, np.gradient(grid_depths, step))
+        return forecast_autoregression(tail, grid_depths, self.ar_coefficients, horizon, self._ar_mean, grid_rates)
 
     def _refresh(self) -> None:
         """Refit the models when due; rebuild the one in use with the newest sample."""
@@ -306,9 +311,13 @@ class CagePredictor:
         if slot > self._last_refit:
             self._last_refit = slot
             self._refit(slot * self.refit_period - SETTLE)
-        if self.model is not None and (self.kind != kind or omegas.shape != self.omegas.shape
-                                       or not np.allclose(omegas, self.omegas, rtol=1e-3)):
-            self.previous = (self.model, slot * self.refit_period)  # fade the old model out
+        # fade the old model out when the model changes its form: the other kind won, or the
+        # harmonic model's frequencies moved. An AR forecast is rebuilt from every new sample
+        # anyway (a refit only changes its coefficients): fading from the stale one would mix
+        # in a forecast up to refit_period s older
+        if self.model is not None and (self.kind != kind or (self.kind == "harmonic" and (
+                omegas.shape != self.omegas.shape or not np.allclose(omegas, self.omegas, rtol=1e-3)))):
+            self.previous = (self.model, slot * self.refit_period)
         if self.kind == "none":
             return  # nothing identified yet
         horizon = self.latency + self._settled_interval + MAX_HORIZON
@@ -330,9 +339,13 @@ class CagePredictor:
         picked = np.arange(settled - 1, -1, -stride)[::-1]
         self.omegas = identify_frequencies(times[picked], depths[picked], self.max_components)
         step = max(AR_STEP_MIN, self._settled_interval)
-        _, grid_depths = resample(times, depths, step)
+        grid, grid_depths = resample(times, depths, step)
         self._ar_mean = float(grid_depths.mean())
-        self.ar_coefficients = fit_autoregression(grid_depths, AR_ORDER)
+        # the rates too when every sample of the record has one: a vector AR of depth and rate
+        self._ar_rates = bool(np.all(np.isfinite(self.rates[:settled])))
+        self.ar_coefficients = (fit_vector_autoregression(grid_depths, np.interp(grid, times, self.rates[:settled]),
+                                                          AR_ORDER) if self._ar_rates
+                                else fit_autoregression(grid_depths, AR_ORDER))
         horizon = round(self.latency, 1) + 0.5 * self._settled_interval
         errors: dict[str, list[float]] = {"harmonic": [], "autoregressive": []}
         origins = np.linspace(times[-1] - BACKTEST_SPAN, times[-1] - horizon, BACKTEST_ORIGINS)

@@ -8,7 +8,8 @@ Both are pure numpy/scipy functions of a record (times s, depths m, rates m/s or
   with exponential forgetting (depth and, where measured, rate rows). It is the right model for a
   regular heave: it averages the noise over many periods and extrapolates exactly.
 * an **autoregressive** predictor on a uniform grid (the record linearly interpolated), fitted by
-  ridge least squares: the right model for an irregular, narrow-band sea, which a few
+  ridge least squares, of the depth alone or, where the rate is measured, of depth and rate
+  together (a vector AR): the right model for an irregular, narrow-band sea, which a few
   sinusoids do not hold for long.
 
 References: Lomb (1976), Scargle (1982) for the periodogram (``scipy.signal.lombscargle``);
@@ -141,6 +142,19 @@ def fit_autoregression(grid_depths: np.ndarray, order: int, ridge: float = 1e-8)
     return np.linalg.solve(gram, lags.T @ target)
 
 
+def fit_vector_autoregression(grid_depths: np.ndarray, grid_rates: np.ndarray, order: int,
+                              ridge: float = 1e-8) -> np.ndarray:
+    """VAR coefficients (2·order, 2) of (depth − μ, rate) on ``order`` lags of both (newest lag
+    first, depths' lags before rates'), ridge least squares: a measured rate carries the
+    phase of the heave, which the depths alone give only through their differences."""
+    centred = grid_depths - grid_depths.mean()
+    lags = np.column_stack([centred[order - 1 - j:len(centred) - 1 - j] for j in range(order)]
+                           + [grid_rates[order - 1 - j:len(grid_rates) - 1 - j] for j in range(order)])
+    target = np.column_stack([centred[order:], grid_rates[order:]])
+    gram = lags.T @ lags + ridge * len(target) * np.eye(2 * order)
+    return np.linalg.solve(gram, lags.T @ target)
+
+
 @dataclass
 class AutoregressiveForecast:
     """An AR forecast from a grid: a cubic spline through the last grid values and the forecast."""
@@ -155,17 +169,26 @@ class AutoregressiveForecast:
 
 
 def forecast_autoregression(grid: np.ndarray, grid_depths: np.ndarray, coefficients: np.ndarray,
-                            horizon: float, mean: float) -> AutoregressiveForecast:
-    """Iterate the AR recursion ``horizon`` s past the grid's end; spline it with the last 8 grid values."""
-    order = len(coefficients)
+                            horizon: float, mean: float, grid_rates: np.ndarray | None = None) -> AutoregressiveForecast:
+    """Iterate the AR recursion ``horizon`` s past the grid's end; spline it with the last 8 grid values.
+
+    With ``grid_rates`` the ``coefficients`` are :func:`fit_vector_autoregression`'s and the
+    depth and the rate are iterated together.
+    """
+    order = len(coefficients) // 2 if grid_rates is not None else len(coefficients)
     step = grid[1] - grid[0]
     history = list((grid_depths[-order:] - mean)[::-1])
+    rates = [] if grid_rates is None else list(grid_rates[-order:][::-1])
     count = int(np.ceil(horizon / step)) + 2
     future = []
     for _ in range(count):
-        value = float(np.dot(coefficients, history[:order]))
-        future.append(value)
-        history.insert(0, value)
+        if grid_rates is None:
+            value = float(np.dot(coefficients, history[:order]))
+        else:
+            value, rate = np.asarray(history[:order] + rates[:order]) @ coefficients
+            rates.insert(0, float(rate))
+        future.append(float(value))
+        history.insert(0, float(value))
     keep = min(8, len(grid))
     times = np.concatenate([grid[-keep:], grid[-1] + step * np.arange(1, count + 1)])
     values = np.concatenate([grid_depths[-keep:], np.asarray(future) + mean])
