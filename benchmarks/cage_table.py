@@ -123,8 +123,6 @@ def graph(row: dict, mode: str, clock: str, heave, sea_csv: Path, domain: int) -
 
 # -- the bound: optimal linear prediction given the true spectrum ----------------------
 SEA = {"motion": "sea_state", "depth": 10.0, "sea_state": 4, "seed": 0}
-SHIPPED = 2
-"""bound_job measures the kriging predictor and (2) the shipped one on the same samples."""
 BOUND_PAST = 40
 """samples (depth and rate each) the kriging predictor uses: 20 s at 2 Hz (30 s gains < 10 %)."""
 
@@ -150,15 +148,21 @@ def kriging_weights(horizon: float, noise: float, step: float = 0.5, count: int 
 
 class KrigingPredictor(CagePredictor):
     """The cage predictor with its estimate replaced by kriging on the true spectrum (regular
-    2 Hz stamps, the sea's mean depth known); the shipped estimate until BOUND_PAST samples."""
+    2 Hz stamps, the sea's mean depth known); the true cage until BOUND_PAST samples (20 s: a
+    switch from another estimate would leave a transient in the 30–90 s window)."""
 
     def __init__(self, noise: float) -> None:
         super().__init__(measured=DESIGN.cage_measured, depth_noise=DESIGN.cage_depth_noise)
         self.noise, self.weights = noise, {}
+        self.motion = make_motion(SEA, "bound")
 
     def at(self, stamp_ns: int, depth_offset: float = 0.0) -> ReferenceSignal:
-        if self.held_depth is not None or not self.has_sample or self.times.size < BOUND_PAST:
+        if self.held_depth is not None or not self.has_sample:
             return super().at(stamp_ns, depth_offset)
+        if self.times.size < BOUND_PAST:
+            true = self.motion.sample(stamp_ns * 1e-9)
+            return ReferenceSignal(np.asarray(true.depth + depth_offset), np.asarray(true.heave_rate),
+                                   np.asarray(true.heave_acceleration))
         horizon = round(stamp_ns * 1e-9 - float(self.times[-1]), 2)
         if horizon not in self.weights:
             self.weights[horizon] = kriging_weights(horizon, self.noise)
@@ -189,6 +193,8 @@ def reference_error(predictor: CagePredictor, samples: list, motion, duration: f
 
 
 def bound_job(noise: float) -> dict[str, object]:
+    """The kriging bound and the shipped predictor on the sea-state record's 2 Hz samples 0.5 s
+    late with ``noise`` m of depth noise: closed loop (LQ) and reference error."""
     motion = make_motion(SEA, "bound")
     heave = RecordedHeave(motion, DURATION + 5)  # (test_cage_predictor's sea-state record)
     samples = ForeignSampler(2.0, latency=0.5, noise=noise).samples(heave, DURATION + 5)
@@ -196,7 +202,7 @@ def bound_job(noise: float) -> dict[str, object]:
     out: dict[str, object] = {}
     for name, make in (("kriging on the true spectrum", lambda: KrigingPredictor(regularised)),
                        ("shipped predictor", lambda: CagePredictor(measured=DESIGN.cage_measured,
-                                                                   depth_noise=DESIGN.cage_depth_noise)))[:SHIPPED]:
+                                                                   depth_noise=DESIGN.cage_depth_noise))):
         rms, _ = closed_loop("lq_servo", heave, samples, estimator=make())
         out[name] = {"closed loop lq_servo m": round(rms, 5),
                      "reference error depth m, rate m/s, accel m/s2": reference_error(make(), samples, motion)}
@@ -205,11 +211,12 @@ def bound_job(noise: float) -> dict[str, object]:
 
 
 def bound(out: Path) -> int:
-    noises = (0.0, 1e-4, 1e-3)
+    """Measure the sea-state row's bound at four noise levels and add it to ``out`` (JSON)."""
+    noises = (0.0, 1e-4, 3e-4, 1e-3)
     with ProcessPoolExecutor(len(noises)) as pool:
         figures = dict(zip((f"noise {n:g} m" for n in noises), pool.map(bound_job, noises)))
-    own, _ = closed_loop("lq_servo", RecordedHeave(make_motion(SEA, "b"), DURATION + 5),
-                         ForeignSampler(100.0).samples(RecordedHeave(make_motion(SEA, "b"), DURATION + 5), DURATION + 5))
+    heave = RecordedHeave(make_motion(SEA, "bound"), DURATION + 5)
+    own, _ = closed_loop("lq_servo", heave, ForeignSampler(100.0).samples(heave, DURATION + 5))
     figures["own cage, 100 Hz, lq_servo m"] = round(own, 5)
     print(json.dumps(figures, indent=2))
     previous = json.loads(out.read_text()) if out.exists() else {}

@@ -173,7 +173,7 @@ def test_the_vector_autoregression_of_a_sine_is_its_rotation():
     """Depth and rate of a sine one grid step on are the previous pair rotated by ωΔ (closed
     form): z_k = cos(ωΔ)·z_{k−1} + sin(ωΔ)/ω·v_{k−1}, v_k = −ω·sin(ωΔ)·z_{k−1} + cos(ωΔ)·v_{k−1}."""
     step, w = 0.5, 2 * np.pi / 9.0
-    t = np.arange(120) * step
+    t = np.arange(108) * step  # six whole periods: the record's mean is the sine's
     coefficients = fit_vector_autoregression(DEPTH + np.sin(w * t + 0.3), w * np.cos(w * t + 0.3), 1, ridge=0.0)
     c, s = np.cos(w * step), np.sin(w * step)
     np.testing.assert_allclose(coefficients, [[c, -w * s], [s / w, c]], atol=1e-9)
