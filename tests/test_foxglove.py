@@ -50,7 +50,7 @@ TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 LAYOUT_FILE = CONFIG_DIR / "foxglove_layout.json"
 SERVED_TYPES = {**TOPIC_TYPES, f"/{AUTOPILOT_NODE}/state_estimate": "nav_msgs/msg/Odometry",
                 CAPTURE_READY_TOPIC: "std_msgs/msg/Bool"}
-"""The types the layout's topics carry (capture_ready: the type the layout assumes)."""
+"""The types the layout's topics carry."""
 
 
 def need_client() -> str:
@@ -290,9 +290,6 @@ def test_reference_client_sees_the_lockstep_run(ros_env, tmp_path, processes):
     # channels: every contract topic, CDR with its ros2msg schema
     advertised = {c["topic"]: c for e in events if e["event"] == "advertised" for c in e["channels"]}
     for topic, msgtype in SERVED_TYPES.items():
-        if topic == CAPTURE_READY_TOPIC:
-            assert topic not in advertised  # not published yet: the layout's panel says "no data"
-            continue
         assert advertised[topic] == {"topic": topic, "encoding": "cdr", "schemaName": msgtype,
                                      "schemaEncoding": "ros2msg"}, topic
     info = summary["serverInfo"]
