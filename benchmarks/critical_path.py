@@ -11,6 +11,7 @@ processes), and pairs each point with the latest point before it on the path::
 The segments' medians add up to about the median step (they are medians, not means).
 Tracing costs about 1 µs per point.
 """
+
 from __future__ import annotations
 
 import glob
@@ -25,8 +26,16 @@ SEGMENTS = (
     ("odometry: publish call → autopilot callback", "plant.odometry_out", "autopilot.odometry_in"),
     ("autopilot: callback → law", "autopilot.odometry_in", "autopilot.law_in"),
     ("autopilot: law (DepthAutopilot.compute)", "autopilot.law_in", "autopilot.law_out"),
-    ("autopilot: law → command publish call returned", "autopilot.law_out", "autopilot.command_sent"),
-    ("command: publish call returned → plant callback", "autopilot.command_sent", "plant.command_in"),
+    (
+        "autopilot: law → command publish call returned",
+        "autopilot.law_out",
+        "autopilot.command_sent",
+    ),
+    (
+        "command: publish call returned → plant callback",
+        "autopilot.command_sent",
+        "plant.command_in",
+    ),
 )
 """(label, from point, to point) of each segment of the path."""
 ON_PATH = (0, 2, 3, 4, 5, 6)
@@ -41,7 +50,7 @@ def analyze(events: list[tuple[str, int]], trim: float = 0.1) -> dict:
     """
     events = sorted(events, key=lambda e: e[1])
     cut = int(len(events) * trim)
-    events = events[cut:len(events) - cut] if cut else events
+    events = events[cut : len(events) - cut] if cut else events
     last: dict[str, int] = {}
     durations: dict[str, list[int]] = {label: [] for label, _, _ in SEGMENTS}
     steps: list[int] = []
@@ -57,13 +66,20 @@ def analyze(events: list[tuple[str, int]], trim: float = 0.1) -> dict:
         if not values:
             return {"median_us": None, "mean_us": None, "p90_us": None, "count": 0}
         v = np.asarray(values, float) * 1e-3
-        return {"median_us": float(np.median(v)), "mean_us": float(v.mean()),
-                "p90_us": float(np.percentile(v, 90)), "count": int(v.size)}
+        return {
+            "median_us": float(np.median(v)),
+            "mean_us": float(v.mean()),
+            "p90_us": float(np.percentile(v, 90)),
+            "count": int(v.size),
+        }
 
     segments = {label: stats(durations[label]) for label, _, _ in SEGMENTS}
     path = [segments[SEGMENTS[i][0]]["median_us"] for i in ON_PATH]
-    return {"segments": segments, "step": stats(steps),
-            "path_median_sum_us": float(sum(path)) if all(p is not None for p in path) else None}
+    return {
+        "segments": segments,
+        "step": stats(steps),
+        "path_median_sum_us": float(sum(path)) if all(p is not None for p in path) else None,
+    }
 
 
 def read_traces(prefix: str) -> tuple[list[tuple[str, int]], int]:

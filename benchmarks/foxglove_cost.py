@@ -13,6 +13,7 @@ the bridge's CPU % over that stepping (utime + stime from /proc, sampled when th
 reports "running" and when it reaches end_time), and, with the client, each channel's
 message count and rate per simulated second.
 """
+
 from __future__ import annotations
 
 import json
@@ -52,8 +53,14 @@ def lockstep_run(auv: str, env: dict, setup: str, duration: float) -> dict:
         command += ["--foxglove", "0"]
     if setup == "client":
         command += ["-p", "auv_plant.min_subscribers:=2"]  # the autopilot and the bridge
-    proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        command,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     lines: list[str] = []
     marks: dict[str, float] = {}
     client: subprocess.Popen | None = None
@@ -65,8 +72,12 @@ def lockstep_run(auv: str, env: dict, setup: str, duration: float) -> dict:
             lines.append(line)
             url = BRIDGE_URL.search(line)
             if url and setup == "client":
-                client = subprocess.Popen([shutil.which("node") or "node", str(CLIENT), url.group(1), "*"],
-                                          cwd=CLIENT.parent.parent, stdout=subprocess.PIPE, text=True)
+                client = subprocess.Popen(
+                    [shutil.which("node") or "node", str(CLIENT), url.group(1), "*"],
+                    cwd=CLIENT.parent.parent,
+                    stdout=subprocess.PIPE,
+                    text=True,
+                )
             pid = _bridge_pid(proc.pid) if setup != "none" else None
             if pid is not None and (RUNNING in line or FINISHED.search(line)):
                 try:
@@ -88,36 +99,64 @@ def lockstep_run(auv: str, env: dict, setup: str, duration: float) -> dict:
     if proc.returncode != 0 or match is None:
         raise RuntimeError(f"lockstep run ({setup}) failed ({proc.returncode}):\n{output[-2000:]}")
     steps, wall = int(match.group(1)), float(match.group(2))
-    row: dict = {"setup": setup, "sim_s": duration, "steps": steps, "wall_s": wall, "rtf": duration / wall}
+    row: dict = {
+        "setup": setup,
+        "sim_s": duration,
+        "steps": steps,
+        "wall_s": wall,
+        "rtf": duration / wall,
+    }
     if "start" in marks and "end" in marks:
         row["bridge_cpu_percent"] = 100.0 * (marks["end"] - marks["start"]) / wall
     if client is not None:
         out, _ = client.communicate(timeout=30)
         summary = json.loads(out.strip().splitlines()[-1])
-        row["channels"] = {topic: {"messages": c["count"], "per_sim_s": c["count"] / duration}
-                           for topic, c in sorted(summary["counts"].items())}
+        row["channels"] = {
+            topic: {"messages": c["count"], "per_sim_s": c["count"] / duration}
+            for topic, c in sorted(summary["counts"].items())
+        }
     return row
 
 
 def bench_foxglove(auv: str, env: dict, quick: bool) -> dict:
     """Interleaved runs of :data:`SETUPS`; the medians per set-up and every run."""
-    if shutil.which("node") is None or not (REPO / "tests" / "node_modules" / ".installed").exists():
-        return {"error": "node or tests/node_modules missing (make setup installs the reference client)"}
+    if (
+        shutil.which("node") is None
+        or not (REPO / "tests" / "node_modules" / ".installed").exists()
+    ):
+        return {
+            "error": "node or tests/node_modules missing (make setup installs the reference client)"
+        }
     duration = 2.0 if quick else 30.0
-    rows = [lockstep_run(auv, env, setup, duration) for _ in range(1 if quick else 3) for setup in SETUPS]
+    rows = [
+        lockstep_run(auv, env, setup, duration)
+        for _ in range(1 if quick else 3)
+        for setup in SETUPS
+    ]
     medians = {}
     for setup in SETUPS:
         mine = [r for r in rows if r["setup"] == setup]
         rtf = sorted(r["rtf"] for r in mine)
         cpu = sorted(r["bridge_cpu_percent"] for r in mine if "bridge_cpu_percent" in r)
-        medians[setup] = {"rtf": rtf[len(rtf) // 2], "rtf_range": [rtf[0], rtf[-1]],
-                          **({"bridge_cpu_percent": cpu[len(cpu) // 2], "bridge_cpu_range": [cpu[0], cpu[-1]]}
-                             if cpu else {})}
-    return {"runs": rows, "median": medians, "rate_hz": 100.0, "sim_s": duration,
-            "note": "interleaved lockstep runs at 100 Hz: none = graph alone; idle = auv launch --foxglove, no "
-                    "client; client = Foxglove's reference client (@foxglove/ws-protocol) subscribed to every "
-                    "channel and decoding each message; bridge CPU % = its utime+stime over the plant's stepping "
-                    "time (100 % = one core)"}
+        medians[setup] = {
+            "rtf": rtf[len(rtf) // 2],
+            "rtf_range": [rtf[0], rtf[-1]],
+            **(
+                {"bridge_cpu_percent": cpu[len(cpu) // 2], "bridge_cpu_range": [cpu[0], cpu[-1]]}
+                if cpu
+                else {}
+            ),
+        }
+    return {
+        "runs": rows,
+        "median": medians,
+        "rate_hz": 100.0,
+        "sim_s": duration,
+        "note": "interleaved lockstep runs at 100 Hz: none = graph alone; idle = auv launch --foxglove, no "
+        "client; client = Foxglove's reference client (@foxglove/ws-protocol) subscribed to every "
+        "channel and decoding each message; bridge CPU % = its utime+stime over the plant's stepping "
+        "time (100 % = one core)",
+    }
 
 
 def main() -> int:
@@ -130,7 +169,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one 2 s run per set-up")
     args = parser.parse_args()
-    json.dump(bench_foxglove(str(VENV_BIN / "auv"), ros_env(_domain()), args.quick), sys.stdout, indent=2)
+    json.dump(
+        bench_foxglove(str(VENV_BIN / "auv"), ros_env(_domain()), args.quick), sys.stdout, indent=2
+    )
     print()
     return 0
 

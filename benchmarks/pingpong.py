@@ -12,6 +12,7 @@ Run by :mod:`run` (``lockstep`` section) as two processes on a private ROS domai
     python pingpong.py pong &
     python pingpong.py ping --round-trips 5000    # prints one JSON line
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,7 +36,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("role", choices=("ping", "pong"))
     parser.add_argument("--round-trips", type=int, default=5000)
-    parser.add_argument("--timeout", type=float, default=60.0, help="wall s before giving up (ping)")
+    parser.add_argument(
+        "--timeout", type=float, default=60.0, help="wall s before giving up (ping)"
+    )
     args = parser.parse_args(argv)
     rclpy.init()
     node = rclpy.create_node(f"bench_{args.role}")
@@ -46,7 +49,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.role == "pong":
             answer = node.create_publisher(Float64, "bench_pong", PUBLISH_QOS)
             reply = Float64(data=0.0)
-            node.create_subscription(Odometry, "bench_ping", lambda _m: answer.publish(reply), LOOP_QOS)
+            node.create_subscription(
+                Odometry, "bench_ping", lambda _m: answer.publish(reply), LOOP_QOS
+            )
             while rclpy.ok():
                 executor.spin_once(timeout_sec=0.1)
             return 0
@@ -76,10 +81,16 @@ def main(argv: list[str] | None = None) -> int:
         while not state["end"]:
             executor.spin_once(timeout_sec=0.1)
             if time.monotonic() > deadline:
-                raise RuntimeError(f"pingpong: {state['n']} of {WARM_UP + args.round_trips} round trips in time")
+                raise RuntimeError(
+                    f"pingpong: {state['n']} of {WARM_UP + args.round_trips} round trips in time"
+                )
         wall = state["end"] - state["start"]
-        result = {"round_trips": args.round_trips, "wall_s": wall, "round_trips_per_s": args.round_trips / wall,
-                  "round_trip_us": 1e6 * wall / args.round_trips}
+        result = {
+            "round_trips": args.round_trips,
+            "wall_s": wall,
+            "round_trips_per_s": args.round_trips / wall,
+            "round_trip_us": 1e6 * wall / args.round_trips,
+        }
         print(json.dumps(result), flush=True)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -21,6 +21,7 @@ py-spy only sees a process when it is on a CPU (idle waits are not sampled), so 
 shares are of busy time.  Sampling costs the graph about a third of its speed; the
 shares, not the absolute times, are the result.
 """
+
 from __future__ import annotations
 
 import collections
@@ -96,27 +97,64 @@ def summarize(raw_text: str) -> dict:
     out = {}
     for node, counts in sorted(by_node.items()):
         busy = sum(v for k, v in counts.items() if k != "start-up")
-        out[node] = {"busy_samples": busy,
-                     "share": {c: round(counts[c] / busy, 3) if busy else 0.0 for c in CATEGORIES},
-                     "top_self_frames": [[frame, round(n / busy, 3)] for frame, n in
-                                         self_frames[node].most_common(6)] if busy else []}
+        out[node] = {
+            "busy_samples": busy,
+            "share": {c: round(counts[c] / busy, 3) if busy else 0.0 for c in CATEGORIES},
+            "top_self_frames": [
+                [frame, round(n / busy, 3)] for frame, n in self_frames[node].most_common(6)
+            ]
+            if busy
+            else [],
+        }
     return out
 
 
-def profile_lockstep(auv: str, py_spy: str, env: dict, duration: float = 20.0, rate_hz: float = 100.0,
-                     sample_rate: int = 250) -> dict:
+def profile_lockstep(
+    auv: str,
+    py_spy: str,
+    env: dict,
+    duration: float = 20.0,
+    rate_hz: float = 100.0,
+    sample_rate: int = 250,
+) -> dict:
     """Run the lockstep graph under py-spy; the per-node summary (or an ``error``)."""
     with tempfile.TemporaryDirectory() as tmp:
         raw = Path(tmp) / "stacks.txt"
-        command = [py_spy, "record", "--subprocesses", "--nonblocking", "--rate", str(sample_rate),
-                   "--format", "raw", "-o", str(raw), "--", auv, "launch", "--sim-time",
-                   "--duration", repr(duration), "-p", f"auv_plant.rate_hz:={float(rate_hz)!r}"]
-        proc = subprocess.run(command, env=env, capture_output=True, text=True, timeout=120 + 10 * duration)
+        command = [
+            py_spy,
+            "record",
+            "--subprocesses",
+            "--nonblocking",
+            "--rate",
+            str(sample_rate),
+            "--format",
+            "raw",
+            "-o",
+            str(raw),
+            "--",
+            auv,
+            "launch",
+            "--sim-time",
+            "--duration",
+            repr(duration),
+            "-p",
+            f"auv_plant.rate_hz:={float(rate_hz)!r}",
+        ]
+        proc = subprocess.run(
+            command, env=env, capture_output=True, text=True, timeout=120 + 10 * duration
+        )
         if not raw.exists():
-            return {"error": f"py-spy wrote nothing (exit {proc.returncode}): {proc.stderr[-500:]}"}
+            return {
+                "error": f"py-spy wrote nothing (exit {proc.returncode}): {proc.stderr[-500:]}"
+            }
         match = re.search(r"lockstep (\d+) steps in ([0-9.]+) s wall", proc.stdout + proc.stderr)
-        result = {"tool": "py-spy record --subprocesses --nonblocking", "sample_rate_hz": sample_rate,
-                  "sim_s": duration, "rate_hz": rate_hz, "nodes": summarize(raw.read_text())}
+        result = {
+            "tool": "py-spy record --subprocesses --nonblocking",
+            "sample_rate_hz": sample_rate,
+            "sim_s": duration,
+            "rate_hz": rate_hz,
+            "nodes": summarize(raw.read_text()),
+        }
         if match:
             result["steps_per_wall_s_while_sampled"] = int(match.group(1)) / float(match.group(2))
         return result

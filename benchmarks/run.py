@@ -41,6 +41,7 @@ Sections (each can be skipped with --skip NAME):
 
 Writes ``--out`` (results.json) and prints a markdown table.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -83,9 +84,15 @@ def machine() -> dict:
         except Exception:  # noqa: BLE001 - a missing package is reported as such
             versions[name] = "not installed"
     load = os.getloadavg()
-    return {"nproc": os.cpu_count(), "cpu": cpu, "python": platform.python_version(),
-            "platform": platform.platform(), "packages": versions, "load_average_at_start": load[0],
-            "yardstick": yardstick()}
+    return {
+        "nproc": os.cpu_count(),
+        "cpu": cpu,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "packages": versions,
+        "load_average_at_start": load[0],
+        "yardstick": yardstick(),
+    }
 
 
 def yardstick() -> dict:
@@ -100,29 +107,38 @@ def yardstick() -> dict:
     def best_us(statement: str, setup: str, number: int) -> float:
         return min(timeit.repeat(statement, setup, repeat=5, number=number)) / number * 1e6
 
-    return {"python_us": best_us("sum(range(1000))", "", 2000),
-            "numpy_us": best_us("a @ c", "import numpy as np; a = np.ones((1000, 4)); c = np.ones(4)", 2000)}
+    return {
+        "python_us": best_us("sum(range(1000))", "", 2000),
+        "numpy_us": best_us(
+            "a @ c", "import numpy as np; a = np.ones((1000, 4)); c = np.ones(4)", 2000
+        ),
+    }
 
 
 # -- Monte Carlo -------------------------------------------------------------------------
 def _study(runs: int, duration: float, rate: float = 100.0, seed: int = 0):
-    from auv_sim.montecarlo import DEFAULT_NOISE, Study, draw_truths
-    from auv_ros.paths import config_file
     from auv_bringup.references import parse_reference
     from auv_controllers.settings import load_settings
     from auv_dynamics.model import load_vehicle
     from auv_dynamics.plant import PlantSettings
+    from auv_ros.paths import config_file
+    from auv_sim.montecarlo import DEFAULT_NOISE, Study, draw_truths
 
     model = load_vehicle(config_file("vehicle.yaml"))
     settings = load_settings(config_file("autopilot_paper.yaml"))
     motion, z0 = parse_reference("sine:1:8", 10.0, seed)
-    plant = PlantSettings(step_ns=int(round(1e9 / rate)), noise_std=DEFAULT_NOISE, noise_seed=seed,
-                          initial_state=(0.0, 0.0, 0.0, z0))
+    plant = PlantSettings(
+        step_ns=int(round(1e9 / rate)),
+        noise_std=DEFAULT_NOISE,
+        noise_seed=seed,
+        initial_state=(0.0, 0.0, 0.0, z0),
+    )
     return Study(model, settings, motion, duration, plant, draw_truths(runs, 0.2, seed))
 
 
-def time_batch(runs: int, duration: float, mode: str = "lq_servo", repeat: int = 2,
-               workers: int | None = None) -> dict:
+def time_batch(
+    runs: int, duration: float, mode: str = "lq_servo", repeat: int = 2, workers: int | None = None
+) -> dict:
     """Best-of-``repeat`` wall time of one study (plant + autopilot built inside the timing).
 
     ``workers``: processes sharing the runs (default: ``auv montecarlo``'s, one per CPU
@@ -139,8 +155,14 @@ def time_batch(runs: int, duration: float, mode: str = "lq_servo", repeat: int =
         wall, cpu_used = time.perf_counter() - wall0, time.process_time() - cpu0
         if wall < best:
             best, cpu = wall, cpu_used
-    return {"runs": runs, "duration_s": duration, "workers": workers, "wall_s": best, "cpu_s": cpu,
-            "runs_per_s": runs / best}
+    return {
+        "runs": runs,
+        "duration_s": duration,
+        "workers": workers,
+        "wall_s": best,
+        "cpu_s": cpu,
+        "runs_per_s": runs / best,
+    }
 
 
 def baseline_forced_response(runs: int, duration: float) -> dict:
@@ -157,7 +179,9 @@ def baseline_forced_response(runs: int, duration: float) -> dict:
     start = time.perf_counter()
     for i, truth in enumerate(study.truths):
         a, b = truth.A, truth.B[:, None]
-        closed = control.ss(a - b @ gain[None, :], np.hstack([b * gain[3], -b @ gain[None, :]]), np.eye(4), 0)
+        closed = control.ss(
+            a - b @ gain[None, :], np.hstack([b * gain[3], -b @ gain[None, :]]), np.eye(4), 0
+        )
         noise = np.random.default_rng([0, i]).standard_normal((len(t), 4)) * std
         control.forced_response(closed, t, np.vstack([reference, noise.T]), X0=[0, 0, 0, 10.0])
     wall = time.perf_counter() - start
@@ -184,11 +208,18 @@ def baseline_solve_ivp(runs: int, duration: float, full_duration: float) -> dict
             t_ns = k * 10_000_000
             autopilot.update_reference(t_ns, cage.depth[k], cage.heave_rate[k])
             delta = float(autopilot.compute(t_ns, x + rng.standard_normal(4) * std).plane)
-            x = solve_ivp(lambda _t, s: a @ s + b * delta, (0.0, 0.01), x, rtol=1e-9, atol=1e-12).y[:, -1]
+            x = solve_ivp(
+                lambda _t, s: a @ s + b * delta, (0.0, 0.01), x, rtol=1e-9, atol=1e-12
+            ).y[:, -1]
     wall = time.perf_counter() - start
     per_run = wall / runs * (full_duration / duration)
-    return {"runs_timed": runs, "duration_timed_s": duration, "wall_s": wall,
-            "runs_per_s": 1.0 / per_run, "note": f"scaled to {full_duration:g} s runs per run-step"}
+    return {
+        "runs_timed": runs,
+        "duration_timed_s": duration,
+        "wall_s": wall,
+        "runs_per_s": 1.0 / per_run,
+        "note": f"scaled to {full_duration:g} s runs per run-step",
+    }
 
 
 def bench_mc(quick: bool) -> dict:
@@ -198,10 +229,15 @@ def bench_mc(quick: bool) -> dict:
     single = time_batch(runs, duration, workers=1, repeat=3)
     forced = baseline_forced_response(2 if quick else 20, duration)
     ivp = baseline_solve_ivp(1 if quick else 2, 1.0 if quick else 5.0, duration)
-    return {"ours": ours, "ours_one_process": single, "forced_response": forced, "solve_ivp": ivp,
-            "ratio_vs_forced_response": ours["runs_per_s"] / forced["runs_per_s"],
-            "ratio_vs_solve_ivp": ours["runs_per_s"] / ivp["runs_per_s"],
-            "target": "1000 runs of 60 s at 100 Hz in < 2 s; >= 100x a per-run loop"}
+    return {
+        "ours": ours,
+        "ours_one_process": single,
+        "forced_response": forced,
+        "solve_ivp": ivp,
+        "ratio_vs_forced_response": ours["runs_per_s"] / forced["runs_per_s"],
+        "ratio_vs_solve_ivp": ours["runs_per_s"] / ivp["runs_per_s"],
+        "target": "1000 runs of 60 s at 100 Hz in < 2 s; >= 100x a per-run loop",
+    }
 
 
 def bench_scaling(quick: bool) -> dict:
@@ -216,9 +252,15 @@ def bench_scaling(quick: bool) -> dict:
 # -- ROS graph ---------------------------------------------------------------------------
 def ros_env(domain: int) -> dict:
     env = dict(os.environ)
-    env.update({"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-                "AMENT_PREFIX_PATH": str(VENV_BIN.parent), "PYTHONUNBUFFERED": "1",
-                "PATH": f"{VENV_BIN}:{env.get('PATH', '')}"})
+    env.update(
+        {
+            "ROS_DOMAIN_ID": str(domain),
+            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+            "AMENT_PREFIX_PATH": str(VENV_BIN.parent),
+            "PYTHONUNBUFFERED": "1",
+            "PATH": f"{VENV_BIN}:{env.get('PATH', '')}",
+        }
+    )
     return env
 
 
@@ -239,25 +281,51 @@ def _stop_group(proc: subprocess.Popen, grace: float) -> None:
 
 def _lockstep_row(rate: float, sim_s: float, wall: float, steps: int) -> dict:
     """One lockstep run: RTF and steps per wall second from the plant's stepping time."""
-    return {"rate_hz": rate, "sim_s": sim_s, "wall_s": wall, "rtf": sim_s / max(wall, 1e-9),
-            "steps": steps, "steps_per_wall_s": steps / max(wall, 1e-9)}
+    return {
+        "rate_hz": rate,
+        "sim_s": sim_s,
+        "wall_s": wall,
+        "rtf": sim_s / max(wall, 1e-9),
+        "steps": steps,
+        "steps_per_wall_s": steps / max(wall, 1e-9),
+    }
 
 
-def launch_lockstep(rate: float, duration: float, env: dict, extra: tuple[str, ...] = ()) -> tuple[float, int]:
+def launch_lockstep(
+    rate: float, duration: float, env: dict, extra: tuple[str, ...] = ()
+) -> tuple[float, int]:
     """Wall time of ``auv launch --sim-time --duration`` and the truth-log line count."""
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "truth.csv"
-        command = [str(VENV_BIN / "auv"), "launch", "--sim-time", "--duration", repr(duration),
-                   "-p", f"auv_plant.rate_hz:={float(rate)!r}", "-p", f"auv_plant.truth_log:={log}", *extra]
+        command = [
+            str(VENV_BIN / "auv"),
+            "launch",
+            "--sim-time",
+            "--duration",
+            repr(duration),
+            "-p",
+            f"auv_plant.rate_hz:={float(rate)!r}",
+            "-p",
+            f"auv_plant.truth_log:={log}",
+            *extra,
+        ]
         start = time.perf_counter()
-        proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                start_new_session=True)
+        proc = subprocess.Popen(
+            command,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
         try:
             output, _ = proc.communicate(timeout=max(60.0, 10.0 + 5.0 * duration))
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, 9)
             output, _ = proc.communicate()
-            raise RuntimeError(f"auv launch --sim-time did not finish (lockstep stalled):\n{output[-2000:]}")
+            raise RuntimeError(
+                f"auv launch --sim-time did not finish (lockstep stalled):\n{output[-2000:]}"
+            )
         wall = time.perf_counter() - start
         if proc.returncode != 0:
             raise RuntimeError(f"auv launch failed ({proc.returncode}):\n{output[-2000:]}")
@@ -272,11 +340,21 @@ def launch_lockstep(rate: float, duration: float, env: dict, extra: tuple[str, .
 def middleware_floor(env: dict, round_trips: int) -> dict:
     """Two-process Odometry → Float64 ping-pong with no work (:mod:`pingpong`): the loop's ceiling."""
     script = str(Path(__file__).with_name("pingpong.py"))
-    pong = subprocess.Popen([sys.executable, script, "pong"], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+    pong = subprocess.Popen(
+        [sys.executable, script, "pong"],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     try:
-        done = subprocess.run([sys.executable, script, "ping", "--round-trips", str(round_trips)], env=env,
-                              capture_output=True, text=True, timeout=120)
+        done = subprocess.run(
+            [sys.executable, script, "ping", "--round-trips", str(round_trips)],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
     finally:
         _stop_group(pong, 10.0)
     if done.returncode != 0 or not done.stdout.strip():
@@ -286,7 +364,9 @@ def middleware_floor(env: dict, round_trips: int) -> dict:
     return result
 
 
-def trace_critical_path(env: dict, duration: float, rate: float = 100.0, extra: tuple[str, ...] = ()) -> dict:
+def trace_critical_path(
+    env: dict, duration: float, rate: float = 100.0, extra: tuple[str, ...] = ()
+) -> dict:
     """A lockstep run with the nodes' trace points on (``AUV_TRACE_FILE``), analysed by :mod:`critical_path`."""
     from critical_path import analyze, read_traces
 
@@ -294,7 +374,13 @@ def trace_critical_path(env: dict, duration: float, rate: float = 100.0, extra: 
         prefix = str(Path(tmp) / "trace")
         launch_lockstep(rate, duration, dict(env, AUV_TRACE_FILE=prefix), extra)
         events, files = read_traces(prefix)
-    return {**analyze(events), "rate_hz": rate, "sim_s": duration, "trace_files": files, "points": len(events)}
+    return {
+        **analyze(events),
+        "rate_hz": rate,
+        "sim_s": duration,
+        "trace_files": files,
+        "points": len(events),
+    }
 
 
 def bench_lockstep(quick: bool) -> dict:
@@ -306,8 +392,10 @@ def bench_lockstep(quick: bool) -> dict:
     for rate in rates:
         # the plant's own report: wall time from its first step to end_time (no start-up, no shutdown)
         out.append(_lockstep_row(rate, long, *launch_lockstep(rate, long, env)))
-    composed = [{"rate_hz": rate, **_lockstep_row(rate, long, *launch_lockstep(rate, long, env, COMPOSED))}
-                for rate in rates]
+    composed = [
+        {"rate_hz": rate, **_lockstep_row(rate, long, *launch_lockstep(rate, long, env, COMPOSED))}
+        for rate in rates
+    ]
     # one process per node against the composed graph, interleaved (the VM's speed drifts)
     composed_ab = []
     for _ in range(1 if quick else 5):
@@ -320,7 +408,9 @@ def bench_lockstep(quick: bool) -> dict:
     if py_spy is None:
         profile = {"error": "py-spy not installed (make setup installs it from requirements.txt)"}
     else:
-        profile = profile_lockstep(str(VENV_BIN / "auv"), py_spy, env, duration=3.0 if quick else 20.0)
+        profile = profile_lockstep(
+            str(VENV_BIN / "auv"), py_spy, env, duration=3.0 if quick else 20.0
+        )
     # the cage back in the critical path (answering /clock only), interleaved with the default
     without = []
     for _ in range(1 if quick else 3):
@@ -330,19 +420,26 @@ def bench_lockstep(quick: bool) -> dict:
     critical = trace_critical_path(env, 2.0 if quick else 30.0)
     critical_composed = trace_critical_path(env, 2.0 if quick else 30.0, extra=COMPOSED)
     best_floor = max(floor, key=lambda r: r["round_trips_per_s"])
-    return {"runs": out, "profile": profile, "middleware_floor": best_floor, "lookahead_ab": without,
-            "critical_path": critical, "composed_runs": composed, "composed_ab": composed_ab,
-            "critical_path_composed": critical_composed,
-            "composed_note": "auv launch --composed: the same three nodes and arguments in one process and one "
-                             "EventsExecutor (auv compose); composed_ab alternates one process per node, composed, and "
-                             "composed pinned to CPU 0 (--cpu 0)",
-            "lookahead_ab_note": "100 Hz, alternating cage lookahead_steps 1 (default) and 0 (the cage answers "
-                                 "/clock only and sits in the loop's critical path)",
-            "middleware_floor_note": "best of 3: Odometry -> Float64 ping-pong between two processes, no work "
-                                     "(benchmarks/pingpong.py), the project's QoS and EventsExecutor",
-            "messages_per_step": 6,
-            "messages_note": "/clock, /auv/odometry (plant); /auv/plane_angle_cmd, "
-                             "depth_autopilot/state_estimate (autopilot); /cage/odometry, /cage/accel (cage)"}
+    return {
+        "runs": out,
+        "profile": profile,
+        "middleware_floor": best_floor,
+        "lookahead_ab": without,
+        "critical_path": critical,
+        "composed_runs": composed,
+        "composed_ab": composed_ab,
+        "critical_path_composed": critical_composed,
+        "composed_note": "auv launch --composed: the same three nodes and arguments in one process and one "
+        "EventsExecutor (auv compose); composed_ab alternates one process per node, composed, and "
+        "composed pinned to CPU 0 (--cpu 0)",
+        "lookahead_ab_note": "100 Hz, alternating cage lookahead_steps 1 (default) and 0 (the cage answers "
+        "/clock only and sits in the loop's critical path)",
+        "middleware_floor_note": "best of 3: Odometry -> Float64 ping-pong between two processes, no work "
+        "(benchmarks/pingpong.py), the project's QoS and EventsExecutor",
+        "messages_per_step": 6,
+        "messages_note": "/clock, /auv/odometry (plant); /auv/plane_angle_cmd, "
+        "depth_autopilot/state_estimate (autopilot); /cage/odometry, /cage/accel (cage)",
+    }
 
 
 def _proc_stats(pid: int) -> tuple[float, int]:
@@ -366,7 +463,7 @@ def _node_pids(launcher_pid: int) -> dict[str, int]:
     for pid, argv in child_processes(launcher_pid).items():
         offset = 1 if len(argv) > 1 and argv[0].endswith("python") else 0
         name = Path(argv[offset]).name
-        if name == "auv" and argv[offset + 1:offset + 2] == ["compose"]:
+        if name == "auv" and argv[offset + 1 : offset + 2] == ["compose"]:
             name = "composed (plant + depth_autopilot + cage)"
         pids[name] = pid
     return pids
@@ -376,7 +473,11 @@ def _stats_ms(values: np.ndarray) -> dict:
     """median / p99 / max of latencies in ms (None when empty)."""
     if not values.size:
         return {"median": None, "p99": None, "max": None}
-    return {"median": float(np.median(values)), "p99": float(np.percentile(values, 99)), "max": float(values.max())}
+    return {
+        "median": float(np.median(values)),
+        "p99": float(np.percentile(values, 99)),
+        "max": float(values.max()),
+    }
 
 
 def _jitter_ms(lag: np.ndarray) -> dict:
@@ -391,11 +492,21 @@ def _unanswered(published: np.ndarray, answered: np.ndarray) -> int:
     """Odometry stamps (s) with no command before the next odometry (not in the plant's log)."""
     if not published.size:
         return 0
-    inner = published[(published >= answered.min()) & (published <= answered.max())] if answered.size else published
-    return int(np.setdiff1d(np.round(inner * 1e6).astype(np.int64), np.round(answered * 1e6).astype(np.int64)).size)
+    inner = (
+        published[(published >= answered.min()) & (published <= answered.max())]
+        if answered.size
+        else published
+    )
+    return int(
+        np.setdiff1d(
+            np.round(inner * 1e6).astype(np.int64), np.round(answered * 1e6).astype(np.int64)
+        ).size
+    )
 
 
-def bench_realtime_rate(rate: float, duration: float, env: dict, extra: tuple[str, ...] = ()) -> dict:
+def bench_realtime_rate(
+    rate: float, duration: float, env: dict, extra: tuple[str, ...] = ()
+) -> dict:
     """The graph in real time (``extra``: more ``auv launch`` arguments); this process measures
     odometry → command latency."""
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
@@ -408,10 +519,24 @@ def bench_realtime_rate(rate: float, duration: float, env: dict, extra: tuple[st
 
     latency_dir = tempfile.TemporaryDirectory()
     latency_log = Path(latency_dir.name) / "latency.csv"
-    command = [str(VENV_BIN / "auv"), "launch", "--duration", repr(duration + 6.0),
-               "-p", f"auv_plant.rate_hz:={float(rate)!r}", "-p", f"auv_plant.latency_log:={latency_log}", *extra]
-    proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
-                            start_new_session=True)
+    command = [
+        str(VENV_BIN / "auv"),
+        "launch",
+        "--duration",
+        repr(duration + 6.0),
+        "-p",
+        f"auv_plant.rate_hz:={float(rate)!r}",
+        "-p",
+        f"auv_plant.latency_log:={latency_log}",
+        *extra,
+    ]
+    proc = subprocess.Popen(
+        command,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node("bench_latency", context=context)
@@ -452,40 +577,61 @@ def bench_realtime_rate(rate: float, duration: float, env: dict, extra: tuple[st
         while time.monotonic() - wall0 < duration:
             executor.spin_once(timeout_sec=0.05)
         elapsed = time.monotonic() - wall0
-        after = {name: _proc_stats(pid) for name, pid in pids.items() if Path(f"/proc/{pid}").exists()}
+        after = {
+            name: _proc_stats(pid) for name, pid in pids.items() if Path(f"/proc/{pid}").exists()
+        }
     finally:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
         _stop_group(proc, 15.0)
     # the plant's own measurement (steady clock, publish call → first command after it)
-    rows = np.loadtxt(latency_log, delimiter=",", skiprows=1, ndmin=2) if latency_log.exists() else np.zeros((0, 2))
+    rows = (
+        np.loadtxt(latency_log, delimiter=",", skiprows=1, ndmin=2)
+        if latency_log.exists()
+        else np.zeros((0, 2))
+    )
     latency_dir.cleanup()
     rows = rows[(rows[:, 0] >= window[0]) & (rows[:, 0] < window[1])] if rows.size else rows
     plant_lat = rows[:, 1] * 1e3 if rows.size else np.zeros(0)
     stamps = np.array(odometry_stamps)
     period = 1.0 / rate
     gaps = np.diff(stamps) if stamps.size > 1 else np.zeros(0)
-    missed = int(np.sum(np.maximum(0, np.round(gaps / period) - 1)[gaps > 1.5 * period])) if gaps.size else 0
+    missed = (
+        int(np.sum(np.maximum(0, np.round(gaps / period) - 1)[gaps > 1.5 * period]))
+        if gaps.size
+        else 0
+    )
     lat = np.array(latencies) * 1e3
-    nodes = {name: {"cpu_percent": 100.0 * (after[name][0] - before[name][0]) / elapsed,
-                    "rss_mb": after[name][1] / 2**20} for name in after}
-    return {"rate_hz": rate, "composed": bool(extra), "duration_s": elapsed, "odometry_messages": int(stamps.size),
-            "commands": int(lat.size), "expected_steps": int(round(elapsed * rate)),
-            "latency_ms": _stats_ms(plant_lat),
-            "latency_note": "at the plant: steady clock from the odometry's publish call to the first command "
-                            "arriving after it (auv_plant latency_log)",
-            "answered_steps": int(plant_lat.size),
-            "latency_ms_seen_by_a_fourth_process": _stats_ms(lat),
-            "missed_steps": missed,
-            "late_steps": int(np.sum(np.array(arrival_lag) > period)),
-            "late_note": "odometry that reached this process more than one period after its stamp (the plant "
-                         "catches up after a stall: such steps are late, not missed)",
-            "unanswered_steps": _unanswered(stamps, rows[:, 0] if rows.size else np.zeros(0)),
-            "timer_jitter_ms": _jitter_ms(np.array(arrival_lag)),
-            "timer_jitter_note": "std / max of (arrival here - stamp) minus its median: the plant stamps step k "
-                                 "at start + k/rate, so this is how late the steps really went out",
-            "nodes": nodes}
+    nodes = {
+        name: {
+            "cpu_percent": 100.0 * (after[name][0] - before[name][0]) / elapsed,
+            "rss_mb": after[name][1] / 2**20,
+        }
+        for name in after
+    }
+    return {
+        "rate_hz": rate,
+        "composed": bool(extra),
+        "duration_s": elapsed,
+        "odometry_messages": int(stamps.size),
+        "commands": int(lat.size),
+        "expected_steps": int(round(elapsed * rate)),
+        "latency_ms": _stats_ms(plant_lat),
+        "latency_note": "at the plant: steady clock from the odometry's publish call to the first command "
+        "arriving after it (auv_plant latency_log)",
+        "answered_steps": int(plant_lat.size),
+        "latency_ms_seen_by_a_fourth_process": _stats_ms(lat),
+        "missed_steps": missed,
+        "late_steps": int(np.sum(np.array(arrival_lag) > period)),
+        "late_note": "odometry that reached this process more than one period after its stamp (the plant "
+        "catches up after a stall: such steps are late, not missed)",
+        "unanswered_steps": _unanswered(stamps, rows[:, 0] if rows.size else np.zeros(0)),
+        "timer_jitter_ms": _jitter_ms(np.array(arrival_lag)),
+        "timer_jitter_note": "std / max of (arrival here - stamp) minus its median: the plant stamps step k "
+        "at start + k/rate, so this is how late the steps really went out",
+        "nodes": nodes,
+    }
 
 
 def bench_realtime(quick: bool) -> dict:
@@ -494,8 +640,7 @@ def bench_realtime(quick: bool) -> dict:
     duration = 3.0 if quick else 60.0
     runs = [bench_realtime_rate(rate, duration, env) for rate in rates]
     runs += [bench_realtime_rate(rate, duration, env, COMPOSED) for rate in rates]
-    return {"runs": runs,
-            "targets": "median <= 1 ms, p99 <= 2 ms, no missed steps at 100 Hz"}
+    return {"runs": runs, "targets": "median <= 1 ms, p99 <= 2 ms, no missed steps at 100 Hz"}
 
 
 # -- report ------------------------------------------------------------------------------
@@ -507,16 +652,23 @@ def bench_foxglove(quick: bool) -> dict:
 
 def _spread(rows: list[float]) -> str:
     """``(N runs, interleaved) | min–max steps/s (median M`` of interleaved lockstep runs (row left open)."""
-    return (f"({len(rows)} runs, interleaved) | {min(rows):.0f}–{max(rows):.0f} steps/s "
-            f"(median {float(np.median(rows)):.0f}")
+    return (
+        f"({len(rows)} runs, interleaved) | {min(rows):.0f}–{max(rows):.0f} steps/s "
+        f"(median {float(np.median(rows)):.0f}"
+    )
 
 
-def _critical_path_rows(critical: dict | None, segment_label: str, step_label: str, with_sum: bool) -> list[str]:
+def _critical_path_rows(
+    critical: dict | None, segment_label: str, step_label: str, with_sum: bool
+) -> list[str]:
     """Table rows of one traced run (:func:`trace_critical_path`): each segment, then the step."""
     if not critical:
         return []
-    rows = [f"| {segment_label}: {label} | median {row['median_us']:.0f} µs (p90 {row['p90_us']:.0f}) | |"
-            for label, row in critical["segments"].items() if row["median_us"] is not None]
+    rows = [
+        f"| {segment_label}: {label} | median {row['median_us']:.0f} µs (p90 {row['p90_us']:.0f}) | |"
+        for label, row in critical["segments"].items()
+        if row["median_us"] is not None
+    ]
     step = critical["step"]["median_us"]
     if step is not None:
         tail = f"; path medians sum {critical['path_median_sum_us']:.0f} µs" if with_sum else ""
@@ -527,11 +679,17 @@ def _critical_path_rows(critical: dict | None, segment_label: str, step_label: s
 def markdown(results: dict) -> str:
     lines = []
     m = results["machine"]
-    lines.append(f"Machine: {m['nproc']} × {m['cpu']}, Python {m['python']}, "
-                 + ", ".join(f"{k} {v}" for k, v in m["packages"].items())
-                 + f"; load average at start {m['load_average_at_start']:.2f}"
-                 + (f"; yardstick: sum(range(1000)) {m['yardstick']['python_us']:.1f} µs, "
-                    f"(1000, 4) @ (4,) {m['yardstick']['numpy_us']:.1f} µs." if "yardstick" in m else "."))
+    lines.append(
+        f"Machine: {m['nproc']} × {m['cpu']}, Python {m['python']}, "
+        + ", ".join(f"{k} {v}" for k, v in m["packages"].items())
+        + f"; load average at start {m['load_average_at_start']:.2f}"
+        + (
+            f"; yardstick: sum(range(1000)) {m['yardstick']['python_us']:.1f} µs, "
+            f"(1000, 4) @ (4,) {m['yardstick']['numpy_us']:.1f} µs."
+            if "yardstick" in m
+            else "."
+        )
+    )
     lines.append("")
     lines.append("| benchmark | result | target |")
     lines.append("|---|---|---|")
@@ -539,50 +697,87 @@ def markdown(results: dict) -> str:
         r = results["mc"]
         o = r["ours"]
         one = r["ours_one_process"]
-        lines.append(f"| Monte Carlo, {o['runs']} runs × {o['duration_s']:g} s at 100 Hz, {o['workers']} process(es) "
-                     f"| {o['wall_s']:.2f} s wall, {o['runs_per_s']:.0f} runs/s | < 2 s |")
-        lines.append(f"| same, one process | {one['wall_s']:.2f} s wall ({one['cpu_s']:.2f} s CPU) | |")
-        lines.append(f"| vs loop of control.forced_response (LTI, no limits) | {r['forced_response']['runs_per_s']:.1f} "
-                     f"runs/s → **{r['ratio_vs_forced_response']:.0f}×** | ≥ 100× |")
-        lines.append(f"| vs loop of solve_ivp per step (same autopilot) | {r['solve_ivp']['runs_per_s']:.3f} runs/s → "
-                     f"**{r['ratio_vs_solve_ivp']:.0f}×** | ≥ 100× |")
+        lines.append(
+            f"| Monte Carlo, {o['runs']} runs × {o['duration_s']:g} s at 100 Hz, {o['workers']} process(es) "
+            f"| {o['wall_s']:.2f} s wall, {o['runs_per_s']:.0f} runs/s | < 2 s |"
+        )
+        lines.append(
+            f"| same, one process | {one['wall_s']:.2f} s wall ({one['cpu_s']:.2f} s CPU) | |"
+        )
+        lines.append(
+            f"| vs loop of control.forced_response (LTI, no limits) | {r['forced_response']['runs_per_s']:.1f} "
+            f"runs/s → **{r['ratio_vs_forced_response']:.0f}×** | ≥ 100× |"
+        )
+        lines.append(
+            f"| vs loop of solve_ivp per step (same autopilot) | {r['solve_ivp']['runs_per_s']:.3f} runs/s → "
+            f"**{r['ratio_vs_solve_ivp']:.0f}×** | ≥ 100× |"
+        )
     if "scaling" in results:
         for row in results["scaling"]["vs_runs"]:
-            lines.append(f"| MC time, N = {row['runs']}, {row['duration_s']:g} s, {row['workers']} proc. | {row['wall_s']:.2f} s "
-                         f"({row['runs_per_s']:.0f} runs/s) | |")
+            lines.append(
+                f"| MC time, N = {row['runs']}, {row['duration_s']:g} s, {row['workers']} proc. | {row['wall_s']:.2f} s "
+                f"({row['runs_per_s']:.0f} runs/s) | |"
+            )
         for row in results["scaling"]["vs_horizon"]:
-            lines.append(f"| MC time, N = {row['runs']}, horizon {row['duration_s']:g} s | {row['wall_s']:.2f} s | |")
+            lines.append(
+                f"| MC time, N = {row['runs']}, horizon {row['duration_s']:g} s | {row['wall_s']:.2f} s | |"
+            )
     if "lockstep" in results:
         for row in results["lockstep"]["runs"]:
-            lines.append(f"| graph lockstep RTF at {row['rate_hz']:g} Hz | {row['rtf']:.1f}× "
-                         f"({row['steps_per_wall_s']:.0f} steps/s) | ≥ 20× at 100 Hz |")
+            lines.append(
+                f"| graph lockstep RTF at {row['rate_hz']:g} Hz | {row['rtf']:.1f}× "
+                f"({row['steps_per_wall_s']:.0f} steps/s) | ≥ 20× at 100 Hz |"
+            )
         for row in results["lockstep"].get("composed_runs", []):
-            lines.append(f"| graph lockstep RTF at {row['rate_hz']:g} Hz, composed (one process) | {row['rtf']:.1f}× "
-                         f"({row['steps_per_wall_s']:.0f} steps/s) | ≥ 20× at 100 Hz |")
+            lines.append(
+                f"| graph lockstep RTF at {row['rate_hz']:g} Hz, composed (one process) | {row['rtf']:.1f}× "
+                f"({row['steps_per_wall_s']:.0f} steps/s) | ≥ 20× at 100 Hz |"
+            )
         cab = results["lockstep"].get("composed_ab", [])
-        for flag, pinned, label in ((False, False, "one process per node"), (True, False, "composed"),
-                                    (True, True, "composed, --cpu 0")):
-            rows = [r["steps_per_wall_s"] for r in cab if r["composed"] == flag and r.get("pinned", False) == pinned]
+        for flag, pinned, label in (
+            (False, False, "one process per node"),
+            (True, False, "composed"),
+            (True, True, "composed, --cpu 0"),
+        ):
+            rows = [
+                r["steps_per_wall_s"]
+                for r in cab
+                if r["composed"] == flag and r.get("pinned", False) == pinned
+            ]
             if rows:
-                lines.append(f"| lockstep 100 Hz, {label} {_spread(rows)}, {float(np.median(rows)) / 100:.1f}×) "
-                             "| ≥ 20× |")
+                lines.append(
+                    f"| lockstep 100 Hz, {label} {_spread(rows)}, {float(np.median(rows)) / 100:.1f}×) "
+                    "| ≥ 20× |"
+                )
         ab = results["lockstep"].get("lookahead_ab", [])
         for k in (1, 0):
             rows = [r["steps_per_wall_s"] for r in ab if r["lookahead_steps"] == k]
             if rows:
                 lines.append(f"| lockstep 100 Hz, cage lookahead_steps {k} {_spread(rows)}) | |")
-        lines += _critical_path_rows(results["lockstep"].get("critical_path"), "lockstep 100 Hz critical path",
-                                     "lockstep 100 Hz", with_sum=True)
-        lines += _critical_path_rows(results["lockstep"].get("critical_path_composed"), "composed, critical path",
-                                     "composed", with_sum=False)
+        lines += _critical_path_rows(
+            results["lockstep"].get("critical_path"),
+            "lockstep 100 Hz critical path",
+            "lockstep 100 Hz",
+            with_sum=True,
+        )
+        lines += _critical_path_rows(
+            results["lockstep"].get("critical_path_composed"),
+            "composed, critical path",
+            "composed",
+            with_sum=False,
+        )
         floor = results["lockstep"].get("middleware_floor")
         if floor:
-            lines.append(f"| middleware floor: 2-process Odometry → Float64 ping-pong, no work | "
-                         f"{floor['round_trips_per_s']:.0f} round trips/s ({floor['round_trip_us']:.0f} µs) = "
-                         f"RTF ceiling {floor['rtf_ceiling_at_100_hz']:.0f}× at 100 Hz | |")
+            lines.append(
+                f"| middleware floor: 2-process Odometry → Float64 ping-pong, no work | "
+                f"{floor['round_trips_per_s']:.0f} round trips/s ({floor['round_trip_us']:.0f} µs) = "
+                f"RTF ceiling {floor['rtf_ceiling_at_100_hz']:.0f}× at 100 Hz | |"
+            )
         profile = results["lockstep"].get("profile", {})
         for node, row in profile.get("nodes", {}).items():
-            shares = ", ".join(f"{k} {100 * v:.0f} %" for k, v in row["share"].items() if v >= 0.005)
+            shares = ", ".join(
+                f"{k} {100 * v:.0f} %" for k, v in row["share"].items() if v >= 0.005
+            )
             lines.append(f"| lockstep profile, {node} (share of busy time) | {shares} | |")
     if "realtime" in results:
         for row in results["realtime"]["runs"]:
@@ -590,27 +785,44 @@ def markdown(results: dict) -> str:
             row = dict(row, rate_hz=rate_label)
             lat = row["latency_ms"]
             fmt = lambda v: "—" if v is None else f"{v:.2f}"  # noqa: E731
-            lines.append(f"| real time {row['rate_hz']}: latency median / p99 / max | {fmt(lat['median'])} / "
-                         f"{fmt(lat['p99'])} / {fmt(lat['max'])} ms | ≤ 1 / ≤ 2 ms |")
+            lines.append(
+                f"| real time {row['rate_hz']}: latency median / p99 / max | {fmt(lat['median'])} / "
+                f"{fmt(lat['p99'])} / {fmt(lat['max'])} ms | ≤ 1 / ≤ 2 ms |"
+            )
             ext = row["latency_ms_seen_by_a_fourth_process"]
-            lines.append(f"| real time {row['rate_hz']}: same, seen by a 4th process | {fmt(ext['median'])} / "
-                         f"{fmt(ext['p99'])} / {fmt(ext['max'])} ms | |")
-            lines.append(f"| real time {row['rate_hz']}: missed / late / unanswered steps in "
-                         f"{row['duration_s']:.0f} s; jitter std / max | {row['missed_steps']} / "
-                         f"{row.get('late_steps', '—')} / {row['unanswered_steps']}; "
-                         f"{fmt(row['timer_jitter_ms']['std'])} / {fmt(row['timer_jitter_ms']['max_abs'])} ms "
-                         f"| 0 at 100 Hz |")
+            lines.append(
+                f"| real time {row['rate_hz']}: same, seen by a 4th process | {fmt(ext['median'])} / "
+                f"{fmt(ext['p99'])} / {fmt(ext['max'])} ms | |"
+            )
+            lines.append(
+                f"| real time {row['rate_hz']}: missed / late / unanswered steps in "
+                f"{row['duration_s']:.0f} s; jitter std / max | {row['missed_steps']} / "
+                f"{row.get('late_steps', '—')} / {row['unanswered_steps']}; "
+                f"{fmt(row['timer_jitter_ms']['std'])} / {fmt(row['timer_jitter_ms']['max_abs'])} ms "
+                f"| 0 at 100 Hz |"
+            )
             for name, n in row["nodes"].items():
-                lines.append(f"| real time {row['rate_hz']}: {name} | {n['cpu_percent']:.1f} % CPU, "
-                             f"{n['rss_mb']:.0f} MB RSS | |")
+                lines.append(
+                    f"| real time {row['rate_hz']}: {name} | {n['cpu_percent']:.1f} % CPU, "
+                    f"{n['rss_mb']:.0f} MB RSS | |"
+                )
     if "foxglove" in results and "median" in results["foxglove"]:
         median = results["foxglove"]["median"]
-        for setup, label in (("none", "alone"), ("idle", "with --foxglove, no client"),
-                             ("client", "with --foxglove and a client on every channel")):
+        for setup, label in (
+            ("none", "alone"),
+            ("idle", "with --foxglove, no client"),
+            ("client", "with --foxglove and a client on every channel"),
+        ):
             row = median[setup]
-            cpu = f", bridge {row['bridge_cpu_percent']:.0f} % CPU" if "bridge_cpu_percent" in row else ""
-            lines.append(f"| lockstep RTF at 100 Hz, {label} | {row['rtf']:.1f}× "
-                         f"({row['rtf_range'][0]:.1f}–{row['rtf_range'][1]:.1f}){cpu} | |")
+            cpu = (
+                f", bridge {row['bridge_cpu_percent']:.0f} % CPU"
+                if "bridge_cpu_percent" in row
+                else ""
+            )
+            lines.append(
+                f"| lockstep RTF at 100 Hz, {label} | {row['rtf']:.1f}× "
+                f"({row['rtf_range'][0]:.1f}–{row['rtf_range'][1]:.1f}){cpu} | |"
+            )
     if "mpc" in results:
         lines += markdown_rows(results["mpc"])
     return "\n".join(lines)
@@ -619,15 +831,22 @@ def markdown(results: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(REPO / "benchmarks" / "results.json"))
-    parser.add_argument("--quick", action="store_true", help="tiny sizes (the smoke test): seconds, not minutes")
+    parser.add_argument(
+        "--quick", action="store_true", help="tiny sizes (the smoke test): seconds, not minutes"
+    )
     parser.add_argument("--skip", nargs="*", default=[], choices=SECTIONS)
     parser.add_argument("--only", nargs="*", choices=SECTIONS)
     args = parser.parse_args(argv)
     sections = [s for s in (args.only or SECTIONS) if s not in args.skip]
     results: dict = {"machine": machine(), "quick": args.quick, "sections": sections}
-    runners = {"mc": bench_mc, "scaling": bench_scaling, "lockstep": bench_lockstep, "realtime": bench_realtime,
-               "foxglove": bench_foxglove,
-               "mpc": lambda quick: bench_mpc(REPO, quick)}
+    runners = {
+        "mc": bench_mc,
+        "scaling": bench_scaling,
+        "lockstep": bench_lockstep,
+        "realtime": bench_realtime,
+        "foxglove": bench_foxglove,
+        "mpc": lambda quick: bench_mpc(REPO, quick),
+    }
     for name in sections:
         start = time.perf_counter()
         print(f"benchmark {name} ...", file=sys.stderr, flush=True)

@@ -4,6 +4,7 @@ Graph tests start real node processes through :func:`ros_env` and
 :class:`ProcessGroup`; every process started there is killed at the end of the
 test, and the Fast DDS shared-memory files of the run are removed.
 """
+
 from __future__ import annotations
 
 import fcntl
@@ -153,16 +154,32 @@ def ros_env() -> dict[str, str]:
 def recorded_graph(tmp_path_factory):
     """One process per node, SMC on the 1 m / 8 s sine, no noise, 60 s, recorded (the bag and
     graph tests share it; 60 s because a recorder slower than the loop falls behind steadily)."""
-    return record(make_ros_env(), tmp_path_factory.mktemp("recorded_graph"), "--duration", "60",
-                  "--mode", "smc", *SINE_1M_8S)
+    return record(
+        make_ros_env(),
+        tmp_path_factory.mktemp("recorded_graph"),
+        "--duration",
+        "60",
+        "--mode",
+        "smc",
+        *SINE_1M_8S,
+    )
 
 
 @pytest.fixture(scope="session")
 def recorded_composed(tmp_path_factory):
     """The three nodes composed in one process, SMC on the 1 m / 8 s sine with seeded sensor
     noise, 15 s, recorded."""
-    return record(make_ros_env(), tmp_path_factory.mktemp("recorded_composed"), "--composed", "--duration", "15",
-                  "--mode", "smc", *SINE_1M_8S, *noise_args())
+    return record(
+        make_ros_env(),
+        tmp_path_factory.mktemp("recorded_composed"),
+        "--composed",
+        "--duration",
+        "15",
+        "--mode",
+        "smc",
+        *SINE_1M_8S,
+        *noise_args(),
+    )
 
 
 def pytest_collection_modifyitems(config, items):
@@ -173,7 +190,10 @@ def pytest_collection_modifyitems(config, items):
         module = getattr(item, "module", None)
         # modules that start processes in their own module fixtures (the tools' stand-ins)
         starts_processes = any(hasattr(module, name) for name in ("ProcessGroup", "tools_ros_env"))
-        if starts_processes or {"ros_env", "processes", "recorded_graph", "recorded_composed"} & fixtures:
+        if (
+            starts_processes
+            or {"ros_env", "processes", "recorded_graph", "recorded_composed"} & fixtures
+        ):
             item.add_marker(pytest.mark.graph)
             # under pytest-xdist (--dist loadgroup) the graph tests run one at a time on one
             # worker, beside the offline tests on the other: never two graphs at once

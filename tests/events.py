@@ -4,6 +4,7 @@
 read line by line on a thread; a test waits for a line (``wait_for``) or for the exit
 (``finish``), each with a timeout that is only a backstop for a hung run.
 """
+
 from __future__ import annotations
 
 import re
@@ -71,7 +72,9 @@ class Watched:
                 if self._ended() or remaining <= 0:
                     tail = "".join(self._lines)[-3000:]
                     why = "the process ended" if self._ended() else f"{timeout} s passed"
-                    raise AssertionError(f"{why} before {count}× {pattern!r} ({seen} seen):\n{tail}")
+                    raise AssertionError(
+                        f"{why} before {count}× {pattern!r} ({seen} seen):\n{tail}"
+                    )
                 seen = len(matches)
                 self._changed.wait(remaining)
 
@@ -92,7 +95,9 @@ class Watched:
         return self.proc.returncode
 
 
-def wait_for_exit(main: subprocess.Popen, beside: dict[str, "Watched"], timeout: float = 240.0) -> int:
+def wait_for_exit(
+    main: subprocess.Popen, beside: dict[str, "Watched"], timeout: float = 240.0
+) -> int:
     """Wait for ``main`` to exit while the processes ``beside`` it (by name) keep running.
 
     Raises AssertionError with every process's output when one of ``beside`` ends first or
@@ -112,13 +117,18 @@ def wait_for_exit(main: subprocess.Popen, beside: dict[str, "Watched"], timeout:
                     proc.send_signal(signal.SIGINT)
             main.kill()
             main.wait()
-            report = [f"--- {name} ---\n{proc.finish(10)[1][-3000:]}" for name, proc in beside.items()]
-            raise AssertionError(f"{why} before the driver finished\n--- driver ---\n"
-                                 f"{main.stdout.read()[-3000:] if main.stdout else ''}\n" + "\n".join(report))
+            report = [
+                f"--- {name} ---\n{proc.finish(10)[1][-3000:]}" for name, proc in beside.items()
+            ]
+            raise AssertionError(
+                f"{why} before the driver finished\n--- driver ---\n"
+                f"{main.stdout.read()[-3000:] if main.stdout else ''}\n" + "\n".join(report)
+            )
 
 
-def wait_until(condition: Callable[[], object], what: str, timeout: float = BACKSTOP,
-               poll: float = 0.02) -> object:
+def wait_until(
+    condition: Callable[[], object], what: str, timeout: float = BACKSTOP, poll: float = 0.02
+) -> object:
     """Poll ``condition`` until it returns something truthy (a file row, a /proc state); its value."""
     deadline = time.monotonic() + timeout
     while True:

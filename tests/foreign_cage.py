@@ -6,6 +6,7 @@ latency and its jitter (which reorders samples), Gaussian depth noise, drop-outs
 duplicates, depth-only samples (rate NaN) and a silent gap. It returns what a receiver
 sees: (arrival ns, stamp ns, depth m, rate m/s) in arrival order.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -13,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 DEPTH = 10.0
-
 
 
 # -- the foreign cage ------------------------------------------------------------------
@@ -28,8 +28,10 @@ class SineHeave:
 
     def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         w = 2 * np.pi / self.period
-        return (self.depth + self.amplitude * np.sin(w * t + self.phase),
-                self.amplitude * w * np.cos(w * t + self.phase))
+        return (
+            self.depth + self.amplitude * np.sin(w * t + self.phase),
+            self.amplitude * w * np.cos(w * t + self.phase),
+        )
 
 
 class RecordedHeave:
@@ -50,7 +52,10 @@ class ReplayHeave:
 
     def __init__(self, path: str) -> None:
         table = np.genfromtxt(path, delimiter=",", names=True)
-        self.t, self.z = np.asarray(table[table.dtype.names[0]]), np.asarray(table[table.dtype.names[1]])
+        self.t, self.z = (
+            np.asarray(table[table.dtype.names[0]]),
+            np.asarray(table[table.dtype.names[1]]),
+        )
         self.v = np.gradient(self.z, self.t)
 
     def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -62,13 +67,13 @@ class ForeignSampler:
     """What a real cage sends: (arrival_ns, stamp_ns, depth, rate), in arrival order."""
 
     rate_hz: float
-    latency: float = 0.0          # s, mean delay of delivery
-    latency_jitter: float = 0.0   # s, uniform extra delay in [0, jitter] (reorders when > 1/rate)
-    stamp_jitter: float = 0.0     # share of the sample period the measurement instant wanders
-    noise: float = 0.0            # m, Gaussian depth noise std
-    dropout: float = 0.0          # probability a sample is lost
-    duplicate: float = 0.0        # probability a sample is delivered twice
-    depth_only: bool = False      # rate = NaN
+    latency: float = 0.0  # s, mean delay of delivery
+    latency_jitter: float = 0.0  # s, uniform extra delay in [0, jitter] (reorders when > 1/rate)
+    stamp_jitter: float = 0.0  # share of the sample period the measurement instant wanders
+    noise: float = 0.0  # m, Gaussian depth noise std
+    dropout: float = 0.0  # probability a sample is lost
+    duplicate: float = 0.0  # probability a sample is delivered twice
+    depth_only: bool = False  # rate = NaN
     gap: tuple[float, float] | None = None  # s, no sample stamped in [start, end)
     seed: int = 1
 
@@ -91,6 +96,8 @@ class ForeignSampler:
             arrival = stamp + int(round(delay[i] * 1e9))
             out.append((arrival, stamp, float(depth[i]), float(rate[i])))
             if rng.uniform() < self.duplicate:
-                out.append((arrival + int(0.3e9 * rng.uniform()), stamp, float(depth[i]), float(rate[i])))
+                out.append(
+                    (arrival + int(0.3e9 * rng.uniform()), stamp, float(depth[i]), float(rate[i]))
+                )
         out.sort(key=lambda s: s[0])
         return out

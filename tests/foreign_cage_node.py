@@ -23,6 +23,7 @@ test starts the clock's owner after that line, so no sample is lost to discovery
 ``--log-odometry`` it then also subscribes ``/auv/odometry`` and logs the vehicle's depth, so
 a lockstep plant waiting for that many subscribers starts only once the cage is heard.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,13 +41,20 @@ from rosgraph_msgs.msg import Clock
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from foreign_cage import ForeignSampler, ReplayHeave, SineHeave  # noqa: E402
 
-
-RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+RELIABLE = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 TICK_TOPIC = "/foreign_cage/tick"
 """sim clock: each /clock t is echoed here once the samples due by t are sent."""
-SIM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.VOLATILE)
+SIM_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 
 
 class ForeignCageNode(Node):
@@ -57,9 +65,23 @@ class ForeignCageNode(Node):
         self.args = args
         # the heave runs on time since the origin: 0 on the sim clock, a whole epoch second on the wall
         self.origin_s = 0 if args.clock == "sim" else int(time.time()) + 1
-        heave = ReplayHeave(args.replay) if args.replay else SineHeave(args.amplitude, args.period, 0.0, args.depth)
-        sampler = ForeignSampler(args.rate, args.latency, args.latency_jitter, args.stamp_jitter, args.noise,
-                                 args.dropout, args.duplicate, args.depth_only, (0.0, args.start), args.seed)
+        heave = (
+            ReplayHeave(args.replay)
+            if args.replay
+            else SineHeave(args.amplitude, args.period, 0.0, args.depth)
+        )
+        sampler = ForeignSampler(
+            args.rate,
+            args.latency,
+            args.latency_jitter,
+            args.stamp_jitter,
+            args.noise,
+            args.dropout,
+            args.duplicate,
+            args.depth_only,
+            (0.0, args.start),
+            args.seed,
+        )
         self.record = sampler.samples(heave, args.stop)
         self.offset_ns = self.origin_s * 1_000_000_000
         self.next = 0
@@ -93,16 +115,22 @@ class ForeignCageNode(Node):
 
     def _on_clock(self, message: Clock) -> None:
         self._send_due(message.clock.sec * 1_000_000_000 + message.clock.nanosec)
-        self.tick_publisher.publish(message)  # "sent what was due by t": a clock owner may wait for it
+        self.tick_publisher.publish(
+            message
+        )  # "sent what was due by t": a clock owner may wait for it
 
     def _on_timer(self) -> None:
         self._send_due(time.time_ns())
 
     def _send_due(self, now_ns: int) -> None:
-        while self.next < len(self.record) and self.record[self.next][0] + self.offset_ns <= now_ns:
+        while (
+            self.next < len(self.record) and self.record[self.next][0] + self.offset_ns <= now_ns
+        ):
             _, stamp, depth, rate = self.record[self.next]
             m = Odometry()
-            m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp + self.offset_ns, 1_000_000_000)
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(
+                stamp + self.offset_ns, 1_000_000_000
+            )
             m.header.frame_id, m.child_frame_id = "odom_ned", "cage"
             m.pose.pose.position.z = depth
             m.pose.pose.orientation.w = 1.0
@@ -126,17 +154,29 @@ def main() -> int:
     parser.add_argument("--depth", type=float, default=10.0, help="m, mean depth (NED)")
     parser.add_argument("--amplitude", type=float, default=1.0, help="m")
     parser.add_argument("--period", type=float, default=8.0, help="s")
-    parser.add_argument("--replay", default="", help="CSV of time s, depth m (header row) instead of the sine")
-    parser.add_argument("--start", type=float, default=0.0, help="s, first sample stamped at or after")
-    parser.add_argument("--stop", type=float, default=600.0, help="s, no sample stamped from here on")
+    parser.add_argument(
+        "--replay", default="", help="CSV of time s, depth m (header row) instead of the sine"
+    )
+    parser.add_argument(
+        "--start", type=float, default=0.0, help="s, first sample stamped at or after"
+    )
+    parser.add_argument(
+        "--stop", type=float, default=600.0, help="s, no sample stamped from here on"
+    )
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--log-odometry", default="",
-                        help="once matched, subscribe /auv/odometry and log stamp,z (NED) to this CSV; a "
-                             "lockstep plant told to wait for this subscriber then starts only after the match")
+    parser.add_argument(
+        "--log-odometry",
+        default="",
+        help="once matched, subscribe /auv/odometry and log stamp,z (NED) to this CSV; a "
+        "lockstep plant told to wait for this subscriber then starts only after the match",
+    )
     args = parser.parse_args()
     rclpy.init()
     node = ForeignCageNode(args)
-    print(f"foreign cage: {len(node.record)} samples, {args.clock} clock, time origin {node.origin_s} s", flush=True)
+    print(
+        f"foreign cage: {len(node.record)} samples, {args.clock} clock, time origin {node.origin_s} s",
+        flush=True,
+    )
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

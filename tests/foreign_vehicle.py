@@ -31,6 +31,7 @@ Faults (wall clock only: a dropped message gets no answer, so lockstep would wai
 the new state), ``old`` (stamp 0.2 s back), ``stale`` (nothing published). ``repeat``
 (every odometry published twice) works with both clocks.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -49,9 +50,15 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
-VEHICLE_FILE = Path(__file__).resolve().parents[1] / "src" / "auv_bringup" / "config" / "vehicle.yaml"
-RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+VEHICLE_FILE = (
+    Path(__file__).resolve().parents[1] / "src" / "auv_bringup" / "config" / "vehicle.yaml"
+)
+RELIABLE = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 RESEND = 0.5
 """s of wall time before an unanswered lockstep step is sent again."""
 SUBSTEPS = 4
@@ -64,7 +71,9 @@ PITCH_DRAG = 100.0
 class ForeignVehicle:
     """The nonlinear diving model, state [q, θ, w, z] (NED, FRD), with its own RK4."""
 
-    def __init__(self, perturb: float, heave_force: float, pitch_moment: float, servo_tau: float) -> None:
+    def __init__(
+        self, perturb: float, heave_force: float, pitch_moment: float, servo_tau: float
+    ) -> None:
         data = yaml.safe_load(VEHICLE_FILE.read_text())
         mass = np.array(data["mass_matrix"], dtype=float)
         system = np.array(data["system_matrix"], dtype=float)
@@ -98,7 +107,11 @@ class ForeignVehicle:
         h = dt / SUBSTEPS
         for _ in range(SUBSTEPS):
             target = min(self.plane_limit, max(-self.plane_limit, command))
-            wanted = (target - self.plane) if self.servo_tau <= 0 else (target - self.plane) * h / self.servo_tau
+            wanted = (
+                (target - self.plane)
+                if self.servo_tau <= 0
+                else (target - self.plane) * h / self.servo_tau
+            )
             self.plane += min(self.rate_limit * h, max(-self.rate_limit * h, wanted))
             x, u = self.state, self.plane
             k1 = self.derivative(x, u)
@@ -114,7 +127,9 @@ class Driver(Node):
     def __init__(self, args: argparse.Namespace) -> None:
         super().__init__("foreign_vehicle")
         self.args = args
-        self.vehicle = ForeignVehicle(args.perturb, args.heave_force, args.pitch_moment, args.servo_tau)
+        self.vehicle = ForeignVehicle(
+            args.perturb, args.heave_force, args.pitch_moment, args.servo_tau
+        )
         self.vehicle.state[3] = args.initial_depth
         self.step_ns = int(round(1e9 / args.rate))
         self.k = 0
@@ -125,12 +140,16 @@ class Driver(Node):
         for item in filter(None, args.faults.split(",")):
             kind, _, when = item.partition("@")
             start, _, length = when.partition("/")
-            self.faults.append((kind, float(start), float(start) + float(length or args.fault_duration)))
+            self.faults.append(
+                (kind, float(start), float(start) + float(length or args.fault_duration))
+            )
         self.command, self.commands, self.estimate_z = 0.0, 0, math.nan
         self.odometry_pub = self.create_publisher(Odometry, "/auv/odometry", RELIABLE)
         self.create_subscription(Float64, "/auv/plane_angle_cmd", self._on_command, RELIABLE)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, RELIABLE)
-        self.create_subscription(Odometry, "/depth_autopilot/state_estimate", self._on_estimate, RELIABLE)
+        self.create_subscription(
+            Odometry, "/depth_autopilot/state_estimate", self._on_estimate, RELIABLE
+        )
         self.log = open(args.log, "w", buffering=1)
         self.log.write("stamp,q,theta,w,z,plane,command,commands,fault,estimate_z\n")
         self.diag = open(f"{args.log}.diag", "w", buffering=1)
@@ -149,20 +168,27 @@ class Driver(Node):
     def ready(self) -> bool:
         """The autopilot subscribes to the odometry and publishes commands (and the cage is up)."""
         cage = not self.args.wait_for_cage or self.count_publishers("/cage/odometry") > 0
-        return (self.odometry_pub.get_subscription_count() > 0
-                and self.count_publishers("/auv/plane_angle_cmd") > 0 and cage)
+        return (
+            self.odometry_pub.get_subscription_count() > 0
+            and self.count_publishers("/auv/plane_angle_cmd") > 0
+            and cage
+        )
 
     @property
     def time_s(self) -> float:
         return self.k * self.step_ns * 1e-9
 
     def _on_cage_tick(self, message: Clock) -> None:
-        self.cage_tick_ns = max(self.cage_tick_ns, message.clock.sec * 1_000_000_000 + message.clock.nanosec)
+        self.cage_tick_ns = max(
+            self.cage_tick_ns, message.clock.sec * 1_000_000_000 + message.clock.nanosec
+        )
 
     def answered(self, commands_before: int) -> bool:
         """Step k is answered: a new command, and (with --wait-for-cage-ticks) the cage's tick of t_k."""
         return self.commands != commands_before and (
-            not self.args.wait_for_cage_ticks or self.cage_tick_ns >= self.start_ns + self.k * self.step_ns)
+            not self.args.wait_for_cage_ticks
+            or self.cage_tick_ns >= self.start_ns + self.k * self.step_ns
+        )
 
     def _on_command(self, message: Float64) -> None:
         self.command = message.data
@@ -193,8 +219,9 @@ class Driver(Node):
         self.current_fault = fault
         if fault == "stale":
             return False
-        self.message = self._odometry(stamp, self.vehicle.state + self.noise_std * self.noise.standard_normal(4),
-                                      fault)
+        self.message = self._odometry(
+            stamp, self.vehicle.state + self.noise_std * self.noise.standard_normal(4), fault
+        )
         self.odometry_pub.publish(self.message)
         if fault == "repeat":
             self.odometry_pub.publish(self.message)
@@ -208,10 +235,14 @@ class Driver(Node):
     def advance(self) -> None:
         """Log step k and integrate to k + 1 with the last command."""
         x = self.vehicle.state
-        self.log.write(f"{self.start_ns + self.k * self.step_ns},{','.join(f'{v:.9f}' for v in x)},"
-                       f"{self.vehicle.plane:.9f},{self.command!r},{self.commands},{self.current_fault},"
-                       f"{self.estimate_z:.9f}\n")
-        self.vehicle.step(self.command if math.isfinite(self.command) else 0.0, self.step_ns * 1e-9)
+        self.log.write(
+            f"{self.start_ns + self.k * self.step_ns},{','.join(f'{v:.9f}' for v in x)},"
+            f"{self.vehicle.plane:.9f},{self.command!r},{self.commands},{self.current_fault},"
+            f"{self.estimate_z:.9f}\n"
+        )
+        self.vehicle.step(
+            self.command if math.isfinite(self.command) else 0.0, self.step_ns * 1e-9
+        )
         self.k += 1
         self.finished = self.time_s >= self.args.duration - 1e-12
 
@@ -232,7 +263,9 @@ class Driver(Node):
         z = 5000.0 if fault == "depth" else z
         theta = math.radians(70.0) if fault == "pitch" else theta
         sign = -1.0 if self.enu else 1.0  # ENU/FLU: z up, pitch and pitch rate of opposite sign
-        m.header.frame_id, m.child_frame_id = ("odom", "base_link") if self.enu else ("odom_ned", "base_link_frd")
+        m.header.frame_id, m.child_frame_id = (
+            ("odom", "base_link") if self.enu else ("odom_ned", "base_link_frd")
+        )
         if fault == "frame":
             m.header.frame_id, m.child_frame_id = "map_ned", "base_link"
         m.pose.pose.position.z = math.nan if fault == "nan" else sign * z
@@ -270,21 +303,32 @@ def main() -> int:
     parser.add_argument("--rate", type=float, default=50.0)
     parser.add_argument("--duration", type=float, default=30.0)
     parser.add_argument("--perturb", type=float, default=0.0)
-    parser.add_argument("--noise", type=float, nargs=4, default=[0.0, 0.0, 0.0, 0.0], help="std of q θ w z")
+    parser.add_argument(
+        "--noise", type=float, nargs=4, default=[0.0, 0.0, 0.0, 0.0], help="std of q θ w z"
+    )
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--heave-force", type=float, default=0.0)
     parser.add_argument("--pitch-moment", type=float, default=0.0)
     parser.add_argument("--servo-tau", type=float, default=0.0)
     parser.add_argument("--initial-depth", type=float, default=10.0)
-    parser.add_argument("--wait-for-cage", action="store_true", help="step 0 once /cage/odometry has a publisher")
-    parser.add_argument("--wait-for-cage-ticks", action="store_true",
-                        help="sim clock: step k+1 only once /foreign_cage/tick has echoed t_k (a foreign cage "
-                             "node kept in the lockstep)")
+    parser.add_argument(
+        "--wait-for-cage", action="store_true", help="step 0 once /cage/odometry has a publisher"
+    )
+    parser.add_argument(
+        "--wait-for-cage-ticks",
+        action="store_true",
+        help="sim clock: step k+1 only once /foreign_cage/tick has echoed t_k (a foreign cage "
+        "node kept in the lockstep)",
+    )
     parser.add_argument("--faults", default="")
     parser.add_argument("--fault-duration", type=float, default=1.0)
     args = parser.parse_args()
-    if args.clock == "sim" and any(f.partition("@")[0] != "repeat" for f in filter(None, args.faults.split(","))):
-        parser.error("--faults other than repeat need --clock wall (a dropped message is never answered)")
+    if args.clock == "sim" and any(
+        f.partition("@")[0] != "repeat" for f in filter(None, args.faults.split(","))
+    ):
+        parser.error(
+            "--faults other than repeat need --clock wall (a dropped message is never answered)"
+        )
     rclpy.init()
     node = Driver(args)
     executor = SingleThreadedExecutor()

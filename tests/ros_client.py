@@ -4,6 +4,7 @@
 standard parameter services of the nodes under test (``rcl_interfaces``), so a test checks
 the node's behaviour with no tool of the project in between.
 """
+
 from __future__ import annotations
 
 import rclpy
@@ -26,8 +27,12 @@ def parameter_value(value: object) -> ParameterValue:
     if isinstance(value, str):
         return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
     if all(isinstance(v, str) for v in value):
-        return ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=list(value))
-    return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[float(v) for v in value])
+        return ParameterValue(
+            type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=list(value)
+        )
+    return ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[float(v) for v in value]
+    )
 
 
 class GraphClient:
@@ -61,10 +66,14 @@ class GraphClient:
 
     def set_parameter(self, node: str, name: str, value: object) -> tuple[bool, str]:
         """``/node/set_parameters`` with one parameter: (successful, reason)."""
-        request = SetParameters.Request(parameters=[Parameter(name=name, value=parameter_value(value))])
+        request = SetParameters.Request(
+            parameters=[Parameter(name=name, value=parameter_value(value))]
+        )
         result = self.call(SetParameters, f"/{node}/set_parameters", request).results[0]
         return result.successful, result.reason
 
     def get_parameter(self, node: str, name: str) -> ParameterValue:
         """``/node/get_parameters`` of one name."""
-        return self.call(GetParameters, f"/{node}/get_parameters", GetParameters.Request(names=[name])).values[0]
+        return self.call(
+            GetParameters, f"/{node}/get_parameters", GetParameters.Request(names=[name])
+        ).values[0]

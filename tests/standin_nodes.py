@@ -20,6 +20,7 @@ Run as a script::
 mode (string "pd"), enabled (bool true), and rejects mode values other than pd / lqr / smc
 with the reason ``mode must be one of pd, lqr, smc``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,10 +36,18 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+RELIABLE = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+BEST_EFFORT = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
 PLANE_LIMIT = 0.4
 PROGRESS_EVERY = 10
 """The publisher prints ``standin published k`` every this many messages."""
@@ -155,12 +164,21 @@ class StandinPublisher(Node):
         if k % 10 == 0:
             diag = DiagnosticArray()
             diag.header.stamp = stamp
-            diag.status = [DiagnosticStatus(level=bytes([k // 10 % 3]), name="standin: loop",
-                                            message="ok", hardware_id="standin",
-                                            values=[KeyValue(key="k", value=str(k))])]
+            diag.status = [
+                DiagnosticStatus(
+                    level=bytes([k // 10 % 3]),
+                    name="standin: loop",
+                    message="ok",
+                    hardware_id="standin",
+                    values=[KeyValue(key="k", value=str(k))],
+                )
+            ]
             self._diag_pub.publish(diag)
 
-        if self._late_after is not None and (now.nanoseconds - self._start_ns) * 1e-9 >= self._late_after:
+        if (
+            self._late_after is not None
+            and (now.nanoseconds - self._start_ns) * 1e-9 >= self._late_after
+        ):
             if self._late_pub is None:
                 self._late_pub = self.create_publisher(self._string, "/standin/late", RELIABLE)
             self._late_pub.publish(self._string(data=f"late {k}"))
@@ -177,8 +195,14 @@ class ParamStandin(Node):
         from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 
         self.add_on_set_parameters_callback(self._validate)
-        self.declare_parameter("kp", 0.4, ParameterDescriptor(
-            description="gain", floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)]))
+        self.declare_parameter(
+            "kp",
+            0.4,
+            ParameterDescriptor(
+                description="gain",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)],
+            ),
+        )
         self.declare_parameter("count", 3)
         self.declare_parameter("mode", "pd")
         self.declare_parameter("enabled", True)
@@ -188,8 +212,9 @@ class ParamStandin(Node):
 
         for param in params:
             if param.name == "mode" and param.value not in MODES:
-                return SetParametersResult(successful=False,
-                                           reason=f"mode must be one of {', '.join(MODES)}")
+                return SetParametersResult(
+                    successful=False, reason=f"mode must be one of {', '.join(MODES)}"
+                )
         return SetParametersResult(successful=True)
 
 
@@ -232,18 +257,28 @@ class LineReader:
         deadline = time.monotonic() + timeout
         with self._cond:
             while True:
-                done = [int(line.split()[-1]) for line in self.lines if line.startswith("standin published ")]
+                done = [
+                    int(line.split()[-1])
+                    for line in self.lines
+                    if line.startswith("standin published ")
+                ]
                 if done and done[-1] >= count:
                     return done[-1]
                 remaining = deadline - time.monotonic()
                 if remaining <= 0 or "<EOF>" in self.lines:
-                    raise AssertionError(f"the stand-in did not publish message {count}: {self.lines[-5:]}")
+                    raise AssertionError(
+                        f"the stand-in did not publish message {count}: {self.lines[-5:]}"
+                    )
                 self._cond.wait(remaining)
 
     def published(self) -> int:
         """The last message number the stand-in printed (-1 before any)."""
         with self._cond:
-            done = [int(line.split()[-1]) for line in self.lines if line.startswith("standin published ")]
+            done = [
+                int(line.split()[-1])
+                for line in self.lines
+                if line.startswith("standin published ")
+            ]
         return done[-1] if done else -1
 
     def text(self) -> str:
@@ -281,8 +316,9 @@ def auv(env: dict[str, str], *args: str, timeout: float = 30.0) -> subprocess.Co
     return subprocess.run(auv_cmd(*args), env=env, capture_output=True, text=True, timeout=timeout)
 
 
-def auv_many(env: dict[str, str], *commands: tuple[str, ...], timeout: float = 30.0
-             ) -> list[subprocess.CompletedProcess]:
+def auv_many(
+    env: dict[str, str], *commands: tuple[str, ...], timeout: float = 30.0
+) -> list[subprocess.CompletedProcess]:
     """Run several ``auv`` commands at once (they mostly wait for discovery); results in order."""
     from concurrent.futures import ThreadPoolExecutor
 
@@ -297,7 +333,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--late-after", type=float, default=None)
     args = parser.parse_args(argv)
     rclpy.init()
-    node = StandinPublisher(args.rate, args.late_after) if args.kind == "publisher" else ParamStandin()
+    node = (
+        StandinPublisher(args.rate, args.late_after)
+        if args.kind == "publisher"
+        else ParamStandin()
+    )
     print("standin ready", flush=True)
     try:
         rclpy.spin(node)

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
+from conftest import CONFIG_DIR, next_domain_id
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
@@ -24,18 +25,17 @@ from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.autopilot_node import DepthAutopilotNode
 from auv_controllers.parameters import PARAMETERS, settings_changes
 from auv_controllers.settings import load_settings
+from auv_dynamics.model import load_vehicle
+from auv_dynamics.odometry import pitch_quaternion
 from auv_ros.contract import (
-    CAPTURE_READY_TOPIC,
     AUTOPILOT_NODE,
     CAGE_ODOMETRY_TOPIC,
+    CAPTURE_READY_TOPIC,
     DIAGNOSTICS_TOPIC,
     ODOMETRY_TOPIC,
     PLANE_COMMAND_TOPIC,
 )
-from auv_dynamics.model import load_vehicle
-from auv_dynamics.odometry import pitch_quaternion
 from auv_ros.qos import DIAGNOSTICS_QOS, LATCHED_QOS, LOOP_QOS, PUBLISH_QOS
-from conftest import CONFIG_DIR, next_domain_id
 
 TIMEOUT = 10.0
 """s, longest wait for an event (discovery, a message) before the test fails."""
@@ -247,8 +247,9 @@ def test_capture_ready_is_latched_and_repeated(graph):
     """A subscriber that joins late still gets ``~/capture_ready`` (transient local, reliable),
     false before any step, and again at the 1 Hz repeat."""
     received: list[bool] = []
-    graph.probe.create_subscription(Bool, CAPTURE_READY_TOPIC, lambda m: received.append(m.data),
-                                    LATCHED_QOS)
+    graph.probe.create_subscription(
+        Bool, CAPTURE_READY_TOPIC, lambda m: received.append(m.data), LATCHED_QOS
+    )
     assert graph.spin_until(lambda: len(received) >= 1)
     assert received[0] is False
     assert graph.spin_until(lambda: len(received) >= 2)  # the repeat (node clock, 1 s)

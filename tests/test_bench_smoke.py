@@ -2,6 +2,7 @@
 
 Not a timing test: the targets are for `make bench` on a quiet machine, not for CI.
 """
+
 from __future__ import annotations
 
 import json
@@ -17,8 +18,22 @@ REPO = Path(__file__).resolve().parents[1]
 
 def test_bench_harness_runs_with_tiny_sizes(tmp_path, ros_env):
     out = tmp_path / "results.json"
-    proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / "run.py"), "--quick", "--out", str(out),
-                           "--only", "mc", "scaling"], env=ros_env, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "benchmarks" / "run.py"),
+            "--quick",
+            "--out",
+            str(out),
+            "--only",
+            "mc",
+            "scaling",
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     results = json.loads(out.read_text())
     assert results["quick"] is True and results["machine"]["nproc"] >= 1
@@ -41,19 +56,21 @@ def test_profile_summary_attributes_samples_to_nodes_and_categories():
     node = 'process 7:"/v/bin/python /v/lib/auv_controllers/depth_autopilot --ros-args"'
     plant = 'process 8:"/v/bin/python /v/lib/auv_dynamics/plant --ros-args"'
     spin = "spin_node (auv_ros/ros_shell.py:133)"
-    raw = "\n".join([
-        f'process 1:"auv launch";{node};main (auv_controllers/autopilot_node.py:461);{spin} 50',
-        f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._step (auv_controllers/autopilot_node.py:366);'
-        f'Publisher.publish (rclpy/publisher.py:70) 30',
-        f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._step (auv_controllers/autopilot_node.py:353);'
-        f'DepthAutopilot.compute (auv_controllers/autopilot.py:211);einsum (numpy/_core/einsumfunc.py:1610) 15',
-        f'process 1:"auv launch";{node};main (x);DepthAutopilotNode.__init__ (auv_controllers/autopilot_node.py:72) 99',
-        f'process 1:"auv launch";{node};<module> (x);_find_and_load (<frozen importlib._bootstrap>:1176) 500',
-        f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._on_odometry (auv_controllers/autopilot_node.py:300) 5',
-        f'process 1:"auv launch";{plant};main (x);{spin};PlantNode._on_command (auv_dynamics/plant_node.py:148);'
-        f'Plant.step (auv_dynamics/plant.py:149) 10',
-        "not a stack line",
-    ])
+    raw = "\n".join(
+        [
+            f'process 1:"auv launch";{node};main (auv_controllers/autopilot_node.py:461);{spin} 50',
+            f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._step (auv_controllers/autopilot_node.py:366);'
+            f"Publisher.publish (rclpy/publisher.py:70) 30",
+            f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._step (auv_controllers/autopilot_node.py:353);'
+            f"DepthAutopilot.compute (auv_controllers/autopilot.py:211);einsum (numpy/_core/einsumfunc.py:1610) 15",
+            f'process 1:"auv launch";{node};main (x);DepthAutopilotNode.__init__ (auv_controllers/autopilot_node.py:72) 99',
+            f'process 1:"auv launch";{node};<module> (x);_find_and_load (<frozen importlib._bootstrap>:1176) 500',
+            f'process 1:"auv launch";{node};main (x);{spin};DepthAutopilotNode._on_odometry (auv_controllers/autopilot_node.py:300) 5',
+            f'process 1:"auv launch";{plant};main (x);{spin};PlantNode._on_command (auv_dynamics/plant_node.py:148);'
+            f"Plant.step (auv_dynamics/plant.py:149) 10",
+            "not a stack line",
+        ]
+    )
     out = summarize(raw)
     autopilot = out["depth_autopilot"]
     assert autopilot["busy_samples"] == 100  # start-up (imports, __init__) left out
@@ -61,8 +78,11 @@ def test_profile_summary_attributes_samples_to_nodes_and_categories():
     assert autopilot["share"]["publish"] == 0.3
     assert autopilot["share"]["step code"] == 0.15
     assert autopilot["share"]["node wiring"] == 0.05
-    assert out["plant"] == {"busy_samples": 10, "share": {**{k: 0.0 for k in autopilot["share"]}, "step code": 1.0},
-                            "top_self_frames": [["Plant.step (auv_dynamics/plant.py:149)", 1.0]]}
+    assert out["plant"] == {
+        "busy_samples": 10,
+        "share": {**{k: 0.0 for k in autopilot["share"]}, "step code": 1.0},
+        "top_self_frames": [["Plant.step (auv_dynamics/plant.py:149)", 1.0]],
+    }
 
 
 def test_middleware_floor_pingpong_runs_and_reports_round_trips(ros_env):
@@ -82,9 +102,15 @@ def test_critical_path_analysis_recovers_known_segment_durations():
     sys.path.insert(0, str(REPO / "benchmarks"))
     from critical_path import analyze
 
-    gaps = [("plant.command_in", 0), ("plant.odometry_out", 80), ("plant.odometry_sent", 70),
-            ("autopilot.odometry_in", 110), ("autopilot.law_in", 30), ("autopilot.law_out", 90),
-            ("autopilot.command_sent", 60), ]
+    gaps = [
+        ("plant.command_in", 0),
+        ("plant.odometry_out", 80),
+        ("plant.odometry_sent", 70),
+        ("autopilot.odometry_in", 110),
+        ("autopilot.law_in", 30),
+        ("autopilot.law_out", 90),
+        ("autopilot.command_sent", 60),
+    ]
     events, t = [], 0
     for _ in range(50):
         for name, gap in gaps:
@@ -95,7 +121,9 @@ def test_critical_path_analysis_recovers_known_segment_durations():
     seg = result["segments"]
     assert seg["plant: command in → odometry publish call"]["median_us"] == 80
     assert seg["plant: odometry publish call"]["median_us"] == 70
-    assert seg["odometry: publish call → autopilot callback"]["median_us"] == 180  # publish 70 + delivery 110
+    assert (
+        seg["odometry: publish call → autopilot callback"]["median_us"] == 180
+    )  # publish 70 + delivery 110
     assert seg["autopilot: law (DepthAutopilot.compute)"]["median_us"] == 90
     assert seg["command: publish call returned → plant callback"]["median_us"] == 70
     step = sum(g for _, g in gaps) + 70

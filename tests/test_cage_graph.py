@@ -8,11 +8,11 @@ The figures are proved offline (``test_cage_predictor.py``: the same samples, th
 reference guard, the project's linear plant); here the graph, with nothing of the project
 but the autopilot, must meet the same targets and land near the offline figure.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from foreign_cage import ForeignSampler, SineHeave
 from graphutil import rms_window, run_foreign_lockstep
 from test_cage_predictor import closed_loop
@@ -20,23 +20,51 @@ from test_cage_predictor import closed_loop
 DURATION = 90.0
 CASES = {
     "2 Hz, 0.5 s late, 2 cm": (dict(rate_hz=2.0, latency=0.5, noise=0.02, seed=1), 0.02),
-    "1 Hz, 1 s late, 5 cm, depth only": (dict(rate_hz=1.0, latency=1.0, noise=0.05, depth_only=True, seed=1), 0.04),
+    "1 Hz, 1 s late, 5 cm, depth only": (
+        dict(rate_hz=1.0, latency=1.0, noise=0.05, depth_only=True, seed=1),
+        0.04,
+    ),
 }
 
 
-def cage_args(rate_hz: float, latency: float = 0.0, noise: float = 0.0, depth_only: bool = False,
-              seed: int = 1) -> list[str]:
-    return ["--rate", str(rate_hz), "--latency", str(latency), "--noise", str(noise), "--seed", str(seed),
-            "--period", "9", "--stop", f"{DURATION:g}", *(["--depth-only"] if depth_only else [])]
+def cage_args(
+    rate_hz: float,
+    latency: float = 0.0,
+    noise: float = 0.0,
+    depth_only: bool = False,
+    seed: int = 1,
+) -> list[str]:
+    return [
+        "--rate",
+        str(rate_hz),
+        "--latency",
+        str(latency),
+        "--noise",
+        str(noise),
+        "--seed",
+        str(seed),
+        "--period",
+        "9",
+        "--stop",
+        f"{DURATION:g}",
+        *(["--depth-only"] if depth_only else []),
+    ]
 
 
-@pytest.mark.parametrize("case, mode", [("2 Hz, 0.5 s late, 2 cm", "lq_servo"),
-                                        ("1 Hz, 1 s late, 5 cm, depth only", "smc")])
+@pytest.mark.parametrize(
+    "case, mode",
+    [("2 Hz, 0.5 s late, 2 cm", "lq_servo"), ("1 Hz, 1 s late, 5 cm, depth only", "smc")],
+)
 def test_the_graph_follows_a_foreign_cage_as_offline(processes, ros_env, tmp_path, case, mode):
     kwargs, target = CASES[case]
     log = tmp_path / "driver.csv"
-    run_foreign_lockstep(processes, ros_env, ["--mode", mode], cage_args(**kwargs),
-                         ["--log", str(log), "--duration", f"{DURATION:g}", "--rate", "100"])
+    run_foreign_lockstep(
+        processes,
+        ros_env,
+        ["--mode", mode],
+        cage_args(**kwargs),
+        ["--log", str(log), "--duration", f"{DURATION:g}", "--rate", "100"],
+    )
     data = np.genfromtxt(log, delimiter=",", names=True)
     t, depth = data["stamp"] * 1e-9, data["z"]
     assert len(t) == int(DURATION * 100)
@@ -44,6 +72,8 @@ def test_the_graph_follows_a_foreign_cage_as_offline(processes, ros_env, tmp_pat
     graph = rms_window(t, depth - np.asarray(SineHeave()(t)[0]), 30.0, 90.0)
     heave = SineHeave()
     offline, _ = closed_loop(mode, heave, ForeignSampler(**kwargs).samples(heave, DURATION))
-    print(f"{case}, {mode}: graph (foreign vehicle) {graph:.4f} m, offline {offline:.4f} m (target {target} m)")
+    print(
+        f"{case}, {mode}: graph (foreign vehicle) {graph:.4f} m, offline {offline:.4f} m (target {target} m)"
+    )
     assert graph <= target
     assert abs(graph - offline) <= 0.25 * offline + 0.002

@@ -1,4 +1,5 @@
 """The cage_target node as a real separate process: what it publishes, and what it refuses."""
+
 from __future__ import annotations
 
 import subprocess
@@ -8,6 +9,7 @@ from collections.abc import Callable
 import pytest
 import rclpy
 from builtin_interfaces.msg import Time
+from conftest import VENV_BIN
 from geometry_msgs.msg import AccelStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import Parameter as ParameterMsg
@@ -20,7 +22,6 @@ from rosgraph_msgs.msg import Clock
 from auv_cage_target.motions import SineMotion, make_motion
 from auv_ros.contract import CAGE_ACCEL_TOPIC, CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC
 from auv_ros.qos import CLOCK_QOS, LOOP_QOS
-from conftest import VENV_BIN
 
 CAGE = str(VENV_BIN / "cage")
 
@@ -36,11 +37,14 @@ class Probe:
         self.executor.add_node(self.node)
         self.odometry: list[Odometry] = []
         self.accel: list[AccelStamped] = []
-        self.node.create_subscription(Odometry, CAGE_ODOMETRY_TOPIC, self.odometry.append, LOOP_QOS)
+        self.node.create_subscription(
+            Odometry, CAGE_ODOMETRY_TOPIC, self.odometry.append, LOOP_QOS
+        )
         self.node.create_subscription(AccelStamped, CAGE_ACCEL_TOPIC, self.accel.append, LOOP_QOS)
 
-    def spin_until(self, condition: Callable[[], bool], timeout: float,
-                   proc: subprocess.Popen | None = None) -> bool:
+    def spin_until(
+        self, condition: Callable[[], bool], timeout: float, proc: subprocess.Popen | None = None
+    ) -> bool:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if condition():
@@ -68,20 +72,40 @@ def _seconds(stamp: Time) -> float:
 
 
 def _double(name: str, value: float) -> ParameterMsg:
-    return ParameterMsg(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
-                                                        double_value=float(value)))
+    return ParameterMsg(
+        name=name,
+        value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value)),
+    )
 
 
 def _integer(name: str, value: int) -> ParameterMsg:
-    return ParameterMsg(name=name, value=ParameterValue(type=ParameterType.PARAMETER_INTEGER,
-                                                        integer_value=int(value)))
+    return ParameterMsg(
+        name=name,
+        value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=int(value)),
+    )
 
 
 def test_real_time_sine_matches_sine_motion_at_the_stamps(ros_env, processes, probe):
-    proc = processes.start([CAGE, "--ros-args", "-p", "motion:=sine", "-p", "depth:=12.0",
-                            "-p", "heave_amplitude:=0.7", "-p", "heave_period:=5.0",
-                            "-p", "publish_rate_hz:=50.0"], env=ros_env)
-    assert probe.spin_until(lambda: len(probe.odometry) >= 25 and len(probe.accel) >= 25, 15.0, proc)
+    proc = processes.start(
+        [
+            CAGE,
+            "--ros-args",
+            "-p",
+            "motion:=sine",
+            "-p",
+            "depth:=12.0",
+            "-p",
+            "heave_amplitude:=0.7",
+            "-p",
+            "heave_period:=5.0",
+            "-p",
+            "publish_rate_hz:=50.0",
+        ],
+        env=ros_env,
+    )
+    assert probe.spin_until(
+        lambda: len(probe.odometry) >= 25 and len(probe.accel) >= 25, 15.0, proc
+    )
     expected = SineMotion(12.0, 0.7, 5.0)
     for message in probe.odometry:
         t = _seconds(message.header.stamp)
@@ -101,9 +125,25 @@ def test_real_time_sine_matches_sine_motion_at_the_stamps(ros_env, processes, pr
 
 def test_sim_time_one_sample_per_clock_message_with_its_stamp(ros_env, processes, probe):
     params = {"motion": "sea_state", "sea_state": 5, "seed": 3, "depth": 20.0}
-    proc = processes.start([CAGE, "--ros-args", "-p", "use_sim_time:=true", "-p", "motion:=sea_state",
-                            "-p", "sea_state:=5", "-p", "seed:=3", "-p", "depth:=20.0",
-                            "-p", "lookahead_steps:=0"], env=ros_env)
+    proc = processes.start(
+        [
+            CAGE,
+            "--ros-args",
+            "-p",
+            "use_sim_time:=true",
+            "-p",
+            "motion:=sea_state",
+            "-p",
+            "sea_state:=5",
+            "-p",
+            "seed:=3",
+            "-p",
+            "depth:=20.0",
+            "-p",
+            "lookahead_steps:=0",
+        ],
+        env=ros_env,
+    )
     clock = probe.node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
     # the node's own /clock subscription and its time source's
     assert probe.spin_until(lambda: clock.get_subscription_count() >= 2, 15.0, proc)
@@ -113,7 +153,9 @@ def test_sim_time_one_sample_per_clock_message_with_its_stamp(ros_env, processes
     ticks += [Time(sec=123, nanosec=456_789_000)]
     for n, tick in enumerate(ticks, start=1):  # lockstep, as the plant does
         clock.publish(Clock(clock=tick))
-        assert probe.spin_until(lambda: len(probe.odometry) >= n and len(probe.accel) >= n, 5.0, proc)
+        assert probe.spin_until(
+            lambda: len(probe.odometry) >= n and len(probe.accel) >= n, 5.0, proc
+        )
     probe.spin_until(lambda: False, 0.3)  # nothing more may arrive
     assert [(_seconds(m.header.stamp)) for m in probe.odometry] == [_seconds(t) for t in ticks]
     assert [(_seconds(m.header.stamp)) for m in probe.accel] == [_seconds(t) for t in ticks]
@@ -127,7 +169,9 @@ def test_sim_time_one_sample_per_clock_message_with_its_stamp(ros_env, processes
     assert max(depths) - min(depths) > 1e-3  # it does move
 
 
-def test_sim_time_lookahead_sends_the_next_step_once_the_clock_steps_evenly(ros_env, processes, probe):
+def test_sim_time_lookahead_sends_the_next_step_once_the_clock_steps_evenly(
+    ros_env, processes, probe
+):
     """lookahead_steps 1 (the default): after two equal clock steps h, /clock t also brings the
     sample of t + h, which is not sent again; a resend or an irregular step sends nothing ahead."""
     proc = processes.start([CAGE, "--ros-args", "-p", "use_sim_time:=true"], env=ros_env)
@@ -135,17 +179,41 @@ def test_sim_time_lookahead_sends_the_next_step_once_the_clock_steps_evenly(ros_
     assert probe.spin_until(lambda: clock.get_subscription_count() >= 2, 15.0, proc)
     time.sleep(0.2)
     ms = 1_000_000
-    ticks = [10 * ms, 20 * ms, 30 * ms, 40 * ms, 50 * ms, 60 * ms, 60 * ms, 70 * ms, 80 * ms, 123_456_789_000]
+    ticks = [
+        10 * ms,
+        20 * ms,
+        30 * ms,
+        40 * ms,
+        50 * ms,
+        60 * ms,
+        60 * ms,
+        70 * ms,
+        80 * ms,
+        123_456_789_000,
+    ]
     # what each tick must bring (ns), written out by hand from the rule above
-    answers = [[10 * ms], [20 * ms], [30 * ms, 40 * ms], [50 * ms], [60 * ms], [70 * ms],
-               [60 * ms], [70 * ms], [80 * ms, 90 * ms], [123_456_789_000]]
+    answers = [
+        [10 * ms],
+        [20 * ms],
+        [30 * ms, 40 * ms],
+        [50 * ms],
+        [60 * ms],
+        [70 * ms],
+        [60 * ms],
+        [70 * ms],
+        [80 * ms, 90 * ms],
+        [123_456_789_000],
+    ]
     expected: list[int] = []
     for tick, answer in zip(ticks, answers):
         clock.publish(Clock(clock=Time(sec=tick // 10**9, nanosec=tick % 10**9)))
         expected += answer
         # the sample ahead is there before the next /clock goes out
-        assert probe.spin_until(lambda: len(probe.odometry) >= len(expected) and len(probe.accel) >= len(expected),
-                                5.0, proc)
+        assert probe.spin_until(
+            lambda: len(probe.odometry) >= len(expected) and len(probe.accel) >= len(expected),
+            5.0,
+            proc,
+        )
     probe.spin_until(lambda: False, 0.3)  # nothing more may arrive
     stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in probe.odometry]
     assert stamps == expected
@@ -157,12 +225,15 @@ def test_sim_time_lookahead_sends_the_next_step_once_the_clock_steps_evenly(ros_
         assert message.twist.twist.linear.z == pytest.approx(float(sample.heave_rate), abs=1e-9)
 
 
-@pytest.mark.parametrize("args,name", [
-    (["-p", "heave_period:=-1.0"], "heave_period"),
-    (["-p", "depth:=10"], "depth"),  # an int for a double
-    (["-p", "sea_state:=1"], "sea_state"),
-    (["-p", "motion:=replay"], "replay_file"),  # a rule between parameters
-])
+@pytest.mark.parametrize(
+    "args,name",
+    [
+        (["-p", "heave_period:=-1.0"], "heave_period"),
+        (["-p", "depth:=10"], "depth"),  # an int for a double
+        (["-p", "sea_state:=1"], "sea_state"),
+        (["-p", "motion:=replay"], "replay_file"),  # a rule between parameters
+    ],
+)
 def test_bad_command_line_parameter_exits_non_zero_naming_it(ros_env, processes, args, name):
     proc = processes.start([CAGE, "--ros-args", *args], env=ros_env)
     output, _ = proc.communicate(timeout=20)
@@ -171,8 +242,19 @@ def test_bad_command_line_parameter_exits_non_zero_naming_it(ros_env, processes,
 
 
 def test_runtime_bad_value_is_rejected_and_good_value_applied(ros_env, processes, probe):
-    proc = processes.start([CAGE, "--ros-args", "-p", "motion:=sine", "-p", "heave_amplitude:=1.0",
-                            "-p", "publish_rate_hz:=50.0"], env=ros_env)
+    proc = processes.start(
+        [
+            CAGE,
+            "--ros-args",
+            "-p",
+            "motion:=sine",
+            "-p",
+            "heave_amplitude:=1.0",
+            "-p",
+            "publish_rate_hz:=50.0",
+        ],
+        env=ros_env,
+    )
     client = probe.node.create_client(SetParameters, "/cage_target/set_parameters")
     assert probe.spin_until(client.service_is_ready, 15.0, proc)
 

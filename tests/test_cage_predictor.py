@@ -7,10 +7,13 @@ arrived, and the loop applies the node's reference guard as the node does: hold 
 is no estimate or no sample arrived for ``reference_timeout``, capture afresh when it is back.
 RMS depth error over 30–90 s against the *true* cage.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import CONFIG_DIR
+from foreign_cage import DEPTH, ForeignSampler, RecordedHeave, SineHeave
 
 from auv_cage_target.motions import make_motion
 from auv_controllers.autopilot import DepthAutopilot
@@ -21,8 +24,6 @@ from auv_controllers.wave_models import fit_vector_autoregression
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import Plant, PlantSettings
-from conftest import CONFIG_DIR
-from foreign_cage import DEPTH, ForeignSampler, RecordedHeave, SineHeave
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
 DESIGN = load_settings(CONFIG_DIR / "autopilot.yaml")
@@ -31,11 +32,15 @@ REFERENCE_TIMEOUT = 2.0
 """s, the node's default reference_timeout (measured from the last *arrival*)."""
 
 
-def closed_loop(mode, heave, samples, settings=DESIGN, duration=90.0, window=(30.0, 90.0), estimator=None):
+def closed_loop(
+    mode, heave, samples, settings=DESIGN, duration=90.0, window=(30.0, 90.0), estimator=None
+):
     """RMS depth error over ``window`` (s), and the autopilot; ``closed_loop.held`` per step.
 
     ``estimator``: a cage estimator to use instead of the design's (benchmarks/cage_table.py's bound)."""
-    plant = Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, float(heave(np.array([0.0]))[0][0]))))
+    plant = Plant(
+        MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, float(heave(np.array([0.0]))[0][0])))
+    )
     autopilot = DepthAutopilot(MODEL, settings.with_changes(mode=mode))
     if estimator is not None:
         autopilot.reference_estimator = estimator
@@ -95,8 +100,9 @@ def test_an_irregularly_sampled_sine_is_identified_and_predicted():
 
 
 def test_out_of_order_delivery_gives_the_in_order_estimate():
-    samples = ForeignSampler(5.0, latency=0.3, latency_jitter=1.2, stamp_jitter=0.5, noise=0.02,
-                             seed=7).samples(SineHeave(), 70.0)
+    samples = ForeignSampler(
+        5.0, latency=0.3, latency_jitter=1.2, stamp_jitter=0.5, noise=0.02, seed=7
+    ).samples(SineHeave(), 70.0)
     stamps = [s[1] for s in samples]
     assert stamps != sorted(stamps)  # really out of order
     late, ordered = CagePredictor(), CagePredictor()
@@ -108,7 +114,9 @@ def test_out_of_order_delivery_gives_the_in_order_estimate():
     # the same record, fitted at other moments of its arrival: the same heave within 1 mm
     np.testing.assert_allclose(late.omegas, ordered.omegas, rtol=1e-3)
     now = samples[-1][0]
-    for a, b in zip(late.predict(now, np.linspace(0, 2, 5)), ordered.predict(now, np.linspace(0, 2, 5))):
+    for a, b in zip(
+        late.predict(now, np.linspace(0, 2, 5)), ordered.predict(now, np.linspace(0, 2, 5))
+    ):
         np.testing.assert_allclose(a, b, atol=1e-3)
     assert 0.6 < late.latency < 1.2  # 0.3 s + uniform [0, 1.2] s: mean 0.9 s
 
@@ -132,8 +140,10 @@ def test_a_non_finite_rate_is_a_depth_only_sample():
     for i, (ti, zi, vi) in enumerate(zip(t, z, v)):
         no_rate.update(int(ti * 1e9), zi, (np.nan, np.inf)[i % 2])
         depth_only.update(int(ti * 1e9), zi, vi)  # the rate given is never used
-    for a, b in zip(no_rate.predict(int(61e9), np.array([0.0, 1.0])),
-                    depth_only.predict(int(61e9), np.array([0.0, 1.0]))):
+    for a, b in zip(
+        no_rate.predict(int(61e9), np.array([0.0, 1.0])),
+        depth_only.predict(int(61e9), np.array([0.0, 1.0])),
+    ):
         np.testing.assert_array_equal(a, b)
 
 
@@ -146,9 +156,11 @@ def test_a_dense_record_on_time_is_the_latest_sample_estimate_bit_for_bit():
         now = stamp + 5_000_000
         a, b = predictor.at(now, 0.5), latest.at(now, 0.5)
         assert (float(a.depth), float(a.rate), float(a.acceleration)) == (
-            float(b.depth), float(b.rate), float(b.acceleration))
+            float(b.depth),
+            float(b.rate),
+            float(b.acceleration),
+        )
     assert predictor.dense and predictor.model is None
-
 
 
 def test_a_dense_record_delivered_a_step_or_two_late_stays_direct():
@@ -157,7 +169,9 @@ def test_a_dense_record_delivered_a_step_or_two_late_stays_direct():
     (which would make the node hold). A record that stays 100 ms late is no longer direct."""
     heave = SineHeave()
     predictor, latest = CagePredictor(), CageReferenceEstimator(0.05)
-    lags = np.random.default_rng(5).choice([0, 20_000_000, 40_000_000], size=500, p=[0.5, 0.3, 0.2])
+    lags = np.random.default_rng(5).choice(
+        [0, 20_000_000, 40_000_000], size=500, p=[0.5, 0.3, 0.2]
+    )
     lags[0] = 0  # (a first sample 40 ms late is judged late until the mean falls below 30 ms)
     for (_, stamp, depth, rate), lag in zip(ForeignSampler(50.0).samples(heave, 10.0), lags):
         predictor.update(stamp, depth, rate, received_ns=stamp + int(lag))
@@ -169,12 +183,15 @@ def test_a_dense_record_delivered_a_step_or_two_late_stays_direct():
         predictor.update(stamp, depth, rate, received_ns=stamp + 100_000_000)
     assert not predictor.dense and predictor.latency > 0.06
 
+
 def test_the_vector_autoregression_of_a_sine_is_its_rotation():
     """Depth and rate of a sine one grid step on are the previous pair rotated by ωΔ (closed
     form): z_k = cos(ωΔ)·z_{k−1} + sin(ωΔ)/ω·v_{k−1}, v_k = −ω·sin(ωΔ)·z_{k−1} + cos(ωΔ)·v_{k−1}."""
     step, w = 0.5, 2 * np.pi / 9.0
     t = np.arange(108) * step  # six whole periods: the record's mean is the sine's
-    coefficients = fit_vector_autoregression(DEPTH + np.sin(w * t + 0.3), w * np.cos(w * t + 0.3), 1, ridge=0.0)
+    coefficients = fit_vector_autoregression(
+        DEPTH + np.sin(w * t + 0.3), w * np.cos(w * t + 0.3), 1, ridge=0.0
+    )
     c, s = np.cos(w * step), np.sin(w * step)
     np.testing.assert_allclose(coefficients, [[c, -w * s], [s / w, c]], atol=1e-9)
 
@@ -183,8 +200,10 @@ def test_an_autoregressive_forecast_is_not_faded_from_a_stale_one():
     """While the AR model stays in use, a refit (new coefficients, the unused harmonic model's
     frequencies moved) starts no fade: the AR forecast is rebuilt from each new sample, and a fade
     would mix in the forecast of up to 2 s before (that fade doubled the reference's error here)."""
-    heave = RecordedHeave(make_motion({"motion": "sea_state", "depth": DEPTH, "sea_state": 4, "seed": 0},
-                                      "test"), 60.0)
+    heave = RecordedHeave(
+        make_motion({"motion": "sea_state", "depth": DEPTH, "sea_state": 4, "seed": 0}, "test"),
+        60.0,
+    )
     predictor, fades = CagePredictor(), []
     for arrival, stamp, depth, rate in ForeignSampler(2.0, latency=0.5).samples(heave, 60.0):
         kind, previous = predictor.kind, predictor.previous
@@ -195,10 +214,17 @@ def test_an_autoregressive_forecast_is_not_faded_from_a_stale_one():
     assert ("autoregressive", "autoregressive") not in fades, fades
 
 
-@pytest.mark.parametrize("kwargs, name", [
-    ({"measured": ("rate",)}, "measured"), ({"depth_noise": 0.0}, "depth_noise"),
-    ({"rate_noise": np.nan}, "rate_noise"), ({"window": -1.0}, "window"),
-    ({"refit_period": 0.0}, "refit_period"), ({"max_components": 0}, "max_components")])
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        ({"measured": ("rate",)}, "measured"),
+        ({"depth_noise": 0.0}, "depth_noise"),
+        ({"rate_noise": np.nan}, "rate_noise"),
+        ({"window": -1.0}, "window"),
+        ({"refit_period": 0.0}, "refit_period"),
+        ({"max_components": 0}, "max_components"),
+    ],
+)
 def test_bad_arguments_are_named(kwargs, name):
     with pytest.raises(ValueError, match=name):
         CagePredictor(**kwargs)
@@ -209,8 +235,12 @@ def test_the_design_file_chooses_the_estimator_and_names_bad_keys():
     assert isinstance(DepthAutopilot(MODEL, DESIGN).reference_estimator, CagePredictor)
     latest = settings_from_mapping({"cage": {"estimator": "latest"}}, "d.yaml")
     assert isinstance(DepthAutopilot(MODEL, latest).reference_estimator, CageReferenceEstimator)
-    for text, key in (({"estimator": "kalman"}, "cage.estimator"), ({"measured": ["rate"]}, "cage.measured"),
-                      ({"depth_noise": -1.0}, "cage.depth_noise"), ({"jitter": 1}, "cage.jitter")):
+    for text, key in (
+        ({"estimator": "kalman"}, "cage.estimator"),
+        ({"measured": ["rate"]}, "cage.measured"),
+        ({"depth_noise": -1.0}, "cage.depth_noise"),
+        ({"jitter": 1}, "cage.jitter"),
+    ):
         with pytest.raises(ConfigError, match=key):
             settings_from_mapping({"cage": text}, "d.yaml")
 
@@ -244,8 +274,16 @@ def test_jitter_drop_outs_and_duplicates_stay_bounded_and_beat_the_latest_sample
     they leave one 2.35 s gap between arrivals, longer than reference_timeout (2 s): the node
     holds, then captures the cage afresh, which is most of the error."""
     heave = SineHeave()
-    samples = ForeignSampler(2.0, latency=0.5, latency_jitter=0.6, stamp_jitter=0.3, noise=0.02, dropout=0.1,
-                             duplicate=0.1, seed=5).samples(heave, 95.0)
+    samples = ForeignSampler(
+        2.0,
+        latency=0.5,
+        latency_jitter=0.6,
+        stamp_jitter=0.3,
+        noise=0.02,
+        dropout=0.1,
+        duplicate=0.1,
+        seed=5,
+    ).samples(heave, 95.0)
     assert [s[1] for s in samples] != sorted(s[1] for s in samples)
     rms, _ = closed_loop("lq_servo", heave, samples)
     old, _ = closed_loop("lq_servo", heave, samples, DESIGN.with_changes(cage_estimator="latest"))
@@ -261,24 +299,34 @@ def test_twenty_hertz_on_time_within_one_and_a_half_times_the_own_cage(mode):
     assert rms <= 1.5 * own, (rms, own)
 
 
-@pytest.mark.parametrize("case", ["1 Hz, 1 s late, 5 cm, depth only", "sea state 4 at 2 Hz, 0.5 s late"])
+@pytest.mark.parametrize(
+    "case", ["1 Hz, 1 s late, 5 cm, depth only", "sea state 4 at 2 Hz, 0.5 s late"]
+)
 def test_far_better_than_the_latest_sample(case):
     """1 Hz, 1 s late, 5 cm, depth only: the target, ≤ 0.04 m. Sea state 4 at 2 Hz, 0.5 s
     late: the target, ≤ 1.5× the same record at 100 Hz on time (the own cage). Both an order
     of magnitude better than the latest-sample estimate on the same samples."""
     if case.startswith("1 Hz"):
         heave = SineHeave()
-        samples = ForeignSampler(1.0, latency=1.0, noise=0.05, depth_only=True).samples(heave, 95.0)
-        settings, old_settings = (DESIGN.with_changes(cage_measured=("depth",)),
-                                  DESIGN.with_changes(cage_estimator="latest"))
+        samples = ForeignSampler(1.0, latency=1.0, noise=0.05, depth_only=True).samples(
+            heave, 95.0
+        )
+        settings, old_settings = (
+            DESIGN.with_changes(cage_measured=("depth",)),
+            DESIGN.with_changes(cage_estimator="latest"),
+        )
         bound = 0.04
     else:
-        motion = make_motion({"motion": "sea_state", "depth": DEPTH, "sea_state": 4, "seed": 0}, "test")
+        motion = make_motion(
+            {"motion": "sea_state", "depth": DEPTH, "sea_state": 4, "seed": 0}, "test"
+        )
         heave = RecordedHeave(motion, 95.0)
         samples = ForeignSampler(2.0, latency=0.5).samples(heave, 95.0)
         settings, old_settings = DESIGN, DESIGN.with_changes(cage_estimator="latest")
         bound = 1.5 * closed_loop("lq_servo", heave, ForeignSampler(100.0).samples(heave, 95.0))[0]
-    if case.startswith("1 Hz"):  # the old estimator needs a rate: give it the sample-to-sample slope
+    if case.startswith(
+        "1 Hz"
+    ):  # the old estimator needs a rate: give it the sample-to-sample slope
         previous = {}
         patched = []
         for arrival, stamp, depth, _ in samples:
@@ -306,6 +354,8 @@ def test_silence_holds_then_the_cage_is_recaptured():
     held = closed_loop.held
     time = np.arange(held.size) * 0.01
     assert not held[(time > 30.0) & (time < last_before + REFERENCE_TIMEOUT - 0.02)].any()
-    assert held[(time > last_before + REFERENCE_TIMEOUT + 0.02) & (time < first_after - 0.02)].all()
+    assert held[
+        (time > last_before + REFERENCE_TIMEOUT + 0.02) & (time < first_after - 0.02)
+    ].all()
     assert not held[time > first_after + 0.02].any()
     assert rms <= 0.02, rms

@@ -1,4 +1,5 @@
 """The cage's sea-state physics without ROS: spectra, ship RAOs, tether, synthesis, parameters, CLI."""
+
 from __future__ import annotations
 
 import math
@@ -9,12 +10,26 @@ import yaml
 from conftest import CONFIG_DIR
 from scipy.signal import welch
 
-from auv_cage_target.motions import (DEFAULTS, PARAMETERS, FixedMotion, ReplayMotion, SineMotion,
-                                     StepMotion, make_motion, sea_conditions)
+from auv_cage_target.motions import (
+    DEFAULTS,
+    PARAMETERS,
+    FixedMotion,
+    ReplayMotion,
+    SineMotion,
+    StepMotion,
+    make_motion,
+    sea_conditions,
+)
 from auv_cage_target.sea_state import SeaConditions, SeaStateMotion, heave_statistics
 from auv_cage_target.ship import BoxHull, heave_pitch_rao, tip_heave_rao
-from auv_cage_target.spectrum import (SEA_STATES, encounter_frequency, jonswap,
-                                      jonswap_normalisation, orbital_decay, pierson_moskowitz)
+from auv_cage_target.spectrum import (
+    SEA_STATES,
+    encounter_frequency,
+    jonswap,
+    jonswap_normalisation,
+    orbital_decay,
+    pierson_moskowitz,
+)
 from auv_cage_target.tether import Tether
 from auv_dynamics.errors import ConfigError
 
@@ -45,11 +60,14 @@ def test_jonswap_keeps_hs_and_matches_dnv_normalisation(gamma):
     s = jonswap(omega, hs, t0, gamma)
     assert 4.0 * math.sqrt(np.trapezoid(s, omega)) == pytest.approx(hs, rel=2e-3)
     # DNV-RP-C205 §3.5.5: A_γ = 1 − 0.287 ln γ approximates our numerical normalisation
-    assert 1.0 / jonswap_normalisation(gamma) == pytest.approx(1.0 - 0.287 * math.log(gamma), rel=5e-3)
+    assert 1.0 / jonswap_normalisation(gamma) == pytest.approx(
+        1.0 - 0.287 * math.log(gamma), rel=5e-3
+    )
     # at the peak the JONSWAP is γ·A_γ times the ITTC
     wp = 2.0 * math.pi / t0
     assert float(jonswap(wp, hs, t0, gamma) / pierson_moskowitz(wp, hs, t0)) == pytest.approx(
-        gamma / jonswap_normalisation(gamma), rel=1e-9)
+        gamma / jonswap_normalisation(gamma), rel=1e-9
+    )
 
 
 @pytest.mark.parametrize("kind", ["ittc", "jonswap"])
@@ -75,7 +93,9 @@ def test_synthesised_elevation_has_the_spectrum_by_welch(kind):
 @pytest.mark.parametrize("sea_state,kind", [(2, "ittc"), (4, "ittc"), (5, "ittc"), (4, "jonswap")])
 def test_four_std_of_long_series_is_hs(sea_state, kind):
     hs, t0 = SEA_STATES[sea_state]
-    motion = SeaStateMotion(10.0, SeaConditions(hs, t0, spectrum=kind), components=300, seed=sea_state)
+    motion = SeaStateMotion(
+        10.0, SeaConditions(hs, t0, spectrum=kind), components=300, seed=sea_state
+    )
     z = motion.elevation(np.arange(0.0, 3 * 3600.0, 0.5))
     assert 4.0 * np.std(z) == pytest.approx(hs, rel=0.05)
     assert 4.0 * np.std(z) == pytest.approx(4.0 * math.sqrt(motion.wave_variance()), rel=0.01)
@@ -91,7 +111,9 @@ def _jensen_by_hand(omega: float, speed: float) -> tuple[float, float]:
     a = 2.0 * math.sin(k * alpha**2 * bc / 2.0) * math.exp(-k * alpha**2 * draft)
     kappa = math.exp(-k * draft)
     f = math.sqrt((1.0 - k * draft) ** 2 + (a**2 / (k * bc * alpha**3)) ** 2)
-    eta = 1.0 / math.sqrt((1.0 - 2.0 * k * draft * alpha**2) ** 2 + (a**2 / (k * bc * alpha**2)) ** 2)
+    eta = 1.0 / math.sqrt(
+        (1.0 - 2.0 * k * draft * alpha**2) ** 2 + (a**2 / (k * bc * alpha**2)) ** 2
+    )
     u = k * length / 2.0
     heave = eta * kappa * f * math.sin(u) / u
     pitch = eta * kappa * f * 24.0 / ((k * length) ** 2 * length) * (math.sin(u) - u * math.cos(u))
@@ -127,10 +149,13 @@ def test_long_waves_the_ship_and_the_tip_follow_the_surface():
 def test_tip_heave_is_heave_minus_lever_arm_times_pitch():
     omega = np.linspace(0.3, 1.5, 7)
     h3, h5 = heave_pitch_rao(omega, BoxHull(), 2.0, math.pi)
-    np.testing.assert_allclose(tip_heave_rao(omega, BoxHull(), 2.0, math.pi, -30.0), h3 + 30.0 * h5)
+    np.testing.assert_allclose(
+        tip_heave_rao(omega, BoxHull(), 2.0, math.pi, -30.0), h3 + 30.0 * h5
+    )
     # at a stern A-frame the pitch adds to the heave near the peak of SS4
     assert abs(complex(tip_heave_rao(0.7, BoxHull(), 0.0, math.pi, -33.75))) > 1.5 * abs(
-        complex(heave_pitch_rao(0.7, BoxHull())[0]))
+        complex(heave_pitch_rao(0.7, BoxHull())[0])
+    )
 
 
 def test_encounter_frequency():
@@ -160,8 +185,13 @@ def test_short_stiff_tether_transmits_the_full_heave():
 
 def test_soft_tether_resonates_with_the_closed_form_peak():
     # |Tr(ωn)| = √(1 + (2ζ)²)/(2ζ)
-    tether = Tether(length=2000.0, axial_stiffness=1.0e6, cage_mass=2000.0,
-                    added_mass_coefficient=0.5, damping_ratio=0.1)
+    tether = Tether(
+        length=2000.0,
+        axial_stiffness=1.0e6,
+        cage_mass=2000.0,
+        added_mass_coefficient=0.5,
+        damping_ratio=0.1,
+    )
     wn = math.sqrt(1.0e6 / 2000.0 / 3000.0)
     assert tether.natural_frequency == pytest.approx(wn)
     assert abs(complex(tether.transmissibility(wn))) == pytest.approx(math.sqrt(1 + 0.04) / 0.2)
@@ -191,7 +221,9 @@ def test_rate_and_acceleration_are_the_derivatives_of_depth():
     accel_fd = (plus.depth - 2 * mid.depth + minus.depth) / h**2
     scale = np.std(mid.heave_rate)
     assert np.max(np.abs(rate_fd - mid.heave_rate)) < 1e-5 * scale
-    assert np.max(np.abs(accel_fd - mid.heave_acceleration)) < 1e-3 * np.std(mid.heave_acceleration)
+    assert np.max(np.abs(accel_fd - mid.heave_acceleration)) < 1e-3 * np.std(
+        mid.heave_acceleration
+    )
 
 
 def test_seeded_reproducibility():
@@ -224,13 +256,17 @@ def test_series_is_not_periodic():
 
 def test_cage_keeps_ship_heave_at_depth_while_orbital_motion_decays():
     assert float(orbital_decay(2 * math.pi / 8.8, 10.0)) == pytest.approx(
-        math.exp(-(2 * math.pi / 8.8) ** 2 / G * 10.0))
+        math.exp(-((2 * math.pi / 8.8) ** 2) / G * 10.0)
+    )
     t = np.arange(0.0, 1800.0, 0.5)
     shallow = make_motion({"motion": "sea_state", "depth": 10.0, "tether_length": 10.0}, "test")
     deep = make_motion({"motion": "sea_state", "depth": 100.0, "tether_length": 100.0}, "test")
     std_shallow, std_deep = np.std(shallow.sample(t).depth), np.std(deep.sample(t).depth)
     assert std_deep == pytest.approx(std_shallow, rel=0.01)
-    orbital_10, orbital_100 = np.std(shallow.orbital_heave(t, 10.0)), np.std(shallow.orbital_heave(t, 100.0))
+    orbital_10, orbital_100 = (
+        np.std(shallow.orbital_heave(t, 10.0)),
+        np.std(shallow.orbital_heave(t, 100.0)),
+    )
     assert orbital_10 < 0.75 * np.std(shallow.elevation(t))
     assert orbital_100 < 0.05 * orbital_10
 
@@ -253,40 +289,56 @@ def test_spectral_statistics_agree_with_the_series():
 # ----------------------------------------------------------------------------- parameters
 def test_make_motion_builds_each_motion():
     assert make_motion({"motion": "fixed", "depth": 5.0}, "t") == FixedMotion(5.0)
-    assert make_motion({"motion": "step", "depth": 5.0, "step_size": 2.0, "step_time": 3.0},
-                       "t") == StepMotion(5.0, 2.0, 3.0)
-    assert make_motion({"motion": "sine", "depth": 5, "heave_amplitude": 1, "heave_period": 4},
-                       "t") == SineMotion(5.0, 1.0, 4.0)
-    given = make_motion({"motion": "sea_state", "sea_state": 0, "significant_wave_height": 2.5,
-                         "modal_period": 11.0}, "t")
+    assert make_motion(
+        {"motion": "step", "depth": 5.0, "step_size": 2.0, "step_time": 3.0}, "t"
+    ) == StepMotion(5.0, 2.0, 3.0)
+    assert make_motion(
+        {"motion": "sine", "depth": 5, "heave_amplitude": 1, "heave_period": 4}, "t"
+    ) == SineMotion(5.0, 1.0, 4.0)
+    given = make_motion(
+        {
+            "motion": "sea_state",
+            "sea_state": 0,
+            "significant_wave_height": 2.5,
+            "modal_period": 11.0,
+        },
+        "t",
+    )
     assert (given.conditions.significant_wave_height, given.conditions.modal_period) == (2.5, 11.0)
     table = make_motion({"motion": "sea_state", "sea_state": 3}, "t")
     assert (table.conditions.significant_wave_height, table.conditions.modal_period) == (0.88, 7.5)
     assert table.conditions.wave_heading == pytest.approx(math.pi)
 
 
-@pytest.mark.parametrize("params,key,fragment", [
-    ({"heave_period": -1.0}, "heave_period", "> 0"),
-    ({"heave_period": 0.0}, "heave_period", "> 0"),
-    ({"motion": "wobble"}, "motion", "one of"),
-    ({"sea_state": 1}, "sea_state", "one of"),
-    ({"sea_state": 4.0}, "sea_state", "integer"),
-    ({"spectrum": "bretschneider"}, "spectrum", "one of"),
-    ({"gamma": 0.5}, "gamma", ">= 1"),
-    ({"depth": float("nan")}, "depth", "finite"),
-    ({"depth": "deep"}, "depth", "number"),
-    ({"depth": True}, "depth", "number"),
-    ({"tether_length": 0.0}, "tether_length", "> 0"),
-    ({"cage_mass": -5.0}, "cage_mass", "> 0"),
-    ({"seed": -1}, "seed", "[0,"),
-    ({"n_components": 3}, "n_components", "[16,"),
-    ({"modal_period": 1.0}, "modal_period", ">= 2"),
-    ({"lever_arm": -100.0}, "lever_arm", "beyond the ship"),
-    ({"ship_draft": 20.0, "ship_beam": 10.0}, "ship_draft", "less than ship_beam"),
-    ({"motion": "replay"}, "replay_file", "needs a CSV"),
-    ({"motion": "replay", "replay_file": "/nonexistent/cage.csv"}, "replay_file", "cannot read"),
-    ({"publish_rate_hz": 0.0}, "publish_rate_hz", "> 0"),
-])
+@pytest.mark.parametrize(
+    "params,key,fragment",
+    [
+        ({"heave_period": -1.0}, "heave_period", "> 0"),
+        ({"heave_period": 0.0}, "heave_period", "> 0"),
+        ({"motion": "wobble"}, "motion", "one of"),
+        ({"sea_state": 1}, "sea_state", "one of"),
+        ({"sea_state": 4.0}, "sea_state", "integer"),
+        ({"spectrum": "bretschneider"}, "spectrum", "one of"),
+        ({"gamma": 0.5}, "gamma", ">= 1"),
+        ({"depth": float("nan")}, "depth", "finite"),
+        ({"depth": "deep"}, "depth", "number"),
+        ({"depth": True}, "depth", "number"),
+        ({"tether_length": 0.0}, "tether_length", "> 0"),
+        ({"cage_mass": -5.0}, "cage_mass", "> 0"),
+        ({"seed": -1}, "seed", "[0,"),
+        ({"n_components": 3}, "n_components", "[16,"),
+        ({"modal_period": 1.0}, "modal_period", ">= 2"),
+        ({"lever_arm": -100.0}, "lever_arm", "beyond the ship"),
+        ({"ship_draft": 20.0, "ship_beam": 10.0}, "ship_draft", "less than ship_beam"),
+        ({"motion": "replay"}, "replay_file", "needs a CSV"),
+        (
+            {"motion": "replay", "replay_file": "/nonexistent/cage.csv"},
+            "replay_file",
+            "cannot read",
+        ),
+        ({"publish_rate_hz": 0.0}, "publish_rate_hz", "> 0"),
+    ],
+)
 def test_bad_parameters_are_rejected_with_the_reason(params, key, fragment):
     with pytest.raises(ConfigError) as info:
         make_motion(params, "cage.yaml")
@@ -310,7 +362,9 @@ def test_replay_interpolates_with_consistent_derivatives(tmp_path):
     t = np.linspace(0.0, 20.0, 41)
     depth = 10.0 + 0.05 * t**2 - 0.002 * t**3  # a cubic: the not-a-knot spline is exact
     path = tmp_path / "record.csv"
-    path.write_text("time,depth\n" + "".join(f"{a!r},{b!r}\n" for a, b in zip(t.tolist(), depth.tolist())))
+    path.write_text(
+        "time,depth\n" + "".join(f"{a!r},{b!r}\n" for a, b in zip(t.tolist(), depth.tolist()))
+    )
     motion = make_motion({"motion": "replay", "replay_file": str(path)}, "test")
     assert isinstance(motion, ReplayMotion)
     tq = np.array([0.3, 7.77, 19.9])
@@ -324,12 +378,15 @@ def test_replay_interpolates_with_consistent_derivatives(tmp_path):
     assert (after.heave_rate, after.heave_acceleration) == (0.0, 0.0)
 
 
-@pytest.mark.parametrize("text,fragment", [
-    ("0,10\n1,11\n1,12\n", "increase strictly"),
-    ("0,10\nx,11\n", "line 2"),
-    ("0,10\n", "at least 2"),
-    ("speed,heading\n1,2\n2,3\n", "names no time"),
-])
+@pytest.mark.parametrize(
+    "text,fragment",
+    [
+        ("0,10\n1,11\n1,12\n", "increase strictly"),
+        ("0,10\nx,11\n", "line 2"),
+        ("0,10\n", "at least 2"),
+        ("speed,heading\n1,2\n2,3\n", "names no time"),
+    ],
+)
 def test_bad_replay_files_are_rejected(tmp_path, text, fragment):
     path = tmp_path / "bad.csv"
     path.write_text(text)
@@ -344,14 +401,29 @@ def test_auv_cage_writes_csv_and_png_that_replay(tmp_path):
     from auv_bringup.cli import main
 
     out = tmp_path / "out"
-    code = main(["cage", "--sea-state", "4", "--duration", "60", "--seed", "7", "--rate", "20",
-                 "--out", str(out)])
+    code = main(
+        [
+            "cage",
+            "--sea-state",
+            "4",
+            "--duration",
+            "60",
+            "--seed",
+            "7",
+            "--rate",
+            "20",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     data = np.loadtxt(out / "cage_heave.csv", delimiter=",", skiprows=1)
     header = (out / "cage_heave.csv").read_text().splitlines()[0]
     assert header == "time_s,depth_m,heave_rate_mps,heave_accel_mps2"
     assert data.shape == (1201, 4)
-    expected = make_motion({"motion": "sea_state", "sea_state": 4, "seed": 7}, "t").sample(data[:, 0])
+    expected = make_motion({"motion": "sea_state", "sea_state": 4, "seed": 7}, "t").sample(
+        data[:, 0]
+    )
     np.testing.assert_allclose(data[:, 1], expected.depth, rtol=1e-8)
     np.testing.assert_allclose(data[:, 2], expected.heave_rate, rtol=1e-6, atol=1e-9)
     assert (out / "cage_heave.png").stat().st_size > 10_000

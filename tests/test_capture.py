@@ -4,19 +4,20 @@ The criterion by construction (scripted inputs, the exact time it turns true), t
 issue's targets on the closed loop: 1 m / 8 s true within 40 s and stays true; 2 m / 8 s
 never true in any mode.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import CONFIG_DIR
 
-from auv_sim.simulation import Scenario, simulate
 from auv_cage_target.motions import SineMotion
 from auv_controllers.capture import CaptureCriterion, CaptureMonitor, capture_series
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
 from auv_dynamics.states import State
-from conftest import CONFIG_DIR
+from auv_sim.simulation import Scenario, simulate
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
 PROFILE = load_settings(CONFIG_DIR / "autopilot.yaml")
@@ -25,17 +26,34 @@ STEP = 0.01
 
 def scripted(monitor: CaptureMonitor, times: np.ndarray, **overrides):
     """Every condition met except what ``overrides`` sets per step (callables of t)."""
-    base = {"depth_error": lambda t: 0.05, "rate_error": lambda t: -0.05, "plane": lambda t: 0.1,
-            "cage_locked": lambda t: True, "cage_fresh": lambda t: True}
+    base = {
+        "depth_error": lambda t: 0.05,
+        "rate_error": lambda t: -0.05,
+        "plane": lambda t: 0.1,
+        "cage_locked": lambda t: True,
+        "cage_fresh": lambda t: True,
+    }
     base.update(overrides)
-    return [monitor.update(t, base["depth_error"](t), base["rate_error"](t), base["plane"](t), 0.4,
-                           base["cage_locked"](t), base["cage_fresh"](t)) for t in times]
+    return [
+        monitor.update(
+            t,
+            base["depth_error"](t),
+            base["rate_error"](t),
+            base["plane"](t),
+            0.4,
+            base["cage_locked"](t),
+            base["cage_fresh"](t),
+        )
+        for t in times
+    ]
 
 
 def test_turns_true_after_the_hold_and_false_at_once():
     times = np.round(np.arange(0.0, 30.0, STEP), 6)
     # depth error out of tolerance from 15 s to 15.5 s: false at once, the window restarts
-    status = scripted(CaptureMonitor(), times, depth_error=lambda t: 0.2 if 15.0 <= t < 15.5 else 0.05)
+    status = scripted(
+        CaptureMonitor(), times, depth_error=lambda t: 0.2 if 15.0 <= t < 15.5 else 0.05
+    )
     ready = np.array([s.ready for s in status])
     first = times[np.argmax(ready)]
     assert first == pytest.approx(10.0)
@@ -47,14 +65,17 @@ def test_turns_true_after_the_hold_and_false_at_once():
     assert status[int(round(5.0 / STEP))].reason == "holding"
 
 
-@pytest.mark.parametrize("override, reason", [
-    ({"rate_error": lambda t: 0.11}, "rate error +0.110 m/s beyond 0.100 m/s"),
-    ({"plane": lambda t: -0.4}, "plane at its limit"),
-    ({"plane": lambda t: 0.3995}, "plane at its limit"),
-    ({"cage_locked": lambda t: False}, "cage estimate not locked"),
-    ({"cage_fresh": lambda t: False}, "cage estimate stale"),
-    ({"depth_error": lambda t: float("nan")}, "depth error +nan m beyond 0.100 m"),
-])
+@pytest.mark.parametrize(
+    "override, reason",
+    [
+        ({"rate_error": lambda t: 0.11}, "rate error +0.110 m/s beyond 0.100 m/s"),
+        ({"plane": lambda t: -0.4}, "plane at its limit"),
+        ({"plane": lambda t: 0.3995}, "plane at its limit"),
+        ({"cage_locked": lambda t: False}, "cage estimate not locked"),
+        ({"cage_fresh": lambda t: False}, "cage estimate stale"),
+        ({"depth_error": lambda t: float("nan")}, "depth error +nan m beyond 0.100 m"),
+    ],
+)
 def test_each_condition_vetoes_it(override, reason):
     times = np.arange(0.0, 12.0, STEP)
     monitor = CaptureMonitor()
@@ -71,20 +92,32 @@ def test_bad_thresholds_are_refused_with_the_name():
         CaptureCriterion(hold=float("nan"))
 
 
-def closed_loop_capture(amplitude: float, modes: tuple[str, ...], duration: float = 50.0
-                        ) -> dict[str, np.ndarray]:
+def closed_loop_capture(
+    amplitude: float, modes: tuple[str, ...], duration: float = 50.0
+) -> dict[str, np.ndarray]:
     """The default design on the nonlinear vehicle with sensor noise, from 0.5 m off the cage."""
-    plant = PlantSettings(model_kind="nonlinear", noise_std=(0.002, 0.002, 0.02, 0.02),
-                          initial_state=(0.0, 0.0, 0.0, 9.5))
+    plant = PlantSettings(
+        model_kind="nonlinear",
+        noise_std=(0.002, 0.002, 0.02, 0.02),
+        initial_state=(0.0, 0.0, 0.0, 9.5),
+    )
     motion = SineMotion(10.0, amplitude, 8.0)
     ready = {}
     for mode in modes:
-        result = simulate(Scenario(MODEL, PROFILE.with_changes(mode=mode), motion, duration, plant=plant))
+        result = simulate(
+            Scenario(MODEL, PROFILE.with_changes(mode=mode), motion, duration, plant=plant)
+        )
         state = result.state
         depth_rate = state @ MODEL.A[State.Z]  # ż = A_z · x, the linear model's depth rate
         cage = motion.sample(result.time)
-        ready[mode] = capture_series(CaptureCriterion(), result.time, state[:, State.Z] - cage.depth,
-                                     depth_rate - cage.heave_rate, result.plane, MODEL.plane_limit)
+        ready[mode] = capture_series(
+            CaptureCriterion(),
+            result.time,
+            state[:, State.Z] - cage.depth,
+            depth_rate - cage.heave_rate,
+            result.plane,
+            MODEL.plane_limit,
+        )
         ready[mode + "_time"] = result.time
     return ready
 

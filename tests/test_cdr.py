@@ -1,5 +1,6 @@
 """Raw subscriptions decoded by rosbags (auv_ros.cdr): the same fields as rclpy's own
 deserialization, and bytes that do not decode reported, not raised."""
+
 from __future__ import annotations
 
 import math
@@ -42,10 +43,19 @@ def test_decoded_odometry_equals_rclpy_deserialization():
     for _ in range(20):
         raw = serialize_message(random_odometry(rng))
         ours, theirs = decode(raw), deserialize_message(raw, Odometry)
-        assert (ours.header.stamp.sec, ours.header.stamp.nanosec) == (theirs.header.stamp.sec, theirs.header.stamp.nanosec)
-        assert (ours.header.frame_id, ours.child_frame_id) == (theirs.header.frame_id, theirs.child_frame_id)
-        for a, b in ((ours.pose.pose.position, theirs.pose.pose.position), (ours.twist.twist.linear, theirs.twist.twist.linear),
-                     (ours.twist.twist.angular, theirs.twist.twist.angular)):
+        assert (ours.header.stamp.sec, ours.header.stamp.nanosec) == (
+            theirs.header.stamp.sec,
+            theirs.header.stamp.nanosec,
+        )
+        assert (ours.header.frame_id, ours.child_frame_id) == (
+            theirs.header.frame_id,
+            theirs.child_frame_id,
+        )
+        for a, b in (
+            (ours.pose.pose.position, theirs.pose.pose.position),
+            (ours.twist.twist.linear, theirs.twist.twist.linear),
+            (ours.twist.twist.angular, theirs.twist.twist.angular),
+        ):
             assert (a.x, a.y, a.z) == (b.x, b.y, b.z)
         o, q = ours.pose.pose.orientation, theirs.pose.pose.orientation
         assert (o.x, o.y, o.z, o.w) == (q.x, q.y, q.z, q.w)
@@ -83,7 +93,9 @@ def test_subscription_delivers_decoded_messages_and_reports_bad_bytes(node, ros_
     while len(received) + len(errors) < 3 and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
     assert [m.data for m in received] == [0.125, -0.25]
-    assert len(errors) == 1 and errors[0].startswith(f"{topic}: undecodable std_msgs/msg/Float64 (5 bytes)"), errors
+    assert len(errors) == 1 and errors[0].startswith(
+        f"{topic}: undecodable std_msgs/msg/Float64 (5 bytes)"
+    ), errors
 
 
 def test_undecodable_bytes_after_shutdown_are_dropped_silently(ros_env):
@@ -93,8 +105,9 @@ def test_undecodable_bytes_after_shutdown_are_dropped_silently(ros_env):
     rclpy.init(context=context)
     node = rclpy.create_node("cdr_shutdown_test", context=context)
     errors = []
-    subscription = create_decoded_subscription(node, Float64, "/cdr_test/late", errors.append, LOOP_QOS,
-                                               errors.append)
+    subscription = create_decoded_subscription(
+        node, Float64, "/cdr_test/late", errors.append, LOOP_QOS, errors.append
+    )
     subscription.callback(b"")
     assert len(errors) == 1 and "undecodable" in errors[0]  # while running: reported
     rclpy.try_shutdown(context=context)

@@ -1,9 +1,11 @@
 """Vehicle model, derivatives and integrators against the paper and against scipy."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import yaml
+from conftest import CONFIG_DIR
 from scipy.integrate import solve_ivp
 
 from auv_dynamics.dynamics import DivingParams, linear_derivative, nonlinear_derivative
@@ -13,7 +15,6 @@ from auv_dynamics.integrators import ZeroOrderHold, rk4_step
 from auv_dynamics.model import load_vehicle, vehicle_from_mapping
 from auv_dynamics.plant import Plant, PlantSettings
 from auv_dynamics.states import State
-from conftest import CONFIG_DIR
 
 VEHICLE = CONFIG_DIR / "vehicle.yaml"
 
@@ -31,10 +32,20 @@ def test_open_loop_poles_match_the_paper(model):
 
 
 def test_physical_coefficients_give_the_same_matrices(model):
-    coefficients = {"m": 24.8805 + 10.0, "Iyy": 721.9688 + 5.0, "M_qdot": 5.0, "M_wdot": -25.1773,
-                    "Z_qdot": -25.1773, "Z_wdot": 10.0, "M_q": -761.2897, "M_w": 254.8579,
-                    "Z_q": -348.9493 - 5.0 * (24.8805 + 10.0), "Z_w": -390.297,
-                    "restoring_moment": -20.8333, "M_delta": -472.6}
+    coefficients = {
+        "m": 24.8805 + 10.0,
+        "Iyy": 721.9688 + 5.0,
+        "M_qdot": 5.0,
+        "M_wdot": -25.1773,
+        "Z_qdot": -25.1773,
+        "Z_wdot": 10.0,
+        "M_q": -761.2897,
+        "M_w": 254.8579,
+        "Z_q": -348.9493 - 5.0 * (24.8805 + 10.0),
+        "Z_w": -390.297,
+        "restoring_moment": -20.8333,
+        "M_delta": -472.6,
+    }
     physical = vehicle_from_mapping({"forward_speed": 5.0, "coefficients": coefficients}, "test")
     np.testing.assert_allclose(physical.mass_matrix, model.mass_matrix, atol=1e-9)
     np.testing.assert_allclose(physical.system_matrix, model.system_matrix, atol=1e-9)
@@ -75,8 +86,14 @@ def test_zoh_matches_solve_ivp(model):
     x_ivp = x.copy()
     for k in range(200):
         x_zoh = zoh.advance(x_zoh, plane(k))
-        sol = solve_ivp(lambda t, y, u=plane(k): linear_derivative(t, y, u, params), (0.0, step), x_ivp,
-                        rtol=1e-12, atol=1e-12, method="DOP853")
+        sol = solve_ivp(
+            lambda t, y, u=plane(k): linear_derivative(t, y, u, params),
+            (0.0, step),
+            x_ivp,
+            rtol=1e-12,
+            atol=1e-12,
+            method="DOP853",
+        )
         x_ivp = sol.y[:, -1]
     np.testing.assert_allclose(x_zoh, x_ivp, atol=1e-6)
 
@@ -87,10 +104,17 @@ def test_nonlinear_rk4_matches_solve_ivp(model):
     x = x0.copy()
     for k in range(100):
         x = rk4_step(nonlinear_derivative, k * 0.01, x, 0.05, params, 0.01)
-    sol = solve_ivp(lambda t, y: nonlinear_derivative(t, y, 0.05, params), (0.0, 1.0), x0, rtol=1e-11,
-                    atol=1e-12)
+    sol = solve_ivp(
+        lambda t, y: nonlinear_derivative(t, y, 0.05, params),
+        (0.0, 1.0),
+        x0,
+        rtol=1e-11,
+        atol=1e-12,
+    )
     np.testing.assert_allclose(x, sol.y[:, -1], atol=1e-6)
-    x_lin = solve_ivp(lambda t, y: linear_derivative(t, y, 0.05, params), (0.0, 1.0), x0, rtol=1e-11).y[:, -1]
+    x_lin = solve_ivp(
+        lambda t, y: linear_derivative(t, y, 0.05, params), (0.0, 1.0), x0, rtol=1e-11
+    ).y[:, -1]
     assert abs(x_lin[State.Z] - x[State.Z]) > 1e-3  # and the nonlinear terms are really there
 
 
@@ -114,7 +138,9 @@ def test_noise_is_seeded_and_per_run(model):
     single = Plant(model, PlantSettings(noise_std=settings.noise_std, noise_seed=4, run_index=2))
     for _ in range(1500):  # across a chunk boundary
         np.testing.assert_array_equal(batch.measure()[2], single.measure())
-    assert np.std(np.array([Plant(model, settings).measure() for _ in range(1)])[..., State.Z]) >= 0.0
+    assert (
+        np.std(np.array([Plant(model, settings).measure() for _ in range(1)])[..., State.Z]) >= 0.0
+    )
 
 
 def test_step_einsum_gives_a_batch_row_the_single_vehicle_result_bit_for_bit():
@@ -125,14 +151,19 @@ def test_step_einsum_gives_a_batch_row_the_single_vehicle_result_bit_for_bit():
     matrix, weights = rng.standard_normal((4, 4)), rng.standard_normal(4)
     per_run = rng.standard_normal((500, 4, 4))
     for vectors in (rng.standard_normal((500, 4)), rng.standard_normal((500, 6))[:, :4]):
-        batches = (("...j,ij->...i", lambda v, i: (v, matrix)), ("...j,j->...", lambda v, i: (v, weights)),
-                   ("...ij,...j->...i", lambda v, i: (per_run if i is None else per_run[i], v)))
+        batches = (
+            ("...j,ij->...i", lambda v, i: (v, matrix)),
+            ("...j,j->...", lambda v, i: (v, weights)),
+            ("...ij,...j->...i", lambda v, i: (per_run if i is None else per_run[i], v)),
+        )
         for subscripts, operands in batches:
             batch = einsum(subscripts, *operands(vectors, None))
             for i in (0, 17, 499):
                 single = einsum(subscripts, *operands(np.array(vectors[i]), i))
                 np.testing.assert_array_equal(batch[i], single)
-    np.testing.assert_allclose(einsum("...j,ij->...i", vectors, matrix), vectors @ matrix.T, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        einsum("...j,ij->...i", vectors, matrix), vectors @ matrix.T, rtol=1e-12, atol=1e-12
+    )
 
 
 def _write(tmp_path, data, name="vehicle.yaml"):
@@ -145,16 +176,28 @@ def _base():
     return yaml.safe_load(VEHICLE.read_text())
 
 
-@pytest.mark.parametrize("edit, key, words", [
-    (lambda d: d.pop("mass_matrix"), "mass_matrix", "missing"),
-    (lambda d: d.update(system_matrix=[[1.0, 2.0]]), "system_matrix", "shape"),
-    (lambda d: d.update(input_matrix=[float("nan"), 0.0, 0.0, 0.0]), "input_matrix", "finite"),
-    (lambda d: d.update(mass_matrix=[[1.0, 0, 0, 0], [0, 1.0, 0, 0], [2.0, 0, 0, 0], [0, 0, 0, 1.0]]),
-     "mass_matrix", "singular"),
-    (lambda d: d.update(input_matrix=[0.0, 0.0, 0.0, 0.0]), "input_matrix", "not controllable"),
-    (lambda d: d.update(forward_speed=-1.0), "forward_speed", "> 0"),
-    (lambda d: d.update(plane_limit="big"), "plane_limit", "number"),
-])
+@pytest.mark.parametrize(
+    "edit, key, words",
+    [
+        (lambda d: d.pop("mass_matrix"), "mass_matrix", "missing"),
+        (lambda d: d.update(system_matrix=[[1.0, 2.0]]), "system_matrix", "shape"),
+        (lambda d: d.update(input_matrix=[float("nan"), 0.0, 0.0, 0.0]), "input_matrix", "finite"),
+        (
+            lambda d: d.update(
+                mass_matrix=[[1.0, 0, 0, 0], [0, 1.0, 0, 0], [2.0, 0, 0, 0], [0, 0, 0, 1.0]]
+            ),
+            "mass_matrix",
+            "singular",
+        ),
+        (
+            lambda d: d.update(input_matrix=[0.0, 0.0, 0.0, 0.0]),
+            "input_matrix",
+            "not controllable",
+        ),
+        (lambda d: d.update(forward_speed=-1.0), "forward_speed", "> 0"),
+        (lambda d: d.update(plane_limit="big"), "plane_limit", "number"),
+    ],
+)
 def test_bad_vehicle_files_name_file_key_and_problem(tmp_path, edit, key, words):
     data = _base()
     edit(data)

@@ -1,13 +1,17 @@
 """The README is a front door and every relative link in it and in the manual resolves."""
+
 from __future__ import annotations
 
 import re
 
 import pytest
-
 from conftest import REPO
 
-PAGES = [REPO / "README.md", REPO / "benchmarks" / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+PAGES = [
+    REPO / "README.md",
+    REPO / "benchmarks" / "README.md",
+    *sorted((REPO / "docs").glob("*.md")),
+]
 LINK = re.compile(r"\[[^\]]*\]\(([^)\s]+)\)")
 
 

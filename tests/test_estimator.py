@@ -1,9 +1,11 @@
 """The Kalman filter and disturbance rejection of the depth autopilot (ROS-free)."""
+
 from __future__ import annotations
 
 import control
 import numpy as np
 import pytest
+from conftest import CONFIG_DIR
 
 from auv_cage_target.motions import FixedMotion, SineMotion
 from auv_controllers.autopilot import DepthAutopilot
@@ -14,7 +16,6 @@ from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import Plant, PlantSettings
 from auv_dynamics.states import State
 from auv_sim.simulation import Scenario, simulate
-from conftest import CONFIG_DIR
 
 NOISE = (0.002, 0.002, 0.02, 0.02)
 PARTIAL = ("q", "theta", "z")
@@ -84,6 +85,7 @@ def test_estimates_w_and_disturbance_open_loop_batch(model):
     plant.params.disturbance[:, State.Q] = d[:, 0]
     plant.params.disturbance[:, State.W] = d[:, 1]
     from auv_dynamics.integrators import ZeroOrderHold
+
     plant._zoh = ZeroOrderHold.from_params(plant.params, plant.settings.step)
     est = DivingEstimator(model, PARTIAL, BOTH, NOISE)
     plane = np.zeros(3)
@@ -111,9 +113,16 @@ def test_full_measurement_without_disturbance_is_the_paper(model, settings):
 @pytest.mark.parametrize("mode", ["lq_servo", "smc"])
 def test_disturbance_steady_state_partial_sensing_with_noise(model, settings, mode):
     """Residual buoyancy + trim, w unmeasured, sensor noise, nonlinear plant: |mean error| ≤ 0.02 m."""
-    plant = PlantSettings(model_kind="nonlinear", noise_std=NOISE, heave_force=50.0, pitch_moment=20.0,
-                          initial_state=(0.0, 0.0, 0.0, 10.0))
-    paper = simulate(Scenario(model, settings.with_changes(mode=mode), FixedMotion(10.0), 60.0, plant))
+    plant = PlantSettings(
+        model_kind="nonlinear",
+        noise_std=NOISE,
+        heave_force=50.0,
+        pitch_moment=20.0,
+        initial_state=(0.0, 0.0, 0.0, 10.0),
+    )
+    paper = simulate(
+        Scenario(model, settings.with_changes(mode=mode), FixedMotion(10.0), 60.0, plant)
+    )
     tuned = settings.with_changes(mode=mode, measured_states=PARTIAL, disturbances=BOTH)
     result = simulate(Scenario(model, tuned, FixedMotion(10.0), 60.0, plant))
     late = result.time >= 40.0
@@ -127,7 +136,9 @@ def test_disturbance_steady_state_partial_sensing_with_noise(model, settings, mo
 def test_estimator_does_not_wind_up_at_the_plane_limit(model, settings):
     """A disturbance larger than the planes can hold: d̂ stays bounded by the clamp, plane at the limit."""
     tuned = settings.with_changes(measured_states=PARTIAL, disturbances=BOTH)
-    plant = PlantSettings(pitch_moment=400.0, initial_state=(0.0, 0.0, 0.0, 10.0))  # needs 0.85 rad
+    plant = PlantSettings(
+        pitch_moment=400.0, initial_state=(0.0, 0.0, 0.0, 10.0)
+    )  # needs 0.85 rad
     result = simulate(Scenario(model, tuned, FixedMotion(10.0), 20.0, plant))
     assert np.all(np.abs(result.plane) <= model.plane_limit)
     ap = DepthAutopilot(model, tuned)

@@ -9,6 +9,7 @@ scripts (TypeScript) run in node on hand-made events against closed-form answers
 Client tests skip where the machine has no ``node``; they fail where it has one but
 ``make setup`` did not install ``tests/node_modules``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,14 +33,27 @@ from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Nodetype
 
-from auv_bringup.cmd_foxglove import DEFAULT_PORT, LOOPBACK, add_arguments, bind_address, check_arguments
-from auv_bringup.launcher import foxglove_command
+from auv_bringup.cmd_foxglove import (
+    DEFAULT_PORT,
+    LOOPBACK,
+    add_arguments,
+    bind_address,
+    check_arguments,
+)
 from auv_bringup.launcher import add_arguments as launch_arguments
+from auv_bringup.launcher import foxglove_command
 from auv_bringup.tools.foxglove_bridge import SubscriberCount, ros2msg_schema, served
-from auv_bringup.tools.foxglove_layout import (CAPTURE_READY_TOPIC, DEPTH_ERROR_TOPIC, PLANE_LIMITS_TOPIC,
-                                               LayoutSettings, build_layout, layout_json, settings_from_config)
-from auv_ros.contract import AUTOPILOT_NODE, TOPIC_TYPES
+from auv_bringup.tools.foxglove_layout import (
+    CAPTURE_READY_TOPIC,
+    DEPTH_ERROR_TOPIC,
+    PLANE_LIMITS_TOPIC,
+    LayoutSettings,
+    build_layout,
+    layout_json,
+    settings_from_config,
+)
 from auv_dynamics.model import load_vehicle
+from auv_ros.contract import AUTOPILOT_NODE, TOPIC_TYPES
 
 TESTS = Path(__file__).resolve().parent
 CLIENT = TESTS / "foxglove_client" / "client.js"
@@ -48,8 +62,11 @@ NODE = shutil.which("node")
 SHARE = Path(sys.prefix) / "share"
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 LAYOUT_FILE = CONFIG_DIR / "foxglove_layout.json"
-SERVED_TYPES = {**TOPIC_TYPES, f"/{AUTOPILOT_NODE}/state_estimate": "nav_msgs/msg/Odometry",
-                CAPTURE_READY_TOPIC: "std_msgs/msg/Bool"}
+SERVED_TYPES = {
+    **TOPIC_TYPES,
+    f"/{AUTOPILOT_NODE}/state_estimate": "nav_msgs/msg/Odometry",
+    CAPTURE_READY_TOPIC: "std_msgs/msg/Bool",
+}
 """The types the layout's topics carry."""
 
 
@@ -57,8 +74,9 @@ def need_client() -> str:
     """``node``, with the pinned client installed; skip without node, fail without the install."""
     if NODE is None:
         pytest.skip("no node on this machine (Foxglove's reference client runs in node)")
-    assert (TESTS / "node_modules" / ".installed").exists(), \
+    assert (TESTS / "node_modules" / ".installed").exists(), (
         "tests/node_modules is missing: run `make setup` (npm ci of tests/package-lock.json)"
+    )
     return NODE
 
 
@@ -67,7 +85,11 @@ def test_bridge_binds_loopback_unless_exposed():
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     default = parser.parse_args([])
-    assert (default.port, bind_address(default.expose)) == (DEFAULT_PORT, LOOPBACK) == (8765, "127.0.0.1")
+    assert (
+        (default.port, bind_address(default.expose))
+        == (DEFAULT_PORT, LOOPBACK)
+        == (8765, "127.0.0.1")
+    )
     assert bind_address(parser.parse_args(["--expose"]).expose) == "0.0.0.0"
     assert bind_address(parser.parse_args(["--expose", "192.0.2.7"]).expose) == "192.0.2.7"
     with pytest.raises(ValueError, match="--port: 70000"):
@@ -83,7 +105,12 @@ def test_launch_starts_the_bridge_on_request():
     assert parser.parse_args(["--foxglove"]).foxglove == 8765
     assert parser.parse_args(["--foxglove", "9001"]).foxglove == 9001
     command = foxglove_command(9001, sim_time=True)
-    assert command[0].endswith("/bin/auv") and command[1:] == ["foxglove", "--port", "9001", "--use-sim-time"]
+    assert command[0].endswith("/bin/auv") and command[1:] == [
+        "foxglove",
+        "--port",
+        "9001",
+        "--use-sim-time",
+    ]
     assert foxglove_command(8765, sim_time=False)[1:] == ["foxglove", "--port", "8765"]
 
 
@@ -109,8 +136,23 @@ def test_subscriber_count_follows_the_clients():
     assert counts.changed() and counts.wanted() == set()
 
 
-PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
-              "uint32", "int64", "uint64", "string", "wstring"}
+PRIMITIVES = {
+    "bool",
+    "byte",
+    "char",
+    "float32",
+    "float64",
+    "int8",
+    "uint8",
+    "int16",
+    "uint16",
+    "int32",
+    "uint32",
+    "int64",
+    "uint64",
+    "string",
+    "wstring",
+}
 
 
 def msg_fields(msgtype: str) -> list[tuple[str, str]]:
@@ -130,7 +172,7 @@ def qualified(ftype: str, package: str) -> tuple[str, str | None]:
     if base in PRIMITIVES:
         return ftype, None
     full = base if "/" in base else f"{package}/{base}"
-    return full + ftype[len(base):], full
+    return full + ftype[len(base) :], full
 
 
 def msg_dependencies(msgtype: str) -> set[str]:
@@ -147,8 +189,15 @@ def msg_dependencies(msgtype: str) -> set[str]:
     return found
 
 
-@pytest.mark.parametrize("msgtype", ["nav_msgs/msg/Odometry", "diagnostic_msgs/msg/DiagnosticArray",
-                                     "std_msgs/msg/Float64", "geometry_msgs/msg/AccelStamped"])
+@pytest.mark.parametrize(
+    "msgtype",
+    [
+        "nav_msgs/msg/Odometry",
+        "diagnostic_msgs/msg/DiagnosticArray",
+        "std_msgs/msg/Float64",
+        "geometry_msgs/msg/AccelStamped",
+    ],
+)
 def test_schema_is_the_msg_text_with_every_dependency(msgtype):
     blocks = ros2msg_schema(TYPESTORE, msgtype).decode().split("=" * 80 + "\n")
     first = [tuple(line.split()[:2]) for line in blocks[0].splitlines() if line.strip()]
@@ -160,13 +209,16 @@ def test_schema_is_the_msg_text_with_every_dependency(msgtype):
 
 # ----------------------------------------------------------------------- layout --
 def test_layout_file_is_the_one_built_from_the_config():
-    assert LAYOUT_FILE.read_text() == layout_json(settings_from_config(CONFIG_DIR)), \
+    assert LAYOUT_FILE.read_text() == layout_json(settings_from_config(CONFIG_DIR)), (
         "src/auv_bringup/config/foxglove_layout.json is stale: auv foxglove --write-layout src/auv_bringup/config/foxglove_layout.json"
+    )
 
 
 def test_layout_plane_limit_is_the_autopilot_limit(tmp_path):
     vehicle = load_vehicle(CONFIG_DIR / "vehicle.yaml")
-    params = yaml.safe_load((CONFIG_DIR / "depth_autopilot.yaml").read_text())[AUTOPILOT_NODE]["ros__parameters"]
+    params = yaml.safe_load((CONFIG_DIR / "depth_autopilot.yaml").read_text())[AUTOPILOT_NODE][
+        "ros__parameters"
+    ]
     expected = min(vehicle.plane_limit, params["plane_limit"])
     gauge = json.loads(LAYOUT_FILE.read_text())["configById"]["Gauge!plane"]
     assert (gauge["minValue"], gauge["maxValue"]) == (-expected, expected) == (-0.4, 0.4)
@@ -174,11 +226,15 @@ def test_layout_plane_limit_is_the_autopilot_limit(tmp_path):
     config = tmp_path / "config"
     shutil.copytree(CONFIG_DIR, config)
     text = (config / "depth_autopilot.yaml").read_text()
-    text = text.replace("plane_limit: 0.4 ", "plane_limit: 0.3 ").replace("depth_offset: 0.0 ", "depth_offset: -1.5 ")
+    text = text.replace("plane_limit: 0.4 ", "plane_limit: 0.3 ").replace(
+        "depth_offset: 0.0 ", "depth_offset: -1.5 "
+    )
     (config / "depth_autopilot.yaml").write_text(text)
     assert settings_from_config(config) == LayoutSettings(plane_limit=0.3, depth_offset=-1.5)
     plane = build_layout(settings_from_config(config))["configById"]["Plot!plane"]
-    assert plane["minYValue"] == pytest.approx(-0.345) and plane["maxYValue"] == pytest.approx(0.345)
+    assert plane["minYValue"] == pytest.approx(-0.345) and plane["maxYValue"] == pytest.approx(
+        0.345
+    )
 
 
 def layout_paths(layout: dict) -> list[str]:
@@ -198,7 +254,9 @@ def field_type(msgtype: str, fields: list[str]) -> str:
         if kind == Nodetype.NAME:
             msgtype = detail
         else:
-            assert kind == Nodetype.BASE and i == len(fields) - 1, f"{name} of {msgtype} is not a leaf"
+            assert kind == Nodetype.BASE and i == len(fields) - 1, (
+                f"{name} of {msgtype} is not a leaf"
+            )
             return detail[0]
     raise AssertionError(f"{'.'.join(fields)} of {msgtype} is a message, not a value")
 
@@ -206,7 +264,9 @@ def field_type(msgtype: str, fields: list[str]) -> str:
 def test_layout_paths_are_numeric_fields_of_the_topics():
     layout = json.loads(LAYOUT_FILE.read_text())
     scripts = {DEPTH_ERROR_TOPIC, PLANE_LIMITS_TOPIC}
-    ros_paths = [p for p in layout_paths(layout) if not any(p.startswith(s + ".") for s in scripts)]
+    ros_paths = [
+        p for p in layout_paths(layout) if not any(p.startswith(s + ".") for s in scripts)
+    ]
     assert len(ros_paths) == 4
     for path in ros_paths:
         topic, *fields = path.split(".")
@@ -217,16 +277,24 @@ def test_layout_paths_are_numeric_fields_of_the_topics():
 
 def run_script(source: str, events: list[dict]) -> dict:
     """The user script ``source`` run in node on ``events`` (tests/foxglove_client/run_script.js)."""
-    done = subprocess.run([need_client(), str(RUN_SCRIPT)], input=json.dumps({"source": source, "events": events}),
-                          capture_output=True, text=True, timeout=60, cwd=TESTS)
+    done = subprocess.run(
+        [need_client(), str(RUN_SCRIPT)],
+        input=json.dumps({"source": source, "events": events}),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=TESTS,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     return json.loads(done.stdout)
 
 
 def odometry(t_ns: int, z: float) -> dict:
     sec, nanosec = divmod(t_ns, 1_000_000_000)
-    return {"header": {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": "odom_ned"},
-            "pose": {"pose": {"position": {"x": 0.0, "y": 0.0, "z": z}}}}
+    return {
+        "header": {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": "odom_ned"},
+        "pose": {"pose": {"position": {"x": 0.0, "y": 0.0, "z": z}}},
+    }
 
 
 def test_depth_error_script_pairs_the_samples_of_one_stamp():
@@ -236,14 +304,20 @@ def test_depth_error_script_pairs_the_samples_of_one_stamp():
     vehicle = {t: 10.0 + 0.3 * k for k, t in enumerate(stamps)}
     cage = {t: 11.0 - 0.1 * k for k, t in enumerate(stamps)}
     # arrival order of a recorded lockstep run: the cage's sample sent ahead comes first
-    events = [{"topic": "/cage/odometry", "message": odometry(stamps[0], cage[stamps[0]])},
-              {"topic": "/auv/odometry", "message": odometry(stamps[0], vehicle[stamps[0]])}]
+    events = [
+        {"topic": "/cage/odometry", "message": odometry(stamps[0], cage[stamps[0]])},
+        {"topic": "/auv/odometry", "message": odometry(stamps[0], vehicle[stamps[0]])},
+    ]
     for previous, t in zip(stamps, stamps[1:]):
-        events += [{"topic": "/cage/odometry", "message": odometry(t, cage[t])},
-                   {"topic": "/auv/odometry", "message": odometry(t, vehicle[t])}]
+        events += [
+            {"topic": "/cage/odometry", "message": odometry(t, cage[t])},
+            {"topic": "/auv/odometry", "message": odometry(t, vehicle[t])},
+        ]
     events.insert(3, events.pop(2))  # ... and once the vehicle before the cage
     out = run_script(source, events)
-    assert out["inputs"] == ["/auv/odometry", "/cage/odometry"] and out["output"] == DEPTH_ERROR_TOPIC
+    assert (
+        out["inputs"] == ["/auv/odometry", "/cage/odometry"] and out["output"] == DEPTH_ERROR_TOPIC
+    )
     results = [r for r in out["results"] if r is not None]
     assert len(results) == len(stamps) == len(out["results"]) // 2
     for result, t in zip(results, stamps):
@@ -254,9 +328,13 @@ def test_depth_error_script_pairs_the_samples_of_one_stamp():
 
 
 def test_plane_limits_script_draws_the_limits():
-    source = build_layout(LayoutSettings(plane_limit=0.3, depth_offset=0.0))["userNodes"]["plane_limits"]["sourceCode"]
+    source = build_layout(LayoutSettings(plane_limit=0.3, depth_offset=0.0))["userNodes"][
+        "plane_limits"
+    ]["sourceCode"]
     values = [0.0, 0.1, -0.3, 0.3, 0.2999]
-    out = run_script(source, [{"topic": "/auv/plane_angle_cmd", "message": {"data": v}} for v in values])
+    out = run_script(
+        source, [{"topic": "/auv/plane_angle_cmd", "message": {"data": v}} for v in values]
+    )
     assert out["output"] == PLANE_LIMITS_TOPIC
     assert [r["delta_rad"] for r in out["results"]] == values
     assert {(r["lower_rad"], r["upper_rad"]) for r in out["results"]} == {(-0.3, 0.3)}
@@ -273,11 +351,31 @@ def test_reference_client_sees_the_lockstep_run(ros_env, tmp_path, processes):
     bag, truth_file = tmp_path / "bag", tmp_path / "truth.csv"
     # the plant waits for 3 readers of /auv/odometry: the autopilot, the recorder and the bridge,
     # which subscribes once the client does: the client then sees the run from step 0
-    launch = processes.watch([AUV, "launch", "--sim-time", "--duration", f"{DURATION:g}", "--record", str(bag),
-                              "--foxglove", "0", *SINE_1M_8S, "-p", f"auv_plant.truth_log:={truth_file}",
-                              "-p", "auv_plant.min_subscribers:=3"], ros_env)
-    url = launch.wait_for(r"\[foxglove\] Foxglove bridge listening on (ws://127\.0\.0\.1:\d+) \(sim time\)").group(1)
-    client = processes.watch([node, str(CLIENT), url, "/auv/odometry", "/cage/odometry"], ros_env, cwd=TESTS)
+    launch = processes.watch(
+        [
+            AUV,
+            "launch",
+            "--sim-time",
+            "--duration",
+            f"{DURATION:g}",
+            "--record",
+            str(bag),
+            "--foxglove",
+            "0",
+            *SINE_1M_8S,
+            "-p",
+            f"auv_plant.truth_log:={truth_file}",
+            "-p",
+            "auv_plant.min_subscribers:=3",
+        ],
+        ros_env,
+    )
+    url = launch.wait_for(
+        r"\[foxglove\] Foxglove bridge listening on (ws://127\.0\.0\.1:\d+) \(sim time\)"
+    ).group(1)
+    client = processes.watch(
+        [node, str(CLIENT), url, "/auv/odometry", "/cage/odometry"], ros_env, cwd=TESTS
+    )
     client.wait_for(r'"event":"subscribed"')
     code, output = launch.finish()
     assert code == 0, output[-3000:]
@@ -288,10 +386,16 @@ def test_reference_client_sees_the_lockstep_run(ros_env, tmp_path, processes):
     assert summary["event"] == "summary" and summary["errors"] == [], client_output[-2000:]
 
     # channels: every contract topic, CDR with its ros2msg schema
-    advertised = {c["topic"]: c for e in events if e["event"] == "advertised" for c in e["channels"]}
+    advertised = {
+        c["topic"]: c for e in events if e["event"] == "advertised" for c in e["channels"]
+    }
     for topic, msgtype in SERVED_TYPES.items():
-        assert advertised[topic] == {"topic": topic, "encoding": "cdr", "schemaName": msgtype,
-                                     "schemaEncoding": "ros2msg"}, topic
+        assert advertised[topic] == {
+            "topic": topic,
+            "encoding": "cdr",
+            "schemaName": msgtype,
+            "schemaEncoding": "ros2msg",
+        }, topic
     info = summary["serverInfo"]
     assert info["capabilities"] == ["time"] and info["supportedEncodings"] == ["cdr"]
     # the bridge subscribed to what the client watches, and to nothing else
@@ -299,34 +403,48 @@ def test_reference_client_sees_the_lockstep_run(ros_env, tmp_path, processes):
     assert subscribed == {"/auv/odometry", "/cage/odometry"}
 
     # the bag (auv bag record): rosbag2 in MCAP, each topic CDR with the ros2msg schema the bridge serves
-    assert yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"][
-        "storage_identifier"] == "mcap"
+    assert (
+        yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"][
+            "storage_identifier"
+        ]
+        == "mcap"
+    )
     with AnyReader([bag]) as reader:
         for connection in reader.connections:
             if connection.topic in advertised:
                 assert connection.ext.serialization_format == "cdr"
                 assert connection.msgdef.format == MessageDefinitionFormat.MSG
-                assert connection.msgdef.data.encode() == ros2msg_schema(TYPESTORE, connection.msgtype)
+                assert connection.msgdef.data.encode() == ros2msg_schema(
+                    TYPESTORE, connection.msgtype
+                )
     truth = np.loadtxt(truth_file, delimiter=",", skiprows=1, ndmin=2)
     recorded = read_bag(bag)
     for topic in ("/auv/odometry", "/cage/odometry"):
         got = summary["received"][topic]
         stamps = np.asarray(got["stamp_ns"], dtype=np.int64)
         depth = dict(zip(stamps.tolist(), got["z"]))  # the plant re-sends step 0 until answered
-        in_bag = {m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec: m.pose.pose.position.z
-                  for _, m in recorded[topic]}
+        in_bag = {
+            m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec: m.pose.pose.position.z
+            for _, m in recorded[topic]
+        }
         assert depth == in_bag, topic  # the same stamps and bit-equal depths
         log = np.asarray(got["log_ns"], dtype=np.int64)
         assert log.min() >= 0 and log.max() <= DURATION * 1e9  # log time = sim time (/clock)
         if topic == "/auv/odometry":
-            assert len(depth) == int(DURATION * 100)  # steps 0 … 999 (the step at end_time is not sent)
-            truth_depth = dict(zip(np.round(truth[:, 0] * 1e9).astype(np.int64).tolist(), truth[:, 4]))
+            assert len(depth) == int(
+                DURATION * 100
+            )  # steps 0 … 999 (the step at end_time is not sent)
+            truth_depth = dict(
+                zip(np.round(truth[:, 0] * 1e9).astype(np.int64).tolist(), truth[:, 4])
+            )
             assert all(depth[t] == truth_depth[t] for t in depth)  # noise-free: odometry = truth
         else:
             assert len(depth) == int(DURATION * 100) + 1
             t_s = np.asarray(sorted(depth)) * 1e-9
             expected = 10.0 + 1.0 * np.sin(2.0 * np.pi * t_s / 8.0)  # the cage's sine, closed form
-            np.testing.assert_allclose([depth[t] for t in sorted(depth)], expected, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(
+                [depth[t] for t in sorted(depth)], expected, rtol=0, atol=1e-12
+            )
     times = np.asarray(summary["times"], dtype=np.int64)
     assert len(times) > 0 and np.all(np.diff(times) >= 0) and 0 < times[-1] <= DURATION * 1e9
     assert math.isclose(times[-1], (DURATION - 0.01) * 1e9, abs_tol=0.5e9)
@@ -347,9 +465,13 @@ def test_real_time_bridge_logs_wall_time(ros_env, processes):
     """Without sim time: no time capability, and each message's log time is the wall clock at receipt."""
     node = need_client()
     launch = processes.watch([AUV, "launch", "--foxglove", "0", *SINE_1M_8S], ros_env)
-    url = launch.wait_for(r"\[foxglove\] Foxglove bridge listening on (ws://127\.0\.0\.1:\d+)$").group(1)
+    url = launch.wait_for(
+        r"\[foxglove\] Foxglove bridge listening on (ws://127\.0\.0\.1:\d+)$"
+    ).group(1)
     before_ns = time.time_ns()
-    client = processes.watch([node, str(CLIENT), url, "/auv/odometry", "/cage/odometry"], ros_env, cwd=TESTS)
+    client = processes.watch(
+        [node, str(CLIENT), url, "/auv/odometry", "/cage/odometry"], ros_env, cwd=TESTS
+    )
     client.wait_for(r'"event":"received"')  # 100 messages on each topic, then stop the graph
     launch.send_signal(signal.SIGINT)
     code, output = launch.finish()

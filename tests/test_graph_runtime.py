@@ -1,5 +1,6 @@
 """The graph at run time: bumpless mode switch through the parameter service, runner
 shutdown (Ctrl-C / SIGTERM / --duration) and dead-node handling."""
+
 from __future__ import annotations
 
 import os
@@ -11,11 +12,11 @@ import time
 import numpy as np
 import pytest
 import yaml
-
-from auv_bringup.launcher import NODE_STOP
 from conftest import CONFIG_DIR, VENV_BIN
 from events import file_rows, wait_until
 from ros_client import GraphClient
+
+from auv_bringup.launcher import NODE_STOP
 
 AUV = str(VENV_BIN / "auv")
 
@@ -27,10 +28,27 @@ def test_runtime_mode_switch_is_bumpless(ros_env, tmp_path, processes):
     truth_vehicle.write_text(yaml.safe_dump(vehicle))
     truth = tmp_path / "truth.csv"
     # no --duration: the graph runs until stopped, however fast the lockstep loop goes
-    launch = processes.watch([AUV, "launch", "--sim-time", "--mode", "lq_servo",
-                              "-p", f"auv_plant.truth_log:={truth}", "-p", f"auv_plant.vehicle_file:={truth_vehicle}",
-                              "-p", "cage_target.motion:=sine", "-p", "auv_plant.initial_depth:=10.0"], ros_env)
-    wait_until(lambda: file_rows(truth) > 1000, f"1000 rows in {truth.name}")  # tracking, capture done
+    launch = processes.watch(
+        [
+            AUV,
+            "launch",
+            "--sim-time",
+            "--mode",
+            "lq_servo",
+            "-p",
+            f"auv_plant.truth_log:={truth}",
+            "-p",
+            f"auv_plant.vehicle_file:={truth_vehicle}",
+            "-p",
+            "cage_target.motion:=sine",
+            "-p",
+            "auv_plant.initial_depth:=10.0",
+        ],
+        ros_env,
+    )
+    wait_until(
+        lambda: file_rows(truth) > 1000, f"1000 rows in {truth.name}"
+    )  # tracking, capture done
     with GraphClient(int(ros_env["ROS_DOMAIN_ID"])) as client:
         ok, reason = client.set_parameter("depth_autopilot", "mode", "smc")
         assert ok, reason
@@ -38,14 +56,18 @@ def test_runtime_mode_switch_is_bumpless(ros_env, tmp_path, processes):
         bad, reason = client.set_parameter("depth_autopilot", "mode", "pid")
         assert not bad and "mode must be one of" in reason
     launch.wait_for(re.escape("applied ['mode']; mode smc"))
-    wait_until(lambda: file_rows(truth) > switched + 500, "5 s after the switch")  # the blend is 1 s
+    wait_until(
+        lambda: file_rows(truth) > switched + 500, "5 s after the switch"
+    )  # the blend is 1 s
     launch.send_signal(signal.SIGINT)
     code, output = launch.finish()
     assert code == 0, output[-3000:]
     lines = truth.read_text().splitlines()[1:]
     plane = np.array([float(line.split(",")[5]) for line in lines if line.count(",") == 5])
     assert len(plane) > switched + 500
-    assert np.abs(np.diff(plane)).max() <= 1.0 * 0.01 + 1e-12  # never more than one rate-limit step
+    assert (
+        np.abs(np.diff(plane)).max() <= 1.0 * 0.01 + 1e-12
+    )  # never more than one rate-limit step
 
 
 NODES = ("auv_plant", "depth_autopilot", "cage_target")
@@ -68,7 +90,9 @@ def test_runner_stops_cleanly_on_signal(ros_env, processes, signum):
     sent = time.monotonic()
     os.kill(launch.pid, signum)
     code, output = launch.finish()
-    assert time.monotonic() - sent < NODE_STOP[1] + 1.0  # the runner's SIGKILL bound, and its shm clean
+    assert (
+        time.monotonic() - sent < NODE_STOP[1] + 1.0
+    )  # the runner's SIGKILL bound, and its shm clean
     assert code == 0, output[-2000:]
     wait_until(lambda: not [pid for pid in children if _alive(pid)], "every node reaped")
 
@@ -81,27 +105,42 @@ def test_runner_reports_a_dead_node(ros_env, processes):
     killed = time.monotonic()
     os.kill(victims[0], signal.SIGKILL)
     code, output = launch.finish()
-    assert time.monotonic() - killed < 2.0 + NODE_STOP[1] + 1.0  # reported at once, the others stopped
+    assert (
+        time.monotonic() - killed < 2.0 + NODE_STOP[1] + 1.0
+    )  # reported at once, the others stopped
     assert code == 1
     assert "node 'cage_target' died (killed by SIGKILL)" in output
     assert not [pid for pid in others if _alive(pid)]
 
 
 def test_runner_duration_and_bad_config(ros_env, tmp_path):
-    result = subprocess.run([AUV, "launch", "--duration", "4"], env=ros_env, capture_output=True, text=True,
-                            timeout=60)
+    result = subprocess.run(
+        [AUV, "launch", "--duration", "4"], env=ros_env, capture_output=True, text=True, timeout=60
+    )
     assert result.returncode == 0, result.stdout[-2000:]
     assert "duration 4.0 s reached" in result.stdout
     config = tmp_path / "config"
     config.mkdir()
-    for name in ("graph.yaml", "plant.yaml", "depth_autopilot.yaml", "cage.yaml", "autopilot.yaml", "autopilot_paper.yaml"):
+    for name in (
+        "graph.yaml",
+        "plant.yaml",
+        "depth_autopilot.yaml",
+        "cage.yaml",
+        "autopilot.yaml",
+        "autopilot_paper.yaml",
+    ):
         (config / name).write_text((CONFIG_DIR / name).read_text())
     vehicle = yaml.safe_load((CONFIG_DIR / "vehicle.yaml").read_text())
     vehicle["system_matrix"][0][0] = "fast"
     (config / "vehicle.yaml").write_text(yaml.safe_dump(vehicle))
     started = time.monotonic()
-    result = subprocess.run([AUV, "launch", "--config-dir", str(config)], env=ros_env, capture_output=True,
-                            text=True, timeout=60)
+    result = subprocess.run(
+        [AUV, "launch", "--config-dir", str(config)],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode != 0
     assert "vehicle.yaml" in result.stderr and "'system_matrix'" in result.stderr
     assert "started" not in result.stdout  # no node was started
@@ -136,15 +175,22 @@ def test_real_time_plant_catches_up_after_a_stall(processes, ros_env):
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    plant = processes.start([AUV, "run", "auv_dynamics", "plant", "--ros-args", "-p", "rate_hz:=100.0"], ros_env)
+    plant = processes.start(
+        [AUV, "run", "auv_dynamics", "plant", "--ros-args", "-p", "rate_hz:=100.0"], ros_env
+    )
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
     received: list[tuple[int, float]] = []
     try:
         node = rclpy.create_node("test_stall_listener", context=context)
-        node.create_subscription(Odometry, "/auv/odometry", lambda m: received.append(
-            (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, time.time())),
-            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        node.create_subscription(
+            Odometry,
+            "/auv/odometry",
+            lambda m: received.append(
+                (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, time.time())
+            ),
+            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
+        )
         executor = rclpy.executors.SingleThreadedExecutor(context=context)
         executor.add_node(node)
 
@@ -168,7 +214,11 @@ def test_real_time_plant_catches_up_after_a_stall(processes, ros_env):
     stamps = np.array([s for s, _ in received], dtype=np.int64)
     lag = np.array([a - s * 1e-9 for s, a in received])
     steps = np.diff(stamps)
-    assert np.all(steps == 10_000_000), f"stamp steps {sorted(set(steps.tolist()))[:5]} ns: a step was lost"
-    print(f"stall: {len(stamps)} steps, max arrival lag {lag.max():.3f} s, final lag {lag[-20:].mean() * 1e3:.1f} ms")
+    assert np.all(steps == 10_000_000), (
+        f"stamp steps {sorted(set(steps.tolist()))[:5]} ns: a step was lost"
+    )
+    print(
+        f"stall: {len(stamps)} steps, max arrival lag {lag.max():.3f} s, final lag {lag[-20:].mean() * 1e3:.1f} ms"
+    )
     assert lag.max() > 0.2  # the stalled steps went out late, at once
     assert abs(np.median(lag[-20:])) < 0.05  # and the plant is back on the wall clock

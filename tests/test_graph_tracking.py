@@ -7,10 +7,13 @@ scenario to 1e-9: that carries every offline figure over to the graph. One run c
 sensor noise with a seed: equal to the offline run, so the noisy graph is deterministic.
 The SMC sine is the session's recorded run (conftest ``recorded_graph``).
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import CONFIG_DIR
+from graphutil import NOISE, NOISE_SEED, launch, noise_args
 
 from auv_bringup.references import parse_reference
 from auv_cage_target.motions import FixedMotion, SineMotion
@@ -18,8 +21,6 @@ from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
 from auv_sim.simulation import Scenario, simulate
-from conftest import CONFIG_DIR
-from graphutil import NOISE, NOISE_SEED, launch, noise_args
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
 SETTINGS = load_settings(CONFIG_DIR / "autopilot.yaml")
@@ -27,16 +28,38 @@ DURATION = 30.0
 
 
 def sine_args(amplitude: float, period: float) -> list[str]:
-    return ["-p", "cage_target.motion:=sine", "-p", "cage_target.depth:=10.0",
-            "-p", f"cage_target.heave_amplitude:={amplitude}", "-p", f"cage_target.heave_period:={period}",
-            "-p", "auv_plant.initial_depth:=10.0"]
+    return [
+        "-p",
+        "cage_target.motion:=sine",
+        "-p",
+        "cage_target.depth:=10.0",
+        "-p",
+        f"cage_target.heave_amplitude:={amplitude}",
+        "-p",
+        f"cage_target.heave_period:={period}",
+        "-p",
+        "auv_plant.initial_depth:=10.0",
+    ]
 
 
 def sea_state_args(sea_state: int) -> tuple[list[str], object, float]:
     motion, start_depth = parse_reference(f"sea_state:{sea_state}", 10.0, 0)
-    return (["-p", "cage_target.motion:=sea_state", "-p", f"cage_target.sea_state:={sea_state}",
-             "-p", "cage_target.depth:=10.0", "-p", "cage_target.seed:=0",
-             "-p", f"auv_plant.initial_depth:={start_depth!r}"], motion, start_depth)
+    return (
+        [
+            "-p",
+            "cage_target.motion:=sea_state",
+            "-p",
+            f"cage_target.sea_state:={sea_state}",
+            "-p",
+            "cage_target.depth:=10.0",
+            "-p",
+            "cage_target.seed:=0",
+            "-p",
+            f"auv_plant.initial_depth:={start_depth!r}",
+        ],
+        motion,
+        start_depth,
+    )
 
 
 def scenario(name: str):
@@ -44,23 +67,43 @@ def scenario(name: str):
     if name == "sine_2m_8s":  # beyond the planes' authority: limits, governor, feasible reference
         return sine_args(2.0, 8.0), SineMotion(10.0, 2.0, 8.0), 10.0, False
     if name == "step_10m":
-        return (["-p", "cage_target.motion:=fixed", "-p", "cage_target.depth:=10.0",
-                 "-p", "auv_plant.initial_depth:=0.0"], FixedMotion(10.0), 0.0, False)
+        return (
+            [
+                "-p",
+                "cage_target.motion:=fixed",
+                "-p",
+                "cage_target.depth:=10.0",
+                "-p",
+                "auv_plant.initial_depth:=0.0",
+            ],
+            FixedMotion(10.0),
+            0.0,
+            False,
+        )
     args, motion, start = sea_state_args(4)  # with seeded sensor noise
     return args + noise_args(), motion, start, True
 
 
-@pytest.mark.parametrize("name, mode", [("sine_2m_8s", "lq_servo"), ("step_10m", "smc"),
-                                        ("sea_state_4_noisy", "lq_servo")])
+@pytest.mark.parametrize(
+    "name, mode",
+    [("sine_2m_8s", "lq_servo"), ("step_10m", "smc"), ("sea_state_4_noisy", "lq_servo")],
+)
 def test_graph_equals_the_offline_simulation(ros_env, tmp_path, name, mode):
     args, motion, start_depth, noisy = scenario(name)
-    run = launch(ros_env, tmp_path, "--sim-time", "--duration", f"{DURATION:g}", "--mode", mode, *args)
+    run = launch(
+        ros_env, tmp_path, "--sim-time", "--duration", f"{DURATION:g}", "--mode", mode, *args
+    )
     assert run.returncode == 0, run.output[-3000:]
-    t, depth, plane = run.truth[:, 0], run.truth[:, 4], run.truth[:, 5]
+    t, plane = run.truth[:, 0], run.truth[:, 5]
     assert len(t) == int(DURATION * 100) + 1 and t[-1] == pytest.approx(DURATION)
-    plant = PlantSettings(initial_state=(0.0, 0.0, 0.0, start_depth),
-                          noise_std=NOISE if noisy else (0.0,) * 4, noise_seed=NOISE_SEED if noisy else 0)
-    reference = simulate(Scenario(MODEL, SETTINGS.with_changes(mode=mode), motion, DURATION, plant=plant))
+    plant = PlantSettings(
+        initial_state=(0.0, 0.0, 0.0, start_depth),
+        noise_std=NOISE if noisy else (0.0,) * 4,
+        noise_seed=NOISE_SEED if noisy else 0,
+    )
+    reference = simulate(
+        Scenario(MODEL, SETTINGS.with_changes(mode=mode), motion, DURATION, plant=plant)
+    )
     np.testing.assert_allclose(run.truth[:, 1:5], reference.state, atol=1e-9, rtol=0)
     # the truth log's delta is the plane held over the step ending at t; offline, the command at t
     assert plane[0] == 0.0
@@ -71,7 +114,14 @@ def test_recorded_smc_run_equals_the_offline_simulation(recorded_graph):
     """The session's recorded 60 s SMC run on the 1 m / 8 s sine (its bag serves the tool tests)."""
     truth = recorded_graph.run.truth
     assert len(truth) == 6001
-    reference = simulate(Scenario(MODEL, SETTINGS.with_changes(mode="smc"), SineMotion(10.0, 1.0, 8.0), 60.0,
-                                  plant=PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0))))
+    reference = simulate(
+        Scenario(
+            MODEL,
+            SETTINGS.with_changes(mode="smc"),
+            SineMotion(10.0, 1.0, 8.0),
+            60.0,
+            plant=PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)),
+        )
+    )
     np.testing.assert_allclose(truth[:, 1:5], reference.state, atol=1e-9, rtol=0)
     np.testing.assert_allclose(truth[1:, 5], reference.plane[:-1], atol=1e-9, rtol=0)

@@ -11,6 +11,7 @@ import math
 from dataclasses import replace
 
 import pytest
+from conftest import CONFIG_DIR
 
 from auv_controllers.autopilot import AutopilotOutput, DepthAutopilot
 from auv_controllers.guards import (
@@ -22,7 +23,6 @@ from auv_controllers.guards import (
 from auv_controllers.settings import AutopilotSettings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import OdometryFields, fields_from_state
-from conftest import CONFIG_DIR
 
 MS = 1_000_000
 """ns per ms."""
@@ -295,4 +295,6 @@ def test_capture_ready_after_the_hold_false_at_once_on_cage_loss_and_failsafe():
     run(g, 1530, 3000)  # the cage back: captured afresh, true again after a full hold
     assert out.captures == [True, False, True]
     g.watchdog(3600 * MS)  # last odometry at 2990 ms: 610 ms > input_timeout
-    assert out.captures == [True, False, True, False] and g.capture.reason == "failsafe: no odometry"
+    assert (
+        out.captures == [True, False, True, False] and g.capture.reason == "failsafe: no odometry"
+    )

@@ -5,6 +5,7 @@ Independent expectations: the period of the sine the samples were made from; the
 sea-state cage of auv_cage_target (a broadband heave, which must *not* count as
 periodic); the ramp and hold times in closed form.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -34,10 +35,15 @@ def feed(estimator, depth_of_time, duration, start=0.0, noise=0.0, seed=0, step=
 @pytest.mark.parametrize("period", [4.0, 8.0, 11.3, 17.0])
 def test_sine_period_found_within_a_tenth_of_a_percent(period):
     estimator = HeavePeriodEstimator()
-    estimates = feed(estimator, lambda t: 10.0 + 0.5 * np.sin(2 * np.pi * t / period + 0.3), 150.0, noise=0.02)
+    estimates = feed(
+        estimator, lambda t: 10.0 + 0.5 * np.sin(2 * np.pi * t / period + 0.3), 150.0, noise=0.02
+    )
     first_periodic = next(t for t, e in estimates if e.periodic)
     # the first fit spanning MIN_CYCLES periods, and the one after it agreeing
-    assert first_periodic <= max(HeavePeriodEstimator.MIN_SPAN, HeavePeriodEstimator.MIN_CYCLES * period) + 20.5
+    assert (
+        first_periodic
+        <= max(HeavePeriodEstimator.MIN_SPAN, HeavePeriodEstimator.MIN_CYCLES * period) + 20.5
+    )
     assert abs(estimator.period - period) / period < 1e-3
     assert estimator.latest.amplitude == pytest.approx(0.5, rel=0.02)
     assert estimator.latest.explained > 0.99
@@ -57,25 +63,33 @@ def test_sea_state_cage_is_not_periodic(sea_state):
     explains < 0.85 of it (short early windows can look sinusoidal: the agreement of two
     fits and the cycle count reject them)."""
     for seed in (0, 1, 2):
-        motion = make_motion({"motion": "sea_state", "depth": 10.0, "sea_state": sea_state, "seed": seed},
-                             "test")
+        motion = make_motion(
+            {"motion": "sea_state", "depth": 10.0, "sea_state": sea_state, "seed": seed}, "test"
+        )
         estimator = HeavePeriodEstimator()
         estimates = feed(estimator, lambda t: np.asarray(motion.sample(t).depth), 600.0, step=0.1)
         assert len(estimates) >= 50
         assert not any(e.periodic for _, e in estimates), (sea_state, seed)
         full = [e.explained for t, e in estimates if t >= estimator.window]
-        assert max(full) < estimator.min_explained  # over full windows even the candidate test fails
+        assert (
+            max(full) < estimator.min_explained
+        )  # over full windows even the candidate test fails
 
 
 def test_small_or_flat_heave_has_no_period_and_bad_samples_are_ignored():
     estimator = HeavePeriodEstimator()
     feed(estimator, lambda t: 10.0 + 0.01 * np.sin(2 * np.pi * t / 8.0), 80.0)
-    assert estimator.latest is not None and not estimator.latest.periodic  # 1 cm < min_amplitude 5 cm
+    assert (
+        estimator.latest is not None and not estimator.latest.periodic
+    )  # 1 cm < min_amplitude 5 cm
     assert estimator.period is None
     flat = HeavePeriodEstimator()
     feed(flat, lambda t: 10.0, 80.0)
     assert flat.period is None
-    assert flat.update(81 * 10**9, float("nan")) is None and flat.update(82 * 10**9, float("inf")) is None
+    assert (
+        flat.update(81 * 10**9, float("nan")) is None
+        and flat.update(82 * 10**9, float("inf")) is None
+    )
 
 
 def test_time_going_back_starts_over():
@@ -103,7 +117,9 @@ def test_engagement_ramps_in_and_out_in_the_stated_times():
     out = [float(engagement.update(False, np.zeros(()), step)) for _ in range(300)]
     assert out[int(internal_model.DISENGAGE_TIME / step / 2) - 1] == pytest.approx(0.5, abs=1e-9)
     assert out[-1] == 0.0
-    assert np.all(np.abs(np.diff(levels + out)) <= step / internal_model.DISENGAGE_TIME + 1e-12)  # no jump
+    assert np.all(
+        np.abs(np.diff(levels + out)) <= step / internal_model.DISENGAGE_TIME + 1e-12
+    )  # no jump
 
 
 def test_sustained_saturation_drops_the_internal_model_for_the_hold_time():
@@ -112,7 +128,9 @@ def test_sustained_saturation_drops_the_internal_model_for_the_hold_time():
     for _ in range(1000):  # fully engaged
         engagement.update(True, np.zeros(()), step)
     # saturated all the time: EMA 1 − e^(−t/τ) passes SATURATION_LIMIT after −τ·ln(1 − limit)
-    expected = -internal_model.SATURATION_TIME_CONSTANT * np.log(1 - internal_model.SATURATION_LIMIT)
+    expected = -internal_model.SATURATION_TIME_CONSTANT * np.log(
+        1 - internal_model.SATURATION_LIMIT
+    )
     k = 0
     while engagement.dropped == 0:
         engagement.update(True, np.ones((), bool), step)
@@ -188,13 +206,19 @@ def test_the_coarse_to_fine_search_finds_the_full_grid_peak():
         grid = estimator.frequencies
         power = lombscargle(times - times[0], depths, grid, normalize=True, floating_mean=True)
         peak = int(np.argmax(power))
-        left, centre, right = power[peak - 1:peak + 2]
-        omega = grid[peak] + 0.5 * (left - right) / (left - 2 * centre + right) * (grid[1] - grid[0])
+        left, centre, right = power[peak - 1 : peak + 2]
+        omega = grid[peak] + 0.5 * (left - right) / (left - 2 * centre + right) * (
+            grid[1] - grid[0]
+        )
         return 2 * np.pi / omega
 
-    records = [lambda t, p=p: 10.0 + 0.5 * np.sin(2 * np.pi * t / p) for p in (3.4, 8.0, 13.7, 29.0)]
+    records = [
+        lambda t, p=p: 10.0 + 0.5 * np.sin(2 * np.pi * t / p) for p in (3.4, 8.0, 13.7, 29.0)
+    ]
     for sea_state in (3, 5):
-        motion = make_motion({"motion": "sea_state", "depth": 10.0, "sea_state": sea_state, "seed": 1}, "test")
+        motion = make_motion(
+            {"motion": "sea_state", "depth": 10.0, "sea_state": sea_state, "seed": 1}, "test"
+        )
         records.append(lambda t, m=motion: np.asarray(m.sample(t).depth))
     for depth_of_time in records:
         estimator = HeavePeriodEstimator(update_interval=1e9)  # fill the window, fit once by hand

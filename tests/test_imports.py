@@ -5,6 +5,7 @@ The graph is read from the source with ``ast`` (no import needed): an edge A →
 inside a function are of the optional heavy modules of :data:`LAZY_ALLOWED`; the only
 ``importlib.import_module`` calls are those of :data:`BY_NAME`.
 """
+
 from __future__ import annotations
 
 import ast
@@ -19,7 +20,14 @@ from conftest import CONFIG_DIR, REPO
 
 from auv_ros.paths import CONFIG_ENV, default_config_dir
 
-PACKAGES = ["auv_ros", "auv_dynamics", "auv_controllers", "auv_cage_target", "auv_sim", "auv_bringup"]
+PACKAGES = [
+    "auv_ros",
+    "auv_dynamics",
+    "auv_controllers",
+    "auv_cage_target",
+    "auv_sim",
+    "auv_bringup",
+]
 LAZY_ALLOWED = ("matplotlib",)
 """Modules (and their submodules) that may be imported inside a function: optional and slow
 (about 0.5 s), only the figures need them."""
@@ -56,8 +64,12 @@ def _imported(node: ast.Import | ast.ImportFrom, modules: dict[str, Path]) -> li
         names = [alias.name for alias in node.names]
     else:
         assert node.level == 0, "relative imports are not used in this project"
-        names = [f"{node.module}.{alias.name}" if f"{node.module}.{alias.name}" in modules else node.module
-                 for alias in node.names]
+        names = [
+            f"{node.module}.{alias.name}"
+            if f"{node.module}.{alias.name}" in modules
+            else node.module
+            for alias in node.names
+        ]
     out = []
     for name in names:
         while name not in modules and "." in name:
@@ -97,7 +109,7 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
         path.append(node)
         for nxt in sorted(graph.get(node, ())):
             if state.get(nxt) == 1:
-                return path[path.index(nxt):] + [nxt]
+                return path[path.index(nxt) :] + [nxt]
             if nxt not in state:
                 cycle = visit(nxt)
                 if cycle:
@@ -138,8 +150,12 @@ def test_no_import_inside_a_function_but_the_optional_heavy_modules():
     offending = []
     for name, path in _sources().items():
         for node in _function_imports(ast.parse(path.read_text(), str(path))):
-            imported = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module]
-            if not all(m == lazy or m.startswith(lazy + ".") for m in imported for lazy in LAZY_ALLOWED):
+            imported = (
+                [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module]
+            )
+            if not all(
+                m == lazy or m.startswith(lazy + ".") for m in imported for lazy in LAZY_ALLOWED
+            ):
                 offending.append(f"{path.relative_to(REPO)}:{node.lineno}: {ast.unparse(node)}")
     assert not offending, "imports inside functions:\n" + "\n".join(offending)
 
@@ -164,11 +180,26 @@ def test_config_is_found_through_the_ament_index_in_the_source_tree(monkeypatch)
 
 def test_core_has_no_rclpy():
     """The functional core (model, designs, laws, wave model, simulation) never imports rclpy."""
-    core = ["auv_dynamics.model", "auv_dynamics.dynamics", "auv_dynamics.integrators", "auv_dynamics.plant",
-            "auv_dynamics.odometry", "auv_controllers.design", "auv_controllers.laws", "auv_controllers.autopilot",
-            "auv_controllers.estimator", "auv_controllers.reference", "auv_cage_target.motions",
-            "auv_cage_target.sea_state", "auv_sim.simulation", "auv_sim.montecarlo", "auv_sim.metrics"]
-    code = "import sys\n" + "".join(f"import {m}\n" for m in core) + "print('rclpy' in sys.modules)"
+    core = [
+        "auv_dynamics.model",
+        "auv_dynamics.dynamics",
+        "auv_dynamics.integrators",
+        "auv_dynamics.plant",
+        "auv_dynamics.odometry",
+        "auv_controllers.design",
+        "auv_controllers.laws",
+        "auv_controllers.autopilot",
+        "auv_controllers.estimator",
+        "auv_controllers.reference",
+        "auv_cage_target.motions",
+        "auv_cage_target.sea_state",
+        "auv_sim.simulation",
+        "auv_sim.montecarlo",
+        "auv_sim.metrics",
+    ]
+    code = (
+        "import sys\n" + "".join(f"import {m}\n" for m in core) + "print('rclpy' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"

@@ -8,10 +8,12 @@ motion within the plane's authority (0.5 m / 8 s) within 2× of the nominal RMS 
 the full 1024-corner sweep; beyond the plane's authority the internal model drops out
 instead of limit-cycling; a sea-state cage never engages it.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import CONFIG_DIR
 
 from auv_cage_target.motions import SineMotion
 from auv_controllers.autopilot import RESONATOR_PLANE_SHARE, DepthAutopilot
@@ -21,7 +23,6 @@ from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import HYDRODYNAMIC_ENTRIES, load_vehicle
 from auv_dynamics.plant import PlantSettings
 from auv_sim.simulation import Scenario, simulate
-from conftest import CONFIG_DIR
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
 PROFILE = load_settings(CONFIG_DIR / "autopilot.yaml")
@@ -30,15 +31,21 @@ VARIANT = PROFILE.with_changes(internal_model_auto=False, internal_model_period=
 """The vehicle profile with the resonator at a fixed 8 s period."""
 PLAIN = PROFILE.with_changes(internal_model_auto=False, internal_model_period=0.0)
 """The vehicle profile without the internal model."""
-SWEEP_WORST = ([1, -1, -1, -1, 1, 1, 1, -1, 1, -1], [1, 1, -1, -1, 1, 1, 1, -1, 1, -1],
-               [1, 1, -1, 1, 1, -1, 1, -1, 1, -1], [-1, -1, -1, -1, 1, -1, 1, -1, 1, -1])
+SWEEP_WORST = (
+    [1, -1, -1, -1, 1, 1, 1, -1, 1, -1],
+    [1, 1, -1, -1, 1, 1, 1, -1, 1, -1],
+    [1, 1, -1, 1, 1, -1, 1, -1, 1, -1],
+    [-1, -1, -1, -1, 1, -1, 1, -1, 1, -1],
+)
 """Sign patterns (nine entries, then M_δ) of the worst corners of the 2^10-corner sweep."""
 
 
 def corner_truths(seed: int):
     rng = np.random.default_rng(seed)
     n = len(HYDRODYNAMIC_ENTRIES)
-    factors = [np.full(n, 1.2), np.full(n, 0.8)] + [1 + 0.2 * rng.choice([-1, 1], n) for _ in range(6)]
+    factors = [np.full(n, 1.2), np.full(n, 0.8)] + [
+        1 + 0.2 * rng.choice([-1, 1], n) for _ in range(6)
+    ]
     inputs = [0.8, 1.2] + list(1 + 0.2 * rng.choice([-1, 1], 6))
     return [MODEL.scaled(f, input_factor=i) for f, i in zip(factors, inputs)]
 
@@ -48,12 +55,31 @@ def sign_truth(signs):
     return MODEL.scaled(1 + 0.2 * signs[:-1], input_factor=1 + 0.2 * signs[-1])
 
 
-def settled_rms(settings, truths, amplitude=0.5, period=8.0, noise=NOISE, kind="nonlinear", duration=80.0,
-                settle=40.0):
+def settled_rms(
+    settings,
+    truths,
+    amplitude=0.5,
+    period=8.0,
+    noise=NOISE,
+    kind="nonlinear",
+    duration=80.0,
+    settle=40.0,
+):
     plant = PlantSettings(model_kind=kind, noise_std=noise, initial_state=(0.0, 0.0, 0.0, 10.0))
-    result = simulate(Scenario(MODEL, settings, SineMotion(10.0, amplitude, period), duration, plant=plant,
-                               truth=truths))
-    assert np.all(np.isfinite(result.plane)) and np.abs(result.plane).max() <= MODEL.plane_limit + 1e-12
+    result = simulate(
+        Scenario(
+            MODEL,
+            settings,
+            SineMotion(10.0, amplitude, period),
+            duration,
+            plant=plant,
+            truth=truths,
+        )
+    )
+    assert (
+        np.all(np.isfinite(result.plane))
+        and np.abs(result.plane).max() <= MODEL.plane_limit + 1e-12
+    )
     selected = result.time >= settle
     return np.sqrt(np.mean(result.depth_error[selected] ** 2, axis=0))
 
@@ -80,9 +106,15 @@ def test_off_in_the_paper_design_auto_in_the_vehicle_profile():
 def test_resonator_removes_the_model_error_at_the_cage_period(mode):
     """Linear truth, no noise: the error left by the inverse's model error drops ≥ 4× with the resonator."""
     truths = [MODEL, *corner_truths(0)[2:5]]
-    without = settled_rms(VARIANT.with_changes(mode=mode, internal_model_period=0.0), truths, noise=(0.0,) * 4,
-                          kind="linear")
-    with_resonator = settled_rms(VARIANT.with_changes(mode=mode), truths, noise=(0.0,) * 4, kind="linear")
+    without = settled_rms(
+        VARIANT.with_changes(mode=mode, internal_model_period=0.0),
+        truths,
+        noise=(0.0,) * 4,
+        kind="linear",
+    )
+    with_resonator = settled_rms(
+        VARIANT.with_changes(mode=mode), truths, noise=(0.0,) * 4, kind="linear"
+    )
     print(f"{mode}: without {np.round(without, 4)}, with {np.round(with_resonator, 4)}")
     hurt = without[1:] > 2 * without[0]  # corners whose model error shows in the tracking
     assert hurt.sum() >= 2
@@ -117,8 +149,10 @@ def test_within_twice_the_nominal_error_under_twenty_percent_model_error(mode, r
     truths = CORNERS
     rms = settled_rms(PROFILE.with_changes(mode=mode), truths, duration=240.0, settle=160.0)
     nominal, worst = rms[0], rms[1:].max()
-    print(f"{mode}: nominal {nominal:.4f} m, median {np.median(rms[1:]):.4f} m, worst {worst:.4f} m "
-          f"({worst / nominal:.2f}x)")
+    print(
+        f"{mode}: nominal {nominal:.4f} m, median {np.median(rms[1:]):.4f} m, worst {worst:.4f} m "
+        f"({worst / nominal:.2f}x)"
+    )
     assert nominal < 0.005
     assert worst <= ratio * nominal
     plain = settled_rms(PLAIN.with_changes(mode=mode), truths[1:], duration=240.0, settle=160.0)
@@ -127,20 +161,31 @@ def test_within_twice_the_nominal_error_under_twenty_percent_model_error(mode, r
 
 def test_the_period_is_estimated_from_the_cage():
     autopilot = DepthAutopilot(MODEL, PROFILE)
-    from auv_sim.simulation import run_loop
     from auv_dynamics.plant import Plant
+    from auv_sim.simulation import run_loop
 
-    run_loop(Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0))), autopilot,
-             SineMotion(10.0, 0.5, 7.3), 100.0)
+    run_loop(
+        Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0))),
+        autopilot,
+        SineMotion(10.0, 0.5, 7.3),
+        100.0,
+    )
     assert autopilot.heave_period == pytest.approx(7.3, rel=1e-3)
-    assert autopilot.resonator is not None and autopilot.resonator.design.period == pytest.approx(7.3, rel=2e-3)
+    assert autopilot.resonator is not None and autopilot.resonator.design.period == pytest.approx(
+        7.3, rel=2e-3
+    )
     assert float(autopilot.internal_model_level) == 1.0
 
 
-@pytest.mark.parametrize("mode, settings, duration", [
-    ("lq_servo", "fixed period", 120.0), ("smc", "fixed period", 120.0),
-    pytest.param("lq_servo", "shipped", 240.0, marks=pytest.mark.slow),
-    pytest.param("smc", "shipped", 240.0, marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "mode, settings, duration",
+    [
+        ("lq_servo", "fixed period", 120.0),
+        ("smc", "fixed period", 120.0),
+        pytest.param("lq_servo", "shipped", 240.0, marks=pytest.mark.slow),
+        pytest.param("smc", "shipped", 240.0, marks=pytest.mark.slow),
+    ],
+)
 def test_beyond_the_planes_authority_the_internal_model_stands_aside(mode, settings, duration):
     """1 m / 8 s on corners that need 0.40–0.47 rad of plane for it (limit 0.4): the
     governor holds the reference back and the internal model stands aside, so the profile
@@ -151,11 +196,23 @@ def test_beyond_the_planes_authority_the_internal_model_stands_aside(mode, setti
 
     truths = [sign_truth(s) for s in SHORT_OF_AUTHORITY]
     design = PROFILE if settings == "shipped" else VARIANT
-    with_model = settled_rms(design.with_changes(mode=mode), truths, amplitude=1.0, duration=duration,
-                             settle=duration / 2)
-    plain = settled_rms(PLAIN.with_changes(mode=mode), truths, amplitude=1.0, duration=duration,
-                        settle=duration / 2)
-    print(f"{mode}: profile {np.round(with_model, 4)}, without internal model {np.round(plain, 4)}")
+    with_model = settled_rms(
+        design.with_changes(mode=mode),
+        truths,
+        amplitude=1.0,
+        duration=duration,
+        settle=duration / 2,
+    )
+    plain = settled_rms(
+        PLAIN.with_changes(mode=mode),
+        truths,
+        amplitude=1.0,
+        duration=duration,
+        settle=duration / 2,
+    )
+    print(
+        f"{mode}: profile {np.round(with_model, 4)}, without internal model {np.round(plain, 4)}"
+    )
     assert np.all(with_model < 1.25 * plain + 0.005)
     assert with_model.max() < 0.15
 
@@ -164,7 +221,9 @@ def test_a_sea_state_cage_does_not_engage_it():
     from auv_cage_target.motions import make_motion
 
     motion = make_motion({"motion": "sea_state", "depth": 10.0, "sea_state": 4, "seed": 3}, "test")
-    plant = PlantSettings(model_kind="nonlinear", noise_std=NOISE, initial_state=(0.0, 0.0, 0.0, 10.0))
+    plant = PlantSettings(
+        model_kind="nonlinear", noise_std=NOISE, initial_state=(0.0, 0.0, 0.0, 10.0)
+    )
     auto = simulate(Scenario(MODEL, PROFILE, motion, 240.0, plant=plant))
     plain = simulate(Scenario(MODEL, PLAIN, motion, 240.0, plant=plant))
     np.testing.assert_array_equal(auto.plane, plain.plane)
@@ -183,8 +242,8 @@ def test_resonator_action_is_capped(monkeypatch, share):
     autopilot = DepthAutopilot(MODEL, VARIANT)
     plant_settings = PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0))
     truth = corner_truths(0)[0]  # every entry +20 %, M_delta −20 %
-    from auv_sim.simulation import run_loop
     from auv_dynamics.plant import Plant
+    from auv_sim.simulation import run_loop
 
     class Probe:
         def start(self, *args):
@@ -196,20 +255,25 @@ def test_resonator_action_is_capped(monkeypatch, share):
         def finish(self):
             return np.array(self.action)
 
-    action = run_loop(Plant(truth, plant_settings), autopilot, SineMotion(10.0, 1.5, 8.0), 60.0, recorder=Probe())
+    action = run_loop(
+        Plant(truth, plant_settings), autopilot, SineMotion(10.0, 1.5, 8.0), 60.0, recorder=Probe()
+    )
     cap = share * MODEL.plane_limit
     assert action.max() <= cap * (1 + 1e-9)
     if share < 0.02:
         assert action.max() > 0.9 * cap  # the cap is what bounds it here
 
 
-@pytest.mark.parametrize("text, key", [
-    ("internal_model:\n  period: -1\n", "internal_model.period"),
-    ("internal_model:\n  damping: 1.5\n", "internal_model.damping"),
-    ("internal_model:\n  weight: 0\n", "internal_model.weight"),
-    ("internal_model:\n  frequency: 1\n", "internal_model.frequency"),
-    ("internal_model:\n  period: often\n", "internal_model.period"),
-])
+@pytest.mark.parametrize(
+    "text, key",
+    [
+        ("internal_model:\n  period: -1\n", "internal_model.period"),
+        ("internal_model:\n  damping: 1.5\n", "internal_model.damping"),
+        ("internal_model:\n  weight: 0\n", "internal_model.weight"),
+        ("internal_model:\n  frequency: 1\n", "internal_model.frequency"),
+        ("internal_model:\n  period: often\n", "internal_model.period"),
+    ],
+)
 def test_bad_internal_model_values_name_the_key(text, key):
     import yaml
 

@@ -1,4 +1,5 @@
 """Monte-Carlo study: batch == single run, statistics, unstable runs (no ROS; the CLI: test_cli_montecarlo)."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -6,7 +7,6 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import CONFIG_DIR
 
 from auv_cage_target.motions import SineMotion
@@ -30,18 +30,34 @@ def settings():
     return load_settings(CONFIG_DIR / "autopilot_paper.yaml")
 
 
-def make_study(model, settings, runs=6, uncertainty=0.2, noise=NOISE, duration=20.0, seed=3, kind="linear"):
-    plant = PlantSettings(model_kind=kind, noise_std=noise, noise_seed=seed, initial_state=(0, 0, 0, 10.0))
-    return mc.Study(model, settings, SineMotion(10.0, 1.0, 8.0), duration, plant,
-                    mc.draw_truths(runs, uncertainty, seed), settle=5.0)
+def make_study(
+    model, settings, runs=6, uncertainty=0.2, noise=NOISE, duration=20.0, seed=3, kind="linear"
+):
+    plant = PlantSettings(
+        model_kind=kind, noise_std=noise, noise_seed=seed, initial_state=(0, 0, 0, 10.0)
+    )
+    return mc.Study(
+        model,
+        settings,
+        SineMotion(10.0, 1.0, 8.0),
+        duration,
+        plant,
+        mc.draw_truths(runs, uncertainty, seed),
+        settle=5.0,
+    )
 
 
-@pytest.mark.parametrize("mode, kind, profile", [("lq_servo", "linear", "autopilot_paper.yaml"),
-                                                 ("smc", "linear", "autopilot_paper.yaml"),
-                                                 ("lq_servo", "nonlinear", "autopilot_paper.yaml"),
-                                                 # Kalman filter (w unmeasured, 2 disturbances), resonator, governor
-                                                 ("lq_servo", "linear", "autopilot.yaml"),
-                                                 ("smc", "linear", "autopilot.yaml")])
+@pytest.mark.parametrize(
+    "mode, kind, profile",
+    [
+        ("lq_servo", "linear", "autopilot_paper.yaml"),
+        ("smc", "linear", "autopilot_paper.yaml"),
+        ("lq_servo", "nonlinear", "autopilot_paper.yaml"),
+        # Kalman filter (w unmeasured, 2 disturbances), resonator, governor
+        ("lq_servo", "linear", "autopilot.yaml"),
+        ("smc", "linear", "autopilot.yaml"),
+    ],
+)
 def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kind, profile):
     """Run i of a batch is the single run i bit for bit (issue 7: "identical"), metrics included."""
     if profile != "autopilot_paper.yaml":
@@ -55,18 +71,40 @@ def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kin
         np.testing.assert_array_equal(batch.plane[:, i], single.plane)
         np.testing.assert_array_equal(batch.sigma[:, i], single.sigma)
         # the streamed metrics of run i are those of the single run, computed by tools.metrics
-        expected = tm.run_summary(single.time, single.state[:, 3], single.reference, single.plane,
-                                  settle=study.settle, plane_limit=model.plane_limit)
+        expected = tm.run_summary(
+            single.time,
+            single.state[:, 3],
+            single.reference,
+            single.plane,
+            settle=study.settle,
+            plane_limit=model.plane_limit,
+        )
         for name in mc.METRICS:
-            assert streamed["metrics"][name][i] == pytest.approx(expected[name], rel=1e-9, abs=1e-12), name
-    for i in (0, 4, 5):  # the streamed metrics of the batch equal tools.metrics on the batch's history
-        expected = tm.run_summary(batch.time, batch.state[:, i, 3], batch.reference[:, i], batch.plane[:, i],
-                                  settle=study.settle, plane_limit=model.plane_limit)
+            assert streamed["metrics"][name][i] == pytest.approx(
+                expected[name], rel=1e-9, abs=1e-12
+            ), name
+    for i in (
+        0,
+        4,
+        5,
+    ):  # the streamed metrics of the batch equal tools.metrics on the batch's history
+        expected = tm.run_summary(
+            batch.time,
+            batch.state[:, i, 3],
+            batch.reference[:, i],
+            batch.plane[:, i],
+            settle=study.settle,
+            plane_limit=model.plane_limit,
+        )
         for name in mc.METRICS:
-            assert streamed["metrics"][name][i] == pytest.approx(expected[name], rel=1e-9, abs=1e-12), name
+            assert streamed["metrics"][name][i] == pytest.approx(
+                expected[name], rel=1e-9, abs=1e-12
+            ), name
     np.testing.assert_array_equal(streamed["kept"]["state"], batch.state[:, 4])
     np.testing.assert_array_equal(streamed["kept"]["measured"], batch.measured[:, 4])
-    if mode == "lq_servo":  # (SMC with ±20 % coefficients does go unstable: see docs/robustness.md)
+    if (
+        mode == "lq_servo"
+    ):  # (SMC with ±20 % coefficients does go unstable: see docs/robustness.md)
         assert not streamed["unstable"].any()
 
 
@@ -100,8 +138,9 @@ def test_a_failing_worker_is_reported_not_hung(model, settings, monkeypatch):
         study.run_mode("lq_servo", workers=2)
 
 
-def test_every_worker_runs_blas_single_threaded_and_the_caller_gets_its_pools_back(model, settings, monkeypatch,
-                                                                                    tmp_path):
+def test_every_worker_runs_blas_single_threaded_and_the_caller_gets_its_pools_back(
+    model, settings, monkeypatch, tmp_path
+):
     """The processes are the parallelism: BLAS pools of one thread in each shard, restored after."""
     from threadpoolctl import threadpool_info
 
@@ -120,13 +159,17 @@ def test_every_worker_runs_blas_single_threaded_and_the_caller_gets_its_pools_ba
     monkeypatch.setattr(mc.Study, "_run_shard", noting_threads)
     study.run_mode("lq_servo", workers=2)  # shard 0 here, shard 2 in a forked child
     for first in (0, 2):
-        assert json.loads((tmp_path / f"shard_{first}").read_text()) == [mc.BLAS_THREADS] * len(before), first
+        assert json.loads((tmp_path / f"shard_{first}").read_text()) == [mc.BLAS_THREADS] * len(
+            before
+        ), first
     assert blas_threads() == before
 
 
 def test_truths_differ_from_the_design_within_the_uncertainty(model):
     draw = mc.draw_truths(500, 0.2, 1)
-    assert np.all(np.abs(draw.factors - 1) <= 0.2) and np.all(np.abs(draw.input_factors - 1) <= 0.2)
+    assert np.all(np.abs(draw.factors - 1) <= 0.2) and np.all(
+        np.abs(draw.input_factors - 1) <= 0.2
+    )
     assert np.abs(draw.factors - 1).max() > 0.19  # the whole range is used
     truth = draw.truths(model)[7]
     assert not np.allclose(truth.system_matrix, model.system_matrix)
@@ -163,7 +206,10 @@ def test_unstable_runs_are_detected_and_masked(model, settings):
     assert table["unstable_runs"] == 2 and table["unstable_fraction"] == 0.5
     stable = result["metrics"]["rms_depth_error_m"][[0, 3]]
     assert table["rms_depth_error_m"]["worst"] == pytest.approx(stable.max())
-    assert np.isfinite(table["rms_depth_error_m"]["worst"]) and table["rms_depth_error_m"]["worst"] < 1.0
+    assert (
+        np.isfinite(table["rms_depth_error_m"]["worst"])
+        and table["rms_depth_error_m"]["worst"] < 1.0
+    )
 
 
 def test_growing_error_counts_as_unstable(model, settings):
@@ -206,17 +252,25 @@ def test_nominal_ratio_matches_a_recomputation(model, settings):
     for i in (0, 5):
         single = simulate(dataclasses.replace(study.scenario("lq_servo", i), truth=model))
         error = single.depth_error[single.time >= study.settle]
-        assert nominal["metrics"]["rms_depth_error_m"][i] == pytest.approx(np.sqrt(np.mean(error**2)), rel=1e-9)
+        assert nominal["metrics"]["rms_depth_error_m"][i] == pytest.approx(
+            np.sqrt(np.mean(error**2)), rel=1e-9
+        )
     table = mc.summarize(result, nominal)
-    ratio = np.asarray(result["metrics"]["rms_depth_error_m"]) / np.asarray(nominal["metrics"]["rms_depth_error_m"])
+    ratio = np.asarray(result["metrics"]["rms_depth_error_m"]) / np.asarray(
+        nominal["metrics"]["rms_depth_error_m"]
+    )
     assert table["rms_over_nominal"]["worst"] == pytest.approx(ratio.max(), rel=1e-12)
     assert table["rms_over_nominal"]["median"] == pytest.approx(np.median(ratio), rel=1e-12)
-    assert table["rms_over_nominal"]["p95"] == pytest.approx(np.percentile(ratio, 95, method="higher"), rel=1e-12)
+    assert table["rms_over_nominal"]["p95"] == pytest.approx(
+        np.percentile(ratio, 95, method="higher"), rel=1e-12
+    )
     assert table["rms_over_nominal"]["beyond_2x"] == int((ratio > 2).sum())
     assert "RMS / paired nominal" in mc.format_table({"lq_servo": table})
 
 
-@pytest.mark.filterwarnings("ignore:Badly conditioned filter coefficients")  # scipy's ss→tf on this model
+@pytest.mark.filterwarnings(
+    "ignore:Badly conditioned filter coefficients"
+)  # scipy's ss→tf on this model
 def test_required_plane_matches_a_second_method(model):
     """1/|G_zδ(jω)| by python-control against scipy.signal.freqresp of the same model."""
     import scipy.signal
@@ -226,10 +280,14 @@ def test_required_plane_matches_a_second_method(model):
     c = np.zeros((1, 4))
     c[0, 3] = 1.0
     for period in (5.0, 8.0, 12.0):
-        _, response = scipy.signal.freqresp((model.A, model.B[:, None], c, np.zeros((1, 1))), [2 * np.pi / period])
-        assert required_plane(model, 1.0, period) == pytest.approx(1.0 / abs(response[0]), rel=1e-9)
-    assert required_plane(model, 1.0, 8.0) == pytest.approx(0.2897, abs=1e-4)  # 1 m / 8 s: 72 % of 0.4 rad
+        _, response = scipy.signal.freqresp(
+            (model.A, model.B[:, None], c, np.zeros((1, 1))), [2 * np.pi / period]
+        )
+        assert required_plane(model, 1.0, period) == pytest.approx(
+            1.0 / abs(response[0]), rel=1e-9
+        )
+    assert required_plane(model, 1.0, 8.0) == pytest.approx(
+        0.2897, abs=1e-4
+    )  # 1 m / 8 s: 72 % of 0.4 rad
     with pytest.raises(ValueError):
         required_plane(model, 1.0, 0.0)
-
-

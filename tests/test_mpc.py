@@ -7,15 +7,17 @@ The MPC runs the offline simulation (the node's step code) with the default desi
 w not measured, disturbance estimate) and the project's own cage (100 Hz, on time); RMS over
 two whole periods from 30 s (the full 30–90 s figures are in ``benchmarks/run.py --only mpc``).
 """
+
 from __future__ import annotations
 
 import json
 
 import numpy as np
 import pytest
+from conftest import CONFIG_DIR
+from graphutil import rms_window
 
 from auv_bringup.cli import main as cli_main
-from auv_sim.simulation import HistoryRecorder, ModeSwitch, run_loop
 from auv_cage_target.motions import SineMotion
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.bound import fourier_bound, periodic_bound
@@ -24,16 +26,20 @@ from auv_controllers.settings import MODES, load_settings, settings_from_mapping
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import Plant, PlantSettings
-from conftest import CONFIG_DIR
-from graphutil import rms_window
+from auv_sim.simulation import HistoryRecorder, ModeSwitch, run_loop
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
-SETTINGS = load_settings(CONFIG_DIR / "autopilot.yaml").with_changes(mpc=MpcSettings(time_limit=0.0))
+SETTINGS = load_settings(CONFIG_DIR / "autopilot.yaml").with_changes(
+    mpc=MpcSettings(time_limit=0.0)
+)
 """The default design; no solve time limit, so that the runs do not depend on the machine's load."""
 LIMIT, RATE = MODEL.plane_limit, MODEL.plane_rate_limit
 RATE_STEP = RATE * 0.01
 CASES = [  # amplitude m, period s, the issue's bound m, the issue's plane for exact tracking rad
-    (2.0, 8.0, 0.193, 0.58), (1.0, 6.0, 0.081, 0.56), (1.0, 8.0, 0.0, 0.29)]
+    (2.0, 8.0, 0.193, 0.58),
+    (1.0, 6.0, 0.081, 0.56),
+    (1.0, 8.0, 0.0, 0.29),
+]
 
 
 class UnlimitedRecorder(HistoryRecorder):
@@ -81,7 +87,9 @@ def test_bound_without_limits_is_zero():
 def test_mpc_reaches_the_bound(amplitude, period, table, exact):
     bound = periodic_bound(MODEL, amplitude, period, LIMIT, RATE, knots=100).rms
     end = 30.0 + 2 * period  # two whole periods from 30 s
-    result, _, autopilot = closed_loop(SETTINGS.with_changes(mode="mpc"), SineMotion(10.0, amplitude, period), end)
+    result, _, autopilot = closed_loop(
+        SETTINGS.with_changes(mode="mpc"), SineMotion(10.0, amplitude, period), end
+    )
     rms = rms_window(result.time, result.depth_error, 30.0, end)
     target = max(1.1 * bound, 0.005)
     assert rms <= target, f"{amplitude} m / {period} s: RMS {rms:.4f} m, bound {bound:.4f} m"
@@ -95,7 +103,9 @@ def test_mpc_reaches_the_bound(amplitude, period, table, exact):
 def test_failed_solves_fall_back_to_the_plan_then_to_the_lq_servo():
     """Forced failures: the plan's next move for as long as the plan lasts (its 2 s horizon), then the LQ
     servo; always within the limits, and the MPC takes over again when solves succeed."""
-    settings = SETTINGS.with_changes(mode="mpc", mpc=MpcSettings(horizon=2.0, knot_step=0.25, time_limit=0.0))
+    settings = SETTINGS.with_changes(
+        mode="mpc", mpc=MpcSettings(horizon=2.0, knot_step=0.25, time_limit=0.0)
+    )
     motion = SineMotion(10.0, 1.0, 8.0)
     failing = 300  # 3 s of failed solves from 20 s: 2 s on the plan, 1 s on the LQ servo
 
@@ -123,7 +133,9 @@ def test_failed_solves_fall_back_to_the_plan_then_to_the_lq_servo():
 
 def test_plan_fallback_replays_the_last_plan():
     """One failed solve: the command is the last plan read one step on (not a stale hold)."""
-    settings = SETTINGS.with_changes(mode="mpc", mpc=MpcSettings(time_limit=0.0))  # no late solve: exact counts
+    settings = SETTINGS.with_changes(
+        mode="mpc", mpc=MpcSettings(time_limit=0.0)
+    )  # no late solve: exact counts
     autopilot = DepthAutopilot(MODEL, settings)
     plant = Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)))
     motion = SineMotion(10.0, 1.0, 8.0)
@@ -149,17 +161,23 @@ def test_switches_between_all_modes_are_bumpless():
     MPC plans from the applied plane; a rate-limited old law may have been ahead of it)."""
     order = ["lq_servo", "smc", "mpc", "smc", "lq_servo", "mpc"]
     switches = [ModeSwitch(20.0 + 3.7 * i, mode) for i, mode in enumerate(order)]
-    result, unlimited, _ = closed_loop(SETTINGS.with_changes(mode="mpc"), SineMotion(10.0, 2.0, 8.0), 44.0, switches)
+    result, unlimited, _ = closed_loop(
+        SETTINGS.with_changes(mode="mpc"), SineMotion(10.0, 2.0, 8.0), 44.0, switches
+    )
     steps = [int(round(s.time / 0.01)) for s in switches]
     jumps = np.array([abs(unlimited[k] - unlimited[k - 1]) for k in steps])
     ahead = np.array([abs(unlimited[k - 1] - result.plane[k - 1]) for k in steps])
-    assert np.all(jumps <= RATE_STEP + ahead + 1e-9), f"law jumps at the switches {np.round(jumps, 5)} rad"
+    assert np.all(jumps <= RATE_STEP + ahead + 1e-9), (
+        f"law jumps at the switches {np.round(jumps, 5)} rad"
+    )
     assert max(abs(result.plane[k] - result.plane[k - 1]) for k in steps) <= RATE_STEP + 1e-12
 
 
 def test_mode_and_mpc_section_from_the_design_file():
     assert "mpc" in MODES
-    settings = settings_from_mapping({"mpc": {"horizon": 6.0, "knot_step": 0.2, "max_iter": 100}}, "x.yaml")
+    settings = settings_from_mapping(
+        {"mpc": {"horizon": 6.0, "knot_step": 0.2, "max_iter": 100}}, "x.yaml"
+    )
     assert settings.mpc == MpcSettings(horizon=6.0, knot_step=0.2, max_iter=100)
     with pytest.raises(ConfigError, match=r"x.yaml.*mpc.knot_step"):
         settings_from_mapping({"mpc": {"knot_step": 0.0}}, "x.yaml")

@@ -7,25 +7,31 @@ estimator predicts over the gap with the plane it was given instead of re-initia
 unmeasured heave rate as ż = 0; the expectation it is judged by is the second method, the
 re-initialized estimator on the same outage.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import CONFIG_DIR
 
 from auv_cage_target.motions import SineMotion
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import Plant, PlantSettings
-from conftest import CONFIG_DIR
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
 DEFAULT = load_settings(CONFIG_DIR / "autopilot.yaml")
 STEP_NS = 10_000_000
 
 
-def outage_run(mode: str, keep_estimate: bool, outage_start: float = 30.0, outage: float = 1.0,
-               duration: float = 70.0) -> tuple[np.ndarray, np.ndarray]:
+def outage_run(
+    mode: str,
+    keep_estimate: bool,
+    outage_start: float = 30.0,
+    outage: float = 1.0,
+    duration: float = 70.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """(time s, depth error m) of one run with an outage of ``outage`` s."""
     motion = SineMotion(10.0, 1.0, 8.0)
     plant = Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)))
@@ -56,7 +62,11 @@ def test_an_outage_is_recovered_without_relearning_the_heave_rate(mode):
     after = t >= 31.0
     worst_kept, worst_reset = np.abs(kept[after]).max(), np.abs(reset[after]).max()
     settled = t >= 60.0
-    print(f"{mode}: largest error after the outage {worst_kept:.3f} m (re-initialized: {worst_reset:.3f} m); "
-          f"RMS 60-70 s {np.sqrt(np.mean(kept[settled] ** 2)):.4f} m")
-    assert worst_kept < 0.6 * worst_reset  # 0.70 against 1.30 m (the capture starts where the vehicle is)
+    print(
+        f"{mode}: largest error after the outage {worst_kept:.3f} m (re-initialized: {worst_reset:.3f} m); "
+        f"RMS 60-70 s {np.sqrt(np.mean(kept[settled] ** 2)):.4f} m"
+    )
+    assert (
+        worst_kept < 0.6 * worst_reset
+    )  # 0.70 against 1.30 m (the capture starts where the vehicle is)
     assert np.sqrt(np.mean(kept[settled] ** 2)) < 0.01

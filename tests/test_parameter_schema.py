@@ -7,6 +7,7 @@ import math
 
 import pytest
 import yaml
+from conftest import CONFIG_DIR, REPO
 
 from auv_bringup.parameter_docs import DEFAULT_PAGE, SCHEMAS, render
 from auv_controllers.guards import GuardConfig
@@ -32,7 +33,6 @@ from auv_dynamics.plant import PlantSettings
 from auv_dynamics.plant_parameters import PARAMETERS as PLANT_PARAMETERS
 from auv_dynamics.plant_parameters import plant_settings
 from auv_ros.ros_parameters import declaration, descriptor
-from conftest import CONFIG_DIR, REPO
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
 DESIGN = load_settings(CONFIG_DIR / "autopilot.yaml")

@@ -11,18 +11,18 @@ from collections.abc import Callable, Iterator
 
 import pytest
 import rclpy
+from conftest import CONFIG_DIR, next_domain_id
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 
-from auv_ros.contract import ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC
 from auv_dynamics.model import load_vehicle
-from auv_dynamics.plant_node import PlantNode
 from auv_dynamics.plant import Plant, PlantSettings
+from auv_dynamics.plant_node import PlantNode
+from auv_ros.contract import ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC
 from auv_ros.qos import LOOP_QOS, PUBLISH_QOS
-from conftest import CONFIG_DIR, next_domain_id
 
 TIMEOUT_NS = 10_000_000_000
 """Longest wait for an event, ns of the node clock."""

@@ -4,6 +4,7 @@ One recording session (module fixture) feeds most tests: the stand-in publishes 
 100 Hz; three recorders run at once: ``-a`` (MCAP, stopped with SIGINT), explicit
 topics (sqlite3, stopped with SIGTERM) and explicit topics (MCAP, SIGKILLed).
 """
+
 from __future__ import annotations
 
 import json
@@ -23,8 +24,18 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import VENV_BIN, ProcessGroup  # noqa: E402
 from events import wait_until  # noqa: E402
-from standin_nodes import (tools_ros_env, auv, auv_cmd, depth, heave, pitch, pitch_rate, plane,  # noqa: E402
-                           start, start_standin)
+from standin_nodes import (
+    auv,
+    auv_cmd,
+    depth,
+    heave,
+    pitch,
+    pitch_rate,
+    plane,  # noqa: E402
+    start,
+    start_standin,
+    tools_ros_env,
+)
 
 RATE = 100.0
 SHARE = VENV_BIN.parent / "share"
@@ -52,10 +63,14 @@ def session(tmp_path_factory):
     try:
         _, standin = start_standin(group, env, "publisher", "--late-after", "1.2")
         recs = {}
-        for name, extra in [("all", ["-a"]),
-                            ("sql", ["--storage", "sqlite3", "/auv/odometry", "/standin/best_effort"]),
-                            ("kill", ["/auv/odometry", "/cage/odometry"])]:
-            recs[name] = start(group, env, *auv_cmd("bag", "record", "-o", str(tmp / name), *extra))
+        for name, extra in [
+            ("all", ["-a"]),
+            ("sql", ["--storage", "sqlite3", "/auv/odometry", "/standin/best_effort"]),
+            ("kill", ["/auv/odometry", "/cage/odometry"]),
+        ]:
+            recs[name] = start(
+                group, env, *auv_cmd("bag", "record", "-o", str(tmp / name), *extra)
+            )
         for proc, reader in recs.values():
             reader.wait_for("Recording to")
             reader.wait_for("Subscribed to topic '/auv/odometry'")
@@ -65,7 +80,9 @@ def session(tmp_path_factory):
         os.kill(recs["kill"][0].pid, signal.SIGKILL)
         recs["kill"][0].wait(5)
         # a SIGKILLed participant leaves its Fast DDS shared-memory files: remove the zombies
-        subprocess.run([str(VENV_BIN / "fastdds"), "shm", "clean"], capture_output=True, timeout=10)
+        subprocess.run(
+            [str(VENV_BIN / "fastdds"), "shm", "clean"], capture_output=True, timeout=10
+        )
         survivor = tmp / "kill_at_kill"  # the killed bag as it was the instant after the kill
         shutil.copytree(tmp / "kill", survivor)
         standin.wait_published(standin.published() + 30)  # the others record on
@@ -76,14 +93,24 @@ def session(tmp_path_factory):
             try:
                 codes[name] = recs[name][0].wait(10)
             except subprocess.TimeoutExpired:
-                os.kill(recs[name][0].pid, signal.SIGUSR1)  # the CLI dumps its stacks (faulthandler)
+                os.kill(
+                    recs[name][0].pid, signal.SIGUSR1
+                )  # the CLI dumps its stacks (faulthandler)
                 try:
                     recs[name][1].wait_for("most recent call first", timeout=5.0)
                 except AssertionError:
                     pass  # no dump: the output so far is all there is
-                pytest.fail(f"recorder {name} still running 10 s after the signal:\n{recs[name][1].text()[-6000:]}")
-        yield {"tmp": tmp, "env": env, "codes": codes, "kill_ns": kill_ns, "survivor": survivor,
-               "logs": {n: r.text() for n, (_, r) in recs.items()}}
+                pytest.fail(
+                    f"recorder {name} still running 10 s after the signal:\n{recs[name][1].text()[-6000:]}"
+                )
+        yield {
+            "tmp": tmp,
+            "env": env,
+            "codes": codes,
+            "kill_ns": kill_ns,
+            "survivor": survivor,
+            "logs": {n: r.text() for n, (_, r) in recs.items()},
+        }
     finally:
         group.stop_all()
 
@@ -99,7 +126,9 @@ def _check_odometry(msgs: list[tuple[int, object]]) -> None:
     stamps = np.array([s for s, _ in msgs], dtype=np.int64)
     assert np.all(np.diff(stamps) > 0), "bag timestamps not strictly increasing"
     ks = [int(m.pose.pose.position.x) for _, m in msgs]
-    sent = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in msgs], np.int64)
+    sent = np.array(
+        [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in msgs], np.int64
+    )
     # the stand-in keeps 100 Hz on average but catches up in bursts when the machine stalls it
     # (stamps = its clock at publish): count vs rate × duration, with 0.3 s of slack for a burst
     span_s = (sent[-1] - sent[0]) * 1e-9
@@ -127,12 +156,14 @@ def _check_odometry(msgs: list[tuple[int, object]]) -> None:
 def test_all_topics_bag_types_counts_values(session):
     bag = read_bag(session["tmp"] / "all")
     types = bag["__types__"]
-    for topic, typ in {"/auv/odometry": "nav_msgs/msg/Odometry",
-                       "/cage/odometry": "nav_msgs/msg/Odometry",
-                       "/auv/plane_angle_cmd": "std_msgs/msg/Float64",
-                       "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-                       "/standin/best_effort": "std_msgs/msg/Float64",
-                       "/standin/late": "std_msgs/msg/String"}.items():
+    for topic, typ in {
+        "/auv/odometry": "nav_msgs/msg/Odometry",
+        "/cage/odometry": "nav_msgs/msg/Odometry",
+        "/auv/plane_angle_cmd": "std_msgs/msg/Float64",
+        "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+        "/standin/best_effort": "std_msgs/msg/Float64",
+        "/standin/late": "std_msgs/msg/String",
+    }.items():
         assert types[topic] == typ
     assert len(bag["/auv/odometry"]) > 250  # ≥ 2.5 s at 100 Hz
     _check_odometry(bag["/auv/odometry"])
@@ -157,9 +188,18 @@ def test_metadata_yaml_has_rosbag2_jazzy_fields(session):
     info = meta["rosbag2_bagfile_information"]
     assert info["version"] == 9
     assert info["storage_identifier"] == "mcap"
-    for key in ("relative_file_paths", "duration", "starting_time", "message_count",
-                "topics_with_message_count", "compression_format", "compression_mode", "files",
-                "custom_data", "ros_distro"):
+    for key in (
+        "relative_file_paths",
+        "duration",
+        "starting_time",
+        "message_count",
+        "topics_with_message_count",
+        "compression_format",
+        "compression_mode",
+        "files",
+        "custom_data",
+        "ros_distro",
+    ):
         assert key in info, key
     assert (session["tmp"] / "all" / info["relative_file_paths"][0]).is_file()
     assert info["duration"]["nanoseconds"] > 2.5e9
@@ -172,28 +212,45 @@ def test_metadata_yaml_has_rosbag2_jazzy_fields(session):
         assert md["serialization_format"] == "cdr"
         pkg, _, typ = md["type"].split("/")
         expected_hash = json.loads((SHARE / pkg / "msg" / f"{typ}.json").read_text())[
-            "type_hashes"][0]["hash_string"]
+            "type_hashes"
+        ][0]["hash_string"]
         assert md["type_description_hash"] == expected_hash, name
         if name.startswith("/standin") or name.startswith("/auv") or name.startswith("/cage"):
             assert len(md["offered_qos_profiles"]) == 1, name
         for q in md["offered_qos_profiles"]:
-            assert set(q) == {"history", "depth", "reliability", "durability", "deadline",
-                              "lifespan", "liveliness", "liveliness_lease_duration",
-                              "avoid_ros_namespace_conventions"}
+            assert set(q) == {
+                "history",
+                "depth",
+                "reliability",
+                "durability",
+                "deadline",
+                "lifespan",
+                "liveliness",
+                "liveliness_lease_duration",
+                "avoid_ros_namespace_conventions",
+            }
             assert q["durability"] == "volatile" or name in ("/rosout", "/parameter_events")
-    assert topics["/standin/best_effort"]["topic_metadata"]["offered_qos_profiles"][0][
-        "reliability"] == "best_effort"
-    assert topics["/auv/odometry"]["topic_metadata"]["offered_qos_profiles"][0][
-        "reliability"] == "reliable"
-    reader_counts = {t: len(v) for t, v in read_bag(session["tmp"] / "all").items() if t != "__types__"}
+    assert (
+        topics["/standin/best_effort"]["topic_metadata"]["offered_qos_profiles"][0]["reliability"]
+        == "best_effort"
+    )
+    assert (
+        topics["/auv/odometry"]["topic_metadata"]["offered_qos_profiles"][0]["reliability"]
+        == "reliable"
+    )
+    reader_counts = {
+        t: len(v) for t, v in read_bag(session["tmp"] / "all").items() if t != "__types__"
+    }
     for name, entry in topics.items():
         assert entry["message_count"] == reader_counts.get(name, 0)
 
 
 def test_sqlite3_bag_after_sigterm(session):
     bag = read_bag(session["tmp"] / "sql")
-    assert bag["__types__"] == {"/auv/odometry": "nav_msgs/msg/Odometry",
-                                "/standin/best_effort": "std_msgs/msg/Float64"}
+    assert bag["__types__"] == {
+        "/auv/odometry": "nav_msgs/msg/Odometry",
+        "/standin/best_effort": "std_msgs/msg/Float64",
+    }
     _check_odometry(bag["/auv/odometry"])
     info = yaml.safe_load((session["tmp"] / "sql" / "metadata.yaml").read_text())
     assert info["rosbag2_bagfile_information"]["storage_identifier"] == "sqlite3"
@@ -206,13 +263,17 @@ def test_sigkill_leaves_a_readable_bag_missing_at_most_one_second(session):
     _check_odometry(odom)
     assert len(odom) > 200
     lost_s = (session["kill_ns"] - odom[-1][0]) * 1e-9
-    print(f"\nSIGKILL: {len(odom)} odometry messages survived, the last {lost_s:.3f} s before the kill lost")
+    print(
+        f"\nSIGKILL: {len(odom)} odometry messages survived, the last {lost_s:.3f} s before the kill lost"
+    )
     assert 0.0 <= lost_s <= 1.0, lost_s
     assert len(bag["/cage/odometry"]) > 200
     # metadata.yaml (rewritten at each checkpoint) agrees with the file
     info = yaml.safe_load((session["survivor"] / "metadata.yaml").read_text())
-    counts = {t["topic_metadata"]["name"]: t["message_count"]
-              for t in info["rosbag2_bagfile_information"]["topics_with_message_count"]}
+    counts = {
+        t["topic_metadata"]["name"]: t["message_count"]
+        for t in info["rosbag2_bagfile_information"]["topics_with_message_count"]
+    }
     assert counts["/auv/odometry"] == len(odom)
     r = auv(session["env"], "bag", "info", str(session["survivor"]))
     assert r.returncode == 0, r.stderr
@@ -243,12 +304,15 @@ def test_bag_info_lists_counts_and_duration(session):
     r = auv(session["env"], "bag", "info", str(session["tmp"] / "all"))
     assert r.returncode == 0, r.stderr
     meta = yaml.safe_load((session["tmp"] / "all" / "metadata.yaml").read_text())[
-        "rosbag2_bagfile_information"]
+        "rosbag2_bagfile_information"
+    ]
     assert "Storage id:        mcap" in r.stdout
     assert f"Messages:          {meta['message_count']}" in r.stdout
     for t in meta["topics_with_message_count"]:
         md = t["topic_metadata"]
-        assert f"Topic: {md['name']} | Type: {md['type']} | Count: {t['message_count']} |" in r.stdout
+        assert (
+            f"Topic: {md['name']} | Type: {md['type']} | Count: {t['message_count']} |" in r.stdout
+        )
     bag = read_bag(session["tmp"] / "all")
     stamps = [s for t, v in bag.items() if t != "__types__" for s, _ in v]
     d = max(stamps) - min(stamps)
@@ -258,13 +322,35 @@ def test_bag_info_lists_counts_and_duration(session):
 def test_play_republishes_with_original_timing(session, processes, tmp_path):
     """Play the recorded odometry at rate 2 into a fresh domain and record it again."""
     env = tools_ros_env()
-    rec, reader = start(processes, env, *auv_cmd("bag", "record", "-o", str(tmp_path / "replay"),
-                                                 "/auv/odometry", "/standin/best_effort"))
+    rec, reader = start(
+        processes,
+        env,
+        *auv_cmd(
+            "bag",
+            "record",
+            "-o",
+            str(tmp_path / "replay"),
+            "/auv/odometry",
+            "/standin/best_effort",
+        ),
+    )
     reader.wait_for("Recording to")
     t0 = time.monotonic()
-    r = auv(env, "bag", "play", str(session["tmp"] / "all"), "--rate", "2", "--delay", "0.3",
-            "--wait-for-subscribers", "15",
-            "--topics", "/auv/odometry", "/standin/best_effort")
+    r = auv(
+        env,
+        "bag",
+        "play",
+        str(session["tmp"] / "all"),
+        "--rate",
+        "2",
+        "--delay",
+        "0.3",
+        "--wait-for-subscribers",
+        "15",
+        "--topics",
+        "/auv/odometry",
+        "/standin/best_effort",
+    )
     elapsed = time.monotonic() - t0
     assert r.returncode == 0, r.stderr  # the player waited for the recorder's acknowledgements
     rec.send_signal(signal.SIGINT)
@@ -273,10 +359,15 @@ def test_play_republishes_with_original_timing(session, processes, tmp_path):
     replay = read_bag(tmp_path / "replay")
     orig_odom, new_odom = original["/auv/odometry"], replay["/auv/odometry"]
     assert len(new_odom) == len(orig_odom)
-    assert [m.pose.pose.position.x for _, m in new_odom] == [m.pose.pose.position.x for _, m in orig_odom]
-    assert [m.pose.pose.position.z for _, m in new_odom] == [m.pose.pose.position.z for _, m in orig_odom]
-    assert [m.data for _, m in replay["/standin/best_effort"]] == \
-        [m.data for _, m in original["/standin/best_effort"]][: len(replay["/standin/best_effort"])]
+    assert [m.pose.pose.position.x for _, m in new_odom] == [
+        m.pose.pose.position.x for _, m in orig_odom
+    ]
+    assert [m.pose.pose.position.z for _, m in new_odom] == [
+        m.pose.pose.position.z for _, m in orig_odom
+    ]
+    assert [m.data for _, m in replay["/standin/best_effort"]] == [
+        m.data for _, m in original["/standin/best_effort"]
+    ][: len(replay["/standin/best_effort"])]
     span_orig = (orig_odom[-1][0] - orig_odom[0][0]) * 1e-9
     span_new = (new_odom[-1][0] - new_odom[0][0]) * 1e-9
     assert abs(span_new - span_orig / 2) < 0.05 * span_orig / 2 + 0.02, (span_new, span_orig)
@@ -295,15 +386,23 @@ def test_recorder_stopped_with_a_backlog_still_writes_every_message(tmp_path):
     env = tools_ros_env()
     group = ProcessGroup()
     context = rclpy.Context()
-    burst = 1900  # below the recorder subscription's depth (2000): none is overwritten in its queue
+    burst = (
+        1900  # below the recorder subscription's depth (2000): none is overwritten in its queue
+    )
     try:
         os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
         rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
         node = rclpy.create_node("burst", context=context)
-        publisher = node.create_publisher(Float64, "/burst", QoSProfile(depth=burst, reliability=ReliabilityPolicy.RELIABLE))
-        proc, reader = start(group, env, *auv_cmd("bag", "record", "-o", str(tmp_path / "burst"), "/burst"))
+        publisher = node.create_publisher(
+            Float64, "/burst", QoSProfile(depth=burst, reliability=ReliabilityPolicy.RELIABLE)
+        )
+        proc, reader = start(
+            group, env, *auv_cmd("bag", "record", "-o", str(tmp_path / "burst"), "/burst")
+        )
         reader.wait_for("Subscribed to topic '/burst'")
-        wait_until(lambda: publisher.get_subscription_count() >= 1, "the recorder matched the burst")
+        wait_until(
+            lambda: publisher.get_subscription_count() >= 1, "the recorder matched the burst"
+        )
         for i in range(burst):
             publisher.publish(Float64(data=float(i)))
         assert publisher.wait_for_all_acked(Duration(seconds=10))
@@ -316,8 +415,15 @@ def test_recorder_stopped_with_a_backlog_still_writes_every_message(tmp_path):
         rclpy.try_shutdown(context=context)
     values = [m.data for _, m in read_bag(tmp_path / "burst")["/burst"]]
     import numpy as _np
+
     gaps = _np.flatnonzero(_np.diff(values) != 1)
-    assert values == [float(i) for i in range(burst)], (len(values), values[:2], values[-2:], gaps[:5], output[-300:])
+    assert values == [float(i) for i in range(burst)], (
+        len(values),
+        values[:2],
+        values[-2:],
+        gaps[:5],
+        output[-300:],
+    )
     print(next((line for line in output.splitlines() if "Drained" in line), "nothing drained"))
 
 
@@ -342,9 +448,16 @@ def test_play_delivers_every_message_to_a_reliable_subscriber(session):
     try:
         rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
         node = rclpy.create_node("play_counter", context=context)
-        node.create_subscription(Odometry, "/auv/odometry", lambda m: received.append(m.pose.pose.position.x),
-                                 QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=len(expected) + 10,
-                                            reliability=ReliabilityPolicy.RELIABLE))
+        node.create_subscription(
+            Odometry,
+            "/auv/odometry",
+            lambda m: received.append(m.pose.pose.position.x),
+            QoSProfile(
+                history=HistoryPolicy.KEEP_LAST,
+                depth=len(expected) + 10,
+                reliability=ReliabilityPolicy.RELIABLE,
+            ),
+        )
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
 
@@ -356,8 +469,18 @@ def test_play_delivers_every_message_to_a_reliable_subscriber(session):
         thread.start()
         counts = []
         for _ in range(4):
-            r = auv(env, "bag", "play", str(bag), "--topics", "/auv/odometry", "--rate", "4",
-                    "--wait-for-subscribers", "15")
+            r = auv(
+                env,
+                "bag",
+                "play",
+                str(bag),
+                "--topics",
+                "/auv/odometry",
+                "--rate",
+                "4",
+                "--wait-for-subscribers",
+                "15",
+            )
             assert r.returncode == 0, r.stderr
             assert f"Played {len(expected)} messages" in r.stderr, r.stderr
             # every message was acknowledged: only the executor's take is left
@@ -384,10 +507,14 @@ def test_play_stops_cleanly_on_sigint_even_with_sigint_ignored(session, processe
     in a loop ends it with exit 0, no traceback."""
     env = tools_ros_env()
     bag = str(session["tmp"] / "all")
-    waiting = processes.watch(auv_cmd("bag", "play", bag, "--wait-for-subscribers", "60"), env,
-                              preexec_fn=_ignore_sigint)
-    looping = processes.watch(auv_cmd("bag", "play", bag, "--loop", "--topics", "/standin/best_effort"),
-                              env, preexec_fn=_ignore_sigint)
+    waiting = processes.watch(
+        auv_cmd("bag", "play", bag, "--wait-for-subscribers", "60"), env, preexec_fn=_ignore_sigint
+    )
+    looping = processes.watch(
+        auv_cmd("bag", "play", bag, "--loop", "--topics", "/standin/best_effort"),
+        env,
+        preexec_fn=_ignore_sigint,
+    )
     waiting.wait_for("Waiting up to 60 s for a subscriber")
     looping.wait_for(r"\(pass 2\)")  # the first pass played every message
     for proc in (waiting, looping):

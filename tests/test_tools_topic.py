@@ -1,4 +1,5 @@
 """`auv topic` against the stand-in publisher, and the YAML/CSV conversion of every graph type."""
+
 from __future__ import annotations
 
 import math
@@ -16,8 +17,19 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import ProcessGroup  # noqa: E402
 from events import BACKSTOP  # noqa: E402
-from standin_nodes import (LineReader, auv, auv_cmd, auv_many, depth, heave, pitch,  # noqa: E402
-                           pitch_rate, plane, start_standin, tools_ros_env)
+from standin_nodes import (
+    LineReader,
+    auv,
+    auv_cmd,
+    auv_many,
+    depth,
+    heave,
+    pitch,  # noqa: E402
+    pitch_rate,
+    plane,
+    start_standin,
+    tools_ros_env,
+)
 
 from auv_bringup.tools import topic as topic_tool  # noqa: E402
 
@@ -41,6 +53,7 @@ def test_float64_yaml_is_ros2s():
     from std_msgs.msg import Float64
 
     from auv_bringup.tools.msgutil import to_csv, to_yaml
+
     assert to_yaml(Float64(data=0.5)) + "---" == "data: 0.5\n---"
     assert to_csv(Float64(data=0.5)) == "0.5"
 
@@ -51,8 +64,16 @@ def test_odometry_yaml_layout_and_values():
     m = _odometry()
     text = to_yaml(m)
     lines = text.splitlines()
-    assert lines[:5] == ["header:", "  stamp:", "    sec: 12", "    nanosec: 500", "  frame_id: odom_ned"]
-    assert "  covariance:\n  - 0.5\n  - 0.0\n" in text  # sequences as ros2 (PyYAML block) prints them
+    assert lines[:5] == [
+        "header:",
+        "  stamp:",
+        "    sec: 12",
+        "    nanosec: 500",
+        "  frame_id: odom_ned",
+    ]
+    assert (
+        "  covariance:\n  - 0.5\n  - 0.0\n" in text
+    )  # sequences as ros2 (PyYAML block) prints them
     assert "      z: 10.25" in lines
     back = yaml.safe_load(text)
     assert back["pose"]["pose"]["orientation"]["y"] == math.sin(0.05)
@@ -83,18 +104,30 @@ def test_graph_types_round_trip_through_yaml():
     accel.accel.linear.z = -0.75
     assert yaml.safe_load(to_yaml(accel)) == {
         "header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "cage_frd"},
-        "accel": {"linear": {"x": 0.0, "y": 0.0, "z": -0.75}, "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}}
+        "accel": {
+            "linear": {"x": 0.0, "y": 0.0, "z": -0.75},
+            "angular": {"x": 0.0, "y": 0.0, "z": 0.0},
+        },
+    }
     clock = Clock()
     clock.clock.sec, clock.clock.nanosec = 3, 10_000_000
     assert to_yaml(clock) == "clock:\n  sec: 3\n  nanosec: 10000000\n"
-    diag = DiagnosticArray(status=[DiagnosticStatus(level=DiagnosticStatus.ERROR, name="auv_plant: state",
-                                                    values=[KeyValue(key="z", value="1.0")])])
+    diag = DiagnosticArray(
+        status=[
+            DiagnosticStatus(
+                level=DiagnosticStatus.ERROR,
+                name="auv_plant: state",
+                values=[KeyValue(key="z", value="1.0")],
+            )
+        ]
+    )
     back = yaml.safe_load(to_yaml(diag))
     assert back["status"][0]["level"] == 2 and isinstance(back["status"][0]["level"], int)
     assert back["status"][0]["values"] == [{"key": "z", "value": "1.0"}]
     assert to_csv(diag) == "0,0,,2,auv_plant: state,,,z,1.0"
     # uint8[] (array.array) and long arrays: integers, truncated like ros2 at 128
     from std_msgs.msg import UInt8MultiArray
+
     arr = UInt8MultiArray(data=list(range(200)))
     back = yaml.safe_load(to_yaml(arr))
     assert back["data"] == list(range(128)) + ["..."]
@@ -103,6 +136,7 @@ def test_graph_types_round_trip_through_yaml():
 
 def test_unknown_type_is_named():
     from auv_bringup.tools.msgutil import MessageTypeError, get_message_class
+
     with pytest.raises(MessageTypeError, match="foo_msgs/msg/Bar"):
         get_message_class("foo_msgs/msg/Bar")
     with pytest.raises(MessageTypeError, match="std_msgs/msg/Nope"):
@@ -132,9 +166,22 @@ def _docs(stdout: str) -> list:
 
 def test_echo_list_info_hz(graph):
     """All verbs at once (each mostly waits for discovery), then each output checked."""
-    (once, field, planes_out, best_effort, csv, diag_out, missing, bad_type, bad_field,
-     listed, info_be, info_odom) = auv_many(
-        graph, ("topic", "echo", "/auv/odometry", "--once"),
+    (
+        once,
+        field,
+        planes_out,
+        best_effort,
+        csv,
+        diag_out,
+        missing,
+        bad_type,
+        bad_field,
+        listed,
+        info_be,
+        info_odom,
+    ) = auv_many(
+        graph,
+        ("topic", "echo", "/auv/odometry", "--once"),
         ("topic", "echo", "/cage/odometry", "--count", "3", "--field", "pose.pose.position.x"),
         ("topic", "echo", "/auv/plane_angle_cmd", "--count", "2"),
         ("topic", "echo", "/standin/best_effort", "--count", "2"),
@@ -143,8 +190,10 @@ def test_echo_list_info_hz(graph):
         ("topic", "echo", "/no/such/topic", "--timeout", "1"),
         ("topic", "echo", "/auv/odometry", "foo_msgs/msg/Bar"),
         ("topic", "echo", "/auv/odometry", "--once", "--field", "pose.nope"),
-        ("topic", "list", "-t"), ("topic", "info", "/standin/best_effort"),
-        ("topic", "info", "/auv/odometry"))
+        ("topic", "list", "-t"),
+        ("topic", "info", "/standin/best_effort"),
+        ("topic", "info", "/auv/odometry"),
+    )
 
     # echo --once: YAML, values equal to what the stand-in published for its k
     assert once.returncode == 0, once.stderr
@@ -187,17 +236,22 @@ def test_echo_list_info_hz(graph):
     assert bad_field.returncode == 1 and "pose.nope" in bad_field.stderr
 
     assert listed.returncode == 0
-    for line in ["/auv/odometry [nav_msgs/msg/Odometry]", "/auv/plane_angle_cmd [std_msgs/msg/Float64]",
-                 "/cage/odometry [nav_msgs/msg/Odometry]",
-                 "/diagnostics [diagnostic_msgs/msg/DiagnosticArray]",
-                 "/standin/best_effort [std_msgs/msg/Float64]"]:
+    for line in [
+        "/auv/odometry [nav_msgs/msg/Odometry]",
+        "/auv/plane_angle_cmd [std_msgs/msg/Float64]",
+        "/cage/odometry [nav_msgs/msg/Odometry]",
+        "/diagnostics [diagnostic_msgs/msg/DiagnosticArray]",
+        "/standin/best_effort [std_msgs/msg/Float64]",
+    ]:
         assert line in listed.stdout.splitlines(), listed.stdout
 
     assert info_be.returncode == 0, info_be.stderr
     assert info_be.stdout.startswith("Type: std_msgs/msg/Float64\n\nPublisher count: 1\n")
     assert "Node name: standin_publisher" in info_be.stdout
     assert "Reliability: BEST_EFFORT" in info_be.stdout
-    assert "Reliability: RELIABLE" in info_odom.stdout and "Durability: VOLATILE" in info_odom.stdout
+    assert (
+        "Reliability: RELIABLE" in info_odom.stdout and "Durability: VOLATILE" in info_odom.stdout
+    )
 
     # the live rate is wall time on a shared machine: the arithmetic is proved exactly offline
     # (test_hz_statistics_are_ros2s), here that hz receives the 100 Hz topic and says so
@@ -223,7 +277,9 @@ def test_hz_statistics_are_ros2s():
     assert std == pytest.approx(deltas.std(), rel=1e-9)
     assert hz_statistics([1.0]) is None and hz_statistics([1.0, 1.0]) is None
     assert format_hz((100.0, 0.008, 0.012, 0.001, 300)).splitlines() == [
-        "average rate: 100.000", "\tmin: 0.008s max: 0.012s std dev: 0.00100s window: 300"]
+        "average rate: 100.000",
+        "\tmin: 0.008s max: 0.012s std dev: 0.00100s window: 300",
+    ]
 
 
 def _ignore_sigint() -> None:
@@ -235,13 +291,20 @@ def test_stop_signals_end_hz_and_echo_cleanly_even_with_sigint_ignored(graph, pr
     and Python keeps it so: rclpy's handler then shut the context down under the tool (exit 1,
     ``ExternalShutdownException`` traceback). Every verb must end with exit 0, no traceback,
     after printing what it has, on SIGINT or SIGTERM, whatever the initial SIGINT disposition."""
-    cases = [("hz", signal.SIGINT, True), ("echo", signal.SIGINT, True), ("hz", signal.SIGTERM, False),
-             ("echo", signal.SIGTERM, True)]
+    cases = [
+        ("hz", signal.SIGINT, True),
+        ("echo", signal.SIGINT, True),
+        ("hz", signal.SIGTERM, False),
+        ("echo", signal.SIGTERM, True),
+    ]
     running = []
     for verb, sig, ignored in cases:
         extra = ["--field", "header.stamp.sec"] if verb == "echo" else []
-        proc = processes.start(auv_cmd("topic", verb, "/auv/odometry", *extra), graph,
-                               preexec_fn=_ignore_sigint if ignored else None)
+        proc = processes.start(
+            auv_cmd("topic", verb, "/auv/odometry", *extra),
+            graph,
+            preexec_fn=_ignore_sigint if ignored else None,
+        )
         running.append((verb, sig, ignored, proc, LineReader(proc)))
     for verb, _, _, _, reader in running:  # it receives messages: hz printed a rate, echo a value
         reader.wait_for("average rate:" if verb == "hz" else "---", timeout=30)
@@ -295,7 +358,9 @@ class _DiscoveringGraph:
         return [self._endpoint("odom_listener", 2)] if self._subscribed() else []
 
     def get_node_names_and_namespaces(self):
-        return [("standin_publisher", "/")] + ([("odom_listener", "/")] if self._subscribed() else [])
+        return [("standin_publisher", "/")] + (
+            [("odom_listener", "/")] if self._subscribed() else []
+        )
 
 
 @pytest.mark.parametrize("subscriber_at", [0.0, 0.3, 0.45, 1.2])
@@ -307,18 +372,27 @@ def test_info_waits_until_discovery_settles(monkeypatch, subscriber_at):
     4 of 6 runs printed ``Subscription count: 0``.)"""
     clock = _Clock()
     monkeypatch.setattr(topic_tool.time, "monotonic", clock.monotonic)
-    monkeypatch.setattr(topic_tool, "sleep", clock.sleep)  # topic imports it from rosutil at its top
+    monkeypatch.setattr(
+        topic_tool, "sleep", clock.sleep
+    )  # topic imports it from rosutil at its top
     graph = _DiscoveringGraph(clock, subscriber_at)
-    if subscriber_at > topic_tool.INFO_SETTLE:  # a node-list change before it keeps the window open
+    if (
+        subscriber_at > topic_tool.INFO_SETTLE
+    ):  # a node-list change before it keeps the window open
         original = graph.get_node_names_and_namespaces
-        graph.get_node_names_and_namespaces = lambda: original() + (
-            [("starting", "/")] if 0.4 <= clock.now - graph.start < 0.9 else [])
+        graph.get_node_names_and_namespaces = lambda: (
+            original() + ([("starting", "/")] if 0.4 <= clock.now - graph.start < 0.9 else [])
+        )
     types, pubs, subs = topic_tool.settled_endpoints(graph, "/auv/odometry", timeout=10.0)
     assert types == ["nav_msgs/msg/Odometry"] and len(pubs) == 1
     assert [s.node_name for s in subs] == ["odom_listener"]
     # seen at the first 50 ms poll after it, then INFO_SETTLE unchanged (plus float steps)
     answered = clock.now - graph.start
-    assert subscriber_at + topic_tool.INFO_SETTLE <= answered <= subscriber_at + topic_tool.INFO_SETTLE + 0.1 + 1e-9
+    assert (
+        subscriber_at + topic_tool.INFO_SETTLE
+        <= answered
+        <= subscriber_at + topic_tool.INFO_SETTLE + 0.1 + 1e-9
+    )
 
 
 @pytest.mark.parametrize("qos_depth", [None, "5"])
@@ -329,13 +403,27 @@ def test_echo_keeps_what_arrives_while_the_tool_is_held_back(graph, qos_depth):
     extra = ("--qos-depth", qos_depth) if qos_depth else ()
     group = ProcessGroup()
     try:
-        proc = group.start(auv_cmd("topic", "echo", "/cage/odometry", "--count", "100", "--field",
-                                   "pose.pose.position.x", *extra), graph, stderr=subprocess.PIPE)
+        proc = group.start(
+            auv_cmd(
+                "topic",
+                "echo",
+                "/cage/odometry",
+                "--count",
+                "100",
+                "--field",
+                "pose.pose.position.x",
+                *extra,
+            ),
+            graph,
+            stderr=subprocess.PIPE,
+        )
         first = proc.stdout.readline()  # the tool has its subscription and prints
         proc.send_signal(signal.SIGSTOP)
         time.sleep(0.5)
         proc.send_signal(signal.SIGCONT)
-        rest = proc.stdout.read()  # through the same buffer as readline (communicate() bypasses it)
+        rest = (
+            proc.stdout.read()
+        )  # through the same buffer as readline (communicate() bypasses it)
         assert proc.wait(timeout=30) == 0, proc.stderr.read()
     finally:
         group.stop_all()
@@ -351,4 +439,6 @@ def test_echo_keeps_what_arrives_while_the_tool_is_held_back(graph, qos_depth):
 def test_echo_rejects_a_bad_queue_depth():
     for value in ("0", "many"):
         r = auv(tools_ros_env(), "topic", "echo", "/auv/odometry", "--qos-depth", value)
-        assert r.returncode == 2 and "--qos-depth must be" in r.stderr and value in r.stderr, r.stderr
+        assert r.returncode == 2 and "--qos-depth must be" in r.stderr and value in r.stderr, (
+            r.stderr
+        )

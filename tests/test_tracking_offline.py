@@ -6,18 +6,19 @@ the graph's too. Bounds: ≤ 0.03 m where the planes have the authority (1 m / 8
 10 m step within 10 % overshoot and inside ±0.2 m from 40 s (the paper's ~18 s settling
 plus the 10 s capture); sea state 3 nearly perfect, sea state 4 small but non-zero.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import CONFIG_DIR
+from graphutil import rms_window
 
 from auv_cage_target.motions import FixedMotion, SineMotion, make_motion
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
 from auv_sim.simulation import Scenario, simulate
-from conftest import CONFIG_DIR
-from graphutil import rms_window
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
 SETTINGS = load_settings(CONFIG_DIR / "autopilot_paper.yaml")
@@ -26,12 +27,21 @@ MODES = ["lq_servo", "smc"]
 
 
 def run(mode: str, motion, duration: float, initial_depth: float):
-    return simulate(Scenario(MODEL, SETTINGS.with_changes(mode=mode), motion, duration,
-                             plant=PlantSettings(initial_state=(0.0, 0.0, 0.0, initial_depth))))
+    return simulate(
+        Scenario(
+            MODEL,
+            SETTINGS.with_changes(mode=mode),
+            motion,
+            duration,
+            plant=PlantSettings(initial_state=(0.0, 0.0, 0.0, initial_depth)),
+        )
+    )
 
 
 @pytest.mark.parametrize("mode", MODES)
-@pytest.mark.parametrize("amplitude, period, bound", [(1.0, 8.0, 0.03), (0.5, 6.0, 0.03), (2.0, 8.0, 0.35)])
+@pytest.mark.parametrize(
+    "amplitude, period, bound", [(1.0, 8.0, 0.03), (0.5, 6.0, 0.03), (2.0, 8.0, 0.35)]
+)
 def test_tracks_a_heaving_cage_within_the_limits(mode, amplitude, period, bound):
     result = run(mode, SineMotion(10.0, amplitude, period), 90.0, 10.0)
     rms = rms_window(result.time, result.depth_error, 30.0, 90.0)
@@ -51,7 +61,9 @@ def test_ten_metre_step(mode):
 @pytest.mark.parametrize("sea_state, mode, bound", [(3, "lq_servo", 0.01), (4, "smc", 0.05)])
 def test_tracks_a_sea_state_cage(sea_state, mode, bound):
     """Ship stopped, head seas, stern A-frame."""
-    motion = make_motion({"motion": "sea_state", "depth": 10.0, "sea_state": sea_state, "seed": 0}, "test")
+    motion = make_motion(
+        {"motion": "sea_state", "depth": 10.0, "sea_state": sea_state, "seed": 0}, "test"
+    )
     start_depth = float(motion.sample(0.0).depth)
     result = run(mode, motion, 90.0, start_depth)
     rms = rms_window(result.time, result.depth_error, 30.0, 90.0)

@@ -1,4 +1,5 @@
 """ament_python package auv_bringup: The auv command: runner (auv run / auv launch), tools, reports and config/."""
+
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -24,7 +25,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            'auv = auv_bringup.cli:main',
+            "auv = auv_bringup.cli:main",
         ],
     },
 )

@@ -1,4 +1,5 @@
 """ament_python package auv_cage_target: Heaving recovery-cage motion (sea state, ship RAO, tether) and its node."""
+
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = "auv_cage_target"
@@ -20,11 +21,11 @@ setup(
     entry_points={
         # a Ctrl-C while the node module imports is a stop (auv_ros.entry), not a traceback
         "console_scripts": [
-            'cage = auv_ros.entry:cage',
+            "cage = auv_ros.entry:cage",
         ],
         # composable node (`auv launch --composed`, `auv compose`): executable name -> Node class
         "auv_bringup.components": [
-            'cage = auv_cage_target.cage_node:CageTargetNode',
+            "cage = auv_cage_target.cage_node:CageTargetNode",
         ],
     },
 )

@@ -1,4 +1,5 @@
 """ament_python package auv_controllers: LQ servo and sliding-mode depth autopilot and its node."""
+
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = "auv_controllers"
@@ -20,11 +21,11 @@ setup(
     entry_points={
         # a Ctrl-C while the node module imports is a stop (auv_ros.entry), not a traceback
         "console_scripts": [
-            'depth_autopilot = auv_ros.entry:depth_autopilot',
+            "depth_autopilot = auv_ros.entry:depth_autopilot",
         ],
         # composable node (`auv launch --composed`, `auv compose`): executable name -> Node class
         "auv_bringup.components": [
-            'depth_autopilot = auv_controllers.autopilot_node:DepthAutopilotNode',
+            "depth_autopilot = auv_controllers.autopilot_node:DepthAutopilotNode",
         ],
     },
 )

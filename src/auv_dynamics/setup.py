@@ -1,4 +1,5 @@
 """ament_python package auv_dynamics: Linearized and nonlinear AUV diving model and the plant node."""
+
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = "auv_dynamics"
@@ -20,11 +21,11 @@ setup(
     entry_points={
         # a Ctrl-C while the node module imports is a stop (auv_ros.entry), not a traceback
         "console_scripts": [
-            'plant = auv_ros.entry:plant',
+            "plant = auv_ros.entry:plant",
         ],
         # composable node (`auv launch --composed`, `auv compose`): executable name -> Node class
         "auv_bringup.components": [
-            'plant = auv_dynamics.plant_node:PlantNode',
+            "plant = auv_dynamics.plant_node:PlantNode",
         ],
     },
 )

@@ -1,4 +1,5 @@
 """ament_python package auv_ros: ROS 2 plumbing of the AUV nodes and tools: topic contract, QoS, diagnostics, spin helper, CDR decoding, entry points."""
+
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = "auv_ros"

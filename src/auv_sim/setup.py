@@ -1,4 +1,5 @@
 """ament_python package auv_sim: Closed-loop simulation and Monte-Carlo studies of the depth autopilot (core, no ROS)."""
+
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = "auv_sim"

@@ -10,6 +10,7 @@ it (as ``colcon build --symlink-install`` does: edits in the source tree are see
 
 Usage: ``python -m auv_bringup.ament_register PREFIX SRC_DIR [SRC_DIR ...]``.
 """
+
 from __future__ import annotations
 
 import shutil

@@ -10,6 +10,7 @@ command with exit 0 and ``stopped while starting`` instead of a traceback. The R
 (:data:`STOPPABLE`) stay under those handlers while they run, so their waits end on the
 signal. ``auv --help`` (or an unknown command) imports every module to list them.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -56,8 +57,10 @@ def load_command(name: str) -> ModuleType | None:
 
 def build_parser(names: list[str] | None = None) -> argparse.ArgumentParser:
     """The argument parser of the sub-commands ``names`` (default: every installed one)."""
-    parser = argparse.ArgumentParser(prog="auv", description="AUV depth autopilot: design, simulation, "
-                                     "ROS 2 graph runner and tools.")
+    parser = argparse.ArgumentParser(
+        prog="auv",
+        description="AUV depth autopilot: design, simulation, ROS 2 graph runner and tools.",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS if names is None else names:
         module = load_command(name)

@@ -5,6 +5,7 @@
 2. ``auv report OUT/bag -o OUT/report`` (figures + summary.json);
 3. ``auv sim`` of the same scenario offline (OUT/offline), for comparison.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,11 +32,29 @@ def run(args: argparse.Namespace) -> int:
         shutil.rmtree(out)
     out.mkdir(parents=True)
     bag = out / "bag"
-    launch = [auv, "launch", "--sim-time", "--duration", str(args.duration), "--mode", args.mode,
-              "--record", str(bag), "-p", "cage_target.motion:=sine", "-p", "cage_target.depth:=10.0",
-              "-p", f"cage_target.heave_amplitude:={float(args.amplitude)}",
-              "-p", f"cage_target.heave_period:={float(args.period)}",
-              "-p", "auv_plant.initial_depth:=10.0", "-p", f"auv_plant.truth_log:={out / 'truth.csv'}"]
+    launch = [
+        auv,
+        "launch",
+        "--sim-time",
+        "--duration",
+        str(args.duration),
+        "--mode",
+        args.mode,
+        "--record",
+        str(bag),
+        "-p",
+        "cage_target.motion:=sine",
+        "-p",
+        "cage_target.depth:=10.0",
+        "-p",
+        f"cage_target.heave_amplitude:={float(args.amplitude)}",
+        "-p",
+        f"cage_target.heave_period:={float(args.period)}",
+        "-p",
+        "auv_plant.initial_depth:=10.0",
+        "-p",
+        f"auv_plant.truth_log:={out / 'truth.csv'}",
+    ]
     print("$ " + " ".join(launch), flush=True)
     code = subprocess.call(launch)
     if code != 0:
@@ -46,10 +65,22 @@ def run(args: argparse.Namespace) -> int:
     code = subprocess.call(report)
     if code != 0:
         return code
-    offline = [auv, "sim", "--mode", args.mode, "--reference", f"sine:{args.amplitude}:{args.period}",
-               "--duration", str(args.duration), "--out", str(out / "offline")]
+    offline = [
+        auv,
+        "sim",
+        "--mode",
+        args.mode,
+        "--reference",
+        f"sine:{args.amplitude}:{args.period}",
+        "--duration",
+        str(args.duration),
+        "--out",
+        str(out / "offline"),
+    ]
     print("$ " + " ".join(offline), flush=True)
     code = subprocess.call(offline)
-    print(f"\nauv demo: bag in {bag}, report (PNGs, summary.json) in {out / 'report'}, "
-          f"offline simulation in {out / 'offline'}")
+    print(
+        f"\nauv demo: bag in {bag}, report (PNGs, summary.json) in {out / 'report'}, "
+        f"offline simulation in {out / 'offline'}"
+    )
     return code

@@ -1,4 +1,5 @@
 """``auv design``: the designs computed from the vehicle file, as JSON or a table."""
+
 from __future__ import annotations
 
 import argparse
@@ -20,7 +21,9 @@ HELP = "print the open-loop analysis and the LQ / SMC designs (paper section 4)"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="one JSON object instead of a table")
     parser.add_argument("--vehicle", help="vehicle file (default config/vehicle.yaml)")
-    parser.add_argument("--autopilot", help="design file (default config/autopilot_paper.yaml: the paper's table)")
+    parser.add_argument(
+        "--autopilot", help="design file (default config/autopilot_paper.yaml: the paper's table)"
+    )
 
 
 def _pairs(values: np.ndarray) -> list[list[float]]:
@@ -35,8 +38,12 @@ def design_report(vehicle_path: str, autopilot_path: str) -> dict[str, Any]:
     settings = load_settings(autopilot_path)
     lq = design_lq(model, settings.rho)
     smc = design_smc(model, settings.smc_poles, settings.source)
-    closed = control.ss(model.A - np.outer(model.B, lq.gain), model.B[:, None] * lq.gain[State.Z],
-                        np.eye(4)[[State.Z]], 0.0)
+    closed = control.ss(
+        model.A - np.outer(model.B, lq.gain),
+        model.B[:, None] * lq.gain[State.Z],
+        np.eye(4)[[State.Z]],
+        0.0,
+    )
     info = control.step_info(closed, SettlingTimeThreshold=0.02)
     named = lambda v: {name: float(x) for name, x in zip(STATE_NAMES, v)}  # noqa: E731
     return {
@@ -51,10 +58,12 @@ def design_report(vehicle_path: str, autopilot_path: str) -> dict[str, Any]:
             "rho": lq.rho,
             "gain": named(lq.gain),
             "closed_loop_poles": _pairs(lq.closed_loop_poles),
-            "step_10m": {"overshoot_pct": float(info["Overshoot"]),
-                         "settling_time_s": float(info["SettlingTime"]),
-                         "peak_plane_rad": float(abs(lq.gain[State.Z]) * 10.0),
-                         "note": "linear closed loop, no plane limit, 2 % band (python-control step_info)"},
+            "step_10m": {
+                "overshoot_pct": float(info["Overshoot"]),
+                "settling_time_s": float(info["SettlingTime"]),
+                "peak_plane_rad": float(abs(lq.gain[State.Z]) * 10.0),
+                "note": "linear closed loop, no plane limit, 2 % band (python-control step_info)",
+            },
         },
         "smc": {
             "poles": _pairs(smc.poles),
@@ -69,8 +78,12 @@ def design_report(vehicle_path: str, autopilot_path: str) -> dict[str, Any]:
 
 
 def _table(report: dict[str, Any]) -> str:
-    fmt_c = lambda pairs: ", ".join(f"{re:.5g}" + (f"{im:+.5g}j" if im else "") for re, im in pairs)  # noqa: E731
-    fmt_v = lambda d: "  ".join(f"{k}={v:.5g}" for k, v in d.items())  # noqa: E731
+    def fmt_c(pairs) -> str:
+        return ", ".join(f"{re:.5g}" + (f"{im:+.5g}j" if im else "") for re, im in pairs)
+
+    def fmt_v(values: dict) -> str:
+        return "  ".join(f"{k}={v:.5g}" for k, v in values.items())
+
     lq, smc = report["lq"], report["smc"]
     step = lq["step_10m"]
     lines = [
@@ -91,7 +104,9 @@ def _table(report: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    report = design_report(str(args.vehicle or config_file("vehicle.yaml")),
-                           str(args.autopilot or config_file("autopilot_paper.yaml")))
+    report = design_report(
+        str(args.vehicle or config_file("vehicle.yaml")),
+        str(args.autopilot or config_file("autopilot_paper.yaml")),
+    )
     print(json.dumps(report, indent=2) if args.json else _table(report))
     return 0

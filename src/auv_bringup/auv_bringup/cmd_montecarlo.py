@@ -1,5 +1,6 @@
 """``auv montecarlo``: the command line of :mod:`auv_sim.montecarlo` (options, progress bar,
 figures, summary.json and runs.npz)."""
+
 from __future__ import annotations
 
 import argparse
@@ -19,9 +20,22 @@ from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
 from auv_ros.paths import config_file
-from auv_sim.montecarlo import (AUTHORITY_MARGIN, DEFAULT_NOISE, DIVERGENCE_LIMIT, GROWTH_FACTOR,
-                                GROWTH_FLOOR, METRICS, MODES, Study, authority_split, corner_truths,
-                                default_workers, draw_truths, format_table, summarize)
+from auv_sim.montecarlo import (
+    AUTHORITY_MARGIN,
+    DEFAULT_NOISE,
+    DIVERGENCE_LIMIT,
+    GROWTH_FACTOR,
+    GROWTH_FLOOR,
+    METRICS,
+    MODES,
+    Study,
+    authority_split,
+    corner_truths,
+    default_workers,
+    draw_truths,
+    format_table,
+    summarize,
+)
 
 HELP = "Monte-Carlo robustness study: N perturbed truths + sensor noise, batched; summary.json + figures"
 
@@ -46,15 +60,27 @@ class ProgressBar:
         Characters of the bar between the brackets.
     """
 
-    def __init__(self, label: str, stream: TextIO | None = None, enabled: bool | None = None,
-                 width: int = 30) -> None:
+    def __init__(
+        self,
+        label: str,
+        stream: TextIO | None = None,
+        enabled: bool | None = None,
+        width: int = 30,
+    ) -> None:
         # tqdm's disable=None is "disable unless the stream is a terminal". ncols and nrows
         # given: tqdm then never asks the terminal its size (a 0 x 0 pty made it draw nothing)
         # and never trims the line (40 columns hold percentage, spacing and elapsed time).
-        self._bar = tqdm(total=1.0, desc=label, file=sys.stderr if stream is None else stream,
-                         disable=None if enabled is None else not enabled, ascii=".#", leave=True,
-                         bar_format="[{bar:%d}] {percentage:5.1f} %%  {desc}  {elapsed_s:6.1f} s" % width,
-                         ncols=width + len(label) + 40, nrows=BAR_ROWS)
+        self._bar = tqdm(
+            total=1.0,
+            desc=label,
+            file=sys.stderr if stream is None else stream,
+            disable=None if enabled is None else not enabled,
+            ascii=".#",
+            leave=True,
+            bar_format="[{bar:%d}] {percentage:5.1f} %%  {desc}  {elapsed_s:6.1f} s" % width,
+            ncols=width + len(label) + 40,
+            nrows=BAR_ROWS,
+        )
 
     def __call__(self, fraction: float) -> None:
         """Draw the bar at ``fraction`` (0..1) of the run; at 1 finish the line."""
@@ -83,14 +109,25 @@ def plot_distribution(results: dict[str, dict], path: Path, title: str) -> Path:
         for ax, name in zip(axes[:2], ("rms_depth_error_m", "peak_depth_error_m")):
             values = result["metrics"][name][stable]
             if values.size:
-                ax.hist(values, bins=bins[name], alpha=0.55, color=color,
-                        label=f"{mode} (median {np.median(values):.3g} m, p95 {np.percentile(values, 95):.3g} m)")
+                ax.hist(
+                    values,
+                    bins=bins[name],
+                    alpha=0.55,
+                    color=color,
+                    label=f"{mode} (median {np.median(values):.3g} m, p95 {np.percentile(values, 95):.3g} m)",
+                )
             ax.set_xscale("log")
         env = result["envelope"][:, stable]
         if env.shape[1]:
             t = result["envelope_time"]
-            axes[2].fill_between(t, np.median(env, axis=1), np.percentile(env, 95, axis=1), color=color,
-                                 alpha=0.3, label=f"{mode}: median – p95")
+            axes[2].fill_between(
+                t,
+                np.median(env, axis=1),
+                np.percentile(env, 95, axis=1),
+                color=color,
+                alpha=0.3,
+                label=f"{mode}: median – p95",
+            )
             axes[2].plot(t, env.max(axis=1), color=color, linewidth=0.8, label=f"{mode}: worst")
     unstable = ", ".join(f"{m}: {int(r['unstable'].sum())}" for m, r in results.items())
     axes[0].set_title(f"stable runs only (unstable runs: {unstable})", fontsize="small")
@@ -117,7 +154,9 @@ def plot_noisy_run(result: dict, path: Path, title: str, plane_limit: float) -> 
     state, measured = kept["state"], kept["measured"]
     fig, axes = plt.subplots(5, 1, sharex=True, figsize=(8, 10))
     labels = ("pitch rate q [deg/s]", "pitch θ [deg]", "heave w [m/s]")
-    for ax, col, label, scale in zip(axes[:3], (0, 1, 2), labels, (np.degrees(1.0), np.degrees(1.0), 1.0)):
+    for ax, col, label, scale in zip(
+        axes[:3], (0, 1, 2), labels, (np.degrees(1.0), np.degrees(1.0), 1.0)
+    ):
         ax.plot(t, measured[:, col] * scale, color="0.7", linewidth=0.6, label="measured")
         ax.plot(t, state[:, col] * scale, color=f"C{col}", label="true")
         ax.set_ylabel(label)
@@ -146,46 +185,85 @@ def parse_noise(text: str) -> tuple[float, float, float, float]:
     try:
         values = [float(v) for v in text.split(",")]
     except ValueError:
-        raise ValueError(f"--noise {text!r}: expected 4 numbers q,theta,w,z (rad/s, rad, m/s, m) or 0") from None
+        raise ValueError(
+            f"--noise {text!r}: expected 4 numbers q,theta,w,z (rad/s, rad, m/s, m) or 0"
+        ) from None
     if values == [0.0]:
         values = [0.0] * 4
     if len(values) != 4 or not all(np.isfinite(v) and v >= 0 for v in values):
-        raise ValueError(f"--noise {text!r}: expected 4 finite values >= 0: q,theta,w,z (rad/s, rad, m/s, m) or 0")
+        raise ValueError(
+            f"--noise {text!r}: expected 4 finite values >= 0: q,theta,w,z (rad/s, rad, m/s, m) or 0"
+        )
     return tuple(values)  # type: ignore[return-value]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=int, default=1000, help="number of runs N (default 1000)")
     parser.add_argument("--mode", choices=["lq_servo", "smc", "both"], default="both")
-    parser.add_argument("--draw", choices=["uniform", "corners"], default="uniform",
-                        help="uniform: N random truths; corners: every corner of the box, 2^10 = 1024 runs "
-                             "(--runs ignored)")
-    parser.add_argument("--uncertainty", type=float, default=0.2,
-                        help="each hydrodynamic coefficient of MM and AA is multiplied by 1+U(-u,u) (default 0.2)")
-    parser.add_argument("--input-uncertainty", type=float,
-                        help="the same for the plane derivative M_delta (default: --uncertainty)")
-    parser.add_argument("--noise", default=",".join(repr(v) for v in DEFAULT_NOISE),
-                        help="sensor noise std q,theta,w,z in rad/s,rad,m/s,m, or 0 (default %(default)s)")
-    parser.add_argument("--reference", default="sine:1:8", help="step:DEPTH | sine:AMPLITUDE:PERIOD | sea_state:N")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the draw, the noise and the sea state")
+    parser.add_argument(
+        "--draw",
+        choices=["uniform", "corners"],
+        default="uniform",
+        help="uniform: N random truths; corners: every corner of the box, 2^10 = 1024 runs "
+        "(--runs ignored)",
+    )
+    parser.add_argument(
+        "--uncertainty",
+        type=float,
+        default=0.2,
+        help="each hydrodynamic coefficient of MM and AA is multiplied by 1+U(-u,u) (default 0.2)",
+    )
+    parser.add_argument(
+        "--input-uncertainty",
+        type=float,
+        help="the same for the plane derivative M_delta (default: --uncertainty)",
+    )
+    parser.add_argument(
+        "--noise",
+        default=",".join(repr(v) for v in DEFAULT_NOISE),
+        help="sensor noise std q,theta,w,z in rad/s,rad,m/s,m, or 0 (default %(default)s)",
+    )
+    parser.add_argument(
+        "--reference", default="sine:1:8", help="step:DEPTH | sine:AMPLITUDE:PERIOD | sea_state:N"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the draw, the noise and the sea state"
+    )
     parser.add_argument("--duration", type=float, default=60.0, help="s (default 60)")
     parser.add_argument("--rate", type=float, default=100.0, help="step rate, Hz (default 100)")
-    parser.add_argument("--settle", type=float, default=10.0, help="s left out of the depth-error metrics")
-    parser.add_argument("--model", choices=["linear", "nonlinear"], default="linear",
-                        help="truth: linear (exact ZOH) or nonlinear (eq. 11, 13, RK4)")
+    parser.add_argument(
+        "--settle", type=float, default=10.0, help="s left out of the depth-error metrics"
+    )
+    parser.add_argument(
+        "--model",
+        choices=["linear", "nonlinear"],
+        default="linear",
+        help="truth: linear (exact ZOH) or nonlinear (eq. 11, 13, RK4)",
+    )
     parser.add_argument("--depth", type=float, default=10.0, help="cage mean depth, m")
-    parser.add_argument("--divergence", type=float, default=DIVERGENCE_LIMIT,
-                        help="|depth error| (m) above which a run counts as unstable")
+    parser.add_argument(
+        "--divergence",
+        type=float,
+        default=DIVERGENCE_LIMIT,
+        help="|depth error| (m) above which a run counts as unstable",
+    )
     parser.add_argument("--vehicle", help="vehicle file (default config/vehicle.yaml)")
     parser.add_argument("--autopilot", help="design file (default config/autopilot.yaml)")
     parser.add_argument("--no-feedforward", action="store_true", help="the paper's laws exactly")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--no-figures", action="store_true", help="summary.json and runs.npz only")
-    parser.add_argument("--workers", type=int,
-                        help="processes sharing the runs (default: one per CPU from 200 runs on; "
-                             "results are identical for any number)")
-    parser.add_argument("--progress", choices=["auto", "on", "off"], default="auto",
-                        help="progress bar on stderr (auto: when it is a terminal)")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        help="processes sharing the runs (default: one per CPU from 200 runs on; "
+        "results are identical for any number)",
+    )
+    parser.add_argument(
+        "--progress",
+        choices=["auto", "on", "off"],
+        default="auto",
+        help="progress bar on stderr (auto: when it is a terminal)",
+    )
 
 
 def build_study(args: argparse.Namespace) -> Study:
@@ -197,7 +275,9 @@ def build_study(args: argparse.Namespace) -> Study:
     for name in ("uncertainty", "input_uncertainty"):
         value = getattr(args, name)
         if value is not None and not (np.isfinite(value) and 0.0 <= value < 1.0):
-            raise ValueError(f"--{name.replace('_', '-')} must be in [0, 1) (a fraction), got {value}")
+            raise ValueError(
+                f"--{name.replace('_', '-')} must be in [0, 1) (a fraction), got {value}"
+            )
     if not (args.duration > 0 and np.isfinite(args.duration)):
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
     if not (args.rate > 0 and np.isfinite(args.rate)):
@@ -211,8 +291,13 @@ def build_study(args: argparse.Namespace) -> Study:
     settings = load_settings(args.autopilot or config_file("autopilot.yaml"))
     settings = settings.with_changes(feedforward=not args.no_feedforward)
     motion, start_depth = parse_reference(args.reference, args.depth, args.seed)
-    plant = PlantSettings(model_kind=args.model, step_ns=int(round(1e9 / args.rate)), noise_std=noise,
-                          noise_seed=args.seed, initial_state=(0.0, 0.0, 0.0, start_depth))
+    plant = PlantSettings(
+        model_kind=args.model,
+        step_ns=int(round(1e9 / args.rate)),
+        noise_std=noise,
+        noise_seed=args.seed,
+        initial_state=(0.0, 0.0, 0.0, start_depth),
+    )
     if args.draw == "corners":
         draw = corner_truths(args.uncertainty, args.input_uncertainty)
         args.runs = len(draw.input_factors)
@@ -237,17 +322,36 @@ def run(args: argparse.Namespace) -> int:
         tables[mode]["wall_time_s"] = results[mode]["wall_time_s"]
         tables[mode]["workers"] = results[mode]["workers"]
     if isinstance(study.motion, SineMotion):
-        required = np.array([required_plane(t, study.motion.amplitude, study.motion.period) for t in study.truths])
-        limit = min(study.autopilot.plane_limit or study.design_model.plane_limit, study.design_model.plane_limit)
+        required = np.array(
+            [required_plane(t, study.motion.amplitude, study.motion.period) for t in study.truths]
+        )
+        limit = min(
+            study.autopilot.plane_limit or study.design_model.plane_limit,
+            study.design_model.plane_limit,
+        )
         for mode in modes:
             authority_split(tables[mode], results[mode], nominals[mode], required, limit)
     summary = {
-        "config": {"runs": args.runs, "draw": args.draw, "modes": modes, "uncertainty": args.uncertainty,
-                   "input_uncertainty": args.uncertainty if args.input_uncertainty is None else args.input_uncertainty,
-                   "noise_std": list(study.plant.noise_std), "reference": args.reference, "seed": args.seed,
-                   "duration_s": args.duration, "rate_hz": args.rate, "settle_s": args.settle,
-                   "model": args.model, "feedforward": not args.no_feedforward,
-                   "divergence_m": args.divergence, "growth_factor": GROWTH_FACTOR, "growth_floor_m": GROWTH_FLOOR},
+        "config": {
+            "runs": args.runs,
+            "draw": args.draw,
+            "modes": modes,
+            "uncertainty": args.uncertainty,
+            "input_uncertainty": args.uncertainty
+            if args.input_uncertainty is None
+            else args.input_uncertainty,
+            "noise_std": list(study.plant.noise_std),
+            "reference": args.reference,
+            "seed": args.seed,
+            "duration_s": args.duration,
+            "rate_hz": args.rate,
+            "settle_s": args.settle,
+            "model": args.model,
+            "feedforward": not args.no_feedforward,
+            "divergence_m": args.divergence,
+            "growth_factor": GROWTH_FACTOR,
+            "growth_floor_m": GROWTH_FLOOR,
+        },
         "modes": tables,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -256,33 +360,51 @@ def run(args: argparse.Namespace) -> int:
         for name in METRICS:
             arrays[f"{mode}.{name}"] = result["metrics"][name]
         arrays[f"{mode}.unstable"] = result["unstable"]
-        arrays[f"{mode}.nominal_rms_depth_error_m"] = nominals[mode]["metrics"]["rms_depth_error_m"]
+        arrays[f"{mode}.nominal_rms_depth_error_m"] = nominals[mode]["metrics"][
+            "rms_depth_error_m"
+        ]
     if isinstance(study.motion, SineMotion):
         arrays["required_plane_rad"] = required
     np.savez_compressed(out / "runs.npz", **arrays)
     written = [out / "summary.json", out / "runs.npz"]
     if not args.no_figures:
-        title = (f"{args.runs} runs, ±{100 * args.uncertainty:g} % coefficients, noise {args.noise}, "
-                 f"reference {args.reference}")
+        title = (
+            f"{args.runs} runs, ±{100 * args.uncertainty:g} % coefficients, noise {args.noise}, "
+            f"reference {args.reference}"
+        )
         written.append(plot_distribution(results, out / "error_distribution.png", title))
         for mode, result in results.items():
             limit = study.autopilot.plane_limit or study.design_model.plane_limit
-            written.append(plot_noisy_run(result, out / f"noisy_run_{mode}.png",
-                                          f"{mode}: run 0 with sensor noise {args.noise} (Figure 5 style)",
-                                          min(limit, study.design_model.plane_limit)))
+            written.append(
+                plot_noisy_run(
+                    result,
+                    out / f"noisy_run_{mode}.png",
+                    f"{mode}: run 0 with sensor noise {args.noise} (Figure 5 style)",
+                    min(limit, study.design_model.plane_limit),
+                )
+            )
     print(format_table(tables))
     for mode in modes:
         if "authority" in tables[mode]:
             split = tables[mode]["authority"]
-            labels = {"with_margin": f"needs ≤ {100 * AUTHORITY_MARGIN:.0f} % of the plane limit",
-                      "near_limit": "needs up to the limit", "short_of_authority": "needs more than the limit"}
+            labels = {
+                "with_margin": f"needs ≤ {100 * AUTHORITY_MARGIN:.0f} % of the plane limit",
+                "near_limit": "needs up to the limit",
+                "short_of_authority": "needs more than the limit",
+            }
             parts = []
             for name, label in labels.items():
                 entry = split[name]
                 worst = entry.get("rms_over_nominal_worst")
-                parts.append(f"{label}: {entry['runs']} runs" + (
-                    "" if not entry["runs"] else f" (worst {'∞' if worst is None else f'{worst:.3g}'}× nominal, "
-                    f"{entry['beyond_2x']} beyond 2×)"))
+                parts.append(
+                    f"{label}: {entry['runs']} runs"
+                    + (
+                        ""
+                        if not entry["runs"]
+                        else f" (worst {'∞' if worst is None else f'{worst:.3g}'}× nominal, "
+                        f"{entry['beyond_2x']} beyond 2×)"
+                    )
+                )
             print(f"{mode}, by the plane the truth needs to follow the cage — " + "; ".join(parts))
         print(f"{mode}: {args.runs} runs in {tables[mode]['wall_time_s']:.2f} s")
     print("wrote " + ", ".join(str(p) for p in written))

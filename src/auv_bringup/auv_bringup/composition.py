@@ -16,6 +16,7 @@ A composable node is a ``Node`` subclass registered under the entry-point group
 The process ends (exit 0) on SIGINT/SIGTERM or when a node finishes (the lockstep plant at
 ``end_time``); a node that fails to start ends it with exit 1 and a message naming it.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -45,12 +46,22 @@ class ComponentSpec:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--cpu", type=int, metavar="N",
-                        help="pin the process and all its threads to CPU N (lockstep: ~1.3x faster, benchmarks/README.md)")
+    parser.add_argument(
+        "--cpu",
+        type=int,
+        metavar="N",
+        help="pin the process and all its threads to CPU N (lockstep: ~1.3x faster, benchmarks/README.md)",
+    )
     # REMAINDER from the first --node on (later --node flags included): parse_components splits it
-    parser.add_argument(NODE_FLAG, dest="nodes", nargs=argparse.REMAINDER, default=[], required=True,
-                        metavar="PACKAGE EXECUTABLE [--ros-args ...]",
-                        help="a node to hold and its own ROS arguments; repeat for each node")
+    parser.add_argument(
+        NODE_FLAG,
+        dest="nodes",
+        nargs=argparse.REMAINDER,
+        default=[],
+        required=True,
+        metavar="PACKAGE EXECUTABLE [--ros-args ...]",
+        help="a node to hold and its own ROS arguments; repeat for each node",
+    )
 
 
 def parse_components(argv: list[str]) -> list[ComponentSpec]:
@@ -63,7 +74,9 @@ def parse_components(argv: list[str]) -> list[ComponentSpec]:
         package and executable.
     """
     if not argv:
-        raise ValueError(f"no node given: {NODE_FLAG} PACKAGE EXECUTABLE [--ros-args ...], once per node")
+        raise ValueError(
+            f"no node given: {NODE_FLAG} PACKAGE EXECUTABLE [--ros-args ...], once per node"
+        )
     if argv[0] != NODE_FLAG:
         raise ValueError(f"expected {NODE_FLAG} PACKAGE EXECUTABLE first, got {argv[0]!r}")
     specs: list[ComponentSpec] = []
@@ -94,8 +107,10 @@ def find_component(package: str, executable: str) -> Callable[..., object]:
         raise ValueError(f"package '{package}' is not installed") from None
     entries = {e.name: e for e in distribution.entry_points if e.group == GROUP}
     if executable not in entries:
-        raise ValueError(f"'{executable}' of package '{package}' is not a composable node "
-                         f"(composable: {sorted(entries) or 'none'})")
+        raise ValueError(
+            f"'{executable}' of package '{package}' is not a composable node "
+            f"(composable: {sorted(entries) or 'none'})"
+        )
     return entries[executable].load()
 
 
@@ -104,8 +119,12 @@ def factories(specs: list[ComponentSpec]) -> list[tuple[str, Callable[[], object
     out = []
     for spec in specs:
         cls = find_component(spec.package, spec.executable)
-        out.append((f"{spec.package}/{spec.executable}",
-                    lambda cls=cls, ros_args=list(spec.ros_args): cls(cli_args=ros_args)))
+        out.append(
+            (
+                f"{spec.package}/{spec.executable}",
+                lambda cls=cls, ros_args=list(spec.ros_args): cls(cli_args=ros_args),
+            )
+        )
     return out
 
 

@@ -1,4 +1,5 @@
 """Reading and checking config/graph.yaml and the parameter files before any node starts."""
+
 from __future__ import annotations
 
 from collections.abc import Mapping
@@ -50,7 +51,9 @@ def node_parameters(path: Path, node_name: str) -> dict[str, Any]:
                 raise ConfigError(str(path), f"{key}.ros__parameters", "must be a mapping")
             found.update(params)
     if not found and not any(k in data for k in ("/**", node_name, "/" + node_name)):
-        raise ConfigError(str(path), node_name, f"no section for node '{node_name}' (keys: {sorted(data)})")
+        raise ConfigError(
+            str(path), node_name, f"no section for node '{node_name}' (keys: {sorted(data)})"
+        )
     return found
 
 
@@ -75,7 +78,9 @@ def load_graph(config_dir: Path) -> list[NodeSpec]:
         for name in files:
             file_path = config_dir / str(name)
             if not file_path.is_file():
-                raise ConfigError(str(path), f"nodes[{i}].params", f"file {file_path} does not exist")
+                raise ConfigError(
+                    str(path), f"nodes[{i}].params", f"file {file_path} does not exist"
+                )
             param_files.append(file_path)
         specs.append(NodeSpec(entry["name"], entry["package"], entry["executable"], param_files))
     return specs

@@ -12,6 +12,7 @@
   executor (:mod:`auv_bringup.composition`, ``auv compose``); the recorder stays apart;
 * ``--foxglove [PORT]`` starts the Foxglove bridge beside the graph (``auv foxglove``).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -28,8 +29,17 @@ from auv_bringup.composition import check_cpu
 from auv_bringup.graph_config import check_node_config, load_graph, parse_override
 from auv_bringup.procfs import remove_unheld
 from auv_bringup.runner import DEFAULT_DOMAIN_ID, find_executable
-from auv_ros.contract import (AUTOPILOT_NODE, CAGE_ACCEL_TOPIC, CAGE_NODE, CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC,
-                              ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC, PLANT_NODE, STATE_ESTIMATE_SUFFIX)
+from auv_ros.contract import (
+    AUTOPILOT_NODE,
+    CAGE_ACCEL_TOPIC,
+    CAGE_NODE,
+    CAGE_ODOMETRY_TOPIC,
+    CLOCK_TOPIC,
+    ODOMETRY_TOPIC,
+    PLANE_COMMAND_TOPIC,
+    PLANT_NODE,
+    STATE_ESTIMATE_SUFFIX,
+)
 from auv_ros.paths import default_config_dir, ensure_ament_prefix
 
 HELP = "start the node graph (config/graph.yaml): plant, autopilot, cage"
@@ -43,18 +53,37 @@ RECORDER_STOP = (2.5, 3.5)
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", choices=["lq_servo", "smc", "mpc"], help="autopilot law")
-    parser.add_argument("--duration", type=float, help="stop after S seconds (simulated under --sim-time)")
-    parser.add_argument("--sim-time", action="store_true", help="lockstep simulated time owned by the plant")
-    parser.add_argument("--record", metavar="DIR", help="record every graph topic into a rosbag2 bag")
+    parser.add_argument(
+        "--duration", type=float, help="stop after S seconds (simulated under --sim-time)"
+    )
+    parser.add_argument(
+        "--sim-time", action="store_true", help="lockstep simulated time owned by the plant"
+    )
+    parser.add_argument(
+        "--record", metavar="DIR", help="record every graph topic into a rosbag2 bag"
+    )
     parser.add_argument("--only", nargs="+", metavar="NODE", help="start only these nodes")
-    parser.add_argument("-p", dest="overrides", action="append", default=[], metavar="NODE.PARAM:=VALUE")
+    parser.add_argument(
+        "-p", dest="overrides", action="append", default=[], metavar="NODE.PARAM:=VALUE"
+    )
     parser.add_argument("--config-dir", help="directory of graph.yaml and the parameter files")
-    parser.add_argument("--composed", action="store_true",
-                        help="all nodes in one process and one executor (composition; faster lockstep)")
-    parser.add_argument("--cpu", type=int, metavar="N", help="with --composed: pin that process to CPU N")
-    parser.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
-                        help="also serve the topics to Foxglove on ws://127.0.0.1:PORT (default 8765; "
-                             "auv foxglove, docs/foxglove.md)")
+    parser.add_argument(
+        "--composed",
+        action="store_true",
+        help="all nodes in one process and one executor (composition; faster lockstep)",
+    )
+    parser.add_argument(
+        "--cpu", type=int, metavar="N", help="with --composed: pin that process to CPU N"
+    )
+    parser.add_argument(
+        "--foxglove",
+        type=int,
+        nargs="?",
+        const=8765,
+        metavar="PORT",
+        help="also serve the topics to Foxglove on ws://127.0.0.1:PORT (default 8765; "
+        "auv foxglove, docs/foxglove.md)",
+    )
 
 
 def format_value(value: Any) -> str:
@@ -98,7 +127,12 @@ def composed_command(specs, executables: dict[str, Path], cpu: int | None = None
     if cpu is not None:
         command += ["--cpu", str(cpu)]
     for spec in specs:
-        command += ["--node", spec.package, spec.executable, *node_command(spec, executables[spec.name])[1:]]
+        command += [
+            "--node",
+            spec.package,
+            spec.executable,
+            *node_command(spec, executables[spec.name])[1:],
+        ]
     return command
 
 
@@ -108,12 +142,21 @@ class Child:
     ``nodes`` are the graph nodes it holds (one, or all of them under ``--composed``).
     """
 
-    def __init__(self, name: str, command: list[str], env: dict[str, str],
-                 nodes: tuple[str, ...] = ()) -> None:
+    def __init__(
+        self, name: str, command: list[str], env: dict[str, str], nodes: tuple[str, ...] = ()
+    ) -> None:
         self.name = name
         self.nodes = nodes or (name,)
-        self.process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                        stdin=subprocess.DEVNULL, text=True, bufsize=1, start_new_session=True)
+        self.process = subprocess.Popen(
+            command,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            text=True,
+            bufsize=1,
+            start_new_session=True,
+        )
         self._reader = threading.Thread(target=self._copy, daemon=True)
         self._reader.start()
 
@@ -158,7 +201,9 @@ def build_specs(args: argparse.Namespace, config_dir: Path):
         for spec in specs:
             if spec.name == "auv_plant":
                 spec.overrides["lockstep"] = True
-                spec.overrides["min_subscribers"] = int("depth_autopilot" in started) + int(bool(args.record))
+                spec.overrides["min_subscribers"] = int("depth_autopilot" in started) + int(
+                    bool(args.record)
+                )
                 # the recorder must also hold the command topic before step 0, or it loses its start
                 spec.overrides["min_command_subscribers"] = int(bool(args.record))
                 if args.duration:
@@ -170,7 +215,9 @@ def build_specs(args: argparse.Namespace, config_dir: Path):
     for text in args.overrides:
         node, param, value = parse_override(text)
         if node not in by_name:
-            raise ValueError(f"-p {text!r}: node '{node}' is not started (nodes: {sorted(by_name)})")
+            raise ValueError(
+                f"-p {text!r}: node '{node}' is not started (nodes: {sorted(by_name)})"
+            )
         declared = by_name[node].parameters().get(param)
         if isinstance(declared, float) and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)  # rclpy rejects an integer for a double parameter
@@ -195,7 +242,9 @@ def recorder_hold(specs) -> list[str]:
     complete from step 0 (without it, a fast run ended before the recorder had found the
     cage's topics: 0 of 1000 /cage/odometry messages in a 10 s run).
     """
-    topics = [t for spec in specs for t in GRAPH_TOPICS.get(spec.name, ()) if t != PLANE_COMMAND_TOPIC]
+    topics = [
+        t for spec in specs for t in GRAPH_TOPICS.get(spec.name, ()) if t != PLANE_COMMAND_TOPIC
+    ]
     if not topics or AUTOPILOT_NODE not in {spec.name for spec in specs}:
         return []
     return ["--hold", PLANE_COMMAND_TOPIC, "--hold-until", *topics]
@@ -212,8 +261,14 @@ def clean_shared_memory(env: dict[str, str]) -> None:
     """Remove Fast DDS shared-memory files that no live process holds (after a crash)."""
     fastdds = Path(sys.prefix) / "bin" / "fastdds"
     if fastdds.exists():
-        subprocess.run([str(fastdds), "shm", "clean"], env=env, stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL, timeout=20, check=False)
+        subprocess.run(
+            [str(fastdds), "shm", "clean"],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            timeout=20,
+            check=False,
+        )
         remove_clean_tool_files()
 
 
@@ -232,8 +287,12 @@ def remove_clean_tool_files(shm_dir: Path = SHM_DIR) -> int:
     there is such a leftover.
     """
     files = []
-    for path in list(shm_dir.glob("fastrtps_port*")) + list(shm_dir.glob("sem.fastrtps_port*_mutex")):
-        digits = path.name.removeprefix("sem.").removeprefix("fastrtps_port").removesuffix("_mutex")
+    for path in list(shm_dir.glob("fastrtps_port*")) + list(
+        shm_dir.glob("sem.fastrtps_port*_mutex")
+    ):
+        digits = (
+            path.name.removeprefix("sem.").removeprefix("fastrtps_port").removesuffix("_mutex")
+        )
         if digits.isdigit() and CLEAN_TOOL_PORT <= int(digits) < PORT_BASE:
             files.append(path)
     return remove_unheld(sorted(files))
@@ -243,8 +302,12 @@ def domain_port_files(domain_id: int, shm_dir: Path = SHM_DIR) -> list[Path]:
     """Fast DDS per-port shared-memory files of ``domain_id`` (``fastrtps_port<P>`` and its mutex)."""
     low = PORT_BASE + DOMAIN_GAIN * domain_id
     files = []
-    for path in list(shm_dir.glob("fastrtps_port*")) + list(shm_dir.glob("sem.fastrtps_port*_mutex")):
-        digits = path.name.removeprefix("sem.").removeprefix("fastrtps_port").removesuffix("_mutex")
+    for path in list(shm_dir.glob("fastrtps_port*")) + list(
+        shm_dir.glob("sem.fastrtps_port*_mutex")
+    ):
+        digits = (
+            path.name.removeprefix("sem.").removeprefix("fastrtps_port").removesuffix("_mutex")
+        )
         if digits.isdigit() and low <= int(digits) < low + DOMAIN_GAIN:
             files.append(path)
     return sorted(files)
@@ -265,7 +328,9 @@ def run(args: argparse.Namespace) -> int:
     config_dir = Path(args.config_dir) if args.config_dir else default_config_dir()
     if args.cpu is not None:
         if not args.composed:
-            raise ValueError("--cpu: only with --composed (one process per node is faster unpinned)")
+            raise ValueError(
+                "--cpu: only with --composed (one process per node is faster unpinned)"
+            )
 
         check_cpu(args.cpu)
     specs = build_specs(args, config_dir)
@@ -287,34 +352,59 @@ def run(args: argparse.Namespace) -> int:
     failure: str | None = None
     try:
         if args.record:
-            record = [str(Path(sys.prefix) / "bin" / "auv"), "bag", "record", "-o", args.record, "-a"]
+            record = [
+                str(Path(sys.prefix) / "bin" / "auv"),
+                "bag",
+                "record",
+                "-o",
+                args.record,
+                "-a",
+            ]
             if args.sim_time:
                 record += ["--use-sim-time", *recorder_hold(specs)]
             children.append(Child("recorder", record, env))
         if args.foxglove is not None:
             children.append(Child("foxglove", foxglove_command(args.foxglove, args.sim_time), env))
         if args.composed:
-            children.append(Child(COMPOSED, composed_command(specs, executables, args.cpu), env,
-                                  tuple(spec.name for spec in specs)))
+            children.append(
+                Child(
+                    COMPOSED,
+                    composed_command(specs, executables, args.cpu),
+                    env,
+                    tuple(spec.name for spec in specs),
+                )
+            )
         else:
             for spec in specs:
                 children.append(Child(spec.name, node_command(spec, executables[spec.name]), env))
-        print(f"[auv launch] started {', '.join(c.name for c in children)} "
-              f"(ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']})",
-              flush=True)
-        deadline = time.monotonic() + args.duration if (args.duration and not args.sim_time) else None
+        print(
+            f"[auv launch] started {', '.join(c.name for c in children)} "
+            f"(ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']})",
+            flush=True,
+        )
+        deadline = (
+            time.monotonic() + args.duration if (args.duration and not args.sim_time) else None
+        )
         while not stop.is_set():
             for child in children:
                 code = child.process.poll()
                 if code is None:
                     continue
                 if code == 0 and args.sim_time and args.duration and "auv_plant" in child.nodes:
-                    print(f"[auv launch] simulated time reached {args.duration} s: stopping", flush=True)
+                    print(
+                        f"[auv launch] simulated time reached {args.duration} s: stopping",
+                        flush=True,
+                    )
                     time.sleep(0.3)  # let the last messages reach the other nodes and the recorder
                 else:
-                    failure = (f"node '{child.name}' died ({describe_exit(code)})" if child.nodes == (child.name,)
-                               else f"{child.name} process of {', '.join(child.nodes)} died ({describe_exit(code)})")
-                    print(f"[auv launch] {failure}: stopping the others", file=sys.stderr, flush=True)
+                    failure = (
+                        f"node '{child.name}' died ({describe_exit(code)})"
+                        if child.nodes == (child.name,)
+                        else f"{child.name} process of {', '.join(child.nodes)} died ({describe_exit(code)})"
+                    )
+                    print(
+                        f"[auv launch] {failure}: stopping the others", file=sys.stderr, flush=True
+                    )
                 stop.set()
                 break
             if deadline is not None and time.monotonic() >= deadline:
@@ -348,7 +438,9 @@ def failed_while_stopping(children: list[Child]) -> str | None:
     for child in children:
         code = child.process.returncode
         if code is not None and code > 0:
-            who = f"node '{child.name}'" if child.nodes == (child.name,) else f"{child.name} process"
+            who = (
+                f"node '{child.name}'" if child.nodes == (child.name,) else f"{child.name} process"
+            )
             return f"{who} failed while stopping ({describe_exit(code)})"
     return None
 
@@ -372,7 +464,10 @@ def shutdown(children: list[Child]) -> bool:
             if elapsed >= budget:
                 for child in group:
                     if child.process.poll() is None:
-                        print(f"[auv launch] {child.name} did not stop in {budget:.1f} s: SIGKILL", file=sys.stderr)
+                        print(
+                            f"[auv launch] {child.name} did not stop in {budget:.1f} s: SIGKILL",
+                            file=sys.stderr,
+                        )
                         child.signal(signal.SIGKILL)
                         child.process.wait(2.0)
                         clean = False

@@ -13,9 +13,9 @@ from pathlib import Path
 
 from auv_cage_target.motions import PARAMETERS as CAGE_PARAMETERS
 from auv_controllers.parameters import PARAMETERS as AUTOPILOT_PARAMETERS
-from auv_ros.contract import AUTOPILOT_NODE, CAGE_NODE, PLANT_NODE
 from auv_dynamics.parameter_schema import ParameterSpec, markdown_table, replace_table
 from auv_dynamics.plant_parameters import PARAMETERS as PLANT_PARAMETERS
+from auv_ros.contract import AUTOPILOT_NODE, CAGE_NODE, PLANT_NODE
 
 SCHEMAS: dict[str, tuple[ParameterSpec, ...]] = {
     PLANT_NODE: PLANT_PARAMETERS,

@@ -1,4 +1,5 @@
 """Small /proc scans shared by the runner, the benchmarks and the tests (Linux only)."""
+
 from __future__ import annotations
 
 import os

@@ -1,4 +1,5 @@
 """Parse the ``--reference`` option of ``auv sim`` / ``auv montecarlo`` into a cage motion."""
+
 from __future__ import annotations
 
 from auv_cage_target.motions import CageMotion, FixedMotion, SineMotion, make_motion
@@ -28,8 +29,10 @@ def parse_reference(text: str, depth: float = 10.0, seed: int = 0) -> tuple[Cage
                 raise ValueError("period must be > 0")
             return SineMotion(depth, amplitude, period), depth
         if parts[0] == "sea_state" and len(parts) == 2:
-            motion = make_motion({"motion": "sea_state", "depth": depth, "sea_state": int(parts[1]),
-                                  "seed": seed}, "--reference")
+            motion = make_motion(
+                {"motion": "sea_state", "depth": depth, "sea_state": int(parts[1]), "seed": seed},
+                "--reference",
+            )
             return motion, float(motion.sample(0.0).depth)
     except ValueError as exc:
         raise ValueError(f"--reference {text!r}: {exc}") from None

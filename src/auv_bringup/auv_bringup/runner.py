@@ -4,6 +4,7 @@ The executable is looked up through the ament index: ``<prefix>/lib/<package>/<e
 of the package's prefix (``colcon build`` and ``make setup`` both create that layout).
 The process is replaced by the node (same PID), so signals reach it directly.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,7 +24,9 @@ DEFAULT_DOMAIN_ID = "42"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("package")
     parser.add_argument("executable")
-    parser.add_argument("argv", nargs=argparse.REMAINDER, help="passed to the node (e.g. --ros-args -p a:=1)")
+    parser.add_argument(
+        "argv", nargs=argparse.REMAINDER, help="passed to the node (e.g. --ros-args -p a:=1)"
+    )
 
 
 def find_executable(package: str, executable: str) -> Path:
@@ -38,13 +41,17 @@ def find_executable(package: str, executable: str) -> Path:
     try:
         prefix = Path(get_package_prefix(package))
     except PackageNotFoundError:
-        raise ValueError(f"package '{package}' not found in the ament index "
-                         f"(AMENT_PREFIX_PATH={os.environ.get('AMENT_PREFIX_PATH', '')!r})") from None
+        raise ValueError(
+            f"package '{package}' not found in the ament index "
+            f"(AMENT_PREFIX_PATH={os.environ.get('AMENT_PREFIX_PATH', '')!r})"
+        ) from None
     lib = prefix / "lib" / package
     path = lib / executable
     if not (path.exists() and os.access(path, os.X_OK)):
         have = sorted(p.name for p in lib.iterdir()) if lib.is_dir() else []
-        raise ValueError(f"no executable '{executable}' in package '{package}' (found: {have or 'none'})")
+        raise ValueError(
+            f"no executable '{executable}' in package '{package}' (found: {have or 'none'})"
+        )
     return path
 
 

@@ -22,6 +22,7 @@ down, ``twist.twist.linear.z`` heave rate m/s, frames ``odom_ned`` / ``cage_frd`
 and ``/cage/accel`` (geometry_msgs/AccelStamped: ``accel.linear.z`` m/s²), both with
 :data:`auv_ros.qos.PUBLISH_QOS`; ``/diagnostics``.
 """
+
 from __future__ import annotations
 
 import sys
@@ -36,9 +37,15 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
 from auv_cage_target.motions import PARAMETERS, CageMotion, make_motion, validate_parameters
-from auv_ros.contract import (CAGE_ACCEL_TOPIC, CAGE_FRAME_FRD, CAGE_NODE,
-                                   CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC, WORLD_FRAME_NED)
 from auv_dynamics.errors import ConfigError
+from auv_ros.contract import (
+    CAGE_ACCEL_TOPIC,
+    CAGE_FRAME_FRD,
+    CAGE_NODE,
+    CAGE_ODOMETRY_TOPIC,
+    CLOCK_TOPIC,
+    WORLD_FRAME_NED,
+)
 from auv_ros.qos import CLOCK_QOS, PUBLISH_QOS
 from auv_ros.ros_parameters import declaration
 from auv_ros.ros_shell import Diagnostics, set_result, spin_node
@@ -78,7 +85,9 @@ class CageTargetNode(Node):
         self._odometry.pose.pose.orientation.w = 1.0
         self._accel = AccelStamped()
         self._accel.header.frame_id = WORLD_FRAME_NED
-        self._odometry_publisher = self.create_publisher(Odometry, CAGE_ODOMETRY_TOPIC, PUBLISH_QOS)
+        self._odometry_publisher = self.create_publisher(
+            Odometry, CAGE_ODOMETRY_TOPIC, PUBLISH_QOS
+        )
         self._accel_publisher = self.create_publisher(AccelStamped, CAGE_ACCEL_TOPIC, PUBLISH_QOS)
         self.diagnostics = Diagnostics(self, "cage")
 
@@ -91,8 +100,11 @@ class CageTargetNode(Node):
         except ParameterException as exc:
             if self._rejection is not None:
                 raise self._rejection from None
-            hint = (" (give doubles with a decimal point, e.g. 10.0)"
-                    if isinstance(exc, InvalidParameterTypeException) else "")
+            hint = (
+                " (give doubles with a decimal point, e.g. 10.0)"
+                if isinstance(exc, InvalidParameterTypeException)
+                else ""
+            )
             raise ConfigError(PARAMETER_SOURCE, _name_in(str(exc)), f"{exc}{hint}") from None
         self._declaring = False
         values = self._current_values()
@@ -101,8 +113,9 @@ class CageTargetNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _current_values(self) -> dict[str, Any]:
-        return {name: parameter.value
-                for name, parameter in self.get_parameters_by_prefix("").items()}
+        return {
+            name: parameter.value for name, parameter in self.get_parameters_by_prefix("").items()
+        }
 
     def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
         """On-set: veto any candidate set from which no valid motion can be built.
@@ -140,8 +153,9 @@ class CageTargetNode(Node):
     def _configure_timing(self) -> None:
         sim_time = bool(self.get_parameter("use_sim_time").value)
         if sim_time and self._clock_subscription is None:
-            self._clock_subscription = self.create_subscription(Clock, CLOCK_TOPIC,
-                                                                self._on_clock, CLOCK_QOS)
+            self._clock_subscription = self.create_subscription(
+                Clock, CLOCK_TOPIC, self._on_clock, CLOCK_QOS
+            )
         if not sim_time and self._clock_subscription is not None:
             self.destroy_subscription(self._clock_subscription)
             self._clock_subscription = None
@@ -152,9 +166,12 @@ class CageTargetNode(Node):
             self._timer = self.create_timer(1.0 / self._values["publish_rate_hz"], self._on_timer)
 
     def _key_figures(self) -> dict[str, Any]:
-        return {"motion": self._values["motion"], "depth": self._values["depth"],
-                "samples": self._samples,
-                "time_source": "sim (/clock)" if self._clock_subscription else "wall timer"}
+        return {
+            "motion": self._values["motion"],
+            "depth": self._values["depth"],
+            "samples": self._samples,
+            "time_source": "sim (/clock)" if self._clock_subscription else "wall timer",
+        }
 
     # ------------------------------------------------------------------ publishing
     def _on_timer(self) -> None:
@@ -177,7 +194,12 @@ class CageTargetNode(Node):
         last, step = self._last_clock_ns, self._last_clock_step_ns
         self._last_clock_step_ns = None if last is None else t_ns - last
         self._last_clock_ns = t_ns
-        if self._values["lookahead_steps"] and step is not None and step > 0 and t_ns - last == step:
+        if (
+            self._values["lookahead_steps"]
+            and step is not None
+            and step > 0
+            and t_ns - last == step
+        ):
             self._sent_ahead_ns = t_ns + step
             self._publish(*divmod(self._sent_ahead_ns, 1_000_000_000))
 

@@ -13,6 +13,7 @@ Outputs in ``--out DIR``:
 * with ``--table``, ``sea_state_table.md``: significant heave and mean periods of
   the cage for sea states 2–5 with the same ship, tether and seed.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,20 +44,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options: one per node parameter, plus duration, output and table."""
     parser.add_argument("--duration", type=float, default=600.0, help="series length [s]")
     parser.add_argument("--start", type=float, default=0.0, help="first sample time [s]")
-    parser.add_argument("--rate", type=float, default=None,
-                        help="samples per second of the CSV [Hz] (default publish_rate_hz)")
+    parser.add_argument(
+        "--rate",
+        type=float,
+        default=None,
+        help="samples per second of the CSV [Hz] (default publish_rate_hz)",
+    )
     parser.add_argument("--out", type=Path, default=Path("cage_out"), help="output directory")
-    parser.add_argument("--params-file", type=Path, default=None,
-                        help="YAML in ROS parameter form (config/cage.yaml) read before the options")
-    parser.add_argument("--table", action="store_true",
-                        help="also compute the significant heave per sea state (2-5)")
+    parser.add_argument(
+        "--params-file",
+        type=Path,
+        default=None,
+        help="YAML in ROS parameter form (config/cage.yaml) read before the options",
+    )
+    parser.add_argument(
+        "--table",
+        action="store_true",
+        help="also compute the significant heave per sea state (2-5)",
+    )
     parser.add_argument("--no-plot", action="store_true", help="skip the PNG")
-    group = parser.add_argument_group("cage parameters (as the node's; defaults: config/cage.yaml)")
+    group = parser.add_argument_group(
+        "cage parameters (as the node's; defaults: config/cage.yaml)"
+    )
     for spec in PARAMETERS:
         if spec.name in NODE_ONLY:
             continue
-        kwargs: dict[str, Any] = {"type": spec.kind, "default": None,
-                                  "help": f"{spec.description} [{spec.unit}] (default {spec.default!r})"}
+        kwargs: dict[str, Any] = {
+            "type": spec.kind,
+            "default": None,
+            "help": f"{spec.description} [{spec.unit}] (default {spec.default!r})",
+        }
         if spec.choices is not None:
             kwargs["choices"] = list(spec.choices)
         group.add_argument("--" + spec.name.replace("_", "-"), dest=spec.name, **kwargs)
@@ -98,18 +115,28 @@ def run(args: argparse.Namespace) -> int:
     rate_z = np.asarray(sample.heave_rate, dtype=float) + np.zeros_like(t)
     accel = np.asarray(sample.heave_acceleration, dtype=float) + np.zeros_like(t)
     csv_path = out / "cage_heave.csv"
-    np.savetxt(csv_path, np.column_stack([t, depth, rate_z, accel]), delimiter=",",
-               header="time_s,depth_m,heave_rate_mps,heave_accel_mps2", comments="", fmt="%.9g")
+    np.savetxt(
+        csv_path,
+        np.column_stack([t, depth, rate_z, accel]),
+        delimiter=",",
+        header="time_s,depth_m,heave_rate_mps,heave_accel_mps2",
+        comments="",
+        fmt="%.9g",
+    )
     stats = series_statistics(t, depth)
     print(f"motion {params['motion']}: {t.size} samples over {args.duration:g} s -> {csv_path}")
-    print(f"  significant heave 4*std = {stats['significant_heave']:.3f} m, heave std "
-          f"{stats['std']:.3f} m, rate std {np.std(rate_z):.3f} m/s, accel std {np.std(accel):.3f} m/s^2, "
-          f"zero-crossing period {stats['zero_crossing_period']:.2f} s")
+    print(
+        f"  significant heave 4*std = {stats['significant_heave']:.3f} m, heave std "
+        f"{stats['std']:.3f} m, rate std {np.std(rate_z):.3f} m/s, accel std {np.std(accel):.3f} m/s^2, "
+        f"zero-crossing period {stats['zero_crossing_period']:.2f} s"
+    )
     if params["motion"] == "sea_state":
         spectral = heave_statistics(sea_conditions(params, SOURCE))
-        print(f"  spectral: 4*sqrt(m0) = {spectral.significant_heave:.3f} m, T1 = "
-              f"{spectral.mean_period:.2f} s, Tz = {spectral.zero_crossing_period:.2f} s, rate std "
-              f"{spectral.heave_rate_std:.3f} m/s, accel std {spectral.heave_acceleration_std:.3f} m/s^2")
+        print(
+            f"  spectral: 4*sqrt(m0) = {spectral.significant_heave:.3f} m, T1 = "
+            f"{spectral.mean_period:.2f} s, Tz = {spectral.zero_crossing_period:.2f} s, rate std "
+            f"{spectral.heave_rate_std:.3f} m/s, accel std {spectral.heave_acceleration_std:.3f} m/s^2"
+        )
     if not args.no_plot:
         png = plot_series(t, depth, params, out / "cage_heave.png")
         print(f"  plot -> {png}")
@@ -139,9 +166,11 @@ def sea_state_table(params: Mapping[str, Any], duration: float = TABLE_DURATION)
     quadrature, and ``4·std`` and the up-crossing period of a simulated series of
     ``duration`` s sampled at 2 Hz with the given seed.
     """
-    rows = ["| sea state | Hs (m) | T0 (s) | cage 4·√m0 (m) | cage std (m) | T1 (s) | Tz (s) | "
-            "heave-rate std (m/s) | accel std (m/s²) | series 4·std (m) | series Tz (s) |",
-            "|---|---|---|---|---|---|---|---|---|---|---|"]
+    rows = [
+        "| sea state | Hs (m) | T0 (s) | cage 4·√m0 (m) | cage std (m) | T1 (s) | Tz (s) | "
+        "heave-rate std (m/s) | accel std (m/s²) | series 4·std (m) | series Tz (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     t = np.arange(0.0, duration, 0.5)
     for number, (hs, t0) in SEA_STATES.items():
         values = dict(params, motion="sea_state", sea_state=number)
@@ -149,17 +178,20 @@ def sea_state_table(params: Mapping[str, Any], duration: float = TABLE_DURATION)
         spectral = heave_statistics(conditions)
         motion = SeaStateMotion(0.0, conditions, int(values["n_components"]), int(values["seed"]))
         series = series_statistics(t, np.asarray(motion.sample(t).depth))
-        rows.append(f"| {number} | {hs:.2f} | {t0:.1f} | {spectral.significant_heave:.3f} | "
-                    f"{spectral.heave_std:.3f} | {spectral.mean_period:.2f} | "
-                    f"{spectral.zero_crossing_period:.2f} | {spectral.heave_rate_std:.3f} | "
-                    f"{spectral.heave_acceleration_std:.3f} | {series['significant_heave']:.3f} | "
-                    f"{series['zero_crossing_period']:.2f} |")
+        rows.append(
+            f"| {number} | {hs:.2f} | {t0:.1f} | {spectral.significant_heave:.3f} | "
+            f"{spectral.heave_std:.3f} | {spectral.mean_period:.2f} | "
+            f"{spectral.zero_crossing_period:.2f} | {spectral.heave_rate_std:.3f} | "
+            f"{spectral.heave_acceleration_std:.3f} | {series['significant_heave']:.3f} | "
+            f"{series['zero_crossing_period']:.2f} |"
+        )
     return "\n".join(rows)
 
 
 def plot_series(t: np.ndarray, depth: np.ndarray, params: Mapping[str, Any], path: Path) -> Path:
     """PNG of the depth series and its spectrum (Welch), with ``|H|²S`` for a sea state."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -168,9 +200,14 @@ def plot_series(t: np.ndarray, depth: np.ndarray, params: Mapping[str, Any], pat
     ax_t.invert_yaxis()
     ax_t.set_xlabel("time (s)")
     ax_t.set_ylabel("cage depth (m, down)")
-    ax_t.set_title(f"cage motion: {params['motion']}"
-                   + (f", sea state {params['sea_state']}, seed {params['seed']}"
-                      if params["motion"] == "sea_state" else ""))
+    ax_t.set_title(
+        f"cage motion: {params['motion']}"
+        + (
+            f", sea state {params['sea_state']}, seed {params['seed']}"
+            if params["motion"] == "sea_state"
+            else ""
+        )
+    )
     ax_t.grid(True, alpha=0.3)
     fs = 1.0 / float(t[1] - t[0]) if t.size > 1 else 1.0
     heave = depth - np.mean(depth)
@@ -178,7 +215,9 @@ def plot_series(t: np.ndarray, depth: np.ndarray, params: Mapping[str, Any], pat
         nperseg = int(min(t.size, max(16, round(128.0 * fs))))
         f, p = welch(heave, fs=fs, nperseg=nperseg)
         keep = (f > 0.0) & (2.0 * np.pi * f <= 3.0)
-        ax_s.plot(2.0 * np.pi * f[keep], p[keep] / (2.0 * np.pi), label="series (Welch, 128 s segments)")
+        ax_s.plot(
+            2.0 * np.pi * f[keep], p[keep] / (2.0 * np.pi), label="series (Welch, 128 s segments)"
+        )
     if params["motion"] == "sea_state":
         conditions = sea_conditions(params, SOURCE)
         omega = np.linspace(0.05, 4.0, 4000)

@@ -1,4 +1,5 @@
 """The cage's kinematics at given times, and what a cage motion is (shared by every motion)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

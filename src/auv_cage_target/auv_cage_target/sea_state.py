@@ -38,6 +38,7 @@ References
    Control*, Wiley, 2011.
 .. [Jensen2004] J. J. Jensen, A. E. Mansour, A. S. Olsen, *Ocean Engineering* 31, 2004.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -95,8 +96,9 @@ class SeaConditions:
 
     def wave_density(self, omega: np.ndarray | float) -> np.ndarray:
         """Wave-elevation spectrum ``S(ω)``, m²·s/rad."""
-        return wave_spectrum(omega, self.significant_wave_height, self.modal_period,
-                             self.spectrum, self.gamma)
+        return wave_spectrum(
+            omega, self.significant_wave_height, self.modal_period, self.spectrum, self.gamma
+        )
 
     def encounter(self, omega: np.ndarray | float) -> np.ndarray:
         """Encounter frequency ``ωe(ω)``, rad/s."""
@@ -136,8 +138,9 @@ class HeaveStatistics:
     zero_crossing_period: float
 
 
-def heave_statistics(conditions: SeaConditions, omega_max: float = 8.0,
-                     points: int = 40001) -> HeaveStatistics:
+def heave_statistics(
+    conditions: SeaConditions, omega_max: float = 8.0, points: int = 40001
+) -> HeaveStatistics:
     """Moments ``m_n = ∫ ωeⁿ |H(ω)|² S(ω) dω`` of the cage heave, by quadrature.
 
     Independent of the random synthesis: it integrates the response spectrum on a
@@ -164,11 +167,14 @@ def heave_statistics(conditions: SeaConditions, omega_max: float = 8.0,
     m1 = float(np.trapezoid(omega_e * response, omega))
     m2 = float(np.trapezoid(omega_e**2 * response, omega))
     m4 = float(np.trapezoid(omega_e**4 * response, omega))
-    return HeaveStatistics(significant_heave=4.0 * np.sqrt(m0), heave_std=float(np.sqrt(m0)),
-                           heave_rate_std=float(np.sqrt(m2)),
-                           heave_acceleration_std=float(np.sqrt(m4)),
-                           mean_period=2.0 * np.pi * m0 / m1,
-                           zero_crossing_period=2.0 * np.pi * float(np.sqrt(m0 / m2)))
+    return HeaveStatistics(
+        significant_heave=4.0 * np.sqrt(m0),
+        heave_std=float(np.sqrt(m0)),
+        heave_rate_std=float(np.sqrt(m2)),
+        heave_acceleration_std=float(np.sqrt(m4)),
+        mean_period=2.0 * np.pi * m0 / m1,
+        zero_crossing_period=2.0 * np.pi * float(np.sqrt(m0 / m2)),
+    )
 
 
 class SeaStateMotion:
@@ -201,8 +207,9 @@ class SeaStateMotion:
         φᵢ + arg Hᵢ, rad.
     """
 
-    def __init__(self, depth: float, conditions: SeaConditions, components: int = 300,
-                 seed: int = 0) -> None:
+    def __init__(
+        self, depth: float, conditions: SeaConditions, components: int = 300, seed: int = 0
+    ) -> None:
         if components < 1:
             raise ValueError(f"components must be >= 1, got {components}")
         self.depth = float(depth)
@@ -234,17 +241,19 @@ class SeaStateMotion:
         if t_arr.ndim == 0:
             psi = self.omega_e * float(t_arr) + self.heave_phase
             cos_psi, sin_psi = np.cos(psi), np.sin(psi)
-            return CageSample(self.depth - float(self.heave_amplitude @ cos_psi),
-                              float(self._rate_amplitude @ sin_psi),
-                              float(self._accel_amplitude @ cos_psi))
+            return CageSample(
+                self.depth - float(self.heave_amplitude @ cos_psi),
+                float(self._rate_amplitude @ sin_psi),
+                float(self._accel_amplitude @ cos_psi),
+            )
         flat = t_arr.ravel()
         depth, rate, accel = (np.empty_like(flat) for _ in range(3))
         for start in range(0, flat.size, _CHUNK):
-            psi = np.multiply.outer(flat[start:start + _CHUNK], self.omega_e) + self.heave_phase
+            psi = np.multiply.outer(flat[start : start + _CHUNK], self.omega_e) + self.heave_phase
             cos_psi, sin_psi = np.cos(psi), np.sin(psi)
-            depth[start:start + _CHUNK] = self.depth - cos_psi @ self.heave_amplitude
-            rate[start:start + _CHUNK] = sin_psi @ self._rate_amplitude
-            accel[start:start + _CHUNK] = cos_psi @ self._accel_amplitude
+            depth[start : start + _CHUNK] = self.depth - cos_psi @ self.heave_amplitude
+            rate[start : start + _CHUNK] = sin_psi @ self._rate_amplitude
+            accel[start : start + _CHUNK] = cos_psi @ self._accel_amplitude
         shape = t_arr.shape
         return CageSample(depth.reshape(shape), rate.reshape(shape), accel.reshape(shape))
 
@@ -254,8 +263,13 @@ class SeaStateMotion:
 
     def tip_heave(self, t: np.ndarray | float) -> np.ndarray:
         """Crane-tip heave (up, m) before the tether filter, from the same components."""
-        tip = tip_heave_rao(self.omega, self.conditions.hull, self.conditions.ship_speed,
-                            self.conditions.wave_heading, self.conditions.lever_arm)
+        tip = tip_heave_rao(
+            self.omega,
+            self.conditions.hull,
+            self.conditions.ship_speed,
+            self.conditions.wave_heading,
+            self.conditions.lever_arm,
+        )
         return self._sum(t, self.wave_amplitude * np.abs(tip), self.phase + np.angle(tip))
 
     def orbital_heave(self, t: np.ndarray | float, depth: float) -> np.ndarray:
@@ -280,7 +294,6 @@ class SeaStateMotion:
         flat = t_arr.ravel()
         out = np.empty_like(flat)
         for start in range(0, flat.size, _CHUNK):
-            psi = np.multiply.outer(flat[start:start + _CHUNK], self.omega_e) + phase
-            out[start:start + _CHUNK] = np.cos(psi) @ amplitude
+            psi = np.multiply.outer(flat[start : start + _CHUNK], self.omega_e) + phase
+            out[start : start + _CHUNK] = np.cos(psi) @ amplitude
         return out.reshape(t_arr.shape)
-

@@ -32,6 +32,7 @@ References
 .. [Faltinsen1990] O. M. Faltinsen, *Sea Loads on Ships and Offshore Structures*,
    Cambridge University Press, 1990.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -71,8 +72,9 @@ class BoxHull:
     block_coefficient: float = 0.7
 
 
-def heave_pitch_rao(omega: np.ndarray | float, hull: BoxHull, speed: float = 0.0,
-                    heading: float = np.pi) -> tuple[np.ndarray, np.ndarray]:
+def heave_pitch_rao(
+    omega: np.ndarray | float, hull: BoxHull, speed: float = 0.0, heading: float = np.pi
+) -> tuple[np.ndarray, np.ndarray]:
     """Complex heave and pitch RAOs of a box-like hull ([Jensen2004], vertical motions).
 
     With ``k = ω²/g``, ``ke = |k cos β|``, ``Fn = U/√(gL)``, ``α = 1 − Fn·√(kL)·cos β``
@@ -114,22 +116,30 @@ def heave_pitch_rao(omega: np.ndarray | float, hull: BoxHull, speed: float = 0.0
     a_term = 2.0 * np.sin(k * alpha**2 * beam_c / 2.0) * np.exp(-k * alpha**2 * draft)
     kappa = np.exp(-k * draft)
     f = np.sqrt((1.0 - k * draft) ** 2 + (a_term**2 / (k * beam_c * alpha**3)) ** 2)
-    eta = 1.0 / np.sqrt((1.0 - 2.0 * k * draft * alpha**2) ** 2
-                        + (a_term**2 / (k * beam_c * alpha**2)) ** 2)
+    eta = 1.0 / np.sqrt(
+        (1.0 - 2.0 * k * draft * alpha**2) ** 2 + (a_term**2 / (k * beam_c * alpha**2)) ** 2
+    )
     u = ke * length / 2.0
     heave_shape = np.sinc(u / np.pi)  # sin(u)/u, 1 at u = 0
     small = u < 1e-3
     u_safe = np.where(small, 1.0, u)
     pitch_shape = np.where(
-        small, (6.0 / length) * (u / 3.0 - u**3 / 30.0),
-        (6.0 / (u_safe**2 * length)) * (np.sin(u_safe) - u_safe * np.cos(u_safe)))
+        small,
+        (6.0 / length) * (u / 3.0 - u**3 / 30.0),
+        (6.0 / (u_safe**2 * length)) * (np.sin(u_safe) - u_safe * np.cos(u_safe)),
+    )
     h3 = (eta * kappa * f * heave_shape).astype(complex)
     h5 = 1j * np.sign(cos_b) * eta * kappa * f * pitch_shape
     return h3, h5
 
 
-def tip_heave_rao(omega: np.ndarray | float, hull: BoxHull, speed: float = 0.0,
-                  heading: float = np.pi, lever_arm: float = 0.0) -> np.ndarray:
+def tip_heave_rao(
+    omega: np.ndarray | float,
+    hull: BoxHull,
+    speed: float = 0.0,
+    heading: float = np.pi,
+    lever_arm: float = 0.0,
+) -> np.ndarray:
     """Complex RAO of the crane / A-frame tip's vertical motion: ``H3 − x·H5``.
 
     Parameters

@@ -17,6 +17,7 @@ References
 .. [Fossen2011] T. I. Fossen, *Handbook of Marine Craft Hydrodynamics and Motion
    Control*, Wiley, 2011, §8.1–8.2 (encounter frequency, deep-water dispersion).
 """
+
 from __future__ import annotations
 
 from functools import lru_cache
@@ -147,12 +148,16 @@ def jonswap(omega: np.ndarray | float, hs: float, t0: float, gamma: float = 3.3)
     """
     omega = np.asarray(omega, dtype=float)
     omega_p = 2.0 * np.pi / t0
-    return (pierson_moskowitz(omega, hs, t0) * _peak_shape(omega, omega_p, gamma)
-            / jonswap_normalisation(float(gamma)))
+    return (
+        pierson_moskowitz(omega, hs, t0)
+        * _peak_shape(omega, omega_p, gamma)
+        / jonswap_normalisation(float(gamma))
+    )
 
 
-def wave_spectrum(omega: np.ndarray | float, hs: float, t0: float, kind: str = "ittc",
-                  gamma: float = 3.3) -> np.ndarray:
+def wave_spectrum(
+    omega: np.ndarray | float, hs: float, t0: float, kind: str = "ittc", gamma: float = 3.3
+) -> np.ndarray:
     """The spectrum named ``kind`` (``"ittc"`` or ``"jonswap"``), m²·s/rad.
 
     Parameters

@@ -28,6 +28,7 @@ References
    a lumped-mass dynamics model of a deep-sea ROV system", *Applied Ocean Research*
    22(3), 169–182, 2000.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

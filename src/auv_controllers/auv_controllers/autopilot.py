@@ -18,6 +18,7 @@ and both laws cancel d̂ at steady state:
 With all four states measured and no disturbance the estimator is not built and the
 measurement goes to the laws unchanged (the paper's laws, bit for bit).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -29,7 +30,12 @@ from auv_controllers.design import LqDesign, SmcDesign, design_lq, design_smc
 from auv_controllers.estimator import DISTURBANCE_NAMES, DivingEstimator
 from auv_controllers.governor import AuthorityGovernor
 from auv_controllers.heave_period import HeavePeriodEstimator
-from auv_controllers.internal_model import Engagement, Resonator, ResonatorSurface, design_internal_model
+from auv_controllers.internal_model import (
+    Engagement,
+    Resonator,
+    ResonatorSurface,
+    design_internal_model,
+)
 from auv_controllers.laws import lq_servo_law, sliding_variable, smc_law
 from auv_controllers.mpc import PlanePlanner
 from auv_controllers.reference import CageReferenceEstimator, FeasibleReference, ReferenceSignal
@@ -103,8 +109,9 @@ class DepthAutopilot:
         Step assumed before two odometry stamps give the real one, ns.
     """
 
-    def __init__(self, model: VehicleModel, settings: AutopilotSettings,
-                 nominal_step_ns: int = 10_000_000) -> None:
+    def __init__(
+        self, model: VehicleModel, settings: AutopilotSettings, nominal_step_ns: int = 10_000_000
+    ) -> None:
         self.model = model
         self.nominal_step_ns = int(nominal_step_ns)
         self.lq: LqDesign = design_lq(model, settings.rho)
@@ -121,7 +128,9 @@ class DepthAutopilot:
         """The MPC of each vehicle of the batch (built at the first ``mpc`` step)."""
         self.reset()
 
-    def _make_resonator(self, settings: AutopilotSettings, period: float | None = None) -> Resonator | None:
+    def _make_resonator(
+        self, settings: AutopilotSettings, period: float | None = None
+    ) -> Resonator | None:
         """The internal-model resonator and its SMC surface at ``period`` s (default: the
         settings' fixed period; None when there is none, e.g. ``auto`` before an estimate)."""
         self.resonator_surface: ResonatorSurface | None = None
@@ -131,27 +140,45 @@ class DepthAutopilot:
             return None
         try:
             design, self.resonator_surface = design_internal_model(
-                self.model, settings.rho, settings.smc_poles, period,
-                settings.internal_model_damping, settings.internal_model_weight)
+                self.model,
+                settings.rho,
+                settings.smc_poles,
+                period,
+                settings.internal_model_damping,
+                settings.internal_model_weight,
+            )
         except ValueError as exc:
             raise ConfigError(settings.source, "internal_model", str(exc)) from None
         return Resonator(design)
 
     @staticmethod
-    def _make_reference_estimator(settings: AutopilotSettings) -> CageReferenceEstimator | CagePredictor:
+    def _make_reference_estimator(
+        settings: AutopilotSettings,
+    ) -> CageReferenceEstimator | CagePredictor:
         """The cage reference (``cage.estimator``): the predictor, or the latest sample extrapolated."""
         if settings.cage_estimator == "predictor":
-            return CagePredictor(measured=settings.cage_measured, depth_noise=settings.cage_depth_noise,
-                                 accel_filter_tau=settings.accel_filter_tau, fit_dense=settings.mode == "mpc")
+            return CagePredictor(
+                measured=settings.cage_measured,
+                depth_noise=settings.cage_depth_noise,
+                accel_filter_tau=settings.accel_filter_tau,
+                fit_dense=settings.mode == "mpc",
+            )
         return CageReferenceEstimator(settings.accel_filter_tau)
 
     def _make_estimator(self, settings: AutopilotSettings) -> DivingEstimator | None:
         if not settings.uses_estimator:
             return None
         index = [DISTURBANCE_NAMES.index(n) for n in settings.disturbances]
-        return DivingEstimator(self.model, settings.measured_states, settings.disturbances, settings.noise_std,
-                               settings.process_noise, [settings.disturbance_walk[i] for i in index],
-                               [settings.disturbance_limit[i] for i in index], settings.source)
+        return DivingEstimator(
+            self.model,
+            settings.measured_states,
+            settings.disturbances,
+            settings.noise_std,
+            settings.process_noise,
+            [settings.disturbance_walk[i] for i in index],
+            [settings.disturbance_limit[i] for i in index],
+            settings.source,
+        )
 
     # -- configuration ---------------------------------------------------------------
     @property
@@ -167,9 +194,14 @@ class DepthAutopilot:
 
     def _make_reference_model(self) -> FeasibleReference:
         s = self.settings
-        return FeasibleReference(self.model, s.ff_bandwidth, s.ff_damping, s.ff_tracking_rho,
-                                 s.ff_plane_share * self.plane_limit,
-                                 s.ff_plane_share * self.model.plane_rate_limit)
+        return FeasibleReference(
+            self.model,
+            s.ff_bandwidth,
+            s.ff_damping,
+            s.ff_tracking_rho,
+            s.ff_plane_share * self.plane_limit,
+            s.ff_plane_share * self.model.plane_rate_limit,
+        )
 
     def apply_settings(self, settings: AutopilotSettings) -> None:
         """Change settings while running; a mode change is bumpless (see :meth:`set_mode`)."""
@@ -187,18 +219,36 @@ class DepthAutopilot:
             self.governor = AuthorityGovernor() if settings.authority_governor != "off" else None
         if self.governor is not None:
             self.reference_model.budget = self.governor.budget
-        if any(getattr(settings, k) != getattr(old, k) for k in ("cage_estimator", "cage_measured",
-                                                                  "cage_depth_noise")):
-            self.reference_estimator = self._make_reference_estimator(settings)  # samples start afresh
+        if any(
+            getattr(settings, k) != getattr(old, k)
+            for k in ("cage_estimator", "cage_measured", "cage_depth_noise")
+        ):
+            self.reference_estimator = self._make_reference_estimator(
+                settings
+            )  # samples start afresh
         self.reference_estimator.accel_filter_tau = settings.accel_filter_tau
-        estimation = ("measured_states", "disturbances", "noise_std", "process_noise", "disturbance_walk",
-                      "disturbance_limit")
+        estimation = (
+            "measured_states",
+            "disturbances",
+            "noise_std",
+            "process_noise",
+            "disturbance_walk",
+            "disturbance_limit",
+        )
         if any(getattr(settings, k) != getattr(old, k) for k in estimation):
             self.estimator = self._make_estimator(settings)  # re-initialized at the next step
         if settings.internal_model_auto != old.internal_model_auto:
-            self.period_estimator = HeavePeriodEstimator() if settings.internal_model_auto else None
-        internal = ("internal_model_period", "internal_model_auto", "internal_model_damping",
-                    "internal_model_weight", "rho", "smc_poles")
+            self.period_estimator = (
+                HeavePeriodEstimator() if settings.internal_model_auto else None
+            )
+        internal = (
+            "internal_model_period",
+            "internal_model_auto",
+            "internal_model_damping",
+            "internal_model_weight",
+            "rho",
+            "smc_poles",
+        )
         if any(getattr(settings, k) != getattr(old, k) for k in internal):
             period = self.heave_period if settings.internal_model_auto else None
             self._replace_resonator(self._make_resonator(settings, period))
@@ -253,8 +303,12 @@ class DepthAutopilot:
         if mode == "mpc" and isinstance(self.reference_estimator, CagePredictor):
             self.reference_estimator.fit_dense = True  # the preview needs a model of the cage
 
-    def reset(self, plane: np.ndarray | float | None = None, keep_disturbance: bool = True,
-              keep_estimate: bool = False) -> None:
+    def reset(
+        self,
+        plane: np.ndarray | float | None = None,
+        keep_disturbance: bool = True,
+        keep_estimate: bool = False,
+    ) -> None:
         """Forget the past: the next step re-initializes the reference model and the estimator.
 
         ``plane`` (rad) is the plane angle the vehicle holds now (e.g. a failsafe angle):
@@ -267,7 +321,9 @@ class DepthAutopilot:
         if getattr(self, "estimator", None) is not None and not keep_estimate:
             self.estimator.reset(keep_disturbance=keep_disturbance)
         self.last_stamp_ns: int | None = None
-        self.last_plane: np.ndarray | None = None if plane is None else np.asarray(plane, dtype=float)
+        self.last_plane: np.ndarray | None = (
+            None if plane is None else np.asarray(plane, dtype=float)
+        )
         self.reference_model.initialized = False
         self._capture_origin: tuple[int, np.ndarray, np.ndarray] | None = None
         self._now_ns = 0
@@ -286,8 +342,13 @@ class DepthAutopilot:
             planner.reset()
 
     # -- inputs ----------------------------------------------------------------------
-    def update_reference(self, stamp_ns: int, depth: np.ndarray | float, rate: np.ndarray | float,
-                         received_ns: int | None = None) -> bool:
+    def update_reference(
+        self,
+        stamp_ns: int,
+        depth: np.ndarray | float,
+        rate: np.ndarray | float,
+        received_ns: int | None = None,
+    ) -> bool:
         """Take a cage sample (depth m, heave rate m/s, stamped ns at its measurement).
 
         ``received_ns``: its arrival time, ns (the predictor's latency figure; optional).
@@ -300,7 +361,11 @@ class DepthAutopilot:
             accepted = estimator.update(stamp_ns, depth, rate, received_ns)
         else:
             accepted = estimator.update(stamp_ns, depth, rate)
-        if accepted and (newest is None or stamp_ns > newest) and self.period_estimator is not None:
+        if (
+            accepted
+            and (newest is None or stamp_ns > newest)
+            and self.period_estimator is not None
+        ):
             self.period_estimator.update(stamp_ns, float(np.mean(depth)))
         return accepted
 
@@ -320,12 +385,18 @@ class DepthAutopilot:
             [q, θ, w, z] in NED/FRD, SI units.
         """
         if self.last_stamp_ns is not None and stamp_ns <= self.last_stamp_ns:
-            raise ValueError(f"stamp {stamp_ns} ns does not increase (last {self.last_stamp_ns} ns)")
-        step_ns = self.nominal_step_ns if self.last_stamp_ns is None else stamp_ns - self.last_stamp_ns
+            raise ValueError(
+                f"stamp {stamp_ns} ns does not increase (last {self.last_stamp_ns} ns)"
+            )
+        step_ns = (
+            self.nominal_step_ns if self.last_stamp_ns is None else stamp_ns - self.last_stamp_ns
+        )
         self._now_ns = int(stamp_ns)
         step = step_ns * 1e-9
         state = np.asarray(state, dtype=float)
-        measured_depth = state[..., State.Z]  # unbiased, unlike x̂ under model error: the resonator's input
+        measured_depth = state[
+            ..., State.Z
+        ]  # unbiased, unlike x̂ under model error: the resonator's input
         batch = state.shape[:-1]
         previous = np.zeros(batch) if self.last_plane is None else self.last_plane
         disturbance = None
@@ -338,13 +409,17 @@ class DepthAutopilot:
         if disturbance is not None and disturbance.shape[-1]:
             trim_state, trim_plane = self.estimator.trim_for(disturbance)
             ref_state, ref_rate, plane_ff, tracked_depth = self._reference_trajectory(
-                state - trim_state, reference, previous - trim_plane, step_ns)
+                state - trim_state, reference, previous - trim_plane, step_ns
+            )
             ref_state = ref_state + trim_state
             plane_ff = plane_ff + trim_plane
-            ref_rate = ref_rate - einsum("...j,ij->...i", disturbance, self.estimator.e)  # SMC: sᵀ(A·x̂ + E·d̂) − sᵀẋ_ref
+            ref_rate = ref_rate - einsum(
+                "...j,ij->...i", disturbance, self.estimator.e
+            )  # SMC: sᵀ(A·x̂ + E·d̂) − sᵀẋ_ref
         else:
-            ref_state, ref_rate, plane_ff, tracked_depth = self._reference_trajectory(state, reference, previous,
-                                                                                      step_ns)
+            ref_state, ref_rate, plane_ff, tracked_depth = self._reference_trajectory(
+                state, reference, previous, step_ns
+            )
 
         if self.period_estimator is not None:
             self._retune_to_estimate()
@@ -357,36 +432,67 @@ class DepthAutopilot:
             depth_error = depth - tracked_depth
             if self._resonator_input is not None:
                 error, frozen = self._resonator_input
-                resonator.advance(error, step_ns, frozen | (level <= 0), RESONATOR_PLANE_SHARE * self.plane_limit)
+                resonator.advance(
+                    error, step_ns, frozen | (level <= 0), RESONATOR_PLANE_SHARE * self.plane_limit
+                )
                 if not use_resonator:
                     resonator.reset()
         # only the active law: at a switch the previous one is ``_last_law_output``
         if self.settings.mode == "lq_servo":
             law = lq_servo_law(state, ref_state, plane_ff, self.lq.gain)
             if use_resonator:
-                augmented = lq_servo_law(state, ref_state, plane_ff, resonator.design.state_gain) - resonator.feedback()
+                augmented = (
+                    lq_servo_law(state, ref_state, plane_ff, resonator.design.state_gain)
+                    - resonator.feedback()
+                )
         elif self.settings.mode == "mpc":
             use_resonator = False
-            law = self._mpc_law(stamp_ns, state, previous, reference, trim_state, trim_plane,
-                                lq_servo_law(state, ref_state, plane_ff, self.lq.gain))
+            law = self._mpc_law(
+                stamp_ns,
+                state,
+                previous,
+                reference,
+                trim_state,
+                trim_plane,
+                lq_servo_law(state, ref_state, plane_ff, self.lq.gain),
+            )
         else:
-            law = smc_law(state, ref_state, ref_rate, self.smc, self.model.A,
-                          self.settings.smc_eta, self.settings.smc_boundary_layer)
+            law = smc_law(
+                state,
+                ref_state,
+                ref_rate,
+                self.smc,
+                self.model.A,
+                self.settings.smc_eta,
+                self.settings.smc_boundary_layer,
+            )
             if use_resonator:
                 extra = resonator.sliding_terms(self.resonator_surface, depth_error)
-                augmented = smc_law(state, ref_state, ref_rate, self.resonator_surface, self.model.A,
-                                    self.settings.smc_eta, self.settings.smc_boundary_layer, extra)
+                augmented = smc_law(
+                    state,
+                    ref_state,
+                    ref_rate,
+                    self.resonator_surface,
+                    self.model.A,
+                    self.settings.smc_eta,
+                    self.settings.smc_boundary_layer,
+                    extra,
+                )
         if use_resonator:
             law = law + level * (augmented - law)
         if self._pending_switch and self.settings.mode == "mpc":
-            self._pending_switch = False  # the plan starts from the applied plane: bumpless as it is
+            self._pending_switch = (
+                False  # the plan starts from the applied plane: bumpless as it is
+            )
             self._blend_remaining = 0.0
         if self._pending_switch:
             self._blend_offset = self._last_law_output - law
             self._blend_remaining = self.settings.switch_blend_time
             self._pending_switch = False
         if self._blend_remaining > 0.0:
-            law = law + self._blend_offset * (self._blend_remaining / self.settings.switch_blend_time)
+            law = law + self._blend_offset * (
+                self._blend_remaining / self.settings.switch_blend_time
+            )
             self._blend_remaining = max(0.0, self._blend_remaining - step)
         self._last_law_output = law
         plane = limit_plane(law, previous, self.plane_limit, self.model.plane_rate_limit, step)
@@ -395,7 +501,9 @@ class DepthAutopilot:
         at_limit = np.abs(plane) >= self.plane_limit * (1 - 1e-9)
         saturated = (np.abs(plane - law) > 1e-9) | at_limit
         governed = False
-        if self.governor is not None:  # in LQ mode with "smc" it only recovers (bumpless after a switch)
+        if (
+            self.governor is not None
+        ):  # in LQ mode with "smc" it only recovers (bumpless after a switch)
             acting = self.settings.authority_governor == "always" or self.settings.mode == "smc"
             self.reference_model.budget = self.governor.update(at_limit & acting, step)
             governed = self.governor.active
@@ -404,16 +512,32 @@ class DepthAutopilot:
             wanted = not self.settings.internal_model_auto or self.heave_period is not None
             # the internal model wants the cage itself: not while the governor holds the reference back
             self.engagement.update(wanted & ~np.asarray(governed), saturated, step)
-        return AutopilotOutput(plane, law, reference, ref_state,
-                               sliding_variable(state, ref_state, self.smc.surface), saturated, state, disturbance)
+        return AutopilotOutput(
+            plane,
+            law,
+            reference,
+            ref_state,
+            sliding_variable(state, ref_state, self.smc.surface),
+            saturated,
+            state,
+            disturbance,
+        )
 
     # -- mode: mpc ---------------------------------------------------------------------
     def planners_for(self, count: int) -> list[PlanePlanner]:
         """One :class:`PlanePlanner` per vehicle of the batch (built once, kept across steps)."""
         if len(self.planners) != count:
             step = self.nominal_step_ns * 1e-9
-            self.planners = [PlanePlanner(self.model, step, self.plane_limit, self.model.plane_rate_limit,
-                                          self.settings.mpc) for _ in range(count)]
+            self.planners = [
+                PlanePlanner(
+                    self.model,
+                    step,
+                    self.plane_limit,
+                    self.model.plane_rate_limit,
+                    self.settings.mpc,
+                )
+                for _ in range(count)
+            ]
         return self.planners
 
     def _preview(self, stamp_ns: int, times: np.ndarray, reference: ReferenceSignal) -> np.ndarray:
@@ -421,14 +545,25 @@ class DepthAutopilot:
         (never the future truth), anchored on the current ``reference``, captured like the laws'."""
         estimator = self.reference_estimator
         offset = self.settings.depth_offset
-        if isinstance(estimator, CagePredictor) and estimator.model is not None and not estimator.holding:
-            depths = estimator.predict(stamp_ns, np.concatenate(([0.0], times)), limit=times[-1] + 1.0)[0]
+        if (
+            isinstance(estimator, CagePredictor)
+            and estimator.model is not None
+            and not estimator.holding
+        ):
+            depths = estimator.predict(
+                stamp_ns, np.concatenate(([0.0], times)), limit=times[-1] + 1.0
+            )[0]
             ahead, now = depths[1:], depths[0]
-            depth = ahead + offset + (np.asarray(reference.depth)[..., None] - offset - now) * np.exp(
-                -times / PREVIEW_ANCHOR_TIME)
+            depth = (
+                ahead
+                + offset
+                + (np.asarray(reference.depth)[..., None] - offset - now)
+                * np.exp(-times / PREVIEW_ANCHOR_TIME)
+            )
         else:
-            depth = (np.asarray(reference.depth)[..., None]
-                     + np.asarray(reference.rate)[..., None] * np.minimum(times, PREVIEW_EXTRAPOLATION))
+            depth = np.asarray(reference.depth)[..., None] + np.asarray(reference.rate)[
+                ..., None
+            ] * np.minimum(times, PREVIEW_EXTRAPOLATION)
         return self._captured_depth(depth, times)
 
     def _captured_depth(self, depth: np.ndarray, ahead: np.ndarray) -> np.ndarray:
@@ -440,12 +575,22 @@ class DepthAutopilot:
         elapsed = (self._now_ns - start_ns) * 1e-9 + ahead
         tau = np.minimum(elapsed / duration, 1.0)
         decay = self.CAPTURE_RATE_DECAY
-        origin = np.asarray(depth0)[..., None] + np.asarray(rate0)[..., None] * decay * (1.0 - np.exp(-elapsed / decay))
+        origin = np.asarray(depth0)[..., None] + np.asarray(rate0)[..., None] * decay * (
+            1.0 - np.exp(-elapsed / decay)
+        )
         blend = tau**3 * (10 - 15 * tau + 6 * tau**2)
         return origin + blend * (depth - origin)
 
-    def _mpc_law(self, stamp_ns: int, state: np.ndarray, previous: np.ndarray, reference: ReferenceSignal,
-                 trim_state: np.ndarray, trim_plane: np.ndarray, lq_fallback: np.ndarray) -> np.ndarray:
+    def _mpc_law(
+        self,
+        stamp_ns: int,
+        state: np.ndarray,
+        previous: np.ndarray,
+        reference: ReferenceSignal,
+        trim_state: np.ndarray,
+        trim_plane: np.ndarray,
+        lq_fallback: np.ndarray,
+    ) -> np.ndarray:
         """δ of ``mode: mpc`` for every vehicle; the LQ servo's where no plan gives one."""
         batch = state.shape[:-1]
         deviation = np.broadcast_to(state - trim_state, state.shape).reshape(-1, 4)
@@ -458,7 +603,9 @@ class DepthAutopilot:
         fallback = np.broadcast_to(lq_fallback, batch).reshape(-1)
         law = np.empty(count)
         for i, planner in enumerate(planners):
-            move = planner.solve(stamp_ns, deviation[i], float(previous[i]), float(trim[i]), preview[i])
+            move = planner.solve(
+                stamp_ns, deviation[i], float(previous[i]), float(trim[i]), preview[i]
+            )
             law[i] = fallback[i] if move is None else move
         return law.reshape(batch) if batch else law[0]
 
@@ -471,8 +618,10 @@ class DepthAutopilot:
         if len(self.planners) == 1:
             return self.planners[0].figures()
         times = np.concatenate([np.asarray(p.solve_times) for p in self.planners]) * 1e3
-        figures: dict[str, float | int] = {"mpc_solve_ms_median": round(float(np.median(times)), 4),
-                                           "mpc_solve_ms_p99": round(float(np.percentile(times, 99)), 4)}
+        figures: dict[str, float | int] = {
+            "mpc_solve_ms_median": round(float(np.median(times)), 4),
+            "mpc_solve_ms_p99": round(float(np.percentile(times, 99)), 4),
+        }
         for key in ("mpc_solves", "mpc_solve_failures", "mpc_fallback_plan", "mpc_fallback_lq"):
             figures[key] = int(sum(p.figures()[key] for p in self.planners))
         return figures
@@ -510,12 +659,15 @@ class DepthAutopilot:
         gap = reference.depth - origin
         gap_rate = reference.rate - origin_rate
         gap_accel = reference.acceleration - origin_accel
-        return ReferenceSignal(origin + blend * gap,
-                               origin_rate + blend * gap_rate + blend_rate * gap,
-                               origin_accel + blend * gap_accel + 2 * blend_rate * gap_rate + blend_accel * gap)
+        return ReferenceSignal(
+            origin + blend * gap,
+            origin_rate + blend * gap_rate + blend_rate * gap,
+            origin_accel + blend * gap_accel + 2 * blend_rate * gap_rate + blend_accel * gap,
+        )
 
-    def _reference_trajectory(self, state: np.ndarray, reference: ReferenceSignal, previous: np.ndarray,
-                              step_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _reference_trajectory(
+        self, state: np.ndarray, reference: ReferenceSignal, previous: np.ndarray, step_ns: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """x_ref, ẋ_ref, δ_ff for this step and the depth they lead to (the cage, captured)."""
         if not self.settings.feedforward:
             ref_state = np.zeros(state.shape)
@@ -526,10 +678,15 @@ class DepthAutopilot:
         model = self.reference_model
         if not model.initialized:
             model.reset(state, previous)
-            self._capture_origin = (self._now_ns, np.array(state[..., State.Z], dtype=float),
-                                    np.asarray(einsum("...j,j->...", state, self.model.A[State.Z]), dtype=float))
+            self._capture_origin = (
+                self._now_ns,
+                np.array(state[..., State.Z], dtype=float),
+                np.asarray(einsum("...j,j->...", state, self.model.A[State.Z]), dtype=float),
+            )
             step_ns = 0
         captured = self._captured(reference)
         ref_state, plane_ff = model.step(captured, step_ns)
-        ref_rate = einsum("...j,ij->...i", ref_state, self.model.A) + self.model.B * plane_ff[..., None]
+        ref_rate = (
+            einsum("...j,ij->...i", ref_state, self.model.A) + self.model.B * plane_ff[..., None]
+        )
         return ref_state, ref_rate, plane_ff, captured.depth

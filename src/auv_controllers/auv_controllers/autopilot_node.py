@@ -12,6 +12,7 @@ parameters (the schema :data:`auv_controllers.parameters.PARAMETERS`), topics an
 watchdog timer to them.  Message stamps give rates and ages; the watchdog uses the arrival
 time on the node's own clock (so a driver clock offset never fakes or hides a timeout).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -25,24 +26,45 @@ from rosbags.typesys.stores.ros2_jazzy import nav_msgs__msg__Odometry as Decoded
 from std_msgs.msg import Bool, Float64
 
 from auv_controllers.autopilot import AutopilotOutput, DepthAutopilot
-from auv_controllers.guards import WATCHDOG_PERIOD, GuardConfig, GuardedAutopilot, fields_from_message
+from auv_controllers.guards import (
+    WATCHDOG_PERIOD,
+    GuardConfig,
+    GuardedAutopilot,
+    fields_from_message,
+)
 from auv_controllers.internal_model import design_internal_model
-from auv_controllers.parameters import (FILE_PARAMETERS, GUARD_FIELDS, PARAMETERS, SETTINGS_FIELDS, check_choices,
-                                        check_parameters, settings_changes, start_values)
+from auv_controllers.parameters import (
+    FILE_PARAMETERS,
+    GUARD_FIELDS,
+    PARAMETERS,
+    SETTINGS_FIELDS,
+    check_choices,
+    check_parameters,
+    settings_changes,
+    start_values,
+)
 from auv_controllers.settings import AutopilotSettings, load_settings
-from auv_ros import trace
-from auv_ros.cdr import create_decoded_subscription
-from auv_ros.contract import (AUTOPILOT_NODE, BODY_FRAME_FRD, CAGE_ODOMETRY_TOPIC, CAPTURE_READY_SUFFIX,
-                              CAPTURE_REPEAT_PERIOD, ODOMETRY_TOPIC,
-                                   PLANE_COMMAND_TOPIC, STATE_ESTIMATE_SUFFIX, WORLD_FRAME_NED)
-from auv_ros.paths import default_config_dir
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import pitch_quaternion
+from auv_dynamics.states import State
+from auv_ros import trace
+from auv_ros.cdr import create_decoded_subscription
+from auv_ros.contract import (
+    AUTOPILOT_NODE,
+    BODY_FRAME_FRD,
+    CAGE_ODOMETRY_TOPIC,
+    CAPTURE_READY_SUFFIX,
+    CAPTURE_REPEAT_PERIOD,
+    ODOMETRY_TOPIC,
+    PLANE_COMMAND_TOPIC,
+    STATE_ESTIMATE_SUFFIX,
+    WORLD_FRAME_NED,
+)
+from auv_ros.paths import default_config_dir
 from auv_ros.qos import LATCHED_QOS, LOOP_QOS, PUBLISH_QOS, subscription_qos
 from auv_ros.ros_parameters import declare
 from auv_ros.ros_shell import Diagnostics, set_result, spin_node
-from auv_dynamics.states import State
 
 UNKNOWN_VARIANCE = 1e6
 """Covariance diagonal of the ~/state_estimate entries the filter does not estimate (x, y, roll, ...)."""
@@ -69,26 +91,45 @@ class DepthAutopilotNode(Node):
         self.add_on_set_parameters_callback(self._validate)
         files = [spec for spec in PARAMETERS if spec.name in FILE_PARAMETERS]
         declare(self, files)
-        vehicle_file = self.get_parameter("vehicle_file").value or str(default_config_dir() / "vehicle.yaml")
-        design_file = self.get_parameter("autopilot_file").value or str(default_config_dir() / "autopilot.yaml")
+        vehicle_file = self.get_parameter("vehicle_file").value or str(
+            default_config_dir() / "vehicle.yaml"
+        )
+        design_file = self.get_parameter("autopilot_file").value or str(
+            default_config_dir() / "autopilot.yaml"
+        )
         self.model = load_vehicle(vehicle_file)
         base = load_settings(design_file)
-        declare(self, [spec for spec in PARAMETERS if spec not in files], start_values(self.model, base))
+        declare(
+            self,
+            [spec for spec in PARAMETERS if spec not in files],
+            start_values(self.model, base),
+        )
         self._check_startup()
 
         self.autopilot = DepthAutopilot(self.model, self._settings(base))
         compute = self.autopilot.compute
         if trace.ENABLED:
-            def compute(t_ns: int, state: np.ndarray, law=self.autopilot.compute) -> AutopilotOutput:
+
+            def compute(
+                t_ns: int, state: np.ndarray, law=self.autopilot.compute
+            ) -> AutopilotOutput:
                 trace.mark("autopilot.law_in")
                 output = law(t_ns, state)
                 trace.mark("autopilot.law_out")
                 return output
+
         # the state machine exists before any callback below can fire
-        self.guarded = GuardedAutopilot(self.autopilot, self._guard_config(), self,
-                                        sync=bool(self.get_parameter("reference_sync").value), compute=compute)
+        self.guarded = GuardedAutopilot(
+            self.autopilot,
+            self._guard_config(),
+            self,
+            sync=bool(self.get_parameter("reference_sync").value),
+            compute=compute,
+        )
         self.command_pub = self.create_publisher(Float64, PLANE_COMMAND_TOPIC, PUBLISH_QOS)
-        self.estimate_pub = self.create_publisher(Odometry, f"~/{STATE_ESTIMATE_SUFFIX}", PUBLISH_QOS)
+        self.estimate_pub = self.create_publisher(
+            Odometry, f"~/{STATE_ESTIMATE_SUFFIX}", PUBLISH_QOS
+        )
         self.capture_pub = self.create_publisher(Bool, f"~/{CAPTURE_READY_SUFFIX}", LATCHED_QOS)
         self._capture = Bool()
         self.diagnostics = Diagnostics(self, "auv")
@@ -99,9 +140,17 @@ class DepthAutopilotNode(Node):
         self._estimate.child_frame_id = BODY_FRAME_FRD
         reliability = self.get_parameter("odometry_reliability").value
         # taken raw and decoded by rosbags: same topics, types and QoS, 5x cheaper than rclpy's conversion
-        create_decoded_subscription(self, Odometry, ODOMETRY_TOPIC, self._on_odometry, subscription_qos(reliability),
-                                    self.guarded.drop)
-        create_decoded_subscription(self, Odometry, CAGE_ODOMETRY_TOPIC, self._on_cage, LOOP_QOS, self.guarded.drop)
+        create_decoded_subscription(
+            self,
+            Odometry,
+            ODOMETRY_TOPIC,
+            self._on_odometry,
+            subscription_qos(reliability),
+            self.guarded.drop,
+        )
+        create_decoded_subscription(
+            self, Odometry, CAGE_ODOMETRY_TOPIC, self._on_cage, LOOP_QOS, self.guarded.drop
+        )
         self.create_timer(WATCHDOG_PERIOD, self._watchdog)
         self.create_timer(CAPTURE_REPEAT_PERIOD, self._repeat_capture)
         self.add_post_set_parameters_callback(self._apply)
@@ -120,8 +169,9 @@ class DepthAutopilotNode(Node):
 
     def _guard_config(self) -> GuardConfig:
         """The input-guard and failsafe parameters, read once per parameter change (not per message)."""
-        return GuardConfig.from_parameters(self._values(GUARD_FIELDS), self.model,
-                                           bool(self.get_parameter("use_sim_time").value))
+        return GuardConfig.from_parameters(
+            self._values(GUARD_FIELDS), self.model, bool(self.get_parameter("use_sim_time").value)
+        )
 
     def _disturbance_parameter(self) -> list[str] | None:
         """``disturbances`` (declared without a value when the design file has none)."""
@@ -134,8 +184,13 @@ class DepthAutopilotNode(Node):
 
     def _check_startup(self) -> None:
         """The consistency checks of :meth:`_validate` on the start-up values (raise: the node exits 1)."""
-        names = ("plane_limit", "surface_plane_angle", "depth_envelope_min", "depth_envelope_max",
-                 "measured_states")
+        names = (
+            "plane_limit",
+            "surface_plane_angle",
+            "depth_envelope_min",
+            "depth_envelope_max",
+            "measured_states",
+        )
         self._ready = True
         try:
             result = self._validate([self.get_parameter(n) for n in names])
@@ -149,23 +204,41 @@ class DepthAutopilotNode(Node):
         try:
             check_choices(values, "parameters")
             if not self._ready:
-                return set_result(None)  # the rest needs the vehicle, checked once loaded (_check_startup)
+                return set_result(
+                    None
+                )  # the rest needs the vehicle, checked once loaded (_check_startup)
             check_parameters(self._overlaid(values), self.model, "parameters")
             if not self._running:
                 return set_result(None)
             changes = settings_changes(values)
             if changes:
                 candidate = self.autopilot.settings.with_changes(**changes)
-                if candidate.internal_model_period > 0 and {"internal_model_period", "lq_rho"} & set(values):
-                    design_internal_model(self.model, candidate.rho, candidate.smc_poles,
-                                          candidate.internal_model_period, candidate.internal_model_damping,
-                                          candidate.internal_model_weight)
+                if candidate.internal_model_period > 0 and {
+                    "internal_model_period",
+                    "lq_rho",
+                } & set(values):
+                    design_internal_model(
+                        self.model,
+                        candidate.rho,
+                        candidate.smc_poles,
+                        candidate.internal_model_period,
+                        candidate.internal_model_damping,
+                        candidate.internal_model_weight,
+                    )
         except (ConfigError, ValueError) as exc:
             return set_result(str(exc))
         return set_result(None)
 
-    CHECKED = ("plane_limit", "surface_plane_angle", "depth_envelope_min", "depth_envelope_max", "input_timeout",
-               "reference_timeout", "max_pitch", "standoff_depth")
+    CHECKED = (
+        "plane_limit",
+        "surface_plane_angle",
+        "depth_envelope_min",
+        "depth_envelope_max",
+        "input_timeout",
+        "reference_timeout",
+        "max_pitch",
+        "standoff_depth",
+    )
     """Parameters whose consistency :func:`check_parameters` checks together."""
 
     def _overlaid(self, values: dict[str, Any]) -> dict[str, Any]:
@@ -190,8 +263,12 @@ class DepthAutopilotNode(Node):
 
     # -- inputs (rosbags-decoded messages, see auv_ros.cdr) ----------------------------
     def _on_cage(self, message: DecodedOdometry) -> None:
-        self.guarded.cage(stamp_ns(message), message.pose.pose.position.z, message.twist.twist.linear.z,
-                          self.get_clock().now().nanoseconds)
+        self.guarded.cage(
+            stamp_ns(message),
+            message.pose.pose.position.z,
+            message.twist.twist.linear.z,
+            self.get_clock().now().nanoseconds,
+        )
 
     def _on_odometry(self, message: DecodedOdometry) -> None:
         if trace.ENABLED:
@@ -237,7 +314,10 @@ class DepthAutopilotNode(Node):
             variance = np.asarray(self.autopilot.settings.noise_std, float) ** 2
         pose, twist = list(self._covariance_template), list(self._covariance_template)
         pose[14], pose[28] = float(variance[State.Z]), float(variance[State.THETA])  # z, pitch
-        twist[14], twist[28] = float(variance[State.W]), float(variance[State.Q])  # heave, pitch rate
+        twist[14], twist[28] = (
+            float(variance[State.W]),
+            float(variance[State.Q]),
+        )  # heave, pitch rate
         m.pose.covariance, m.twist.covariance = pose, twist
         self.estimate_pub.publish(m)
 

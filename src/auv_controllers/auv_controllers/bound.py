@@ -15,6 +15,7 @@ Two independent formulations, both solved by scipy's SLSQP (not the MPC's OSQP):
 * :func:`fourier_bound` (the check): δ a truncated Fourier series, the limits imposed at sample
   instants, the cost Σ|G(jnω)·δ_n − z_c,n|²: the frequency-domain least-squares form.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -54,28 +55,51 @@ class BoundResult:
 def depth_response(model: VehicleModel, omegas: np.ndarray) -> np.ndarray:
     """G(jω) = c_z·(jωI − A)⁻¹·B, the depth per unit plane (m/rad) at ``omegas`` (rad/s > 0)."""
     eye = np.eye(model.A.shape[0])
-    return np.array([np.linalg.solve(1j * w * eye - model.A, model.B)[State.Z] for w in np.atleast_1d(omegas)])
+    return np.array(
+        [np.linalg.solve(1j * w * eye - model.A, model.B)[State.Z] for w in np.atleast_1d(omegas)]
+    )
 
 
-def _solve(cost_matrix: np.ndarray, target: np.ndarray, constraint_matrix: np.ndarray, bounds: np.ndarray,
-           equality: np.ndarray | None) -> tuple[np.ndarray, bool]:
+def _solve(
+    cost_matrix: np.ndarray,
+    target: np.ndarray,
+    constraint_matrix: np.ndarray,
+    bounds: np.ndarray,
+    equality: np.ndarray | None,
+) -> tuple[np.ndarray, bool]:
     """min ‖M·x − b‖² s.t. |C·x| ≤ bounds (and E·x = 0) by SLSQP (its objective is the mean square, m²)."""
     hessian = cost_matrix.T @ cost_matrix
     linear = cost_matrix.T @ target
     offset = float(target @ target)
     c = constraint_matrix
-    constraints = [{"type": "ineq", "fun": lambda x: bounds - c @ x, "jac": lambda x: -c},
-                   {"type": "ineq", "fun": lambda x: bounds + c @ x, "jac": lambda x: c}]
+    constraints = [
+        {"type": "ineq", "fun": lambda x: bounds - c @ x, "jac": lambda x: -c},
+        {"type": "ineq", "fun": lambda x: bounds + c @ x, "jac": lambda x: c},
+    ]
     if equality is not None:
-        constraints.append({"type": "eq", "fun": lambda x: equality @ x, "jac": lambda x: equality})
-    result = minimize(lambda x: x @ hessian @ x - 2 * linear @ x + offset, np.zeros(cost_matrix.shape[1]),
-                      jac=lambda x: 2 * (hessian @ x - linear), constraints=constraints, method="SLSQP",
-                      options={"maxiter": 300, "ftol": 1e-12})
+        constraints.append(
+            {"type": "eq", "fun": lambda x: equality @ x, "jac": lambda x: equality}
+        )
+    result = minimize(
+        lambda x: x @ hessian @ x - 2 * linear @ x + offset,
+        np.zeros(cost_matrix.shape[1]),
+        jac=lambda x: 2 * (hessian @ x - linear),
+        constraints=constraints,
+        method="SLSQP",
+        options={"maxiter": 300, "ftol": 1e-12},
+    )
     return result.x, bool(result.success)
 
 
-def periodic_bound(model: VehicleModel, amplitude: float, period: float, plane_limit: float,
-                   plane_rate_limit: float, knots: int = 200, harmonics_per_knot: int = 4) -> BoundResult:
+def periodic_bound(
+    model: VehicleModel,
+    amplitude: float,
+    period: float,
+    plane_limit: float,
+    plane_rate_limit: float,
+    knots: int = 200,
+    harmonics_per_knot: int = 4,
+) -> BoundResult:
     """The bound over piecewise-linear periodic planes (see the module docstring).
 
     Parameters
@@ -94,7 +118,9 @@ def periodic_bound(model: VehicleModel, amplitude: float, period: float, plane_l
     n = np.arange(1, harmonics_per_knot * knots + 1)
     times = np.arange(knots) * period / knots
     gain = depth_response(model, n * omega)
-    coefficient = (np.exp(-1j * np.outer(n * omega, times)) / knots) * np.sinc(n / knots)[:, None] ** 2
+    coefficient = (np.exp(-1j * np.outer(n * omega, times)) / knots) * np.sinc(n / knots)[
+        :, None
+    ] ** 2
     depth = gain[:, None] * coefficient  # depth phasor of harmonic n per knot value, (n, knots)
     target = np.zeros(n.size, complex)
     target[0] = -0.5j * amplitude  # A·sin(ωt) = (−jA/2)·e^{jωt} + c.c.
@@ -103,15 +129,31 @@ def periodic_bound(model: VehicleModel, amplitude: float, period: float, plane_l
     cost_target = np.sqrt(2.0) * np.concatenate([target.real, target.imag])
     difference = np.eye(knots) - np.roll(np.eye(knots), -1, axis=1)
     constraint_matrix = np.vstack([np.eye(knots), difference])
-    bounds = np.concatenate([np.full(knots, plane_limit), np.full(knots, plane_rate_limit * period / knots)])
-    plane, converged = _solve(cost_matrix, cost_target, constraint_matrix, bounds, np.ones((1, knots)))
+    bounds = np.concatenate(
+        [np.full(knots, plane_limit), np.full(knots, plane_rate_limit * period / knots)]
+    )
+    plane, converged = _solve(
+        cost_matrix, cost_target, constraint_matrix, bounds, np.ones((1, knots))
+    )
     error = cost_matrix @ plane - cost_target
-    return BoundResult(float(np.sqrt(max(error @ error, 0.0))), times, plane,
-                       float(amplitude / abs(gain[0])), converged)
+    return BoundResult(
+        float(np.sqrt(max(error @ error, 0.0))),
+        times,
+        plane,
+        float(amplitude / abs(gain[0])),
+        converged,
+    )
 
 
-def fourier_bound(model: VehicleModel, amplitude: float, period: float, plane_limit: float,
-                  plane_rate_limit: float, harmonics: int = 40, samples: int = 600) -> BoundResult:
+def fourier_bound(
+    model: VehicleModel,
+    amplitude: float,
+    period: float,
+    plane_limit: float,
+    plane_rate_limit: float,
+    harmonics: int = 40,
+    samples: int = 600,
+) -> BoundResult:
     """The bound over truncated Fourier series, limits at ``samples`` instants (the second method)."""
     omega = 2 * np.pi / period
     n = np.arange(1, harmonics + 1)
@@ -124,9 +166,16 @@ def fourier_bound(model: VehicleModel, amplitude: float, period: float, plane_li
     target[0] = -0.5j * amplitude
     cost_matrix = np.sqrt(2.0) * np.vstack([phasor.real, phasor.imag])
     cost_target = np.sqrt(2.0) * np.concatenate([target.real, target.imag])
-    constraint_matrix = np.vstack([np.hstack([cos, sin]), np.hstack([-sin * n * omega, cos * n * omega])])
+    constraint_matrix = np.vstack(
+        [np.hstack([cos, sin]), np.hstack([-sin * n * omega, cos * n * omega])]
+    )
     bounds = np.concatenate([np.full(samples, plane_limit), np.full(samples, plane_rate_limit)])
     coefficients, converged = _solve(cost_matrix, cost_target, constraint_matrix, bounds, None)
     error = cost_matrix @ coefficients - cost_target
-    return BoundResult(float(np.sqrt(max(error @ error, 0.0))), times, constraint_matrix[:samples] @ coefficients,
-                       float(amplitude / abs(gain[0])), converged)
+    return BoundResult(
+        float(np.sqrt(max(error @ error, 0.0))),
+        times,
+        constraint_matrix[:samples] @ coefficients,
+        float(amplitude / abs(gain[0])),
+        converged,
+    )

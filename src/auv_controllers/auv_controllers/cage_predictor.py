@@ -23,6 +23,7 @@ Everything is computed from the stamps, never from arrival times (those only fee
 ``latency_s`` figure and the dense test), so a record delivered in another order gives the
 same estimate.
 """
+
 from __future__ import annotations
 
 from bisect import bisect_left
@@ -31,9 +32,16 @@ from collections import deque
 import numpy as np
 
 from auv_controllers.reference import CageReferenceEstimator, ReferenceSignal
-from auv_controllers.wave_models import (AutoregressiveForecast, HarmonicFit, fit_autoregression, fit_harmonic,
-                                         fit_vector_autoregression, forecast_autoregression, identify_frequencies,
-                                         resample)
+from auv_controllers.wave_models import (
+    AutoregressiveForecast,
+    HarmonicFit,
+    fit_autoregression,
+    fit_harmonic,
+    fit_vector_autoregression,
+    forecast_autoregression,
+    identify_frequencies,
+    resample,
+)
 
 AR_ORDER = 8
 AR_STEP_MIN = 0.25
@@ -87,12 +95,27 @@ class CagePredictor:
         Fit the models on a dense record too (see :attr:`fit_dense`).
     """
 
-    def __init__(self, depth_noise: float = 0.05, rate_noise: float = 0.05,
-                 measured: tuple[str, ...] = ("depth", "rate"), window: float = 90.0, forgetting: float = 30.0,
-                 refit_period: float = 2.0, min_span: float = 12.0, max_components: int = 3,
-                 accel_filter_tau: float = 0.05, fit_dense: bool = False) -> None:
-        for name, value in (("depth_noise", depth_noise), ("rate_noise", rate_noise), ("window", window),
-                            ("forgetting", forgetting), ("refit_period", refit_period), ("min_span", min_span)):
+    def __init__(
+        self,
+        depth_noise: float = 0.05,
+        rate_noise: float = 0.05,
+        measured: tuple[str, ...] = ("depth", "rate"),
+        window: float = 90.0,
+        forgetting: float = 30.0,
+        refit_period: float = 2.0,
+        min_span: float = 12.0,
+        max_components: int = 3,
+        accel_filter_tau: float = 0.05,
+        fit_dense: bool = False,
+    ) -> None:
+        for name, value in (
+            ("depth_noise", depth_noise),
+            ("rate_noise", rate_noise),
+            ("window", window),
+            ("forgetting", forgetting),
+            ("refit_period", refit_period),
+            ("min_span", min_span),
+        ):
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
         if tuple(measured) not in (("depth", "rate"), ("depth",)):
@@ -178,8 +201,12 @@ class CagePredictor:
         # offline simulation then start on the first sample, as with the latest-sample estimate
         # (the hysteresis counts only once a measured interval has shown the record dense)
         limit = DENSE_EXIT if self._dense and self._dense_measured else DENSE_INTERVAL
-        self._dense = (bool(self._t) and self.sample_interval <= limit and self.latency <= limit
-                       and bool(np.isfinite(self._v[-1])))
+        self._dense = (
+            bool(self._t)
+            and self.sample_interval <= limit
+            and self.latency <= limit
+            and bool(np.isfinite(self._v[-1]))
+        )
         self._dense_measured = self._dense and self._interval is not None
 
     @property
@@ -195,7 +222,9 @@ class CagePredictor:
         """Replace the estimate by a fixed ``depth`` (m) until the next sample."""
         self.held_depth = np.asarray(depth, dtype=float)
 
-    def update(self, stamp_ns: int, depth: float, rate: float, received_ns: int | None = None) -> bool:
+    def update(
+        self, stamp_ns: int, depth: float, rate: float, received_ns: int | None = None
+    ) -> bool:
         """Take a sample measured at ``stamp_ns``; False for a duplicate, a non-finite depth or
         one older than the window."""
         depth, rate = float(np.asarray(depth)), float(np.asarray(rate))
@@ -211,7 +240,9 @@ class CagePredictor:
                 self._innovations.append(depth - float(self.model.at(t)[0][0]))
             if self._t:
                 step = t - newest
-                self._interval = step if self._interval is None else 0.9 * self._interval + 0.1 * step
+                self._interval = (
+                    step if self._interval is None else 0.9 * self._interval + 0.1 * step
+                )
             self._t.append(t)
             self._z.append(depth)
             self._v.append(rate)
@@ -230,7 +261,9 @@ class CagePredictor:
         if received_ns is not None:
             delay = (received_ns - stamp_ns) * 1e-9
             self._latencies_seen += 1
-            self._latency = delay if self._latencies_seen == 1 else 0.95 * self._latency + 0.05 * delay
+            self._latency = (
+                delay if self._latencies_seen == 1 else 0.95 * self._latency + 0.05 * delay
+            )
         if np.isfinite(rate):
             self.direct.update(stamp_ns, depth, rate)
         self._update_dense()
@@ -249,11 +282,14 @@ class CagePredictor:
         if self.dense:
             return self.direct.at(stamp_ns, depth_offset)
         depth, rate, acceleration = self.predict(stamp_ns, np.zeros(1))
-        return ReferenceSignal(np.asarray(depth[0] + depth_offset), np.asarray(rate[0]), np.asarray(acceleration[0]))
+        return ReferenceSignal(
+            np.asarray(depth[0] + depth_offset), np.asarray(rate[0]), np.asarray(acceleration[0])
+        )
 
     # -- prediction --------------------------------------------------------------------
-    def predict(self, now_ns: int, horizons: np.ndarray,
-                limit: float = MAX_HORIZON) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def predict(
+        self, now_ns: int, horizons: np.ndarray, limit: float = MAX_HORIZON
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Depth (m), rate (m/s), acceleration (m/s²) at ``now_ns`` + ``horizons`` (s), held
         ``limit`` s past the newest stamp."""
         if self.stamp_ns is None:
@@ -261,8 +297,10 @@ class CagePredictor:
         newest = self._t[-1]
         t = np.minimum(now_ns * 1e-9 + np.asarray(horizons, dtype=float), newest + limit)
         if self.model is None:  # a dense record not fitted yet: the direct estimate, extrapolated
-            return tuple(np.broadcast_to(np.asarray(v, dtype=float), t.shape).copy() for v in (
-                lambda r: (r.depth, r.rate, r.acceleration))(self.direct.at(now_ns)))
+            return tuple(
+                np.broadcast_to(np.asarray(v, dtype=float), t.shape).copy()
+                for v in (lambda r: (r.depth, r.rate, r.acceleration))(self.direct.at(now_ns))
+            )
         depth, rate, acceleration = self.model.at(t)
         if self.previous is not None:
             old, start = self.previous
@@ -275,8 +313,11 @@ class CagePredictor:
                 s2 = 60 * tau * (1 - tau) * (1 - 2 * tau) / BLEND_TIME**2
                 z0, v0, a0 = old.at(t)
                 gap, gap_rate, gap_accel = depth - z0, rate - v0, acceleration - a0
-                depth, rate, acceleration = (z0 + s * gap, v0 + s * gap_rate + s1 * gap,
-                                             a0 + s * gap_accel + 2 * s1 * gap_rate + s2 * gap)
+                depth, rate, acceleration = (
+                    z0 + s * gap,
+                    v0 + s * gap_rate + s1 * gap,
+                    a0 + s * gap_accel + 2 * s1 * gap_rate + s2 * gap,
+                )
         return depth, rate, acceleration
 
     # -- models ------------------------------------------------------------------------
@@ -294,17 +335,31 @@ class CagePredictor:
         stride = max(1, int(round(1.0 / (HARMONIC_RATE * self._settled_interval))))
         picked = np.arange(end - 1, -1, -stride)[::-1]
         weight = (self.depth_noise / self.rate_noise) ** 2
-        return fit_harmonic(self.times[picked], self.depths[picked], self.rates[picked], self.omegas,
-                            self.forgetting, weight)
+        return fit_harmonic(
+            self.times[picked],
+            self.depths[picked],
+            self.rates[picked],
+            self.omegas,
+            self.forgetting,
+            weight,
+        )
 
     def _autoregressive(self, end: int, horizon: float) -> AutoregressiveForecast:
         step = max(AR_STEP_MIN, self._settled_interval)
         tail = self.times[end - 1] - step * np.arange(AR_ORDER + 8)[::-1]
         grid_depths = np.interp(tail, self.times[:end], self.depths[:end])
-        grid_rates = np.interp(tail, self.times[:end], self.rates[:end]) if self._ar_rates else None
-        if grid_rates is not None and not np.all(np.isfinite(grid_rates)):  # a sample since the fit without one
-            grid_rates = np.where(np.isfinite(grid_rates), grid_rates, np.gradient(grid_depths, step))
-        return forecast_autoregression(tail, grid_depths, self.ar_coefficients, horizon, self._ar_mean, grid_rates)
+        grid_rates = (
+            np.interp(tail, self.times[:end], self.rates[:end]) if self._ar_rates else None
+        )
+        if grid_rates is not None and not np.all(
+            np.isfinite(grid_rates)
+        ):  # a sample since the fit without one
+            grid_rates = np.where(
+                np.isfinite(grid_rates), grid_rates, np.gradient(grid_depths, step)
+            )
+        return forecast_autoregression(
+            tail, grid_depths, self.ar_coefficients, horizon, self._ar_mean, grid_rates
+        )
 
     def _refresh(self) -> None:
         """Refit the models when due; rebuild the one in use with the newest sample."""
@@ -324,17 +379,32 @@ class CagePredictor:
         # harmonic model's frequencies moved. An AR forecast is rebuilt from every new sample
         # anyway (a refit only changes its coefficients): fading from the stale one would mix
         # in a forecast up to refit_period s older
-        if self.model is not None and (self.kind != kind or (self.kind == "harmonic" and (
-                omegas.shape != self.omegas.shape or not np.allclose(omegas, self.omegas, rtol=1e-3)))):
+        if self.model is not None and (
+            self.kind != kind
+            or (
+                self.kind == "harmonic"
+                and (
+                    omegas.shape != self.omegas.shape
+                    or not np.allclose(omegas, self.omegas, rtol=1e-3)
+                )
+            )
+        ):
             self.previous = (self.model, slot * self.refit_period)
         if self.kind == "none":
             return  # nothing identified yet
-        if (self.dense and not refitted and self.model is not None
-                and self._t[-1] - self._model_time < 1.0 / HARMONIC_RATE):
+        if (
+            self.dense
+            and not refitted
+            and self.model is not None
+            and self._t[-1] - self._model_time < 1.0 / HARMONIC_RATE
+        ):
             return  # a dense record fitted for the preview only: refitted HARMONIC_RATE times a second
         horizon = self.latency + self._settled_interval + MAX_HORIZON
-        self.model = (self._harmonic(self.times.size) if self.kind == "harmonic"
-                      else self._autoregressive(self.times.size, horizon))
+        self.model = (
+            self._harmonic(self.times.size)
+            if self.kind == "harmonic"
+            else self._autoregressive(self.times.size, horizon)
+        )
         self._model_time = self._t[-1]
 
     def _refit(self, cutoff: float) -> None:
@@ -356,9 +426,13 @@ class CagePredictor:
         self._ar_mean = float(grid_depths.mean())
         # the rates too when every sample of the record has one: a vector AR of depth and rate
         self._ar_rates = bool(np.all(np.isfinite(self.rates[:settled])))
-        self.ar_coefficients = (fit_vector_autoregression(grid_depths, np.interp(grid, times, self.rates[:settled]),
-                                                          AR_ORDER) if self._ar_rates
-                                else fit_autoregression(grid_depths, AR_ORDER))
+        self.ar_coefficients = (
+            fit_vector_autoregression(
+                grid_depths, np.interp(grid, times, self.rates[:settled]), AR_ORDER
+            )
+            if self._ar_rates
+            else fit_autoregression(grid_depths, AR_ORDER)
+        )
         horizon = round(self.latency, 1) + 0.5 * self._settled_interval
         errors: dict[str, list[float]] = {"harmonic": [], "autoregressive": []}
         origins = np.linspace(times[-1] - BACKTEST_SPAN, times[-1] - horizon, BACKTEST_ORIGINS)
@@ -370,18 +444,30 @@ class CagePredictor:
             t, z = times[target], depths[target]
             if self.omegas.size:
                 errors["harmonic"].append(float(self._harmonic(end).at(t)[0][0]) - z)
-            errors["autoregressive"].append(float(self._autoregressive(end, horizon + 1.0).at(t)[0][0]) - z)
-        rms = {k: float(np.sqrt(np.mean(np.square(v)))) if v else np.inf for k, v in errors.items()}
+            errors["autoregressive"].append(
+                float(self._autoregressive(end, horizon + 1.0).at(t)[0][0]) - z
+            )
+        rms = {
+            k: float(np.sqrt(np.mean(np.square(v)))) if v else np.inf for k, v in errors.items()
+        }
         # the harmonic model's derivatives are exact, the AR forecast's come from a spline: the
         # AR model must predict the depth clearly better to be used
-        self.kind = "autoregressive" if rms["autoregressive"] < AR_ADVANTAGE * rms["harmonic"] else "harmonic"
+        self.kind = (
+            "autoregressive"
+            if rms["autoregressive"] < AR_ADVANTAGE * rms["harmonic"]
+            else "harmonic"
+        )
         self.backtest_rms = rms[self.kind]
 
     # -- figures -----------------------------------------------------------------------
     @property
     def innovation_rms(self) -> float:
         """m, RMS of (sample − what the model predicted for it) over the last 50 new samples."""
-        return float(np.sqrt(np.mean(np.square(self._innovations)))) if self._innovations else float("nan")
+        return (
+            float(np.sqrt(np.mean(np.square(self._innovations))))
+            if self._innovations
+            else float("nan")
+        )
 
     @property
     def locked(self) -> bool:
@@ -391,8 +477,12 @@ class CagePredictor:
     def figures(self) -> dict[str, object]:
         """The estimator's figures for /diagnostics."""
         interval = self.sample_interval if len(self._t) > 2 else float("nan")
-        return {"cage_sample_rate_hz": round(1.0 / interval, 3) if interval > 0 else float("nan"),
-                "cage_latency_s": round(self.latency, 4), "cage_innovation_rms_m": round(self.innovation_rms, 5),
-                "cage_prediction_rms_m": round(self.backtest_rms, 5), "cage_model": self.kind,
-                "cage_locked": self.locked,
-                "cage_periods_s": [round(2 * np.pi / w, 3) for w in self.omegas]}
+        return {
+            "cage_sample_rate_hz": round(1.0 / interval, 3) if interval > 0 else float("nan"),
+            "cage_latency_s": round(self.latency, 4),
+            "cage_innovation_rms_m": round(self.innovation_rms, 5),
+            "cage_prediction_rms_m": round(self.backtest_rms, 5),
+            "cage_model": self.kind,
+            "cage_locked": self.locked,
+            "cage_periods_s": [round(2 * np.pi / w, 3) for w in self.omegas],
+        }

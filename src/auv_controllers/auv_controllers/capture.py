@@ -6,6 +6,7 @@ for ``hold`` seconds, the plane has not been at its limit in that window, and th
 estimate is locked and fresh. Any failing condition makes it false at once and restarts the
 window. Depths are NED (positive down), m; rates m/s; times s on the node's clock.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -70,8 +71,16 @@ class CaptureMonitor:
         """Forget the window (on activation, a mode change of the node, a failsafe)."""
         self._since = None
 
-    def update(self, time: float, depth_error: float, rate_error: float, plane: float,
-               plane_limit: float, cage_locked: bool, cage_fresh: bool) -> CaptureStatus:
+    def update(
+        self,
+        time: float,
+        depth_error: float,
+        rate_error: float,
+        plane: float,
+        plane_limit: float,
+        cage_locked: bool,
+        cage_fresh: bool,
+    ) -> CaptureStatus:
         """Evaluate the criterion at ``time`` s.
 
         Parameters
@@ -104,19 +113,38 @@ class CaptureMonitor:
             self._since = time
         held = time - self._since
         ready = held >= c.hold
-        return CaptureStatus(ready, float(depth_error), float(rate_error), float(held),
-                             "" if ready else "holding")
+        return CaptureStatus(
+            ready, float(depth_error), float(rate_error), float(held), "" if ready else "holding"
+        )
 
 
-def capture_series(criterion: CaptureCriterion, time: np.ndarray, depth_error: np.ndarray,
-                   rate_error: np.ndarray, plane: np.ndarray, plane_limit: float,
-                   cage_locked: np.ndarray | bool = True,
-                   cage_fresh: np.ndarray | bool = True) -> np.ndarray:
+def capture_series(
+    criterion: CaptureCriterion,
+    time: np.ndarray,
+    depth_error: np.ndarray,
+    rate_error: np.ndarray,
+    plane: np.ndarray,
+    plane_limit: float,
+    cage_locked: np.ndarray | bool = True,
+    cage_fresh: np.ndarray | bool = True,
+) -> np.ndarray:
     """The go/no-go over a recorded run, step by step with :class:`CaptureMonitor`: bool (n,)."""
     n = len(time)
     locked = np.broadcast_to(np.asarray(cage_locked, bool), (n,))
     fresh = np.broadcast_to(np.asarray(cage_fresh, bool), (n,))
     monitor = CaptureMonitor(criterion)
-    return np.array([monitor.update(float(time[k]), float(depth_error[k]), float(rate_error[k]),
-                                    float(plane[k]), plane_limit, bool(locked[k]), bool(fresh[k])).ready
-                     for k in range(n)], dtype=bool)
+    return np.array(
+        [
+            monitor.update(
+                float(time[k]),
+                float(depth_error[k]),
+                float(rate_error[k]),
+                float(plane[k]),
+                plane_limit,
+                bool(locked[k]),
+                bool(fresh[k]),
+            ).ready
+            for k in range(n)
+        ],
+        dtype=bool,
+    )

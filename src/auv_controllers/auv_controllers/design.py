@@ -4,6 +4,7 @@
 * Pole placement: ``control.place(A, B, poles)`` with one pole at 0 for the sliding surface.
 * Sliding surface: the normalized left null eigenvector s of A − B·k, sᵀ(A − B·k) = 0 (eq. 21).
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -77,7 +78,9 @@ def design_lq(model: VehicleModel, rho: float) -> LqDesign:
     return LqDesign(float(rho), np.asarray(gain, float)[0], np.asarray(poles))
 
 
-def design_smc(model: VehicleModel, poles: Sequence[complex], source: str = "<design>") -> SmcDesign:
+def design_smc(
+    model: VehicleModel, poles: Sequence[complex], source: str = "<design>"
+) -> SmcDesign:
     """Pole placement with one pole at 0 and the sliding surface from it.
 
     Raises
@@ -87,7 +90,11 @@ def design_smc(model: VehicleModel, poles: Sequence[complex], source: str = "<de
     """
     poles = np.asarray(poles, dtype=complex)
     if poles.shape != (N_STATES,):
-        raise ConfigError(source, "smc.poles", f"need {N_STATES} poles, got {poles.shape[0] if poles.ndim else 0}")
+        raise ConfigError(
+            source,
+            "smc.poles",
+            f"need {N_STATES} poles, got {poles.shape[0] if poles.ndim else 0}",
+        )
     if not np.any(np.abs(poles) < 1e-12):
         raise ConfigError(source, "smc.poles", "one pole must be at 0 (the sliding direction)")
     if not np.allclose(np.sort_complex(poles), np.sort_complex(poles.conj())):
@@ -107,7 +114,9 @@ def design_smc(model: VehicleModel, poles: Sequence[complex], source: str = "<de
         surface = -surface
     s_b = float(surface @ model.B)
     if abs(s_b) < 1e-9:
-        raise ConfigError(source, "smc.poles", f"s'B = {s_b:.3g}: the plane cannot move the sliding variable")
+        raise ConfigError(
+            source, "smc.poles", f"s'B = {s_b:.3g}: the plane cannot move the sliding variable"
+        )
     return SmcDesign(poles, gain, surface, s_b, np.linalg.eigvals(closed))
 
 

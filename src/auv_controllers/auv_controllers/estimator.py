@@ -42,6 +42,7 @@ predict from the last posterior with the plane the actuator applied over the int
 (the limited command: so the disturbance estimate never winds up when the plane
 saturates; it sees what the vehicle really got), then update with the measured subset.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -75,23 +76,32 @@ def measured_indices(measured: Sequence[str], source: str = "<estimator>") -> tu
     names = list(measured)
     for name in names:
         if name not in STATE_NAMES:
-            raise ConfigError(source, "measured_states", f"unknown state {name!r}; expected names from "
-                              f"{list(STATE_NAMES)}")
+            raise ConfigError(
+                source,
+                "measured_states",
+                f"unknown state {name!r}; expected names from {list(STATE_NAMES)}",
+            )
     if len(set(names)) != len(names):
         raise ConfigError(source, "measured_states", f"duplicate names in {names}")
     if "z" not in names:
-        raise ConfigError(source, "measured_states", "depth 'z' must be measured (it is what is controlled)")
+        raise ConfigError(
+            source, "measured_states", "depth 'z' must be measured (it is what is controlled)"
+        )
     return tuple(sorted(STATE_NAMES.index(n) for n in names))
 
 
-def disturbance_matrix(model: VehicleModel, disturbances: Sequence[str],
-                       source: str = "<estimator>") -> np.ndarray:
+def disturbance_matrix(
+    model: VehicleModel, disturbances: Sequence[str], source: str = "<estimator>"
+) -> np.ndarray:
     """E = MM⁻¹·[e_j] (4, n_d): the state derivative per unit of each disturbance."""
     columns = []
     for name in disturbances:
         if name not in DISTURBANCE_NAMES:
-            raise ConfigError(source, "disturbances", f"unknown disturbance {name!r}; expected names from "
-                              f"{list(DISTURBANCE_NAMES)}")
+            raise ConfigError(
+                source,
+                "disturbances",
+                f"unknown disturbance {name!r}; expected names from {list(DISTURBANCE_NAMES)}",
+            )
         columns.append(model.mass_matrix_inverse[:, _DISTURBANCE_ROW[name]])
     if len(set(disturbances)) != len(disturbances):
         raise ConfigError(source, "disturbances", f"duplicate names in {list(disturbances)}")
@@ -119,8 +129,12 @@ def observability_rank(a: np.ndarray, c: np.ndarray) -> int:
     return int(np.linalg.matrix_rank(matrix, tol=1e-9 * max(1.0, np.abs(matrix).max())))
 
 
-def check_observable(model: VehicleModel, measured: Sequence[str], disturbances: Sequence[str],
-                     source: str = "<estimator>") -> None:
+def check_observable(
+    model: VehicleModel,
+    measured: Sequence[str],
+    disturbances: Sequence[str],
+    source: str = "<estimator>",
+) -> None:
     """Raise ConfigError if the states and disturbances are not observable from the measured set."""
     index = measured_indices(measured, source)
     e = disturbance_matrix(model, disturbances, source)
@@ -128,9 +142,13 @@ def check_observable(model: VehicleModel, measured: Sequence[str], disturbances:
     c = np.eye(a.shape[0])[list(index)]
     rank = observability_rank(a, c)
     if rank < a.shape[0]:
-        raise ConfigError(source, "measured_states", f"measuring {list(measured)} does not observe the state "
-                          f"and disturbances {list(disturbances)} (observability rank {rank} < {a.shape[0]}); "
-                          "measure more states or estimate fewer disturbances")
+        raise ConfigError(
+            source,
+            "measured_states",
+            f"measuring {list(measured)} does not observe the state "
+            f"and disturbances {list(disturbances)} (observability rank {rank} < {a.shape[0]}); "
+            "measure more states or estimate fewer disturbances",
+        )
 
 
 def trim_matrix(model: VehicleModel, e: np.ndarray) -> np.ndarray:
@@ -141,10 +159,10 @@ def trim_matrix(model: VehicleModel, e: np.ndarray) -> np.ndarray:
     """
     if np.any(np.abs(model.A[:, State.Z]) > 1e-12):
         raise ValueError("the model's A depends on depth: no depth-free trim")
-    m = np.column_stack([model.A[:, :State.Z], model.B])
+    m = np.column_stack([model.A[:, : State.Z], model.B])
     solution = -np.linalg.solve(m, e)  # rows: q, θ, w, δ
     trim = np.zeros((N_STATES + 1, e.shape[1]))
-    trim[:State.Z] = solution[:3]
+    trim[: State.Z] = solution[:3]
     trim[N_STATES] = solution[3]
     return trim
 
@@ -177,12 +195,17 @@ class DivingEstimator:
         Unknown names, z not measured, unobservable choice, non-positive noise levels.
     """
 
-    def __init__(self, model: VehicleModel, measured: Sequence[str], disturbances: Sequence[str] = (),
-                 noise_std: Sequence[float] = (0.002, 0.002, 0.02, 0.02),
-                 process_noise: Sequence[float] = (0.01, 0.05),
-                 disturbance_walk: Sequence[float] | None = None,
-                 disturbance_limit: Sequence[float] | None = None,
-                 source: str = "<estimator>") -> None:
+    def __init__(
+        self,
+        model: VehicleModel,
+        measured: Sequence[str],
+        disturbances: Sequence[str] = (),
+        noise_std: Sequence[float] = (0.002, 0.002, 0.02, 0.02),
+        process_noise: Sequence[float] = (0.01, 0.05),
+        disturbance_walk: Sequence[float] | None = None,
+        disturbance_limit: Sequence[float] | None = None,
+        source: str = "<estimator>",
+    ) -> None:
         self.model = model
         self.measured = measured_indices(measured, source)
         self.disturbances = tuple(disturbances)
@@ -194,19 +217,41 @@ class DivingEstimator:
         self.n = self.a.shape[0]
         self.c = np.eye(self.n)[list(self.measured)]
         noise_std = np.asarray(noise_std, float)
-        if noise_std.shape != (N_STATES,) or np.any(~np.isfinite(noise_std)) or np.any(noise_std[list(self.measured)] <= 0):
-            raise ConfigError(source, "estimator.noise_std", f"need 4 finite values, > 0 for the measured states, "
-                              f"got {noise_std.tolist()}")
+        if (
+            noise_std.shape != (N_STATES,)
+            or np.any(~np.isfinite(noise_std))
+            or np.any(noise_std[list(self.measured)] <= 0)
+        ):
+            raise ConfigError(
+                source,
+                "estimator.noise_std",
+                f"need 4 finite values, > 0 for the measured states, got {noise_std.tolist()}",
+            )
         self.noise_std = noise_std
         process = np.asarray(process_noise, float)
         if process.shape != (2,) or np.any(~np.isfinite(process)) or np.any(process <= 0):
-            raise ConfigError(source, "estimator.process_noise", f"need 2 values > 0, got {process.tolist()}")
+            raise ConfigError(
+                source, "estimator.process_noise", f"need 2 values > 0, got {process.tolist()}"
+            )
         self.process_noise = process
-        walk = np.full(n_d, 1.0) if disturbance_walk is None else np.asarray(disturbance_walk, float)
-        limit = np.full(n_d, np.inf) if disturbance_limit is None else np.asarray(disturbance_limit, float)
-        for key, values in (("estimator.disturbance_walk", walk), ("estimator.disturbance_limit", limit)):
+        walk = (
+            np.full(n_d, 1.0) if disturbance_walk is None else np.asarray(disturbance_walk, float)
+        )
+        limit = (
+            np.full(n_d, np.inf)
+            if disturbance_limit is None
+            else np.asarray(disturbance_limit, float)
+        )
+        for key, values in (
+            ("estimator.disturbance_walk", walk),
+            ("estimator.disturbance_limit", limit),
+        ):
             if values.shape != (n_d,) or np.any(np.isnan(values)) or np.any(values <= 0):
-                raise ConfigError(source, key, f"need {n_d} values > 0 (one per disturbance), got {values.tolist()}")
+                raise ConfigError(
+                    source,
+                    key,
+                    f"need {n_d} values > 0 (one per disturbance), got {values.tolist()}",
+                )
         self.disturbance_walk = walk
         self.disturbance_limit = limit
         self.trim = trim_matrix(model, self.e)
@@ -276,7 +321,9 @@ class DivingEstimator:
             estimate[..., N_STATES:] = self._kept_disturbance
         return estimate
 
-    def step(self, stamp_ns: int, measured: np.ndarray, applied_plane: np.ndarray | float) -> np.ndarray:
+    def step(
+        self, stamp_ns: int, measured: np.ndarray, applied_plane: np.ndarray | float
+    ) -> np.ndarray:
         """Predict over the interval since the last stamp with ``applied_plane``, update with ``measured``.
 
         Parameters
@@ -300,17 +347,25 @@ class DivingEstimator:
             return self.estimate
         step_ns = int(stamp_ns) - self.last_stamp_ns
         if step_ns <= 0:
-            raise ValueError(f"stamp {stamp_ns} ns does not increase (last {self.last_stamp_ns} ns)")
+            raise ValueError(
+                f"stamp {stamp_ns} ns does not increase (last {self.last_stamp_ns} ns)"
+            )
         ad, bd = self.discretize(step_ns)
         k, self.covariance = self.gain(step_ns)
-        prior = einsum("...j,ij->...i", self.estimate, ad) + bd * np.asarray(applied_plane, dtype=float)[..., None]
+        prior = (
+            einsum("...j,ij->...i", self.estimate, ad)
+            + bd * np.asarray(applied_plane, dtype=float)[..., None]
+        )
         # C order: indexing the last axis with a list gives a batch column-major strides, and
         # einsum then sums in another order than for one vehicle (run i ≠ the single run by ~1 ulp)
-        innovation = np.ascontiguousarray(measured[..., list(self.measured)] - prior[..., list(self.measured)])
+        innovation = np.ascontiguousarray(
+            measured[..., list(self.measured)] - prior[..., list(self.measured)]
+        )
         posterior = prior + einsum("...j,ij->...i", innovation, k)
         if self.n_disturbances:
-            posterior[..., N_STATES:] = np.clip(posterior[..., N_STATES:], -self.disturbance_limit,
-                                                self.disturbance_limit)
+            posterior[..., N_STATES:] = np.clip(
+                posterior[..., N_STATES:], -self.disturbance_limit, self.disturbance_limit
+            )
         self.estimate = posterior
         self.last_stamp_ns = int(stamp_ns)
         return posterior

@@ -22,6 +22,7 @@ uniform ±20 % truths in sea state 4: the SMC needs it (limit cycles 0.65 m → 
 SS4 worst 0.47 → 0.44 m, nominal unchanged), the LQ servo does not (0.157 → 0.136 m worst
 short of authority, but SS4 p95 0.134 → 0.195 m), so the profile uses ``smc``.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -64,8 +65,13 @@ class AuthorityGovernor:
     def update(self, at_limit: np.ndarray, step: float) -> np.ndarray:
         """Advance by ``step`` s after a step whose command was (or not) ``at_limit``; returns g."""
         weight = min(1.0, step / TIME_CONSTANT)
-        self.saturation = self.saturation + weight * (np.asarray(at_limit, float) - self.saturation)
-        change = np.where(self.saturation > HIGH, -DOWN_RATE * step,
-                          np.where(self.saturation < LOW, UP_RATE * step, 0.0))
+        self.saturation = self.saturation + weight * (
+            np.asarray(at_limit, float) - self.saturation
+        )
+        change = np.where(
+            self.saturation > HIGH,
+            -DOWN_RATE * step,
+            np.where(self.saturation < LOW, UP_RATE * step, 0.0),
+        )
         self.budget = np.clip(self.budget + change, MINIMUM, 1.0)
         return self.budget

@@ -103,7 +103,9 @@ class GuardConfig:
     @property
     def capture(self) -> CaptureCriterion:
         """The go/no-go criterion of these values."""
-        return CaptureCriterion(self.capture_tolerance, self.capture_rate_tolerance, self.capture_hold)
+        return CaptureCriterion(
+            self.capture_tolerance, self.capture_rate_tolerance, self.capture_hold
+        )
 
     @classmethod
     def from_parameters(
@@ -370,8 +372,15 @@ class GuardedAutopilot:
             self.last_stamp_ns = None  # the next good message resumes, whatever its stamp
             self._pending = None
             self.capture_monitor.reset()
-            self._set_capture(CaptureStatus(False, self.capture.depth_error, self.capture.rate_error,
-                                            0.0, "failsafe: no odometry"))
+            self._set_capture(
+                CaptureStatus(
+                    False,
+                    self.capture.depth_error,
+                    self.capture.rate_error,
+                    0.0,
+                    "failsafe: no odometry",
+                )
+            )
             self.report(
                 "ERROR",
                 f"no odometry for {age * 1e-9:.2f} s: "
@@ -423,7 +432,9 @@ class GuardedAutopilot:
         self.saturated_steps += bool(output.saturated)
         self.last_error = float(state[State.Z] - output.reference.depth)
         self.outputs.publish_estimate(t_ns, output)
-        self._update_capture(t_ns, np.asarray(state) if output.state is None else output.state, output)
+        self._update_capture(
+            t_ns, np.asarray(state) if output.state is None else output.state, output
+        )
         if output.disturbance is not None:
             self.disturbance = {
                 f"disturbance_{name}": float(value)
@@ -556,7 +567,9 @@ class GuardedAutopilot:
         if isinstance(autopilot.reference_estimator, CagePredictor):
             figures.update(autopilot.reference_estimator.figures())
         figures.update(self.disturbance)
-        figures.update(autopilot.mpc_figures())  # solve times and fallbacks (empty before mode mpc)
+        figures.update(
+            autopilot.mpc_figures()
+        )  # solve times and fallbacks (empty before mode mpc)
         for reason, count in self.dropped.items():
             figures[f"dropped[{reason}]"] = count
         return figures

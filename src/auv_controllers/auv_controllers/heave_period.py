@@ -15,6 +15,7 @@ energy spreads over a band: median 0.4, at most 0.72 over 120 s windows of sea s
 the samples must span :attr:`MIN_CYCLES` periods and two fits in a row must agree.  Pure numpy/scipy, no rclpy: the node
 and the offline simulation feed it the same samples and get the same estimates.
 """
+
 from __future__ import annotations
 
 from collections import deque
@@ -79,19 +80,30 @@ class HeavePeriodEstimator:
     """... and when the fit before found the same period within this share (a sea's peak
     wanders from window to window; a periodic cage's does not)."""
 
-    def __init__(self, window: float = 120.0, sample_interval: float = 0.1, update_interval: float = 10.0,
-                 min_period: float = 3.0, max_period: float = 30.0, min_explained: float = 0.85,
-                 min_amplitude: float = 0.05) -> None:
+    def __init__(
+        self,
+        window: float = 120.0,
+        sample_interval: float = 0.1,
+        update_interval: float = 10.0,
+        min_period: float = 3.0,
+        max_period: float = 30.0,
+        min_explained: float = 0.85,
+        min_amplitude: float = 0.05,
+    ) -> None:
         if not 0 < min_period < max_period:
             raise ValueError(f"need 0 < min_period < max_period, got {min_period}, {max_period}")
         if window < self.MIN_CYCLES * max_period:
-            raise ValueError(f"window {window} s must cover {self.MIN_CYCLES} of the longest period ({max_period} s)")
+            raise ValueError(
+                f"window {window} s must cover {self.MIN_CYCLES} of the longest period ({max_period} s)"
+            )
         self.window = float(window)
         self.sample_interval = float(sample_interval)
         self.update_interval = float(update_interval)
         self.min_explained = float(min_explained)
         self.min_amplitude = float(min_amplitude)
-        self.frequencies = np.linspace(2 * np.pi / max_period, 2 * np.pi / min_period, self.GRID_POINTS)
+        self.frequencies = np.linspace(
+            2 * np.pi / max_period, 2 * np.pi / min_period, self.GRID_POINTS
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -129,8 +141,12 @@ class HeavePeriodEstimator:
         previous = self.latest
         latest = self.fit()
         if latest is not None and latest.periodic:
-            agrees = (previous is not None and np.isfinite(previous.period) and previous.explained >= self.min_explained
-                      and abs(latest.period - previous.period) <= self.AGREEMENT * previous.period)
+            agrees = (
+                previous is not None
+                and np.isfinite(previous.period)
+                and previous.explained >= self.min_explained
+                and abs(latest.period - previous.period) <= self.AGREEMENT * previous.period
+            )
             if not agrees:
                 latest = PeriodEstimate(latest.period, latest.explained, latest.amplitude, False)
         self.latest = latest
@@ -156,16 +172,22 @@ class HeavePeriodEstimator:
         # coarse to fine: every COARSENING-th grid frequency, then the full grid around that peak
         # (a window's peak is ~2π/window wide, several coarse steps: the same peak, 3.7x cheaper)
         tau = times - times[0]
-        coarse = lombscargle(tau, depths, self.frequencies[::self.COARSENING], normalize=True, floating_mean=True)
+        coarse = lombscargle(
+            tau, depths, self.frequencies[:: self.COARSENING], normalize=True, floating_mean=True
+        )
         centre_index = int(np.argmax(coarse)) * self.COARSENING
         low = max(0, centre_index - self.REFINE_POINTS)
-        fine = self.frequencies[low:centre_index + self.REFINE_POINTS + 1]
+        fine = self.frequencies[low : centre_index + self.REFINE_POINTS + 1]
         power = lombscargle(tau, depths, fine, normalize=True, floating_mean=True)
         peak = int(np.argmax(power))
         omega = fine[peak]
-        edge = (peak == 0 and low > 0) or (peak == power.size - 1 and low + peak < self.frequencies.size - 1)
-        if 0 < peak < power.size - 1 and not edge:  # parabola through the peak and its two neighbours
-            left, centre, right = power[peak - 1:peak + 2]
+        edge = (peak == 0 and low > 0) or (
+            peak == power.size - 1 and low + peak < self.frequencies.size - 1
+        )
+        if (
+            0 < peak < power.size - 1 and not edge
+        ):  # parabola through the peak and its two neighbours
+            left, centre, right = power[peak - 1 : peak + 2]
             curvature = left - 2 * centre + right
             if curvature < 0:
                 shift = 0.5 * (left - right) / curvature
@@ -174,6 +196,9 @@ class HeavePeriodEstimator:
         explained = float(np.clip(np.ravel(at_peak)[0], 0.0, 1.0))
         amplitude = float(np.sqrt(2.0 * explained * variance))
         period = float(2 * np.pi / omega)
-        periodic = (explained >= self.min_explained and amplitude >= self.min_amplitude
-                    and span >= self.MIN_CYCLES * period)
+        periodic = (
+            explained >= self.min_explained
+            and amplitude >= self.min_amplitude
+            and span >= self.MIN_CYCLES * period
+        )
         return PeriodEstimate(period, explained, amplitude, periodic)

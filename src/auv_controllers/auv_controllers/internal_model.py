@@ -27,6 +27,7 @@ reference chain's own lag is part of the error to remove (measured on a 1 m / 8 
 the plane saturates; the period can be estimated online
 (:mod:`auv_controllers.heave_period`).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -80,11 +81,12 @@ class ResonatorDesign:
 def resonator_matrix(period: float, damping: float) -> np.ndarray:
     """A_r for ω = 2π/period."""
     omega = 2.0 * np.pi / period
-    return np.array([[0.0, 1.0], [-omega**2, -2.0 * damping * omega]])
+    return np.array([[0.0, 1.0], [-(omega**2), -2.0 * damping * omega]])
 
 
-def design_resonator(model: VehicleModel, rho: float, period: float, damping: float,
-                     weight: float) -> ResonatorDesign:
+def design_resonator(
+    model: VehicleModel, rho: float, period: float, damping: float, weight: float
+) -> ResonatorDesign:
     """LQ design of the plant augmented with the resonator (``control.lqr``)."""
     if not (np.isfinite(period) and period > 0):
         raise ValueError(f"internal model period must be > 0 s, got {period}")
@@ -103,8 +105,9 @@ def design_resonator(model: VehicleModel, rho: float, period: float, damping: fl
     q[5, 5] = weight * omega**2
     gain, _, poles = control.lqr(a, b, q, np.array([[rho]]))
     gain = np.asarray(gain, float)[0]
-    return ResonatorDesign(float(period), float(damping), float(weight), a_r, gain[:4], gain[4:],
-                           np.asarray(poles))
+    return ResonatorDesign(
+        float(period), float(damping), float(weight), a_r, gain[:4], gain[4:], np.asarray(poles)
+    )
 
 
 RESONATOR_INPUT = np.array([0.0, 1.0])
@@ -144,7 +147,9 @@ def augmented_system(model: VehicleModel, matrix: np.ndarray) -> tuple[np.ndarra
     return a, b
 
 
-def design_resonator_surface(model: VehicleModel, smc_poles, period: float, damping: float) -> ResonatorSurface:
+def design_resonator_surface(
+    model: VehicleModel, smc_poles, period: float, damping: float
+) -> ResonatorSurface:
     """The augmented sliding surface (raises ValueError if placement fails or s_xᵀB ≈ 0)."""
     a, b = augmented_system(model, resonator_matrix(period, damping))
     omega = 2.0 * np.pi / period
@@ -163,12 +168,15 @@ def design_resonator_surface(model: VehicleModel, smc_poles, period: float, damp
     return ResonatorSurface(surface[:4], surface[4:], s_b, np.linalg.eigvals(closed))
 
 
-def design_internal_model(model: VehicleModel, rho: float, smc_poles, period: float, damping: float,
-                          weight: float) -> tuple[ResonatorDesign, ResonatorSurface]:
+def design_internal_model(
+    model: VehicleModel, rho: float, smc_poles, period: float, damping: float, weight: float
+) -> tuple[ResonatorDesign, ResonatorSurface]:
     """The LQ design and the SMC surface together (what the autopilot builds; raises ValueError)."""
     try:
-        return (design_resonator(model, rho, period, damping, weight),
-                design_resonator_surface(model, smc_poles, period, damping))
+        return (
+            design_resonator(model, rho, period, damping, weight),
+            design_resonator_surface(model, smc_poles, period, damping),
+        )
     except np.linalg.LinAlgError as exc:
         raise ValueError(f"internal model design failed: {exc}") from None
 
@@ -184,8 +192,13 @@ class Resonator:
         """ξ = 0 (engagement, recovery from a failsafe)."""
         self.state = np.zeros(2)
 
-    def advance(self, depth_error: np.ndarray, step_ns: int, frozen: np.ndarray | bool,
-                plane_cap: float = np.inf) -> None:
+    def advance(
+        self,
+        depth_error: np.ndarray,
+        step_ns: int,
+        frozen: np.ndarray | bool,
+        plane_cap: float = np.inf,
+    ) -> None:
         """ξ ← Φ_r·ξ + Γ_r·e_z over ``step_ns``; runs where ``frozen`` keep their ξ.
 
         ``plane_cap`` (rad): ξ is scaled back so that |K_ξ·ξ| never exceeds it (a resonator
@@ -194,8 +207,10 @@ class Resonator:
         """
         phi, gamma = zoh(self.design.matrix, RESONATOR_INPUT, step_ns)
         error = np.asarray(depth_error, float)
-        new = einsum("...j,ij->...i", np.broadcast_to(self.state, error.shape + (2,)), phi) \
+        new = (
+            einsum("...j,ij->...i", np.broadcast_to(self.state, error.shape + (2,)), phi)
             + gamma * error[..., None]
+        )
         new = np.where(np.asarray(frozen)[..., None], np.broadcast_to(self.state, new.shape), new)
         if np.isfinite(plane_cap):
             action = np.abs(einsum("...j,j->...", new, self.design.resonator_gain))
@@ -207,11 +222,15 @@ class Resonator:
         """K_ξ·ξ, rad (batch shape)."""
         return einsum("...j,j->...", self.state, self.design.resonator_gain)
 
-    def sliding_terms(self, surface: ResonatorSurface, depth_error: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def sliding_terms(
+        self, surface: ResonatorSurface, depth_error: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(s_rᵀ·ξ, s_rᵀ·ξ̇) with ξ̇ = A_r·ξ + b_r·e_z: the resonator's part of σ and σ̇."""
         s_r = surface.resonator_surface
         sigma = einsum("...j,j->...", self.state, s_r)
-        rate = einsum("...j,j->...", self.state, s_r @ self.design.matrix) + s_r[1] * np.asarray(depth_error)
+        rate = einsum("...j,j->...", self.state, s_r @ self.design.matrix) + s_r[1] * np.asarray(
+            depth_error
+        )
         return sigma, rate
 
 
@@ -273,8 +292,11 @@ class Engagement:
         self.dropped += int(np.count_nonzero(overloaded))
         self.hold = np.where(overloaded, self.next_hold, np.maximum(self.hold - step, 0.0))
         self.engaged_time = np.where(self.level >= 1.0, self.engaged_time + step, 0.0)
-        self.next_hold = np.where(overloaded, np.minimum(2.0 * self.next_hold, MAX_HOLD),
-                                  np.where(self.engaged_time >= FORGIVE_TIME, DISENGAGED_HOLD, self.next_hold))
+        self.next_hold = np.where(
+            overloaded,
+            np.minimum(2.0 * self.next_hold, MAX_HOLD),
+            np.where(self.engaged_time >= FORGIVE_TIME, DISENGAGED_HOLD, self.next_hold),
+        )
         target = wanted & (self.hold <= 0) & (engaged | (self.saturation < ENGAGE_SATURATION))
         rise = np.minimum(self.level + step / ENGAGE_TIME, 1.0)
         fall = np.maximum(self.level - step / DISENGAGE_TIME, 0.0)

@@ -11,6 +11,7 @@ reference plane δ_ff:
 
 Shapes: x, x_ref, ẋ_ref (..., 4); the result has shape (...).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,8 +20,9 @@ from auv_controllers.design import SmcDesign
 from auv_dynamics.einsum import einsum
 
 
-def lq_servo_law(x: np.ndarray, x_ref: np.ndarray, plane_ff: np.ndarray | float,
-                 gain: np.ndarray) -> np.ndarray:
+def lq_servo_law(
+    x: np.ndarray, x_ref: np.ndarray, plane_ff: np.ndarray | float, gain: np.ndarray
+) -> np.ndarray:
     """δ = δ_ff − G·(x − x_ref), rad."""
     return plane_ff - einsum("...j,j->...", x - x_ref, gain)
 
@@ -30,9 +32,16 @@ def sliding_variable(x: np.ndarray, x_ref: np.ndarray, surface: np.ndarray) -> n
     return einsum("...j,j->...", x - x_ref, surface)
 
 
-def smc_law(x: np.ndarray, x_ref: np.ndarray, x_ref_rate: np.ndarray, design: SmcDesign,
-            state_matrix: np.ndarray, eta: float, boundary_layer: float,
-            extra: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+def smc_law(
+    x: np.ndarray,
+    x_ref: np.ndarray,
+    x_ref_rate: np.ndarray,
+    design: SmcDesign,
+    state_matrix: np.ndarray,
+    eta: float,
+    boundary_layer: float,
+    extra: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
     """δ = −(sᵀB)⁻¹·[sᵀA·x − sᵀẋ_ref + η·sat(σ/φ)], rad (unlimited).
 
     ``design`` may be any object with ``surface`` (s) and ``surface_input_gain`` (sᵀB).

@@ -27,6 +27,7 @@ A solve that fails (any status but solved / solved inaccurate, e.g. the iteratio
 limit) is counted and the previous plan is used, read at the current time (its next move); a
 plan older than its horizon is not used: the caller falls back to the LQ servo (counted too).
 """
+
 from __future__ import annotations
 
 import time
@@ -79,7 +80,9 @@ class MpcSettings:
     eps: float = 1e-4
 
 
-def first_order_hold(a: np.ndarray, b: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def first_order_hold(
+    a: np.ndarray, b: np.ndarray, step: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Φ, Γ_a, Γ_b) of ẋ = A·x + b·δ over ``step`` s with δ linear from δ_a to δ_b (first-order hold).
 
     From ``expm`` of [[A, b, 0], [0, 0, 1/h], [0, 0, 0]]·h: x(h) = Φ·x + Γ₁·δ_a + Γ₂·(δ_b − δ_a).
@@ -107,8 +110,13 @@ class PlanePlan:
         age = (stamp_ns - self.stamp_ns) * 1e-9
         if age > self.times[-1] or age < 0:
             return None
-        return float(np.interp(age, np.concatenate(([0.0], self.times)),
-                               np.concatenate(([self.planes[0]], self.planes))))
+        return float(
+            np.interp(
+                age,
+                np.concatenate(([0.0], self.times)),
+                np.concatenate(([self.planes[0]], self.planes)),
+            )
+        )
 
 
 class CondensedProblem:
@@ -147,7 +155,9 @@ class CondensedProblem:
         w = self.intervals
         diff = sparse.eye(n_knots, format="csc") - sparse.eye(n_knots, k=-1, format="csc")
         rate = settings.rate_weight * (diff.T @ sparse.diags(1.0 / w) @ diff).toarray()
-        self.hessian = 2.0 * (self.m.T @ (w[:, None] * self.m) + settings.plane_weight * np.diag(w) + rate)
+        self.hessian = 2.0 * (
+            self.m.T @ (w[:, None] * self.m) + settings.plane_weight * np.diag(w) + rate
+        )
         self.rate_weight_first = 2.0 * settings.rate_weight / w[0]
         """q's δ_prev term: the first difference (u₁ − δ_prev)² contributes −2·w_r/Δ·δ_prev·u₁."""
         self.constraints = sparse.vstack([sparse.eye(n_knots), diff], format="csc")
@@ -175,8 +185,14 @@ class PlanePlanner:
     settings : MpcSettings
     """
 
-    def __init__(self, model: VehicleModel, control_step: float, plane_limit: float, plane_rate_limit: float,
-                 settings: MpcSettings) -> None:
+    def __init__(
+        self,
+        model: VehicleModel,
+        control_step: float,
+        plane_limit: float,
+        plane_rate_limit: float,
+        settings: MpcSettings,
+    ) -> None:
         self.settings = settings
         self.control_step = float(control_step)
         self.plane_limit = float(plane_limit)
@@ -190,12 +206,25 @@ class PlanePlanner:
         self._lower[n:], self._upper[n:] = -self._rate_bound, self._rate_bound
         self.solver = osqp.OSQP()
         self._lower[:n], self._upper[:n] = -plane_limit, plane_limit
-        time_limit = float(settings.time_limit) if settings.time_limit > 0 else 1e10  # OSQP: > 0 required
-        self.solver.setup(sparse.triu(self.problem.hessian, format="csc"), np.zeros(n), self.problem.constraints,
-                          self._lower.copy(), self._upper.copy(), verbose=False, warm_starting=True,
-                          polishing=False, eps_abs=settings.eps, eps_rel=settings.eps,
-                          max_iter=int(settings.max_iter), time_limit=time_limit,
-                          check_termination=5, adaptive_rho=True)
+        time_limit = (
+            float(settings.time_limit) if settings.time_limit > 0 else 1e10
+        )  # OSQP: > 0 required
+        self.solver.setup(
+            sparse.triu(self.problem.hessian, format="csc"),
+            np.zeros(n),
+            self.problem.constraints,
+            self._lower.copy(),
+            self._upper.copy(),
+            verbose=False,
+            warm_starting=True,
+            polishing=False,
+            eps_abs=settings.eps,
+            eps_rel=settings.eps,
+            max_iter=int(settings.max_iter),
+            time_limit=time_limit,
+            check_termination=5,
+            adaptive_rho=True,
+        )
         self.solve_times: deque[float] = deque(maxlen=TIMING_WINDOW)
         self.solves = 0
         self.failures = 0
@@ -209,8 +238,14 @@ class PlanePlanner:
         """Forget the plan (the counters and timings stay)."""
         self.plan = None
 
-    def solve(self, stamp_ns: int, state: np.ndarray, previous: float, trim_plane: float,
-              reference: np.ndarray) -> float | None:
+    def solve(
+        self,
+        stamp_ns: int,
+        state: np.ndarray,
+        previous: float,
+        trim_plane: float,
+        reference: np.ndarray,
+    ) -> float | None:
         """The plane command (rad, absolute) for this step, or None when neither a solve nor the
         previous plan gives one (the caller's LQ servo then acts; counted in ``lq_fallbacks``).
 
@@ -239,19 +274,27 @@ class PlanePlanner:
         self.solver.update(q=q, l=lower, u=upper)
         if self.plan is not None:
             age = (stamp_ns - self.plan.stamp_ns) * 1e-9
-            shifted = np.interp(self.knot_times + age, self.plan.times, self.plan.planes) - trim_plane
+            shifted = (
+                np.interp(self.knot_times + age, self.plan.times, self.plan.planes) - trim_plane
+            )
             self.solver.warm_start(x=shifted)
         result = self.solver.solve(raise_error=False)
         self.solves += 1
         status = result.info.status
         solution = result.x
-        ok = status in ACCEPTED_STATUS and solution is not None and bool(np.all(np.isfinite(solution)))
+        ok = (
+            status in ACCEPTED_STATUS
+            and solution is not None
+            and bool(np.all(np.isfinite(solution)))
+        )
         if self.fail_next > 0:
             self.fail_next -= 1
             ok = False
         self.solve_times.append(time.perf_counter() - start)
         if ok:
-            planes = np.clip(np.asarray(solution, dtype=float) + trim_plane, -self.plane_limit, self.plane_limit)
+            planes = np.clip(
+                np.asarray(solution, dtype=float) + trim_plane, -self.plane_limit, self.plane_limit
+            )
             self.plan = PlanePlan(int(stamp_ns), self.knot_times.copy(), planes)
             return float(planes[0])
         self.failures += 1
@@ -267,7 +310,15 @@ class PlanePlanner:
     def figures(self) -> dict[str, float | int]:
         """Solve-time statistics (ms, over the last :data:`TIMING_WINDOW` solves) and counters."""
         times = np.asarray(self.solve_times) * 1e3
-        return {"mpc_solve_ms_median": round(float(np.median(times)), 4) if times.size else float("nan"),
-                "mpc_solve_ms_p99": round(float(np.percentile(times, 99)), 4) if times.size else float("nan"),
-                "mpc_solves": self.solves, "mpc_solve_failures": self.failures,
-                "mpc_fallback_plan": self.plan_fallbacks, "mpc_fallback_lq": self.lq_fallbacks}
+        return {
+            "mpc_solve_ms_median": round(float(np.median(times)), 4)
+            if times.size
+            else float("nan"),
+            "mpc_solve_ms_p99": round(float(np.percentile(times, 99)), 4)
+            if times.size
+            else float("nan"),
+            "mpc_solves": self.solves,
+            "mpc_solve_failures": self.failures,
+            "mpc_fallback_plan": self.plan_fallbacks,
+            "mpc_fallback_lq": self.lq_fallbacks,
+        }

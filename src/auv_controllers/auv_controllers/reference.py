@@ -15,6 +15,7 @@ Two parts, both pure and vectorised over a leading batch axis:
   is feasible, the best this saturated tracker gets when it is not (a 2 m, 8 s heave
   needs 0.58 rad).  The feedback laws track (x_m, δ_m), so the plane never winds up.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -118,7 +119,10 @@ Lockstep steps (multiples of 10 µs) are exact."""
 
 def quantize_step(step_ns: int) -> int:
     """``step_ns`` rounded to :data:`DISCRETIZATION_QUANTUM_NS` (at least one quantum)."""
-    return max(DISCRETIZATION_QUANTUM_NS, int(round(step_ns / DISCRETIZATION_QUANTUM_NS)) * DISCRETIZATION_QUANTUM_NS)
+    return max(
+        DISCRETIZATION_QUANTUM_NS,
+        int(round(step_ns / DISCRETIZATION_QUANTUM_NS)) * DISCRETIZATION_QUANTUM_NS,
+    )
 
 
 @lru_cache(maxsize=2048)
@@ -140,7 +144,12 @@ def zoh(a: np.ndarray, b: np.ndarray, step_ns: int) -> tuple[np.ndarray, np.ndar
     estimator and the internal-model resonator.
     """
     a = np.ascontiguousarray(a, dtype=float)
-    return _zoh(a.tobytes(), np.ascontiguousarray(b, dtype=float).tobytes(), a.shape[0], quantize_step(step_ns))
+    return _zoh(
+        a.tobytes(),
+        np.ascontiguousarray(b, dtype=float).tobytes(),
+        a.shape[0],
+        quantize_step(step_ns),
+    )
 
 
 def discretize(model: VehicleModel, step_ns: int) -> tuple[np.ndarray, np.ndarray]:
@@ -152,7 +161,9 @@ DISCRETE_MEMO_SIZE = 64
 """Steps a reference model keeps discretized before it starts its memo afresh."""
 
 
-def _zoh_step(state: np.ndarray, plane: np.ndarray | float, ad: np.ndarray, bd: np.ndarray) -> np.ndarray:
+def _zoh_step(
+    state: np.ndarray, plane: np.ndarray | float, ad: np.ndarray, bd: np.ndarray
+) -> np.ndarray:
     """Ad·x + Bd·δ over leading batch axes (a new array; the sum in place, no (N, 4) temporary)."""
     out = einsum("...j,ij->...i", state, ad)
     out += bd * np.asarray(plane)[..., None]
@@ -179,9 +190,15 @@ class ReferenceModel:
         m/s.
     """
 
-    def __init__(self, model: VehicleModel, bandwidth: float, damping: float,
-                 plane_limit: float = np.inf, plane_rate_limit: float = np.inf,
-                 max_depth_rate: float = np.inf) -> None:
+    def __init__(
+        self,
+        model: VehicleModel,
+        bandwidth: float,
+        damping: float,
+        plane_limit: float = np.inf,
+        plane_rate_limit: float = np.inf,
+        max_depth_rate: float = np.inf,
+    ) -> None:
         self.model = model
         c = np.zeros(4)
         c[State.Z] = 1.0
@@ -252,8 +269,15 @@ class FeasibleReference:
         Limits of δ_m, rad and rad/s.
     """
 
-    def __init__(self, model: VehicleModel, bandwidth: float, damping: float, tracking_rho: float,
-                 plane_limit: float, plane_rate_limit: float) -> None:
+    def __init__(
+        self,
+        model: VehicleModel,
+        bandwidth: float,
+        damping: float,
+        tracking_rho: float,
+        plane_limit: float,
+        plane_rate_limit: float,
+    ) -> None:
         self.model = model
         self.inverse = ReferenceModel(model, bandwidth, damping)
         q = np.zeros((4, 4))
@@ -287,6 +311,10 @@ class FeasibleReference:
         step = (step_ns if step_ns > 0 else 10_000_000) * 1e-9
         plane_inverse = self.inverse.plane_for(reference, step)
         self.inverse.plane = plane_inverse
-        wanted = plane_inverse + einsum("...j,j->...", self.inverse.state - self.state, self.tracking_gain)
-        self.plane = limit_plane(wanted, self.plane, self.plane_limit * self.budget, self.plane_rate_limit, step)
+        wanted = plane_inverse + einsum(
+            "...j,j->...", self.inverse.state - self.state, self.tracking_gain
+        )
+        self.plane = limit_plane(
+            wanted, self.plane, self.plane_limit * self.budget, self.plane_rate_limit, step
+        )
         return self.state, self.plane

@@ -1,4 +1,5 @@
 """Autopilot settings: the design file (config/autopilot.yaml) and the run-time choices."""
+
 from __future__ import annotations
 
 from collections.abc import Mapping
@@ -138,46 +139,79 @@ class AutopilotSettings:
         if self.mode not in MODES:
             raise ConfigError(src, "mode", f"must be one of {list(MODES)}, got {self.mode!r}")
         if self.smc_boundary_layer <= 0:
-            raise ConfigError(src, "smc.boundary_layer", f"phi must be > 0, got {self.smc_boundary_layer}")
+            raise ConfigError(
+                src, "smc.boundary_layer", f"phi must be > 0, got {self.smc_boundary_layer}"
+            )
         if self.smc_eta < 0:
             raise ConfigError(src, "smc.eta", f"must be >= 0, got {self.smc_eta}")
         if self.rho <= 0:
             raise ConfigError(src, "lq.rho", f"must be > 0, got {self.rho}")
         if not (np.isfinite(self.internal_model_period) and self.internal_model_period >= 0):
-            raise ConfigError(src, "internal_model.period", f"must be >= 0 s (0: off), got {self.internal_model_period}")
+            raise ConfigError(
+                src,
+                "internal_model.period",
+                f"must be >= 0 s (0: off), got {self.internal_model_period}",
+            )
         if not 0 < self.internal_model_damping < 1:
-            raise ConfigError(src, "internal_model.damping", f"must be in (0, 1), got {self.internal_model_damping}")
+            raise ConfigError(
+                src,
+                "internal_model.damping",
+                f"must be in (0, 1), got {self.internal_model_damping}",
+            )
         if not (np.isfinite(self.internal_model_weight) and self.internal_model_weight > 0):
-            raise ConfigError(src, "internal_model.weight", f"must be > 0, got {self.internal_model_weight}")
+            raise ConfigError(
+                src, "internal_model.weight", f"must be > 0, got {self.internal_model_weight}"
+            )
         if self.authority_governor not in GOVERNOR_CHOICES:
-            raise ConfigError(src, "feedforward.authority_governor",
-                              f"must be one of {list(GOVERNOR_CHOICES)}, got {self.authority_governor!r}")
+            raise ConfigError(
+                src,
+                "feedforward.authority_governor",
+                f"must be one of {list(GOVERNOR_CHOICES)}, got {self.authority_governor!r}",
+            )
         if not 0 < self.ff_plane_share <= 1:
-            raise ConfigError(src, "feedforward.plane_share", f"must be in (0, 1], got {self.ff_plane_share}")
+            raise ConfigError(
+                src, "feedforward.plane_share", f"must be in (0, 1], got {self.ff_plane_share}"
+            )
         if self.plane_limit is not None and self.plane_limit <= 0:
             raise ConfigError(src, "plane_limit", f"must be > 0, got {self.plane_limit}")
         if self.cage_estimator not in CAGE_ESTIMATORS:
-            raise ConfigError(src, "cage.estimator", f"must be one of {list(CAGE_ESTIMATORS)}, got {self.cage_estimator!r}")
+            raise ConfigError(
+                src,
+                "cage.estimator",
+                f"must be one of {list(CAGE_ESTIMATORS)}, got {self.cage_estimator!r}",
+            )
         object.__setattr__(self, "cage_measured", tuple(str(n) for n in self.cage_measured))
         if self.cage_measured not in CAGE_MEASURED:
-            raise ConfigError(src, "cage.measured",
-                              f"must be one of {[list(c) for c in CAGE_MEASURED]}, got {list(self.cage_measured)}")
+            raise ConfigError(
+                src,
+                "cage.measured",
+                f"must be one of {[list(c) for c in CAGE_MEASURED]}, got {list(self.cage_measured)}",
+            )
         if not (np.isfinite(self.cage_depth_noise) and self.cage_depth_noise > 0):
-            raise ConfigError(src, "cage.depth_noise", f"must be > 0 m, got {self.cage_depth_noise}")
+            raise ConfigError(
+                src, "cage.depth_noise", f"must be > 0 m, got {self.cage_depth_noise}"
+            )
         _check_mpc(self.mpc, src)
         object.__setattr__(self, "measured_states", tuple(str(n) for n in self.measured_states))
         object.__setattr__(self, "disturbances", tuple(str(n) for n in self.disturbances))
         measured_indices(self.measured_states, src)
         for name in self.disturbances:
             if name not in DISTURBANCE_NAMES:
-                raise ConfigError(src, "estimator.disturbances",
-                                  f"unknown disturbance {name!r}; expected names from {list(DISTURBANCE_NAMES)}")
+                raise ConfigError(
+                    src,
+                    "estimator.disturbances",
+                    f"unknown disturbance {name!r}; expected names from {list(DISTURBANCE_NAMES)}",
+                )
         if len(set(self.disturbances)) != len(self.disturbances):
-            raise ConfigError(src, "estimator.disturbances", f"duplicate names in {list(self.disturbances)}")
-        for key, values, size in (("estimator.noise_std", self.noise_std, 4),
-                                  ("estimator.process_noise", self.process_noise, 2),
-                                  ("estimator.disturbance_walk", self.disturbance_walk, 2),
-                                  ("estimator.disturbance_limit", self.disturbance_limit, 2)):
+            raise ConfigError(
+                src, "estimator.disturbances", f"duplicate names in {list(self.disturbances)}"
+            )
+        for key, values, size in (
+            ("estimator.noise_std", self.noise_std, 4),
+            ("estimator.process_noise", self.process_noise, 2),
+            ("estimator.disturbance_walk", self.disturbance_walk, 2),
+            ("estimator.disturbance_limit", self.disturbance_limit, 2),
+        ):
             array = np.asarray(values, dtype=float)
             if array.shape != (size,) or not np.all(np.isfinite(array)) or np.any(array <= 0):
                 raise ConfigError(src, key, f"need {size} finite values > 0, got {list(values)}")
@@ -203,8 +237,15 @@ CAGE_ESTIMATORS = ("latest", "predictor")
 CAGE_MEASURED = (("depth", "rate"), ("depth",))
 CAGE_KEYS = ("estimator", "measured", "depth_noise")
 GOVERNOR_CHOICES = ("off", "smc", "always")
-FEEDFORWARD_KEYS = ("bandwidth", "damping", "plane_share", "tracking_rho", "accel_filter_tau", "capture_time",
-                    "authority_governor")
+FEEDFORWARD_KEYS = (
+    "bandwidth",
+    "damping",
+    "plane_share",
+    "tracking_rho",
+    "accel_filter_tau",
+    "capture_time",
+    "authority_governor",
+)
 
 
 def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> AutopilotSettings:
@@ -218,13 +259,19 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> 
     cage = _section(data, "cage", source)
     mpc = _section(data, "mpc", source)
     values: dict[str, Any] = {"source": source}
-    for name, section, known in (("lq", lq, ("rho",)), ("smc", smc, ("poles", "eta", "boundary_layer")),
-                                 ("feedforward", ff, FEEDFORWARD_KEYS),
-                                 ("internal_model", internal, ("period", "damping", "weight")),
-                                 ("cage", cage, CAGE_KEYS), ("mpc", mpc, MPC_KEYS)):
+    for name, section, known in (
+        ("lq", lq, ("rho",)),
+        ("smc", smc, ("poles", "eta", "boundary_layer")),
+        ("feedforward", ff, FEEDFORWARD_KEYS),
+        ("internal_model", internal, ("period", "damping", "weight")),
+        ("cage", cage, CAGE_KEYS),
+        ("mpc", mpc, MPC_KEYS),
+    ):
         for key in section:
             if key not in known:
-                raise ConfigError(source, f"{name}.{key}", f"unknown key (expected {', '.join(known)})")
+                raise ConfigError(
+                    source, f"{name}.{key}", f"unknown key (expected {', '.join(known)})"
+                )
     if "rho" in lq:
         values["rho"] = as_float(lq["rho"], source, "lq.rho", strictly_positive=True)
     if "poles" in smc:
@@ -233,19 +280,26 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> 
     if "eta" in smc:
         values["smc_eta"] = as_float(smc["eta"], source, "smc.eta", minimum=0.0)
     if "boundary_layer" in smc:
-        values["smc_boundary_layer"] = as_float(smc["boundary_layer"], source, "smc.boundary_layer",
-                                                strictly_positive=True)
-    for key, name, positive in (("bandwidth", "ff_bandwidth", True), ("damping", "ff_damping", True),
-                                ("plane_share", "ff_plane_share", True),
-                                ("tracking_rho", "ff_tracking_rho", True),
-                                ("accel_filter_tau", "accel_filter_tau", False),
-                                ("capture_time", "capture_time", False)):
+        values["smc_boundary_layer"] = as_float(
+            smc["boundary_layer"], source, "smc.boundary_layer", strictly_positive=True
+        )
+    for key, name, positive in (
+        ("bandwidth", "ff_bandwidth", True),
+        ("damping", "ff_damping", True),
+        ("plane_share", "ff_plane_share", True),
+        ("tracking_rho", "ff_tracking_rho", True),
+        ("accel_filter_tau", "accel_filter_tau", False),
+        ("capture_time", "capture_time", False),
+    ):
         if key in ff:
-            values[name] = as_float(ff[key], source, f"feedforward.{key}", strictly_positive=positive,
-                                    minimum=0.0)
+            values[name] = as_float(
+                ff[key], source, f"feedforward.{key}", strictly_positive=positive, minimum=0.0
+            )
     if "authority_governor" in ff:  # checked with the other fields in AutopilotSettings
         value = ff["authority_governor"]
-        values["authority_governor"] = {True: "always", False: "off"}[value] if isinstance(value, bool) else value
+        values["authority_governor"] = (
+            {True: "always", False: "off"}[value] if isinstance(value, bool) else value
+        )
     values.update(_estimator_values(est, source))
     if "estimator" in cage:  # the choice itself is checked in AutopilotSettings
         values["cage_estimator"] = cage["estimator"]
@@ -255,17 +309,26 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> 
             raise ConfigError(source, "cage.measured", f"must be a list of names, got {value!r}")
         values["cage_measured"] = tuple(value)
     if "depth_noise" in cage:
-        values["cage_depth_noise"] = as_float(cage["depth_noise"], source, "cage.depth_noise",
-                                              strictly_positive=True)
+        values["cage_depth_noise"] = as_float(
+            cage["depth_noise"], source, "cage.depth_noise", strictly_positive=True
+        )
     for key in internal:
         if key == "period" and isinstance(internal[key], str):
             if internal[key] != "auto":
-                raise ConfigError(source, "internal_model.period",
-                                  f"must be a period in s, 0 (off) or 'auto', got {internal[key]!r}")
+                raise ConfigError(
+                    source,
+                    "internal_model.period",
+                    f"must be a period in s, 0 (off) or 'auto', got {internal[key]!r}",
+                )
             values["internal_model_auto"] = True
             continue
-        values[f"internal_model_{key}"] = as_float(internal[key], source, f"internal_model.{key}",
-                                                   strictly_positive=key != "period", minimum=0.0)
+        values[f"internal_model_{key}"] = as_float(
+            internal[key],
+            source,
+            f"internal_model.{key}",
+            strictly_positive=key != "period",
+            minimum=0.0,
+        )
     if mpc:
         changes: dict[str, Any] = {}
         for key in mpc:
@@ -274,25 +337,31 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "<memory>") -> 
         values["mpc"] = replace(MpcSettings(), **changes)
     for key in data:
         if key not in SECTIONS:
-            raise ConfigError(source, str(key), f"unknown section (expected {', '.join(SECTIONS)})")
+            raise ConfigError(
+                source, str(key), f"unknown section (expected {', '.join(SECTIONS)})"
+            )
     return AutopilotSettings(**values)
 
 
 def _check_mpc(mpc: MpcSettings, source: str) -> None:
     """Raise :class:`ConfigError` naming the ``mpc.`` key whose value is out of range."""
-    checks = (("horizon", mpc.horizon > mpc.knot_step, "must exceed mpc.knot_step (s)"),
-              ("knot_step", 0.0 < mpc.knot_step <= 1.0, "must be in (0, 1] s"),
-              ("plane_weight", mpc.plane_weight >= 0.0, "must be >= 0"),
-              ("rate_weight", mpc.rate_weight >= 0.0, "must be >= 0"),
-              ("max_iter", mpc.max_iter >= 1, "must be >= 1"),
-              ("time_limit", mpc.time_limit >= 0.0, "must be >= 0 s (0: none)"),
-              ("eps", 0.0 < mpc.eps < 1.0, "must be in (0, 1)"))
+    checks = (
+        ("horizon", mpc.horizon > mpc.knot_step, "must exceed mpc.knot_step (s)"),
+        ("knot_step", 0.0 < mpc.knot_step <= 1.0, "must be in (0, 1] s"),
+        ("plane_weight", mpc.plane_weight >= 0.0, "must be >= 0"),
+        ("rate_weight", mpc.rate_weight >= 0.0, "must be >= 0"),
+        ("max_iter", mpc.max_iter >= 1, "must be >= 1"),
+        ("time_limit", mpc.time_limit >= 0.0, "must be >= 0 s (0: none)"),
+        ("eps", 0.0 < mpc.eps < 1.0, "must be in (0, 1)"),
+    )
     for key, ok, why in checks:
         value = getattr(mpc, key)
         if not (np.isfinite(value) and ok):
             raise ConfigError(source, f"mpc.{key}", f"{why}, got {value!r}")
     if mpc.horizon / mpc.knot_step > 400:
-        raise ConfigError(source, "mpc.horizon", f"more than 400 knots ({mpc.horizon} s / {mpc.knot_step} s)")
+        raise ConfigError(
+            source, "mpc.horizon", f"more than 400 knots ({mpc.horizon} s / {mpc.knot_step} s)"
+        )
 
 
 def load_settings(path: str | Path) -> AutopilotSettings:
@@ -300,8 +369,14 @@ def load_settings(path: str | Path) -> AutopilotSettings:
     return settings_from_mapping(load_yaml_mapping(path), str(path))
 
 
-ESTIMATOR_KEYS = {"measured_states": 0, "disturbances": 0, "noise_std": 4, "process_noise": 2,
-                  "disturbance_walk": 2, "disturbance_limit": 2}
+ESTIMATOR_KEYS = {
+    "measured_states": 0,
+    "disturbances": 0,
+    "noise_std": 4,
+    "process_noise": 2,
+    "disturbance_walk": 2,
+    "disturbance_limit": 2,
+}
 
 
 def _estimator_values(est: Mapping[str, Any], source: str) -> dict[str, Any]:
@@ -309,14 +384,20 @@ def _estimator_values(est: Mapping[str, Any], source: str) -> dict[str, Any]:
     values: dict[str, Any] = {}
     for key, value in est.items():
         if key not in ESTIMATOR_KEYS:
-            raise ConfigError(source, f"estimator.{key}", f"unknown key (expected {sorted(ESTIMATOR_KEYS)})")
+            raise ConfigError(
+                source, f"estimator.{key}", f"unknown key (expected {sorted(ESTIMATOR_KEYS)})"
+            )
         size = ESTIMATOR_KEYS[key]
         if size == 0:
             if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
-                raise ConfigError(source, f"estimator.{key}", f"must be a list of names, got {value!r}")
+                raise ConfigError(
+                    source, f"estimator.{key}", f"must be a list of names, got {value!r}"
+                )
             values[key] = tuple(value)
         else:
-            values[key] = tuple(float(v) for v in as_array(value, (size,), source, f"estimator.{key}"))
+            values[key] = tuple(
+                float(v) for v in as_array(value, (size,), source, f"estimator.{key}")
+            )
     return values
 
 

@@ -15,6 +15,7 @@ Both are pure numpy/scipy functions of a record (times s, depths m, rates m/s or
 References: Lomb (1976), Scargle (1982) for the periodogram (``scipy.signal.lombscargle``);
 Box, Jenkins & Reinsel, *Time Series Analysis*, ch. 3 and 5, for the AR predictor.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -34,7 +35,9 @@ def _harmonic_columns(tau: np.ndarray, omegas: np.ndarray, derivative: int = 0) 
     """Regressors (or their ``derivative``-th time derivative) of the harmonic model at ``tau``."""
     tau = np.asarray(tau, dtype=float)
     ones, zeros = np.ones_like(tau), np.zeros_like(tau)
-    trend = [ones, tau] if derivative == 0 else ([zeros, ones] if derivative == 1 else [zeros, zeros])
+    trend = (
+        [ones, tau] if derivative == 0 else ([zeros, ones] if derivative == 1 else [zeros, zeros])
+    )
     columns = []
     for omega in omegas:
         phase = omega * tau
@@ -44,11 +47,13 @@ def _harmonic_columns(tau: np.ndarray, omegas: np.ndarray, derivative: int = 0) 
         elif derivative == 1:
             columns += [-omega * sin, omega * cos]
         else:
-            columns += [-omega**2 * cos, -omega**2 * sin]
+            columns += [-(omega**2) * cos, -(omega**2) * sin]
     return np.column_stack(trend + columns)
 
 
-def _residual_power(tau: np.ndarray, depth: np.ndarray, omegas: list[float]) -> tuple[float, np.ndarray]:
+def _residual_power(
+    tau: np.ndarray, depth: np.ndarray, omegas: list[float]
+) -> tuple[float, np.ndarray]:
     """Sum of squares left by an unweighted fit with ``omegas``, and the residual."""
     x = _harmonic_columns(tau, np.asarray(omegas))
     coefficients = np.linalg.lstsq(x, depth, rcond=None)[0]
@@ -76,7 +81,10 @@ def identify_frequencies(times: np.ndarray, depths: np.ndarray, max_components: 
         low, high = peak - step, peak + step
         ratio = (np.sqrt(5.0) - 1.0) / 2.0
         a, b = low + (1 - ratio) * (high - low), low + ratio * (high - low)
-        fa, fb = _residual_power(tau, depths, omegas + [a])[0], _residual_power(tau, depths, omegas + [b])[0]
+        fa, fb = (
+            _residual_power(tau, depths, omegas + [a])[0],
+            _residual_power(tau, depths, omegas + [b])[0],
+        )
         for _ in range(GOLDEN_STEPS):
             if fa < fb:
                 high, b, fb = b, a, fa
@@ -105,8 +113,14 @@ class HarmonicFit:
         return tuple(_harmonic_columns(tau, self.omegas, d) @ self.coefficients for d in range(3))
 
 
-def fit_harmonic(times: np.ndarray, depths: np.ndarray, rates: np.ndarray, omegas: np.ndarray,
-                 forgetting: float, rate_weight: float) -> HarmonicFit:
+def fit_harmonic(
+    times: np.ndarray,
+    depths: np.ndarray,
+    rates: np.ndarray,
+    omegas: np.ndarray,
+    forgetting: float,
+    rate_weight: float,
+) -> HarmonicFit:
     """Weighted least squares of the harmonic model with weights exp((t − t_newest)/forgetting).
 
     ``rates`` rows (NaN: not measured) count ``rate_weight`` times a depth row (the ratio of
@@ -136,20 +150,23 @@ def resample(times: np.ndarray, depths: np.ndarray, step: float) -> tuple[np.nda
 def fit_autoregression(grid_depths: np.ndarray, order: int, ridge: float = 1e-8) -> np.ndarray:
     """AR coefficients a (newest lag first): z_k − μ ≈ Σⱼ aⱼ·(z_{k−1−j} − μ), ridge least squares."""
     centred = grid_depths - grid_depths.mean()
-    lags = np.column_stack([centred[order - 1 - j:len(centred) - 1 - j] for j in range(order)])
+    lags = np.column_stack([centred[order - 1 - j : len(centred) - 1 - j] for j in range(order)])
     target = centred[order:]
     gram = lags.T @ lags + ridge * len(target) * np.eye(order)
     return np.linalg.solve(gram, lags.T @ target)
 
 
-def fit_vector_autoregression(grid_depths: np.ndarray, grid_rates: np.ndarray, order: int,
-                              ridge: float = 1e-8) -> np.ndarray:
+def fit_vector_autoregression(
+    grid_depths: np.ndarray, grid_rates: np.ndarray, order: int, ridge: float = 1e-8
+) -> np.ndarray:
     """VAR coefficients (2·order, 2) of (depth − μ, rate) on ``order`` lags of both (newest lag
     first, depths' lags before rates'), ridge least squares: a measured rate carries the
     phase of the heave, which the depths alone give only through their differences."""
     centred = grid_depths - grid_depths.mean()
-    lags = np.column_stack([centred[order - 1 - j:len(centred) - 1 - j] for j in range(order)]
-                           + [grid_rates[order - 1 - j:len(grid_rates) - 1 - j] for j in range(order)])
+    lags = np.column_stack(
+        [centred[order - 1 - j : len(centred) - 1 - j] for j in range(order)]
+        + [grid_rates[order - 1 - j : len(grid_rates) - 1 - j] for j in range(order)]
+    )
     target = np.column_stack([centred[order:], grid_rates[order:]])
     gram = lags.T @ lags + ridge * len(target) * np.eye(2 * order)
     return np.linalg.solve(gram, lags.T @ target)
@@ -168,8 +185,14 @@ class AutoregressiveForecast:
         return self.spline(t), self.spline(t, 1), self.spline(t, 2)
 
 
-def forecast_autoregression(grid: np.ndarray, grid_depths: np.ndarray, coefficients: np.ndarray,
-                            horizon: float, mean: float, grid_rates: np.ndarray | None = None) -> AutoregressiveForecast:
+def forecast_autoregression(
+    grid: np.ndarray,
+    grid_depths: np.ndarray,
+    coefficients: np.ndarray,
+    horizon: float,
+    mean: float,
+    grid_rates: np.ndarray | None = None,
+) -> AutoregressiveForecast:
     """Iterate the AR recursion ``horizon`` s past the grid's end; spline it with the last 8 grid values.
 
     With ``grid_rates`` the ``coefficients`` are :func:`fit_vector_autoregression`'s and the

@@ -1,4 +1,5 @@
 """The plane actuator: deflection limit and slew-rate limit, per control step."""
+
 from __future__ import annotations
 
 import math
@@ -11,8 +12,13 @@ def _unbounded(bound: np.ndarray | float) -> bool:
     return isinstance(bound, float) and bound == math.inf
 
 
-def limit_plane(command: np.ndarray | float, previous: np.ndarray | float, limit: float,
-                rate_limit: float, step: float) -> np.ndarray:
+def limit_plane(
+    command: np.ndarray | float,
+    previous: np.ndarray | float,
+    limit: float,
+    rate_limit: float,
+    step: float,
+) -> np.ndarray:
     """Plane angle reached after one step of ``step`` s from ``previous`` towards ``command``.
 
     The angle moves at most ``rate_limit·step`` (rad) and stays within ±``limit`` (rad).
@@ -35,7 +41,9 @@ def limit_plane(command: np.ndarray | float, previous: np.ndarray | float, limit
     command = np.asarray(command, dtype=float)
     previous = np.asarray(previous, dtype=float)
     finite = np.isfinite(command)
-    if not np.logical_and.reduce(finite, axis=None):  # the ufunc itself: ndarray.all's wrapper costs more here
+    if not np.logical_and.reduce(
+        finite, axis=None
+    ):  # the ufunc itself: ndarray.all's wrapper costs more here
         command = np.where(finite, command, previous)
     moved = command - previous  # a fresh array: the clamps below work in place on it
     if moved.ndim == 0:

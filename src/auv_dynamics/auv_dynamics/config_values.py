@@ -3,6 +3,7 @@
 Every reader raises :class:`~auv_dynamics.errors.ConfigError` naming the file,
 the key and the problem, so a bad file never gets as far as a NaN.
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping
@@ -29,7 +30,9 @@ def load_yaml_mapping(path: str | Path) -> dict[str, Any]:
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
-        raise ConfigError(str(path), "<file>", f"top level must be a mapping, got {type(data).__name__}")
+        raise ConfigError(
+            str(path), "<file>", f"top level must be a mapping, got {type(data).__name__}"
+        )
     return dict(data)
 
 
@@ -40,8 +43,15 @@ def require(data: Mapping[str, Any], key: str, source: str, prefix: str = "") ->
     return data[key]
 
 
-def as_float(value: Any, source: str, key: str, *, minimum: float | None = None,
-             maximum: float | None = None, strictly_positive: bool = False) -> float:
+def as_float(
+    value: Any,
+    source: str,
+    key: str,
+    *,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    strictly_positive: bool = False,
+) -> float:
     """Convert ``value`` to a finite float within the given bounds."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise ConfigError(source, key, f"must be a number, got {value!r}")
@@ -62,7 +72,9 @@ def as_array(value: Any, shape: tuple[int, ...], source: str, key: str) -> np.nd
     try:
         array = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise ConfigError(source, key, f"must be numbers of shape {shape}, got {value!r}") from None
+        raise ConfigError(
+            source, key, f"must be numbers of shape {shape}, got {value!r}"
+        ) from None
     if array.shape != shape:
         raise ConfigError(source, key, f"must have shape {shape}, got {array.shape}")
     if not np.all(np.isfinite(array)):

@@ -4,6 +4,7 @@ Both functions accept a leading batch dimension: ``x`` of shape ``(..., 4)``,
 ``u`` of shape ``(...)``, and parameters whose arrays broadcast against them
 (one model for all, or one per run as in a Monte-Carlo batch).
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -42,9 +43,12 @@ class DivingParams:
     forward_speed: np.ndarray
 
     @classmethod
-    def from_models(cls, models: VehicleModel | Sequence[VehicleModel],
-                    heave_force: float | np.ndarray = 0.0,
-                    pitch_moment: float | np.ndarray = 0.0) -> DivingParams:
+    def from_models(
+        cls,
+        models: VehicleModel | Sequence[VehicleModel],
+        heave_force: float | np.ndarray = 0.0,
+        pitch_moment: float | np.ndarray = 0.0,
+    ) -> DivingParams:
         """Stack one model or a sequence of models (batch axis first)."""
         single = isinstance(models, VehicleModel)
         group = [models] if single else list(models)
@@ -57,7 +61,12 @@ class DivingParams:
         disturbance[:, State.W] = heave_force
         if single:
             mass_inverse, system, inputs, speed, disturbance = (
-                mass_inverse[0], system[0], inputs[0], speed[0], disturbance[0])
+                mass_inverse[0],
+                system[0],
+                inputs[0],
+                speed[0],
+                disturbance[0],
+            )
         return cls(mass_inverse, system, inputs, disturbance, speed)
 
 
@@ -68,7 +77,9 @@ def _matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
     return einsum("...ij,...j->...i", matrix, vector)
 
 
-def linear_derivative(t: float, x: np.ndarray, u: np.ndarray | float, params: DivingParams) -> np.ndarray:
+def linear_derivative(
+    t: float, x: np.ndarray, u: np.ndarray | float, params: DivingParams
+) -> np.ndarray:
     """ẋ = MM⁻¹(AA·x + BB·δ + d): the linearized model of eq. (14).
 
     Parameters
@@ -86,11 +97,15 @@ def linear_derivative(t: float, x: np.ndarray, u: np.ndarray | float, params: Di
     ndarray, shape (..., 4)
     """
     u = np.asarray(u, dtype=float)
-    rhs = _matvec(params.system_matrix, x) + params.input_matrix * u[..., None] + params.disturbance
+    rhs = (
+        _matvec(params.system_matrix, x) + params.input_matrix * u[..., None] + params.disturbance
+    )
     return _matvec(params.mass_inverse, rhs)
 
 
-def nonlinear_derivative(t: float, x: np.ndarray, u: np.ndarray | float, params: DivingParams) -> np.ndarray:
+def nonlinear_derivative(
+    t: float, x: np.ndarray, u: np.ndarray | float, params: DivingParams
+) -> np.ndarray:
     """The same model with the large-angle terms of eq. (11) and (13).
 
     The restoring moment is ``(z_B·B − z_G·W)·sin θ`` instead of ``·θ`` and the depth
@@ -98,7 +113,9 @@ def nonlinear_derivative(t: float, x: np.ndarray, u: np.ndarray | float, params:
     """
     u = np.asarray(u, dtype=float)
     theta = x[..., State.THETA]
-    rhs = _matvec(params.system_matrix, x) + params.input_matrix * u[..., None] + params.disturbance
+    rhs = (
+        _matvec(params.system_matrix, x) + params.input_matrix * u[..., None] + params.disturbance
+    )
     restoring = params.system_matrix[..., State.Q, State.THETA]
     rhs[..., State.Q] += restoring * (np.sin(theta) - theta)
     rhs[..., State.Z] = x[..., State.W] * np.cos(theta) - params.forward_speed * np.sin(theta)

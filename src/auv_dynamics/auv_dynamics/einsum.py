@@ -7,6 +7,7 @@ and for a batch, so run i of a Monte-Carlo batch equals the single run bit for b
 ``optimize`` stays at its default (False): a contraction of two operands has no better
 path, and the path search would only add time.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,5 @@
 """Errors that say which file, which key and what was wrong."""
+
 from __future__ import annotations
 
 

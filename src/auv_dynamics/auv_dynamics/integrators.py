@@ -1,4 +1,5 @@
 """Integrators kept apart from the model: exact ZOH for the linear model, RK4 otherwise."""
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -53,8 +54,14 @@ class ZeroOrderHold:
         return out + self.input_vector * u[..., None] + self.disturbance_offset
 
 
-def rk4_step(f: Derivative, t: float, x: np.ndarray, u: np.ndarray | float, params: DivingParams,
-             step: float) -> np.ndarray:
+def rk4_step(
+    f: Derivative,
+    t: float,
+    x: np.ndarray,
+    u: np.ndarray | float,
+    params: DivingParams,
+    step: float,
+) -> np.ndarray:
     """One classical fixed-step Runge–Kutta-4 step of ``f`` with ``u`` held over the step."""
     k1 = f(t, x, u, params)
     k2 = f(t + step / 2, x + step / 2 * k1, u, params)

@@ -18,6 +18,7 @@ unknown                empty ids, or a NED/FRD      rejected (ValueError)
 
 pitch(quat) is the ZYX-Euler pitch ``asin(2(w·y − z·x))``.
 """
+
 from __future__ import annotations
 
 import math
@@ -62,22 +63,33 @@ def quaternion_pitch(x: float, y: float, z: float, w: float) -> float:
 def convention_of(frame_id: str, child_frame_id: str) -> str:
     """:data:`NED` or :data:`ENU` from the frame ids; ValueError for an unknown convention."""
     if not frame_id or not child_frame_id:
-        raise ValueError(f"header.frame_id/child_frame_id: empty frame id ({frame_id!r}, {child_frame_id!r})")
+        raise ValueError(
+            f"header.frame_id/child_frame_id: empty frame id ({frame_id!r}, {child_frame_id!r})"
+        )
     world_ned = frame_id.endswith("_ned")
     body_frd = child_frame_id.endswith("_frd")
     if world_ned and body_frd:
         return NED
     if world_ned or body_frd or frame_id.endswith("_frd") or child_frame_id.endswith("_ned"):
-        raise ValueError(f"header.frame_id/child_frame_id: mixed conventions ({frame_id!r}, {child_frame_id!r})")
+        raise ValueError(
+            f"header.frame_id/child_frame_id: mixed conventions ({frame_id!r}, {child_frame_id!r})"
+        )
     return ENU
 
 
-def fields_from_state(state, forward_speed: float, frame_id: str = "odom_ned",
-                      child_frame_id: str = "base_link_frd") -> OdometryFields:
+def fields_from_state(
+    state, forward_speed: float, frame_id: str = "odom_ned", child_frame_id: str = "base_link_frd"
+) -> OdometryFields:
     """NED/FRD odometry fields of the state [q, θ, w, z] (what the plant publishes)."""
-    return OdometryFields(frame_id, child_frame_id, float(state[State.Z]),
-                          pitch_quaternion(float(state[State.THETA])), float(forward_speed),
-                          float(state[State.W]), float(state[State.Q]))
+    return OdometryFields(
+        frame_id,
+        child_frame_id,
+        float(state[State.Z]),
+        pitch_quaternion(float(state[State.THETA])),
+        float(forward_speed),
+        float(state[State.W]),
+        float(state[State.Q]),
+    )
 
 
 def state_from_fields(fields: OdometryFields) -> tuple[list[float], str]:
@@ -89,8 +101,11 @@ def state_from_fields(fields: OdometryFields) -> tuple[list[float], str]:
         Naming the field: unknown convention, non-unit orientation, non-finite values.
     """
     convention = convention_of(fields.frame_id, fields.child_frame_id)
-    for name, value in (("pose.pose.position.z", fields.position_z), ("twist.twist.linear.z", fields.linear_z),
-                        ("twist.twist.angular.y", fields.angular_y)):
+    for name, value in (
+        ("pose.pose.position.z", fields.position_z),
+        ("twist.twist.linear.z", fields.linear_z),
+        ("twist.twist.angular.y", fields.angular_y),
+    ):
         if not math.isfinite(value):
             raise ValueError(f"{name}: not finite ({value})")
     pitch = quaternion_pitch(*fields.orientation)

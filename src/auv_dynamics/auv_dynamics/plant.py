@@ -4,6 +4,7 @@ The plant node and the offline simulation both drive this class, so a graph run
 under lockstep sim time and :func:`auv_sim.simulation.simulate` follow the
 same arithmetic.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -69,7 +70,9 @@ class PlantSettings:
             raise ValueError(f"model must be one of {MODEL_KINDS}, got {self.model_kind!r}")
         if self.step_ns <= 0:
             raise ValueError(f"step must be > 0 ns, got {self.step_ns}")
-        if len(self.noise_std) != N_STATES or any(not np.isfinite(s) or s < 0 for s in self.noise_std):
+        if len(self.noise_std) != N_STATES or any(
+            not np.isfinite(s) or s < 0 for s in self.noise_std
+        ):
             raise ValueError(f"noise_std must be 4 finite values >= 0, got {self.noise_std}")
 
     @property
@@ -100,13 +103,17 @@ class Plant:
         first = self.truth if isinstance(self.truth, VehicleModel) else self.truth[0]
         self.plane_limit = first.plane_limit
         self.plane_rate_limit = first.plane_rate_limit
-        self._zoh = ZeroOrderHold.from_params(self.params, s.step) if s.model_kind == "linear" else None
+        self._zoh = (
+            ZeroOrderHold.from_params(self.params, s.step) if s.model_kind == "linear" else None
+        )
         self._noise_std = np.asarray(s.noise_std, dtype=float)
         self.reset()
 
     def reset(self, initial_state: Sequence[float] | np.ndarray | None = None) -> None:
         """Back to t = 0 at ``initial_state`` (default: the settings'), plane at 0, noise re-seeded."""
-        x0 = np.asarray(self.settings.initial_state if initial_state is None else initial_state, float)
+        x0 = np.asarray(
+            self.settings.initial_state if initial_state is None else initial_state, float
+        )
         self.state = np.broadcast_to(x0, self.batch_shape + (N_STATES,)).copy()
         self.plane = np.zeros(self.batch_shape)
         self.step_index = 0
@@ -115,14 +122,20 @@ class Plant:
         self._rngs = [np.random.default_rng([self.settings.noise_seed, i]) for i in runs]
         self._has_noise = bool(np.any(self._noise_std))
         if self.batch_shape:
-            chunk = int(min(NOISE_CHUNK, max(16, BATCH_NOISE_VALUES // (N_STATES * self.batch_shape[0]))))
+            chunk = int(
+                min(NOISE_CHUNK, max(16, BATCH_NOISE_VALUES // (N_STATES * self.batch_shape[0])))
+            )
         else:
             chunk = NOISE_CHUNK
         # Step-major buffer: a step's noise is the contiguous block [k] (a strided gather across
         # runs cost ~20 µs per step at 500 runs); each generator fills one run's column
         # [:, i] through a contiguous scratch block, once per chunk.
-        self._noise_buffer = np.empty((chunk if self._has_noise else 0,) + self.batch_shape + (N_STATES,))
-        self._noise_scratch = np.empty((chunk, N_STATES)) if self.batch_shape and self._has_noise else None
+        self._noise_buffer = np.empty(
+            (chunk if self._has_noise else 0,) + self.batch_shape + (N_STATES,)
+        )
+        self._noise_scratch = (
+            np.empty((chunk, N_STATES)) if self.batch_shape and self._has_noise else None
+        )
         self._noise_used = self._noise_buffer.shape[0]
 
     @property
@@ -152,14 +165,18 @@ class Plant:
     def step(self, plane_command: np.ndarray | float) -> np.ndarray:
         """Hold ``plane_command`` (rad, through the actuator limits) for one step; return the new state."""
         s = self.settings
-        self.plane = limit_plane(plane_command, self.plane, self.plane_limit, self.plane_rate_limit, s.step)
+        self.plane = limit_plane(
+            plane_command, self.plane, self.plane_limit, self.plane_rate_limit, s.step
+        )
         if self._zoh is not None:
             self.state = self._zoh.advance(self.state, self.plane)
         else:
             h = s.step / s.rk4_substeps
             t = self.time_ns * 1e-9
             for i in range(s.rk4_substeps):
-                self.state = rk4_step(nonlinear_derivative, t + i * h, self.state, self.plane, self.params, h)
+                self.state = rk4_step(
+                    nonlinear_derivative, t + i * h, self.state, self.plane, self.params, h
+                )
         self.step_index += 1
         return self.state
 

@@ -12,6 +12,7 @@ Two ways of stepping (see docs/interfaces.md, "Time"):
   for it arrives.  Until the first command it re-sends step 0 every ``resend_period``
   s (wall), so start-up order does not matter.
 """
+
 from __future__ import annotations
 
 import math
@@ -33,8 +34,14 @@ from auv_dynamics.plant import Plant, PlantSettings
 from auv_dynamics.plant_parameters import NOISE_NAMES, PARAMETERS, plant_settings
 from auv_ros import trace
 from auv_ros.cdr import create_decoded_subscription
-from auv_ros.contract import (BODY_FRAME_FRD, CLOCK_TOPIC, ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC,
-                              PLANT_NODE, WORLD_FRAME_NED)
+from auv_ros.contract import (
+    BODY_FRAME_FRD,
+    CLOCK_TOPIC,
+    ODOMETRY_TOPIC,
+    PLANE_COMMAND_TOPIC,
+    PLANT_NODE,
+    WORLD_FRAME_NED,
+)
 from auv_ros.paths import default_config_dir
 from auv_ros.qos import CLOCK_QOS, LOOP_QOS, PUBLISH_QOS
 from auv_ros.ros_parameters import declare
@@ -71,8 +78,9 @@ class PlantNode(Node):
         self.finished = False
 
         self.odometry_pub = self.create_publisher(Odometry, ODOMETRY_TOPIC, PUBLISH_QOS)
-        create_decoded_subscription(self, Float64, PLANE_COMMAND_TOPIC, self._on_command, LOOP_QOS,
-                                    self._on_bad_command)
+        create_decoded_subscription(
+            self, Float64, PLANE_COMMAND_TOPIC, self._on_command, LOOP_QOS, self._on_bad_command
+        )
         self.diagnostics = Diagnostics(self, "auv")
         self._message = Odometry()
         self._message.header.frame_id = WORLD_FRAME_NED
@@ -84,7 +92,9 @@ class PlantNode(Node):
         self._latency_log = None
         self._published_at_ns: int | None = None  # steady clock, the last odometry's publish call
         if self.get_parameter("latency_log").value:
-            self._latency_log = open(self.get_parameter("latency_log").value, "w", buffering=1 << 16)
+            self._latency_log = open(
+                self.get_parameter("latency_log").value, "w", buffering=1 << 16
+            )
             self._latency_log.write("stamp_s,latency_s\n")
         if self.lockstep:
             self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
@@ -100,19 +110,28 @@ class PlantNode(Node):
             self.create_timer(1.0 / self.rate_hz, self._on_timer)
             self._publish_step()
         self.add_post_set_parameters_callback(self._apply)
-        self.diagnostics.update("OK", "running (lockstep sim time)" if self.lockstep else "running (real time)",
-                                self._figures())
+        self.diagnostics.update(
+            "OK",
+            "running (lockstep sim time)" if self.lockstep else "running (real time)",
+            self._figures(),
+        )
 
     # -- parameters ---------------------------------------------------------------------
     def _plant_settings(self) -> PlantSettings:
-        return plant_settings({spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS})
+        return plant_settings(
+            {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS}
+        )
 
     def _validate(self, parameters: list[Parameter]):
         for parameter in parameters:
             if parameter.name == "model" and parameter.value not in MODEL_CHOICES:
-                return set_result(f"model must be one of {list(MODEL_CHOICES)}, got {parameter.value!r}")
+                return set_result(
+                    f"model must be one of {list(MODEL_CHOICES)}, got {parameter.value!r}"
+                )
             if parameter.name == "rate_hz" and hasattr(self, "plant"):
-                return set_result("rate_hz is fixed once the plant runs (restart the node to change it)")
+                return set_result(
+                    "rate_hz is fixed once the plant runs (restart the node to change it)"
+                )
             if parameter.name == "vehicle_file" and parameter.value:
                 try:
                     load_vehicle(parameter.value)
@@ -123,7 +142,11 @@ class PlantNode(Node):
     def _apply(self, parameters: list[Parameter]) -> None:
         names = {p.name for p in parameters}
         if names & {"model", "heave_force", "pitch_moment", *NOISE_NAMES, "noise_seed"}:
-            state, plane, index = self.plant.state.copy(), self.plant.plane.copy(), self.plant.step_index
+            state, plane, index = (
+                self.plant.state.copy(),
+                self.plant.plane.copy(),
+                self.plant.step_index,
+            )
             self.plant = Plant(self.model, self._plant_settings())
             self.plant.state, self.plant.plane, self.plant.step_index = state, plane, index
             self.get_logger().info(f"plant settings changed: {sorted(names)}")
@@ -132,7 +155,9 @@ class PlantNode(Node):
     def _ignore_command(self, what: str) -> None:
         """Count a command that is not applied; WARN naming it."""
         self.bad_commands += 1
-        self.diagnostics.update("WARN", f"{what} ignored ({self.bad_commands} so far)", self._figures())
+        self.diagnostics.update(
+            "WARN", f"{what} ignored ({self.bad_commands} so far)", self._figures()
+        )
 
     def _on_bad_command(self, reason: str) -> None:
         self._ignore_command(f"plane command ({reason})")
@@ -146,7 +171,9 @@ class PlantNode(Node):
             self._published_at_ns = None
             if self._latency_log is not None:
                 stamp = self._message.header.stamp
-                self._latency_log.write(f"{stamp.sec + stamp.nanosec * 1e-9:.9f},{latency_ns * 1e-9:.9f}\n")
+                self._latency_log.write(
+                    f"{stamp.sec + stamp.nanosec * 1e-9:.9f},{latency_ns * 1e-9:.9f}\n"
+                )
         value = message.data
         if not math.isfinite(value):
             self._ignore_command("non-finite plane command")
@@ -173,8 +200,12 @@ class PlantNode(Node):
             self.skipped_steps += skipped
             self._start_monotonic_ns += skipped * self._period_ns
             self._start_stamp_ns += skipped * self._period_ns
-            self.diagnostics.update("WARN", f"fell {skipped} steps behind real time: skipped them "
-                                    f"({self.skipped_steps} so far)", self._figures())
+            self.diagnostics.update(
+                "WARN",
+                f"fell {skipped} steps behind real time: skipped them "
+                f"({self.skipped_steps} so far)",
+                self._figures(),
+            )
             due = 1
         for _ in range(int(due)):
             self._advance()
@@ -189,7 +220,9 @@ class PlantNode(Node):
         t_ns = self.plant.time_ns
         if self._truth_log is not None:
             q, theta, w, z = (float(v) for v in self.plant.state)
-            self._truth_log.write(f"{t_ns * 1e-9:.9f},{q!r},{theta!r},{w!r},{z!r},{float(self.plant.plane)!r}\n")
+            self._truth_log.write(
+                f"{t_ns * 1e-9:.9f},{q!r},{theta!r},{w!r},{z!r},{float(self.plant.plane)!r}\n"
+            )
         if self.lockstep and self.end_time > 0 and t_ns * 1e-9 >= self.end_time - 1e-12:
             self._finish()
             return
@@ -204,7 +237,9 @@ class PlantNode(Node):
             self._last_publish = time.monotonic()
         else:  # the time the state is valid at: step k at start + k·period (locked to the wall clock)
             stamp_ns = self._start_stamp_ns + self.plant.step_index * self._period_ns
-            message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+            message.header.stamp.sec, message.header.stamp.nanosec = divmod(
+                stamp_ns, 1_000_000_000
+            )
         message.pose.pose.position.z = fields.position_z
         o = message.pose.pose.orientation
         o.x, o.y, o.z, o.w = fields.orientation
@@ -227,15 +262,21 @@ class PlantNode(Node):
     def _resend(self) -> None:
         """Lockstep: start once the subscribers are there; re-publish an unanswered step."""
         if not self._started:
-            others = self.count_subscribers(PLANE_COMMAND_TOPIC) - 1  # this node's own subscription
-            if (self.odometry_pub.get_subscription_count() >= self.get_parameter("min_subscribers").value
-                    and others >= self.get_parameter("min_command_subscribers").value):
+            others = (
+                self.count_subscribers(PLANE_COMMAND_TOPIC) - 1
+            )  # this node's own subscription
+            if (
+                self.odometry_pub.get_subscription_count()
+                >= self.get_parameter("min_subscribers").value
+                and others >= self.get_parameter("min_command_subscribers").value
+            ):
                 self._started = True
                 self._wall_start = time.monotonic()
                 self._publish_step()
             return
         if self.finished or time.monotonic() - self._last_publish < 0.5 * float(
-                self.get_parameter("resend_period").value):
+            self.get_parameter("resend_period").value
+        ):
             return
         self.odometry_pub.publish(self._message)
         self.clock_pub.publish(self._clock_message)
@@ -245,17 +286,25 @@ class PlantNode(Node):
         self.finished = True
         if self._truth_log is not None:
             self._truth_log.flush()
-        self.diagnostics.update("OK", f"finished at t = {self.plant.time_ns * 1e-9:.3f} s", self._figures())
+        self.diagnostics.update(
+            "OK", f"finished at t = {self.plant.time_ns * 1e-9:.3f} s", self._figures()
+        )
         wall = time.monotonic() - getattr(self, "_wall_start", time.monotonic())
         steps = self.plant.step_index
-        self.get_logger().info(f"end_time {self.end_time} s reached: stopping; lockstep {steps} steps in "
-                               f"{wall:.3f} s wall = {steps / max(wall, 1e-9):.0f} steps/s, "
-                               f"{self.plant.time_ns * 1e-9 / max(wall, 1e-9):.1f}x real time")
+        self.get_logger().info(
+            f"end_time {self.end_time} s reached: stopping; lockstep {steps} steps in "
+            f"{wall:.3f} s wall = {steps / max(wall, 1e-9):.0f} steps/s, "
+            f"{self.plant.time_ns * 1e-9 / max(wall, 1e-9):.1f}x real time"
+        )
 
     def _figures(self) -> dict[str, object]:
-        figures = {"t": self.plant.time_ns * 1e-9, "depth_m": float(self.plant.depth),
-                   "plane_rad": float(self.plant.plane), "model": self.get_parameter("model").value,
-                   "bad_commands": self.bad_commands}
+        figures = {
+            "t": self.plant.time_ns * 1e-9,
+            "depth_m": float(self.plant.depth),
+            "plane_rad": float(self.plant.plane),
+            "model": self.get_parameter("model").value,
+            "bad_commands": self.bad_commands,
+        }
         if not self.lockstep:
             figures.update(late_steps=self.late_steps, skipped_steps=self.skipped_steps)
         return figures

@@ -2,6 +2,7 @@
 
 Use ``State.Z`` etc. instead of bare indices: ``x[..., State.Z]`` is the depth.
 """
+
 from __future__ import annotations
 
 from enum import IntEnum

@@ -11,6 +11,7 @@ decoded one unchanged.  Nothing changes on the wire: the subscription is the sam
 type and QoS, only taken ``raw=True``.  Measured on this machine (benchmarks/README.md
 "Benchmarks"): Odometry 51.8 → 9.2 µs, Float64 2.7 → 0.8 µs per message.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -54,8 +55,14 @@ def decoder(msg_type: type) -> Callable[[bytes], Any]:
     return lambda raw: deserialize(raw, name)
 
 
-def create_decoded_subscription(node: Node, msg_type: type, topic: str, callback: Callable[[Any], None],
-                                qos: QoSProfile, on_error: Callable[[str], None]) -> Subscription:
+def create_decoded_subscription(
+    node: Node,
+    msg_type: type,
+    topic: str,
+    callback: Callable[[Any], None],
+    qos: QoSProfile,
+    on_error: Callable[[str], None],
+) -> Subscription:
     """``node.create_subscription`` of ``msg_type`` on ``topic`` that hands ``callback`` the
     message decoded by :func:`decoder`.
 

@@ -3,6 +3,7 @@
 Plain data, no rclpy import: topic names, message type strings and frame ids that
 docs/interfaces.md documents as the interface a vehicle team codes against.
 """
+
 from __future__ import annotations
 
 ODOMETRY_TOPIC = "/auv/odometry"

@@ -9,6 +9,7 @@ auv_ros.entry:depth_autopilot``, ``cage = auv_ros.entry:cage`` in each package's
 ``setup.py``): each calls :func:`run_node_module` with its node module; none imports
 anything heavy.
 """
+
 from __future__ import annotations
 
 import importlib

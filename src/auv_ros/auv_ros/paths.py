@@ -5,6 +5,7 @@
 (:mod:`auv_bringup.ament_register`) links the source tree's ``src/auv_bringup/config``
 there in the venv prefix, so both are found through the ament index.
 """
+
 from __future__ import annotations
 
 import os
@@ -43,9 +44,11 @@ def default_config_dir() -> Path:
     try:
         share = Path(get_package_share_directory(CONFIG_PACKAGE))
     except PackageNotFoundError:
-        raise ValueError(f"package '{CONFIG_PACKAGE}' not found in the ament index "
-                         f"(AMENT_PREFIX_PATH={os.environ.get('AMENT_PREFIX_PATH', '')!r}): "
-                         f"run `make setup` or `colcon build`, or set {CONFIG_ENV}") from None
+        raise ValueError(
+            f"package '{CONFIG_PACKAGE}' not found in the ament index "
+            f"(AMENT_PREFIX_PATH={os.environ.get('AMENT_PREFIX_PATH', '')!r}): "
+            f"run `make setup` or `colcon build`, or set {CONFIG_ENV}"
+        ) from None
     return (share / "config").resolve()  # make setup links it: name the source tree's files
 
 

@@ -1,4 +1,5 @@
 """Small rclpy helpers shared by the three nodes: diagnostics, descriptors, main idiom."""
+
 from __future__ import annotations
 
 import gc
@@ -11,9 +12,14 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rcl_interfaces.srv import ListParameters
+
 # rclpy 7.1 re-exports its C extension's RCLError (a RuntimeError) from this module only
 from rclpy.action.server import RCLError
 from rclpy.duration import Duration
@@ -26,20 +32,32 @@ from rclpy.task import Future
 from auv_ros.contract import DIAGNOSTICS_TOPIC
 from auv_ros.qos import DIAGNOSTICS_QOS
 
-LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
-          "ERROR": DiagnosticStatus.ERROR, "STALE": DiagnosticStatus.STALE}
+LEVELS = {
+    "OK": DiagnosticStatus.OK,
+    "WARN": DiagnosticStatus.WARN,
+    "ERROR": DiagnosticStatus.ERROR,
+    "STALE": DiagnosticStatus.STALE,
+}
 
 
-def float_descriptor(description: str, low: float, high: float, step: float = 0.0) -> ParameterDescriptor:
+def float_descriptor(
+    description: str, low: float, high: float, step: float = 0.0
+) -> ParameterDescriptor:
     """A double parameter's descriptor with an enforced range [low, high]."""
-    return ParameterDescriptor(description=description, floating_point_range=[
-        FloatingPointRange(from_value=float(low), to_value=float(high), step=float(step))])
+    return ParameterDescriptor(
+        description=description,
+        floating_point_range=[
+            FloatingPointRange(from_value=float(low), to_value=float(high), step=float(step))
+        ],
+    )
 
 
 def int_descriptor(description: str, low: int, high: int) -> ParameterDescriptor:
     """An integer parameter's descriptor with an enforced range [low, high]."""
-    return ParameterDescriptor(description=description, integer_range=[
-        IntegerRange(from_value=int(low), to_value=int(high), step=1)])
+    return ParameterDescriptor(
+        description=description,
+        integer_range=[IntegerRange(from_value=int(low), to_value=int(high), step=1)],
+    )
 
 
 def plain_descriptor(description: str, read_only: bool = False) -> ParameterDescriptor:
@@ -68,7 +86,9 @@ class Diagnostics:
     def __init__(self, node: Node, hardware_id: str) -> None:
         self._node = node
         self._hardware_id = hardware_id
-        self._publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self._publisher = node.create_publisher(
+            DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS
+        )
         self._level = "OK"
         self._message = "starting"
         self._values: dict[str, str] = {}
@@ -102,9 +122,13 @@ class Diagnostics:
 
     def publish(self) -> None:
         """Publish the current status now."""
-        status = DiagnosticStatus(level=LEVELS[self._level], name=self._node.get_name(),
-                                  message=self._message, hardware_id=self._hardware_id,
-                                  values=[KeyValue(key=k, value=v) for k, v in self._values.items()])
+        status = DiagnosticStatus(
+            level=LEVELS[self._level],
+            name=self._node.get_name(),
+            message=self._message,
+            hardware_id=self._hardware_id,
+            values=[KeyValue(key=k, value=v) for k, v in self._values.items()],
+        )
         array = DiagnosticArray(status=[status])
         array.header.stamp = self._node.get_clock().now().to_msg()
         self._publisher.publish(array)
@@ -132,7 +156,9 @@ def flush_publishers(nodes: Sequence[Node], timeout: float = FLUSH_TIMEOUT) -> b
     for node in nodes:
         for publisher in list(node.publishers):
             left = deadline - time.monotonic()
-            if left <= 0 or not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+            if left <= 0 or not publisher.wait_for_all_acked(
+                Duration(nanoseconds=int(left * 1e9))
+            ):
                 return False
     return True
 
@@ -148,12 +174,15 @@ def check_overrides_declared(node: Node) -> None:
     unknown = sorted(name for name in node._parameter_overrides if not node.has_parameter(name))
     if unknown:
         declared = node.list_parameters([], ListParameters.Request.DEPTH_RECURSIVE).names
-        raise ValueError(f"node '{node.get_name()}' has no parameter {', '.join(repr(n) for n in unknown)} "
-                         f"(given by -p or a parameter file; misspelt?); its parameters: {sorted(declared)}")
+        raise ValueError(
+            f"node '{node.get_name()}' has no parameter {', '.join(repr(n) for n in unknown)} "
+            f"(given by -p or a parameter file; misspelt?); its parameters: {sorted(declared)}"
+        )
 
 
-def spin_node(factory: Callable[[], Node], args: list[str] | None = None,
-              executor_kind: str = "single") -> int:
+def spin_node(
+    factory: Callable[[], Node], args: list[str] | None = None, executor_kind: str = "single"
+) -> int:
     """Init rclpy, build the node, spin it, shut down cleanly (the ros2/demos idiom).
 
     Returns the process exit code: 0 on Ctrl-C / SIGTERM or when the node sets its
@@ -162,8 +191,11 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None,
     return spin_nodes([("", factory)], args, executor_kind)
 
 
-def spin_nodes(factories: Sequence[tuple[str, Callable[[], Node]]], args: list[str] | None = None,
-               executor_kind: str = "single") -> int:
+def spin_nodes(
+    factories: Sequence[tuple[str, Callable[[], Node]]],
+    args: list[str] | None = None,
+    executor_kind: str = "single",
+) -> int:
     """:func:`spin_node` for several nodes in one process and one executor (composition).
 
     Parameters
@@ -189,8 +221,10 @@ def spin_nodes(factories: Sequence[tuple[str, Callable[[], Node]]], args: list[s
     # plant). Ours only ask the loop below to stop between two spins (within 0.1 s).
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     stop_requests: list[int] = []
-    handlers = {s: signal.signal(s, lambda signum, _frame: stop_requests.append(signum))
-                for s in (signal.SIGINT, signal.SIGTERM)}
+    handlers = {
+        s: signal.signal(s, lambda signum, _frame: stop_requests.append(signum))
+        for s in (signal.SIGINT, signal.SIGTERM)
+    }
     nodes: list[Node] = []
     code = 0
     name = ""
@@ -219,10 +253,16 @@ def spin_nodes(factories: Sequence[tuple[str, Callable[[], Node]]], args: list[s
         # event of up to 0.1 s inside the executor (C++ for the EventsExecutor), not one
         # event per Python iteration as spin_once() does; the future never completes.
         never = Future()
-        while not stop_requests and rclpy.ok() and not any(getattr(node, "finished", False) for node in nodes):
+        while (
+            not stop_requests
+            and rclpy.ok()
+            and not any(getattr(node, "finished", False) for node in nodes)
+        ):
             executor.spin_until_future_complete(never, timeout_sec=0.1)
         if not stop_requests and rclpy.ok():
-            flush_publishers(nodes)  # a node finished (the lockstep plant at end_time): deliver what is in flight
+            flush_publishers(
+                nodes
+            )  # a node finished (the lockstep plant at end_time): deliver what is in flight
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:  # configuration errors: say what was wrong, exit non-zero

@@ -15,6 +15,7 @@ Points (what the benchmark pairs up):
 * ``autopilot.law_in`` / ``autopilot.law_out``: around :meth:`DepthAutopilot.compute`;
 * ``autopilot.command_sent``: just after the command's publish call.
 """
+
 from __future__ import annotations
 
 import atexit

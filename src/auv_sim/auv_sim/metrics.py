@@ -4,6 +4,7 @@ Used by ``auv report`` and reusable by the launcher, the offline simulation and
 Monte-Carlo studies. Sign convention: depth error e = z − z_ref, m, positive when
 the vehicle is deeper than the reference (z positive down).
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
@@ -24,8 +25,12 @@ def rms(x: Sequence[float] | np.ndarray) -> float:
     return float(np.sqrt(np.mean(a * a))) if a.size else float("nan")
 
 
-def hold(t_src: Sequence[float], x_src: Sequence[float], t: Sequence[float],
-         before: float = float("nan")) -> np.ndarray:
+def hold(
+    t_src: Sequence[float],
+    x_src: Sequence[float],
+    t: Sequence[float],
+    before: float = float("nan"),
+) -> np.ndarray:
     """Zero-order hold: at each time of ``t``, the last ``x_src`` sample at or before it.
 
     Times before the first source sample get ``before``. ``t_src`` must be non-decreasing.
@@ -38,8 +43,9 @@ def hold(t_src: Sequence[float], x_src: Sequence[float], t: Sequence[float],
     return out
 
 
-def depth_error_metrics(t: Sequence[float], z: Sequence[float], z_ref: Sequence[float],
-                        settle: float = 30.0) -> dict[str, float]:
+def depth_error_metrics(
+    t: Sequence[float], z: Sequence[float], z_ref: Sequence[float], settle: float = 30.0
+) -> dict[str, float]:
     """RMS and peak |e| of the depth error e = z − z_ref after a settling window.
 
     Parameters
@@ -60,12 +66,17 @@ def depth_error_metrics(t: Sequence[float], z: Sequence[float], z_ref: Sequence[
     tt, e = _arr(t), _arr(z) - _arr(z_ref)
     keep = (tt - tt[0] >= settle) & np.isfinite(e) if tt.size else np.zeros(0, bool)
     ek = e[keep]
-    return {"rms_depth_error_m": rms(ek),
-            "peak_depth_error_m": float(np.max(np.abs(ek))) if ek.size else float("nan"),
-            "settle_s": float(settle), "samples_after_settle": int(ek.size)}
+    return {
+        "rms_depth_error_m": rms(ek),
+        "peak_depth_error_m": float(np.max(np.abs(ek))) if ek.size else float("nan"),
+        "settle_s": float(settle),
+        "samples_after_settle": int(ek.size),
+    }
 
 
-def plane_metrics(t: Sequence[float], delta: Sequence[float], limit: float = 0.4) -> dict[str, float]:
+def plane_metrics(
+    t: Sequence[float], delta: Sequence[float], limit: float = 0.4
+) -> dict[str, float]:
     """Plane-angle metrics over the whole run.
 
     Returns
@@ -81,8 +92,12 @@ def plane_metrics(t: Sequence[float], delta: Sequence[float], limit: float = 0.4
     tt, d = _arr(t), _arr(delta)
     ok = np.isfinite(d)
     tt, d = tt[ok], d[ok]
-    out = {"plane_rms_rad": rms(d), "saturation_fraction": float("nan"),
-           "plane_rate_rms_rad_s": float("nan"), "plane_limit_rad": float(limit)}
+    out = {
+        "plane_rms_rad": rms(d),
+        "saturation_fraction": float("nan"),
+        "plane_rate_rms_rad_s": float("nan"),
+        "plane_limit_rad": float(limit),
+    }
     if d.size >= 2:
         dt = np.diff(tt)
         saturated = np.abs(d[:-1]) >= SATURATION_TOLERANCE * limit
@@ -99,14 +114,24 @@ def topic_stats(stamps_s: Sequence[float]) -> dict[str, float]:
     ts = np.sort(_arr(stamps_s))
     n = int(ts.size)
     span = float(ts[-1] - ts[0]) if n >= 2 else 0.0
-    return {"count": n, "rate_hz": (n - 1) / span if span > 0 else float("nan"),
-            "max_gap_s": float(np.max(np.diff(ts))) if n >= 2 else float("nan"),
-            "duration_s": span}
+    return {
+        "count": n,
+        "rate_hz": (n - 1) / span if span > 0 else float("nan"),
+        "max_gap_s": float(np.max(np.diff(ts))) if n >= 2 else float("nan"),
+        "duration_s": span,
+    }
 
 
-def run_summary(t: Sequence[float], z: Sequence[float], z_ref: Sequence[float],
-                delta: Sequence[float], *, settle: float = 30.0, plane_limit: float = 0.4,
-                topics: Mapping[str, Sequence[float]] | None = None) -> dict:
+def run_summary(
+    t: Sequence[float],
+    z: Sequence[float],
+    z_ref: Sequence[float],
+    delta: Sequence[float],
+    *,
+    settle: float = 30.0,
+    plane_limit: float = 0.4,
+    topics: Mapping[str, Sequence[float]] | None = None,
+) -> dict:
     """All metrics of a run in one flat dict (plus ``topics``: {name: :func:`topic_stats`})."""
     tt = _arr(t)
     out: dict = {"duration_s": float(tt[-1] - tt[0]) if tt.size else 0.0, "samples": int(tt.size)}

@@ -23,6 +23,7 @@ the run is more than twice that of the third quarter and above 0.5 m.  Unstable 
 are masked: the table's median / 95th percentile / worst are over the stable runs, and
 ``unstable_fraction`` counts the others.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -53,8 +54,13 @@ GROWTH_FACTOR = 2.0
 GROWTH_FLOOR) makes a run unstable."""
 GROWTH_FLOOR = 0.5
 """m, see GROWTH_FACTOR."""
-METRICS = ("rms_depth_error_m", "peak_depth_error_m", "plane_rms_rad", "saturation_fraction",
-           "plane_rate_rms_rad_s")
+METRICS = (
+    "rms_depth_error_m",
+    "peak_depth_error_m",
+    "plane_rms_rad",
+    "saturation_fraction",
+    "plane_rate_rms_rad_s",
+)
 ENVELOPE_EVERY = 10
 """Keep |e| of every run every this many steps for the error-envelope figure."""
 
@@ -78,7 +84,9 @@ class Draw:
         return [model.scaled(f, float(g)) for f, g in zip(self.factors, self.input_factors)]
 
 
-def draw_truths(runs: int, uncertainty: float, seed: int, input_uncertainty: float | None = None) -> Draw:
+def draw_truths(
+    runs: int, uncertainty: float, seed: int, input_uncertainty: float | None = None
+) -> Draw:
     """Uniform multipliers ``1 + U(−u, u)`` from ``numpy.random.default_rng(seed)``.
 
     Run 0 of a draw does not depend on N: factors are drawn run by run (row-major).
@@ -118,8 +126,14 @@ class MetricsRecorder:
         Called about 50 times over the run.
     """
 
-    def __init__(self, settle: float, plane_limit: float, keep_run: int | None = 0,
-                 divergence: float = DIVERGENCE_LIMIT, progress=None) -> None:
+    def __init__(
+        self,
+        settle: float,
+        plane_limit: float,
+        keep_run: int | None = 0,
+        divergence: float = DIVERGENCE_LIMIT,
+        progress=None,
+    ) -> None:
         self.settle = float(settle)
         self.plane_limit = float(plane_limit)
         self.keep_run = keep_run
@@ -133,7 +147,9 @@ class MetricsRecorder:
         self.times = times_ns * 1e-9
         self.cage_depth = np.asarray(cage.depth, float)
         self.dt = float(self.times[1] - self.times[0]) if n > 1 else 1.0
-        self.first_settled = int(np.searchsorted(self.times - self.times[0], self.settle, side="left"))
+        self.first_settled = int(
+            np.searchsorted(self.times - self.times[0], self.settle, side="left")
+        )
         self.quarters = (n // 2, (3 * n) // 4)
         self.saturation_level = SATURATION_TOLERANCE * self.plane_limit
         self.sum_e2 = np.zeros(shape)
@@ -149,8 +165,14 @@ class MetricsRecorder:
         self.envelope_steps = np.arange(0, n, ENVELOPE_EVERY)
         self.envelope = np.empty((len(self.envelope_steps),) + shape)
         keep = self.keep_run is not None
-        self.kept = {name: np.empty((n, 4) if name in ("state", "measured") else n)
-                     for name in ("state", "measured", "reference", "plane")} if keep else None
+        self.kept = (
+            {
+                name: np.empty((n, 4) if name in ("state", "measured") else n)
+                for name in ("state", "measured", "reference", "plane")
+            }
+            if keep
+            else None
+        )
         self._tick = max(1, n // 50)
 
     def record(self, k: int, state: np.ndarray, measured: np.ndarray, out) -> None:
@@ -192,8 +214,12 @@ class MetricsRecorder:
         settled = n - self.first_settled
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             metrics = {
-                "rms_depth_error_m": np.sqrt(self.sum_e2 / settled) if settled else np.full_like(self.sum_e2, np.nan),
-                "peak_depth_error_m": self.peak_settled if settled else np.full_like(self.sum_e2, np.nan),
+                "rms_depth_error_m": np.sqrt(self.sum_e2 / settled)
+                if settled
+                else np.full_like(self.sum_e2, np.nan),
+                "peak_depth_error_m": self.peak_settled
+                if settled
+                else np.full_like(self.sum_e2, np.nan),
                 "plane_rms_rad": np.sqrt(self.sum_d2 / n),
                 "saturation_fraction": self.saturated_steps / max(1, n - 1),
                 "plane_rate_rms_rad_s": np.sqrt(self.sum_rate2 / max(1, n - 1)) / self.dt,
@@ -203,9 +229,16 @@ class MetricsRecorder:
             diverged = ~finite | (self.peak_all > self.divergence)
         if self.progress is not None:
             self.progress(1.0)
-        return {"metrics": metrics, "unstable": diverged | growing, "diverged": diverged, "growing": growing,
-                "envelope_time": self.times[self.envelope_steps], "envelope": self.envelope,
-                "kept": self.kept, "time": self.times}
+        return {
+            "metrics": metrics,
+            "unstable": diverged | growing,
+            "diverged": diverged,
+            "growing": growing,
+            "envelope_time": self.times[self.envelope_steps],
+            "envelope": self.envelope,
+            "kept": self.kept,
+            "time": self.times,
+        }
 
 
 # -- one study ------------------------------------------------------------------------
@@ -231,12 +264,26 @@ class Study:
         """The :class:`~auv_sim.simulation.Scenario` of the batch, or of run ``run`` alone."""
         settings = self.autopilot.with_changes(mode=mode)
         if run is None:
-            return Scenario(self.design_model, settings, self.motion, self.duration, plant=self.plant,
-                            truth=self.truths)
-        return Scenario(self.design_model, settings, self.motion, self.duration,
-                        plant=replace(self.plant, run_index=run), truth=self.truths[run])
+            return Scenario(
+                self.design_model,
+                settings,
+                self.motion,
+                self.duration,
+                plant=self.plant,
+                truth=self.truths,
+            )
+        return Scenario(
+            self.design_model,
+            settings,
+            self.motion,
+            self.duration,
+            plant=replace(self.plant, run_index=run),
+            truth=self.truths[run],
+        )
 
-    def run_mode(self, mode: str, progress=None, keep_run: int | None = 0, workers: int = 1) -> dict:
+    def run_mode(
+        self, mode: str, progress=None, keep_run: int | None = 0, workers: int = 1
+    ) -> dict:
         """All runs of one mode at once; per-run metrics and flags (see :class:`MetricsRecorder`).
 
         ``workers`` > 1 splits the runs into that many contiguous shards, each a batch in its
@@ -248,7 +295,9 @@ class Study:
         """
         start = time.perf_counter()
         shards = shard_bounds(len(self.truths), workers)
-        with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):  # inherited by the forked workers
+        with threadpool_limits(
+            limits=BLAS_THREADS, user_api="blas"
+        ):  # inherited by the forked workers
             if len(shards) == 1:
                 result = self._run_shard(mode, 0, len(self.truths), progress, keep_run)
             else:
@@ -268,16 +317,28 @@ class Study:
         """Runs ``first`` … ``stop − 1`` as one batch."""
         scenario = self.scenario(mode)
         plant = Plant(self.truths[first:stop], replace(scenario.plant, run_index=first))
-        autopilot = DepthAutopilot(scenario.design_model, scenario.autopilot, scenario.plant.step_ns)
-        local_keep = keep_run - first if keep_run is not None and first <= keep_run < stop else None
-        recorder = MetricsRecorder(self.settle, autopilot.plane_limit, local_keep, self.divergence, progress)
+        autopilot = DepthAutopilot(
+            scenario.design_model, scenario.autopilot, scenario.plant.step_ns
+        )
+        local_keep = (
+            keep_run - first if keep_run is not None and first <= keep_run < stop else None
+        )
+        recorder = MetricsRecorder(
+            self.settle, autopilot.plane_limit, local_keep, self.divergence, progress
+        )
         with np.errstate(all="ignore"):  # a diverging run overflows; it is masked, not fatal
-            return run_loop(plant, autopilot, scenario.motion, scenario.duration, recorder=recorder)
+            return run_loop(
+                plant, autopilot, scenario.motion, scenario.duration, recorder=recorder
+            )
 
 
 def default_workers(runs: int) -> int:
     """Processes for ``runs`` runs: one per CPU (at most 8), one below 200 runs (a fork costs more)."""
-    return 1 if runs < MIN_RUNS_PER_WORKER * 2 else max(1, min(8, os.cpu_count() or 1, runs // MIN_RUNS_PER_WORKER))
+    return (
+        1
+        if runs < MIN_RUNS_PER_WORKER * 2
+        else max(1, min(8, os.cpu_count() or 1, runs // MIN_RUNS_PER_WORKER))
+    )
 
 
 MIN_RUNS_PER_WORKER = 100
@@ -297,15 +358,23 @@ def shard_bounds(runs: int, workers: int) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
 
 
-def _run_forked(study: Study, mode: str, shards: list[tuple[int, int]], progress, keep_run: int | None) -> dict:
+def _run_forked(
+    study: Study, mode: str, shards: list[tuple[int, int]], progress, keep_run: int | None
+) -> dict:
     """Shard 0 here (with the progress bar), the others in forked children; results merged in run order."""
-    context = multiprocessing.get_context("fork")  # the study and its imports are inherited, not re-imported
+    context = multiprocessing.get_context(
+        "fork"
+    )  # the study and its imports are inherited, not re-imported
     children = []
     for first, stop in shards[1:]:
         reader, writer = context.Pipe(duplex=False)
-        with warnings.catch_warnings():  # Python ≥ 3.12 warns about fork with threads (BLAS pools, limited to BLAS_THREADS)
+        with (
+            warnings.catch_warnings()
+        ):  # Python ≥ 3.12 warns about fork with threads (BLAS pools, limited to BLAS_THREADS)
             warnings.simplefilter("ignore", DeprecationWarning)
-            child = context.Process(target=_shard_child, args=(study, mode, first, stop, keep_run, writer), daemon=True)
+            child = context.Process(
+                target=_shard_child, args=(study, mode, first, stop, keep_run, writer), daemon=True
+            )
             child.start()
         writer.close()
         children.append((child, reader))
@@ -315,10 +384,14 @@ def _run_forked(study: Study, mode: str, shards: list[tuple[int, int]], progress
             try:
                 status, payload = pickle.loads(reader.recv_bytes())
             except EOFError:
-                raise RuntimeError(f"Monte-Carlo worker for runs {first}..{stop - 1} died "
-                                   f"(exit code {child.exitcode})") from None
+                raise RuntimeError(
+                    f"Monte-Carlo worker for runs {first}..{stop - 1} died "
+                    f"(exit code {child.exitcode})"
+                ) from None
             if status != "ok":
-                raise RuntimeError(f"Monte-Carlo worker for runs {first}..{stop - 1} failed: {payload}")
+                raise RuntimeError(
+                    f"Monte-Carlo worker for runs {first}..{stop - 1} failed: {payload}"
+                )
             parts.append(payload)
     finally:
         for child, reader in children:
@@ -330,7 +403,9 @@ def _run_forked(study: Study, mode: str, shards: list[tuple[int, int]], progress
     return merge_shards(parts)
 
 
-def _shard_child(study: Study, mode: str, first: int, stop: int, keep_run: int | None, writer) -> None:
+def _shard_child(
+    study: Study, mode: str, first: int, stop: int, keep_run: int | None, writer
+) -> None:
     try:
         payload = ("ok", study._run_shard(mode, first, stop, None, keep_run))
     except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises
@@ -343,20 +418,27 @@ def merge_shards(parts: list[dict]) -> dict:
     """Concatenate shard results (run axis last for the envelope, first elsewhere)."""
     first = parts[0]
     kept = next((p["kept"] for p in parts if p["kept"] is not None), None)
-    return {"metrics": {name: np.concatenate([p["metrics"][name] for p in parts]) for name in first["metrics"]},
-            "unstable": np.concatenate([p["unstable"] for p in parts]),
-            "diverged": np.concatenate([p["diverged"] for p in parts]),
-            "growing": np.concatenate([p["growing"] for p in parts]),
-            "envelope_time": first["envelope_time"],
-            "envelope": np.concatenate([p["envelope"] for p in parts], axis=1),
-            "kept": kept, "time": first["time"]}
+    return {
+        "metrics": {
+            name: np.concatenate([p["metrics"][name] for p in parts]) for name in first["metrics"]
+        },
+        "unstable": np.concatenate([p["unstable"] for p in parts]),
+        "diverged": np.concatenate([p["diverged"] for p in parts]),
+        "growing": np.concatenate([p["growing"] for p in parts]),
+        "envelope_time": first["envelope_time"],
+        "envelope": np.concatenate([p["envelope"] for p in parts], axis=1),
+        "kept": kept,
+        "time": first["time"],
+    }
 
 
 def nominal_ratio(result: dict, nominal: dict) -> np.ndarray:
     """Each run's RMS depth error over its paired nominal run's (∞ for an unstable run)."""
     rms = np.asarray(result["metrics"]["rms_depth_error_m"], float)
     reference = np.asarray(nominal["metrics"]["rms_depth_error_m"], float)
-    return np.where(np.asarray(result["unstable"], bool) | ~np.isfinite(rms), np.inf, rms / reference)
+    return np.where(
+        np.asarray(result["unstable"], bool) | ~np.isfinite(rms), np.inf, rms / reference
+    )
 
 
 def summarize(result: dict, nominal: dict | None = None) -> dict:
@@ -369,15 +451,21 @@ def summarize(result: dict, nominal: dict | None = None) -> dict:
     table = _summarize(result)
     if nominal is not None:
         reference = np.asarray(nominal["metrics"]["rms_depth_error_m"], float)
-        table["nominal_rms_depth_error_m"] = {"median": float(np.median(reference)),
-                                              "p95": float(np.percentile(reference, 95)),
-                                              "worst": float(np.max(reference))}
+        table["nominal_rms_depth_error_m"] = {
+            "median": float(np.median(reference)),
+            "p95": float(np.percentile(reference, 95)),
+            "worst": float(np.max(reference)),
+        }
         ratio = nominal_ratio(result, nominal)
         with np.errstate(invalid="ignore"):  # interpolating between two unstable (∞) runs
             p95 = float(np.percentile(ratio, 95, method="higher"))
         finite = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731  (JSON has no ∞: an unstable run)
-        table["rms_over_nominal"] = {"median": finite(np.median(ratio)), "p95": finite(p95),
-                                     "worst": finite(np.max(ratio)), "beyond_2x": int(np.count_nonzero(ratio > 2.0))}
+        table["rms_over_nominal"] = {
+            "median": finite(np.median(ratio)),
+            "p95": finite(p95),
+            "worst": finite(np.max(ratio)),
+            "beyond_2x": int(np.count_nonzero(ratio > 2.0)),
+        }
     return table
 
 
@@ -386,26 +474,40 @@ AUTHORITY_MARGIN = 0.8
 share of the plane limit (:func:`~auv_controllers.design.required_plane`)."""
 
 
-def authority_split(table: dict, result: dict, nominal: dict, required: np.ndarray, limit: float) -> None:
+def authority_split(
+    table: dict, result: dict, nominal: dict, required: np.ndarray, limit: float
+) -> None:
     """Add ``table["authority"]``: the RMS / paired nominal ratio over the runs whose truth can
     follow the cage with a margin (required plane ≤ AUTHORITY_MARGIN × limit), those within
     the limit without it, and those short of authority (required > limit)."""
     rms = np.asarray(result["metrics"]["rms_depth_error_m"], float)
     ratio = nominal_ratio(result, nominal)
-    classes = {"with_margin": required <= AUTHORITY_MARGIN * limit,
-               "near_limit": (required > AUTHORITY_MARGIN * limit) & (required <= limit),
-               "short_of_authority": required > limit}
-    split = {"margin": AUTHORITY_MARGIN, "plane_limit_rad": limit,
-             "required_plane_rad": {"median": float(np.median(required)), "worst": float(np.max(required))}}
+    classes = {
+        "with_margin": required <= AUTHORITY_MARGIN * limit,
+        "near_limit": (required > AUTHORITY_MARGIN * limit) & (required <= limit),
+        "short_of_authority": required > limit,
+    }
+    split = {
+        "margin": AUTHORITY_MARGIN,
+        "plane_limit_rad": limit,
+        "required_plane_rad": {
+            "median": float(np.median(required)),
+            "worst": float(np.max(required)),
+        },
+    }
     for name, selected in classes.items():
         values = ratio[selected]
         entry = {"runs": int(selected.sum())}
         if values.size:
             worst = float(np.max(values))
-            entry.update({"rms_over_nominal_median": float(np.median(values)),
-                          "rms_over_nominal_worst": worst if np.isfinite(worst) else None,
-                          "beyond_2x": int(np.count_nonzero(values > 2.0)),
-                          "rms_worst_m": float(np.max(rms[selected]))})
+            entry.update(
+                {
+                    "rms_over_nominal_median": float(np.median(values)),
+                    "rms_over_nominal_worst": worst if np.isfinite(worst) else None,
+                    "beyond_2x": int(np.count_nonzero(values > 2.0)),
+                    "rms_worst_m": float(np.max(rms[selected])),
+                }
+            )
         split[name] = entry
     table["authority"] = split
 
@@ -413,13 +515,19 @@ def authority_split(table: dict, result: dict, nominal: dict, required: np.ndarr
 def _summarize(result: dict) -> dict:
     unstable = np.asarray(result["unstable"], bool)
     stable = ~unstable
-    table: dict = {"runs": int(unstable.size), "unstable_runs": int(unstable.sum()),
-                   "unstable_fraction": float(unstable.mean()) if unstable.size else float("nan")}
+    table: dict = {
+        "runs": int(unstable.size),
+        "unstable_runs": int(unstable.sum()),
+        "unstable_fraction": float(unstable.mean()) if unstable.size else float("nan"),
+    }
     for name in METRICS:
         values = np.asarray(result["metrics"][name], float)[stable]
         if values.size:
-            table[name] = {"median": float(np.median(values)), "p95": float(np.percentile(values, 95)),
-                           "worst": float(np.max(values))}
+            table[name] = {
+                "median": float(np.median(values)),
+                "p95": float(np.percentile(values, 95)),
+                "worst": float(np.max(values)),
+            }
         else:
             table[name] = {"median": None, "p95": None, "worst": None}
     return table
@@ -431,16 +539,27 @@ def format_table(tables: dict[str, dict]) -> str:
     for mode, table in tables.items():
         for name in METRICS:
             row = table[name]
-            cells = ["—" if row[k] is None else f"{row[k]:.4g}" for k in ("median", "p95", "worst")]
+            cells = [
+                "—" if row[k] is None else f"{row[k]:.4g}" for k in ("median", "p95", "worst")
+            ]
             lines.append(f"| {mode} | {name} | " + " | ".join(cells) + " |")
-        lines.append(f"| {mode} | unstable runs | {table['unstable_runs']} / {table['runs']} "
-                     f"({100 * table['unstable_fraction']:.1f} %) | | |")
+        lines.append(
+            f"| {mode} | unstable runs | {table['unstable_runs']} / {table['runs']} "
+            f"({100 * table['unstable_fraction']:.1f} %) | | |"
+        )
         if "rms_over_nominal" in table:
             ratio = table["rms_over_nominal"]
-            cells = ["∞ (unstable)" if ratio[k] is None else f"{ratio[k]:.3g}" for k in ("median", "p95", "worst")]
+            cells = [
+                "∞ (unstable)" if ratio[k] is None else f"{ratio[k]:.3g}"
+                for k in ("median", "p95", "worst")
+            ]
             nominal = table["nominal_rms_depth_error_m"]
-            lines.append(f"| {mode} | nominal RMS (design model, same noise) | {nominal['median']:.4g} | "
-                         f"{nominal['p95']:.4g} | {nominal['worst']:.4g} |")
+            lines.append(
+                f"| {mode} | nominal RMS (design model, same noise) | {nominal['median']:.4g} | "
+                f"{nominal['p95']:.4g} | {nominal['worst']:.4g} |"
+            )
             lines.append(f"| {mode} | RMS / paired nominal | " + " | ".join(cells) + " |")
-            lines.append(f"| {mode} | beyond 2× nominal | {ratio['beyond_2x']} / {table['runs']} | | |")
+            lines.append(
+                f"| {mode} | beyond 2× nominal | {ratio['beyond_2x']} / {table['runs']} | | |"
+            )
     return "\n".join(lines)

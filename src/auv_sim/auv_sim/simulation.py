@@ -4,6 +4,7 @@ Used by the tests, ``auv sim``, ``auv montecarlo`` (a batch of vehicles at once)
 as the reference the ROS graph must reproduce under lockstep sim time: the plant
 node, the autopilot node and the cage node make exactly these calls in this order.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -114,12 +115,27 @@ class HistoryRecorder:
         self.saturated[k] = out.saturated
 
     def finish(self) -> SimulationResult:
-        return SimulationResult(self.times_ns * 1e-9, self.states, self.measured, self.reference,
-                                np.asarray(self.cage.depth), self.plane, self.sigma, self.saturated)
+        return SimulationResult(
+            self.times_ns * 1e-9,
+            self.states,
+            self.measured,
+            self.reference,
+            np.asarray(self.cage.depth),
+            self.plane,
+            self.sigma,
+            self.saturated,
+        )
 
 
-def run_loop(plant: Plant, autopilot: DepthAutopilot, motion: CageMotion, duration: float,
-             switches: Sequence[ModeSwitch] = (), *, recorder=None) -> SimulationResult:
+def run_loop(
+    plant: Plant,
+    autopilot: DepthAutopilot,
+    motion: CageMotion,
+    duration: float,
+    switches: Sequence[ModeSwitch] = (),
+    *,
+    recorder=None,
+) -> SimulationResult:
     """The step loop shared by :func:`simulate` and the Monte-Carlo batch.
 
     ``recorder`` (default :class:`HistoryRecorder`) receives every step; its

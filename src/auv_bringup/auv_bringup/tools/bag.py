@@ -7,6 +7,7 @@ bag. It checkpoints the bag every ``--flush-period`` s (default 0.5 s): the
 storage file is complete and ``metadata.yaml`` current after each checkpoint, so
 a SIGKILL loses at most that much (see :mod:`auv_bringup.tools.bagfile`).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,8 +32,12 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from auv_bringup.tools.bagfile import CheckpointWriter, reindex
-from auv_bringup.tools.msgutil import (MessageTypeError, get_message_class, matching_subscription_qos,
-                                       qos_to_rosbags)
+from auv_bringup.tools.msgutil import (
+    MessageTypeError,
+    get_message_class,
+    matching_subscription_qos,
+    qos_to_rosbags,
+)
 from auv_bringup.tools.rosutil import full_name, run_stoppable, sleep, tool_node
 from auv_ros.ros_shell import flush_publishers
 
@@ -45,50 +50,110 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     p = verbs.add_parser("record", help="Record topics into a rosbag2 bag")
     p.add_argument("topics", nargs="*", help="Topics to record (or -a for all)")
-    p.add_argument("-a", "--all", action="store_true",
-                   help="Record all topics, also those appearing after the start")
-    p.add_argument("-o", "--output", default=None,
-                   help="Bag directory to create (default: rosbag2_YYYY_MM_DD-HH_MM_SS)")
-    p.add_argument("-s", "--storage", choices=["mcap", "sqlite3"], default="mcap",
-                   help="Storage plugin (default: %(default)s, like Jazzy)")
-    p.add_argument("-x", "--exclude", default=None,
-                   help="Regular expression of topics not to record (with -a)")
-    p.add_argument("--include-hidden-topics", action="store_true",
-                   help="With -a, also record hidden topics (a name part starting with '_')")
-    p.add_argument("--use-sim-time", action="store_true",
-                   help="Time-stamp messages with the /clock time instead of the system time")
-    p.add_argument("--flush-period", type=float, default=0.5,
-                   help="Seconds between checkpoints; a SIGKILL loses at most this much "
-                        "(default: %(default)s)")
-    p.add_argument("--polling-interval", type=float, default=0.25,
-                   help="Seconds between topic discovery scans (default: %(default)s)")
-    p.add_argument("--hold", nargs="+", default=[], metavar="TOPIC",
-                   help="Subscribe to these topics only once every --hold-until topic is subscribed "
-                        "and matched to a publisher (a lockstep plant that waits for the recorder on "
-                        "TOPIC then cannot start before the recorder holds the whole graph)")
-    p.add_argument("--hold-until", nargs="+", default=[], metavar="TOPIC",
-                   help="The topics --hold waits for")
+    p.add_argument(
+        "-a",
+        "--all",
+        action="store_true",
+        help="Record all topics, also those appearing after the start",
+    )
+    p.add_argument(
+        "-o",
+        "--output",
+        default=None,
+        help="Bag directory to create (default: rosbag2_YYYY_MM_DD-HH_MM_SS)",
+    )
+    p.add_argument(
+        "-s",
+        "--storage",
+        choices=["mcap", "sqlite3"],
+        default="mcap",
+        help="Storage plugin (default: %(default)s, like Jazzy)",
+    )
+    p.add_argument(
+        "-x",
+        "--exclude",
+        default=None,
+        help="Regular expression of topics not to record (with -a)",
+    )
+    p.add_argument(
+        "--include-hidden-topics",
+        action="store_true",
+        help="With -a, also record hidden topics (a name part starting with '_')",
+    )
+    p.add_argument(
+        "--use-sim-time",
+        action="store_true",
+        help="Time-stamp messages with the /clock time instead of the system time",
+    )
+    p.add_argument(
+        "--flush-period",
+        type=float,
+        default=0.5,
+        help="Seconds between checkpoints; a SIGKILL loses at most this much "
+        "(default: %(default)s)",
+    )
+    p.add_argument(
+        "--polling-interval",
+        type=float,
+        default=0.25,
+        help="Seconds between topic discovery scans (default: %(default)s)",
+    )
+    p.add_argument(
+        "--hold",
+        nargs="+",
+        default=[],
+        metavar="TOPIC",
+        help="Subscribe to these topics only once every --hold-until topic is subscribed "
+        "and matched to a publisher (a lockstep plant that waits for the recorder on "
+        "TOPIC then cannot start before the recorder holds the whole graph)",
+    )
+    p.add_argument(
+        "--hold-until", nargs="+", default=[], metavar="TOPIC", help="The topics --hold waits for"
+    )
 
     p = verbs.add_parser("info", help="Print information about a bag")
     p.add_argument("bag_path")
 
     p = verbs.add_parser("play", help="Republish the messages of a bag with their original timing")
     p.add_argument("bag_path")
-    p.add_argument("-r", "--rate", type=float, default=1.0, help="Rate factor (default: %(default)s)")
+    p.add_argument(
+        "-r", "--rate", type=float, default=1.0, help="Rate factor (default: %(default)s)"
+    )
     p.add_argument("--topics", nargs="+", default=None, help="Play only these topics")
     p.add_argument("-l", "--loop", action="store_true", help="Play the bag again and again")
-    p.add_argument("-d", "--delay", type=float, default=0.0,
-                   help="Seconds to wait after creating the publishers, for discovery "
-                        "(default: %(default)s)")
-    p.add_argument("--wait-for-subscribers", type=float, nargs="?", const=10.0, default=None,
-                   metavar="S", help="Before playing, wait (at most S s, default 10) until every "
-                   "topic has a subscriber, e.g. a recorder or the autopilot")
-    p.add_argument("--clock", type=float, nargs="?", const=100.0, default=None, metavar="HZ",
-                   help="Publish /clock at HZ (default 100) with the bag's time "
-                        "(a /clock recorded in the bag is republished anyway)")
+    p.add_argument(
+        "-d",
+        "--delay",
+        type=float,
+        default=0.0,
+        help="Seconds to wait after creating the publishers, for discovery (default: %(default)s)",
+    )
+    p.add_argument(
+        "--wait-for-subscribers",
+        type=float,
+        nargs="?",
+        const=10.0,
+        default=None,
+        metavar="S",
+        help="Before playing, wait (at most S s, default 10) until every "
+        "topic has a subscriber, e.g. a recorder or the autopilot",
+    )
+    p.add_argument(
+        "--clock",
+        type=float,
+        nargs="?",
+        const=100.0,
+        default=None,
+        metavar="HZ",
+        help="Publish /clock at HZ (default 100) with the bag's time "
+        "(a /clock recorded in the bag is republished anyway)",
+    )
 
-    p = verbs.add_parser("reindex", help="Repair a bag whose recorder was killed: rewrite the "
-                         "storage file's index and metadata.yaml")
+    p = verbs.add_parser(
+        "reindex",
+        help="Repair a bag whose recorder was killed: rewrite the "
+        "storage file's index and metadata.yaml",
+    )
     p.add_argument("bag_path")
 
 
@@ -156,9 +221,19 @@ def _nested_names(ftype: Any) -> list[str]:
 class Recorder:
     """Subscribes (raw) to the wanted topics as they appear and writes them to a checkpointed bag."""
 
-    def __init__(self, node: Any, writer: Any, typestore: Any, *, topics: list[str], record_all: bool,
-                 exclude: str | None, include_hidden: bool, hold: list[str] | None = None,
-                 hold_until: list[str] | None = None) -> None:
+    def __init__(
+        self,
+        node: Any,
+        writer: Any,
+        typestore: Any,
+        *,
+        topics: list[str],
+        record_all: bool,
+        exclude: str | None,
+        include_hidden: bool,
+        hold: list[str] | None = None,
+        hold_until: list[str] | None = None,
+    ) -> None:
         self.node = node
         self.writer = writer
         self.typestore = typestore
@@ -176,11 +251,16 @@ class Recorder:
         """True while a --hold-until topic is not subscribed or has no matched publisher yet."""
         if not self.hold:
             return False
-        if all(t in self.subscriptions and self.subscriptions[t].get_publisher_count() >= 1
-               for t in self.hold_until):
+        if all(
+            t in self.subscriptions and self.subscriptions[t].get_publisher_count() >= 1
+            for t in self.hold_until
+        ):
             if self.hold_until:
-                print(f"Matched {', '.join(self.hold_until)}: subscribing to {', '.join(sorted(self.hold))}",
-                      file=sys.stderr, flush=True)
+                print(
+                    f"Matched {', '.join(self.hold_until)}: subscribing to {', '.join(sorted(self.hold))}",
+                    file=sys.stderr,
+                    flush=True,
+                )
             self.hold = set()
             return False
         return True
@@ -205,8 +285,11 @@ class Recorder:
                 continue
             msgtype = types[0]
             if len(types) > 1:
-                print(f"[WARN] topic '{topic}' has several types {types}; recording {msgtype}",
-                      file=sys.stderr, flush=True)
+                print(
+                    f"[WARN] topic '{topic}' has several types {types}; recording {msgtype}",
+                    file=sys.stderr,
+                    flush=True,
+                )
             try:
                 msg_class = get_message_class(msgtype)
                 ensure_type(self.typestore, msgtype)
@@ -216,8 +299,11 @@ class Recorder:
                 continue
             profiles = [p.qos_profile for p in pubs if p.topic_type == msgtype]
             conn = self.writer.add_connection(
-                topic, msgtype, typestore=self.typestore,
-                offered_qos_profiles=[qos_to_rosbags(p) for p in profiles])
+                topic,
+                msgtype,
+                typestore=self.typestore,
+                offered_qos_profiles=[qos_to_rosbags(p) for p in profiles],
+            )
             qos = matching_subscription_qos(profiles, depth=2000)
             clock = self.node.get_clock()
 
@@ -226,9 +312,13 @@ class Recorder:
                 self.count += 1
 
             self.subscriptions[topic] = self.node.create_subscription(
-                msg_class, topic, on_message, qos, raw=True)
-            print(f"Subscribed to topic '{topic}' [{msgtype}] ({qos.reliability.name.lower()})",
-                  file=sys.stderr, flush=True)
+                msg_class, topic, on_message, qos, raw=True
+            )
+            print(
+                f"Subscribed to topic '{topic}' [{msgtype}] ({qos.reliability.name.lower()})",
+                file=sys.stderr,
+                flush=True,
+            )
 
 
 def _record(args: argparse.Namespace) -> int:
@@ -255,19 +345,32 @@ def _record(args: argparse.Namespace) -> int:
         # recorder; its nodes may be gone already when the recorder is stopped)
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
-        with tool_node("bag_record", use_sim_time=args.use_sim_time, signal_handlers=False) as node:
-            recorder = Recorder(node, writer, typestore, topics=[full_name(t) for t in args.topics],
-                                record_all=args.all, exclude=args.exclude,
-                                include_hidden=args.include_hidden_topics,
-                                hold=[full_name(t) for t in args.hold],
-                                hold_until=[full_name(t) for t in args.hold_until])
+        with tool_node(
+            "bag_record", use_sim_time=args.use_sim_time, signal_handlers=False
+        ) as node:
+            recorder = Recorder(
+                node,
+                writer,
+                typestore,
+                topics=[full_name(t) for t in args.topics],
+                record_all=args.all,
+                exclude=args.exclude,
+                include_hidden=args.include_hidden_topics,
+                hold=[full_name(t) for t in args.hold],
+                hold_until=[full_name(t) for t in args.hold_until],
+            )
             steady = Clock(clock_type=ClockType.STEADY_TIME)  # fires without /clock too
-            timers = [node.create_timer(args.polling_interval, recorder.scan, clock=steady),
-                      node.create_timer(args.flush_period, writer.checkpoint, clock=steady)]
+            timers = [
+                node.create_timer(args.polling_interval, recorder.scan, clock=steady),
+                node.create_timer(args.flush_period, writer.checkpoint, clock=steady),
+            ]
             recorder.scan()
             writer.checkpoint()
-            print(f"Recording to '{out}' ({args.storage}); stop with Ctrl-C or SIGTERM",
-                  file=sys.stderr, flush=True)
+            print(
+                f"Recording to '{out}' ({args.storage}); stop with Ctrl-C or SIGTERM",
+                file=sys.stderr,
+                flush=True,
+            )
             executor = EventsExecutor(context=node.context)
             executor.add_node(node)
             try:
@@ -298,8 +401,12 @@ def _record(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         writer.close()
-    print(f"Recording stopped: {sum(writer.counts.values())} messages on "
-          f"{len(writer.connections)} topics in '{out}'", file=sys.stderr, flush=True)
+    print(
+        f"Recording stopped: {sum(writer.counts.values())} messages on "
+        f"{len(writer.connections)} topics in '{out}'",
+        file=sys.stderr,
+        flush=True,
+    )
     return status
 
 
@@ -333,8 +440,10 @@ def drain(executor: Any, recorder: Recorder, stop: list[int]) -> int:
 # ------------------------------------------------------------------- info --
 def _format_time(ns: int) -> str:
     dt = datetime.datetime.fromtimestamp(ns // 1_000_000_000)
-    return (f"{dt.strftime('%b %e %Y %H:%M:%S')}.{ns % 1_000_000_000:09d} "
-            f"({ns // 1_000_000_000}.{ns % 1_000_000_000:09d})")
+    return (
+        f"{dt.strftime('%b %e %Y %H:%M:%S')}.{ns % 1_000_000_000:09d} "
+        f"({ns // 1_000_000_000}.{ns % 1_000_000_000:09d})"
+    )
 
 
 def _size(nbytes: int) -> str:
@@ -366,8 +475,11 @@ def bag_info_text(bag: Path) -> str:
             f"End:               {_format_time(end)}",
             f"Messages:          {count}",
         ]
-        topics = [f"Topic: {c.topic} | Type: {c.msgtype} | Count: {c.msgcount} | "
-                  f"Serialization Format: {c.ext.serialization_format}" for c in reader.connections]
+        topics = [
+            f"Topic: {c.topic} | Type: {c.msgtype} | Count: {c.msgcount} | "
+            f"Serialization Format: {c.ext.serialization_format}"
+            for c in reader.connections
+        ]
     for i, t in enumerate(topics):
         lines.append(("Topic information: " if i == 0 else " " * 19) + t)
     if not topics:
@@ -388,8 +500,11 @@ def _storage_id(bag: Path) -> str:
 def _info(args: argparse.Namespace) -> int:
     bag = Path(args.bag_path)
     if not (bag / "metadata.yaml").exists():
-        return _err("info", f"'{bag}' has no metadata.yaml; if its recorder was killed, "
-                    f"run 'auv bag reindex {bag}'")
+        return _err(
+            "info",
+            f"'{bag}' has no metadata.yaml; if its recorder was killed, "
+            f"run 'auv bag reindex {bag}'",
+        )
 
     try:
         print(bag_info_text(bag))
@@ -426,9 +541,12 @@ def _qos_from_offered(offered: list[Any]) -> Any:
     """A publisher QoS reproducing the recorded publishers' reliability and durability."""
     reliable = all(q.reliability.name != "BEST_EFFORT" for q in offered)
     transient = bool(offered) and all(q.durability.name == "TRANSIENT_LOCAL" for q in offered)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PLAY_HISTORY_DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=PLAY_HISTORY_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
+    )
 
 
 PLAY_FLUSH_TIMEOUT = 5.0
@@ -468,21 +586,30 @@ def _play(args: argparse.Namespace) -> int:
                 print(f"[WARN] not playing '{c.topic}': {exc}", file=sys.stderr)
                 continue
             publishers[c.topic] = node.create_publisher(
-                cls, c.topic, _qos_from_offered(c.ext.offered_qos_profiles))
+                cls, c.topic, _qos_from_offered(c.ext.offered_qos_profiles)
+            )
         clock_pub = None
         if args.clock is not None and "/clock" not in publishers:
             clock_pub = node.create_publisher(ClockMsg, "/clock", QoSProfile(depth=10))
         if args.wait_for_subscribers is not None:
-            print(f"Waiting up to {args.wait_for_subscribers:g} s for a subscriber on each of "
-                  f"{sorted(publishers)}", file=sys.stderr, flush=True)
+            print(
+                f"Waiting up to {args.wait_for_subscribers:g} s for a subscriber on each of "
+                f"{sorted(publishers)}",
+                file=sys.stderr,
+                flush=True,
+            )
             deadline = time.monotonic() + args.wait_for_subscribers
             while time.monotonic() < deadline and not all(
-                    p.get_subscription_count() > 0 for p in publishers.values()):
+                p.get_subscription_count() > 0 for p in publishers.values()
+            ):
                 sleep(0.05)
             missing = [t for t, p in publishers.items() if p.get_subscription_count() == 0]
             if missing:
-                print(f"[WARN] no subscriber on {missing} after {args.wait_for_subscribers:g} s; "
-                      f"playing anyway", file=sys.stderr)
+                print(
+                    f"[WARN] no subscriber on {missing} after {args.wait_for_subscribers:g} s; "
+                    f"playing anyway",
+                    file=sys.stderr,
+                )
         sleep(max(0.0, args.delay))
         t0 = messages[0][1]
         published = 0
@@ -491,7 +618,11 @@ def _play(args: argparse.Namespace) -> int:
         try:
             while True:
                 passes += 1
-                print(f"Playing {len(messages)} messages from '{bag}' (pass {passes})", file=sys.stderr, flush=True)
+                print(
+                    f"Playing {len(messages)} messages from '{bag}' (pass {passes})",
+                    file=sys.stderr,
+                    flush=True,
+                )
                 wall0 = time.monotonic()
                 next_clock = wall0
                 for topic, stamp, raw in messages:
@@ -523,7 +654,10 @@ def _play(args: argparse.Namespace) -> int:
         if not stopped:
             flushed = flush_publishers([node], PLAY_FLUSH_TIMEOUT)
             if not flushed:
-                print(f"[WARN] a reliable subscriber had not acknowledged every message "
-                      f"{PLAY_FLUSH_TIMEOUT:g} s after the last one", file=sys.stderr)
+                print(
+                    f"[WARN] a reliable subscriber had not acknowledged every message "
+                    f"{PLAY_FLUSH_TIMEOUT:g} s after the last one",
+                    file=sys.stderr,
+                )
     print(f"Played {published} messages from '{bag}'", file=sys.stderr)
     return 0

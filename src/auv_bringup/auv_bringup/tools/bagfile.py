@@ -22,6 +22,7 @@ If the process dies *during* the ``pwrite`` (a window of microseconds) the tail
 can be torn; :func:`reindex` (``auv bag reindex DIR``) then scans the file,
 keeps every complete chunk, rewrites the bag and regenerates ``metadata.yaml``.
 """
+
 from __future__ import annotations
 
 import os
@@ -129,8 +130,10 @@ class CheckpointWriter(Writer):
         rosbag2 metadata version, 9 (Jazzy) or 8.
     """
 
-    STORAGE_PLUGINS = {StoragePlugin.SQLITE3: CheckpointSqlite3Writer,
-                       StoragePlugin.MCAP: CheckpointMcapWriter}
+    STORAGE_PLUGINS = {
+        StoragePlugin.SQLITE3: CheckpointSqlite3Writer,
+        StoragePlugin.MCAP: CheckpointMcapWriter,
+    }
 
     def __init__(self, path: Path | str, storage: str = "mcap", version: int = 9) -> None:
         if storage not in STORAGES:
@@ -153,16 +156,29 @@ class CheckpointWriter(Writer):
             "starting_time": {"nanoseconds_since_epoch": start},
             "message_count": count,
             "topics_with_message_count": [
-                {"topic_metadata": {"name": c.topic, "type": c.msgtype,
-                                    "serialization_format": c.ext.serialization_format,
-                                    "offered_qos_profiles": dump_qos(c.ext.offered_qos_profiles),
-                                    "type_description_hash": c.digest},
-                 "message_count": self.counts[c.id]}
-                for c in self.connections if isinstance(c.ext, ConnectionExtRosbag2)],
+                {
+                    "topic_metadata": {
+                        "name": c.topic,
+                        "type": c.msgtype,
+                        "serialization_format": c.ext.serialization_format,
+                        "offered_qos_profiles": dump_qos(c.ext.offered_qos_profiles),
+                        "type_description_hash": c.digest,
+                    },
+                    "message_count": self.counts[c.id],
+                }
+                for c in self.connections
+                if isinstance(c.ext, ConnectionExtRosbag2)
+            ],
             "compression_format": "",
             "compression_mode": "",
-            "files": [{"path": name, "starting_time": {"nanoseconds_since_epoch": start},
-                       "duration": {"nanoseconds": duration}, "message_count": count}],
+            "files": [
+                {
+                    "path": name,
+                    "starting_time": {"nanoseconds_since_epoch": start},
+                    "duration": {"nanoseconds": duration},
+                    "message_count": count,
+                }
+            ],
             "custom_data": self.custom_data or None,
             "ros_distro": "rosbags",
         }
@@ -200,17 +216,22 @@ def _records(data: bytes | memoryview, start: int, end: int):
         (size,) = struct.unpack_from("<Q", data, pos + 1)
         if pos + 9 + size > end:
             return
-        yield op, bytes(data[pos + 9: pos + 9 + size]), pos
+        yield op, bytes(data[pos + 9 : pos + 9 + size]), pos
         pos += 9 + size
 
 
 def _string(body: bytes, pos: int) -> tuple[str, int]:
     (n,) = struct.unpack_from("<I", body, pos)
-    return body[pos + 4: pos + 4 + n].decode(), pos + 4 + n
+    return body[pos + 4 : pos + 4 + n].decode(), pos + 4 + n
 
 
-def scan_mcap(path: Path) -> tuple[dict[int, tuple[str, str, str]], dict[int, tuple[str, int, str, bytes]],
-                                   list[tuple[int, int, bytes]]]:
+def scan_mcap(
+    path: Path,
+) -> tuple[
+    dict[int, tuple[str, str, str]],
+    dict[int, tuple[str, int, str, bytes]],
+    list[tuple[int, int, bytes]],
+]:
     """Everything recoverable from a (possibly truncated) rosbags-written MCAP file.
 
     Returns (schemas {id: (name, encoding, text)}, channels {id: (topic, schema id,
@@ -236,7 +257,7 @@ def scan_mcap(path: Path) -> tuple[dict[int, tuple[str, str, str]], dict[int, tu
             topic, p = _string(body, 4)
             enc, p = _string(body, p)
             (n,) = struct.unpack_from("<I", body, p)
-            channels[cid] = (topic, sid, enc, body[p + 4: p + 4 + n])
+            channels[cid] = (topic, sid, enc, body[p + 4 : p + 4 + n])
         elif op == 0x05:
             cid, _, log_time, _ = struct.unpack_from("<HIQQ", body, 0)
             messages.append((cid, log_time, body[22:]))
@@ -251,7 +272,7 @@ def scan_mcap(path: Path) -> tuple[dict[int, tuple[str, str, str]], dict[int, tu
             if p + 8 + csize > len(body):
                 break
             try:
-                raw = decompress(body[p + 8: p + 8 + csize], compression, size, crc)
+                raw = decompress(body[p + 8 : p + 8 + csize], compression, size, crc)
             except Exception:  # noqa: BLE001 - a torn chunk ends what is recoverable
                 break
             for iop, ibody, _ in _records(raw, 0, len(raw)):
@@ -301,9 +322,14 @@ def reindex(bag: Path | str) -> dict[str, int]:
                     digest = typestore.hash_rihs01(name)
                 except Exception:  # noqa: BLE001 - a type not in the Jazzy store
                     digest = ""
-            conns[cid] = writer.add_connection(topic, name, msgdef=text, rihs01=digest or "RIHS01_",
-                                               serialization_format=enc,
-                                               offered_qos_profiles=get_qos(md))
+            conns[cid] = writer.add_connection(
+                topic,
+                name,
+                msgdef=text,
+                rihs01=digest or "RIHS01_",
+                serialization_format=enc,
+                offered_qos_profiles=get_qos(md),
+            )
         for cid, stamp, payload in sorted(messages, key=lambda m: m[1]):
             if cid in conns:
                 writer.write(conns[cid], stamp, payload)
@@ -316,20 +342,34 @@ def reindex(bag: Path | str) -> dict[str, int]:
         # opening read-write rolls back a hot journal left by a killed writer
         conn = sqlite3.connect(src_file)
         conn.execute("PRAGMA integrity_check")
-        topics = conn.execute("SELECT id, name, type, serialization_format, offered_qos_profiles, "
-                              "type_description_hash FROM topics").fetchall()
-        defs = {r[0]: r[1] for r in conn.execute(
-            "SELECT topic_type, encoded_message_definition FROM message_definitions")}
+        topics = conn.execute(
+            "SELECT id, name, type, serialization_format, offered_qos_profiles, "
+            "type_description_hash FROM topics"
+        ).fetchall()
+        defs = {
+            r[0]: r[1]
+            for r in conn.execute(
+                "SELECT topic_type, encoded_message_definition FROM message_definitions"
+            )
+        }
         writer = Writer(tmp, version=9, storage_plugin=StoragePlugin.SQLITE3)
         writer.open()
         conns = {}
         for tid, name, typ, fmt, qos, digest in topics:
-            conns[tid] = (name, writer.add_connection(name, typ, msgdef=defs.get(typ, ""),
-                                                      rihs01=digest or "RIHS01_",
-                                                      serialization_format=fmt,
-                                                      offered_qos_profiles=parse_qos(qos)))
+            conns[tid] = (
+                name,
+                writer.add_connection(
+                    name,
+                    typ,
+                    msgdef=defs.get(typ, ""),
+                    rihs01=digest or "RIHS01_",
+                    serialization_format=fmt,
+                    offered_qos_profiles=parse_qos(qos),
+                ),
+            )
         for tid, stamp, payload in conn.execute(
-                "SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp"):
+            "SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp"
+        ):
             name, c = conns[tid]
             writer.write(c, stamp, payload)
             counts[name] += 1

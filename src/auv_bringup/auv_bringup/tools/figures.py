@@ -3,6 +3,7 @@
 Units on the plots: velocities in m/s, angles and rates in degrees, depths in m
 (positive down, axis drawn downwards). Inputs are SI (rad, rad/s).
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -20,10 +21,19 @@ def _pyplot():
     return plt
 
 
-def plot_paper_stack(t: Sequence[float], q: Sequence[float], theta: Sequence[float],
-                     w: Sequence[float], z: Sequence[float], z_ref: Sequence[float],
-                     delta: Sequence[float], path: str | Path, *, title: str | None = None,
-                     plane_limit: float | None = None) -> Path:
+def plot_paper_stack(
+    t: Sequence[float],
+    q: Sequence[float],
+    theta: Sequence[float],
+    w: Sequence[float],
+    z: Sequence[float],
+    z_ref: Sequence[float],
+    delta: Sequence[float],
+    path: str | Path,
+    *,
+    title: str | None = None,
+    plane_limit: float | None = None,
+) -> Path:
     """The paper's Figure 2/3 stack: w, q, θ, z with z_ref, δ against time.
 
     Parameters
@@ -49,7 +59,9 @@ def plot_paper_stack(t: Sequence[float], q: Sequence[float], theta: Sequence[flo
     axes[4].plot(t, np.degrees(np.asarray(delta, float)), color="C4")
     if plane_limit is not None:
         for sign in (-1, 1):
-            axes[4].axhline(sign * np.degrees(plane_limit), color="gray", linestyle=":", linewidth=1)
+            axes[4].axhline(
+                sign * np.degrees(plane_limit), color="gray", linestyle=":", linewidth=1
+            )
     axes[4].set_ylabel("plane δ [deg]")
     axes[4].set_xlabel("time [s]")
     for ax in axes:
@@ -60,8 +72,9 @@ def plot_paper_stack(t: Sequence[float], q: Sequence[float], theta: Sequence[flo
     return _save(fig, path)
 
 
-def plot_phase(t: Sequence[float], error: Sequence[float], path: str | Path, *,
-               title: str | None = None) -> Path:
+def plot_phase(
+    t: Sequence[float], error: Sequence[float], path: str | Path, *, title: str | None = None
+) -> Path:
     """Figure 4: the depth error e (m) against its rate de/dt (m/s), start and end marked."""
     plt = _pyplot()
     t, e = np.asarray(t, float), np.asarray(error, float)
@@ -85,16 +98,27 @@ def plot_phase(t: Sequence[float], error: Sequence[float], path: str | Path, *,
     return _save(fig, path)
 
 
-def plot_error(t: Sequence[float], error: Sequence[float], path: str | Path, *,
-               settle: float | None = None, title: str | None = None) -> Path:
+def plot_error(
+    t: Sequence[float],
+    error: Sequence[float],
+    path: str | Path,
+    *,
+    settle: float | None = None,
+    title: str | None = None,
+) -> Path:
     """Tracking error e = z − z_ref (m) against time; the settling window shaded if given."""
     plt = _pyplot()
     t, e = np.asarray(t, float), np.asarray(error, float)
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.plot(t, e, color="C3")
     if settle is not None and t.size:
-        ax.axvspan(t[0], min(t[0] + settle, t[-1]), color="gray", alpha=0.15,
-                   label=f"settling window ({settle:g} s, not in the metrics)")
+        ax.axvspan(
+            t[0],
+            min(t[0] + settle, t[-1]),
+            color="gray",
+            alpha=0.15,
+            label=f"settling window ({settle:g} s, not in the metrics)",
+        )
         ax.legend(loc="best", fontsize="small")
     ax.axhline(0, color="gray", linewidth=0.5)
     ax.set_xlabel("time [s]")

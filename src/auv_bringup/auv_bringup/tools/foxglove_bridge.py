@@ -15,6 +15,7 @@ announces that time to its clients (the protocol's ``time`` capability).
 The server binds 127.0.0.1 unless asked otherwise (``auv foxglove --expose``): the graph's
 topics reach no other machine by accident (docs/foxglove.md).
 """
+
 from __future__ import annotations
 
 import sys
@@ -33,8 +34,11 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 from auv_bringup.tools.bag import ensure_type
-from auv_bringup.tools.msgutil import (MessageTypeError, get_message_class,
-                                       matching_subscription_qos)
+from auv_bringup.tools.msgutil import (
+    MessageTypeError,
+    get_message_class,
+    matching_subscription_qos,
+)
 from auv_bringup.tools.rosutil import check_stop, tool_node
 
 TIME_BROADCAST_HZ = 30.0
@@ -136,8 +140,15 @@ class Bridge:
         With ``topics`` None, also hidden topics.
     """
 
-    def __init__(self, node: Node, typestore: Typestore, counts: SubscriberCount, *,
-                 topics: Iterable[str] | None, include_hidden: bool) -> None:
+    def __init__(
+        self,
+        node: Node,
+        typestore: Typestore,
+        counts: SubscriberCount,
+        *,
+        topics: Iterable[str] | None,
+        include_hidden: bool,
+    ) -> None:
         self.node = node
         self.typestore = typestore
         self.counts = counts
@@ -153,18 +164,23 @@ class Bridge:
         """Advertise a channel for each served topic with a publisher; close those left without."""
         names = dict(self.node.get_topic_names_and_types())
         for topic, types in names.items():
-            if (topic in self.channels or topic in self.skipped
-                    or not served(topic, self.selected, self.include_hidden)):
+            if (
+                topic in self.channels
+                or topic in self.skipped
+                or not served(topic, self.selected, self.include_hidden)
+            ):
                 continue
             if not self.node.get_publishers_info_by_topic(topic):
                 continue
             msgtype = types[0]
             try:
-                schema = Schema(name=msgtype, encoding="ros2msg",
-                                data=ros2msg_schema(self.typestore, msgtype))
+                schema = Schema(
+                    name=msgtype, encoding="ros2msg", data=ros2msg_schema(self.typestore, msgtype)
+                )
             except (MessageTypeError, ValueError, OSError, LookupError) as exc:
-                print(f"[WARN] not serving '{topic}' [{msgtype}]: {exc}", file=sys.stderr,
-                      flush=True)
+                print(
+                    f"[WARN] not serving '{topic}' [{msgtype}]: {exc}", file=sys.stderr, flush=True
+                )
                 self.skipped.add(topic)
                 continue
             self.channels[topic] = Channel(topic, message_encoding="cdr", schema=schema)
@@ -203,9 +219,13 @@ class Bridge:
             self.forwarded += 1
 
         self.subscriptions[topic] = self.node.create_subscription(
-            get_message_class(self.types[topic]), topic, forward, qos, raw=True)
-        print(f"Subscribed to '{topic}' ({qos.reliability.name.lower()})", file=sys.stderr,
-              flush=True)
+            get_message_class(self.types[topic]), topic, forward, qos, raw=True
+        )
+        print(
+            f"Subscribed to '{topic}' ({qos.reliability.name.lower()})",
+            file=sys.stderr,
+            flush=True,
+        )
 
     def _unsubscribe(self, topic: str) -> None:
         subscription = self.subscriptions.pop(topic, None)
@@ -214,8 +234,15 @@ class Bridge:
             print(f"Unsubscribed from '{topic}'", file=sys.stderr, flush=True)
 
 
-def serve(*, host: str, port: int, topics: list[str] | None, use_sim_time: bool,
-          include_hidden: bool, polling_interval: float) -> int:
+def serve(
+    *,
+    host: str,
+    port: int,
+    topics: list[str] | None,
+    use_sim_time: bool,
+    include_hidden: bool,
+    polling_interval: float,
+) -> int:
     """Run the bridge until a stop signal (``KeyboardInterrupt`` from :func:`check_stop`).
 
     Prints ``Foxglove bridge listening on ws://HOST:PORT`` on stdout once the server is up
@@ -223,13 +250,22 @@ def serve(*, host: str, port: int, topics: list[str] | None, use_sim_time: bool,
     """
     with tool_node("foxglove", use_sim_time=use_sim_time) as node:
         counts = SubscriberCount()
-        bridge = Bridge(node, get_typestore(Stores.ROS2_JAZZY), counts, topics=topics,
-                        include_hidden=include_hidden)
+        bridge = Bridge(
+            node,
+            get_typestore(Stores.ROS2_JAZZY),
+            counts,
+            topics=topics,
+            include_hidden=include_hidden,
+        )
         try:
             server = foxglove.start_server(
-                name="auv", host=host, port=port,
+                name="auv",
+                host=host,
+                port=port,
                 capabilities=[Capability.Time] if use_sim_time else [],
-                supported_encodings=["cdr"], server_listener=Listener(counts))
+                supported_encodings=["cdr"],
+                server_listener=Listener(counts),
+            )
         except RuntimeError as exc:
             print(f"auv foxglove: error: cannot serve on {host}:{port}: {exc}", file=sys.stderr)
             return 1
@@ -239,9 +275,11 @@ def serve(*, host: str, port: int, topics: list[str] | None, use_sim_time: bool,
             node.create_timer(RECONCILE_PERIOD, bridge.on_tick, clock=steady)
             if use_sim_time:
                 clock = node.get_clock()
-                node.create_timer(1.0 / TIME_BROADCAST_HZ,
-                                  lambda: server.broadcast_time(clock.now().nanoseconds),
-                                  clock=steady)
+                node.create_timer(
+                    1.0 / TIME_BROADCAST_HZ,
+                    lambda: server.broadcast_time(clock.now().nanoseconds),
+                    clock=steady,
+                )
             bridge.scan()
             mode = " (sim time)" if use_sim_time else ""
             print(f"Foxglove bridge listening on ws://{host}:{server.port}{mode}", flush=True)
@@ -256,6 +294,10 @@ def serve(*, host: str, port: int, topics: list[str] | None, use_sim_time: bool,
                 executor.shutdown(timeout_sec=0)
         finally:
             server.stop()
-            print(f"auv foxglove: forwarded {bridge.forwarded} messages on "
-                  f"{len(bridge.channels)} channels", file=sys.stderr, flush=True)
+            print(
+                f"auv foxglove: forwarded {bridge.forwarded} messages on "
+                f"{len(bridge.channels)} channels",
+                file=sys.stderr,
+                flush=True,
+            )
     return 0

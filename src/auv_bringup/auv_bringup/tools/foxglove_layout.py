@@ -19,6 +19,7 @@ Panels, top to bottom (left column) and right column:
   says "no data");
 * diagnostics: summary of ``/diagnostics`` and the autopilot's status in detail.
 """
+
 from __future__ import annotations
 
 import json
@@ -29,9 +30,14 @@ from typing import Any
 import foxglove.layouts as fl
 import yaml
 
-from auv_ros.contract import (AUTOPILOT_NODE, CAGE_ODOMETRY_TOPIC, DIAGNOSTICS_TOPIC,
-                                   ODOMETRY_TOPIC, PLANE_COMMAND_TOPIC)
 from auv_dynamics.model import load_vehicle
+from auv_ros.contract import (
+    AUTOPILOT_NODE,
+    CAGE_ODOMETRY_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    ODOMETRY_TOPIC,
+    PLANE_COMMAND_TOPIC,
+)
 
 CAPTURE_READY_TOPIC = f"/{AUTOPILOT_NODE}/capture_ready"
 """Capture go/no-go (std_msgs/msg/Bool assumed); not published yet."""
@@ -72,8 +78,9 @@ def settings_from_config(config_dir: Path) -> LayoutSettings:
     vehicle_file = Path(params.get("vehicle_file") or config_dir / "vehicle.yaml")
     vehicle = load_vehicle(vehicle_file)
     plane_limit = min(float(params.get("plane_limit", vehicle.plane_limit)), vehicle.plane_limit)
-    return LayoutSettings(plane_limit=plane_limit,
-                          depth_offset=float(params.get("depth_offset", 0.0)))
+    return LayoutSettings(
+        plane_limit=plane_limit, depth_offset=float(params.get("depth_offset", 0.0))
+    )
 
 
 def depth_error_script(depth_offset: float) -> str:
@@ -150,8 +157,12 @@ def _config(model: Any, title: str) -> dict[str, Any]:
 
 
 def _split(direction: str, first: Any, second: Any, percentage: float) -> dict[str, Any]:
-    return {"direction": direction, "first": first, "second": second,
-            "splitPercentage": percentage}
+    return {
+        "direction": direction,
+        "first": first,
+        "second": second,
+        "splitPercentage": percentage,
+    }
 
 
 def _column(items: list[tuple[str, float]]) -> Any:
@@ -164,58 +175,122 @@ def _column(items: list[tuple[str, float]]) -> Any:
 
 
 def _series(value: str, label: str, color: str, timestamp: str = "headerStamp") -> fl.PlotSeries:
-    return fl.PlotSeries(value=value, label=label, enabled=True, timestamp_method=timestamp,
-                         color=color)
+    return fl.PlotSeries(
+        value=value, label=label, enabled=True, timestamp_method=timestamp, color=color
+    )
 
 
 def build_layout(settings: LayoutSettings) -> dict[str, Any]:
     """The layout (a JSON-ready dict) for ``settings``; the module docstring lists its panels."""
     limit = settings.plane_limit
-    plot = {"show_legend": True, "legend_display": "floating", "show_plot_values_in_legend": True,
-            "is_synced": True, "x_axis_val": "timestamp"}
+    plot = {
+        "show_legend": True,
+        "legend_display": "floating",
+        "show_plot_values_in_legend": True,
+        "is_synced": True,
+        "x_axis_val": "timestamp",
+    }
     depth = "pose.pose.position.z"
     # Float64 has no header: the plane series use the receive time
-    plane = [_series(f"{PLANE_LIMITS_TOPIC}.delta_rad", "plane command δ (rad)", "#2e7d32",
-                     "receiveTime"),
-             _series(f"{PLANE_LIMITS_TOPIC}.upper_rad", f"+limit {limit:g} rad", "#c62828",
-                     "receiveTime"),
-             _series(f"{PLANE_LIMITS_TOPIC}.lower_rad", f"−limit {limit:g} rad", "#c62828",
-                     "receiveTime")]
-    capture = [fl.IndicatorRule(operator="=", raw_value="true", color=GO, label="capture: GO"),
-               fl.IndicatorRule(operator="=", raw_value="false", color=NO_GO,
-                                label="capture: NO-GO")]
+    plane = [
+        _series(
+            f"{PLANE_LIMITS_TOPIC}.delta_rad", "plane command δ (rad)", "#2e7d32", "receiveTime"
+        ),
+        _series(
+            f"{PLANE_LIMITS_TOPIC}.upper_rad", f"+limit {limit:g} rad", "#c62828", "receiveTime"
+        ),
+        _series(
+            f"{PLANE_LIMITS_TOPIC}.lower_rad", f"−limit {limit:g} rad", "#c62828", "receiveTime"
+        ),
+    ]
+    capture = [
+        fl.IndicatorRule(operator="=", raw_value="true", color=GO, label="capture: GO"),
+        fl.IndicatorRule(operator="=", raw_value="false", color=NO_GO, label="capture: NO-GO"),
+    ]
     panels = {
-        "Plot!depth": _config(fl.PlotConfig(
-            paths=[_series(f"{ODOMETRY_TOPIC}.{depth}", "vehicle depth (m, down +)", "#1565c0"),
-                   _series(f"{CAGE_ODOMETRY_TOPIC}.{depth}", "cage depth (m, down +)", "#ef6c00")],
-            y_axis_label="depth (m, down +)", **plot), "Depth: vehicle and cage"),
-        "Plot!deptherror": _config(fl.PlotConfig(
-            paths=[_series(f"{DEPTH_ERROR_TOPIC}.error_m", "vehicle − (cage + offset) (m)",
-                           "#6a1b9a")],
-            y_axis_label="depth error (m)", **plot), "Depth error"),
-        "Plot!plane": _config(fl.PlotConfig(
-            paths=plane, min_y_value=-AXIS_MARGIN * limit, max_y_value=AXIS_MARGIN * limit,
-            y_axis_label="plane angle (rad)", **plot), "Plane angle and its limits"),
-        "Indicator!capture": _config(fl.IndicatorConfig(
-            path=f"{CAPTURE_READY_TOPIC}.data", style="background", rules=capture,
-            fallback_color=NO_DATA,
-            fallback_label=f"capture: no data ({CAPTURE_READY_TOPIC} not published)"),
-            "Capture go/no-go"),
-        "Gauge!plane": _config(fl.GaugeConfig(
-            path=f"{PLANE_COMMAND_TOPIC}.data", min_value=-limit, max_value=limit,
-            color_map="red-yellow-green", color_mode="colormap", reverse=False),
-            "Plane angle (rad)"),
-        "DiagnosticSummary!all": _config(fl.DiagnosticsSummaryConfig(
-            topic_to_render=DIAGNOSTICS_TOPIC, sort_by_level=True, min_level=0), "Diagnostics"),
-        "DiagnosticStatusPanel!autopilot": _config(fl.DiagnosticsDetailConfig(
-            topic_to_render=DIAGNOSTICS_TOPIC, selected_hardware_id="auv",
-            selected_name=AUTOPILOT_NODE, numeric_precision=4), f"{AUTOPILOT_NODE} status"),
+        "Plot!depth": _config(
+            fl.PlotConfig(
+                paths=[
+                    _series(f"{ODOMETRY_TOPIC}.{depth}", "vehicle depth (m, down +)", "#1565c0"),
+                    _series(f"{CAGE_ODOMETRY_TOPIC}.{depth}", "cage depth (m, down +)", "#ef6c00"),
+                ],
+                y_axis_label="depth (m, down +)",
+                **plot,
+            ),
+            "Depth: vehicle and cage",
+        ),
+        "Plot!deptherror": _config(
+            fl.PlotConfig(
+                paths=[
+                    _series(
+                        f"{DEPTH_ERROR_TOPIC}.error_m", "vehicle − (cage + offset) (m)", "#6a1b9a"
+                    )
+                ],
+                y_axis_label="depth error (m)",
+                **plot,
+            ),
+            "Depth error",
+        ),
+        "Plot!plane": _config(
+            fl.PlotConfig(
+                paths=plane,
+                min_y_value=-AXIS_MARGIN * limit,
+                max_y_value=AXIS_MARGIN * limit,
+                y_axis_label="plane angle (rad)",
+                **plot,
+            ),
+            "Plane angle and its limits",
+        ),
+        "Indicator!capture": _config(
+            fl.IndicatorConfig(
+                path=f"{CAPTURE_READY_TOPIC}.data",
+                style="background",
+                rules=capture,
+                fallback_color=NO_DATA,
+                fallback_label=f"capture: no data ({CAPTURE_READY_TOPIC} not published)",
+            ),
+            "Capture go/no-go",
+        ),
+        "Gauge!plane": _config(
+            fl.GaugeConfig(
+                path=f"{PLANE_COMMAND_TOPIC}.data",
+                min_value=-limit,
+                max_value=limit,
+                color_map="red-yellow-green",
+                color_mode="colormap",
+                reverse=False,
+            ),
+            "Plane angle (rad)",
+        ),
+        "DiagnosticSummary!all": _config(
+            fl.DiagnosticsSummaryConfig(
+                topic_to_render=DIAGNOSTICS_TOPIC, sort_by_level=True, min_level=0
+            ),
+            "Diagnostics",
+        ),
+        "DiagnosticStatusPanel!autopilot": _config(
+            fl.DiagnosticsDetailConfig(
+                topic_to_render=DIAGNOSTICS_TOPIC,
+                selected_hardware_id="auv",
+                selected_name=AUTOPILOT_NODE,
+                numeric_precision=4,
+            ),
+            f"{AUTOPILOT_NODE} status",
+        ),
     }
     left = _column([("Plot!depth", 2.0), ("Plot!deptherror", 1.0), ("Plot!plane", 1.5)])
-    right = _column([("Indicator!capture", 0.6), ("Gauge!plane", 1.2),
-                     ("DiagnosticSummary!all", 1.5), ("DiagnosticStatusPanel!autopilot", 1.5)])
-    scripts = {"depth_error": depth_error_script(settings.depth_offset),
-               "plane_limits": plane_limits_script(limit)}
+    right = _column(
+        [
+            ("Indicator!capture", 0.6),
+            ("Gauge!plane", 1.2),
+            ("DiagnosticSummary!all", 1.5),
+            ("DiagnosticStatusPanel!autopilot", 1.5),
+        ]
+    )
+    scripts = {
+        "depth_error": depth_error_script(settings.depth_offset),
+        "plane_limits": plane_limits_script(limit),
+    }
     return {
         "configById": panels,
         "globalVariables": {},

@@ -8,6 +8,7 @@ printed as integers (ros2 prints them as characters), and tuples are lists.
 
 No rclpy import at module level: message packages are imported on demand.
 """
+
 from __future__ import annotations
 
 import array
@@ -17,7 +18,14 @@ from typing import Any
 
 import yaml
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
 
 DEFAULT_TRUNCATE_LENGTH = 128
 
@@ -48,13 +56,17 @@ def get_message_class(type_string: str) -> type:
     try:
         module = importlib.import_module(f"{package}.{kind}")
     except ImportError as exc:
-        raise MessageTypeError(f"message type '{package}/{kind}/{name}' cannot be imported: "
-                               f"no Python module '{package}.{kind}' ({exc})") from exc
+        raise MessageTypeError(
+            f"message type '{package}/{kind}/{name}' cannot be imported: "
+            f"no Python module '{package}.{kind}' ({exc})"
+        ) from exc
     try:
         return getattr(module, name)
     except AttributeError:
-        raise MessageTypeError(f"message type '{package}/{kind}/{name}' cannot be imported: "
-                               f"module '{package}.{kind}' has no type {name!r}") from None
+        raise MessageTypeError(
+            f"message type '{package}/{kind}/{name}' cannot be imported: "
+            f"module '{package}.{kind}' has no type {name!r}"
+        ) from None
 
 
 def type_string_of(msg_class: type) -> str:
@@ -81,8 +93,10 @@ def to_plain(value: Any, truncate_length: int | None = None) -> Any:
     ``array.array`` and numpy arrays become lists of Python numbers.
     """
     if is_message(value):
-        return {name: to_plain(getattr(value, name), truncate_length)
-                for name in value.get_fields_and_field_types()}
+        return {
+            name: to_plain(getattr(value, name), truncate_length)
+            for name in value.get_fields_and_field_types()
+        }
     if isinstance(value, (bytes, bytearray)):
         if len(value) == 1:
             return value[0]
@@ -113,8 +127,9 @@ def to_yaml(value: Any, truncate_length: int | None = DEFAULT_TRUNCATE_LENGTH) -
     plain = to_plain(value, truncate_length)
     if not isinstance(plain, (dict, list)):
         return _scalar_text(plain) + "\n"
-    return yaml.dump(plain, allow_unicode=True, width=sys.maxsize, default_flow_style=False,
-                     sort_keys=False)
+    return yaml.dump(
+        plain, allow_unicode=True, width=sys.maxsize, default_flow_style=False, sort_keys=False
+    )
 
 
 def _scalar_text(value: Any) -> str:
@@ -156,8 +171,10 @@ def get_field(msg: Any, path: str) -> Any:
         if is_message(value):
             if part not in value.get_fields_and_field_types():
                 fields = ", ".join(value.get_fields_and_field_types())
-                raise ValueError(f"invalid field '{path}': {type(value).__name__} has no field "
-                                 f"{part!r} (fields: {fields})")
+                raise ValueError(
+                    f"invalid field '{path}': {type(value).__name__} has no field "
+                    f"{part!r} (fields: {fields})"
+                )
             value = getattr(value, part)
         elif part.lstrip("-").isdigit() and hasattr(value, "__getitem__"):
             try:
@@ -165,7 +182,9 @@ def get_field(msg: Any, path: str) -> Any:
             except IndexError:
                 raise ValueError(f"invalid field '{path}': index {part} out of range") from None
         else:
-            raise ValueError(f"invalid field '{path}': {part!r} is not a field of a primitive value")
+            raise ValueError(
+                f"invalid field '{path}': {part!r} is not a field of a primitive value"
+            )
     return value
 
 
@@ -185,6 +204,7 @@ def walk_fields(msg_class: type, prefix: str = "") -> list[tuple[str, str]]:
 # ---------------------------------------------------------------- QoS -----
 def qos_to_rosbags(profile: Any) -> Any:
     """An rclpy ``QoSProfile`` (e.g. a publisher's from discovery) as a ``rosbags.interfaces.Qos``."""
+
     def duration(d: Any) -> Any:
         ns = int(d.nanoseconds)
         if ns >= 2**63 - 1 or ns < 0:  # rmw "infinite"
@@ -195,13 +215,17 @@ def qos_to_rosbags(profile: Any) -> Any:
         name = policy.name.upper()
         return cls[name] if name in cls.__members__ else cls.UNKNOWN
 
-    return Qos(history=enum(QosHistory, profile.history), depth=int(profile.depth),
-               reliability=enum(QosReliability, profile.reliability),
-               durability=enum(QosDurability, profile.durability),
-               deadline=duration(profile.deadline), lifespan=duration(profile.lifespan),
-               liveliness=enum(QosLiveliness, profile.liveliness),
-               liveliness_lease_duration=duration(profile.liveliness_lease_duration),
-               avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+    return Qos(
+        history=enum(QosHistory, profile.history),
+        depth=int(profile.depth),
+        reliability=enum(QosReliability, profile.reliability),
+        durability=enum(QosDurability, profile.durability),
+        deadline=duration(profile.deadline),
+        lifespan=duration(profile.lifespan),
+        liveliness=enum(QosLiveliness, profile.liveliness),
+        liveliness_lease_duration=duration(profile.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+    )
 
 
 def matching_subscription_qos(publisher_profiles: list[Any], depth: int = 10) -> Any:
@@ -211,9 +235,14 @@ def matching_subscription_qos(publisher_profiles: list[Any], depth: int = 10) ->
     best-effort writer); transient-local only if every publisher is.
     """
     reliable = bool(publisher_profiles) and all(
-        p.reliability == ReliabilityPolicy.RELIABLE for p in publisher_profiles)
+        p.reliability == ReliabilityPolicy.RELIABLE for p in publisher_profiles
+    )
     transient = bool(publisher_profiles) and all(
-        p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publisher_profiles)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+        p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publisher_profiles
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
+    )

@@ -7,6 +7,7 @@ send an integer, which rclpy rejects for a double parameter). ``dump`` prints th
 node's parameters as a ROS parameter file (``ros2 param dump``'s layout), which
 ``--ros-args --params-file`` accepts.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,57 +24,101 @@ from auv_bringup.tools.rosutil import run_stoppable, sleep, spin_until, tool_nod
 HELP = "Inspect and change node parameters: list, get, set, describe, dump (like 'ros2 param')."
 
 _LABELS = {  # ParameterType value → ros2 param get label
-    1: "Boolean value is:", 2: "Integer value is:", 3: "Double value is:", 4: "String value is:",
-    5: "Byte values are:", 6: "Boolean values are:", 7: "Integer values are:",
-    8: "Double values are:", 9: "String values are:",
+    1: "Boolean value is:",
+    2: "Integer value is:",
+    3: "Double value is:",
+    4: "String value is:",
+    5: "Byte values are:",
+    6: "Boolean values are:",
+    7: "Integer values are:",
+    8: "Double values are:",
+    9: "String values are:",
 }
-_TYPE_NAMES = {0: "not set", 1: "boolean", 2: "integer", 3: "double", 4: "string", 5: "byte array",
-               6: "boolean array", 7: "integer array", 8: "double array", 9: "string array"}
+_TYPE_NAMES = {
+    0: "not set",
+    1: "boolean",
+    2: "integer",
+    3: "double",
+    4: "string",
+    5: "byte array",
+    6: "boolean array",
+    7: "integer array",
+    8: "double array",
+    9: "string array",
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Sub-verbs ``list``, ``get``, ``set``, ``describe``, ``dump``."""
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
-    p = verbs.add_parser("list", help="Output a list of the parameters of a node (or of all nodes)")
-    p.add_argument("node_name", nargs="?", default=None, help="e.g. /depth_autopilot or depth_autopilot")
-    p.add_argument("--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)")
+    p = verbs.add_parser(
+        "list", help="Output a list of the parameters of a node (or of all nodes)"
+    )
+    p.add_argument(
+        "node_name", nargs="?", default=None, help="e.g. /depth_autopilot or depth_autopilot"
+    )
+    p.add_argument(
+        "--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)"
+    )
     p = verbs.add_parser("get", help="Get a parameter")
     p.add_argument("node_name")
     p.add_argument("parameter_name")
-    p.add_argument("--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)")
+    p.add_argument(
+        "--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)"
+    )
     p = verbs.add_parser("set", help="Set a parameter (VALUE is parsed as YAML)")
     p.add_argument("node_name")
     p.add_argument("parameter_name")
     p.add_argument("value")
-    p.add_argument("--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)")
+    p.add_argument(
+        "--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)"
+    )
     p = verbs.add_parser("describe", help="Show the descriptor of a parameter")
     p.add_argument("node_name")
     p.add_argument("parameter_name")
-    p.add_argument("--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)")
-    p = verbs.add_parser("dump", help="Output the parameters of a node as a ROS parameter file (YAML), "
-                         "loadable with --ros-args --params-file")
+    p.add_argument(
+        "--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)"
+    )
+    p = verbs.add_parser(
+        "dump",
+        help="Output the parameters of a node as a ROS parameter file (YAML), "
+        "loadable with --ros-args --params-file",
+    )
     p.add_argument("node_name")
-    p.add_argument("-o", "--output", default=None, metavar="FILE",
-                   help="Write the parameter file to FILE instead of stdout")
-    p.add_argument("--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)")
+    p.add_argument(
+        "-o",
+        "--output",
+        default=None,
+        metavar="FILE",
+        help="Write the parameter file to FILE instead of stdout",
+    )
+    p.add_argument(
+        "--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     """Dispatch to the verb; SIGINT / SIGTERM end it with exit 0 (like Ctrl-C for ros2)."""
-    return run_stoppable({"list": _list, "get": _get, "set": _set, "describe": _describe,
-                          "dump": _dump}[args.verb], args)
+    return run_stoppable(
+        {"list": _list, "get": _get, "set": _set, "describe": _describe, "dump": _dump}[args.verb],
+        args,
+    )
 
 
 class ServiceError(RuntimeError):
     """The node's parameter service is not there or did not answer."""
 
 
-def _call(node: Any, srv_type: Any, node_name: str, service: str, request: Any, timeout: float) -> Any:
+def _call(
+    node: Any, srv_type: Any, node_name: str, service: str, request: Any, timeout: float
+) -> Any:
     client = node.create_client(srv_type, f"{node_name}/{service}")
     try:
         if not wait_for_service(client, timeout):
-            raise ServiceError(f"node '{node_name}' not found (no '{node_name}/{service}' service "
-                               f"after {timeout:g} s)")
+            raise ServiceError(
+                f"node '{node_name}' not found (no '{node_name}/{service}' service "
+                f"after {timeout:g} s)"
+            )
         future = client.call_async(request)
         spin_until(node, future.done, timeout=max(timeout, 2.0))
         if not future.done() or future.result() is None:
@@ -86,11 +131,17 @@ def _call(node: Any, srv_type: Any, node_name: str, service: str, request: Any, 
 def value_of(pv: Any) -> Any:
     """The Python value of an ``rcl_interfaces/msg/ParameterValue``."""
     t = pv.type
-    return {1: lambda: pv.bool_value, 2: lambda: pv.integer_value, 3: lambda: pv.double_value,
-            4: lambda: pv.string_value, 5: lambda: [b[0] if isinstance(b, bytes) else b for b in pv.byte_array_value],
-            6: lambda: list(pv.bool_array_value), 7: lambda: list(pv.integer_array_value),
-            8: lambda: list(pv.double_array_value), 9: lambda: list(pv.string_array_value)}.get(
-                t, lambda: None)()
+    return {
+        1: lambda: pv.bool_value,
+        2: lambda: pv.integer_value,
+        3: lambda: pv.double_value,
+        4: lambda: pv.string_value,
+        5: lambda: [b[0] if isinstance(b, bytes) else b for b in pv.byte_array_value],
+        6: lambda: list(pv.bool_array_value),
+        7: lambda: list(pv.integer_array_value),
+        8: lambda: list(pv.double_array_value),
+        9: lambda: list(pv.string_array_value),
+    }.get(t, lambda: None)()
 
 
 def parameter_value(text: str, current_type: int | None = None) -> Any:
@@ -114,16 +165,29 @@ def parameter_value(text: str, current_type: int | None = None) -> Any:
         pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, value
     elif isinstance(value, list) and value and all(isinstance(v, bool) for v in value):
         pv.type, pv.bool_array_value = ParameterType.PARAMETER_BOOL_ARRAY, value
-    elif isinstance(value, list) and value and all(isinstance(v, int) and not isinstance(v, bool)
-                                                   for v in value) and not wants_double_array:
+    elif (
+        isinstance(value, list)
+        and value
+        and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+        and not wants_double_array
+    ):
         pv.type, pv.integer_array_value = ParameterType.PARAMETER_INTEGER_ARRAY, value
-    elif isinstance(value, list) and value and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                   for v in value):
-        pv.type, pv.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, [float(v) for v in value]
+    elif (
+        isinstance(value, list)
+        and value
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    ):
+        pv.type, pv.double_array_value = (
+            ParameterType.PARAMETER_DOUBLE_ARRAY,
+            [float(v) for v in value],
+        )
     elif isinstance(value, list) and all(isinstance(v, str) for v in value):
         pv.type, pv.string_array_value = ParameterType.PARAMETER_STRING_ARRAY, value
     else:
-        pv.type, pv.string_value = ParameterType.PARAMETER_STRING, text if not isinstance(value, str) else value
+        pv.type, pv.string_value = (
+            ParameterType.PARAMETER_STRING,
+            text if not isinstance(value, str) else value,
+        )
     return pv
 
 
@@ -140,7 +204,9 @@ def _fail(verb: str, text: str) -> int:
 def _list_names(node: Any, node_name: str, timeout: float) -> list[str]:
     req = ListParameters.Request()
     req.depth = ListParameters.Request.DEPTH_RECURSIVE
-    return sorted(_call(node, ListParameters, node_name, "list_parameters", req, timeout).result.names)
+    return sorted(
+        _call(node, ListParameters, node_name, "list_parameters", req, timeout).result.names
+    )
 
 
 def _list(args: argparse.Namespace) -> int:
@@ -151,10 +217,12 @@ def _list(args: argparse.Namespace) -> int:
                     print(f"  {name}")
                 return 0
             sleep(1.0)  # discovery
-            for name, ns in sorted(node.get_node_names_and_namespaces(), key=lambda x: (x[1], x[0])):
+            for name, ns in sorted(
+                node.get_node_names_and_namespaces(), key=lambda x: (x[1], x[0])
+            ):
                 if name.startswith("_"):
                     continue
-                full = (ns.rstrip("/") + "/" + name)
+                full = ns.rstrip("/") + "/" + name
                 try:
                     names = _list_names(node, full, args.timeout)
                 except ServiceError:
@@ -178,8 +246,11 @@ def _declared(node: Any, node_name: str, name: str, timeout: float) -> bool:
 
 
 def _no_parameter(verb: str, node_name: str, name: str) -> int:
-    return _fail(verb, f"node '{node_name}' has no parameter '{name}' "
-                 f"(list them with: auv param list {node_name})")
+    return _fail(
+        verb,
+        f"node '{node_name}' has no parameter '{name}' "
+        f"(list them with: auv param list {node_name})",
+    )
 
 
 def _get(args: argparse.Namespace) -> int:
@@ -188,7 +259,9 @@ def _get(args: argparse.Namespace) -> int:
         try:
             values = _get_values(node, node_name, [args.parameter_name], args.timeout)
             # an empty answer: not declared, or (rclpy) declared without a value
-            declared = bool(values) or _declared(node, node_name, args.parameter_name, args.timeout)
+            declared = bool(values) or _declared(
+                node, node_name, args.parameter_name, args.timeout
+            )
         except ServiceError as exc:
             return _fail("get", str(exc))
     if not declared:
@@ -215,8 +288,13 @@ def _set(args: argparse.Namespace) -> int:
             if not current and not _declared(node, node_name, args.parameter_name, args.timeout):
                 return _no_parameter("set", node_name, args.parameter_name)
             current_type = current[0].type if current else None
-            req = SetParameters.Request(parameters=[Parameter(
-                name=args.parameter_name, value=parameter_value(args.value, current_type))])
+            req = SetParameters.Request(
+                parameters=[
+                    Parameter(
+                        name=args.parameter_name, value=parameter_value(args.value, current_type)
+                    )
+                ]
+            )
             result = _call(node, SetParameters, node_name, "set_parameters", req, args.timeout)
         except ServiceError as exc:
             return _fail("set", str(exc))
@@ -235,7 +313,9 @@ def _describe(args: argparse.Namespace) -> int:
     with tool_node("param") as node:
         try:
             req = DescribeParameters.Request(names=[args.parameter_name])
-            result = _call(node, DescribeParameters, node_name, "describe_parameters", req, args.timeout)
+            result = _call(
+                node, DescribeParameters, node_name, "describe_parameters", req, args.timeout
+            )
         except ServiceError as exc:
             return _fail("describe", str(exc))
     if not result.descriptors:
@@ -293,11 +373,15 @@ def parameter_file_text(node_name: str, parameters: dict[str, Any]) -> str:
         for i, part in enumerate(parents):
             level = level.setdefault(part, {})
             if not isinstance(level, dict):
-                raise ValueError(f"parameters '{'.'.join(parents[:i + 1])}' and '{name}' cannot both "
-                                 f"be written to a parameter file")
+                raise ValueError(
+                    f"parameters '{'.'.join(parents[: i + 1])}' and '{name}' cannot both "
+                    f"be written to a parameter file"
+                )
         if isinstance(level.get(leaf), dict):
-            raise ValueError(f"parameter '{name}' and the parameters under '{name}.' cannot both "
-                             f"be written to a parameter file")
+            raise ValueError(
+                f"parameter '{name}' and the parameters under '{name}.' cannot both "
+                f"be written to a parameter file"
+            )
         level[leaf] = parameters[name]
     return yaml.dump({node_name: {"ros__parameters": tree}}, default_flow_style=False)
 
@@ -315,15 +399,20 @@ def _dump(args: argparse.Namespace) -> int:
             values = _get_values(node, node_name, names, args.timeout) if names else []
             if len(values) != len(names):
                 # rclpy answers nothing at all if one of them has no value: ask one by one
-                values = [(_get_values(node, node_name, [name], args.timeout) or [None])[0]
-                          for name in names]
+                values = [
+                    (_get_values(node, node_name, [name], args.timeout) or [None])[0]
+                    for name in names
+                ]
         except ServiceError as exc:
             return _fail("dump", str(exc))
     parameters: dict[str, Any] = {}
     for name, pv in zip(names, values):
         if pv is None or pv.type == 0:
-            print(f"auv param dump: [WARN] parameter '{name}' of '{node_name}' has no value; "
-                  f"left out of the file", file=sys.stderr)
+            print(
+                f"auv param dump: [WARN] parameter '{name}' of '{node_name}' has no value; "
+                f"left out of the file",
+                file=sys.stderr,
+            )
             continue
         parameters[name] = value_of(pv)
     try:
@@ -337,5 +426,7 @@ def _dump(args: argparse.Namespace) -> int:
         Path(args.output).write_text(text)
     except OSError as exc:
         return _fail("dump", f"cannot write '{args.output}': {exc}")
-    print(f"Wrote {len(parameters)} parameters of '{node_name}' to '{args.output}'", file=sys.stderr)
+    print(
+        f"Wrote {len(parameters)} parameters of '{node_name}' to '{args.output}'", file=sys.stderr
+    )
     return 0

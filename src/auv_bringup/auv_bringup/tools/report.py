@@ -22,6 +22,7 @@ A stamp seen again (the lockstep plant re-sends an unanswered step) counts once.
 Writes ``paper_stack.png`` (Figure 2/3), ``phase.png`` (Figure 4),
 ``tracking_error.png`` and ``summary.json``; prints a table.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,13 +54,27 @@ odometry steps (the first and last steps of a recording may lack their counterpa
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``auv report SOURCE -o DIR [--settle S] [--plane-limit RAD] [--depth-offset M]``."""
     parser.add_argument("source", help="bag directory or CSV file of 'auv sim'")
-    parser.add_argument("-o", "--output", required=True, help="directory for the PNGs and summary.json")
-    parser.add_argument("--settle", type=float, default=30.0,
-                        help="settling window left out of the depth-error metrics, s (default: %(default)s)")
-    parser.add_argument("--plane-limit", type=float, default=0.4,
-                        help="plane angle limit for the saturation fraction, rad (default: %(default)s)")
-    parser.add_argument("--depth-offset", type=float, default=0.0,
-                        help="reference depth = cage depth + this offset, m (bags only; default: %(default)s)")
+    parser.add_argument(
+        "-o", "--output", required=True, help="directory for the PNGs and summary.json"
+    )
+    parser.add_argument(
+        "--settle",
+        type=float,
+        default=30.0,
+        help="settling window left out of the depth-error metrics, s (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--plane-limit",
+        type=float,
+        default=0.4,
+        help="plane angle limit for the saturation fraction, rad (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--depth-offset",
+        type=float,
+        default=0.0,
+        help="reference depth = cage depth + this offset, m (bags only; default: %(default)s)",
+    )
 
 
 def load_csv(path: str | Path) -> dict[str, Any]:
@@ -67,7 +82,9 @@ def load_csv(path: str | Path) -> dict[str, Any]:
     data = np.genfromtxt(path, delimiter=",", names=True)
     missing = [c for c in CSV_COLUMNS if c not in (data.dtype.names or ())]
     if missing:
-        raise ValueError(f"{path}: CSV lacks the columns {missing} (needs {','.join(CSV_COLUMNS)})")
+        raise ValueError(
+            f"{path}: CSV lacks the columns {missing} (needs {','.join(CSV_COLUMNS)})"
+        )
     run = {c: np.atleast_1d(np.asarray(data[c], float)) for c in CSV_COLUMNS}
     run["topics"] = None
     return run
@@ -97,8 +114,15 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
             if conn.topic == ODOMETRY:
                 hs = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 o = msg.pose.pose.orientation
-                odom.append((hs, msg.twist.twist.angular.y, 2.0 * math.atan2(o.y, o.w),
-                             msg.twist.twist.linear.z, msg.pose.pose.position.z))
+                odom.append(
+                    (
+                        hs,
+                        msg.twist.twist.angular.y,
+                        2.0 * math.atan2(o.y, o.w),
+                        msg.twist.twist.linear.z,
+                        msg.pose.pose.position.z,
+                    )
+                )
                 commands_before.append(len(commands))
             elif conn.topic == CAGE:
                 hs = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
@@ -123,29 +147,48 @@ def load_bag(path: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
         c_t = (cage_ns[keep] - t0) * 1e-9
         z_ref = np.interp(t, c_t, np.array([c[1] for c in cage], dtype=float)[keep]) + depth_offset
     else:
-        print(f"auv report: warning: no {CAGE} in the bag; depth error not computed", file=sys.stderr)
+        print(
+            f"auv report: warning: no {CAGE} in the bag; depth error not computed", file=sys.stderr
+        )
         z_ref = np.full(t.shape, np.nan)
     has_clock = bool(topics.get(CLOCK))
     lockstep = has_clock and abs(len(commands) - len(order)) <= LOCKSTEP_COUNT_SLACK
     if commands and has_clock and not lockstep:
-        print(f"auv report: warning: {path}: {CLOCK} is recorded but {PLANE} holds {len(commands)} messages "
-              f"for {len(order)} {ODOMETRY} steps (not one per step: lost messages, or not a lockstep "
-              "run); δ paired in receive order", file=sys.stderr)
+        print(
+            f"auv report: warning: {path}: {CLOCK} is recorded but {PLANE} holds {len(commands)} messages "
+            f"for {len(order)} {ODOMETRY} steps (not one per step: lost messages, or not a lockstep "
+            "run); δ paired in receive order",
+            file=sys.stderr,
+        )
     if commands:
-        delta, alignment = plane_at_odometry(np.asarray(commands_before, dtype=np.int64)[order],
-                                             np.asarray(commands, dtype=float), lockstep=lockstep)
+        delta, alignment = plane_at_odometry(
+            np.asarray(commands_before, dtype=np.int64)[order],
+            np.asarray(commands, dtype=float),
+            lockstep=lockstep,
+        )
     else:
         print(f"auv report: warning: no {PLANE} in the bag", file=sys.stderr)
         delta, alignment = np.full(t.shape, np.nan), {"method": "none"}
-    return {"t": t, "q": o[:, 0], "theta": o[:, 1], "w": o[:, 2], "z": o[:, 3],
-            "z_ref": z_ref, "delta": delta,
-            "topics": {name: (np.asarray(s, dtype=np.int64) - rx0) * 1e-9 for name, s in topics.items()},
-            "header_stamps": {ODOMETRY: t, CAGE: c_t if cage else np.zeros(0)}, "repeated_stamps": repeated,
-            "plane_alignment": alignment}
+    return {
+        "t": t,
+        "q": o[:, 0],
+        "theta": o[:, 1],
+        "w": o[:, 2],
+        "z": o[:, 3],
+        "z_ref": z_ref,
+        "delta": delta,
+        "topics": {
+            name: (np.asarray(s, dtype=np.int64) - rx0) * 1e-9 for name, s in topics.items()
+        },
+        "header_stamps": {ODOMETRY: t, CAGE: c_t if cage else np.zeros(0)},
+        "repeated_stamps": repeated,
+        "plane_alignment": alignment,
+    }
 
 
-def plane_at_odometry(commands_before: np.ndarray, commands: np.ndarray, *,
-                      lockstep: bool) -> tuple[np.ndarray, dict[str, Any]]:
+def plane_at_odometry(
+    commands_before: np.ndarray, commands: np.ndarray, *, lockstep: bool
+) -> tuple[np.ndarray, dict[str, Any]]:
     """δ held at each odometry sample (rad; NaN where no command is known).
 
     Parameters
@@ -207,14 +250,27 @@ def load_run(source: str | Path, depth_offset: float = 0.0) -> dict[str, Any]:
     raise ValueError(f"{source}: no such bag directory or CSV file")
 
 
-def make_report(source: str | Path, out: str | Path, *, settle: float = 30.0,
-                plane_limit: float = 0.4, depth_offset: float = 0.0) -> dict[str, Any]:
+def make_report(
+    source: str | Path,
+    out: str | Path,
+    *,
+    settle: float = 30.0,
+    plane_limit: float = 0.4,
+    depth_offset: float = 0.0,
+) -> dict[str, Any]:
     """Write the figures and summary.json of a run into ``out``; return the summary."""
     run = load_run(source, depth_offset)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    summary = run_summary(run["t"], run["z"], run["z_ref"], run["delta"], settle=settle,
-                          plane_limit=plane_limit, topics=run["topics"])
+    summary = run_summary(
+        run["t"],
+        run["z"],
+        run["z_ref"],
+        run["delta"],
+        settle=settle,
+        plane_limit=plane_limit,
+        topics=run["topics"],
+    )
     summary = {"source": str(source), "depth_offset_m": depth_offset, **summary}
     for topic, stamps in (run.get("header_stamps") or {}).items():
         if topic in summary.get("topics", {}) and len(stamps) >= 2:
@@ -229,18 +285,37 @@ def make_report(source: str | Path, out: str | Path, *, settle: float = 30.0,
     error = run["z"] - run["z_ref"]
     title = Path(source).name
     files = {
-        "paper_stack": figures.plot_paper_stack(run["t"], run["q"], run["theta"], run["w"], run["z"],
-                                                run["z_ref"], run["delta"], out / "paper_stack.png",
-                                                title=title, plane_limit=plane_limit),
-        "phase": figures.plot_phase(run["t"], error, out / "phase.png", title=f"{title}: e vs de/dt"),
-        "tracking_error": figures.plot_error(run["t"], error, out / "tracking_error.png", settle=settle,
-                                             title=f"{title}: depth error"),
+        "paper_stack": figures.plot_paper_stack(
+            run["t"],
+            run["q"],
+            run["theta"],
+            run["w"],
+            run["z"],
+            run["z_ref"],
+            run["delta"],
+            out / "paper_stack.png",
+            title=title,
+            plane_limit=plane_limit,
+        ),
+        "phase": figures.plot_phase(
+            run["t"], error, out / "phase.png", title=f"{title}: e vs de/dt"
+        ),
+        "tracking_error": figures.plot_error(
+            run["t"],
+            error,
+            out / "tracking_error.png",
+            settle=settle,
+            title=f"{title}: depth error",
+        ),
     }
     summary["figures"] = {k: str(v) for k, v in files.items()}
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
     if summary["samples_after_settle"] == 0:
-        print(f"auv report: warning: the run ({summary['duration_s']:.1f} s) is not longer than the "
-              f"settling window ({settle:g} s); use --settle", file=sys.stderr)
+        print(
+            f"auv report: warning: the run ({summary['duration_s']:.1f} s) is not longer than the "
+            f"settling window ({settle:g} s); use --settle",
+            file=sys.stderr,
+        )
     return summary
 
 
@@ -254,18 +329,32 @@ def _jsonable(x: Any) -> Any:
 
 def format_table(summary: dict[str, Any]) -> str:
     """The printed table of a summary."""
+
     def f(v: Any, fmt: str) -> str:
-        return "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
+        return (
+            "n/a"
+            if v is None or (isinstance(v, float) and not math.isfinite(v))
+            else format(v, fmt)
+        )
 
     s = summary
     rows = [
         (f"RMS depth error after {s['settle_s']:g} s [m]", f(s["rms_depth_error_m"], ".4f")),
         (f"peak |depth error| after {s['settle_s']:g} s [m]", f(s["peak_depth_error_m"], ".4f")),
         ("plane RMS [deg]", f(s["plane_rms_rad"] * 180 / math.pi, ".3f")),
-        (f"time saturated (|δ| ≥ 0.999·{s['plane_limit_rad']:g} rad) [%]",
-         f(s["saturation_fraction"] * 100 if s["saturation_fraction"] == s["saturation_fraction"]
-           else float("nan"), ".1f")),
-        ("plane-rate RMS (chattering) [deg/s]", f(s["plane_rate_rms_rad_s"] * 180 / math.pi, ".3f")),
+        (
+            f"time saturated (|δ| ≥ 0.999·{s['plane_limit_rad']:g} rad) [%]",
+            f(
+                s["saturation_fraction"] * 100
+                if s["saturation_fraction"] == s["saturation_fraction"]
+                else float("nan"),
+                ".1f",
+            ),
+        ),
+        (
+            "plane-rate RMS (chattering) [deg/s]",
+            f(s["plane_rate_rms_rad_s"] * 180 / math.pi, ".3f"),
+        ),
         ("duration [s] / samples", f"{s['duration_s']:.2f} / {s['samples']}"),
     ]
     width = max(len(r[0]) for r in rows)
@@ -273,27 +362,40 @@ def format_table(summary: dict[str, Any]) -> str:
     if s.get("topics"):
         lines.append("")
         tw = max(len(t) for t in s["topics"])
-        lines.append(f"{'topic':<{tw}}  {'count':>7}  {'rate [Hz]':>9}  {'max gap [s]':>11}  "
-                     f"{'max stamp gap [s]':>17}")
+        lines.append(
+            f"{'topic':<{tw}}  {'count':>7}  {'rate [Hz]':>9}  {'max gap [s]':>11}  "
+            f"{'max stamp gap [s]':>17}"
+        )
         for name, st in sorted(s["topics"].items()):
-            lines.append(f"{name:<{tw}}  {st['count']:>7}  {f(st['rate_hz'], '9.2f'):>9}  "
-                         f"{f(st['max_gap_s'], '11.4f'):>11}  {f(st.get('stamp_max_gap_s'), '17.4f'):>17}")
+            lines.append(
+                f"{name:<{tw}}  {st['count']:>7}  {f(st['rate_hz'], '9.2f'):>9}  "
+                f"{f(st['max_gap_s'], '11.4f'):>11}  {f(st.get('stamp_max_gap_s'), '17.4f'):>17}"
+            )
         alignment = s.get("plane_alignment") or {}
         if alignment.get("method") == "lockstep":
-            lines.append(f"{PLANE}: paired one command per odometry step (lockstep); the receive order "
-                         f"would have paired {alignment['differs_from_receive_order']} sample(s) differently")
+            lines.append(
+                f"{PLANE}: paired one command per odometry step (lockstep); the receive order "
+                f"would have paired {alignment['differs_from_receive_order']} sample(s) differently"
+            )
         for name, st in sorted(s["topics"].items()):
             if st.get("repeated_stamps"):
-                lines.append(f"{name}: {st['repeated_stamps']} message(s) with a stamp already seen "
-                             "(a re-send), left out of the figures and metrics")
+                lines.append(
+                    f"{name}: {st['repeated_stamps']} message(s) with a stamp already seen "
+                    "(a re-send), left out of the figures and metrics"
+                )
     return "\n".join(lines)
 
 
 def run(args: argparse.Namespace) -> int:
     """Write the report and print the table."""
     try:
-        summary = make_report(args.source, args.output, settle=args.settle,
-                              plane_limit=args.plane_limit, depth_offset=args.depth_offset)
+        summary = make_report(
+            args.source,
+            args.output,
+            settle=args.settle,
+            plane_limit=args.plane_limit,
+            depth_offset=args.depth_offset,
+        )
     except (ValueError, OSError) as exc:
         print(f"auv report: error: {exc}", file=sys.stderr)
         return 1

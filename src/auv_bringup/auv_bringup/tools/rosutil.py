@@ -3,6 +3,7 @@
 Stopping on SIGINT / SIGTERM is :mod:`auv_bringup.tools.stopping` (no rclpy), re-exported
 here; the ``auv`` command installs it before it imports a tool and rclpy (:mod:`auv_bringup.cli`).
 """
+
 from __future__ import annotations
 
 import os
@@ -19,8 +20,9 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 # run_stoppable and STOP_SIGNALS re-exported: the tools import their helpers from here
-from auv_bringup.tools.stopping import (STOP_SIGNALS, check_stop, run_stoppable, sleep,  # noqa: F401
-                                        stop_on_signals)
+from auv_bringup.tools.stopping import STOP_SIGNALS as STOP_SIGNALS
+from auv_bringup.tools.stopping import check_stop, sleep, stop_on_signals
+from auv_bringup.tools.stopping import run_stoppable as run_stoppable
 
 
 def full_name(name: str) -> str:
@@ -63,7 +65,9 @@ def native_stdout_to_stderr() -> Iterator[None]:
 
 
 @contextmanager
-def tool_node(verb: str, *, use_sim_time: bool = False, signal_handlers: bool = True) -> Iterator[Node]:
+def tool_node(
+    verb: str, *, use_sim_time: bool = False, signal_handlers: bool = True
+) -> Iterator[Node]:
     """rclpy initialised + one hidden node (``_auv_<verb>_<pid>``); shut down on exit.
 
     rclpy never installs its SIGINT/SIGTERM handlers (they shut the context down under
@@ -82,14 +86,20 @@ def tool_node(verb: str, *, use_sim_time: bool = False, signal_handlers: bool = 
 
 @contextmanager
 def _tool_node(verb: str, *, use_sim_time: bool = False) -> Iterator[Node]:
-    rclpy.init(args=[sys.argv[0] if sys.argv else "auv"], signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(
+        args=[sys.argv[0] if sys.argv else "auv"], signal_handler_options=SignalHandlerOptions.NO
+    )
     node = None
     try:
         overrides = []
         if use_sim_time:
             overrides = [Parameter("use_sim_time", Parameter.Type.BOOL, True)]
-        node = rclpy.create_node(f"_auv_{verb}_{os.getpid()}", start_parameter_services=False,
-                                 enable_rosout=False, parameter_overrides=overrides)
+        node = rclpy.create_node(
+            f"_auv_{verb}_{os.getpid()}",
+            start_parameter_services=False,
+            enable_rosout=False,
+            parameter_overrides=overrides,
+        )
         yield node
     finally:
         try:
@@ -120,7 +130,9 @@ def wait_for_publishers(node: Node, topic: str, timeout: float) -> tuple[list[st
             if pubs:
                 # give discovery a moment to report every publisher of the topic
                 sleep(0.1)
-                return topic_types(node).get(topic, types), node.get_publishers_info_by_topic(topic)
+                return topic_types(node).get(topic, types), node.get_publishers_info_by_topic(
+                    topic
+                )
         if time.monotonic() >= deadline:
             return types, []
         sleep(0.05)
@@ -136,8 +148,9 @@ def wait_for_service(client: Any, timeout: float) -> bool:
     return True
 
 
-def spin_until(node: Node, done: Callable[[], bool], timeout: float | None = None,
-               period: float = 0.05) -> bool:
+def spin_until(
+    node: Node, done: Callable[[], bool], timeout: float | None = None, period: float = 0.05
+) -> bool:
     """Spin ``node`` until ``done()`` is true (True) or ``timeout`` s passed (False).
 
     Waits at most ``period`` s at a time and calls :func:`check_stop` before each wait,

@@ -5,6 +5,7 @@ a tool's module (and with it rclpy, 1-3 s), so a Ctrl-C during start-up ends the
 cleanly; the tools' waits (:func:`sleep`, and :mod:`auv_bringup.tools.rosutil`'s
 ``spin_until`` / ``wait_for_service``) call :func:`check_stop`.
 """
+
 from __future__ import annotations
 
 import signal

@@ -1,4 +1,5 @@
 """``auv topic list|info|hz|echo``: the ros2 topic verbs, same arguments and output."""
+
 from __future__ import annotations
 
 import argparse
@@ -10,10 +11,23 @@ from typing import Any
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from auv_bringup.tools.msgutil import (MessageTypeError, get_field, get_message_class,
-                                       matching_subscription_qos, to_csv, to_yaml)
-from auv_bringup.tools.rosutil import (full_name, run_stoppable, sleep, spin_until, tool_node, topic_types,
-                                       wait_for_publishers)
+from auv_bringup.tools.msgutil import (
+    MessageTypeError,
+    get_field,
+    get_message_class,
+    matching_subscription_qos,
+    to_csv,
+    to_yaml,
+)
+from auv_bringup.tools.rosutil import (
+    full_name,
+    run_stoppable,
+    sleep,
+    spin_until,
+    tool_node,
+    topic_types,
+    wait_for_publishers,
+)
 
 HELP = "Inspect topics: list, info, hz, echo (like 'ros2 topic')."
 
@@ -40,49 +54,115 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
 
     p = verbs.add_parser("list", help="Output a list of available topics")
-    p.add_argument("-t", "--show-types", action="store_true", help="Additionally show the topic type")
-    p.add_argument("--spin-time", type=float, default=5.0,
-                   help="Seconds to wait at most for discovery (default: %(default)s)")
+    p.add_argument(
+        "-t", "--show-types", action="store_true", help="Additionally show the topic type"
+    )
+    p.add_argument(
+        "--spin-time",
+        type=float,
+        default=5.0,
+        help="Seconds to wait at most for discovery (default: %(default)s)",
+    )
 
-    p = verbs.add_parser("info", help="Print information about a topic: type, publishers, "
-                         "subscriptions and their QoS")
+    p = verbs.add_parser(
+        "info",
+        help="Print information about a topic: type, publishers, subscriptions and their QoS",
+    )
     p.add_argument("topic_name")
-    p.add_argument("-v", "--verbose", action="store_true",
-                   help="Accepted for ros2 compatibility; endpoints and QoS are always printed")
-    p.add_argument("--timeout", "--spin-time", dest="timeout", type=float, default=5.0,
-                   help="Seconds to wait at most for the topic to be discovered (default: %(default)s)")
+    p.add_argument(
+        "-v",
+        "--verbose",
+        action="store_true",
+        help="Accepted for ros2 compatibility; endpoints and QoS are always printed",
+    )
+    p.add_argument(
+        "--timeout",
+        "--spin-time",
+        dest="timeout",
+        type=float,
+        default=5.0,
+        help="Seconds to wait at most for the topic to be discovered (default: %(default)s)",
+    )
 
     p = verbs.add_parser("hz", help="Print the average publishing rate of a topic")
     p.add_argument("topic_name")
-    p.add_argument("-w", "--window", type=int, default=10000,
-                   help="Window size, in messages, for the statistics (default: %(default)s)")
-    p.add_argument("--count", type=int, default=None,
-                   help="Stop after this many messages and print the final statistics")
-    p.add_argument("--duration", type=float, default=None,
-                   help="Stop after this many seconds and print the final statistics")
-    p.add_argument("--timeout", type=float, default=5.0,
-                   help="Seconds to wait for the topic to appear (default: %(default)s)")
+    p.add_argument(
+        "-w",
+        "--window",
+        type=int,
+        default=10000,
+        help="Window size, in messages, for the statistics (default: %(default)s)",
+    )
+    p.add_argument(
+        "--count",
+        type=int,
+        default=None,
+        help="Stop after this many messages and print the final statistics",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="Stop after this many seconds and print the final statistics",
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=5.0,
+        help="Seconds to wait for the topic to appear (default: %(default)s)",
+    )
 
     p = verbs.add_parser("echo", help="Output messages from a topic as YAML (or CSV)")
     p.add_argument("topic_name")
-    p.add_argument("message_type", nargs="?", help="Type of the message, e.g. nav_msgs/msg/Odometry "
-                   "(default: found by discovery)")
+    p.add_argument(
+        "message_type",
+        nargs="?",
+        help="Type of the message, e.g. nav_msgs/msg/Odometry (default: found by discovery)",
+    )
     p.add_argument("--once", action="store_true", help="Print the first message received and exit")
-    p.add_argument("--count", "-n", "--times", dest="count", type=int, default=None,
-                   help="Print this many messages and exit")
-    p.add_argument("--field", default=None,
-                   help="Echo a selected field of the message, e.g. pose.pose.position.z")
-    p.add_argument("--csv", action="store_true",
-                   help="Output all recursive fields separated by commas")
-    p.add_argument("--full-length", "-f", action="store_true",
-                   help="Do not truncate arrays and strings longer than --truncate-length")
-    p.add_argument("--truncate-length", "-l", type=int, default=128,
-                   help="Length to truncate arrays and strings to (default: %(default)s)")
-    p.add_argument("--timeout", type=float, default=5.0,
-                   help="Seconds to wait for the topic to appear (default: %(default)s)")
-    p.add_argument("--qos-depth", type=_queue_depth, default=QUEUE_DEPTH,
-                   help="Queue depth of the subscription: messages kept while the terminal or a "
-                        "loaded machine holds the tool back (default: %(default)s)")
+    p.add_argument(
+        "--count",
+        "-n",
+        "--times",
+        dest="count",
+        type=int,
+        default=None,
+        help="Print this many messages and exit",
+    )
+    p.add_argument(
+        "--field",
+        default=None,
+        help="Echo a selected field of the message, e.g. pose.pose.position.z",
+    )
+    p.add_argument(
+        "--csv", action="store_true", help="Output all recursive fields separated by commas"
+    )
+    p.add_argument(
+        "--full-length",
+        "-f",
+        action="store_true",
+        help="Do not truncate arrays and strings longer than --truncate-length",
+    )
+    p.add_argument(
+        "--truncate-length",
+        "-l",
+        type=int,
+        default=128,
+        help="Length to truncate arrays and strings to (default: %(default)s)",
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=5.0,
+        help="Seconds to wait for the topic to appear (default: %(default)s)",
+    )
+    p.add_argument(
+        "--qos-depth",
+        type=_queue_depth,
+        default=QUEUE_DEPTH,
+        help="Queue depth of the subscription: messages kept while the terminal or a "
+        "loaded machine holds the tool back (default: %(default)s)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -108,7 +188,10 @@ def _list(args: argparse.Namespace) -> int:
                 now_topics = topic_types(node)
                 if now_topics != topics:
                     topics, stable_since = now_topics, time.monotonic()
-                elif set(topics) - {"/parameter_events", "/rosout"} and time.monotonic() - stable_since > 1.5:
+                elif (
+                    set(topics) - {"/parameter_events", "/rosout"}
+                    and time.monotonic() - stable_since > 1.5
+                ):
                     break
         except KeyboardInterrupt:
             pass  # stopped during discovery: print what was found so far
@@ -140,7 +223,9 @@ INFO_SETTLE = 0.5
 """``topic info``: seconds the topic's endpoints (and the graph's nodes) must stay unchanged."""
 
 
-def settled_endpoints(node: Any, topic: str, timeout: float) -> tuple[list[str], list[Any], list[Any]]:
+def settled_endpoints(
+    node: Any, topic: str, timeout: float
+) -> tuple[list[str], list[Any], list[Any]]:
     """(types, publisher infos, subscription infos) of ``topic`` once discovery has settled.
 
     A fresh node discovers the graph's participants one by one, and a node that is still
@@ -151,14 +236,18 @@ def settled_endpoints(node: Any, topic: str, timeout: float) -> tuple[list[str],
     is known then (a topic with subscriptions only is reported after ``timeout``: its
     publisher's participant may be discovered seconds late, Fast DDS re-announces it).
     """
+
     def snapshot() -> tuple:
         types = topic_types(node).get(topic, [])
         pubs = node.get_publishers_info_by_topic(topic) if types else []
         subs = node.get_subscriptions_info_by_topic(topic) if types else []
         nodes = sorted(node.get_node_names_and_namespaces())
-        key = (tuple(types), nodes,
-               sorted((p.node_namespace, p.node_name, tuple(p.endpoint_gid)) for p in pubs),
-               sorted((p.node_namespace, p.node_name, tuple(p.endpoint_gid)) for p in subs))
+        key = (
+            tuple(types),
+            nodes,
+            sorted((p.node_namespace, p.node_name, tuple(p.endpoint_gid)) for p in pubs),
+            sorted((p.node_namespace, p.node_name, tuple(p.endpoint_gid)) for p in subs),
+        )
         return key, types, pubs, subs
 
     start = time.monotonic()
@@ -197,8 +286,10 @@ def hz_statistics(stamps_s: list[float]) -> tuple[float, float, float, float, in
 
 def format_hz(stats: tuple[float, float, float, float, int]) -> str:
     rate, dmin, dmax, std, window = stats
-    return (f"average rate: {rate:.3f}\n"
-            f"\tmin: {dmin:.3f}s max: {dmax:.3f}s std dev: {std:.5f}s window: {window}")
+    return (
+        f"average rate: {rate:.3f}\n"
+        f"\tmin: {dmin:.3f}s max: {dmax:.3f}s std dev: {std:.5f}s window: {window}"
+    )
 
 
 def _hz(args: argparse.Namespace) -> int:
@@ -220,8 +311,12 @@ def _hz(args: argparse.Namespace) -> int:
 
         # best effort, like ros2 topic hz: it connects to reliable and best-effort publishers
         # sensor_data (best effort: any publisher matches) with a deeper queue
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QUEUE_DEPTH,
-                         reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=QUEUE_DEPTH,
+            reliability=ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.VOLATILE,
+        )
         node.create_subscription(msg_class, topic, on_message, qos, raw=True)
         start = time.monotonic()
         next_report = [start + 1.0]
@@ -264,11 +359,17 @@ def _echo(args: argparse.Namespace) -> int:
         types, pubs = wait_for_publishers(node, topic, args.timeout)
         type_string = args.message_type or (types[0] if types else None)
         if type_string is None:
-            return _err("echo", f"topic '{topic}' does not appear to be published yet "
-                        f"(waited {args.timeout:g} s); give its type to wait for it")
+            return _err(
+                "echo",
+                f"topic '{topic}' does not appear to be published yet "
+                f"(waited {args.timeout:g} s); give its type to wait for it",
+            )
         if args.message_type is None and len(types) > 1:
-            return _err("echo", f"cannot echo topic '{topic}', as it contains more than one type: "
-                        f"[{', '.join(types)}]")
+            return _err(
+                "echo",
+                f"cannot echo topic '{topic}', as it contains more than one type: "
+                f"[{', '.join(types)}]",
+            )
         try:
             msg_class = get_message_class(type_string)
         except MessageTypeError as exc:
