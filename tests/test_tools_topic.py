@@ -16,7 +16,6 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import ProcessGroup  # noqa: E402
-from events import BACKSTOP  # noqa: E402
 from standin_nodes import (
     LineReader,
     auv,
@@ -282,6 +281,10 @@ def test_hz_statistics_are_ros2s():
     ]
 
 
+STOP_BACKSTOP = 30.0
+"""s: a tool still running this long after its stop signal is hung (it exits in ~1 s)."""
+
+
 def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
@@ -311,10 +314,24 @@ def test_stop_signals_end_hz_and_echo_cleanly_even_with_sigint_ignored(graph, pr
     for _, sig, _, proc, _ in running:
         proc.send_signal(sig)
     for verb, sig, ignored, proc, reader in running:
-        code = proc.wait(BACKSTOP)  # the claim is a clean exit, not how fast it comes under load
+        case = f"{verb}, {sig.name}, SIGINT {'ignored' if ignored else 'default'}"
+        try:  # the claim is a clean exit, not how fast it comes under load
+            code = proc.wait(STOP_BACKSTOP)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGUSR1)  # the CLI's faulthandler: every thread's stack
+            try:
+                reader.wait_for("most recent call first", timeout=5)  # the dump, then kill
+            except AssertionError:
+                pass
+            proc.kill()
+            proc.wait()
+            reader.wait_for("<EOF>")
+            raise AssertionError(
+                f"{case}: no exit {STOP_BACKSTOP} s after the signal; stacks:\n"
+                f"{reader.text()[-6000:]}"
+            ) from None
         reader.wait_for("<EOF>")
         output = reader.text()
-        case = f"{verb}, {sig.name}, SIGINT {'ignored' if ignored else 'default'}"
         assert code == 0 and "Traceback" not in output, (case, code, output[-2000:])
         if verb == "hz":  # the statistics printed on the way out
             assert output.splitlines()[-3].startswith("average rate: "), (case, output[-500:])
