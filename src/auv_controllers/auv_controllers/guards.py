@@ -49,6 +49,10 @@ REPORT_EVERY = 100
 """Steps between two refreshes of the key figures (and the internal-model log)."""
 
 
+CAPTURE_RATE_TAU = 0.5
+"""s: low-pass time constant of the capture go/no-go's rate error (d/dt of the depth error)."""
+
+
 @dataclass(frozen=True)
 class GuardConfig:
     """The input-guard and failsafe parameters (the ``GuardConfig.*`` rows of the node's schema).
@@ -254,6 +258,8 @@ class GuardedAutopilot:
         self._reported_period: float | None = None
         self._reported_drops = 0
         self.capture_monitor = CaptureMonitor(config.capture)
+        self._capture_error: tuple[int, float, float] | None = None
+        """(stamp ns, depth error m, filtered rate error m/s) of the last step."""
         self.capture = CaptureStatus(False, 0.0, 0.0, 0.0, "no step yet")
         """The last go/no-go evaluation (``capture.ready`` is what ``capture_ready`` says)."""
 
@@ -372,6 +378,7 @@ class GuardedAutopilot:
             self.last_stamp_ns = None  # the next good message resumes, whatever its stamp
             self._pending = None
             self.capture_monitor.reset()
+            self._capture_error = None
             self._set_capture(
                 CaptureStatus(
                     False,
@@ -452,18 +459,34 @@ class GuardedAutopilot:
                 self.outputs.refresh()
 
     def _update_capture(self, t_ns: int, state: np.ndarray, output: AutopilotOutput) -> None:
-        """The go/no-go on the state the law used against its reference (cage + depth_offset)."""
+        """The go/no-go on the state the law used against its reference (cage + depth_offset).
+
+        The rate error is the derivative of the depth error, low-passed over
+        :data:`CAPTURE_RATE_TAU` s: model-free, so a biased heave-velocity estimate (w not
+        measured, trim) does not bias it.
+        """
         config = self.config
         if self.capture_monitor.criterion != config.capture:
             self.capture_monitor.criterion = config.capture
         estimator = self.autopilot.reference_estimator
-        locked = bool(getattr(estimator, "locked", estimator.has_sample))
+        if isinstance(estimator, CagePredictor):  # a dense record is used as it comes: locked
+            locked = estimator.locked or (estimator.dense and estimator.has_sample)
+        else:
+            locked = estimator.has_sample
         fresh = not self.reference_lost and not estimator.holding
-        depth_rate = float(self.autopilot.model.A[State.Z] @ np.ravel(state)[:4])  # ż = A_z · x
+        error = float(np.ravel(state)[State.Z] - output.reference.depth)
+        previous = self._capture_error
+        if previous is None or t_ns <= previous[0]:
+            rate_error = 0.0 if previous is None else previous[2]
+        else:
+            dt = (t_ns - previous[0]) * 1e-9
+            raw = (error - previous[1]) / dt
+            rate_error = previous[2] + dt / (CAPTURE_RATE_TAU + dt) * (raw - previous[2])
+        self._capture_error = (t_ns, error, rate_error)
         status = self.capture_monitor.update(
             t_ns * 1e-9,
-            float(np.ravel(state)[State.Z] - output.reference.depth),
-            depth_rate - float(output.reference.rate),
+            error,
+            rate_error,
             float(output.plane),
             config.plane_limit,
             locked,
