@@ -374,7 +374,10 @@ def test_reference_client_sees_the_lockstep_run(ros_env, tmp_path, processes):
         r"\[foxglove\] Foxglove bridge listening on (ws://127\.0\.0\.1:\d+) \(sim time\)"
     ).group(1)
     client = processes.watch(
-        [node, str(CLIENT), url, "/auv/odometry", "/cage/odometry"], ros_env, cwd=TESTS
+        # /auv/odometry last: its subscription is the third the lockstep plant waits for
+        [node, str(CLIENT), url, "/cage/odometry", "/auv/odometry"],
+        ros_env,
+        cwd=TESTS,
     )
     client.wait_for(r'"event":"subscribed"')
     code, output = launch.finish()
@@ -470,7 +473,10 @@ def test_real_time_bridge_logs_wall_time(ros_env, processes):
     ).group(1)
     before_ns = time.time_ns()
     client = processes.watch(
-        [node, str(CLIENT), url, "/auv/odometry", "/cage/odometry"], ros_env, cwd=TESTS
+        # /auv/odometry last: its subscription is the third the lockstep plant waits for
+        [node, str(CLIENT), url, "/cage/odometry", "/auv/odometry"],
+        ros_env,
+        cwd=TESTS,
     )
     client.wait_for(r'"event":"received"')  # 100 messages on each topic, then stop the graph
     launch.send_signal(signal.SIGINT)

@@ -37,6 +37,7 @@ let serverInfo = null;
 const errors = [];
 let announced = false;
 let enough = false;
+const advertisedWanted = new Map(); // named topic -> its channel, as advertised
 const ENOUGH = 100; // messages on every named topic: the "received" event
 
 client.on("serverInfo", (info) => { serverInfo = info; });
@@ -45,14 +46,22 @@ client.on("error", (error) => { errors.push(String(error && error.message ? erro
 client.on("advertise", (channels) => {
   print({ event: "advertised", channels: channels.map((c) => ({
     topic: c.topic, encoding: c.encoding, schemaName: c.schemaName, schemaEncoding: c.schemaEncoding })) });
-  for (const channel of channels) {
-    if (!everything && !wanted.includes(channel.topic)) continue;
+  const subscribe = (channel) => {
     const reader = new MessageReader(parse(channel.schema, { ros2: true }));
     subscriptions.set(client.subscribe(channel.id), { topic: channel.topic, reader });
+  };
+  if (everything) {
+    channels.forEach(subscribe);
+    return;
   }
-  const topics = new Set([...subscriptions.values()].map((s) => s.topic));
-  if (!announced && !everything && wanted.every((t) => topics.has(t))) {
+  for (const channel of channels) {
+    if (wanted.includes(channel.topic)) advertisedWanted.set(channel.topic, channel);
+  }
+  // once every named topic is advertised, subscribe in the order named (a lockstep graph
+  // that starts on the last one's subscription then has the others already)
+  if (!announced && wanted.every((t) => advertisedWanted.has(t))) {
     announced = true;
+    wanted.forEach((t) => subscribe(advertisedWanted.get(t)));
     print({ event: "subscribed", topics: wanted });
   }
 });
