@@ -349,8 +349,8 @@ def test_reference_client_sees_the_lockstep_run(ros_env, tmp_path, processes):
     """One lockstep run, recorded, served; the reference client's depths equal the bag's and the truth."""
     node = need_client()
     bag, truth_file = tmp_path / "bag", tmp_path / "truth.csv"
-    # the plant waits for 3 readers of /auv/odometry: the autopilot, the recorder and the bridge,
-    # which subscribes once the client does: the client then sees the run from step 0
+    # the plant waits for 3 readers of /auv/odometry and of /cage/odometry: the autopilot, the
+    # recorder and the bridge, which subscribes once the client does: it sees the run from step 0
     launch = processes.watch(
         [
             AUV,
@@ -367,6 +367,8 @@ def test_reference_client_sees_the_lockstep_run(ros_env, tmp_path, processes):
             f"auv_plant.truth_log:={truth_file}",
             "-p",
             "auv_plant.min_subscribers:=3",
+            "-p",
+            "auv_plant.start_gate:=[/cage/odometry=3]",
         ],
         ros_env,
     )
@@ -374,7 +376,6 @@ def test_reference_client_sees_the_lockstep_run(ros_env, tmp_path, processes):
         r"\[foxglove\] Foxglove bridge listening on (ws://127\.0\.0\.1:\d+) \(sim time\)"
     ).group(1)
     client = processes.watch(
-        # /auv/odometry last: its subscription is the third the lockstep plant waits for
         [node, str(CLIENT), url, "/cage/odometry", "/auv/odometry"],
         ros_env,
         cwd=TESTS,
@@ -403,9 +404,7 @@ def test_reference_client_sees_the_lockstep_run(ros_env, tmp_path, processes):
     assert info["capabilities"] == ["time"] and info["supportedEncodings"] == ["cdr"]
     # the bridge subscribed to what the client watches, and to nothing else
     subscribed = set(re.findall(r"\[foxglove\] Subscribed to '([^']+)'", output))
-    # /auv/odometry gates the lockstep start; the cage's subscription may come after the
-    # 10 s run (1-2 s of wall time) has ended: then the cage is checked on what arrived
-    assert "/auv/odometry" in subscribed and subscribed <= {"/auv/odometry", "/cage/odometry"}
+    assert subscribed == {"/auv/odometry", "/cage/odometry"}
 
     # the bag (auv bag record): rosbag2 in MCAP, each topic CDR with the ros2msg schema the bridge serves
     assert (
@@ -432,8 +431,6 @@ def test_reference_client_sees_the_lockstep_run(ros_env, tmp_path, processes):
             m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec: m.pose.pose.position.z
             for _, m in recorded[topic]
         }
-        if topic == "/cage/odometry":  # from the bridge's subscription on (see above)
-            in_bag = {t: z for t, z in in_bag.items() if t in depth}
         assert depth == in_bag, topic  # the same stamps and bit-equal depths
         log = np.asarray(got["log_ns"], dtype=np.int64)
         assert np.all((log >= 0) & (log <= DURATION * 1e9))  # log time = sim time (/clock)
@@ -446,7 +443,7 @@ def test_reference_client_sees_the_lockstep_run(ros_env, tmp_path, processes):
             )
             assert all(depth[t] == truth_depth[t] for t in depth)  # noise-free: odometry = truth
         else:
-            assert len(depth) <= int(DURATION * 100) + 1
+            assert min(depth) == 0 and len(depth) >= int(DURATION * 100)  # from step 0 on
             t_s = np.asarray(sorted(depth)) * 1e-9
             expected = 10.0 + 1.0 * np.sin(2.0 * np.pi * t_s / 8.0)  # the cage's sine, closed form
             np.testing.assert_allclose(
@@ -477,7 +474,6 @@ def test_real_time_bridge_logs_wall_time(ros_env, processes):
     ).group(1)
     before_ns = time.time_ns()
     client = processes.watch(
-        # /auv/odometry last: its subscription is the third the lockstep plant waits for
         [node, str(CLIENT), url, "/cage/odometry", "/auv/odometry"],
         ros_env,
         cwd=TESTS,

@@ -31,7 +31,7 @@ from auv_dynamics.parameter_schema import (
 )
 from auv_dynamics.plant import PlantSettings
 from auv_dynamics.plant_parameters import PARAMETERS as PLANT_PARAMETERS
-from auv_dynamics.plant_parameters import plant_settings
+from auv_dynamics.plant_parameters import parse_start_gate, plant_settings
 from auv_ros.ros_parameters import declaration, descriptor
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
@@ -198,3 +198,11 @@ def test_docs_table_rows():
         "LQ weight \\| rho | `AutopilotSettings.rho` |"
     )
     assert (REPO / "docs" / "interfaces.md") == DEFAULT_PAGE
+
+
+def test_start_gate_entries_parse_and_a_bad_one_is_named():
+    assert parse_start_gate(("/cage/odometry=3", "/clock=0")) == {"/cage/odometry": 3, "/clock": 0}
+    assert parse_start_gate(()) == {}
+    for bad in ("/cage/odometry", "cage=2", "/cage/odometry=two", "/x=-1"):
+        with pytest.raises(ValueError, match=f"start_gate: '{bad}' is not"):
+            parse_start_gate((bad,))

@@ -31,7 +31,7 @@ from auv_dynamics.model import load_vehicle
 from auv_dynamics.odometry import fields_from_state
 from auv_dynamics.parameter_schema import by_name
 from auv_dynamics.plant import Plant, PlantSettings
-from auv_dynamics.plant_parameters import NOISE_NAMES, PARAMETERS, plant_settings
+from auv_dynamics.plant_parameters import NOISE_NAMES, PARAMETERS, parse_start_gate, plant_settings
 from auv_ros import trace
 from auv_ros.cdr import create_decoded_subscription
 from auv_ros.contract import (
@@ -44,7 +44,7 @@ from auv_ros.contract import (
 )
 from auv_ros.paths import default_config_dir
 from auv_ros.qos import CLOCK_QOS, LOOP_QOS, PUBLISH_QOS
-from auv_ros.ros_parameters import declare
+from auv_ros.ros_parameters import array_value, declare, values
 from auv_ros.ros_shell import Diagnostics, set_result, spin_node
 
 MODEL_CHOICES = by_name(PARAMETERS)["model"].choices
@@ -102,6 +102,7 @@ class PlantNode(Node):
             self._awaiting = True
             self._last_publish = 0.0
             self._started = False
+            self._start_gate = parse_start_gate(array_value(self, "start_gate"))
             self.create_timer(float(self.get_parameter("resend_period").value), self._resend)
         else:
             self._period_ns = int(round(1e9 / self.rate_hz))
@@ -118,9 +119,7 @@ class PlantNode(Node):
 
     # -- parameters ---------------------------------------------------------------------
     def _plant_settings(self) -> PlantSettings:
-        return plant_settings(
-            {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS}
-        )
+        return plant_settings(values(self, PARAMETERS))
 
     def _validate(self, parameters: list[Parameter]):
         for parameter in parameters:
@@ -132,6 +131,11 @@ class PlantNode(Node):
                 return set_result(
                     "rate_hz is fixed once the plant runs (restart the node to change it)"
                 )
+            if parameter.name == "start_gate":
+                try:
+                    parse_start_gate(parameter.value or ())
+                except ValueError as exc:
+                    return set_result(str(exc))
             if parameter.name == "vehicle_file" and parameter.value:
                 try:
                     load_vehicle(parameter.value)
@@ -269,6 +273,7 @@ class PlantNode(Node):
                 self.odometry_pub.get_subscription_count()
                 >= self.get_parameter("min_subscribers").value
                 and others >= self.get_parameter("min_command_subscribers").value
+                and all(self.count_subscribers(t) >= n for t, n in self._start_gate.items())
             ):
                 self._started = True
                 self._wall_start = time.monotonic()

@@ -142,6 +142,15 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         maps_to="PlantNode start condition",
     ),
     ParameterSpec(
+        "start_gate",
+        (),
+        "-",
+        "lockstep only: further start conditions, each 'TOPIC=N' (N subscribers of TOPIC, "
+        "e.g. a bridge's) to wait for before step 0",
+        read_only=True,
+        maps_to="PlantNode start condition",
+    ),
+    ParameterSpec(
         "truth_log",
         "",
         "-",
@@ -174,3 +183,27 @@ def plant_settings(values: Mapping[str, Any]) -> PlantSettings:
         pitch_moment=float(values["pitch_moment"]),
         initial_state=(0.0, float(values["initial_pitch"]), 0.0, float(values["initial_depth"])),
     )
+
+
+def parse_start_gate(entries: tuple[str, ...] | list[str]) -> dict[str, int]:
+    """The ``start_gate`` parameter as {topic: subscribers to wait for}.
+
+    Parameters
+    ----------
+    entries : sequence of str
+        ``"TOPIC=N"`` items, TOPIC an absolute topic name, N ≥ 0.
+
+    Raises
+    ------
+    ValueError
+        An item that is not ``/topic=N``, naming it.
+    """
+    gate: dict[str, int] = {}
+    for entry in entries:
+        topic, sep, count = entry.partition("=")
+        if not sep or not topic.startswith("/") or not count.strip().isdigit():
+            raise ValueError(
+                f"start_gate: {entry!r} is not '/topic=N' (N subscribers to wait for)"
+            )
+        gate[topic.strip()] = int(count)
+    return gate

@@ -6,6 +6,7 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -52,3 +53,21 @@ def declare(
     values = values or {}
     for spec in specs:
         node.declare_parameter(*declaration(spec, values.get(spec.name)))
+
+
+def array_value(node: Node, name: str) -> tuple[str, ...]:
+    """The string-array parameter ``name``; ``()`` while it is declared by type only (empty)."""
+    try:
+        return tuple(node.get_parameter(name).value or ())
+    except ParameterUninitializedException:
+        return ()
+
+
+def values(node: Node, specs: Iterable[ParameterSpec]) -> dict[str, Any]:
+    """{name: current value} of ``specs`` on ``node`` (an empty array: ``()``)."""
+    return {
+        spec.name: array_value(node, spec.name)
+        if spec.kind is tuple
+        else node.get_parameter(spec.name).value
+        for spec in specs
+    }
