@@ -29,6 +29,7 @@ import subprocess
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import rclpy
@@ -312,16 +313,22 @@ def auv_cmd(*args: str) -> list[str]:
 
 
 def auv(env: dict[str, str], *args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
-    """Run ``auv ARGS`` to completion; stdout and stderr captured separately."""
-    return subprocess.run(auv_cmd(*args), env=env, capture_output=True, text=True, timeout=timeout)
+    """Run ``auv ARGS`` to completion; stdout and stderr captured separately.
+
+    The result also carries ``elapsed``: its wall time in s, start-up included.
+    """
+    started = time.monotonic()
+    result = subprocess.run(
+        auv_cmd(*args), env=env, capture_output=True, text=True, timeout=timeout
+    )
+    result.elapsed = time.monotonic() - started
+    return result
 
 
 def auv_many(
     env: dict[str, str], *commands: tuple[str, ...], timeout: float = 30.0
 ) -> list[subprocess.CompletedProcess]:
     """Run several ``auv`` commands at once (they mostly wait for discovery); results in order."""
-    from concurrent.futures import ThreadPoolExecutor
-
     with ThreadPoolExecutor(max_workers=len(commands)) as pool:
         return list(pool.map(lambda c: auv(env, *c, timeout=timeout), commands))
 

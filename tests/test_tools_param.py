@@ -6,7 +6,6 @@ Independent commands run concurrently: each one mostly waits for discovery.
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -84,7 +83,6 @@ def test_list_get_set_round_trips(node_env):
 def test_unknown_node_and_parameter(node_env):
     """Each error names the node and the parameter (rclpy's own reason for a set of an
     undeclared parameter lists none: ``Invalid access to undeclared parameter(s): []``)."""
-    t0 = time.monotonic()
     (
         no_node,
         set_no_node,
@@ -106,7 +104,11 @@ def test_unknown_node_and_parameter(node_env):
     assert no_node.returncode == 1 and "node '/no_such_node' not found" in no_node.stderr
     for r in (set_no_node, describe_no_node, dump_no_node):
         assert r.returncode == 1 and "node '/no_such_node' not found" in r.stderr, r.stderr
-    assert time.monotonic() - t0 < 8.0
+    # each gives up after its --timeout of 2 s: later than the failures that found the node
+    # (the same start-up, under the same load), and not much later
+    found = max(r.elapsed for r in (no_param, set_no_param, describe_no_param))
+    for r in (no_node, set_no_node, describe_no_node, dump_no_node):
+        assert 2.0 <= r.elapsed <= found + 2.0 + 2.0, (r.elapsed, found)
     for verb, r in (("get", no_param), ("set", set_no_param), ("describe", describe_no_param)):
         assert r.returncode == 1, (verb, r.stdout, r.stderr)
         assert r.stderr.strip() == (
