@@ -31,7 +31,7 @@ from collections import deque
 
 import numpy as np
 
-from auv_controllers.reference import CageReferenceEstimator, ReferenceSignal
+from auv_controllers.reference import CageReferenceEstimator, HeldDepth, ReferenceSignal
 from auv_controllers.wave_models import (
     AutoregressiveForecast,
     HarmonicFit,
@@ -67,7 +67,7 @@ MAX_HORIZON = 3.0
 """s, estimates further past the newest stamp are held at this horizon."""
 
 
-class CagePredictor:
+class CagePredictor(HeldDepth):
     """Cage-motion estimator and predictor (scalar cage, NED depth).
 
     Parameters
@@ -210,17 +210,9 @@ class CagePredictor:
         self._dense_measured = self._dense and self._interval is not None
 
     @property
-    def holding(self) -> bool:
-        return self.held_depth is not None
-
-    @property
     def depth(self) -> np.ndarray:
         """m, the newest sample's depth."""
         return np.asarray(self._z[-1] if self._z else 0.0)
-
-    def hold(self, depth: np.ndarray | float) -> None:
-        """Replace the estimate by a fixed ``depth`` (m) until the next sample."""
-        self.held_depth = np.asarray(depth, dtype=float)
 
     def update(
         self, stamp_ns: int, depth: float, rate: float, received_ns: int | None = None
@@ -275,8 +267,7 @@ class CagePredictor:
     def at(self, stamp_ns: int, depth_offset: float = 0.0) -> ReferenceSignal:
         """The cage at ``stamp_ns`` (+ ``depth_offset`` m on the depth)."""
         if self.held_depth is not None:
-            zero = np.zeros_like(self.held_depth)
-            return ReferenceSignal(self.held_depth + depth_offset, zero, zero)
+            return self.held(depth_offset)
         if self.stamp_ns is None:
             raise RuntimeError("no cage sample yet")
         if self.dense:

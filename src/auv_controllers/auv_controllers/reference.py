@@ -40,7 +40,27 @@ class ReferenceSignal:
     acceleration: np.ndarray
 
 
-class CageReferenceEstimator:
+class HeldDepth:
+    """The hold every cage estimator has: a fixed depth replaces the cage until the next sample."""
+
+    held_depth: np.ndarray | None = None
+
+    @property
+    def holding(self) -> bool:
+        """True while a held depth replaces the cage."""
+        return self.held_depth is not None
+
+    def hold(self, depth: np.ndarray | float) -> None:
+        """Replace the reference by a fixed ``depth`` (m) until the next cage sample."""
+        self.held_depth = np.asarray(depth, dtype=float)
+
+    def held(self, depth_offset: float) -> ReferenceSignal:
+        """The held depth (+ ``depth_offset`` m), at rest."""
+        zero = np.zeros_like(self.held_depth)
+        return ReferenceSignal(self.held_depth + depth_offset, zero, zero)
+
+
+class CageReferenceEstimator(HeldDepth):
     """Holds the latest cage sample and estimates the cage's heave acceleration.
 
     Parameters
@@ -69,11 +89,6 @@ class CageReferenceEstimator:
         """True once a cage sample arrived."""
         return self.stamp_ns is not None
 
-    @property
-    def holding(self) -> bool:
-        """True while a held depth replaces the cage."""
-        return self.held_depth is not None
-
     def update(self, stamp_ns: int, depth: np.ndarray | float, rate: np.ndarray | float) -> bool:
         """Take a cage sample stamped ``stamp_ns``; older or duplicate stamps are ignored.
 
@@ -94,15 +109,10 @@ class CageReferenceEstimator:
         self.held_depth = None
         return True
 
-    def hold(self, depth: np.ndarray | float) -> None:
-        """Replace the reference by a fixed ``depth`` (m) until the next cage sample."""
-        self.held_depth = np.asarray(depth, dtype=float)
-
     def at(self, stamp_ns: int, depth_offset: float = 0.0) -> ReferenceSignal:
         """The reference at ``stamp_ns``: the last sample, extrapolated with rate and acceleration."""
         if self.held_depth is not None:
-            zero = np.zeros_like(self.held_depth)
-            return ReferenceSignal(self.held_depth + depth_offset, zero, zero)
+            return self.held(depth_offset)
         if self.stamp_ns is None:
             raise RuntimeError("no cage sample yet")
         age = min(max((stamp_ns - self.stamp_ns) * 1e-9, 0.0), self.max_extrapolation)

@@ -13,9 +13,6 @@ from typing import Any
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 from rcl_interfaces.srv import ListParameters
@@ -38,31 +35,6 @@ LEVELS = {
     "ERROR": DiagnosticStatus.ERROR,
     "STALE": DiagnosticStatus.STALE,
 }
-
-
-def float_descriptor(
-    description: str, low: float, high: float, step: float = 0.0
-) -> ParameterDescriptor:
-    """A double parameter's descriptor with an enforced range [low, high]."""
-    return ParameterDescriptor(
-        description=description,
-        floating_point_range=[
-            FloatingPointRange(from_value=float(low), to_value=float(high), step=float(step))
-        ],
-    )
-
-
-def int_descriptor(description: str, low: int, high: int) -> ParameterDescriptor:
-    """An integer parameter's descriptor with an enforced range [low, high]."""
-    return ParameterDescriptor(
-        description=description,
-        integer_range=[IntegerRange(from_value=int(low), to_value=int(high), step=1)],
-    )
-
-
-def plain_descriptor(description: str, read_only: bool = False) -> ParameterDescriptor:
-    """A descriptor with only a description (strings, booleans, arrays)."""
-    return ParameterDescriptor(description=description, read_only=read_only)
 
 
 def set_result(reason: str | None) -> SetParametersResult:
