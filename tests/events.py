@@ -54,6 +54,27 @@ class Watched:
     def _ended(self) -> bool:
         return bool(self._lines) and self._lines[-1] == ""
 
+    def wait_until(
+        self, found: Callable[[list[str]], object], what: str, timeout: float
+    ) -> object:
+        """Block until ``found(lines so far)`` is truthy; its value.
+
+        Raises AssertionError naming ``what``, with the output's tail, when the process ended
+        first or ``timeout`` s (a backstop) passed.
+        """
+        deadline = time.monotonic() + timeout
+        with self._changed:
+            while True:
+                value = found(self._lines)
+                if value:
+                    return value
+                remaining = deadline - time.monotonic()
+                if self._ended() or remaining <= 0:
+                    tail = "".join(self._lines)[-3000:]
+                    why = "the process ended" if self._ended() else f"{timeout} s passed"
+                    raise AssertionError(f"{why} before {what}:\n{tail}")
+                self._changed.wait(remaining)
+
     def wait_for(self, pattern: str, timeout: float = BACKSTOP, count: int = 1) -> re.Match:
         """Block until ``pattern`` (a regular expression) has matched ``count`` lines; the last match.
 
@@ -61,22 +82,17 @@ class Watched:
         backstop ran out.
         """
         regex = re.compile(pattern)
-        deadline = time.monotonic() + timeout
-        seen = 0
-        with self._changed:
-            while True:
-                matches = [m for m in map(regex.search, self._lines) if m]
-                if len(matches) >= count:
-                    return matches[count - 1]
-                remaining = deadline - time.monotonic()
-                if self._ended() or remaining <= 0:
-                    tail = "".join(self._lines)[-3000:]
-                    why = "the process ended" if self._ended() else f"{timeout} s passed"
-                    raise AssertionError(
-                        f"{why} before {count}× {pattern!r} ({seen} seen):\n{tail}"
-                    )
-                seen = len(matches)
-                self._changed.wait(remaining)
+        seen = [0]
+
+        def found(lines: list[str]) -> re.Match | None:
+            matches = [m for m in map(regex.search, lines) if m]
+            seen[0] = len(matches)
+            return matches[count - 1] if len(matches) >= count else None
+
+        try:
+            return self.wait_until(found, f"{count}× {pattern!r}", timeout)
+        except AssertionError as exc:
+            raise AssertionError(str(exc).replace(":\n", f" ({seen[0]} seen):\n", 1)) from None
 
     def finish(self, timeout: float = BACKSTOP) -> tuple[int, str]:
         """Wait for the exit and the end of the output: (return code, whole output)."""

@@ -33,6 +33,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import rclpy
+from events import Watched
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -223,68 +224,50 @@ class ParamStandin(Node):
 STANDIN = Path(__file__).resolve()
 
 
-class LineReader:
-    """Collects a child's output lines in a thread; :meth:`wait_for` a line containing a text."""
+class LineReader(Watched):
+    """:class:`events.Watched` with the stand-ins' vocabulary: lines without their newline, a
+    final ``"<EOF>"``, waits for a line containing a text or for a published message number."""
 
-    def __init__(self, proc: subprocess.Popen) -> None:
-        self.proc = proc
-        self.lines: list[str] = []
-        self._cond = threading.Condition()
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            with self._cond:
-                self.lines.append(line.rstrip("\n"))
-                self._cond.notify_all()
-        with self._cond:
-            self.lines.append("<EOF>")
-            self._cond.notify_all()
+    @property
+    def lines(self) -> list[str]:
+        with self._changed:
+            body = [line.rstrip("\n") for line in self._lines if line]
+            return body + ["<EOF>"] if self._ended() else body
 
     def wait_for(self, text: str, timeout: float = 15.0) -> str:
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while True:
-                for line in self.lines:
-                    if text in line:
-                        return line
-                remaining = deadline - time.monotonic()
-                if remaining <= 0 or "<EOF>" in self.lines:
-                    raise AssertionError(f"no line with {text!r} in output: {self.lines[-20:]}")
-                self._cond.wait(remaining)
+        """The first line containing ``text`` (``"<EOF>"``: the end of the output)."""
+        if text == "<EOF>":
+            self.wait_until(lambda lines: bool(lines) and lines[-1] == "", "the end", timeout)
+            return text
+        return self.wait_until(
+            lambda lines: next((line.rstrip("\n") for line in lines if text in line), None),
+            f"a line with {text!r}",
+            timeout,
+        )
 
     def wait_published(self, count: int, timeout: float = 60.0) -> int:
         """Block until the stand-in publisher printed that it published message ``count``."""
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while True:
-                done = [
-                    int(line.split()[-1])
-                    for line in self.lines
-                    if line.startswith("standin published ")
-                ]
-                if done and done[-1] >= count:
-                    return done[-1]
-                remaining = deadline - time.monotonic()
-                if remaining <= 0 or "<EOF>" in self.lines:
-                    raise AssertionError(
-                        f"the stand-in did not publish message {count}: {self.lines[-5:]}"
-                    )
-                self._cond.wait(remaining)
+
+        def found(lines: list[str]) -> list[int] | None:
+            number = _last_published(lines)
+            return [number] if number >= count else None
+
+        return self.wait_until(found, f"the stand-in's message {count}", timeout)[0]
 
     def published(self) -> int:
         """The last message number the stand-in printed (-1 before any)."""
-        with self._cond:
-            done = [
-                int(line.split()[-1])
-                for line in self.lines
-                if line.startswith("standin published ")
-            ]
-        return done[-1] if done else -1
+        with self._changed:
+            return _last_published(self._lines)
 
     def text(self) -> str:
-        with self._cond:
-            return "\n".join(self.lines)
+        return "\n".join(self.lines)
+
+
+def _last_published(lines: list[str]) -> int:
+    for line in reversed(lines):
+        if line.startswith("standin published "):
+            return int(line.split()[-1])
+    return -1
 
 
 def tools_ros_env() -> dict[str, str]:
