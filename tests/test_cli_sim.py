@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from conftest import CONFIG_DIR
 
+from auv_bringup import cli
 from auv_bringup.cli import main
 from auv_cage_target.motions import FixedMotion
 from auv_controllers.settings import load_settings
@@ -82,3 +83,10 @@ def test_sim_refuses_a_plane_limit_outside_the_vehicle(tmp_path, capsys, limit):
         in err
     )
     assert not (tmp_path / "sim.csv").exists()
+
+
+def test_the_command_list_is_each_commands_own_help():
+    """``auv --help`` lists HELPS without importing the commands: each line is its module's HELP."""
+    assert set(cli.HELPS) == set(cli.COMMANDS)
+    for name in cli.COMMANDS:
+        assert cli.HELPS[name] == cli.load_command(name).HELP, name

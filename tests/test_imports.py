@@ -179,7 +179,8 @@ def test_config_is_found_through_the_ament_index_in_the_source_tree(monkeypatch)
 
 
 def test_core_has_no_rclpy():
-    """The functional core (model, designs, laws, wave model, simulation) never imports rclpy."""
+    """The functional core (model, designs, laws, wave model, simulation) never imports rclpy,
+    nor do ``auv launch`` and ``auv --help``."""
     core = [
         "auv_dynamics.model",
         "auv_dynamics.dynamics",
@@ -196,6 +197,9 @@ def test_core_has_no_rclpy():
         "auv_sim.simulation",
         "auv_sim.montecarlo",
         "auv_sim.metrics",
+        # the graph's starter and the command line: they start processes, never rclpy
+        "auv_bringup.launcher",
+        "auv_bringup.cli",
     ]
     code = (
         "import sys\n" + "".join(f"import {m}\n" for m in core) + "print('rclpy' in sys.modules)"

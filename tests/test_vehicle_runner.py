@@ -205,8 +205,7 @@ def test_a_misspelt_parameter_stops_the_node_naming_it(ros_env, tmp_path):
         result.returncode == 1
         and "node 'cage_target' has no parameter 'amplitud'" in result.stderr
     ), result.stderr
-    # a long --duration: the failure stops the graph within ~0.1 s anyway (with 5 s, a slow start
-    # reached it first and the node was stopped while still importing)
+    # auv launch checks every key against the node's schema before any node starts
     result = subprocess.run(
         [AUV, "launch", "--duration", "60", "-p", "depth_autopilot.plane_limt:=0.3"],
         env=ros_env,
@@ -214,11 +213,11 @@ def test_a_misspelt_parameter_stops_the_node_naming_it(ros_env, tmp_path):
         text=True,
         timeout=90,
     )
-    assert result.returncode == 1
-    assert "node 'depth_autopilot' has no parameter 'plane_limt'" in result.stdout, result.stdout[
-        -3000:
-    ]
-    assert "node 'depth_autopilot' died (exit code 1): stopping the others" in result.stderr
+    assert result.returncode == 2 and "started" not in result.stdout + result.stderr
+    assert (
+        "-p depth_autopilot.plane_limt:=0.3 (depth_autopilot): key 'plane_limt': "
+        "the node has no such parameter; its parameters: ['autopilot_file', " in result.stderr
+    ), result.stderr
 
 
 def test_a_bad_value_is_blamed_on_where_it_was_set(tmp_path):
@@ -240,6 +239,13 @@ def test_a_bad_value_is_blamed_on_where_it_was_set(tmp_path):
         match=r"^-p depth_autopilot.plane_limit:=0.5 \(depth_autopilot\): key 'plane_limit': 0.5 rad is above",
     ):
         check_node_config(autopilot, CONFIG_DIR)
+    plant = specs["auv_plant"]
+    plant.overrides["rate_hz"] = 5000.0  # the plant's schema: [1, 1000] Hz
+    with pytest.raises(
+        ConfigError,
+        match=r"^-p auv_plant.rate_hz:=5000.0 \(auv_plant\): key 'rate_hz': must be in \[1, 1000\] Hz",
+    ):
+        check_node_config(plant, CONFIG_DIR)
     extra = tmp_path / "extra.yaml"
     extra.write_text("depth_autopilot:\n  ros__parameters:\n    measured_states: [q]\n")
     autopilot.overrides.clear()

@@ -8,7 +8,8 @@ import of the package, in :func:`load_command`), and does so under
 scipy or python-control takes 1-3 s, and a Ctrl-C or SIGTERM in that window ends the
 command with exit 0 and ``stopped while starting`` instead of a traceback. The ROS tools
 (:data:`STOPPABLE`) stay under those handlers while they run, so their waits end on the
-signal. ``auv --help`` (or an unknown command) imports every module to list them.
+signal. ``auv --help`` (or an unknown command) lists the commands from :data:`HELPS`
+without importing them (``tests/test_cli_sim.py`` checks each line against its ``HELP``).
 """
 
 from __future__ import annotations
@@ -38,6 +39,23 @@ COMMANDS: dict[str, str] = {
     "cage": "auv_cage_target.cli",
     "montecarlo": "auv_bringup.cmd_montecarlo",
 }
+HELPS: dict[str, str] = {
+    "design": "print the open-loop analysis and the LQ / SMC designs (paper section 4)",
+    "bound": "the physical bound of the depth error on a periodic cage (issue 18's table; --reference sine:A:T)",
+    "sim": "offline closed loop (same step code as the nodes): CSV + Figure 2/3 stack + Figure 4 phase plot",
+    "demo": "run the graph (SMC, 60 s sim time, heaving cage), record it, and write the report",
+    "run": "start one node like `ros2 run PACKAGE EXECUTABLE [--ros-args ...]`",
+    "launch": "start the node graph (config/graph.yaml): plant, autopilot, cage",
+    "compose": "run several nodes in one process (composition): --node PACKAGE EXECUTABLE [--ros-args ...] ...",
+    "topic": "Inspect topics: list, info, hz, echo (like 'ros2 topic').",
+    "param": "Inspect and change node parameters: list, get, set, describe, dump (like 'ros2 param').",
+    "bag": "Record, inspect and play rosbag2 bags (like 'ros2 bag'), crash-safe recording.",
+    "report": "Figures (paper Fig. 2/3/4 style, tracking error) and summary.json of a recorded run.",
+    "foxglove": "serve the graph's topics to Foxglove over its WebSocket protocol (foxglove-sdk)",
+    "cage": "cage heave from a sea state (or any cage motion): CSV, PNG and per-sea-state table",
+    "montecarlo": "Monte-Carlo robustness study: N perturbed truths + sensor noise, batched; summary.json + figures",
+}
+"""Each command's one-line ``HELP``, for ``auv --help`` without importing every command."""
 STOPPABLE = frozenset({"topic", "param"})
 """Commands whose ``run`` works under :func:`~auv_bringup.tools.stopping.stop_on_signals`
 (its waits raise ``KeyboardInterrupt`` on a stop signal); the others restore the handlers
@@ -56,13 +74,17 @@ def load_command(name: str) -> ModuleType | None:
 
 
 def build_parser(names: list[str] | None = None) -> argparse.ArgumentParser:
-    """The argument parser of the sub-commands ``names`` (default: every installed one)."""
+    """The argument parser of the sub-commands ``names`` (None: the list of every command)."""
     parser = argparse.ArgumentParser(
         prog="auv",
         description="AUV depth autopilot: design, simulation, ROS 2 graph runner and tools.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMANDS if names is None else names:
+    if names is None:  # the list only: a command given later is parsed with its module
+        for name, line in HELPS.items():
+            sub.add_parser(name, help=line, description=line, add_help=False)
+        return parser
+    for name in names:
         module = load_command(name)
         if module is None:
             continue

@@ -26,6 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
 
+from auv_bringup.procfs import pin_to_cpu
 from auv_bringup.runner import DEFAULT_DOMAIN_ID
 from auv_ros.paths import ensure_ament_prefix
 from auv_ros.ros_shell import spin_nodes
@@ -126,36 +127,6 @@ def factories(specs: list[ComponentSpec]) -> list[tuple[str, Callable[[], object
             )
         )
     return out
-
-
-def check_cpu(cpu: int) -> None:
-    """ValueError naming ``--cpu`` if ``cpu`` is not one this process may run on."""
-    allowed = sorted(os.sched_getaffinity(0))
-    if cpu not in allowed:
-        raise ValueError(f"--cpu {cpu}: not a CPU this process may run on ({allowed})")
-
-
-def pin_to_cpu(cpu: int) -> None:
-    """Run this process, its threads and every thread it starts later (rclpy, Fast DDS) on ``cpu`` only.
-
-    One executor thread does all the work of a composed graph; on one core it never waits
-    for a wake-up on the other (measured: lockstep 2711–3069 steps/s pinned against
-    1818–2689 unpinned, interleaved).
-
-    Raises
-    ------
-    ValueError
-        If ``cpu`` is not one this process may run on (the message lists them).
-    """
-    check_cpu(cpu)
-    # every thread that exists already (numpy's OpenBLAS pool is started at import), then
-    # this one: threads started later (rclpy, Fast DDS) inherit its mask
-    for task in os.listdir("/proc/self/task"):
-        try:
-            os.sched_setaffinity(int(task), {cpu})
-        except (ProcessLookupError, PermissionError):  # a thread that just ended
-            pass
-    os.sched_setaffinity(0, {cpu})
 
 
 def run(args: argparse.Namespace) -> int:

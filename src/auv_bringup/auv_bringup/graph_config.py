@@ -9,6 +9,7 @@ from typing import Any
 
 import yaml
 
+from auv_bringup.schemas import ROS_DECLARED, SCHEMAS
 from auv_cage_target.motions import make_motion
 from auv_controllers.estimator import check_observable
 from auv_controllers.parameters import check_parameters
@@ -16,6 +17,7 @@ from auv_controllers.settings import load_settings
 from auv_dynamics.config_values import load_yaml_mapping
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
+from auv_dynamics.parameter_schema import check_values
 
 
 @dataclass
@@ -125,6 +127,17 @@ def check_node_config(spec: NodeSpec, config_dir: Path) -> None:
 
 def _check_node_config(spec: NodeSpec, config_dir: Path) -> None:
     params = spec.parameters()
+    schema = SCHEMAS.get(spec.name)
+    if schema is not None:
+        known = {s.name for s in schema} | set(ROS_DECLARED)
+        for key in params:
+            if key not in known and not key.startswith("qos_overrides."):
+                raise ConfigError(
+                    spec.name,
+                    key,
+                    f"the node has no such parameter; its parameters: {sorted(known)}",
+                )
+        check_values(schema, params, spec.name)
     if spec.name in ("auv_plant", "depth_autopilot"):
         model = load_vehicle(params.get("vehicle_file") or config_dir / "vehicle.yaml")
     if spec.name == "depth_autopilot":

@@ -25,9 +25,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from auv_bringup.composition import check_cpu
 from auv_bringup.graph_config import check_node_config, load_graph, parse_override
-from auv_bringup.procfs import remove_unheld
+from auv_bringup.procfs import check_cpu, remove_unheld
 from auv_bringup.runner import DEFAULT_DOMAIN_ID, find_executable
 from auv_ros.contract import (
     AUTOPILOT_NODE,

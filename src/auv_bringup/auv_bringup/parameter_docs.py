@@ -11,18 +11,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from auv_cage_target.motions import PARAMETERS as CAGE_PARAMETERS
-from auv_controllers.parameters import PARAMETERS as AUTOPILOT_PARAMETERS
-from auv_dynamics.parameter_schema import ParameterSpec, markdown_table, replace_table
-from auv_dynamics.plant_parameters import PARAMETERS as PLANT_PARAMETERS
-from auv_ros.contract import AUTOPILOT_NODE, CAGE_NODE, PLANT_NODE
+from auv_bringup.schemas import SCHEMAS as SCHEMAS
+from auv_dynamics.parameter_schema import markdown_table, replace_table
+from auv_ros.contract import CAGE_NODE
 
-SCHEMAS: dict[str, tuple[ParameterSpec, ...]] = {
-    PLANT_NODE: PLANT_PARAMETERS,
-    AUTOPILOT_NODE: AUTOPILOT_PARAMETERS,
-    CAGE_NODE: CAGE_PARAMETERS,
-}
-"""Node name → its parameter schema."""
 DEFAULT_PAGE = Path(__file__).resolve().parents[3] / "docs" / "interfaces.md"
 
 
