@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
 from conftest import CONFIG_DIR
 from graphutil import NOISE, NOISE_SEED, launch, noise_args
 
@@ -86,10 +87,25 @@ def scenario(name: str):
 
 @pytest.mark.parametrize(
     "name, mode",
-    [("sine_2m_8s", "lq_servo"), ("step_10m", "smc"), ("sea_state_4_noisy", "lq_servo")],
+    [
+        ("sine_2m_8s", "lq_servo"),
+        ("sine_2m_8s", "mpc"),
+        ("step_10m", "smc"),
+        ("sea_state_4_noisy", "lq_servo"),
+    ],
 )
 def test_graph_equals_the_offline_simulation(ros_env, tmp_path, name, mode):
     args, motion, start_depth, noisy = scenario(name)
+    settings = SETTINGS
+    if (
+        mode == "mpc"
+    ):  # no wall-time limit on a solve: a late one would fall back in the graph only
+        design = yaml.safe_load((CONFIG_DIR / "autopilot.yaml").read_text())
+        design["mpc"]["time_limit"] = 0.0
+        design_file = tmp_path / "autopilot_mpc.yaml"
+        design_file.write_text(yaml.safe_dump(design))
+        settings = load_settings(design_file)
+        args = [*args, "-p", f"depth_autopilot.autopilot_file:={design_file}"]
     run = launch(
         ros_env, tmp_path, "--sim-time", "--duration", f"{DURATION:g}", "--mode", mode, *args
     )
@@ -102,12 +118,15 @@ def test_graph_equals_the_offline_simulation(ros_env, tmp_path, name, mode):
         noise_seed=NOISE_SEED if noisy else 0,
     )
     reference = simulate(
-        Scenario(MODEL, SETTINGS.with_changes(mode=mode), motion, DURATION, plant=plant)
+        Scenario(MODEL, settings.with_changes(mode=mode), motion, DURATION, plant=plant)
     )
-    np.testing.assert_allclose(run.truth[:, 1:5], reference.state, atol=1e-9, rtol=0)
+    # mpc: OSQP stops at its tolerance, and the graph's iterates part from the offline ones by
+    # 1e-8 m after about 2 s (cause not found; an off-by-a-step preview would give 1e-3 m)
+    atol = 1e-6 if mode == "mpc" else 1e-9
+    np.testing.assert_allclose(run.truth[:, 1:5], reference.state, atol=atol, rtol=0)
     # the truth log's delta is the plane held over the step ending at t; offline, the command at t
     assert plane[0] == 0.0
-    np.testing.assert_allclose(plane[1:], reference.plane[:-1], atol=1e-9, rtol=0)
+    np.testing.assert_allclose(plane[1:], reference.plane[:-1], atol=atol, rtol=0)
 
 
 def test_recorded_smc_run_equals_the_offline_simulation(recorded_graph):
