@@ -196,8 +196,10 @@ def pytest_collection_modifyitems(config, items):
         ):
             item.add_marker(pytest.mark.graph)
             # under pytest-xdist (--dist loadgroup) the graph tests run one at a time on one
-            # worker, beside the offline tests on the other: never two graphs at once
-            item.add_marker(pytest.mark.xdist_group("graph"))
+            # worker, beside the offline tests on the other. A module whose graphs all run in
+            # lockstep sim time (deterministic, no wall-time claim) sets GRAPH_GROUP =
+            # "graph_sim": its tests run one at a time too, but beside the real-time ones
+            item.add_marker(pytest.mark.xdist_group(getattr(module, "GRAPH_GROUP", "graph")))
 
 
 def pytest_sessionfinish(session, exitstatus):

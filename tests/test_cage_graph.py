@@ -17,6 +17,8 @@ from foreign_cage import ForeignSampler, SineHeave
 from graphutil import rms_window, run_foreign_lockstep
 from test_cage_predictor import closed_loop
 
+GRAPH_GROUP = "graph_sim"
+"""Every graph here runs in lockstep sim time (tests/conftest.py)."""
 DURATION = 90.0
 CASES = {
     "2 Hz, 0.5 s late, 2 cm": (dict(rate_hz=2.0, latency=0.5, noise=0.02, seed=1), 0.02),

@@ -26,6 +26,8 @@ from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
 from auv_sim.simulation import Scenario, simulate
 
+GRAPH_GROUP = "graph_sim"
+"""Every graph here runs in lockstep sim time (tests/conftest.py)."""
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
 PROFILE_FILE = CONFIG_DIR / "autopilot.yaml"
 PROFILE = load_settings(PROFILE_FILE)

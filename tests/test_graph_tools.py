@@ -10,7 +10,13 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 import yaml
-from conftest import VENV_BIN
+from conftest import CONFIG_DIR, VENV_BIN
+
+from auv_cage_target.motions import SineMotion
+from auv_controllers.settings import load_settings
+from auv_dynamics.model import load_vehicle
+from auv_dynamics.plant import PlantSettings
+from auv_sim.simulation import Scenario, simulate
 
 AUV = str(VENV_BIN / "auv")
 GRAPH_TOPICS = {
@@ -216,3 +222,20 @@ def test_echo_hz_and_param_round_trips_on_the_live_graph(ros_env, processes):
     assert mode.stdout.strip() == "String value is: smc"
     assert offset.stdout.strip() == "Double value is: 1.0"
     assert graph.poll() is None  # nothing of this disturbed the graph
+
+
+def test_recorded_smc_run_equals_the_offline_simulation(recorded_graph):
+    """The session's recorded 60 s SMC run on the 1 m / 8 s sine (its bag serves the tool tests)."""
+    truth = recorded_graph.run.truth
+    assert len(truth) == 6001
+    reference = simulate(
+        Scenario(
+            load_vehicle(CONFIG_DIR / "vehicle.yaml"),
+            load_settings(CONFIG_DIR / "autopilot.yaml").with_changes(mode="smc"),
+            SineMotion(10.0, 1.0, 8.0),
+            60.0,
+            plant=PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)),
+        )
+    )
+    np.testing.assert_allclose(truth[:, 1:5], reference.state, atol=1e-9, rtol=0)
+    np.testing.assert_allclose(truth[1:, 5], reference.plane[:-1], atol=1e-9, rtol=0)

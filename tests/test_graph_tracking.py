@@ -23,6 +23,8 @@ from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
 from auv_sim.simulation import Scenario, simulate
 
+GRAPH_GROUP = "graph_sim"
+"""Every graph here runs in lockstep sim time (tests/conftest.py)."""
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
 SETTINGS = load_settings(CONFIG_DIR / "autopilot.yaml")
 DURATION = 30.0
@@ -127,20 +129,3 @@ def test_graph_equals_the_offline_simulation(ros_env, tmp_path, name, mode):
     # the truth log's delta is the plane held over the step ending at t; offline, the command at t
     assert plane[0] == 0.0
     np.testing.assert_allclose(plane[1:], reference.plane[:-1], atol=atol, rtol=0)
-
-
-def test_recorded_smc_run_equals_the_offline_simulation(recorded_graph):
-    """The session's recorded 60 s SMC run on the 1 m / 8 s sine (its bag serves the tool tests)."""
-    truth = recorded_graph.run.truth
-    assert len(truth) == 6001
-    reference = simulate(
-        Scenario(
-            MODEL,
-            SETTINGS.with_changes(mode="smc"),
-            SineMotion(10.0, 1.0, 8.0),
-            60.0,
-            plant=PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)),
-        )
-    )
-    np.testing.assert_allclose(truth[:, 1:5], reference.state, atol=1e-9, rtol=0)
-    np.testing.assert_allclose(truth[1:, 5], reference.plane[:-1], atol=1e-9, rtol=0)
