@@ -33,10 +33,14 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from events import Watched
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64, String
 
 RELIABLE = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -86,9 +90,6 @@ class StandinPublisher(Node):
 
     def __init__(self, rate: float, late_after: float | None) -> None:
         super().__init__("standin_publisher")
-        from diagnostic_msgs.msg import DiagnosticArray
-        from nav_msgs.msg import Odometry
-        from std_msgs.msg import Float64, String
 
         self._odom_pub = self.create_publisher(Odometry, "/auv/odometry", RELIABLE)
         self._cage_pub = self.create_publisher(Odometry, "/cage/odometry", RELIABLE)
@@ -128,10 +129,6 @@ class StandinPublisher(Node):
         super().destroy_node()
 
     def _tick(self) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-        from nav_msgs.msg import Odometry
-        from std_msgs.msg import Float64
-
         k = self._k
         t = k / self._rate
         now = self.get_clock().now()
@@ -194,7 +191,6 @@ class ParamStandin(Node):
 
     def __init__(self) -> None:
         super().__init__("param_standin")
-        from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 
         self.add_on_set_parameters_callback(self._validate)
         self.declare_parameter(
@@ -210,8 +206,6 @@ class ParamStandin(Node):
         self.declare_parameter("enabled", True)
 
     def _validate(self, params):
-        from rcl_interfaces.msg import SetParametersResult
-
         for param in params:
             if param.name == "mode" and param.value not in MODES:
                 return SetParametersResult(
@@ -272,7 +266,7 @@ def _last_published(lines: list[str]) -> int:
 
 def tools_ros_env() -> dict[str, str]:
     """conftest's ``make_ros_env``: a locked domain of its own, released after the test."""
-    from conftest import make_ros_env
+    from conftest import make_ros_env  # here: this file also runs as the stand-ins' script
 
     return make_ros_env()
 

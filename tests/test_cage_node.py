@@ -17,8 +17,10 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
+from auv_cage_target.cage_node import CageTargetNode
 from auv_cage_target.motions import SineMotion, make_motion
 from auv_ros.contract import CAGE_ACCEL_TOPIC, CAGE_ODOMETRY_TOPIC, CLOCK_TOPIC
 from auv_ros.qos import CLOCK_QOS, LOOP_QOS
@@ -37,10 +39,13 @@ class Probe:
         self.executor.add_node(self.node)
         self.odometry: list[Odometry] = []
         self.accel: list[AccelStamped] = []
-        self.node.create_subscription(
+        self.cage: CageTargetNode | None = None
+        self.odometry_subscription = self.node.create_subscription(
             Odometry, CAGE_ODOMETRY_TOPIC, self.odometry.append, LOOP_QOS
         )
-        self.node.create_subscription(AccelStamped, CAGE_ACCEL_TOPIC, self.accel.append, LOOP_QOS)
+        self.accel_subscription = self.node.create_subscription(
+            AccelStamped, CAGE_ACCEL_TOPIC, self.accel.append, LOOP_QOS
+        )
 
     def spin_until(
         self, condition: Callable[[], bool], timeout: float, proc: subprocess.Popen | None = None
@@ -54,8 +59,26 @@ class Probe:
             self.executor.spin_once(timeout_sec=0.01)
         return condition()
 
+    def start_node(self, overrides: list[Parameter]):
+        """The cage node in this Context and executor; a /clock publisher both of its readers
+        (its own subscription and its time source's) have matched: returned."""
+        self.cage = CageTargetNode(context=self.context, parameter_overrides=overrides)
+        self.executor.add_node(self.cage)
+        clock = self.node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
+        assert self.spin_until(
+            lambda: (
+                clock.get_subscription_count() >= 2
+                and self.cage._clock_subscription.get_publisher_count() >= 1
+                and self.odometry_subscription.get_publisher_count() >= 1
+            ),
+            15.0,
+        )
+        return clock
+
     def close(self) -> None:
         self.executor.shutdown()
+        if self.cage is not None:
+            self.cage.destroy_node()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
@@ -123,39 +146,25 @@ def test_real_time_sine_matches_sine_motion_at_the_stamps(ros_env, processes, pr
     assert 0.01 < (stamps[-1] - stamps[0]) / (len(stamps) - 1) < 0.04  # about 50 Hz
 
 
-def test_sim_time_one_sample_per_clock_message_with_its_stamp(ros_env, processes, probe):
+def test_sim_time_one_sample_per_clock_message_with_its_stamp(probe):
+    """In-process: the node in the probe's Context, driven by the probe's /clock."""
     params = {"motion": "sea_state", "sea_state": 5, "seed": 3, "depth": 20.0}
-    proc = processes.start(
+    clock = probe.start_node(
         [
-            CAGE,
-            "--ros-args",
-            "-p",
-            "use_sim_time:=true",
-            "-p",
-            "motion:=sea_state",
-            "-p",
-            "sea_state:=5",
-            "-p",
-            "seed:=3",
-            "-p",
-            "depth:=20.0",
-            "-p",
-            "lookahead_steps:=0",
-        ],
-        env=ros_env,
+            Parameter("use_sim_time", value=True),
+            Parameter("motion", value="sea_state"),
+            Parameter("sea_state", value=5),
+            Parameter("seed", value=3),
+            Parameter("depth", value=20.0),
+            Parameter("lookahead_steps", value=0),
+        ]
     )
-    clock = probe.node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
-    # the node's own /clock subscription and its time source's
-    assert probe.spin_until(lambda: clock.get_subscription_count() >= 2, 15.0, proc)
-    time.sleep(0.2)
     ticks = [Time(sec=0, nanosec=10_000_000 * i) for i in range(1, 61)]
     ticks.insert(30, Time(sec=0, nanosec=ticks[29].nanosec))  # a resend of the same time
     ticks += [Time(sec=123, nanosec=456_789_000)]
     for n, tick in enumerate(ticks, start=1):  # lockstep, as the plant does
         clock.publish(Clock(clock=tick))
-        assert probe.spin_until(
-            lambda: len(probe.odometry) >= n and len(probe.accel) >= n, 5.0, proc
-        )
+        assert probe.spin_until(lambda: len(probe.odometry) >= n and len(probe.accel) >= n, 5.0)
     probe.spin_until(lambda: False, 0.3)  # nothing more may arrive
     assert [(_seconds(m.header.stamp)) for m in probe.odometry] == [_seconds(t) for t in ticks]
     assert [(_seconds(m.header.stamp)) for m in probe.accel] == [_seconds(t) for t in ticks]
@@ -169,15 +178,11 @@ def test_sim_time_one_sample_per_clock_message_with_its_stamp(ros_env, processes
     assert max(depths) - min(depths) > 1e-3  # it does move
 
 
-def test_sim_time_lookahead_sends_the_next_step_once_the_clock_steps_evenly(
-    ros_env, processes, probe
-):
+def test_sim_time_lookahead_sends_the_next_step_once_the_clock_steps_evenly(probe):
     """lookahead_steps 1 (the default): after two equal clock steps h, /clock t also brings the
-    sample of t + h, which is not sent again; a resend or an irregular step sends nothing ahead."""
-    proc = processes.start([CAGE, "--ros-args", "-p", "use_sim_time:=true"], env=ros_env)
-    clock = probe.node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
-    assert probe.spin_until(lambda: clock.get_subscription_count() >= 2, 15.0, proc)
-    time.sleep(0.2)
+    sample of t + h, which is not sent again; a resend or an irregular step sends nothing ahead.
+    In-process, as the test above."""
+    clock = probe.start_node([Parameter("use_sim_time", value=True)])
     ms = 1_000_000
     ticks = [
         10 * ms,
@@ -212,7 +217,6 @@ def test_sim_time_lookahead_sends_the_next_step_once_the_clock_steps_evenly(
         assert probe.spin_until(
             lambda: len(probe.odometry) >= len(expected) and len(probe.accel) >= len(expected),
             5.0,
-            proc,
         )
     probe.spin_until(lambda: False, 0.3)  # nothing more may arrive
     stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in probe.odometry]

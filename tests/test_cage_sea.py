@@ -10,6 +10,7 @@ import yaml
 from conftest import CONFIG_DIR
 from scipy.signal import welch
 
+from auv_bringup.cli import main
 from auv_cage_target.motions import (
     DEFAULTS,
     PARAMETERS,
@@ -398,8 +399,6 @@ def test_bad_replay_files_are_rejected(tmp_path, text, fragment):
 
 # ----------------------------------------------------------------------------- auv cage
 def test_auv_cage_writes_csv_and_png_that_replay(tmp_path):
-    from auv_bringup.cli import main
-
     out = tmp_path / "out"
     code = main(
         [

@@ -13,6 +13,7 @@ import signal
 import subprocess
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -23,9 +24,12 @@ from test_graph_runtime import _alive, _children
 from test_graph_tracking import MODEL, SETTINGS
 
 from auv_bringup.composition import ComponentSpec, find_component, parse_components
-from auv_bringup.launcher import NODE_STOP
+from auv_bringup.launcher import NODE_STOP, recorder_hold
+from auv_cage_target.cage_node import CageTargetNode
 from auv_cage_target.motions import SineMotion
+from auv_controllers.autopilot_node import DepthAutopilotNode
 from auv_dynamics.plant import PlantSettings
+from auv_dynamics.plant_node import PlantNode
 from auv_sim.simulation import Scenario, simulate
 
 AUV = str(VENV_BIN / "auv")
@@ -68,10 +72,6 @@ def test_parse_components_names_what_is_wrong(argv, problem):
 
 
 def test_find_component_returns_the_node_classes():
-    from auv_cage_target.cage_node import CageTargetNode
-    from auv_controllers.autopilot_node import DepthAutopilotNode
-    from auv_dynamics.plant_node import PlantNode
-
     assert find_component("auv_dynamics", "plant") is PlantNode
     assert find_component("auv_controllers", "depth_autopilot") is DepthAutopilotNode
     assert find_component("auv_cage_target", "cage") is CageTargetNode
@@ -194,10 +194,6 @@ def test_compose_names_a_rejected_argument(ros_env):
 
 
 def test_recorder_holds_the_command_topic_until_it_has_the_started_nodes_topics():
-    from types import SimpleNamespace
-
-    from auv_bringup.launcher import recorder_hold
-
     specs = [SimpleNamespace(name=n) for n in ("auv_plant", "depth_autopilot", "cage_target")]
     assert recorder_hold(specs) == [
         "--hold",

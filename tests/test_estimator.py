@@ -12,6 +12,7 @@ from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.estimator import DivingEstimator, check_observable, trim_matrix
 from auv_controllers.settings import load_settings, settings_from_mapping
 from auv_dynamics.errors import ConfigError
+from auv_dynamics.integrators import ZeroOrderHold
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import Plant, PlantSettings
 from auv_dynamics.states import State
@@ -84,7 +85,6 @@ def test_estimates_w_and_disturbance_open_loop_batch(model):
     plant = Plant([model] * 3, PlantSettings(noise_std=NOISE, initial_state=(0.0, 0.0, 0.0, 10.0)))
     plant.params.disturbance[:, State.Q] = d[:, 0]
     plant.params.disturbance[:, State.W] = d[:, 1]
-    from auv_dynamics.integrators import ZeroOrderHold
 
     plant._zoh = ZeroOrderHold.from_params(plant.params, plant.settings.step)
     est = DivingEstimator(model, PARTIAL, BOTH, NOISE)

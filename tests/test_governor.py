@@ -12,26 +12,21 @@ import numpy as np
 import pytest
 import yaml
 from conftest import CONFIG_DIR
-from test_internal_model import sign_truth
+from corners import SHORT_OF_AUTHORITY, sign_truth
 
 from auv_cage_target.motions import SineMotion
 from auv_controllers import governor
+from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.governor import AuthorityGovernor
 from auv_controllers.settings import load_settings, settings_from_mapping
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
-from auv_dynamics.plant import PlantSettings
-from auv_sim.simulation import Scenario, simulate
+from auv_dynamics.plant import Plant, PlantSettings
+from auv_sim.simulation import Scenario, run_loop, simulate
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
 PROFILE = load_settings(CONFIG_DIR / "autopilot.yaml")
 NOISE = (0.002, 0.002, 0.02, 0.02)
-SHORT_OF_AUTHORITY = (
-    [1, 1, 1, -1, 1, -1, -1, -1, 1, -1],
-    [1, -1, 1, 1, 1, 1, 1, -1, 1, -1],
-    [1, 1, 1, -1, 1, -1, 1, 1, -1, -1],
-)
-"""±20 % corners that need 0.40–0.47 rad of plane for a 1 m / 8 s cage (limit 0.4)."""
 
 
 def test_budget_follows_its_closed_form():
@@ -123,11 +118,7 @@ def test_the_smc_no_longer_limit_cycles_short_of_plane_authority():
 
 def test_with_smc_it_acts_in_smc_mode_only():
     """``smc``: in LQ mode the budget stays full however long the plane saturates."""
-    from auv_controllers.autopilot import DepthAutopilot
-
     truths = [sign_truth(s) for s in SHORT_OF_AUTHORITY]
-    from auv_dynamics.plant import Plant
-    from auv_sim.simulation import run_loop
 
     budgets = {}
     for mode in ("lq_servo", "smc"):

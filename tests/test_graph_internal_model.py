@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 import yaml
 from conftest import CONFIG_DIR
+from corners import sign_truth
 from graphutil import launch
-from test_internal_model import SWEEP_WORST, sign_truth
+from test_internal_model import SWEEP_WORST
 
 from auv_cage_target.motions import SineMotion
 from auv_controllers.settings import load_settings

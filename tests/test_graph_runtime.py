@@ -11,9 +11,12 @@ import time
 
 import numpy as np
 import pytest
+import rclpy
 import yaml
 from conftest import CONFIG_DIR, VENV_BIN
 from events import file_rows, wait_until
+from nav_msgs.msg import Odometry
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_client import GraphClient
 
 from auv_bringup.launcher import NODE_STOP
@@ -169,9 +172,6 @@ def _alive(pid: int) -> bool:
 def test_real_time_plant_catches_up_after_a_stall(processes, ros_env):
     """SIGSTOP the real-time plant for 0.3 s: no step is lost, every stamp is start + k/100 s,
     the stalled steps go out at once after SIGCONT, and the plant is back on the wall clock."""
-    import rclpy
-    from nav_msgs.msg import Odometry
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     plant = processes.start(
         [AUV, "run", "auv_dynamics", "plant", "--ros-args", "-p", "rate_hz:=100.0"], ros_env

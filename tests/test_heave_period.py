@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.signal import lombscargle
 
 from auv_cage_target.motions import make_motion
 from auv_controllers import internal_model
@@ -198,7 +199,6 @@ def test_no_engagement_while_the_plane_keeps_saturating():
 def test_the_coarse_to_fine_search_finds_the_full_grid_peak():
     """The fit's two passes give the period a full-grid Lomb–Scargle search gives (scipy on all
     600 frequencies, then the same parabola), on sines and on sea-state records."""
-    from scipy.signal import lombscargle
 
     def full_grid_period(estimator):
         times, depths = np.asarray(estimator._times), np.asarray(estimator._depths)

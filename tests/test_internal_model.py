@@ -13,16 +13,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
 from conftest import CONFIG_DIR
+from corners import SHORT_OF_AUTHORITY, sign_truth
 
-from auv_cage_target.motions import SineMotion
+import auv_controllers.autopilot as autopilot_module
+from auv_cage_target.motions import SineMotion, make_motion
 from auv_controllers.autopilot import RESONATOR_PLANE_SHARE, DepthAutopilot
 from auv_controllers.internal_model import design_resonator, resonator_matrix
 from auv_controllers.settings import load_settings, settings_from_mapping
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import HYDRODYNAMIC_ENTRIES, load_vehicle
-from auv_dynamics.plant import PlantSettings
-from auv_sim.simulation import Scenario, simulate
+from auv_dynamics.plant import Plant, PlantSettings
+from auv_sim.simulation import Scenario, run_loop, simulate
 
 MODEL = load_vehicle(CONFIG_DIR / "vehicle.yaml")
 PROFILE = load_settings(CONFIG_DIR / "autopilot.yaml")
@@ -48,11 +51,6 @@ def corner_truths(seed: int):
     ]
     inputs = [0.8, 1.2] + list(1 + 0.2 * rng.choice([-1, 1], 6))
     return [MODEL.scaled(f, input_factor=i) for f, i in zip(factors, inputs)]
-
-
-def sign_truth(signs):
-    signs = np.asarray(signs, float)
-    return MODEL.scaled(1 + 0.2 * signs[:-1], input_factor=1 + 0.2 * signs[-1])
 
 
 def settled_rms(
@@ -161,8 +159,6 @@ def test_within_twice_the_nominal_error_under_twenty_percent_model_error(mode, r
 
 def test_the_period_is_estimated_from_the_cage():
     autopilot = DepthAutopilot(MODEL, PROFILE)
-    from auv_dynamics.plant import Plant
-    from auv_sim.simulation import run_loop
 
     run_loop(
         Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0))),
@@ -192,7 +188,6 @@ def test_beyond_the_planes_authority_the_internal_model_stands_aside(mode, setti
     does as well as without it (the fixed-period resonator alone, without these guards:
     1.1 m RMS LQ limit cycle). RMS over the second half; the shipped profile (period auto)
     over 240 s runs in ``make bench``."""
-    from test_governor import SHORT_OF_AUTHORITY
 
     truths = [sign_truth(s) for s in SHORT_OF_AUTHORITY]
     design = PROFILE if settings == "shipped" else VARIANT
@@ -218,8 +213,6 @@ def test_beyond_the_planes_authority_the_internal_model_stands_aside(mode, setti
 
 
 def test_a_sea_state_cage_does_not_engage_it():
-    from auv_cage_target.motions import make_motion
-
     motion = make_motion({"motion": "sea_state", "depth": 10.0, "sea_state": 4, "seed": 3}, "test")
     plant = PlantSettings(
         model_kind="nonlinear", noise_std=NOISE, initial_state=(0.0, 0.0, 0.0, 10.0)
@@ -236,14 +229,11 @@ def test_resonator_action_is_capped(monkeypatch, share):
     With the shipped share (0.25) the resonator needs ~0.008 rad here; with 0.01 (0.004 rad)
     the cap is what bounds it.
     """
-    import auv_controllers.autopilot as autopilot_module
 
     monkeypatch.setattr(autopilot_module, "RESONATOR_PLANE_SHARE", share)
     autopilot = DepthAutopilot(MODEL, VARIANT)
     plant_settings = PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0))
     truth = corner_truths(0)[0]  # every entry +20 %, M_delta −20 %
-    from auv_dynamics.plant import Plant
-    from auv_sim.simulation import run_loop
 
     class Probe:
         def start(self, *args):
@@ -275,8 +265,6 @@ def test_resonator_action_is_capped(monkeypatch, share):
     ],
 )
 def test_bad_internal_model_values_name_the_key(text, key):
-    import yaml
-
     with pytest.raises(ConfigError) as info:
         settings_from_mapping(yaml.safe_load(text), "design.yaml")
     assert key in str(info.value) and "design.yaml" in str(info.value)

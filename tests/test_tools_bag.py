@@ -22,8 +22,18 @@ import pytest
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import threading
+
+import numpy as _np
+import rclpy
 from conftest import VENV_BIN, ProcessGroup  # noqa: E402
 from events import wait_until  # noqa: E402
+from nav_msgs.msg import Odometry
+from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
 from standin_nodes import (
     auv,
     auv_cmd,
@@ -36,6 +46,7 @@ from standin_nodes import (
     start_standin,
     tools_ros_env,
 )
+from std_msgs.msg import Float64
 
 RATE = 100.0
 SHARE = VENV_BIN.parent / "share"
@@ -43,9 +54,6 @@ SHARE = VENV_BIN.parent / "share"
 
 def read_bag(path: Path) -> dict[str, list[tuple[int, object]]]:
     """{topic: [(bag timestamp ns, deserialized message)]} with rosbags' AnyReader."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
     out: dict[str, list[tuple[int, object]]] = {}
     with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         for conn, stamp, raw in reader.messages():
@@ -378,10 +386,6 @@ def test_play_republishes_with_original_timing(session, processes, tmp_path):
 def test_recorder_stopped_with_a_backlog_still_writes_every_message(tmp_path):
     """A burst of 1900 reliable messages, all acknowledged by the recorder (so they sit in its
     subscription), then SIGINT at once: the recorder drains its queue before it closes the bag."""
-    import rclpy
-    from rclpy.duration import Duration
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import Float64
 
     env = tools_ros_env()
     group = ProcessGroup()
@@ -414,7 +418,6 @@ def test_recorder_stopped_with_a_backlog_still_writes_every_message(tmp_path):
         group.stop_all()
         rclpy.try_shutdown(context=context)
     values = [m.data for _, m in read_bag(tmp_path / "burst")["/burst"]]
-    import numpy as _np
 
     gaps = _np.flatnonzero(_np.diff(values) != 1)
     assert values == [float(i) for i in range(burst)], (
@@ -431,12 +434,6 @@ def test_play_delivers_every_message_to_a_reliable_subscriber(session):
     """The player waits for its reliable subscribers' acknowledgements before it destroys its
     publishers: before, the last message was lost in 2 plays of 10 here (355 played, 354
     received). Four plays into one reliable subscriber, each received in full and in order."""
-    import threading
-
-    import rclpy
-    from nav_msgs.msg import Odometry
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     bag = session["tmp"] / "all"
     expected = [m.pose.pose.position.x for _, m in read_bag(bag)["/auv/odometry"]]

@@ -12,7 +12,11 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import ProcessGroup  # noqa: E402
+from rcl_interfaces.msg import ParameterType
 from standin_nodes import auv_many, start, start_standin, tools_ros_env  # noqa: E402
+
+from auv_bringup.graph_config import node_parameters
+from auv_bringup.tools.param import parameter_file_text, parameter_value, value_of
 
 
 @pytest.fixture(scope="module")
@@ -170,7 +174,6 @@ def test_dump_is_a_parameter_file_a_node_accepts(processes, tmp_path):
     """``param dump``: ros2's layout on stdout; the file (--output) reads back through the
     project's own loader and, given to a second node with --params-file, restores every value
     and type (quoted strings that read as other types, nested dotted names, arrays)."""
-    from auv_bringup.graph_config import node_parameters
 
     first, second = tools_ros_env(), tools_ros_env()
     assert first["ROS_DOMAIN_ID"] != second["ROS_DOMAIN_ID"]
@@ -257,8 +260,6 @@ def test_dump_is_a_parameter_file_a_node_accepts(processes, tmp_path):
 
 
 def test_parameter_file_text_without_ros():
-    from auv_bringup.tools.param import parameter_file_text
-
     assert parameter_file_text("/n", {"b": 1, "a.x": "on", "a.y": [1.0]}) == (
         "/n:\n  ros__parameters:\n    a:\n      x: 'on'\n      y:\n      - 1.0\n    b: 1\n"
     )
@@ -267,10 +268,6 @@ def test_parameter_file_text_without_ros():
 
 
 def test_parameter_value_parsing_without_ros():
-    from rcl_interfaces.msg import ParameterType
-
-    from auv_bringup.tools.param import parameter_value, value_of
-
     assert parameter_value("3").type == ParameterType.PARAMETER_INTEGER
     pv = parameter_value("3", ParameterType.PARAMETER_DOUBLE)
     assert pv.type == ParameterType.PARAMETER_DOUBLE and pv.double_value == 3.0

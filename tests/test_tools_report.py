@@ -16,8 +16,24 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import warnings
+
 from conftest import ProcessGroup  # noqa: E402
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import Writer
+from rosbags.typesys import Stores, get_typestore
 from standin_nodes import auv, auv_cmd, depth, start, start_standin, tools_ros_env  # noqa: E402
+
+from auv_bringup.tools.figures import plot_phase
+from auv_bringup.tools.report import format_table, load_bag, make_report
+from auv_sim.metrics import (
+    depth_error_metrics,
+    hold,
+    plane_metrics,
+    rms,
+    run_summary,
+    topic_stats,
+)
 
 SETTLE = 1.0
 LIMIT = 0.4
@@ -25,15 +41,6 @@ LIMIT = 0.4
 
 # ------------------------------------------------------- metrics, no ROS --
 def test_metrics_closed_form():
-    from auv_sim.metrics import (
-        depth_error_metrics,
-        hold,
-        plane_metrics,
-        rms,
-        run_summary,
-        topic_stats,
-    )
-
     t = np.arange(0.0, 10.0, 0.01)  # 1000 samples
     z_ref = np.full_like(t, 5.0)
     z = z_ref + np.where(t < 2.0, 1.0, 0.1 * np.sin(2 * np.pi * t))
@@ -121,9 +128,6 @@ def recorded(tmp_path_factory):
 
 
 def _bag_messages(bag: Path):
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
     out: dict[str, list] = {}
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         for conn, stamp, raw in reader.messages():
@@ -238,8 +242,6 @@ def test_report_depth_offset_and_errors(recorded, tmp_path):
 
 def _synthetic_types():
     """The Jazzy typestore, an Odometry factory (stamp ns, depth m) and Float64, for bags written here."""
-    from rosbags.typesys import Stores, get_typestore
-
     store = get_typestore(Stores.ROS2_JAZZY)
     Odometry, Float64 = store.types["nav_msgs/msg/Odometry"], store.types["std_msgs/msg/Float64"]
     Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
@@ -280,12 +282,8 @@ def test_a_repeated_stamp_counts_once_in_the_report(tmp_path):
     """A bag holding one odometry twice (the lockstep plant's re-send of a slow step): the
     report keeps the first copy, says so, and its phase plot's de/dt stays finite (both
     copies gave a zero interval, a division by zero in np.gradient: seen in `auv demo`)."""
-    import warnings
-
-    from auv_bringup.tools.report import format_table, load_bag, make_report
 
     store, odometry, Float64 = _synthetic_types()
-    from rosbags.rosbag2 import Writer
 
     bag = tmp_path / "bag"
     steps, repeated_step = 300, 120
@@ -327,7 +325,6 @@ def test_a_repeated_stamp_counts_once_in_the_report(tmp_path):
         summary["topics"]["/auv/odometry"]["count"] == steps + 1
     )  # the bag's own count, copies included
     assert "/auv/odometry: 1 message(s) with a stamp already seen" in format_table(summary)
-    from auv_bringup.tools.figures import plot_phase
 
     with warnings.catch_warnings():  # a CSV with a repeated time: left out of de/dt, no warning
         warnings.simplefilter("error")
@@ -345,9 +342,6 @@ def test_lockstep_plane_commands_pair_with_their_step_whatever_the_receive_order
     bag the report pairs command k with step k + 1, as the plant applied it, and the plane
     metrics equal the commands' own; without /clock (a real-time bag) it keeps the receive
     order, whose figures here are recomputed the receive-order way."""
-    from rosbags.rosbag2 import Writer
-
-    from auv_bringup.tools.report import make_report
 
     store, odometry, Float64 = _synthetic_types()
     steps, block, dt = 1000, 40, 0.01
@@ -449,9 +443,6 @@ def test_a_sim_time_bag_that_lost_commands_is_paired_in_receive_order_with_a_war
 ):
     """/clock recorded but 50 commands missing of 200 steps: not one command per step, so the
     count cannot pair them; the receive order is used and the report says why."""
-    from rosbags.rosbag2 import Writer
-
-    from auv_bringup.tools.report import load_bag
 
     store, odometry, Float64 = _synthetic_types()
     Clock, Time = (

@@ -16,6 +16,10 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import ProcessGroup  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import AccelStamped
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
 from standin_nodes import (
     LineReader,
     auv,
@@ -29,15 +33,22 @@ from standin_nodes import (
     start_standin,
     tools_ros_env,
 )
+from std_msgs.msg import Float64, UInt8MultiArray
 
 from auv_bringup.tools import topic as topic_tool  # noqa: E402
+from auv_bringup.tools.msgutil import (
+    MessageTypeError,
+    get_field,
+    get_message_class,
+    to_csv,
+    to_yaml,
+)
+from auv_bringup.tools.topic import format_hz, hz_statistics
 
 # ------------------------------------------------------ conversion, no ROS --
 
 
 def _odometry():
-    from nav_msgs.msg import Odometry
-
     m = Odometry()
     m.header.stamp.sec, m.header.stamp.nanosec = 12, 500
     m.header.frame_id, m.child_frame_id = "odom_ned", "base_link_frd"
@@ -49,17 +60,11 @@ def _odometry():
 
 
 def test_float64_yaml_is_ros2s():
-    from std_msgs.msg import Float64
-
-    from auv_bringup.tools.msgutil import to_csv, to_yaml
-
     assert to_yaml(Float64(data=0.5)) + "---" == "data: 0.5\n---"
     assert to_csv(Float64(data=0.5)) == "0.5"
 
 
 def test_odometry_yaml_layout_and_values():
-    from auv_bringup.tools.msgutil import get_field, to_csv, to_yaml
-
     m = _odometry()
     text = to_yaml(m)
     lines = text.splitlines()
@@ -92,12 +97,6 @@ def test_odometry_yaml_layout_and_values():
 
 def test_graph_types_round_trip_through_yaml():
     """Every type of the graph: bytes as integers, arrays as lists, nested messages as mappings."""
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from geometry_msgs.msg import AccelStamped
-    from rosgraph_msgs.msg import Clock
-
-    from auv_bringup.tools.msgutil import to_csv, to_yaml
-
     accel = AccelStamped()
     accel.header.frame_id = "cage_frd"
     accel.accel.linear.z = -0.75
@@ -125,7 +124,6 @@ def test_graph_types_round_trip_through_yaml():
     assert back["status"][0]["values"] == [{"key": "z", "value": "1.0"}]
     assert to_csv(diag) == "0,0,,2,auv_plant: state,,,z,1.0"
     # uint8[] (array.array) and long arrays: integers, truncated like ros2 at 128
-    from std_msgs.msg import UInt8MultiArray
 
     arr = UInt8MultiArray(data=list(range(200)))
     back = yaml.safe_load(to_yaml(arr))
@@ -134,8 +132,6 @@ def test_graph_types_round_trip_through_yaml():
 
 
 def test_unknown_type_is_named():
-    from auv_bringup.tools.msgutil import MessageTypeError, get_message_class
-
     with pytest.raises(MessageTypeError, match="foo_msgs/msg/Bar"):
         get_message_class("foo_msgs/msg/Bar")
     with pytest.raises(MessageTypeError, match="std_msgs/msg/Nope"):
@@ -266,8 +262,6 @@ def test_echo_list_info_hz(graph):
 
 def test_hz_statistics_are_ros2s():
     """Rate, min, max, population std dev and window of receive times, against numpy."""
-    from auv_bringup.tools.topic import format_hz, hz_statistics
-
     stamps = np.cumsum(np.random.default_rng(1).uniform(0.008, 0.012, 300))
     rate, low, high, std, window = hz_statistics(stamps.tolist())
     deltas = np.diff(stamps)

@@ -14,14 +14,20 @@ import pytest
 from conftest import CONFIG_DIR, VENV_BIN
 from events import Watched, wait_until
 
+from auv_bringup.graph_config import check_node_config, load_graph
 from auv_bringup.launcher import (
     NODE_STOP,
+    RECORDER_STOP,
     Child,
     domain_port_files,
     failed_while_stopping,
+    remove_clean_tool_files,
+    remove_unheld_port_files,
     shutdown,
 )
 from auv_bringup.procfs import child_processes, held_shm_names
+from auv_bringup.tools.bag import DRAIN_MAX
+from auv_dynamics.errors import ConfigError
 
 AUV = str(VENV_BIN / "auv")
 SHM = Path("/dev/shm")
@@ -222,9 +228,6 @@ def test_a_misspelt_parameter_stops_the_node_naming_it(ros_env, tmp_path):
 
 def test_a_bad_value_is_blamed_on_where_it_was_set(tmp_path):
     """`-p` override or the parameter file that set it (not the last file of the node)."""
-    from auv_bringup.graph_config import check_node_config, load_graph
-    from auv_dynamics.errors import ConfigError
-
     specs = {s.name: s for s in load_graph(CONFIG_DIR)}
     cage, autopilot = specs["cage_target"], specs["depth_autopilot"]
     cage.overrides["motion"] = "wobble"
@@ -297,9 +300,6 @@ def test_an_error_exit_while_stopping_is_a_failure(tmp_path):
 
 def test_the_recorder_is_not_signalled_again_during_its_drain():
     """A second signal ends the recorder's drain: the runner's SIGTERM must come after the longest drain."""
-    from auv_bringup.launcher import NODE_STOP, RECORDER_STOP
-    from auv_bringup.tools.bag import DRAIN_MAX
-
     assert RECORDER_STOP[0] > DRAIN_MAX and RECORDER_STOP[1] > RECORDER_STOP[0]
     assert NODE_STOP[1] > NODE_STOP[0] > 1.3  # a node stops in 0.3-1.3 s after SIGINT (measured)
 
@@ -372,8 +372,6 @@ def test_a_signal_under_a_running_callback_stops_the_node_cleanly(ros_env):
 
 def test_clean_tool_leftovers_below_every_domain_are_removed(tmp_path):
     """`fastdds shm clean` takes port 7000, or 7001 … while another runner's clean holds 7000."""
-    from auv_bringup.launcher import remove_clean_tool_files
-
     # (high ports of the range: a file name some live process holds in /dev/shm is kept, and a
     # concurrent clean may hold fastrtps_port7000 right now)
     names = [
@@ -399,8 +397,6 @@ def test_clean_tool_leftovers_below_every_domain_are_removed(tmp_path):
 
 def test_port_file_cleanup_is_limited_to_the_domain_and_to_unheld_files(tmp_path):
     """domain_port_files on a fake directory; remove_unheld_port_files on real /dev/shm files."""
-    from auv_bringup.launcher import remove_unheld_port_files
-
     names = [
         "fastrtps_port7661",
         "sem.fastrtps_port7661_mutex",
