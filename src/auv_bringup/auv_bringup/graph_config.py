@@ -27,6 +27,8 @@ class NodeSpec:
     executable: str
     param_files: list[Path]
     overrides: dict[str, Any] = field(default_factory=dict)
+    host: str = ""
+    """The computer it runs on in a two-host deployment (``vehicle``, ``ship``; docs/deployment.md)."""
 
     def parameters(self) -> dict[str, Any]:
         """The node's parameters: its files merged in order, then the overrides."""
@@ -82,7 +84,12 @@ def load_graph(config_dir: Path) -> list[NodeSpec]:
                     str(path), f"nodes[{i}].params", f"file {file_path} does not exist"
                 )
             param_files.append(file_path)
-        specs.append(NodeSpec(entry["name"], entry["package"], entry["executable"], param_files))
+        host = entry.get("host", "")
+        if not isinstance(host, str):
+            raise ConfigError(str(path), f"nodes[{i}].host", "must be a string (a host name)")
+        specs.append(
+            NodeSpec(entry["name"], entry["package"], entry["executable"], param_files, host=host)
+        )
     return specs
 
 

@@ -62,7 +62,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--record", metavar="DIR", help="record every graph topic into a rosbag2 bag"
     )
-    parser.add_argument("--only", nargs="+", metavar="NODE", help="start only these nodes")
+    parser.add_argument(
+        "--only",
+        nargs="+",
+        metavar="NODE|HOST",
+        help="start only these nodes, or the nodes of these hosts (graph.yaml `host:`, e.g. "
+        "vehicle, ship; docs/deployment.md)",
+    )
     parser.add_argument(
         "-p", dest="overrides", action="append", default=[], metavar="NODE.PARAM:=VALUE"
     )
@@ -115,6 +121,12 @@ def graph_environment() -> dict[str, str]:
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     env["PYTHONUNBUFFERED"] = "1"
     return env
+
+
+def static_peers_note(env: dict[str, str]) -> str:
+    """``, static peers A;B`` when ROS_STATIC_PEERS is set (other hosts found by unicast), else ``""``."""
+    peers = env.get("ROS_STATIC_PEERS", "").strip()
+    return f", static peers {peers}" if peers else ""
 
 
 COMPOSED = "composed"
@@ -189,10 +201,14 @@ def build_specs(args: argparse.Namespace, config_dir: Path):
     specs = load_graph(config_dir)
     names = [s.name for s in specs]
     if args.only:
-        unknown = [n for n in args.only if n not in names]
+        hosts = sorted({s.host for s in specs if s.host})
+        unknown = [n for n in args.only if n not in names and n not in hosts]
         if unknown:
-            raise ValueError(f"--only: unknown node(s) {unknown}; the graph has {names}")
-        specs = [s for s in specs if s.name in args.only]
+            raise ValueError(
+                f"--only: unknown node(s) or host(s) {unknown}; the graph has nodes {names} "
+                f"and hosts {hosts}"
+            )
+        specs = [s for s in specs if s.name in args.only or s.host in args.only]
     by_name = {s.name: s for s in specs}
     started = set(by_name)
     if args.mode and "depth_autopilot" in by_name:
@@ -379,7 +395,8 @@ def run(args: argparse.Namespace) -> int:
                 children.append(Child(spec.name, node_command(spec, executables[spec.name]), env))
         print(
             f"[auv launch] started {', '.join(c.name for c in children)} "
-            f"(ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']})",
+            f"(ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}"
+            f"{static_peers_note(env)})",
             flush=True,
         )
         deadline = (

@@ -8,6 +8,7 @@ depth_autopilot:
     depth_offset: 0.0           # m, track cage depth + offset (negative: above the cage)
     plane_limit: 0.4            # rad, command limit (never above the vehicle file's)
     odometry_reliability: reliable   # reliable | best_effort (for a best-effort vehicle driver)
+    cage_reliability: reliable       # reliable | best_effort (a cage across a link: docs/deployment.md)
     input_timeout: 0.5          # s without odometry before the failsafe
     failsafe: neutral           # neutral (0 rad) | surface (surface_plane_angle)
     surface_plane_angle: -0.2   # rad, nose-up plane (M_delta < 0: negative plane pitches up)

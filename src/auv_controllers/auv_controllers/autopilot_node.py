@@ -62,7 +62,7 @@ from auv_ros.contract import (
     WORLD_FRAME_NED,
 )
 from auv_ros.paths import default_config_dir
-from auv_ros.qos import LATCHED_QOS, LOOP_QOS, PUBLISH_QOS, subscription_qos
+from auv_ros.qos import LATCHED_QOS, PUBLISH_QOS, subscription_qos
 from auv_ros.ros_parameters import declare
 from auv_ros.ros_shell import Diagnostics, set_result, spin_node
 
@@ -149,7 +149,12 @@ class DepthAutopilotNode(Node):
             self.guarded.drop,
         )
         create_decoded_subscription(
-            self, Odometry, CAGE_ODOMETRY_TOPIC, self._on_cage, LOOP_QOS, self.guarded.drop
+            self,
+            Odometry,
+            CAGE_ODOMETRY_TOPIC,
+            self._on_cage,
+            subscription_qos(self.get_parameter("cage_reliability").value),
+            self.guarded.drop,
         )
         self.create_timer(WATCHDOG_PERIOD, self._watchdog)
         self.create_timer(CAPTURE_REPEAT_PERIOD, self._repeat_capture)

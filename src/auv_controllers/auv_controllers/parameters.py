@@ -152,6 +152,16 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         maps_to="subscription QoS",
     ),
     ParameterSpec(
+        "cage_reliability",
+        "reliable",
+        "-",
+        "QoS reliability of the /cage/odometry subscription: reliable, or best_effort for a "
+        "cage across a link that drops (no backlog of stale samples after an outage)",
+        choices=("reliable", "best_effort"),
+        read_only=True,
+        maps_to="subscription QoS",
+    ),
+    ParameterSpec(
         "input_timeout",
         0.5,
         "s",
