@@ -10,8 +10,8 @@ on:
 * ``monitor: up T`` once subscribed;
 * ``monitor: odometry T`` / ``monitor: cage T`` at the first message of each;
 * ``monitor: capture_ready true|false T`` at every change (the latched value first);
-* ``monitor: capture_reason TEXT T`` when the autopilot's ``/diagnostics`` value
-  ``capture_reason`` changes (why the go/no-go is false; empty when true).
+* ``monitor: KEY VALUE T`` when one of the autopilot's ``/diagnostics`` values
+  :data:`WATCHED` changes (``capture_reason``: why the go/no-go is false, empty when true).
 """
 
 from __future__ import annotations
@@ -34,6 +34,8 @@ RELIABLE = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+WATCHED = ("capture_reason", "cage_model", "internal_model_dropped")
+"""The autopilot's diagnostic values reported at each change."""
 LATCHED = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1,
@@ -57,7 +59,7 @@ class HostMonitor(Node):
         self._cage = open(out / "cage.csv", "w", buffering=1)
         self._cage.write("arrival,stamp,depth\n")
         self._capture: bool | None = None
-        self._reason: str | None = None
+        self._values: dict[str, str] = {}
         self.create_subscription(Odometry, "/auv/odometry", self._on_odometry, RELIABLE)
         self.create_subscription(Odometry, "/cage/odometry", self._on_cage, RELIABLE)
         self.create_subscription(Bool, "/depth_autopilot/capture_ready", self._on_capture, LATCHED)
@@ -90,11 +92,10 @@ class HostMonitor(Node):
         for status in message.status:
             if status.name != "depth_autopilot":
                 continue
-            values = {pair.key: pair.value for pair in status.values}
-            reason = values.get("capture_reason")
-            if reason is not None and reason != self._reason:
-                self._reason = reason
-                print(f"monitor: capture_reason {reason} {time.time():.6f}", flush=True)
+            for pair in status.values:
+                if pair.key in WATCHED and self._values.get(pair.key) != pair.value:
+                    self._values[pair.key] = pair.value
+                    print(f"monitor: {pair.key} {pair.value} {time.time():.6f}", flush=True)
 
     def close(self) -> None:
         self._odometry.close()

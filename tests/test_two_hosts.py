@@ -281,6 +281,10 @@ def test_vehicle_and_ship_on_two_hosts(hosts, processes, ros_env, tmp_path):
     moved = np.ptp(two["z"][holding])
     cage_moved = np.ptp(CAGE.sample(two["stamp"][holding]).depth)
     reasons = re.findall(r"monitor: capture_reason (.*) \S+\n", monitor.output)
+    models = re.findall(
+        r"monitor: (cage_model|internal_model_dropped) (.*) (\S+)\n", monitor.output
+    )
+    print("two hosts: cage model", [(k, v, f"{float(t) - up:+.1f} s") for k, v, t in models])
     print(
         "two hosts: "
         + ", ".join(f"{k} {v:.4f}" for k, v in figures.items())
