@@ -1,8 +1,8 @@
 """A watcher on one host of the graph: what the vehicle's computer sees, logged as it comes.
 
-Plain rclpy, nothing of ``src/``. It subscribes ``/auv/odometry`` and ``/cage/odometry``
-(reliable, as the graph publishes them) and ``/depth_autopilot/capture_ready`` (reliable,
-transient local), and writes, line-buffered, ``odometry.csv`` (stamp s, z m, arrival s) and
+Plain rclpy, nothing of ``src/``. It subscribes ``/auv/odometry`` (reliable),
+``/cage/odometry`` (best-effort, as the autopilot of the two-host deployment takes it),
+``/depth_autopilot/capture_ready`` (reliable, transient local) and ``/diagnostics``, and writes, line-buffered, ``odometry.csv`` (stamp s, z m, arrival s) and
 ``cage.csv`` (arrival s, stamp s, depth m) in ``--out``; arrival times are epoch seconds of
 this machine's clock. It prints one line per event, with the epoch time, for a test to wait
 on:
@@ -36,6 +36,12 @@ RELIABLE = QoSProfile(
 )
 WATCHED = ("capture_reason", "cage_model", "internal_model_dropped")
 """The autopilot's diagnostic values reported at each change."""
+BEST_EFFORT = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
 LATCHED = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1,
@@ -61,7 +67,8 @@ class HostMonitor(Node):
         self._capture: bool | None = None
         self._values: dict[str, str] = {}
         self.create_subscription(Odometry, "/auv/odometry", self._on_odometry, RELIABLE)
-        self.create_subscription(Odometry, "/cage/odometry", self._on_cage, RELIABLE)
+        # as the autopilot takes a cage across a link: no backlog resent after an outage
+        self.create_subscription(Odometry, "/cage/odometry", self._on_cage, BEST_EFFORT)
         self.create_subscription(Bool, "/depth_autopilot/capture_ready", self._on_capture, LATCHED)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, RELIABLE)
         print(f"monitor: up {time.time():.6f}", flush=True)
