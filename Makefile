@@ -37,8 +37,9 @@ demo: setup
 	$(VENV)/bin/auv demo --out demo_out
 
 bench: setup
-	$(PY) -m pytest -q -m slow tests
-	$(PY) benchmarks/run.py --out benchmarks/results.json
+	@# the slow tests (240 s sweeps, the two-host run), then the benchmarks even if one failed
+	$(PY) -m pytest -q -m slow tests; status=$$?; \
+	  $(PY) benchmarks/run.py --out benchmarks/results.json && exit $$status
 
 clean:
 	rm -rf $(VENV) demo_out tests/node_modules
