@@ -39,6 +39,10 @@ class Recorder:
         self.refreshes = 0
         self.logs: list[tuple[str, str]] = []
         self.captures: list[bool] = []
+        self.holds: list[int] = []
+
+    def publish_hold(self, t_ns: int) -> None:
+        self.holds.append(t_ns)
 
     def publish_capture(self, ready: bool) -> None:
         self.captures.append(ready)

@@ -32,13 +32,14 @@ COMMANDS: dict[str, str] = {
     "compose": "auv_bringup.composition",
     "topic": "auv_bringup.tools.topic",
     "param": "auv_bringup.tools.param",
+    "lifecycle": "auv_bringup.tools.lifecycle",
     "bag": "auv_bringup.tools.bag",
     "report": "auv_bringup.tools.report",
     "foxglove": "auv_bringup.cmd_foxglove",
     "cage": "auv_cage_target.cli",
     "montecarlo": "auv_bringup.cmd_montecarlo",
 }
-STOPPABLE = frozenset({"topic", "param"})
+STOPPABLE = frozenset({"topic", "param", "lifecycle"})
 """Commands whose ``run`` works under :func:`~auv_bringup.tools.stopping.stop_on_signals`
 (its waits raise ``KeyboardInterrupt`` on a stop signal); the others restore the handlers
 they found before ``run`` (``auv bag record`` and ``auv launch`` install their own)."""

@@ -10,7 +10,10 @@
   itself at that simulated time and the runner then stops the rest (exit 0);
 * ``--composed`` starts the same nodes, with the same arguments, in one process and one
   executor (:mod:`auv_bringup.composition`, ``auv compose``); the recorder stays apart;
-* ``--foxglove [PORT]`` starts the Foxglove bridge beside the graph (``auv foxglove``).
+* ``--foxglove [PORT]`` starts the Foxglove bridge beside the graph (``auv foxglove``);
+* the autopilot is a lifecycle node: configured and activated at start (``autostart``, as
+  Nav2's lifecycle manager does), or left unconfigured with ``--no-autostart`` for an operator
+  to engage (``auv lifecycle set depth_autopilot configure`` / ``activate``).
 """
 
 from __future__ import annotations
@@ -61,6 +64,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--record", metavar="DIR", help="record every graph topic into a rosbag2 bag"
+    )
+    parser.add_argument(
+        "--no-autostart",
+        dest="autostart",
+        action="store_false",
+        help="leave depth_autopilot unconfigured (a lifecycle node): engage it with "
+        "'auv lifecycle set depth_autopilot configure' then 'activate'",
     )
     parser.add_argument("--only", nargs="+", metavar="NODE", help="start only these nodes")
     parser.add_argument(
@@ -197,6 +207,8 @@ def build_specs(args: argparse.Namespace, config_dir: Path):
     started = set(by_name)
     if args.mode and "depth_autopilot" in by_name:
         by_name["depth_autopilot"].overrides["mode"] = args.mode
+    if not args.autostart and "depth_autopilot" in by_name:
+        by_name["depth_autopilot"].overrides["autostart"] = False
     if args.sim_time:
         for spec in specs:
             if spec.name == "auv_plant":

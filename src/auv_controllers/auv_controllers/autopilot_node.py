@@ -11,6 +11,21 @@ the input guards, watchdog, failsafe and reference-loss handling are
 parameters (the schema :data:`auv_controllers.parameters.PARAMETERS`), topics and the
 watchdog timer to them.  Message stamps give rates and ages; the watchdog uses the arrival
 time on the node's own clock (so a driver clock offset never fakes or hides a timeout).
+
+It is a managed (lifecycle) node, ``rclpy.lifecycle.Node`` with the standard services
+(``~/get_state``, ``~/change_state``, ``~/get_available_transitions``, ...) and
+``~/transition_event`` (docs/interfaces.md, "Engaging and disengaging"):
+
+* configure: read and check the vehicle and design files (a bad one: FAILURE, with the file,
+  key and reason in the log and in /diagnostics); subscribe to the odometry and the cage;
+* activate: only with fresh odometry and a locked, fresh cage estimate (else FAILURE, the
+  reason logged); the law starts afresh from the plane held (bumpless);
+* deactivate: the plane ramps to exactly 0.0 at the rate limit, one command per odometry,
+  then nothing is published on the command topic until the next activation;
+* inactive: the estimate of the cage keeps running, no command; under sim time each step is
+  answered on ``/auv/plane_angle_hold`` instead, so a lockstep plant keeps stepping;
+* ``autostart`` (default true): configure and activate in the constructor, engaged from the
+  first odometry as before the lifecycle (the activation check is for an operator's request).
 """
 
 from __future__ import annotations
@@ -18,9 +33,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.parameter import Parameter
 from rosbags.typesys.stores.ros2_jazzy import nav_msgs__msg__Odometry as DecodedOdometry
 from std_msgs.msg import Bool, Float64
@@ -58,6 +75,7 @@ from auv_ros.contract import (
     CAPTURE_REPEAT_PERIOD,
     ODOMETRY_TOPIC,
     PLANE_COMMAND_TOPIC,
+    PLANE_HOLD_TOPIC,
     STATE_ESTIMATE_SUFFIX,
     WORLD_FRAME_NED,
 )
@@ -75,30 +93,33 @@ def stamp_ns(message: DecodedOdometry) -> int:
     return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
 
 
-class DepthAutopilotNode(Node):
-    """The autopilot node: parameters, topics and timer wired to a :class:`GuardedAutopilot`.
+class DepthAutopilotNode(LifecycleNode):
+    """The autopilot node: a lifecycle node whose parameters, topics and timers drive a :class:`GuardedAutopilot`.
 
     Parameters
     ----------
     **kwargs
         Passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ``cli_args``).
+
+    Raises
+    ------
+    ValueError
+        At start with a bad vehicle or design file (the files give the other parameters'
+        start values), or, with ``autostart``, when configure fails.
     """
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(AUTOPILOT_NODE, **kwargs)
         self._ready = False
-        self._running = False
+        self._running = False  # configured: self.autopilot and self.guarded exist
+        self._autostarting = False
+        self._failure = ""
+        self._inputs: list[Any] = []  # subscriptions and timers of the configured node
         self.add_on_set_parameters_callback(self._validate)
         files = [spec for spec in PARAMETERS if spec.name in FILE_PARAMETERS]
         declare(self, files)
-        vehicle_file = self.get_parameter("vehicle_file").value or str(
-            default_config_dir() / "vehicle.yaml"
-        )
-        design_file = self.get_parameter("autopilot_file").value or str(
-            default_config_dir() / "autopilot.yaml"
-        )
-        self.model = load_vehicle(vehicle_file)
-        base = load_settings(design_file)
+        self.model = load_vehicle(self._vehicle_file())
+        base = load_settings(self._design_file())
         declare(
             self,
             [spec for spec in PARAMETERS if spec not in files],
@@ -106,31 +127,18 @@ class DepthAutopilotNode(Node):
         )
         self._check_startup()
 
-        self.autopilot = DepthAutopilot(self.model, self._settings(base))
-        compute = self.autopilot.compute
-        if trace.ENABLED:
-
-            def compute(
-                t_ns: int, state: np.ndarray, law=self.autopilot.compute
-            ) -> AutopilotOutput:
-                trace.mark("autopilot.law_in")
-                output = law(t_ns, state)
-                trace.mark("autopilot.law_out")
-                return output
-
-        # the state machine exists before any callback below can fire
-        self.guarded = GuardedAutopilot(
-            self.autopilot,
-            self._guard_config(),
-            self,
-            sync=bool(self.get_parameter("reference_sync").value),
-            compute=compute,
-        )
         self.command_pub = self.create_publisher(Float64, PLANE_COMMAND_TOPIC, PUBLISH_QOS)
         self.estimate_pub = self.create_publisher(
             Odometry, f"~/{STATE_ESTIMATE_SUFFIX}", PUBLISH_QOS
         )
         self.capture_pub = self.create_publisher(Bool, f"~/{CAPTURE_READY_SUFFIX}", LATCHED_QOS)
+        # sim time: a disengaged autopilot answers each step here, so a lockstep plant steps on
+        self.hold_pub = (
+            self.create_publisher(Time, PLANE_HOLD_TOPIC, PUBLISH_QOS)
+            if self.get_parameter("use_sim_time").value
+            else None
+        )
+        self._hold = Time()
         self._capture = Bool()
         self.diagnostics = Diagnostics(self, "auv")
         self._command = Float64()
@@ -138,25 +146,143 @@ class DepthAutopilotNode(Node):
         self._covariance_template = [UNKNOWN_VARIANCE if i % 7 == 0 else 0.0 for i in range(36)]
         self._estimate.header.frame_id = WORLD_FRAME_NED
         self._estimate.child_frame_id = BODY_FRAME_FRD
+        self.add_post_set_parameters_callback(self._apply)
+        self._ready = True
+        self.publish_capture(False)
+        if self.get_parameter("autostart").value:
+            self._autostarting = True
+            try:
+                if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                    raise ValueError(f"{AUTOPILOT_NODE}: {self._failure}")
+                self.trigger_activate()
+            finally:
+                self._autostarting = False
+            self.guarded.report("WARN", "waiting for odometry and cage")
+        else:
+            self.diagnostics.update("OK", "unconfigured: configure, then activate to engage")
+
+    def _vehicle_file(self) -> str:
+        return self.get_parameter("vehicle_file").value or str(
+            default_config_dir() / "vehicle.yaml"
+        )
+
+    def _design_file(self) -> str:
+        return self.get_parameter("autopilot_file").value or str(
+            default_config_dir() / "autopilot.yaml"
+        )
+
+    # -- lifecycle transitions ------------------------------------------------------------
+    def _fail(self, transition: str, reason: str) -> TransitionCallbackReturn:
+        """Log and report why ``transition`` failed; FAILURE (the state stays as it was)."""
+        self._failure = f"{transition} failed: {reason}"
+        self.get_logger().error(self._failure)
+        self.diagnostics.update("ERROR" if transition == "configure" else "WARN", self._failure)
+        return TransitionCallbackReturn.FAILURE
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Read and check the files, build the autopilot (disengaged), subscribe to its inputs."""
+        try:
+            model = load_vehicle(self._vehicle_file())
+            base = load_settings(self._design_file())
+            check_parameters(self._overlaid({}), model, "parameters")
+            self.model = model
+            autopilot = DepthAutopilot(model, self._settings(base))
+        except (ConfigError, ValueError, OSError) as exc:
+            return self._fail("configure", str(exc))
+        self.autopilot = autopilot
+        compute = autopilot.compute
+        if trace.ENABLED:
+
+            def compute(t_ns: int, state: np.ndarray, law=autopilot.compute) -> AutopilotOutput:
+                trace.mark("autopilot.law_in")
+                output = law(t_ns, state)
+                trace.mark("autopilot.law_out")
+                return output
+
+        # the state machine exists before any callback below can fire
+        self.guarded = GuardedAutopilot(
+            autopilot,
+            self._guard_config(),
+            self,
+            sync=bool(self.get_parameter("reference_sync").value),
+            compute=compute,
+            engaged=False,
+        )
         reliability = self.get_parameter("odometry_reliability").value
         # taken raw and decoded by rosbags: same topics, types and QoS, 5x cheaper than rclpy's conversion
-        create_decoded_subscription(
-            self,
-            Odometry,
-            ODOMETRY_TOPIC,
-            self._on_odometry,
-            subscription_qos(reliability),
-            self.guarded.drop,
+        self._inputs = [
+            create_decoded_subscription(
+                self,
+                Odometry,
+                ODOMETRY_TOPIC,
+                self._on_odometry,
+                subscription_qos(reliability),
+                self.guarded.drop,
+            ),
+            create_decoded_subscription(
+                self, Odometry, CAGE_ODOMETRY_TOPIC, self._on_cage, LOOP_QOS, self.guarded.drop
+            ),
+            self.create_timer(WATCHDOG_PERIOD, self._watchdog),
+            self.create_timer(CAPTURE_REPEAT_PERIOD, self._repeat_capture),
+        ]
+        self._running = True
+        self.get_logger().info(
+            f"configured: {self._vehicle_file()}, {self._design_file()} (mode {autopilot.mode}); "
+            "inactive, not commanding"
         )
-        create_decoded_subscription(
-            self, Odometry, CAGE_ODOMETRY_TOPIC, self._on_cage, LOOP_QOS, self.guarded.drop
+        if not self._autostarting:
+            self.guarded.report("OK", "inactive: configured, not commanding")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Engage: only with fresh odometry and a locked cage estimate (autostart: at once)."""
+        if not self._autostarting:
+            refusal = self.guarded.activation_refusal(self.get_clock().now().nanoseconds)
+            if refusal is not None:
+                return self._fail("activate", refusal)
+        # autostart: as built, before any input; else afresh from the plane held (bumpless)
+        self.guarded.engage(None if self._autostarting else self.guarded.last_command)
+        self.get_logger().info(
+            f"activated: commanding {PLANE_COMMAND_TOPIC} (mode {self.autopilot.mode}, "
+            f"from {self.guarded.last_command:+.4f} rad)"
         )
-        self.create_timer(WATCHDOG_PERIOD, self._watchdog)
-        self.create_timer(CAPTURE_REPEAT_PERIOD, self._repeat_capture)
-        self.add_post_set_parameters_callback(self._apply)
-        self._ready = self._running = True
-        self.publish_capture(False)
-        self.guarded.report("WARN", "waiting for odometry and cage")
+        if not self._autostarting:
+            self.guarded.report("OK", f"engaged ({self.autopilot.mode})")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Disengage: the plane ramps to 0.0 at the rate limit, one command per step, then silence."""
+        plane = self.guarded.last_command
+        ramp = self.guarded.disengage()
+        self.get_logger().info(
+            f"deactivated: plane {plane:+.4f} rad back to 0.0 at "
+            f"{self.guarded.config.plane_rate_limit:g} rad/s ({ramp:.3f} s), then no command"
+        )
+        self.guarded.report("OK", "inactive: disengaged, not commanding")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Drop the inputs and the autopilot (configure builds them again from the files)."""
+        self._release_inputs()
+        self.diagnostics.update("OK", "unconfigured: configure, then activate to engage")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Finalize: disengaged first when active (the ramp to 0 runs while odometry comes)."""
+        if self._running and self.guarded.engaged:
+            self.guarded.disengage()
+        elif self._running:
+            self._release_inputs()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _release_inputs(self) -> None:
+        for entity in self._inputs:
+            if hasattr(entity, "cancel"):
+                self.destroy_timer(entity)
+            else:
+                self.destroy_subscription(entity)
+        self._inputs = []
+        self._running = False
 
     # -- parameters ---------------------------------------------------------------------
     def _values(self, names: Any) -> dict[str, Any]:
@@ -328,6 +454,12 @@ class DepthAutopilotNode(Node):
     def refresh(self) -> None:
         """/diagnostics: new key figures for the next publication."""
         self.diagnostics.set_values(self._figures())
+
+    def publish_hold(self, t_ns: int) -> None:
+        """Sim time: ``/auv/plane_angle_hold`` (the stamp of the step answered without a command)."""
+        if self.hold_pub is not None:
+            self._hold.sec, self._hold.nanosec = divmod(int(t_ns), 1_000_000_000)
+            self.hold_pub.publish(self._hold)
 
     def log(self, level: str, message: str) -> None:
         """The node's logger (``info`` or ``warn``)."""

@@ -19,7 +19,15 @@ results to a :class:`GuardOutputs` (the node publishes them, a test records them
   (``reference_loss: hold``) or ``standoff_depth`` (``standoff``), WARN, until the cage
   gives an estimate again;
 * lockstep (``sync``): an odometry is answered only once the cage sample of the same stamp
-  is there (up to :data:`CAGE_QUEUE_LENGTH` samples are kept), whichever arrives first.
+  is there (up to :data:`CAGE_QUEUE_LENGTH` samples are kept), whichever arrives first;
+* engagement (the lifecycle node's active state, :meth:`GuardedAutopilot.engage` /
+  :meth:`~GuardedAutopilot.disengage`): while disengaged, odometry and cage samples are still
+  taken (freshness, the cage estimate) but no law runs and no command is sent, each step is
+  answered with a hold (:meth:`GuardOutputs.publish_hold`, for a lockstep plant); engaging
+  needs fresh odometry and a locked, fresh cage estimate (:meth:`~GuardedAutopilot.activation_refusal`)
+  and starts the law afresh from the plane held; disengaging ramps the plane to exactly 0.0
+  within the rate limit, one step per odometry (or watchdog tick when odometry stops), then
+  sends nothing more.
 """
 
 from __future__ import annotations
@@ -162,6 +170,9 @@ class GuardOutputs(Protocol):
     def log(self, level: str, message: str) -> None:
         """Log a rare event (``info`` or ``warn``) that is not a status change."""
 
+    def publish_hold(self, t_ns: int) -> None:
+        """Disengaged: the step stamped ``t_ns`` is answered without a command (plane held)."""
+
 
 def fields_from_message(message: Any, measured: tuple[str, ...]) -> OdometryFields:
     """The contract's fields of a ``nav_msgs/Odometry`` (rclpy or decoded), read duck-typed.
@@ -203,6 +214,9 @@ class GuardedAutopilot:
     compute : callable, optional
         ``(t_ns, state) -> AutopilotOutput`` used instead of ``autopilot.compute`` (the node
         wraps it in trace points).
+    engaged : bool
+        Start engaged (commanding from the first odometry, the node's autostart) or not
+        (the lifecycle node's inactive state: :meth:`engage` starts commanding).
 
     Attributes
     ----------
@@ -220,6 +234,10 @@ class GuardedAutopilot:
         Commands computed, and of those limited.
     recovery_jump : float
         rad, command step at the last recovery from the failsafe.
+    engaged : bool
+        Commanding (the lifecycle node is active).
+    disengaging : bool
+        Disengaged, and the plane still ramping to 0 (a command per step until it is 0.0).
     """
 
     def __init__(
@@ -230,8 +248,13 @@ class GuardedAutopilot:
         *,
         sync: bool = False,
         compute: Callable[[int, np.ndarray], AutopilotOutput] | None = None,
+        engaged: bool = True,
     ) -> None:
         self.autopilot = autopilot
+        self.engaged = engaged
+        self.disengaging = False
+        self._interval_s = config.watchdog_period
+        """s, the last odometry stamp interval (the control period of a disengage ramp)."""
         self.config = config
         self.outputs = outputs
         self.sync = sync
@@ -325,6 +348,8 @@ class GuardedAutopilot:
             if jump > config.input_timeout and not self.failsafe_active:
                 self.drop(f"header.stamp: jumped {jump:.3f} s ahead while messages kept arriving")
                 return
+        if self.last_stamp_ns is not None:
+            self._interval_s = (t_ns - self.last_stamp_ns) * 1e-9
         self._last_input = (t_ns, fields)
         self._last_arrival_ns = now_ns
         if self.sync:
@@ -362,6 +387,10 @@ class GuardedAutopilot:
         config = self.config
         if age <= config.input_timeout * 1e9:
             return
+        if not self.engaged:
+            if self.disengaging:  # odometry stopped mid-ramp: the watchdog finishes it
+                self._ramp_step(config.watchdog_period)
+            return
         target = config.failsafe_plane
         self.last_command = float(
             limit_plane(
@@ -394,6 +423,94 @@ class GuardedAutopilot:
                 f"failsafe {config.failsafe} ({target:+.3f} rad)",
             )
 
+    # -- engagement (the lifecycle node's active state) -----------------------------------
+    def cage_estimate_locked(self) -> bool:
+        """The cage estimate is locked: the predictor's test passed (a dense record is used as it
+        comes: locked once it has a sample); the latest-sample estimator once it has a sample."""
+        estimator = self.autopilot.reference_estimator
+        if isinstance(estimator, CagePredictor):
+            return estimator.locked or (estimator.dense and estimator.has_sample)
+        return estimator.has_sample
+
+    def activation_refusal(self, now_ns: int) -> str | None:
+        """Why the autopilot may not engage at ``now_ns`` (node clock, ns); None when it may.
+
+        It may with odometry that arrived within ``input_timeout`` and a cage estimate that is
+        locked, not held, with a sample that arrived within ``reference_timeout``.
+        """
+        config = self.config
+        if self._last_arrival_ns is None:
+            return "no odometry received yet"
+        age = (now_ns - self._last_arrival_ns) * 1e-9
+        if age > config.input_timeout:
+            return (
+                f"odometry stale: the last one arrived {age:.2f} s ago "
+                f"(input_timeout {config.input_timeout:g} s)"
+            )
+        if self._cage_received_ns is None:
+            return "no cage sample received yet"
+        cage_age = (now_ns - self._cage_received_ns) * 1e-9
+        if cage_age > config.reference_timeout:
+            return (
+                f"cage stale: the last sample arrived {cage_age:.2f} s ago "
+                f"(reference_timeout {config.reference_timeout:g} s)"
+            )
+        estimator = self.autopilot.reference_estimator
+        if estimator.holding:
+            return "cage estimate held (reference lost), not yet re-captured"
+        if not self.cage_estimate_locked():
+            if isinstance(estimator, CagePredictor):
+                return (
+                    f"cage estimate not locked yet (model {estimator.kind}, innovation RMS "
+                    f"{estimator.innovation_rms:.3f} m, limit "
+                    f"{3 * estimator.depth_noise + 0.01:.3f} m)"
+                )
+            return "cage estimate not locked yet"
+        return None
+
+    def engage(self, from_plane: float | None) -> None:
+        """Start commanding at the next odometry.
+
+        ``from_plane`` (rad): the plane the vehicle holds (0 after a disengage ramp); the law,
+        reference model and state estimate start afresh from it and from the next odometry
+        (the disturbance estimate is kept), so the command moves off it within one rate-limit
+        step (bumpless). None: start as built (the node's autostart, before any input).
+        """
+        if from_plane is not None:
+            self.autopilot.reset(plane=float(from_plane))
+            self.last_command = float(from_plane)
+        self.engaged = True
+        self.disengaging = False
+        self.failsafe_active = False
+        self.reference_lost = False
+        self.capture_monitor.reset()
+        self._capture_error = None
+
+    def disengage(self) -> float:
+        """Stop commanding: the plane ramps from the last command to exactly 0.0 within the rate
+        limit (one command per odometry, or per watchdog tick without odometry), then nothing
+        more is sent. Returns the ramp's length, s (0: the last command was 0.0 already)."""
+        self.engaged = False
+        self.disengaging = self.last_command != 0.0
+        self.failsafe_active = False
+        self._set_capture(
+            CaptureStatus(
+                False, self.capture.depth_error, self.capture.rate_error, 0.0, "disengaged"
+            )
+        )
+        return abs(self.last_command) / self.config.plane_rate_limit
+
+    def _ramp_step(self, dt: float) -> None:
+        """One step of the disengage ramp (``dt`` s): towards 0 at the rate limit, 0.0 exactly last."""
+        config = self.config
+        self.last_command = float(
+            limit_plane(0.0, self.last_command, config.plane_limit, config.plane_rate_limit, dt)
+        )
+        self.outputs.publish_command(self.last_command)
+        if self.last_command == 0.0:
+            self.disengaging = False
+            self.outputs.log("info", "disengaged: plane command at 0.0 rad, no more commands")
+
     # -- the step -------------------------------------------------------------------------
     def _use_cage_sample(self, t_ns: int, depth: float, rate: float, now_ns: int) -> None:
         """Give a cage sample to the autopilot; a cage that was lost is back once it gives an
@@ -416,6 +533,13 @@ class GuardedAutopilot:
         self._step(t_ns, state, now_ns)
 
     def _step(self, t_ns: int, state: list[float], now_ns: int) -> None:
+        if not self.engaged:
+            self.last_stamp_ns = t_ns
+            if self.disengaging:
+                self._ramp_step(self._interval_s)
+            else:
+                self.outputs.publish_hold(t_ns)
+            return
         recovering = self.failsafe_active
         if recovering:
             self.failsafe_active = False
@@ -469,10 +593,7 @@ class GuardedAutopilot:
         if self.capture_monitor.criterion != config.capture:
             self.capture_monitor.criterion = config.capture
         estimator = self.autopilot.reference_estimator
-        if isinstance(estimator, CagePredictor):  # a dense record is used as it comes: locked
-            locked = estimator.locked or (estimator.dense and estimator.has_sample)
-        else:
-            locked = estimator.has_sample
+        locked = self.cage_estimate_locked()
         fresh = not self.reference_lost and not estimator.holding
         error = float(np.ravel(state)[State.Z] - output.reference.depth)
         previous = self._capture_error
@@ -561,6 +682,8 @@ class GuardedAutopilot:
         autopilot = self.autopilot
         settings = autopilot.settings
         figures: dict[str, object] = {
+            "engaged": self.engaged,
+            "disengaging": self.disengaging,
             "mode": autopilot.mode,
             "feedforward": settings.feedforward,
             "plane_cmd_rad": self.last_command,

@@ -52,6 +52,15 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         maps_to="AutopilotSettings (load_settings)",
     ),
     ParameterSpec(
+        "autostart",
+        True,
+        "-",
+        "configure and activate at start (engaged at once, as before the lifecycle); false: "
+        "start unconfigured, engaged by the lifecycle transitions (auv lifecycle set)",
+        read_only=True,
+        maps_to="lifecycle: configure + activate in the constructor",
+    ),
+    ParameterSpec(
         "mode",
         _DEFAULTS.mode,
         "-",

@@ -9,7 +9,8 @@ Two ways of stepping (see docs/interfaces.md, "Time"):
   the wall clock), counted as ``late_steps`` in /diagnostics;
 * lockstep sim time (``lockstep: true``): the node owns ``/clock``; it publishes
   the odometry of step k, then ``/clock`` = its stamp, and advances to k+1 only when the command
-  for it arrives.  Until the first command it re-sends step 0 every ``resend_period``
+  for it arrives, or a hold stamped t_k on ``/auv/plane_angle_hold`` (an autopilot that is not
+  active answers so: the plane held, the clock runs on).  Until the first command it re-sends step 0 every ``resend_period``
   s (wall), so start-up order does not matter.
 """
 
@@ -19,6 +20,7 @@ import math
 import time
 from typing import Any
 
+from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -39,6 +41,7 @@ from auv_ros.contract import (
     CLOCK_TOPIC,
     ODOMETRY_TOPIC,
     PLANE_COMMAND_TOPIC,
+    PLANE_HOLD_TOPIC,
     PLANT_NODE,
     WORLD_FRAME_NED,
 )
@@ -102,6 +105,7 @@ class PlantNode(Node):
             self._awaiting = True
             self._last_publish = 0.0
             self._started = False
+            self.create_subscription(Time, PLANE_HOLD_TOPIC, self._on_hold, LOOP_QOS)
             self.create_timer(float(self.get_parameter("resend_period").value), self._resend)
         else:
             self._period_ns = int(round(1e9 / self.rate_hz))
@@ -180,6 +184,15 @@ class PlantNode(Node):
             return
         self.command = value
         if self.lockstep and self._awaiting and self._started and not self.finished:
+            self._advance()
+            self._publish_step()
+
+    def _on_hold(self, message: Time) -> None:
+        """Lockstep: the step published last answered without a command: step on holding it."""
+        stamp = self._clock_message.clock
+        if (message.sec, message.nanosec) != (stamp.sec, stamp.nanosec):
+            return  # not the step awaited (a re-sent step answered twice)
+        if self._awaiting and self._started and not self.finished:
             self._advance()
             self._publish_step()
 
