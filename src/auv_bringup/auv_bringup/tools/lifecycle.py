@@ -35,10 +35,12 @@ from auv_bringup.tools.rosutil import (
     wait_for_service,
 )
 
-HELP = "Inspect and drive managed (lifecycle) nodes: nodes, get, list, set (like 'ros2 lifecycle')."
+HELP = (
+    "Inspect and drive managed (lifecycle) nodes: nodes, get, list, set (like 'ros2 lifecycle')."
+)
 GET_STATE_TYPE = "lifecycle_msgs/srv/GetState"
-DISCOVERY = 1.0
-"""s a listing waits for the graph to settle (no named node to wait for)."""
+SETTLE = 0.5
+"""s a listing waits after the first lifecycle node appeared, for the others."""
 ANSWER_TIMEOUT = 30.0
 """s, longest wait for a service's answer (a configure builds the designs: a few s at most)."""
 
@@ -83,8 +85,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         sub.add_argument(
             "--timeout",
             type=float,
-            default=5.0,
-            help="Seconds to wait for a named node to be discovered",
+            default=10.0,
+            help="Seconds to wait for the node (or, with none named, any lifecycle node) to be "
+            "discovered",
         )
 
 
@@ -103,29 +106,36 @@ def _report_errors(verb: Any, args: argparse.Namespace) -> int:
 
 
 def lifecycle_node_names(node: Any, include_hidden: bool) -> list[str]:
-    """Full names of the nodes that offer ``<name>/get_state`` (lifecycle_msgs GetState), sorted."""
-    services = dict(node.get_service_names_and_types())
+    """Full names of the nodes that offer ``<name>/get_state`` (lifecycle_msgs GetState), sorted.
+
+    Read from the services alone: the graph reports a node's services before the node
+    itself (measured: the node list lagged its services by over 1 s).
+    """
     names = set()
-    for name, namespace in node.get_node_names_and_namespaces():
-        if name.startswith("_") and not include_hidden:
+    for service, types in node.get_service_names_and_types():
+        if not service.endswith("/get_state") or GET_STATE_TYPE not in types:
             continue
-        full = namespace.rstrip("/") + "/" + name
-        if GET_STATE_TYPE in services.get(f"{full}/get_state", []):
+        full = service.removesuffix("/get_state")
+        if include_hidden or not full.rsplit("/", 1)[-1].startswith("_"):
             names.add(full)
     return sorted(names)
 
 
 def _discover(node: Any, args: argparse.Namespace, wanted: str | None) -> list[str]:
-    """The lifecycle nodes: until ``wanted`` is among them (at most ``--timeout`` s), or, with no
-    name, after :data:`DISCOVERY` s."""
+    """The lifecycle nodes, once ``wanted`` is among them, or, with no name, :data:`SETTLE` s
+    after the first one appeared; at most ``--timeout`` s (discovery on a loaded machine took
+    up to 6 s: a participant whose first announcements were missed is heard 3 s later)."""
     hidden = getattr(args, "include_hidden_nodes", False) or getattr(args, "all", False)
-    if wanted is None:
-        sleep(DISCOVERY)
-        return lifecycle_node_names(node, hidden)
     deadline = time.monotonic() + args.timeout
+    settled: float | None = None
     while True:
         names = lifecycle_node_names(node, hidden)
-        if wanted in names or time.monotonic() >= deadline:
+        now = time.monotonic()
+        if wanted is not None and wanted in names:
+            return names
+        if wanted is None and names and settled is None:
+            settled = now + SETTLE
+        if now >= deadline or (settled is not None and now >= settled):
             return names
         sleep(0.05)
 
