@@ -63,12 +63,18 @@ class Recorder:
         self.logs.append((level, message))
 
 
-def guarded(sync: bool = False, **config) -> tuple[GuardedAutopilot, Recorder]:
+def guarded(
+    sync: bool = False, engaged: bool = True, **config
+) -> tuple[GuardedAutopilot, Recorder]:
     settings = AutopilotSettings(mode="lq_servo", cage_estimator="latest", capture_time=0.0)
     outputs = Recorder()
     base = GuardConfig(plane_limit=MODEL.plane_limit, plane_rate_limit=MODEL.plane_rate_limit)
     return GuardedAutopilot(
-        DepthAutopilot(MODEL, settings), replace(base, **config), outputs, sync=sync
+        DepthAutopilot(MODEL, settings),
+        replace(base, **config),
+        outputs,
+        sync=sync,
+        engaged=engaged,
     ), outputs
 
 
@@ -302,3 +308,72 @@ def test_capture_ready_after_the_hold_false_at_once_on_cage_loss_and_failsafe():
     assert (
         out.captures == [True, False, True, False] and g.capture.reason == "failsafe: no odometry"
     )
+
+
+def test_disengaged_it_answers_with_holds_and_engages_only_when_fresh_and_locked():
+    g, out = guarded(engaged=False, input_timeout=0.5, reference_timeout=2.0)
+    assert g.activation_refusal(0) == "no odometry received yet"
+    run(g, 10, 510, cage=None)  # odometry only
+    assert out.commands == [] and out.holds == [t * MS for t in range(10, 510, 10)]
+    assert g.activation_refusal(500 * MS) == "no cage sample received yet"
+    run(g, 510, 610)
+    assert g.activation_refusal(600 * MS) is None
+    # odometry older than input_timeout, then a cage older than reference_timeout
+    assert g.activation_refusal(1101 * MS).startswith("odometry stale: the last one arrived 0.50")
+    run(g, 610, 3000, cage=None)
+    assert g.activation_refusal(3000 * MS).startswith("cage stale: the last sample arrived 2.40")
+    g.watchdog(10_000 * MS)  # disengaged: no failsafe command either
+    assert out.commands == []
+
+
+def test_an_unlocked_predictor_refuses_and_engaging_starts_from_the_plane_held():
+    settings = AutopilotSettings(mode="lq_servo", cage_estimator="predictor", capture_time=0.0)
+    out = Recorder()
+    config = GuardConfig(plane_limit=MODEL.plane_limit, plane_rate_limit=MODEL.plane_rate_limit)
+    g = GuardedAutopilot(DepthAutopilot(MODEL, settings), config, out, engaged=False)
+    for t in range(0, 1000, 200):  # sparse (5 Hz): the predictor needs a fitted model
+        g.cage(t * MS, 10.0, 0.0, t * MS)
+        g.odometry(t * MS, at_depth(8.0), t * MS)
+    assert g.activation_refusal(800 * MS).startswith("cage estimate not locked yet (model")
+    g, out = guarded(engaged=False)
+    run(g, 0, 100, z=8.0)  # 2 m above the cage: the law wants the full plane
+    g.engage(from_plane=0.0)
+    run(g, 100, 200, z=8.0)
+    step = MODEL.plane_rate_limit * 0.01
+    assert abs(out.commands[0]) <= step + 1e-12  # bumpless from 0
+    assert all(abs(b - a) <= step + 1e-12 for a, b in zip(out.commands, out.commands[1:]))
+
+
+def test_disengaging_ramps_to_exactly_zero_within_the_rate_limit_then_is_silent():
+    g, out = guarded()
+    run(g, 0, 1000, z=8.0)  # engaged from the start (autostart)
+    plane = g.last_command
+    assert abs(plane) > 0.1
+    assert g.disengage() == pytest.approx(abs(plane) / MODEL.plane_rate_limit)
+    n = len(out.commands)
+    run(g, 1000, 2000, z=8.0)
+    ramp = out.commands[n - 1 :]
+    step = MODEL.plane_rate_limit * 0.01
+    assert len(ramp) - 1 == math.ceil(abs(plane) / step - 1e-9)  # closed form: |δ0| / (rate·dt)
+    assert ramp[-1] == 0.0 and all(
+        abs(abs(a - b) - step) < 1e-12 for a, b in zip(ramp[:-2], ramp[1:-1])
+    )
+    assert len(out.holds) == 100 - (len(ramp) - 1)  # then each step is answered by a hold
+    assert ("info", "disengaged: plane command at 0.0 rad, no more commands") in out.logs
+
+
+def test_odometry_stopping_mid_ramp_lets_the_watchdog_finish_it():
+    g, out = guarded(input_timeout=0.5)
+    run(g, 0, 1000, z=8.0)
+    g.disengage()
+    n = len(out.commands)
+    run(g, 1000, 1030, z=8.0)  # three ramp steps, then no odometry
+    left = abs(g.last_command)
+    ticks = 0
+    while g.disengaging:
+        ticks += 1
+        g.watchdog((1520 + 50 * ticks) * MS)
+    assert ticks == math.ceil(left / (MODEL.plane_rate_limit * 0.05) - 1e-9)
+    assert out.commands[-1] == 0.0
+    g.watchdog(5000 * MS)
+    assert out.commands[-1] == 0.0 and len(out.commands) == n + 3 + ticks
