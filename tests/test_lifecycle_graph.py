@@ -274,6 +274,7 @@ class StandInVehicle:
         self.odometry = self.probe.create_publisher(Odometry, "/auv/odometry", RELIABLE)
         self.cage = self.probe.create_publisher(Odometry, "/cage/odometry", RELIABLE)
         self.cage_on = False
+        self.odometry_on = True
         self.start_ns = self.probe.get_clock().now().nanoseconds
         self.step = 0
         self.probe.create_timer(DT, self._tick)
@@ -291,6 +292,8 @@ class StandInVehicle:
             pass
 
     def _tick(self) -> None:
+        if not self.odometry_on:
+            return
         # one step per tick, stamped k·dt (rcl timers do not drift): never a burst that could
         # overflow a subscription's queue and leave a gap in the stamps
         t_ns = self.start_ns + self.step * int(DT * 1e9)
@@ -409,7 +412,7 @@ def test_cli_list_prints_the_available_transitions(realtime):
 
 
 def test_cli_set_changes_state_and_names_unknown_transitions(realtime):
-    _, c, env, _ = realtime
+    graph, c, env, _ = realtime
     if c.state()[1] == "active":
         assert deactivate(c)
     if c.state()[1] == "unconfigured":
@@ -424,6 +427,7 @@ def test_cli_set_changes_state_and_names_unknown_transitions(realtime):
     assert (bogus.returncode, bogus.stdout) == (1, "")
     assert bogus.stderr == f"Unknown transition requested, available ones are:{available}\n"
     assert (unknown.returncode, unknown.stderr) == (1, "Node not found\n")
+    graph.odometry_on = False  # from here to the refused activate: no odometry at all
     cleanup = lifecycle_cli(env, "set", "/depth_autopilot", "cleanup")
     assert (cleanup.returncode, cleanup.stdout) == (0, "Transitioning successful\n")
     assert c.state() == (State.PRIMARY_STATE_UNCONFIGURED, "unconfigured")
@@ -432,5 +436,13 @@ def test_cli_set_changes_state_and_names_unknown_transitions(realtime):
     configured = lifecycle_cli(env, "set", "depth_autopilot", str(Transition.TRANSITION_CONFIGURE))
     assert (configured.returncode, configured.stdout) == (0, "Transitioning successful\n")
     assert c.state() == (State.PRIMARY_STATE_INACTIVE, "inactive")
-    for result in (bogus, unknown, cleanup, configured, refused):
+    failed = lifecycle_cli(env, "set", "depth_autopilot", "activate")  # refused: says why
+    graph.odometry_on = True
+    assert (failed.returncode, failed.stdout) == (1, "")
+    assert failed.stderr.splitlines() == [
+        "Transitioning failed",
+        "[depth_autopilot] activate failed: no odometry received yet",
+    ]
+    assert c.state() == (State.PRIMARY_STATE_INACTIVE, "inactive")
+    for result in (bogus, unknown, cleanup, configured, refused, failed):
         assert "Traceback" not in result.stderr + result.stdout

@@ -9,7 +9,8 @@ The output is ros2lifecycle's, line for line:
 * ``list NODE``: ``- deactivate [4]`` then ``\\tStart: active`` and ``\\tGoal: deactivating``
   per available transition (``-a``: the whole transition graph);
 * ``set NODE TRANSITION`` (label or id): ``Transitioning successful``, or ``Transitioning
-  failed`` on stderr (the node's log says why).
+  failed`` on stderr, followed by the node's own ``<transition> failed: <why>`` log line
+  when it gave one on ``/rosout`` (the standard result carries no reason).
 
 Errors go to stderr as ros2's (``Node not found``, ``Unknown transition requested, available
 ones are:`` and the list) and end with exit code 1; so does a failed transition (ros2 exits 0
@@ -25,6 +26,8 @@ from typing import Any
 
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
+from rcl_interfaces.msg import Log
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from auv_bringup.tools.rosutil import (
     full_name,
@@ -41,6 +44,15 @@ HELP = (
 GET_STATE_TYPE = "lifecycle_msgs/srv/GetState"
 SETTLE = 0.5
 """s a listing waits after the first lifecycle node appeared, for the others."""
+REASON_WAIT = 2.0
+"""s a failed ``set`` waits for the node's log line saying why (``/rosout``, transient local)."""
+ROSOUT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""The QoS rcl gives ``/rosout``: a late reader still gets the recent lines."""
 ANSWER_TIMEOUT = 30.0
 """s, longest wait for a service's answer (a configure builds the designs: a few s at most)."""
 
@@ -234,10 +246,30 @@ def _set(args: argparse.Namespace) -> int:
                 "Unknown transition requested, available ones are:"
                 + "".join(f"\n- {t.label} [{t.id}]" for t in available)
             )
+        reasons: list[str] = []
+        logger = name.lstrip("/").replace("/", ".")
+        prefix = f"{chosen.label} failed:"
+        since_ns = time.time_ns() - 1_000_000_000
+        node.create_subscription(
+            Log,
+            "/rosout",
+            lambda m: (
+                reasons.append(m.msg)
+                if m.name == logger
+                and m.msg.startswith(prefix)
+                and m.stamp.sec * 1_000_000_000 + m.stamp.nanosec >= since_ns
+                else None
+            ),
+            ROSOUT_QOS,
+        )
         request = ChangeState.Request(transition=Transition(id=chosen.id, label=chosen.label))
         success = _call(node, ChangeState, f"{name}/change_state", request).success
+        if not success:
+            spin_until(node, lambda: bool(reasons), timeout=REASON_WAIT)
     if success:
         print("Transitioning successful")
         return 0
     print("Transitioning failed", file=sys.stderr)
+    if reasons:
+        print(f"[{logger}] {reasons[-1]}", file=sys.stderr)
     return 1
