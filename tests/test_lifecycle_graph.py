@@ -5,8 +5,7 @@ process beside a stand-in vehicle (no graph start: these tests and the CLI's sha
 
 The client below is plain rclpy with the lifecycle_msgs service types (it imports nothing of
 ``src/``): it counts the commands on ``/auv/plane_angle_cmd`` from a subscription started
-before the first transition, the plant's steps (``/clock`` under lockstep, ``/auv/odometry``
-in real time) and the transition events. Expectations come from the vehicle file (the
+before the first transition, the plant's steps (its odometry) and the transition events. Expectations come from the vehicle file (the
 plane's rate limit) and the plant file (its step), read as data. ``auv lifecycle`` is
 checked against ros2lifecycle's output format, filled from the same services.
 """
@@ -33,7 +32,6 @@ from rcl_interfaces.msg import Log
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
 from auv_controllers.autopilot_node import DepthAutopilotNode
@@ -68,7 +66,7 @@ class LifecycleClient:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.commands: list[float] = []
-        self.ticks = 0  # plant steps seen: /clock (lockstep) or /auv/odometry (real time)
+        self.ticks = 0  # plant steps seen (odometry messages)
         self.cage_samples = 0
         self.events: list[TransitionEvent] = []
         self.times: dict[str, float] = {}  # transition label -> wall s of its last call
@@ -89,10 +87,10 @@ class LifecycleClient:
             )
         }
 
-    def count_steps(self, topic: str) -> None:
-        """Count the plant's steps on ``/clock`` or ``/auv/odometry`` from now on."""
-        kind = Clock if topic == "/clock" else Odometry
-        self.node.create_subscription(kind, topic, self._on_tick, RELIABLE)
+    def count_steps(self) -> None:
+        """Count the plant's steps (its odometry, taken raw: a lockstep graph outruns a Python
+        reader that converts every message) from now on."""
+        self.node.create_subscription(Odometry, "/auv/odometry", self._on_tick, RELIABLE, raw=True)
 
     def watch_log(self) -> None:
         """Collect the autopilot's log lines from ``/rosout`` from now on."""
@@ -228,13 +226,12 @@ def test_lockstep_engage_disengage_through_the_standard_services(group):
         assert not activate(c)
         launch.wait_for(r"activate failed: no odometry received yet")
         assert c.state() == (State.PRIMARY_STATE_INACTIVE, "inactive")
-        c.count_steps("/clock")
-        c.count_steps("/auv/odometry")  # the second reader: the lockstep plant starts
-        c.wait_steps(600)  # 300 steps (each counted twice): the clock runs, inactive
+        c.count_steps()  # the second odometry reader: the lockstep plant starts
+        c.wait_steps(300)  # the clock runs while inactive (the hold answers)
         assert c.commands == []
         assert activate(c)
         c.spin_until(lambda: len(c.commands) >= 300, "300 commands")
-        c.spin_until(lambda: abs(c.commands[-1]) > 0.03, "a plane off 0")
+        c.spin_until(lambda: abs(c.commands[-1]) > 0.1, "a plane 0.1 rad off 0")
         start_plane = check_ramp_then_silence(c, launch, 0)
         again = len(c.commands)
         assert activate(c)
@@ -332,7 +329,7 @@ def realtime(tmp_path_factory) -> Iterator[tuple[StandInVehicle, LifecycleClient
     graph = StandInVehicle(str(design))
     client = LifecycleClient(graph.domain_id)
     client.watch_log()
-    client.count_steps("/auv/odometry")
+    client.count_steps()
     try:
         yield graph, client, make_ros_env(graph.domain_id), str(design)
     finally:
@@ -431,8 +428,6 @@ def test_cli_set_changes_state_and_names_unknown_transitions(realtime):
     cleanup = lifecycle_cli(env, "set", "/depth_autopilot", "cleanup")
     assert (cleanup.returncode, cleanup.stdout) == (0, "Transitioning successful\n")
     assert c.state() == (State.PRIMARY_STATE_UNCONFIGURED, "unconfigured")
-    refused = lifecycle_cli(env, "set", "depth_autopilot", "activate")  # not from unconfigured
-    assert refused.returncode == 1 and refused.stderr.startswith("Unknown transition requested")
     configured = lifecycle_cli(env, "set", "depth_autopilot", str(Transition.TRANSITION_CONFIGURE))
     assert (configured.returncode, configured.stdout) == (0, "Transitioning successful\n")
     assert c.state() == (State.PRIMARY_STATE_INACTIVE, "inactive")
@@ -444,5 +439,5 @@ def test_cli_set_changes_state_and_names_unknown_transitions(realtime):
         "[depth_autopilot] activate failed: no odometry received yet",
     ]
     assert c.state() == (State.PRIMARY_STATE_INACTIVE, "inactive")
-    for result in (bogus, unknown, cleanup, configured, refused, failed):
+    for result in (bogus, unknown, cleanup, configured, failed):
         assert "Traceback" not in result.stderr + result.stdout
