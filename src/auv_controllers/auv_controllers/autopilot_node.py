@@ -39,6 +39,8 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.parameter import Parameter
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 from rosbags.typesys.stores.ros2_jazzy import nav_msgs__msg__Odometry as DecodedOdometry
 from std_msgs.msg import Bool, Float64
 
@@ -114,7 +116,9 @@ class DepthAutopilotNode(LifecycleNode):
         self._running = False  # configured: self.autopilot and self.guarded exist
         self._autostarting = False
         self._failure = ""
-        self._inputs: list[Any] = []  # subscriptions and timers of the configured node
+        # the configured node's subscriptions and timers (cleanup destroys them)
+        self._subscriptions_in: list[Subscription] = []
+        self._timers_in: list[Timer] = []
         self.add_on_set_parameters_callback(self._validate)
         files = [spec for spec in PARAMETERS if spec.name in FILE_PARAMETERS]
         declare(self, files)
@@ -185,11 +189,10 @@ class DepthAutopilotNode(LifecycleNode):
             model = load_vehicle(self._vehicle_file())
             base = load_settings(self._design_file())
             check_parameters(self._overlaid({}), model, "parameters")
-            self.model = model
             autopilot = DepthAutopilot(model, self._settings(base))
         except (ConfigError, ValueError, OSError) as exc:
             return self._fail("configure", str(exc))
-        self.autopilot = autopilot
+        self.model, self.autopilot = model, autopilot
         compute = autopilot.compute
         if trace.ENABLED:
 
@@ -210,7 +213,7 @@ class DepthAutopilotNode(LifecycleNode):
         )
         reliability = self.get_parameter("odometry_reliability").value
         # taken raw and decoded by rosbags: same topics, types and QoS, 5x cheaper than rclpy's conversion
-        self._inputs = [
+        self._subscriptions_in = [
             create_decoded_subscription(
                 self,
                 Odometry,
@@ -222,6 +225,8 @@ class DepthAutopilotNode(LifecycleNode):
             create_decoded_subscription(
                 self, Odometry, CAGE_ODOMETRY_TOPIC, self._on_cage, LOOP_QOS, self.guarded.drop
             ),
+        ]
+        self._timers_in = [
             self.create_timer(WATCHDOG_PERIOD, self._watchdog),
             self.create_timer(CAPTURE_REPEAT_PERIOD, self._repeat_capture),
         ]
@@ -276,12 +281,11 @@ class DepthAutopilotNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _release_inputs(self) -> None:
-        for entity in self._inputs:
-            if hasattr(entity, "cancel"):
-                self.destroy_timer(entity)
-            else:
-                self.destroy_subscription(entity)
-        self._inputs = []
+        for subscription in self._subscriptions_in:
+            self.destroy_subscription(subscription)
+        for timer in self._timers_in:
+            self.destroy_timer(timer)
+        self._subscriptions_in, self._timers_in = [], []
         self._running = False
 
     # -- parameters ---------------------------------------------------------------------
