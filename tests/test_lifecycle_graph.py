@@ -30,6 +30,7 @@ from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import Log
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
@@ -40,6 +41,8 @@ AUV = str(VENV_BIN / "auv")
 NODE = "/depth_autopilot"
 TIMEOUT = 60.0
 """s, backstop of every wait (a hung graph, not a slow one)."""
+RESEND = 3.0
+"""s without an answer before an idempotent request is sent again."""
 RATE_LIMIT = float(yaml.safe_load((CONFIG_DIR / "vehicle.yaml").read_text())["plane_rate_limit"])
 DT = 1.0 / float(
     yaml.safe_load((CONFIG_DIR / "plant.yaml").read_text())["auv_plant"]["ros__parameters"][
@@ -63,7 +66,9 @@ class LifecycleClient:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node("lifecycle_test_client", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        # rclpy's C++ events executor: this reader keeps up with a lockstep graph on a loaded
+        # machine (the single-threaded one fell over 1000 commands behind, losing some)
+        self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.commands: list[float] = []
         self.ticks = 0  # plant steps seen (odometry messages)
@@ -131,12 +136,25 @@ class LifecycleClient:
         target = self.ticks + steps
         self.spin_until(lambda: self.ticks >= target, f"{steps} plant steps")
 
-    def _call(self, kind, request):
+    def _call(self, kind, request, resend: bool = True):
+        """Call and wait for the answer. A request sent just after discovery can lose its answer
+        (the reply path not matched yet, seen on a loaded machine): an idempotent request is
+        sent again every :data:`RESEND` s; a ChangeState goes first as a no-op (a label the
+        node does not have: success False, state unchanged), sent until it is answered."""
         client = self._clients[kind]
         self.spin_until(client.service_is_ready, f"{client.srv_name} ready")
-        future = client.call_async(request)
-        self.spin_until(future.done, f"{client.srv_name} answered")
-        return future.result()
+        if not resend:
+            self._call(kind, ChangeState.Request(transition=Transition(label="no_op")))
+        deadline = time.monotonic() + TIMEOUT
+        while True:
+            future = client.call_async(request)
+            end = time.monotonic() + (RESEND if resend else TIMEOUT)
+            while not future.done() and time.monotonic() < end:
+                self.executor.spin_once(timeout_sec=0.01)
+            if future.done():
+                return future.result()
+            client.remove_pending_request(future)
+            assert resend and time.monotonic() < deadline, f"{client.srv_name} never answered"
 
     def state(self) -> tuple[int, str]:
         current = self._call(GetState, GetState.Request()).current_state
@@ -151,7 +169,9 @@ class LifecycleClient:
 
     def change(self, transition_id: int, label: str) -> bool:
         start = time.monotonic()
-        ok = self._call(ChangeState, ChangeState.Request(transition=Transition(id=transition_id)))
+        ok = self._call(
+            ChangeState, ChangeState.Request(transition=Transition(id=transition_id)), resend=False
+        )
         self.times[label] = time.monotonic() - start
         return ok.success
 

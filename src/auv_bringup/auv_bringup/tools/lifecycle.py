@@ -53,6 +53,11 @@ ROSOUT_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 """The QoS rcl gives ``/rosout``: a late reader still gets the recent lines."""
+RESEND = 3.0
+"""s without an answer before an idempotent request (GetState, GetAvailableTransitions) is
+sent again."""
+NO_OP = "_auv_lifecycle_no_op"
+"""A transition label no node has: the ChangeState that opens the reply path, changing nothing."""
 ANSWER_TIMEOUT = 30.0
 """s, longest wait for a service's answer (a configure builds the designs: a few s at most)."""
 
@@ -152,8 +157,14 @@ def _discover(node: Any, args: argparse.Namespace, wanted: str | None) -> list[s
         sleep(0.05)
 
 
-def _call(node: Any, srv_type: Any, service: str, request: Any) -> Any:
-    """Call ``service``; the response (LifecycleError as ros2 words it when it fails)."""
+def _call(node: Any, srv_type: Any, service: str, request: Any, resend: bool = True) -> Any:
+    """Call ``service``; the response (LifecycleError as ros2 words it when it fails).
+
+    A request sent just after discovery can lose its answer (the reply path not matched
+    yet; seen on a loaded machine): an idempotent one is sent again every :data:`RESEND` s;
+    ``resend=False`` (a ChangeState) sends first a no-op ChangeState (a label no node has:
+    success False, state unchanged) until it is answered, then the request once.
+    """
     client = node.create_client(srv_type, service)
     node_name = service.rsplit("/", 1)[0]
     try:
@@ -162,8 +173,16 @@ def _call(node: Any, srv_type: Any, service: str, request: Any) -> Any:
                 f"Exception while calling service of node '{node_name}': "
                 f"service '{service}' not available"
             )
-        future = client.call_async(request)
-        spin_until(node, future.done, timeout=ANSWER_TIMEOUT)
+        if not resend:
+            _call(node, srv_type, service, ChangeState.Request(transition=Transition(label=NO_OP)))
+        deadline = time.monotonic() + ANSWER_TIMEOUT
+        while True:
+            future = client.call_async(request)
+            wait = min(RESEND if resend else ANSWER_TIMEOUT, deadline - time.monotonic())
+            spin_until(node, future.done, timeout=max(wait, 0.0))
+            if future.done() or not resend or time.monotonic() >= deadline:
+                break
+            client.remove_pending_request(future)
         if not future.done():
             raise LifecycleError(
                 f"Exception while calling service of node '{node_name}': "
@@ -263,7 +282,7 @@ def _set(args: argparse.Namespace) -> int:
             ROSOUT_QOS,
         )
         request = ChangeState.Request(transition=Transition(id=chosen.id, label=chosen.label))
-        success = _call(node, ChangeState, f"{name}/change_state", request).success
+        success = _call(node, ChangeState, f"{name}/change_state", request, resend=False).success
         if not success:
             spin_until(node, lambda: bool(reasons), timeout=REASON_WAIT)
     if success:
