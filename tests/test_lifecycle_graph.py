@@ -139,12 +139,9 @@ class LifecycleClient:
     def _call(self, kind, request, resend: bool = True):
         """Call and wait for the answer. A request sent just after discovery can lose its answer
         (the reply path not matched yet, seen on a loaded machine): an idempotent request is
-        sent again every :data:`RESEND` s; a ChangeState goes first as a no-op (a label the
-        node does not have: success False, state unchanged), sent until it is answered."""
+        sent again every :data:`RESEND` s; a ChangeState is sent once (see :meth:`change`)."""
         client = self._clients[kind]
         self.spin_until(client.service_is_ready, f"{client.srv_name} ready")
-        if not resend:
-            self._call(kind, ChangeState.Request(transition=Transition(label="no_op")))
         deadline = time.monotonic() + TIMEOUT
         while True:
             future = client.call_async(request)
@@ -168,6 +165,9 @@ class LifecycleClient:
         )
 
     def change(self, transition_id: int, label: str) -> bool:
+        """ChangeState, sent once, after a GetAvailableTransitions answered (the node's
+        services are matched by then)."""
+        self.available()
         start = time.monotonic()
         ok = self._call(
             ChangeState, ChangeState.Request(transition=Transition(id=transition_id)), resend=False

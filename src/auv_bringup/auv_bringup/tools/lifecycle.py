@@ -56,8 +56,6 @@ ROSOUT_QOS = QoSProfile(
 RESEND = 3.0
 """s without an answer before an idempotent request (GetState, GetAvailableTransitions) is
 sent again."""
-NO_OP = "_auv_lifecycle_no_op"
-"""A transition label no node has: the ChangeState that opens the reply path, changing nothing."""
 ANSWER_TIMEOUT = 30.0
 """s, longest wait for a service's answer (a configure builds the designs: a few s at most)."""
 
@@ -161,9 +159,9 @@ def _call(node: Any, srv_type: Any, service: str, request: Any, resend: bool = T
     """Call ``service``; the response (LifecycleError as ros2 words it when it fails).
 
     A request sent just after discovery can lose its answer (the reply path not matched
-    yet; seen on a loaded machine): an idempotent one is sent again every :data:`RESEND` s;
-    ``resend=False`` (a ChangeState) sends first a no-op ChangeState (a label no node has:
-    success False, state unchanged) until it is answered, then the request once.
+    yet; seen on a loaded machine): an idempotent one is sent again every :data:`RESEND` s.
+    ``resend=False`` (a ChangeState, sent once) comes after a GetAvailableTransitions of the
+    same node has been answered, by then the node's services are matched.
     """
     client = node.create_client(srv_type, service)
     node_name = service.rsplit("/", 1)[0]
@@ -173,8 +171,6 @@ def _call(node: Any, srv_type: Any, service: str, request: Any, resend: bool = T
                 f"Exception while calling service of node '{node_name}': "
                 f"service '{service}' not available"
             )
-        if not resend:
-            _call(node, srv_type, service, ChangeState.Request(transition=Transition(label=NO_OP)))
         deadline = time.monotonic() + ANSWER_TIMEOUT
         while True:
             future = client.call_async(request)
