@@ -33,6 +33,7 @@ COMMANDS: dict[str, str] = {
     "compose": "auv_bringup.composition",
     "topic": "auv_bringup.tools.topic",
     "param": "auv_bringup.tools.param",
+    "lifecycle": "auv_bringup.tools.lifecycle",
     "bag": "auv_bringup.tools.bag",
     "report": "auv_bringup.tools.report",
     "foxglove": "auv_bringup.cmd_foxglove",
@@ -54,9 +55,10 @@ HELPS: dict[str, str] = {
     "foxglove": "serve the graph's topics to Foxglove over its WebSocket protocol (foxglove-sdk)",
     "cage": "cage heave from a sea state (or any cage motion): CSV, PNG and per-sea-state table",
     "montecarlo": "Monte-Carlo robustness study: N perturbed truths + sensor noise, batched; summary.json + figures",
+    "lifecycle": "Inspect and drive managed (lifecycle) nodes: nodes, get, list, set (like 'ros2 lifecycle').",
 }
 """Each command's one-line ``HELP``, for ``auv --help`` without importing every command."""
-STOPPABLE = frozenset({"topic", "param"})
+STOPPABLE = frozenset({"topic", "param", "lifecycle"})
 """Commands whose ``run`` works under :func:`~auv_bringup.tools.stopping.stop_on_signals`
 (its waits raise ``KeyboardInterrupt`` on a stop signal); the others restore the handlers
 they found before ``run`` (``auv bag record`` and ``auv launch`` install their own)."""
