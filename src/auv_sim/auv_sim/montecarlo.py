@@ -27,20 +27,20 @@ are masked: the table's median / 95th percentile / worst are over the stable run
 from __future__ import annotations
 
 import itertools
-import multiprocessing
 import os
-import pickle
 import time
-import traceback
-import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from distributed import Client
 from threadpoolctl import threadpool_limits
 
 from auv_controllers.autopilot import DepthAutopilot
 from auv_dynamics.model import HYDRODYNAMIC_ENTRIES
 from auv_dynamics.plant import Plant
+from auv_sim.cluster import TASK_RUN_STEPS, batch_bounds, steps_of, stream_batches, worker_count
+from auv_sim.kernel import ENVELOPE_EVERY, run_kernel
+from auv_sim.kernel import supports as kernel_supports
 from auv_sim.metrics import SATURATION_TOLERANCE
 from auv_sim.simulation import Scenario, run_loop
 
@@ -61,8 +61,6 @@ METRICS = (
     "saturation_fraction",
     "plane_rate_rms_rad_s",
 )
-ENVELOPE_EVERY = 10
-"""Keep |e| of every run every this many steps for the error-envelope figure."""
 
 
 # -- the draw -------------------------------------------------------------------------
@@ -82,6 +80,10 @@ class Draw:
     def truths(self, model):
         """The perturbed models, one per run."""
         return [model.scaled(f, float(g)) for f, g in zip(self.factors, self.input_factors)]
+
+    def part(self, first: int, stop: int) -> Draw:
+        """Runs ``first`` … ``stop − 1`` of the draw."""
+        return Draw(self.factors[first:stop], self.input_factors[first:stop])
 
 
 def draw_truths(
@@ -282,41 +284,96 @@ class Study:
         )
 
     def run_mode(
-        self, mode: str, progress=None, keep_run: int | None = 0, workers: int = 1
+        self,
+        mode: str,
+        progress=None,
+        keep_run: int | None = 0,
+        client: Client | None = None,
+        engine: str = "auto",
     ) -> dict:
-        """All runs of one mode at once; per-run metrics and flags (see :class:`MetricsRecorder`).
+        """All runs of one mode; per-run metrics and flags (see :class:`MetricsRecorder`).
 
-        ``workers`` > 1 splits the runs into that many contiguous shards, each a batch in its
-        own forked process (this one runs the first); every run keeps its truth and its noise
-        stream (``run_index`` offset), so the result is identical to one batch.
+        Parameters
+        ----------
+        mode : str
+            ``"lq_servo"`` or ``"smc"``.
+        progress : callable(fraction) or None
+            Called as batches complete (or along the one batch run here).
+        keep_run : int or None
+            Keep the full history of this run (the Figure-5-style plot).
+        client : distributed.Client or None
+            The Dask cluster that runs the batches (:func:`auv_sim.cluster.open_client`);
+            None runs them in this process.
+        engine : str
+            ``"kernel"`` (the compiled step, :mod:`auv_sim.kernel`), ``"numpy"`` (the step code
+            of the nodes, :func:`~auv_sim.simulation.run_loop`) or ``"auto"`` (the kernel where it
+            covers the settings, :func:`auv_sim.kernel.supports`).
 
-        BLAS runs single-threaded meanwhile (:data:`BLAS_THREADS`): the parallelism is the
-        processes.
+        Every run keeps its truth and its noise stream (``run_index``), and the batches are
+        merged in run order, so the result does not depend on the batches, the workers or the
+        cluster, bit for bit. BLAS runs single-threaded in every batch (:data:`BLAS_THREADS`).
         """
         start = time.perf_counter()
-        shards = shard_bounds(len(self.truths), workers)
-        with threadpool_limits(
-            limits=BLAS_THREADS, user_api="blas"
-        ):  # inherited by the forked workers
-            if len(shards) == 1:
-                result = self._run_shard(mode, 0, len(self.truths), progress, keep_run)
-            else:
-                result = _run_forked(self, mode, shards, progress, keep_run)
+        engine = self.engine(mode) if engine == "auto" else engine
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+        runs = len(self.truths)
+        workers = worker_count(client)
+        steps = steps_of(self.duration, self.plant.step_ns)
+        min_run_steps = TASK_RUN_STEPS if engine == "kernel" else NUMPY_TASK_RUN_STEPS
+        batches = batch_bounds(runs, steps, workers, min_run_steps)
+        if client is None and len(batches) == 1:
+            with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+                result = self._run_shard(mode, 0, runs, progress, keep_run, engine)
+        else:
+            finished = [0]
+
+            def done(i: int) -> None:
+                finished[0] += batches[i][1] - batches[i][0]
+                if progress is not None:
+                    progress(finished[0] / runs)
+
+            arguments = [
+                (self.batch(first, stop), mode, first, keep_run, engine) for first, stop in batches
+            ]
+            labels = [f"Monte-Carlo batch of runs {a}..{b - 1}" for a, b in batches]
+            result = merge_shards(stream_batches(client, _run_batch, arguments, labels, done))
         result["wall_time_s"] = time.perf_counter() - start
-        result["workers"] = len(shards)
+        result["workers"] = workers
+        result["batches"] = len(batches)
+        result["engine"] = engine
         return result
 
-    def run_nominal(self, mode: str, workers: int = 1) -> dict:
+    def engine(self, mode: str) -> str:
+        """The engine ``"auto"`` picks for ``mode``: the kernel where it covers the settings."""
+        return "kernel" if kernel_supports(self.scenario(mode)) else "numpy"
+
+    def batch(self, first: int, stop: int) -> Study:
+        """The study of runs ``first`` … ``stop − 1`` alone (what a task is sent)."""
+        return replace(self, truths=self.truths[first:stop], draw=self.draw.part(first, stop))
+
+    def run_nominal(self, mode: str, client: Client | None = None, engine: str = "auto") -> dict:
         """Every run again with the design model as its truth and the run's own noise stream:
         the paired yardstick of "within 2× of nominal" (the ratio then measures the model
         error alone, not one noise realization against another)."""
         nominal = replace(self, truths=[self.design_model] * len(self.truths))
-        return nominal.run_mode(mode, keep_run=None, workers=workers)
+        return nominal.run_mode(mode, keep_run=None, client=client, engine=engine)
 
-    def _run_shard(self, mode: str, first: int, stop: int, progress, keep_run: int | None) -> dict:
-        """Runs ``first`` … ``stop − 1`` as one batch."""
+    def _run_shard(
+        self,
+        mode: str,
+        first: int,
+        stop: int,
+        progress,
+        keep_run: int | None,
+        engine: str = "numpy",
+    ) -> dict:
+        """Runs ``first`` … ``stop − 1`` (indices of the whole study) as one batch."""
         scenario = self.scenario(mode)
-        plant = Plant(self.truths[first:stop], replace(scenario.plant, run_index=first))
+        plant = Plant(
+            self.truths[first:stop],
+            replace(scenario.plant, run_index=self.plant.run_index + first),
+        )
         autopilot = DepthAutopilot(
             scenario.design_model, scenario.autopilot, scenario.plant.step_ns
         )
@@ -327,13 +384,26 @@ class Study:
             self.settle, autopilot.plane_limit, local_keep, self.divergence, progress
         )
         with np.errstate(all="ignore"):  # a diverging run overflows; it is masked, not fatal
+            if engine == "kernel":
+                return run_kernel(plant, autopilot, scenario.motion, scenario.duration, recorder)
             return run_loop(
                 plant, autopilot, scenario.motion, scenario.duration, recorder=recorder
             )
 
 
+ENGINES = ("kernel", "numpy")
+NUMPY_TASK_RUN_STEPS = 6_000_000
+"""Run-steps per task at least with the numpy engine: its fixed cost per batched step
+(~0.3 ms) is paid by every task, so a task of fewer than ~1000 runs of 60 s is mostly overhead."""
+
+BLAS_THREADS = 1
+"""OpenBLAS threads per process during a study. With its default (one per CPU) the pools of
+two worker processes spin against the workers' own threads (a study took 3-4x the CPU time)."""
+
+
 def default_workers(runs: int) -> int:
-    """Processes for ``runs`` runs: one per CPU (at most 8), one below 200 runs (a fork costs more)."""
+    """Local worker processes for ``runs`` runs: one per CPU (at most 8), one below 200 runs
+    (starting the cluster costs more)."""
     return (
         1
         if runs < MIN_RUNS_PER_WORKER * 2
@@ -342,76 +412,18 @@ def default_workers(runs: int) -> int:
 
 
 MIN_RUNS_PER_WORKER = 100
-"""Runs below which a shard is not worth its own process."""
-
-BLAS_THREADS = 1
-"""OpenBLAS threads per process during a study. With its default (one per CPU) the pools of
-two forked workers spun against the workers' own threads: 1000 runs × 60 s took 4.2–6.3 s
-with both CPUs 100 % busy (12.6 CPU-s) in 3 of 4 tries, against 1.40–1.47 s at one thread
-(Intel Xeon); on a slower AMD EPYC, 4.0–6.2 s (7.6–12.3 CPU-s) against 3.6–4.0 s (7.2–7.8)."""
+"""Runs below which a worker process is not worth starting."""
 
 
-def shard_bounds(runs: int, workers: int) -> list[tuple[int, int]]:
-    """Contiguous (first, stop) run ranges, ``workers`` of them at most, sizes within one."""
-    workers = max(1, min(int(workers), runs))
-    edges = np.linspace(0, runs, workers + 1).round().astype(int)
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
-
-
-def _run_forked(
-    study: Study, mode: str, shards: list[tuple[int, int]], progress, keep_run: int | None
-) -> dict:
-    """Shard 0 here (with the progress bar), the others in forked children; results merged in run order."""
-    context = multiprocessing.get_context(
-        "fork"
-    )  # the study and its imports are inherited, not re-imported
-    children = []
-    for first, stop in shards[1:]:
-        reader, writer = context.Pipe(duplex=False)
-        with (
-            warnings.catch_warnings()
-        ):  # Python ≥ 3.12 warns about fork with threads (BLAS pools, limited to BLAS_THREADS)
-            warnings.simplefilter("ignore", DeprecationWarning)
-            child = context.Process(
-                target=_shard_child, args=(study, mode, first, stop, keep_run, writer), daemon=True
-            )
-            child.start()
-        writer.close()
-        children.append((child, reader))
-    try:
-        parts = [study._run_shard(mode, shards[0][0], shards[0][1], progress, keep_run)]
-        for (first, stop), (child, reader) in zip(shards[1:], children):
-            try:
-                status, payload = pickle.loads(reader.recv_bytes())
-            except EOFError:
-                raise RuntimeError(
-                    f"Monte-Carlo worker for runs {first}..{stop - 1} died "
-                    f"(exit code {child.exitcode})"
-                ) from None
-            if status != "ok":
-                raise RuntimeError(
-                    f"Monte-Carlo worker for runs {first}..{stop - 1} failed: {payload}"
-                )
-            parts.append(payload)
-    finally:
-        for child, reader in children:
-            reader.close()
-            child.join(timeout=5)
-            if child.is_alive():
-                child.kill()
-                child.join()
-    return merge_shards(parts)
-
-
-def _shard_child(
-    study: Study, mode: str, first: int, stop: int, keep_run: int | None, writer
-) -> None:
-    try:
-        payload = ("ok", study._run_shard(mode, first, stop, None, keep_run))
-    except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises
-        payload = ("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}")
-    writer.send_bytes(pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL))
-    writer.close()
+def _run_batch(study: Study, mode: str, first: int, keep_run: int | None, engine: str) -> dict:
+    """One task: the runs of ``study`` (a :meth:`Study.batch`), ``first`` the index of its
+    first run in the whole study (its noise streams)."""
+    study = replace(study, plant=replace(study.plant, run_index=study.plant.run_index + first))
+    local_keep = None if keep_run is None else keep_run - first
+    if local_keep is not None and not 0 <= local_keep < len(study.truths):
+        local_keep = None
+    with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+        return study._run_shard(mode, 0, len(study.truths), None, local_keep, engine)
 
 
 def merge_shards(parts: list[dict]) -> dict:

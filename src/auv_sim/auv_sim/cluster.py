@@ -1,0 +1,134 @@
+"""Where the Monte-Carlo batches run: a Dask ``LocalCluster``, an existing scheduler, or here.
+
+:func:`open_client` gives a :class:`distributed.Client` (or None: run in this process) for the
+life of one ``auv montecarlo`` command; :func:`stream_batches` submits one task per batch and
+hands the results back as they complete (``as_completed``), in run order at the end.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+from distributed import Client, LocalCluster, as_completed
+
+TASK_RUN_STEPS = 2_000_000
+"""Run-steps per task at least (runs × steps of a batch): about 0.1 s of the compiled kernel
+(~50 ns per run-step), far more of the numpy batch; a smaller task costs more in scheduling
+than it computes."""
+TASKS_PER_WORKER = 4
+"""Tasks per worker at most when the runs allow it (streamed progress, load balance)."""
+
+
+@contextmanager
+def open_client(scheduler: str | None, workers: int) -> Iterator[Client | None]:
+    """A client for the study's batches, closed (and its cluster stopped) on exit.
+
+    Parameters
+    ----------
+    scheduler : str or None
+        ``tcp://HOST:PORT`` of a running Dask scheduler; None: a ``LocalCluster`` of
+        ``workers`` processes with one thread each (or no cluster at all for one worker).
+    workers : int
+        Worker processes of the local cluster (ignored with ``scheduler``).
+
+    Yields
+    ------
+    Client or None
+        None: run the batches in this process, one after the other.
+    """
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except OSError as exc:
+            raise ValueError(f"--scheduler {scheduler!r}: no Dask scheduler there ({exc})") from None
+        with client:
+            yield client
+        return
+    if workers <= 1:
+        yield None
+        return
+    # processes (the GIL would serialize numpy's small operations), one thread each: the
+    # parallelism is the processes, BLAS stays single-threaded in each (distributed's default
+    # environment for a nanny's worker sets OMP/OPENBLAS_NUM_THREADS=1)
+    with (
+        LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=40,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        yield client
+
+
+def worker_count(client: Client | None) -> int:
+    """Worker processes (threads, strictly) behind ``client``; 1 without one."""
+    if client is None:
+        return 1
+    return max(1, sum(client.nthreads().values()))
+
+
+def batch_bounds(
+    runs: int, steps: int, workers: int, min_run_steps: int = TASK_RUN_STEPS
+) -> list[tuple[int, int]]:
+    """Contiguous (first, stop) run ranges of at least ``min_run_steps`` run-steps each.
+
+    At most :data:`TASKS_PER_WORKER` × ``workers`` of them (one for one worker), sizes within
+    one run of each other.
+    """
+    if runs < 1:
+        return []
+    by_cost = max(1, (runs * steps) // max(1, min_run_steps))
+    count = max(1, min(runs, by_cost, TASKS_PER_WORKER * workers if workers > 1 else 1))
+    edges = [round(i * runs / count) for i in range(count + 1)]
+    return [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def stream_batches(
+    client: Client | None,
+    function: Callable[..., dict],
+    arguments: Sequence[tuple[Any, ...]],
+    labels: Sequence[str],
+    done: Callable[[int], None] | None = None,
+) -> list[dict]:
+    """``function(*arguments[i])`` for every i, on the cluster (or here); results in order.
+
+    ``done(i)`` is called as each batch completes (for the progress bar). A batch that raises
+    is reported as a RuntimeError naming ``labels[i]``; the others are cancelled.
+    """
+    results: list[dict | None] = [None] * len(arguments)
+    if client is None:
+        for i, args in enumerate(arguments):
+            try:
+                results[i] = function(*args)
+            except Exception as exc:
+                raise RuntimeError(f"{labels[i]} failed: {type(exc).__name__}: {exc}") from exc
+            if done is not None:
+                done(i)
+        return results  # type: ignore[return-value]
+    futures = [client.submit(function, *args, pure=False) for args in arguments]
+    index = {future.key: i for i, future in enumerate(futures)}
+    try:
+        for future in as_completed(futures):
+            i = index[future.key]
+            try:
+                results[i] = future.result()
+            except Exception as exc:
+                raise RuntimeError(f"{labels[i]} failed: {type(exc).__name__}: {exc}") from exc
+            future.release()
+            if done is not None:
+                done(i)
+    finally:
+        client.cancel([f for f in futures if not f.done()])
+    return results  # type: ignore[return-value]
+
+
+def steps_of(duration: float, step_ns: int) -> int:
+    """Steps of a run of ``duration`` s at ``step_ns`` (as :func:`auv_sim.simulation.run_loop`)."""
+    return int(round(duration / (step_ns * 1e-9))) + 1
+
+
