@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 from conftest import CONFIG_DIR
+from distributed import Client
 
 from auv_cage_target.motions import SineMotion
 from auv_controllers.settings import load_settings
@@ -15,6 +16,7 @@ from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
 from auv_sim import metrics as tm
 from auv_sim import montecarlo as mc
+from auv_sim.cluster import TASK_RUN_STEPS, batch_bounds
 from auv_sim.simulation import simulate
 
 NOISE = (0.001, 0.001, 0.005, 0.02)
@@ -108,40 +110,63 @@ def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kin
         assert not streamed["unstable"].any()
 
 
-@pytest.mark.parametrize("workers", [2, 3])
-def test_runs_shared_by_forked_workers_equal_one_batch(model, settings, workers):
-    """Shards (each its own process, noise offset by its first run) merge into the very same result."""
+@pytest.fixture(scope="module")
+def threads():
+    """An in-process Dask cluster (threads): the batching and streaming code, without processes
+    (tests/test_montecarlo_cluster.py starts real ones)."""
+    with Client(processes=False, n_workers=2, threads_per_worker=1, dashboard_address=None) as c:
+        yield c
+
+
+@pytest.mark.parametrize("engine", ["numpy", "kernel"])
+def test_batches_on_a_cluster_equal_one_batch(model, settings, threads, monkeypatch, engine):
+    """Batches (each its own task, noise offset by its first run) merge into the very same result."""
     study = make_study(model, settings, runs=7, duration=10.0)
-    one = study.run_mode("lq_servo", keep_run=5, workers=1)
-    shared = study.run_mode("lq_servo", keep_run=5, workers=workers)
-    assert one["workers"] == 1 and shared["workers"] == workers
+    one = study.run_mode("lq_servo", keep_run=5, engine=engine)
+    monkeypatch.setattr(mc, "TASK_RUN_STEPS", 1)
+    monkeypatch.setattr(mc, "NUMPY_TASK_RUN_STEPS", 1)
+    fractions = []
+    shared = study.run_mode(
+        "lq_servo", keep_run=5, client=threads, engine=engine, progress=fractions.append
+    )
+    assert one["batches"] == 1 and shared["batches"] == 7 and shared["workers"] == 2
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0 and len(fractions) == 7
     for name in mc.METRICS:
         np.testing.assert_array_equal(shared["metrics"][name], one["metrics"][name], err_msg=name)
     np.testing.assert_array_equal(shared["envelope"], one["envelope"])
     np.testing.assert_array_equal(shared["unstable"], one["unstable"])
     np.testing.assert_array_equal(shared["kept"]["state"], one["kept"]["state"])
-    assert mc.shard_bounds(7, 3) == [(0, 2), (2, 5), (5, 7)]
+
+
+def test_batch_bounds_hold_enough_work_and_split_evenly():
+    assert batch_bounds(1000, 6001, 1) == [(0, 1000)]  # one worker: one batch
+    assert batch_bounds(10, 100, 2, min_run_steps=300) == [(0, 3), (3, 7), (7, 10)]
+    assert batch_bounds(7, 1, 2, min_run_steps=1) == [(i, i + 1) for i in range(7)]
+    # at most TASKS_PER_WORKER per worker, each >= the minimum work
+    bounds = batch_bounds(20000, 6001, 2)
+    assert len(bounds) == 8 and all((b - a) * 6001 >= TASK_RUN_STEPS for a, b in bounds)
     assert mc.default_workers(150) == 1  # small studies stay in one process
 
 
-def test_a_failing_worker_is_reported_not_hung(model, settings, monkeypatch):
+def test_a_failing_batch_is_reported_not_hung(model, settings, threads, monkeypatch):
     study = make_study(model, settings, runs=4, duration=2.0)
     original = mc.Study._run_shard
 
-    def fail_in_child(self, mode, first, stop, progress, keep_run):
-        if first > 0:
-            raise RuntimeError("boom in the shard")
-        return original(self, mode, first, stop, progress, keep_run)
+    def fail_in_batch(self, mode, first, stop, progress, keep_run, engine="numpy"):
+        if self.plant.run_index + first >= 2:
+            raise RuntimeError("boom in the batch")
+        return original(self, mode, first, stop, progress, keep_run, engine)
 
-    monkeypatch.setattr(mc.Study, "_run_shard", fail_in_child)
-    with pytest.raises(RuntimeError, match=r"runs 2\.\.3 failed: RuntimeError: boom in the shard"):
-        study.run_mode("lq_servo", workers=2)
+    monkeypatch.setattr(mc.Study, "_run_shard", fail_in_batch)
+    monkeypatch.setattr(mc, "TASK_RUN_STEPS", 1)
+    with pytest.raises(RuntimeError, match=r"runs 2\.\.2 failed: RuntimeError: boom in the batch"):
+        study.run_mode("lq_servo", client=threads)
 
 
-def test_every_worker_runs_blas_single_threaded_and_the_caller_gets_its_pools_back(
+def test_every_batch_runs_blas_single_threaded_and_the_caller_gets_its_pools_back(
     model, settings, monkeypatch, tmp_path
 ):
-    """The processes are the parallelism: BLAS pools of one thread in each shard, restored after."""
+    """The processes are the parallelism: BLAS pools of one thread in each batch, restored after."""
     from threadpoolctl import threadpool_info
 
     def blas_threads() -> list[int]:
@@ -150,18 +175,16 @@ def test_every_worker_runs_blas_single_threaded_and_the_caller_gets_its_pools_ba
     study = make_study(model, settings, runs=4, duration=1.0)
     original = mc.Study._run_shard
 
-    def noting_threads(self, mode, first, stop, progress, keep_run):
-        (tmp_path / f"shard_{first}").write_text(json.dumps(blas_threads()))
-        return original(self, mode, first, stop, progress, keep_run)
+    def noting_threads(self, mode, first, stop, progress, keep_run, engine="numpy"):
+        (tmp_path / f"batch_{self.plant.run_index + first}").write_text(json.dumps(blas_threads()))
+        return original(self, mode, first, stop, progress, keep_run, engine)
 
     before = blas_threads()
     assert before, "numpy's BLAS is not visible to threadpoolctl"
     monkeypatch.setattr(mc.Study, "_run_shard", noting_threads)
-    study.run_mode("lq_servo", workers=2)  # shard 0 here, shard 2 in a forked child
-    for first in (0, 2):
-        assert json.loads((tmp_path / f"shard_{first}").read_text()) == [mc.BLAS_THREADS] * len(
-            before
-        ), first
+    with Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=None) as one:
+        study.run_mode("lq_servo", client=one)  # one worker: one batch, as a task
+    assert json.loads((tmp_path / "batch_0").read_text()) == [mc.BLAS_THREADS] * len(before)
     assert blas_threads() == before
 
 

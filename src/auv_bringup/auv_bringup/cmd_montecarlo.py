@@ -13,13 +13,15 @@ import numpy as np
 from tqdm import tqdm
 
 from auv_bringup.references import parse_reference
+from auv_bringup.sweep_report import plot_axis, sweep_table
 from auv_bringup.tools.figures import _pyplot, _save
-from auv_cage_target.motions import SineMotion
+from auv_cage_target.motions import CageMotion, SineMotion, make_motion
 from auv_controllers.design import required_plane
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
 from auv_ros.paths import config_file
+from auv_sim.cluster import open_client
 from auv_sim.montecarlo import (
     AUTHORITY_MARGIN,
     DEFAULT_NOISE,
@@ -36,6 +38,7 @@ from auv_sim.montecarlo import (
     format_table,
     summarize,
 )
+from auv_sim.sweep import MOTION_AXES, load_sweep
 
 HELP = "Monte-Carlo robustness study: N perturbed truths + sensor noise, batched; summary.json + figures"
 
@@ -255,8 +258,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--workers",
         type=int,
-        help="processes sharing the runs (default: one per CPU from 200 runs on; "
-        "results are identical for any number)",
+        help="processes of the local Dask cluster (default: one per CPU from 200 runs on; "
+        "1: no cluster; results are identical for any number)",
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        help="run the batches on this running Dask scheduler's workers instead of a local "
+        "cluster (identical results)",
+    )
+    parser.add_argument(
+        "--engine",
+        choices=["auto", "kernel", "numpy"],
+        default="auto",
+        help="kernel: the compiled step (auv_sim.kernel); numpy: the nodes' step code; auto "
+        "(default): the kernel where it covers the settings (bit for bit the same result)",
+    )
+    parser.add_argument(
+        "--sweep",
+        metavar="SWEEP.yaml",
+        help="cross product of the file's axes (sea state, wave heading, ship speed, draw, "
+        "seed): one study per point, a summary table and one figure per axis (docs/robustness.md)",
     )
     parser.add_argument(
         "--progress",
@@ -266,8 +288,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def build_study(args: argparse.Namespace) -> Study:
-    """Validate the options and build the study (raises ValueError naming the option)."""
+def build_study(
+    args: argparse.Namespace, motion: CageMotion | None = None, start_depth: float = 0.0
+) -> Study:
+    """Validate the options and build the study (raises ValueError naming the option).
+
+    ``motion`` (with the vehicle's ``start_depth``, m) replaces ``--reference`` (a sweep point).
+    """
     if args.runs < 1:
         raise ValueError(f"--runs must be >= 1, got {args.runs}")
     if args.workers is not None and not 1 <= args.workers <= 64:
@@ -290,7 +317,8 @@ def build_study(args: argparse.Namespace) -> Study:
     model = load_vehicle(args.vehicle or config_file("vehicle.yaml"))
     settings = load_settings(args.autopilot or config_file("autopilot.yaml"))
     settings = settings.with_changes(feedforward=not args.no_feedforward)
-    motion, start_depth = parse_reference(args.reference, args.depth, args.seed)
+    if motion is None:
+        motion, start_depth = parse_reference(args.reference, args.depth, args.seed)
     plant = PlantSettings(
         model_kind=args.model,
         step_ns=int(round(1e9 / args.rate)),
@@ -306,21 +334,22 @@ def build_study(args: argparse.Namespace) -> Study:
     return Study(model, settings, motion, args.duration, plant, draw, args.settle, args.divergence)
 
 
-def run(args: argparse.Namespace) -> int:
-    study = build_study(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    modes = list(MODES) if args.mode == "both" else [args.mode]
-    workers = default_workers(args.runs) if args.workers is None else args.workers
-    enabled = None if args.progress == "auto" else args.progress == "on"
+def run_study(
+    study: Study, modes: list[str], client, engine: str, progress: bool | None, label: str = ""
+) -> tuple[dict, dict, dict, np.ndarray | None]:
+    """Every mode of ``study`` and its paired nominal runs on ``client``: (results, nominals,
+    tables, required plane of every truth on a sine cage, rad), the tables with the authority
+    split on a sine cage."""
     results, tables, nominals = {}, {}, {}
+    required = None
+    runs = len(study.truths)
     for mode in modes:
-        bar = ProgressBar(f"{mode}, {args.runs} runs", enabled=enabled)
-        results[mode] = study.run_mode(mode, progress=bar, workers=workers)
-        nominals[mode] = study.run_nominal(mode, workers)
+        bar = ProgressBar(f"{label}{mode}, {runs} runs", enabled=progress)
+        results[mode] = study.run_mode(mode, progress=bar, client=client, engine=engine)
+        nominals[mode] = study.run_nominal(mode, client, engine)
         tables[mode] = summarize(results[mode], nominals[mode])
-        tables[mode]["wall_time_s"] = results[mode]["wall_time_s"]
-        tables[mode]["workers"] = results[mode]["workers"]
+        for key in ("wall_time_s", "workers", "batches", "engine"):
+            tables[mode][key] = results[mode][key]
     if isinstance(study.motion, SineMotion):
         required = np.array(
             [required_plane(t, study.motion.amplitude, study.motion.period) for t in study.truths]
@@ -331,6 +360,20 @@ def run(args: argparse.Namespace) -> int:
         )
         for mode in modes:
             authority_split(tables[mode], results[mode], nominals[mode], required, limit)
+    return results, nominals, tables, required
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.sweep:
+        return run_sweep(args)
+    study = build_study(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    modes = list(MODES) if args.mode == "both" else [args.mode]
+    workers = default_workers(args.runs) if args.workers is None else args.workers
+    enabled = None if args.progress == "auto" else args.progress == "on"
+    with open_client(args.scheduler, workers) as client:
+        results, nominals, tables, required = run_study(study, modes, client, args.engine, enabled)
     summary = {
         "config": {
             "runs": args.runs,
@@ -354,6 +397,8 @@ def run(args: argparse.Namespace) -> int:
         },
         "modes": tables,
     }
+    if args.scheduler:
+        summary["config"]["scheduler"] = args.scheduler
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     arrays = {"factors": study.draw.factors, "input_factors": study.draw.input_factors}
     for mode, result in results.items():
@@ -363,7 +408,7 @@ def run(args: argparse.Namespace) -> int:
         arrays[f"{mode}.nominal_rms_depth_error_m"] = nominals[mode]["metrics"][
             "rms_depth_error_m"
         ]
-    if isinstance(study.motion, SineMotion):
+    if required is not None:
         arrays["required_plane_rad"] = required
     np.savez_compressed(out / "runs.npz", **arrays)
     written = [out / "summary.json", out / "runs.npz"]
@@ -407,5 +452,79 @@ def run(args: argparse.Namespace) -> int:
                 )
             print(f"{mode}, by the plane the truth needs to follow the cage — " + "; ".join(parts))
         print(f"{mode}: {args.runs} runs in {tables[mode]['wall_time_s']:.2f} s")
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def sweep_motion(args: argparse.Namespace, point: dict, source: str) -> tuple[CageMotion, float]:
+    """The cage of a sweep point (the sea-state motion of the cage node) and the start depth, m.
+
+    Without a motion axis the point keeps ``--reference``.
+    """
+    seed = point.get("seed", args.seed)
+    if not any(name in point for name in MOTION_AXES):
+        return parse_reference(args.reference, args.depth, seed)
+    params = {"motion": "sea_state", "depth": args.depth, "seed": seed}
+    if "sea_state" not in point:
+        kind, _, level = args.reference.partition(":")
+        if kind != "sea_state":
+            raise ValueError(
+                f"{source}: axes without 'sea_state' need --reference sea_state:N, "
+                f"got --reference {args.reference!r}"
+            )
+        params["sea_state"] = int(level)
+    params.update({name: point[name] for name in MOTION_AXES if name in point})
+    motion = make_motion(params, source)
+    return motion, float(motion.sample(0.0).depth)
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    """``--sweep``: a study per point of the cross product; sweep.json, sweep.md, a figure per axis."""
+    sweep = load_sweep(args.sweep)
+    points = sweep.points()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    modes = list(MODES) if args.mode == "both" else [args.mode]
+    enabled = None if args.progress == "auto" else args.progress == "on"
+    studies = []
+    for point in points:
+        options = argparse.Namespace(**vars(args))
+        options.seed = point.get("seed", args.seed)
+        options.draw = point.get("draw", args.draw)
+        motion, start_depth = sweep_motion(options, point, sweep.source)
+        studies.append(build_study(options, motion, start_depth))
+    largest = max(len(study.truths) for study in studies)
+    workers = default_workers(largest) if args.workers is None else args.workers
+    rows = []
+    with open_client(args.scheduler, workers) as client:
+        for i, (point, study) in enumerate(zip(points, studies)):
+            label = ", ".join(f"{k} {v}" for k, v in point.items()) + ": "
+            _, _, tables, _ = run_study(study, modes, client, args.engine, enabled, label)
+            rows.append({"point": point, "runs": len(study.truths), "modes": tables})
+            print(f"point {i + 1}/{len(points)} ({label[:-2]}) done", file=sys.stderr)
+    axes = list(sweep.axes)
+    summary = {
+        "config": {
+            "sweep": sweep.source,
+            "axes": {name: list(values) for name, values in sweep.axes.items()},
+            "modes": modes,
+            "runs": args.runs,
+            "uncertainty": args.uncertainty,
+            "noise_std": list(studies[0].plant.noise_std),
+            "duration_s": args.duration,
+            "rate_hz": args.rate,
+            "settle_s": args.settle,
+            "model": args.model,
+            "depth_m": args.depth,
+        },
+        "points": rows,
+    }
+    (out / "sweep.json").write_text(json.dumps(summary, indent=2) + "\n")
+    table = sweep_table(axes, rows)
+    (out / "sweep.md").write_text(table + "\n")
+    written = [out / "sweep.json", out / "sweep.md"]
+    if not args.no_figures:
+        written += [plot_axis(a, rows, modes, out / f"sweep_{a}.png") for a in axes]
+    print(table)
     print("wrote " + ", ".join(str(p) for p in written))
     return 0

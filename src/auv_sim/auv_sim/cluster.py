@@ -42,7 +42,9 @@ def open_client(scheduler: str | None, workers: int) -> Iterator[Client | None]:
         try:
             client = Client(scheduler, timeout="10s")
         except OSError as exc:
-            raise ValueError(f"--scheduler {scheduler!r}: no Dask scheduler there ({exc})") from None
+            raise ValueError(
+                f"--scheduler {scheduler!r}: no Dask scheduler there ({exc})"
+            ) from None
         with client:
             yield client
         return
@@ -130,5 +132,3 @@ def stream_batches(
 def steps_of(duration: float, step_ns: int) -> int:
     """Steps of a run of ``duration`` s at ``step_ns`` (as :func:`auv_sim.simulation.run_loop`)."""
     return int(round(duration / (step_ns * 1e-9))) + 1
-
-

@@ -20,12 +20,14 @@ step code. ``tests/test_kernel.py`` checks that both give the same trajectories 
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from auv_dynamics.einsum import einsum
 from auv_dynamics.integrators import ZeroOrderHold
 from auv_dynamics.states import N_STATES, State
 
@@ -65,10 +67,10 @@ ACCUMULATORS = (
 
 
 def supports(scenario) -> bool:
-    """True when the kernel computes what the numpy step code does for ``scenario``.
+    """True when the kernel computes what the numpy step code does for ``scenario``, bit for bit.
 
     Linear truth, LQ servo or SMC, no Kalman filter, no internal model, no authority governor,
-    no mode switch.
+    no mode switch; and numpy's einsum sums as the kernel does (:func:`sums_like_einsum`).
     """
     settings = scenario.autopilot
     return (
@@ -78,6 +80,7 @@ def supports(scenario) -> bool:
         and not settings.uses_internal_model
         and settings.authority_governor == "off"
         and not scenario.switches
+        and sums_like_einsum()
     )
 
 
@@ -102,10 +105,30 @@ def _limit(command: float, previous: float, limit: float, max_move: float) -> fl
 
 
 @numba.njit(cache=True, inline="always")
-def _dot(x: np.ndarray, y: np.ndarray) -> float:
-    """x·y summed as numpy's einsum sums four terms here ((0 + 2) + (1 + 3), its SIMD lanes):
-    bit for bit the nodes' arithmetic on this numpy build."""
-    return (x[0] * y[0] + x[2] * y[2]) + (x[1] * y[1] + x[3] * y[3])
+def _row(x: np.ndarray, matrix: np.ndarray, i: int) -> float:
+    """x·matrix[i], summed as numpy's einsum sums four terms on x86-64 builds with AVX
+    ((0 + 2) + (1 + 3), two SIMD lanes): the nodes' arithmetic bit for bit
+    (:func:`sums_like_einsum`). Indexed, not a row view (a view costs a reference count)."""
+    return (x[0] * matrix[i, 0] + x[2] * matrix[i, 2]) + (
+        x[1] * matrix[i, 1] + x[3] * matrix[i, 3]
+    )
+
+
+@numba.njit(cache=True)
+def _rows(x: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    out = np.empty(matrix.shape[0])
+    for i in range(matrix.shape[0]):
+        out[i] = _row(x, matrix, i)
+    return out
+
+
+@functools.cache
+def sums_like_einsum() -> bool:
+    """True when :func:`_row` gives numpy's ``einsum("...j,ij->...i")`` bit for bit here
+    (checked on random data once per process); otherwise ``engine="auto"`` keeps numpy."""
+    rng = np.random.default_rng(0)
+    x, matrix = rng.standard_normal(4) * 1e3, rng.standard_normal((256, 4))
+    return bool(np.array_equal(_rows(x, matrix), einsum("...j,ij->...i", x, matrix)))
 
 
 @numba.njit(cache=True, inline="always")
@@ -207,15 +230,15 @@ def run_one(
                 plane_i = last_plane
                 plane_m = last_plane
                 depth0 = measured[State.Z]
-                rate0 = _dot(measured, reference_model[9])
+                rate0 = _row(measured, reference_model, 9)
                 model_step = 0.01
             else:  # both copies advance over the step, planes held
                 for i in range(4):
-                    scratch[i] = _dot(x_i, reference_model[i]) + reference_model[4, i] * plane_i
+                    scratch[i] = _row(x_i, reference_model, i) + reference_model[4, i] * plane_i
                 for i in range(4):
                     x_i[i] = scratch[i]
                 for i in range(4):
-                    scratch[i] = _dot(x_m, reference_model[i]) + reference_model[4, i] * plane_m
+                    scratch[i] = _row(x_m, reference_model, i) + reference_model[4, i] * plane_m
                 for i in range(4):
                     x_m[i] = scratch[i]
                 model_step = step
@@ -249,19 +272,19 @@ def run_one(
             # ReferenceModel.plane_for (no limits on the inverse), then the tracker
             error = depth_ref_c - x_i[State.Z]
             rate_command = rate_ref_c + position_gain * error
-            accel = accel_ref_c + rate_gain * (rate_command - _dot(x_i, reference_model[5]))
-            wanted = (accel - _dot(x_i, reference_model[6])) / c_ab
+            accel = accel_ref_c + rate_gain * (rate_command - _row(x_i, reference_model, 5))
+            wanted = (accel - _row(x_i, reference_model, 6)) / c_ab
             plane_i = _limit(wanted, plane_i, np.inf, np.inf * model_step)
             for j in range(4):
                 scratch[j] = x_i[j] - x_m[j]
-            wanted = plane_i + _dot(scratch, reference_model[7])
+            wanted = plane_i + _row(scratch, reference_model, 7)
             plane_m = _limit(wanted, plane_m, ff_limit, ff_rate * model_step)
             plane_ff = plane_m
             for j in range(4):
                 ref_state[j] = x_m[j]
             if mode == 1:
                 for i in range(4):
-                    ref_rate[i] = _dot(ref_state, law[3 + i]) + reference_model[8, i] * plane_ff
+                    ref_rate[i] = _row(ref_state, law, 3 + i) + reference_model[8, i] * plane_ff
         else:
             for j in range(4):
                 ref_state[j] = 0.0
@@ -273,10 +296,10 @@ def run_one(
         for j in range(4):
             scratch[j] = measured[j] - ref_state[j]
         if mode == 0:
-            command = plane_ff - _dot(scratch, law[0])
+            command = plane_ff - _row(scratch, law, 0)
         else:
-            sigma = _dot(scratch, law[1])
-            drift = _dot(measured, law[2]) - _dot(ref_rate, law[1])
+            sigma = _row(scratch, law, 1)
+            drift = _row(measured, law, 2) - _row(ref_rate, law, 1)
             ratio = sigma / boundary_layer
             if ratio < -1.0:
                 ratio = -1.0
@@ -315,7 +338,7 @@ def run_one(
         # -- Plant.step: the actuator, then the exact ZOH of the truth
         plant_plane = _limit(plane, plant_plane, plant_limit, plant_move)
         for i in range(4):
-            next_x[i] = _dot(truth[i], x) + truth[4, i] * plant_plane + truth[5, i]
+            next_x[i] = _row(x, truth, i) + truth[4, i] * plant_plane + truth[5, i]
         for i in range(4):
             x[i] = next_x[i]
     accumulators[0] = sum_e2
