@@ -7,9 +7,11 @@ import json
 
 import numpy as np
 import pytest
+from conftest import CONFIG_DIR
 
 from auv_bringup import cmd_montecarlo as cli
 from auv_bringup.cli import main as auv_main
+from auv_cage_target.motions import make_motion
 from auv_sim import montecarlo as mc
 
 
@@ -155,3 +157,73 @@ def test_summary_splits_runs_by_plane_authority(tmp_path):
     assert (
         split["short_of_authority"]["runs"] > 0
     )  # 1.2 m needs 0.35 rad nominally: some truths lack it
+
+
+def test_sweep_runs_every_point_with_a_table_and_a_figure_per_axis(tmp_path, capsys):
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text("axes:\n  sea_state: [3, 4]\n  wave_heading: [180.0, 90.0]\n  seed: [1]\n")
+    out = tmp_path / "s"
+    options = ["--runs", "3", "--duration", "4", "--settle", "1", "--mode", "lq_servo"]
+    options += ["--autopilot", str(CONFIG_DIR / "autopilot_paper.yaml"), "--depth", "12"]
+    code = auv_main(
+        ["montecarlo", "--sweep", str(sweep), *options, "--progress", "off", "--out", str(out)]
+    )
+    assert code == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((out / "sweep.json").read_text())
+    points = [row["point"] for row in summary["points"]]
+    assert points == [
+        {"sea_state": s, "wave_heading": h, "seed": 1} for s in (3, 4) for h in (180.0, 90.0)
+    ]
+    assert printed.count("| lq_servo |") == 4 and (out / "sweep.md").read_text() in printed + "\n"
+    for axis in ("sea_state", "wave_heading", "seed"):
+        assert (out / f"sweep_{axis}.png").stat().st_size > 10_000, axis
+    # one point, recomputed by hand: the cage node's sea-state motion, the same study
+    args = cli.argparse.Namespace(**{**vars(_parsed(options)), "seed": 1})
+    motion = make_motion(
+        {"motion": "sea_state", "sea_state": 4, "wave_heading": 90.0, "seed": 1, "depth": 12.0},
+        "test",
+    )
+    study = cli.build_study(args, motion, float(motion.sample(0.0).depth))
+    result = study.run_mode("lq_servo")
+    expected = mc.summarize(result, study.run_nominal("lq_servo"))
+    table = summary["points"][3]["modes"]["lq_servo"]
+    for name in mc.METRICS:
+        assert table[name] == expected[name], name
+    assert table["rms_over_nominal"] == expected["rms_over_nominal"]
+
+
+def _parsed(options: list[str]):
+    parser = cli.argparse.ArgumentParser()
+    cli.add_arguments(parser)
+    return parser.parse_args([*options, "--out", "unused"])
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("axes:\n  sea_state: [3, 9]\n", "key 'axes.sea_state[1]'"),
+        ("axes:\n  wave_heading: [180, 400]\n", "key 'axes.wave_heading[1]'"),
+        ("axes:\n  draw: [uniform, box]\n", "key 'axes.draw[1]': must be one of"),
+        ("axes:\n  seed: [1, -2]\n", "got -2"),
+        ("axes:\n  wind: [1]\n", "key 'axes.wind': unknown axis"),
+        ("axes:\n  seed: []\n", "key 'axes.seed': must be a non-empty list"),
+        ("sea_state: [3]\n", "key 'axes'"),
+        ("axes: [\n", "not YAML"),
+    ],
+)
+def test_bad_sweep_files_give_errors_naming_file_key_and_value(tmp_path, capsys, text, message):
+    sweep = tmp_path / "bad.yaml"
+    sweep.write_text(text)
+    code = auv_main(["montecarlo", "--sweep", str(sweep), "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert str(sweep) in err and message in err, err
+    assert not (tmp_path / "x").exists()  # nothing ran
+
+
+def test_sweep_of_the_ship_without_a_sea_state_needs_one(tmp_path, capsys):
+    sweep = tmp_path / "ship.yaml"
+    sweep.write_text("axes:\n  ship_speed: [0.0, 2.0]\n")
+    code = auv_main(["montecarlo", "--sweep", str(sweep), "--out", str(tmp_path / "x")])
+    assert code == 2 and "--reference sea_state:N" in capsys.readouterr().err

@@ -11,6 +11,7 @@ from conftest import CONFIG_DIR
 from distributed import Client
 
 from auv_cage_target.motions import SineMotion
+from auv_controllers.design import required_plane, required_planes
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
@@ -314,3 +315,9 @@ def test_required_plane_matches_a_second_method(model):
     )  # 1 m / 8 s: 72 % of 0.4 rad
     with pytest.raises(ValueError):
         required_plane(model, 1.0, 0.0)
+
+
+def test_batched_required_plane_equals_the_one_by_one(model):
+    truths = mc.draw_truths(50, 0.2, 4).truths(model)
+    expected = [required_plane(t, 1.2, 8.0) for t in truths]
+    np.testing.assert_allclose(required_planes(truths, 1.2, 8.0), expected, rtol=1e-12)

@@ -16,7 +16,7 @@ from auv_bringup.references import parse_reference
 from auv_bringup.sweep_report import plot_axis, sweep_table
 from auv_bringup.tools.figures import _pyplot, _save
 from auv_cage_target.motions import CageMotion, SineMotion, make_motion
-from auv_controllers.design import required_plane
+from auv_controllers.design import required_planes
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
@@ -351,9 +351,7 @@ def run_study(
         for key in ("wall_time_s", "workers", "batches", "engine"):
             tables[mode][key] = results[mode][key]
     if isinstance(study.motion, SineMotion):
-        required = np.array(
-            [required_plane(t, study.motion.amplitude, study.motion.period) for t in study.truths]
-        )
+        required = required_planes(study.truths, study.motion.amplitude, study.motion.period)
         limit = min(
             study.autopilot.plane_limit or study.design_model.plane_limit,
             study.design_model.plane_limit,

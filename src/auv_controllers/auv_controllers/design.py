@@ -138,3 +138,17 @@ def required_plane(model: VehicleModel, amplitude: float, period: float) -> floa
     system = control.ss(model.A, model.B[:, None], depth_output()[None, :], 0.0)
     gain = abs(complex(np.squeeze(system(2j * np.pi / period))))
     return float(amplitude / gain) if gain > 0 else float("inf")
+
+
+def required_planes(models: Sequence[VehicleModel], amplitude: float, period: float) -> np.ndarray:
+    """:func:`required_plane` of every model at once (rad): |G_zδ(jω)| = |c·(jωI − A)⁻¹·B| by a
+    batched complex solve (a Monte-Carlo set of 20 000 truths in ~0.1 s instead of ~3 s)."""
+    if not (amplitude >= 0 and period > 0):
+        raise ValueError(f"need amplitude >= 0 m and period > 0 s, got {amplitude}, {period}")
+    a = np.stack([np.asarray(m.A, float) for m in models])
+    b = np.stack([np.asarray(m.B, float) for m in models])
+    s = 2j * np.pi / period
+    response = np.linalg.solve(s * np.eye(a.shape[-1]) - a, b[..., None].astype(complex))[..., 0]
+    gain = np.abs(response @ depth_output())
+    with np.errstate(divide="ignore"):
+        return np.where(gain > 0, amplitude / gain, np.inf)

@@ -7,10 +7,12 @@ hands the results back as they complete (``as_completed``), in run order at the 
 
 from __future__ import annotations
 
+import multiprocessing
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
+import dask
 from distributed import Client, LocalCluster, as_completed
 
 TASK_RUN_STEPS = 2_000_000
@@ -52,9 +54,12 @@ def open_client(scheduler: str | None, workers: int) -> Iterator[Client | None]:
         yield None
         return
     # processes (the GIL would serialize numpy's small operations), one thread each: the
-    # parallelism is the processes, BLAS stays single-threaded in each (distributed's default
-    # environment for a nanny's worker sets OMP/OPENBLAS_NUM_THREADS=1)
+    # parallelism is the processes. Forked where the platform can: a worker then starts with
+    # this process's imports (0.5 s for two, against several seconds for spawned ones that
+    # import numpy, scipy, control and numba again).
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
     with (
+        dask.config.set({"distributed.worker.multiprocessing-method": method}),
         LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
