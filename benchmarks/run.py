@@ -2,16 +2,14 @@
 
 Sections (each can be skipped with --skip NAME):
 
-* ``mc``: Monte-Carlo throughput, runs/s for 60 s runs at 100 Hz, this project's batch
-  (``Study.run_mode``: plant + autopilot construction and the batched step loop) against
-  two ways without it, measured in the same process:
-  ``forced_response``: a Python loop of ``control.forced_response`` per run on the LTI
-  closed loop (perturbed truth + LQ servo δ = −G(x + n) + g_z·r, the noise an input):
-  the paper's law without plane limits or feedforward, so it simulates *less* than we do;
-  ``solve_ivp``: a Python loop over runs and steps, ``scipy.integrate.solve_ivp`` of the
-  truth over each 10 ms step with the plane from the same :class:`DepthAutopilot` (same law,
-  limits, feedforward); timed on a shorter horizon and scaled per run-step.
-* ``scaling``: Monte-Carlo wall time against N (10 → 10 000) and against the horizon.
+* ``mc``: Monte-Carlo speed as same-run ratios (:mod:`mc_bench`, issue 21): the compiled step
+  kernel against a per-run loop of ``control.forced_response`` on the same closed loop (target
+  ≥ 100×), the numpy step code and a 2-worker LocalCluster beside it, a loop of ``solve_ivp``
+  per step (same autopilot), and the whole command ``auv montecarlo --runs 20000`` (start-up and
+  summary included) against the same loop's time per run (target ≥ 80×).
+* ``scaling``: Monte-Carlo wall time against N (10 → 100 000) and the horizon, in one process and
+  on a 2-worker Dask cluster (``dask scheduler`` + 2 ``dask worker`` processes):
+  ``benchmarks/mc_growth.png``.
 * ``lockstep``: real-time factor of the three-node graph under ``auv launch --sim-time`` at
   50, 100, 200, 500 Hz (the plant reports its stepping time from its first step to end_time:
   no start-up), the middleware's floor (:mod:`pingpong`: the round trips/s of a bare
@@ -36,8 +34,6 @@ Sections (each can be skipped with --skip NAME):
   client subscribed to every channel: RTF, the bridge's CPU %, each channel's rate.
 * ``mpc``: issue 18 (:mod:`mpc_bench`): the MPC's RMS beside the bound and LQ/SMC, its solve
   times at 100 Hz, and the condensed QP against the sparse one.
-* The Monte Carlo runs with ``auv montecarlo``'s default processes (one per CPU from 200
-  runs on); ``ours_one_process`` is the same study in one process.
 
 Writes ``--out`` (results.json) and prints a markdown table.
 """
@@ -56,6 +52,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+from mc_bench import bench_mc, bench_scaling
+from mc_bench import markdown_rows as mc_markdown_rows
 from mpc_bench import bench_mpc, markdown_rows
 
 REPO = Path(__file__).resolve().parents[1]
@@ -113,140 +111,6 @@ def yardstick() -> dict:
             "a @ c", "import numpy as np; a = np.ones((1000, 4)); c = np.ones(4)", 2000
         ),
     }
-
-
-# -- Monte Carlo -------------------------------------------------------------------------
-def _study(runs: int, duration: float, rate: float = 100.0, seed: int = 0):
-    from auv_bringup.references import parse_reference
-    from auv_controllers.settings import load_settings
-    from auv_dynamics.model import load_vehicle
-    from auv_dynamics.plant import PlantSettings
-    from auv_ros.paths import config_file
-    from auv_sim.montecarlo import DEFAULT_NOISE, Study, draw_truths
-
-    model = load_vehicle(config_file("vehicle.yaml"))
-    settings = load_settings(config_file("autopilot_paper.yaml"))
-    motion, z0 = parse_reference("sine:1:8", 10.0, seed)
-    plant = PlantSettings(
-        step_ns=int(round(1e9 / rate)),
-        noise_std=DEFAULT_NOISE,
-        noise_seed=seed,
-        initial_state=(0.0, 0.0, 0.0, z0),
-    )
-    return Study(model, settings, motion, duration, plant, draw_truths(runs, 0.2, seed))
-
-
-def time_batch(
-    runs: int, duration: float, mode: str = "lq_servo", repeat: int = 2, workers: int | None = None
-) -> dict:
-    """Best-of-``repeat`` wall time of one study (plant + autopilot built inside the timing).
-
-    ``workers``: processes sharing the runs (default: ``auv montecarlo``'s, one per CPU
-    from 200 runs on); ``cpu_s`` counts this process only.
-    """
-    from auv_sim.montecarlo import default_workers
-
-    workers = default_workers(runs) if workers is None else workers
-    study = _study(runs, duration)
-    best, cpu = np.inf, np.inf
-    for _ in range(repeat):
-        wall0, cpu0 = time.perf_counter(), time.process_time()
-        study.run_mode(mode, keep_run=None, workers=workers)
-        wall, cpu_used = time.perf_counter() - wall0, time.process_time() - cpu0
-        if wall < best:
-            best, cpu = wall, cpu_used
-    return {
-        "runs": runs,
-        "duration_s": duration,
-        "workers": workers,
-        "wall_s": best,
-        "cpu_s": cpu,
-        "runs_per_s": runs / best,
-    }
-
-
-def baseline_forced_response(runs: int, duration: float) -> dict:
-    """A loop of control.forced_response per run: LTI closed loop, inputs r and the noise."""
-    import control
-
-    from auv_controllers.design import design_lq
-
-    study = _study(runs, duration)
-    gain = np.asarray(design_lq(study.design_model, study.autopilot.rho).gain, float)
-    t = np.arange(int(round(duration * 100)) + 1) * 0.01
-    reference = study.motion.sample(t).depth
-    std = np.asarray(study.plant.noise_std)
-    start = time.perf_counter()
-    for i, truth in enumerate(study.truths):
-        a, b = truth.A, truth.B[:, None]
-        closed = control.ss(
-            a - b @ gain[None, :], np.hstack([b * gain[3], -b @ gain[None, :]]), np.eye(4), 0
-        )
-        noise = np.random.default_rng([0, i]).standard_normal((len(t), 4)) * std
-        control.forced_response(closed, t, np.vstack([reference, noise.T]), X0=[0, 0, 0, 10.0])
-    wall = time.perf_counter() - start
-    return {"runs": runs, "duration_s": duration, "wall_s": wall, "runs_per_s": runs / wall}
-
-
-def baseline_solve_ivp(runs: int, duration: float, full_duration: float) -> dict:
-    """Per run, per step: solve_ivp of the truth over 10 ms, plane from the same DepthAutopilot."""
-    from scipy.integrate import solve_ivp
-
-    from auv_controllers.autopilot import DepthAutopilot
-
-    study = _study(runs, duration)
-    std = np.asarray(study.plant.noise_std)
-    n = int(round(duration * 100)) + 1
-    start = time.perf_counter()
-    for i, truth in enumerate(study.truths):
-        autopilot = DepthAutopilot(study.design_model, study.autopilot, 10_000_000)
-        a, b = truth.A, truth.B
-        x = np.array([0.0, 0.0, 0.0, 10.0])
-        rng = np.random.default_rng([0, i])
-        cage = study.motion.sample(np.arange(n) * 0.01)
-        for k in range(n):
-            t_ns = k * 10_000_000
-            autopilot.update_reference(t_ns, cage.depth[k], cage.heave_rate[k])
-            delta = float(autopilot.compute(t_ns, x + rng.standard_normal(4) * std).plane)
-            x = solve_ivp(
-                lambda _t, s: a @ s + b * delta, (0.0, 0.01), x, rtol=1e-9, atol=1e-12
-            ).y[:, -1]
-    wall = time.perf_counter() - start
-    per_run = wall / runs * (full_duration / duration)
-    return {
-        "runs_timed": runs,
-        "duration_timed_s": duration,
-        "wall_s": wall,
-        "runs_per_s": 1.0 / per_run,
-        "note": f"scaled to {full_duration:g} s runs per run-step",
-    }
-
-
-def bench_mc(quick: bool) -> dict:
-    runs, duration = (20, 5.0) if quick else (1000, 60.0)
-    # best of 3: this VM's speed varies run to run (README "Benchmarks"); the first fork is the slowest
-    ours = time_batch(runs, duration, repeat=3)
-    single = time_batch(runs, duration, workers=1, repeat=3)
-    forced = baseline_forced_response(2 if quick else 20, duration)
-    ivp = baseline_solve_ivp(1 if quick else 2, 1.0 if quick else 5.0, duration)
-    return {
-        "ours": ours,
-        "ours_one_process": single,
-        "forced_response": forced,
-        "solve_ivp": ivp,
-        "ratio_vs_forced_response": ours["runs_per_s"] / forced["runs_per_s"],
-        "ratio_vs_solve_ivp": ours["runs_per_s"] / ivp["runs_per_s"],
-        "target": "1000 runs of 60 s at 100 Hz in < 2 s; >= 100x a per-run loop",
-    }
-
-
-def bench_scaling(quick: bool) -> dict:
-    sizes = (10, 50) if quick else (10, 100, 1000, 10000)
-    horizons = (2.0, 4.0) if quick else (15.0, 30.0, 60.0, 120.0)
-    base_n = 20 if quick else 1000
-    by_n = [time_batch(n, horizons[-1] if quick else 60.0, repeat=1) for n in sizes]
-    by_horizon = [time_batch(base_n, h, repeat=1) for h in horizons]
-    return {"vs_runs": by_n, "vs_horizon": by_horizon}
 
 
 # -- ROS graph ---------------------------------------------------------------------------
@@ -693,35 +557,7 @@ def markdown(results: dict) -> str:
     lines.append("")
     lines.append("| benchmark | result | target |")
     lines.append("|---|---|---|")
-    if "mc" in results:
-        r = results["mc"]
-        o = r["ours"]
-        one = r["ours_one_process"]
-        lines.append(
-            f"| Monte Carlo, {o['runs']} runs × {o['duration_s']:g} s at 100 Hz, {o['workers']} process(es) "
-            f"| {o['wall_s']:.2f} s wall, {o['runs_per_s']:.0f} runs/s | < 2 s |"
-        )
-        lines.append(
-            f"| same, one process | {one['wall_s']:.2f} s wall ({one['cpu_s']:.2f} s CPU) | |"
-        )
-        lines.append(
-            f"| vs loop of control.forced_response (LTI, no limits) | {r['forced_response']['runs_per_s']:.1f} "
-            f"runs/s → **{r['ratio_vs_forced_response']:.0f}×** | ≥ 100× |"
-        )
-        lines.append(
-            f"| vs loop of solve_ivp per step (same autopilot) | {r['solve_ivp']['runs_per_s']:.3f} runs/s → "
-            f"**{r['ratio_vs_solve_ivp']:.0f}×** | ≥ 100× |"
-        )
-    if "scaling" in results:
-        for row in results["scaling"]["vs_runs"]:
-            lines.append(
-                f"| MC time, N = {row['runs']}, {row['duration_s']:g} s, {row['workers']} proc. | {row['wall_s']:.2f} s "
-                f"({row['runs_per_s']:.0f} runs/s) | |"
-            )
-        for row in results["scaling"]["vs_horizon"]:
-            lines.append(
-                f"| MC time, N = {row['runs']}, horizon {row['duration_s']:g} s | {row['wall_s']:.2f} s | |"
-            )
+    lines += mc_markdown_rows(results)
     if "lockstep" in results:
         for row in results["lockstep"]["runs"]:
             lines.append(

@@ -45,7 +45,11 @@ def test_bench_harness_runs_with_tiny_sizes(tmp_path, ros_env):
     assert mc["ratio_vs_solve_ivp"] > 1  # a batch beats a Python loop of solve_ivp even at N = 20
     assert [row["runs"] for row in results["scaling"]["vs_runs"]] == [10, 50]
     assert all(row["wall_s"] > 0 for row in results["scaling"]["vs_horizon"])
-    assert "| Monte Carlo, 20 runs" in proc.stdout
+    assert "| MC step kernel, 20 runs" in proc.stdout
+    for key in ("ratio_kernel_vs_forced_response", "ratio_command_vs_forced_response"):
+        assert mc[key] > 0 and math.isfinite(mc[key]), key
+    assert mc["whole_command"]["runs"] == 40 and mc["kernel_one_process"]["engine"] == "kernel"
+    assert [row["runs"] for row in results["scaling"]["cluster_vs_runs"]] == [10, 50]
 
 
 def test_profile_summary_attributes_samples_to_nodes_and_categories():

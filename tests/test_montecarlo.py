@@ -153,10 +153,10 @@ def test_a_failing_batch_is_reported_not_hung(model, settings, threads, monkeypa
     study = make_study(model, settings, runs=4, duration=2.0)
     original = mc.Study._run_shard
 
-    def fail_in_batch(self, mode, first, stop, progress, keep_run, engine="numpy"):
+    def fail_in_batch(self, mode, first, stop, progress, keep_run, engine="numpy", envelope=True):
         if self.plant.run_index + first >= 2:
             raise RuntimeError("boom in the batch")
-        return original(self, mode, first, stop, progress, keep_run, engine)
+        return original(self, mode, first, stop, progress, keep_run, engine, envelope)
 
     monkeypatch.setattr(mc.Study, "_run_shard", fail_in_batch)
     monkeypatch.setattr(mc, "TASK_RUN_STEPS", 1)
@@ -176,9 +176,9 @@ def test_every_batch_runs_blas_single_threaded_and_the_caller_gets_its_pools_bac
     study = make_study(model, settings, runs=4, duration=1.0)
     original = mc.Study._run_shard
 
-    def noting_threads(self, mode, first, stop, progress, keep_run, engine="numpy"):
+    def noting_threads(self, mode, first, stop, progress, keep_run, engine="numpy", envelope=True):
         (tmp_path / f"batch_{self.plant.run_index + first}").write_text(json.dumps(blas_threads()))
-        return original(self, mode, first, stop, progress, keep_run, engine)
+        return original(self, mode, first, stop, progress, keep_run, engine, envelope)
 
     before = blas_threads()
     assert before, "numpy's BLAS is not visible to threadpoolctl"

@@ -8,6 +8,7 @@ hands the results back as they complete (``as_completed``), in run order at the 
 from __future__ import annotations
 
 import multiprocessing
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
@@ -58,17 +59,20 @@ def open_client(scheduler: str | None, workers: int) -> Iterator[Client | None]:
     # this process's imports (0.5 s for two, against several seconds for spawned ones that
     # import numpy, scipy, control and numba again).
     method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    with (
-        dask.config.set({"distributed.worker.multiprocessing-method": method}),
-        LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=40,
-        ) as cluster,
-        Client(cluster) as client,
-    ):
+    with warnings.catch_warnings():
+        # no dashboard; the scheduler's HTTP routes (health, metrics) take another port than
+        # 8787 when that one is busy, and say so: nothing to act on
+        warnings.filterwarnings("ignore", r"Port \d+ is already in use", UserWarning)
+        with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                silence_logs=40,
+            )
+    with cluster, Client(cluster) as client:
         yield client
 
 

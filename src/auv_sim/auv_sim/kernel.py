@@ -142,7 +142,8 @@ def _peak(peak: float, value: float) -> float:
 @numba.njit(cache=True)
 def run_one(
     state0,
-    noise,
+    rng,
+    noise_std,
     truth,
     reference,
     capture,
@@ -162,10 +163,12 @@ def run_one(
     truth (6, 4): rows 0–3 A_d, row 4 b_d, row 5 d_d of the run's truth (ZOH over one step).
     reference (3, n): the cage reference depth, rate, acceleration at each step.
     capture (6, n): the capture blend's terms that do not depend on the run (:func:`capture_terms`).
-    law (7, 4): LQ gain G, SMC surface s, sᵀA, A rows 0–3 (design model) … see :func:`run_batch`.
+    law (7, 4): LQ gain G, SMC surface s, sᵀA, A rows 0–3 (design model) … see :func:`run_kernel`.
     reference_model (10, 4): A_d (4 rows), b_d, c·A, c·A², K_m, B, A[z] of the reference model.
-    scalars: see :func:`run_batch`; indices: step_ns, mode, feedforward, steps, first settled
-    step, quarter starts, keep flag, envelope stride.
+    scalars: see :func:`run_kernel`; indices: step_ns, mode, feedforward, steps, first settled
+    step, quarter starts, noise on, envelope stride. ``rng``: the run's numpy Generator, drawn
+    here (numba's ``standard_normal`` is numpy's, bit for bit: the stream of
+    :meth:`~auv_dynamics.plant.Plant.measure`), times ``noise_std``.
     """
     mode = indices[1]
     feedforward = indices[2]
@@ -190,7 +193,7 @@ def run_one(
     boundary_layer = scalars[13]
     saturation_level = scalars[14]
     step = scalars[15]
-    has_noise = noise.shape[0] > 0
+    has_noise = indices[7] != 0
     keep = kept_state.shape[0] > 0
 
     x = state0.copy()
@@ -218,8 +221,8 @@ def run_one(
     sum_rate2 = 0.0
     previous_command = 0.0
     for k in range(n):
-        for j in range(4):
-            measured[j] = x[j] + noise[k, j] if has_noise else x[j]
+        for j in range(4):  # Plant.measure: the run's generator, one sample of 4 per step
+            measured[j] = x[j] + rng.standard_normal() * noise_std[j] if has_noise else x[j]
         depth_ref = reference[0, k]
         # -- DepthAutopilot.compute: the reference trajectory (x_ref, ẋ_ref, δ_ff)
         if feedforward:
@@ -326,7 +329,7 @@ def run_one(
             rate = plane - previous_command
             sum_rate2 += rate * rate
         previous_command = plane
-        if k % every == 0:
+        if k % every == 0 and envelope.shape[0]:
             envelope[k // every] = abs_e
         if keep:
             for j in range(4):
@@ -456,6 +459,8 @@ def run_kernel(plant, autopilot, motion, duration: float, recorder):
         ]
     )
     keep = recorder.keep_run
+    std = np.asarray(settings.noise_std, float)
+    has_noise = bool(np.any(std))  # as Plant: no noise, no draws
     indices = np.array(
         [
             step_ns,
@@ -465,13 +470,11 @@ def run_kernel(plant, autopilot, motion, duration: float, recorder):
             recorder.first_settled,
             recorder.quarters[0],
             recorder.quarters[1],
-            0,
+            int(has_noise),
             ENVELOPE_EVERY,
         ],
         dtype=np.int64,
     )
-    std = np.asarray(settings.noise_std, float)
-    has_noise = bool(np.any(std))
     x0 = np.asarray(plant.state, float)
     accumulators = np.empty(len(ACCUMULATORS))
     envelope = np.empty(recorder.envelope.shape[0])
@@ -480,16 +483,12 @@ def run_kernel(plant, autopilot, motion, duration: float, recorder):
     sums = {name: getattr(recorder, name) for name in ACCUMULATORS}
     kept = recorder.kept
     for i in range(runs):
-        if has_noise:
-            rng = np.random.default_rng([settings.noise_seed, settings.run_index + i])
-            noise = rng.standard_normal((n, N_STATES))
-            noise *= std
-        else:
-            noise = none
+        rng = np.random.default_rng([settings.noise_seed, settings.run_index + i])
         keeping = keep is not None and i == keep
         last_state[i] = run_one(
             x0[i],
-            noise,
+            rng,
+            std,
             truth[i],
             reference,
             capture,

@@ -126,6 +126,8 @@ class MetricsRecorder:
         m, see :data:`DIVERGENCE_LIMIT`.
     progress : callable(fraction) or None
         Called about 50 times over the run.
+    envelope : bool
+        Keep |e| of every run every :data:`ENVELOPE_EVERY` steps (the envelope figure).
     """
 
     def __init__(
@@ -135,7 +137,9 @@ class MetricsRecorder:
         keep_run: int | None = 0,
         divergence: float = DIVERGENCE_LIMIT,
         progress=None,
+        envelope: bool = True,
     ) -> None:
+        self.keep_envelope = envelope
         self.settle = float(settle)
         self.plane_limit = float(plane_limit)
         self.keep_run = keep_run
@@ -164,7 +168,7 @@ class MetricsRecorder:
         self.sum_rate2 = np.zeros(shape)
         self.last_state = np.zeros(shape + (4,))
         self.previous_plane: np.ndarray | None = None
-        self.envelope_steps = np.arange(0, n, ENVELOPE_EVERY)
+        self.envelope_steps = np.arange(0, n if self.keep_envelope else 0, ENVELOPE_EVERY)
         self.envelope = np.empty((len(self.envelope_steps),) + shape)
         keep = self.keep_run is not None
         self.kept = (
@@ -199,7 +203,7 @@ class MetricsRecorder:
             rate = plane - self.previous_plane
             self.sum_rate2 += rate * rate
         self.previous_plane = plane
-        if k % ENVELOPE_EVERY == 0:
+        if k % ENVELOPE_EVERY == 0 and self.keep_envelope:
             self.envelope[k // ENVELOPE_EVERY] = abs_error
         if self.kept is not None:
             i = self.keep_run
@@ -290,6 +294,7 @@ class Study:
         keep_run: int | None = 0,
         client: Client | None = None,
         engine: str = "auto",
+        envelope: bool = True,
     ) -> dict:
         """All runs of one mode; per-run metrics and flags (see :class:`MetricsRecorder`).
 
@@ -308,6 +313,8 @@ class Study:
             ``"kernel"`` (the compiled step, :mod:`auv_sim.kernel`), ``"numpy"`` (the step code
             of the nodes, :func:`~auv_sim.simulation.run_loop`) or ``"auto"`` (the kernel where it
             covers the settings, :func:`auv_sim.kernel.supports`).
+        envelope : bool
+            Keep the |e|(t) envelope of every run (False: an empty one, less to send back).
 
         Every run keeps its truth and its noise stream (``run_index``), and the batches are
         merged in run order, so the result does not depend on the batches, the workers or the
@@ -324,7 +331,7 @@ class Study:
         batches = batch_bounds(runs, steps, workers, min_run_steps)
         if client is None and len(batches) == 1:
             with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
-                result = self._run_shard(mode, 0, runs, progress, keep_run, engine)
+                result = self._run_shard(mode, 0, runs, progress, keep_run, engine, envelope)
         else:
             finished = [0]
 
@@ -334,7 +341,8 @@ class Study:
                     progress(finished[0] / runs)
 
             arguments = [
-                (self.batch(first, stop), mode, first, keep_run, engine) for first, stop in batches
+                (self.batch(first, stop), mode, first, keep_run, engine, envelope)
+                for first, stop in batches
             ]
             labels = [f"Monte-Carlo batch of runs {a}..{b - 1}" for a, b in batches]
             result = merge_shards(stream_batches(client, _run_batch, arguments, labels, done))
@@ -357,7 +365,7 @@ class Study:
         the paired yardstick of "within 2× of nominal" (the ratio then measures the model
         error alone, not one noise realization against another)."""
         nominal = replace(self, truths=[self.design_model] * len(self.truths))
-        return nominal.run_mode(mode, keep_run=None, client=client, engine=engine)
+        return nominal.run_mode(mode, keep_run=None, client=client, engine=engine, envelope=False)
 
     def _run_shard(
         self,
@@ -367,6 +375,7 @@ class Study:
         progress,
         keep_run: int | None,
         engine: str = "numpy",
+        envelope: bool = True,
     ) -> dict:
         """Runs ``first`` … ``stop − 1`` (indices of the whole study) as one batch."""
         scenario = self.scenario(mode)
@@ -381,7 +390,7 @@ class Study:
             keep_run - first if keep_run is not None and first <= keep_run < stop else None
         )
         recorder = MetricsRecorder(
-            self.settle, autopilot.plane_limit, local_keep, self.divergence, progress
+            self.settle, autopilot.plane_limit, local_keep, self.divergence, progress, envelope
         )
         with np.errstate(all="ignore"):  # a diverging run overflows; it is masked, not fatal
             if engine == "kernel":
@@ -415,7 +424,9 @@ MIN_RUNS_PER_WORKER = 100
 """Runs below which a worker process is not worth starting."""
 
 
-def _run_batch(study: Study, mode: str, first: int, keep_run: int | None, engine: str) -> dict:
+def _run_batch(
+    study: Study, mode: str, first: int, keep_run: int | None, engine: str, envelope: bool
+) -> dict:
     """One task: the runs of ``study`` (a :meth:`Study.batch`), ``first`` the index of its
     first run in the whole study (its noise streams)."""
     study = replace(study, plant=replace(study.plant, run_index=study.plant.run_index + first))
@@ -423,7 +434,7 @@ def _run_batch(study: Study, mode: str, first: int, keep_run: int | None, engine
     if local_keep is not None and not 0 <= local_keep < len(study.truths):
         local_keep = None
     with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
-        return study._run_shard(mode, 0, len(study.truths), None, local_keep, engine)
+        return study._run_shard(mode, 0, len(study.truths), None, local_keep, engine, envelope)
 
 
 def merge_shards(parts: list[dict]) -> dict:
