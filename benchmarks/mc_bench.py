@@ -172,6 +172,7 @@ def whole_command(runs: int, duration: float, extra: tuple[str, ...] = ()) -> di
 
 def bench_mc(quick: bool) -> dict:
     runs, duration = (20, 5.0) if quick else (1000, 60.0)
+    # the baseline twice, around the others, its best kept (the machine's speed drifts)
     forced = baseline_forced_response(2 if quick else 20, duration)
     # best of 3: this VM's speed varies run to run (README "Benchmarks")
     kernel = time_batch(runs, duration, "kernel", repeat=3)
@@ -186,6 +187,8 @@ def bench_mc(quick: bool) -> dict:
         )
     else:
         command = whole_command(COMMAND_RUNS, duration)
+    again = baseline_forced_response(2 if quick else 20, duration)
+    forced = max(forced, again, key=lambda row: row["runs_per_s"])
     forced_per_run = 1.0 / forced["runs_per_s"]
     return {
         "kernel_one_process": kernel,

@@ -4,10 +4,11 @@ N closed-loop runs, each with its own *truth*: the design (vehicle-file) model w
 hydrodynamic entry of MM and AA (:data:`~auv_dynamics.model.HYDRODYNAMIC_ENTRIES`)
 multiplied by ``1 + U(−u, u)`` and the plane derivative M_δ by ``1 + U(−u_δ, u_δ)``,
 white sensor noise on the measured [q, θ, w, z], and the autopilot designed on the
-nominal model.  All N runs go through :func:`auv_sim.simulation.run_loop` at once
-(one batch of N vehicles, the same step code as ``auv sim`` and the ROS graph), so run
-``i`` of the batch equals :func:`~auv_sim.simulation.simulate` of the single scenario
-with truth ``i`` and ``PlantSettings(run_index=i)``.
+nominal model.  The runs go in batches through :func:`auv_sim.simulation.run_loop` (a batch
+of vehicles, the same step code as ``auv sim`` and the ROS graph) or through its compiled copy
+(:mod:`auv_sim.kernel`, bit for bit the same), here or on a Dask cluster
+(:mod:`auv_sim.cluster`); run ``i`` equals :func:`~auv_sim.simulation.simulate` of the single
+scenario with truth ``i`` and ``PlantSettings(run_index=i)`` whatever batch it is in.
 
 Per-run metrics (reduced step by step, so no (steps × runs × 4) history is kept):
 
