@@ -482,6 +482,7 @@ def run_kernel(plant, autopilot, motion, duration: float, recorder):
     last_state = np.empty((runs, N_STATES))
     sums = {name: getattr(recorder, name) for name in ACCUMULATORS}
     kept = recorder.kept
+    tick = max(1, runs // 50)
     for i in range(runs):
         rng = np.random.default_rng([settings.noise_seed, settings.run_index + i])
         keeping = keep is not None and i == keep
@@ -505,6 +506,8 @@ def run_kernel(plant, autopilot, motion, duration: float, recorder):
         for j, name in enumerate(ACCUMULATORS):
             sums[name][i] = accumulators[j]
         recorder.envelope[:, i] = envelope
+        if recorder.progress is not None and i % tick == 0:
+            recorder.progress(i / runs)
     if kept is not None:
         kept["reference"][:] = reference[0]
     recorder.previous_plane = None
