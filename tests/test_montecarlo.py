@@ -154,7 +154,7 @@ def test_a_failing_batch_is_reported_not_hung(model, settings, threads, monkeypa
     original = mc.Study._run_shard
 
     def fail_in_batch(self, mode, first, stop, progress, keep_run, engine="numpy", envelope=True):
-        if self.plant.run_index + first >= 2:
+        if self.plant.run_index + first == 2:  # one batch fails: the report names it
             raise RuntimeError("boom in the batch")
         return original(self, mode, first, stop, progress, keep_run, engine, envelope)
 
