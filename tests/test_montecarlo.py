@@ -59,12 +59,15 @@ def make_study(
         # Kalman filter (w unmeasured, 2 disturbances), resonator, governor
         ("lq_servo", "linear", "autopilot.yaml"),
         ("smc", "linear", "autopilot.yaml"),
+        ("mpc", "linear", "autopilot.yaml"),  # one OSQP planner per run of the batch
     ],
 )
 def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kind, profile):
     """Run i of a batch is the single run i bit for bit (issue 7: "identical"), metrics included."""
     if profile != "autopilot_paper.yaml":
         settings = load_settings(CONFIG_DIR / profile)
+    if mode == "mpc":  # no wall-time limit per solve: a late solve would fall back in one run only
+        settings = settings.with_changes(mpc=dataclasses.replace(settings.mpc, time_limit=0.0))
     study = make_study(model, settings, kind=kind)
     batch = simulate(study.scenario(mode))
     streamed = study.run_mode(mode, keep_run=4)
@@ -105,8 +108,9 @@ def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kin
             ), name
     np.testing.assert_array_equal(streamed["kept"]["state"], batch.state[:, 4])
     np.testing.assert_array_equal(streamed["kept"]["measured"], batch.measured[:, 4])
-    if (
-        mode == "lq_servo"
+    if mode in (
+        "lq_servo",
+        "mpc",
     ):  # (SMC with ±20 % coefficients does go unstable: see docs/robustness.md)
         assert not streamed["unstable"].any()
 

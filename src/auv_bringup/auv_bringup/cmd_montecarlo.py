@@ -4,6 +4,7 @@ figures, summary.json and runs.npz)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -200,9 +201,21 @@ def parse_noise(text: str) -> tuple[float, float, float, float]:
     return tuple(values)  # type: ignore[return-value]
 
 
+def study_modes(choice: str) -> list[str]:
+    """The laws of ``--mode``: ``both`` is the paper's two, ``all`` adds mpc."""
+    if choice == "both":
+        return list(MODES)
+    return [*MODES, "mpc"] if choice == "all" else [choice]
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=int, default=1000, help="number of runs N (default 1000)")
-    parser.add_argument("--mode", choices=["lq_servo", "smc", "both"], default="both")
+    parser.add_argument(
+        "--mode",
+        choices=["lq_servo", "smc", "mpc", "both", "all"],
+        default="both",
+        help="the law(s) studied: both = lq_servo and smc, all = lq_servo, smc and mpc",
+    )
     parser.add_argument(
         "--draw",
         choices=["uniform", "corners"],
@@ -317,6 +330,9 @@ def build_study(
     model = load_vehicle(args.vehicle or config_file("vehicle.yaml"))
     settings = load_settings(args.autopilot or config_file("autopilot.yaml"))
     settings = settings.with_changes(feedforward=not args.no_feedforward)
+    # offline there is no control deadline: an MPC solve cut by its wall-time limit would make
+    # a run depend on the machine's load, and the study on its workers
+    settings = settings.with_changes(mpc=dataclasses.replace(settings.mpc, time_limit=0.0))
     if motion is None:
         motion, start_depth = parse_reference(args.reference, args.depth, args.seed)
     plant = PlantSettings(
@@ -367,7 +383,7 @@ def run(args: argparse.Namespace) -> int:
     study = build_study(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    modes = list(MODES) if args.mode == "both" else [args.mode]
+    modes = study_modes(args.mode)
     workers = default_workers(args.runs) if args.workers is None else args.workers
     enabled = None if args.progress == "auto" else args.progress == "on"
     with open_client(args.scheduler, workers) as client:
@@ -482,7 +498,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     points = sweep.points()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    modes = list(MODES) if args.mode == "both" else [args.mode]
+    modes = study_modes(args.mode)
     enabled = None if args.progress == "auto" else args.progress == "on"
     studies = []
     for point in points:
