@@ -10,12 +10,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import CONFIG_DIR
+from foreign_cage import ForeignSampler, SineHeave
 
 from auv_cage_target.motions import SineMotion
+from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.capture import CaptureCriterion, CaptureMonitor, capture_series
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
-from auv_dynamics.plant import PlantSettings
+from auv_dynamics.plant import Plant, PlantSettings
 from auv_dynamics.states import State
 from auv_sim.simulation import Scenario, simulate
 
@@ -136,3 +138,45 @@ def test_a_cage_beyond_the_planes_is_never_captured():
     ready = closed_loop_capture(2.0, ("lq_servo", "smc"))
     for mode in ("lq_servo", "smc"):
         assert not ready[mode].any(), mode
+
+
+def test_a_foreign_cage_2_hz_late_and_noisy_is_captured_within_forty_seconds_and_stays():
+    """The issue's foreign case: a cage the project did not write (tests/foreign_cage.py), 1 m /
+    8 s, 2 Hz, 0.5 s late, 2 cm of noise, into the shipped design and its cage predictor; the
+    criterion on the vehicle against the *true* cage, with the predictor's own lock."""
+    heave = SineHeave(amplitude=1.0, period=8.0)
+    samples = ForeignSampler(rate_hz=2.0, latency=0.5, noise=0.02, seed=1).samples(heave, 60.0)
+    plant = Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, 9.5)))
+    autopilot = DepthAutopilot(MODEL, PROFILE)
+    n = 6001
+    time = np.arange(n) * STEP
+    depth, rate, plane, locked = (np.empty(n) for _ in range(4))
+    i = 0
+    for k in range(n):
+        t_ns = k * 10_000_000
+        while i < len(samples) and samples[i][0] <= t_ns:  # delivered when it arrives
+            arrival, stamp, cage_depth, cage_rate = samples[i]
+            autopilot.update_reference(stamp, cage_depth, cage_rate, received_ns=arrival)
+            i += 1
+        locked[k] = autopilot.reference_estimator.locked
+        # engaged at the first cage sample (the node holds its depth until then: plane 0 here)
+        command = (
+            autopilot.compute(t_ns, plant.measure()).plane if autopilot.has_reference else 0.0
+        )
+        depth[k], rate[k], plane[k] = plant.depth, plant.state @ MODEL.A[State.Z], command
+        plant.step(command)
+    cage_depth, cage_rate = heave(time)
+    go = capture_series(
+        CaptureCriterion(),
+        time,
+        depth - cage_depth,
+        rate - cage_rate,
+        plane,
+        MODEL.plane_limit,
+        cage_locked=locked.astype(bool),
+    )
+    first = time[np.argmax(go)] if go.any() else np.inf
+    engaged = samples[0][0] * 1e-9
+    print(f"foreign cage 2 Hz, 0.5 s late: capture_ready {first - engaged:.2f} s after engaging")
+    assert first - engaged <= 40.0
+    assert np.all(go[time >= first])
