@@ -18,9 +18,10 @@ from conftest import CONFIG_DIR
 from graphutil import rms_window
 
 from auv_bringup.cli import main as cli_main
+from auv_bringup.references import parse_reference
 from auv_cage_target.motions import SineMotion
 from auv_controllers.autopilot import DepthAutopilot
-from auv_controllers.bound import fourier_bound, periodic_bound
+from auv_controllers.bound import fourier_bound, periodic_bound, record_bound
 from auv_controllers.mpc import MpcSettings
 from auv_controllers.settings import MODES, load_settings, settings_from_mapping
 from auv_dynamics.errors import ConfigError
@@ -193,5 +194,60 @@ def test_auv_bound_prints_the_table_row(capsys):
     assert report["converged"] and report["exact_plane_rad"] == pytest.approx(0.56, abs=0.005)
     assert report["bound_rms_m"] == pytest.approx(0.081, rel=0.01)
     assert report["fourier_check_rms_m"] == pytest.approx(report["bound_rms_m"], rel=0.01)
-    assert cli_main(["bound", "--reference", "sea_state:4"]) == 2
-    assert "sine:AMPLITUDE:PERIOD" in capsys.readouterr().err
+    assert cli_main(["bound", "--reference", "sea_state"]) == 2
+    assert "sine:AMPLITUDE:PERIOD or sea_state:N" in capsys.readouterr().err
+
+
+# -- the oracle of a record ------------------------------------------------------------
+@pytest.mark.parametrize("amplitude, period, table", [(2.0, 8.0, 0.193), (1.0, 6.0, 0.081)])
+def test_oracle_of_a_sine_record_is_the_periodic_bound_once_transients_are_excluded(
+    amplitude, period, table
+):
+    """The finite-horizon QP (OSQP, time domain, free start) on 12 periods of a sine: over the
+    middle six the periodic bound (SLSQP, Parseval); the ends are transients (the free start
+    and the unpenalized end let it do better there)."""
+    duration = 12 * period
+    times = np.arange(int(round(duration / 0.01)) + 1) * 0.01
+    cage = 10.0 + amplitude * np.sin(2 * np.pi * times / period)
+    oracle = record_bound(MODEL, times, cage, LIMIT, RATE, knot_step=0.1)
+    assert oracle.status == "solved"
+    assert np.abs(oracle.plane).max() <= LIMIT + 1e-6
+    assert np.abs(np.diff(oracle.plane)).max() <= RATE * 0.1 + 1e-6
+    middle = (oracle.times >= 3 * period - 1e-9) & (oracle.times < 9 * period - 1e-9)
+    steady = float(np.sqrt(np.mean(oracle.error[middle] ** 2)))
+    periodic = periodic_bound(MODEL, amplitude, period, LIMIT, RATE, knots=100).rms
+    assert steady == pytest.approx(periodic, rel=0.01)
+    assert periodic == pytest.approx(table, rel=0.01)
+    assert oracle.rms < steady  # over the whole record the ends are cheaper
+
+
+def test_oracle_without_limits_is_the_exact_inverse_and_no_causal_controller_beats_it():
+    """Sea state 5, 40 s: without limits the QP tracks exactly (the exact inverse, error ~0);
+    with them the oracle is above zero and below the MPC on the same record (linear plant, the
+    MPC's preview the cage predictor's forecast)."""
+    motion, start = parse_reference("sea_state:5", seed=1)
+    duration, window = 40.0, (10.0, 40.0)
+    times = np.arange(int(round(duration / 0.01)) + 1) * 0.01
+    cage = np.asarray(motion.sample(times).depth)
+    free = record_bound(MODEL, times, cage, 1e3, 1e4, window)
+    assert free.rms < 1e-4
+    oracle = record_bound(MODEL, times, cage, LIMIT, RATE, window)
+    assert oracle.status == "solved" and oracle.rms > 0.01
+    plant = Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, start)))
+    result = run_loop(
+        plant, DepthAutopilot(MODEL, SETTINGS.with_changes(mode="mpc")), motion, duration
+    )
+    mpc = rms_window(result.time, result.depth_error, *window)
+    assert oracle.rms < mpc
+
+
+def test_auv_bound_sea_state_reports_the_oracle(capsys):
+    argv = ["bound", "--reference", "sea_state:4", "--seed", "2", "--duration", "30"]
+    assert cli_main([*argv, "--settle", "5", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["converged"] and report["window_s"] == [5.0, 30.0]
+    assert report["unlimited_check_rms_m"] < 1e-4
+    assert 0.0 <= report["oracle_rms_m"] < report["cage_std_m"]
+    assert report["oracle_peak_plane_rad"] <= LIMIT + 1e-6
+    assert cli_main([*argv, "--settle", "30"]) == 2
+    assert "--settle" in capsys.readouterr().err

@@ -41,7 +41,7 @@ COMMANDS: dict[str, str] = {
 }
 HELPS: dict[str, str] = {
     "design": "print the open-loop analysis and the LQ / SMC designs (paper section 4)",
-    "bound": "the physical bound of the depth error on a periodic cage (issue 18's table; --reference sine:A:T)",
+    "bound": "the physical bound of the depth error: sine:A:T (periodic) or sea_state:N (the oracle of the record)",
     "sim": "offline closed loop (same step code as the nodes): CSV + Figure 2/3 stack + Figure 4 phase plot",
     "demo": "run the graph (SMC, 60 s sim time, heaving cage), record it, and write the report",
     "run": "start one node like `ros2 run PACKAGE EXECUTABLE [--ros-args ...]`",

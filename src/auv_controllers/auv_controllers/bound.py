@@ -21,8 +21,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import osqp
+from scipy import sparse
 from scipy.optimize import minimize
 
+from auv_controllers.mpc import first_order_hold
 from auv_dynamics.model import VehicleModel
 from auv_dynamics.states import State
 
@@ -179,3 +182,147 @@ def fourier_bound(
         float(amplitude / abs(gain[0])),
         converged,
     )
+
+
+@dataclass
+class RecordBoundResult:
+    """The full-knowledge optimum over one record (:func:`record_bound`).
+
+    Attributes
+    ----------
+    rms : float
+        m, the RMS depth error over the scored window.
+    times : ndarray
+        s, the knot instants.
+    plane : ndarray
+        rad, the optimal plane at ``times`` (linear in between).
+    error : ndarray
+        m, z − r at ``times``.
+    window : tuple of float
+        s, the scored window.
+    status : str
+        OSQP's status.
+    """
+
+    rms: float
+    times: np.ndarray
+    plane: np.ndarray
+    error: np.ndarray
+    window: tuple[float, float]
+    status: str
+
+
+def record_bound(
+    model: VehicleModel,
+    times: np.ndarray,
+    reference: np.ndarray,
+    plane_limit: float,
+    plane_rate_limit: float,
+    window: tuple[float, float] | None = None,
+    knot_step: float = 0.1,
+    eps: float = 1e-7,
+) -> RecordBoundResult:
+    """The oracle of an irregular record: the best plane history knowing the whole cage ahead.
+
+    A finite-horizon QP on the linear diving model (eq. 14): δ piecewise linear between knots
+    ``knot_step`` apart (the dynamics discretized exactly per interval, first-order hold), so
+    |δ_k| ≤ δ_max and |δ_{k+1} − δ_k| ≤ δ̇_max·h hold at every instant; the initial state is free
+    (no causal controller, however it started, does better); the cost is the trapezoidal
+    integral of (z − r)² over ``window``. Sparse form (states and planes as variables, the
+    dynamics as equality rows), solved by OSQP with polishing.
+
+    Parameters
+    ----------
+    model : VehicleModel
+    times : ndarray
+        s, instants of the record (increasing).
+    reference : ndarray
+        m, the depth reference at ``times`` (interpolated linearly onto the knots).
+    plane_limit, plane_rate_limit : float
+        rad and rad/s.
+    window : (float, float) or None
+        s, the scored window (None: the whole record).
+    knot_step : float
+        s, h.
+    eps : float
+        OSQP's absolute and relative tolerance.
+
+    Raises
+    ------
+    ValueError
+        If the record is shorter than two knots or the window is outside it.
+    """
+    times = np.asarray(times, float)
+    reference = np.asarray(reference, float)
+    if times.ndim != 1 or times.shape != reference.shape or times.size < 2:
+        raise ValueError(
+            f"record_bound: times and reference must be 1-D of one length >= 2, got "
+            f"{times.shape} and {reference.shape}"
+        )
+    start, end = (times[0], times[-1]) if window is None else window
+    if not (times[0] <= start < end <= times[-1] + 1e-9):
+        raise ValueError(
+            f"record_bound: window {window} must lie in the record [{times[0]}, {times[-1]}] s"
+        )
+    n = int(np.floor((times[-1] - times[0]) / knot_step + 1e-9)) + 1
+    if n < 2:
+        raise ValueError(f"record_bound: record shorter than one knot step {knot_step} s")
+    knots = times[0] + np.arange(n) * knot_step
+    offset = float(np.mean(reference))
+    r = np.interp(knots, times, reference) - offset  # z's origin is free: better conditioning
+    weights = np.zeros(n)
+    scored = (knots >= start - 1e-9) & (knots <= end + 1e-9)
+    weights[scored] = knot_step
+    first, last = np.flatnonzero(scored)[[0, -1]]
+    weights[first] *= 0.5
+    weights[last] *= 0.5
+    phi, gamma_a, gamma_b = first_order_hold(model.A, model.B, knot_step)
+    ns = model.A.shape[0]
+    select_z = sparse.csc_matrix(([1.0], ([0], [State.Z])), shape=(1, ns))
+    z_rows = sparse.kron(sparse.eye(n), select_z, format="csc")  # (n, ns·n)
+    hessian = sparse.block_diag(
+        [2.0 * z_rows.T @ sparse.diags(weights) @ z_rows, sparse.csc_matrix((n, n))],
+        format="csc",
+    )
+    linear = np.concatenate([-2.0 * z_rows.T @ (weights * r), np.zeros(n)])
+    # x_{k+1} − Φ·x_k − Γ_a·δ_k − Γ_b·δ_{k+1} = 0
+    shift = sparse.eye(n - 1, n, k=1)
+    keep = sparse.eye(n - 1, n)
+    dynamics = sparse.hstack(
+        [
+            sparse.kron(shift, sparse.eye(ns)) - sparse.kron(keep, sparse.csc_matrix(phi)),
+            -sparse.kron(keep, sparse.csc_matrix(gamma_a[:, None]))
+            - sparse.kron(shift, sparse.csc_matrix(gamma_b[:, None])),
+        ]
+    )
+    limits = sparse.hstack(
+        [sparse.csc_matrix((2 * n - 1, ns * n)), sparse.vstack([sparse.eye(n), shift - keep])]
+    )
+    constraints = sparse.vstack([dynamics, limits], format="csc")
+    rows = ns * (n - 1)
+    bound = np.concatenate([np.full(n, plane_limit), np.full(n - 1, plane_rate_limit * knot_step)])
+    lower = np.concatenate([np.zeros(rows), -bound])
+    upper = np.concatenate([np.zeros(rows), bound])
+    solver = osqp.OSQP()
+    solver.setup(
+        sparse.triu(hessian, format="csc"),
+        linear,
+        constraints,
+        lower,
+        upper,
+        verbose=False,
+        eps_abs=eps,
+        eps_rel=eps,
+        max_iter=200_000,
+        polishing=True,
+        adaptive_rho=True,
+    )
+    result = solver.solve(raise_error=False)
+    status = str(result.info.status)
+    if result.x is None or not np.all(np.isfinite(result.x)):
+        raise RuntimeError(f"record_bound: OSQP found no solution (status {status!r})")
+    states = result.x[: ns * n].reshape(n, ns)
+    plane = result.x[ns * n :]
+    error = states[:, State.Z] - r
+    rms = float(np.sqrt(weights @ error**2 / weights.sum()))
+    return RecordBoundResult(rms, knots, plane, error, (float(start), float(end)), status)

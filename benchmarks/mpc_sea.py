@@ -1,0 +1,210 @@
+"""``make bench`` section ``mpc_sea``: mode mpc under irregular seas beside the oracle, and in the ±20 % corners.
+
+* ``sea``: sea states 3, 4 and 5, seeds 0–2, each with the project's own cage (100 Hz, on time)
+  and a foreign cage (2 Hz samples delivered 0.5 s late, fed to the cage predictor as the
+  node receives them: tests/test_cage_predictor.py's closed loop, as in benchmarks/cage_table.py).
+  RMS depth error over 30 s – end against the true cage, for ``mpc`` and the LQ servo with
+  feedforward (the default design, config/autopilot.yaml), beside the oracle of the same record
+  (:func:`auv_controllers.bound.record_bound`: the full-knowledge constrained optimum on the
+  linear model, same window). Targets (issue 18): MPC ≤ 1.3 × oracle and < LQ.
+* ``corners``: the 2 m / 8 s and 1 m / 8 s heaves with the truth's hydrodynamic entries all ×0.8
+  or all ×1.2 and its plane derivatives ×0.8 or ×1.2 (the four "uniform" corners of the
+  robustness study's box, the extremes of ``auv montecarlo --draw corners``) and nominal, for
+  ``lq_servo``, ``smc`` and ``mpc`` (:func:`auv_sim.simulation.simulate`, linear plant, own cage).
+
+The MPC runs without its solve time limit (``mpc.time_limit: 0``), so that the figures do not
+depend on the machine's load (the solve times are the ``mpc`` section's).
+
+    python benchmarks/mpc_sea.py [--duration 600] [--seeds 0 1 2] [--states 3 4 5] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))
+from foreign_cage import ForeignSampler, RecordedHeave  # noqa: E402
+from test_cage_predictor import DESIGN, closed_loop  # noqa: E402
+
+from auv_bringup.references import parse_reference  # noqa: E402
+from auv_cage_target.motions import SineMotion  # noqa: E402
+from auv_controllers.bound import periodic_bound, record_bound  # noqa: E402
+from auv_controllers.mpc import MpcSettings  # noqa: E402
+from auv_dynamics.model import HYDRODYNAMIC_ENTRIES, load_vehicle  # noqa: E402
+from auv_dynamics.plant import PlantSettings  # noqa: E402
+from auv_sim.simulation import Scenario, simulate  # noqa: E402
+
+SETTLE = 30.0
+"""s, the start of the scored window (the capture and the predictor's first fit are over)."""
+SOURCES = {
+    "own": ForeignSampler(100.0),
+    "foreign_2hz_0.5s": ForeignSampler(2.0, latency=0.5),
+}
+CORNERS = {  # name: (hydrodynamic factor, plane-derivative factor)
+    "nominal": (1.0, 1.0),
+    "hydro x0.8, plane x0.8": (0.8, 0.8),
+    "hydro x0.8, plane x1.2": (0.8, 1.2),
+    "hydro x1.2, plane x0.8": (1.2, 0.8),
+    "hydro x1.2, plane x1.2": (1.2, 1.2),
+}
+CORNER_HEAVES = ((2.0, 8.0), (1.0, 8.0))
+
+
+def design():
+    """The default design, no solve time limit."""
+    return DESIGN.with_changes(mpc=MpcSettings(time_limit=0.0))
+
+
+def sea(duration: float, states=(3, 4, 5), seeds=(0, 1, 2), sources=tuple(SOURCES)) -> dict:
+    """The ``sea`` rows (see the module docstring) and a summary of the targets."""
+    model = load_vehicle(REPO / "src" / "auv_bringup" / "config" / "vehicle.yaml")
+    settings = design()
+    rows = []
+    for state in states:
+        for seed in seeds:
+            motion, _ = parse_reference(f"sea_state:{state}", seed=seed)
+            heave = RecordedHeave(motion, duration + 5)
+            selected = heave.t <= duration + 1e-9
+            start = time.process_time()
+            oracle = record_bound(
+                model,
+                heave.t[selected],
+                heave.z[selected],
+                model.plane_limit,
+                model.plane_rate_limit,
+                window=(SETTLE, duration),
+            )
+            oracle_cpu = time.process_time() - start
+            cage_std = float(np.std(heave.z[selected & (heave.t >= SETTLE)]))
+            for source in sources:
+                samples = SOURCES[source].samples(heave, duration + 5)
+                row = {
+                    "sea_state": state,
+                    "seed": seed,
+                    "source": source,
+                    "cage_std_m": round(cage_std, 4),
+                    "oracle_m": round(oracle.rms, 5),
+                    "oracle_status": oracle.status,
+                    "oracle_cpu_s": round(oracle_cpu, 2),
+                }
+                for mode in ("mpc", "lq_servo"):
+                    start = time.process_time()
+                    rms, autopilot = closed_loop(
+                        mode, heave, samples, settings, duration, (SETTLE, duration)
+                    )
+                    row[f"{mode}_m"] = round(rms, 5)
+                    row[f"{mode}_cpu_s"] = round(time.process_time() - start, 1)
+                    if mode == "mpc":
+                        figures = autopilot.mpc_figures()
+                        row["mpc_fallback_plan"] = figures["mpc_fallback_plan"]
+                        row["mpc_fallback_lq"] = figures["mpc_fallback_lq"]
+                row["mpc_vs_oracle"] = (
+                    round(row["mpc_m"] / oracle.rms, 3) if oracle.rms > 1e-6 else None
+                )
+                row["mpc_vs_lq"] = round(row["mpc_m"] / row["lq_servo_m"], 3)
+                rows.append(row)
+                print(row, file=sys.stderr, flush=True)
+    ratios = [r["mpc_vs_oracle"] for r in rows if r["mpc_vs_oracle"] is not None]
+    return {
+        "duration_s": duration,
+        "window_s": [SETTLE, duration],
+        "rows": rows,
+        "worst_mpc_vs_oracle": max(ratios) if ratios else None,
+        "all_within_1.3x_oracle": all(r <= 1.3 for r in ratios),
+        "all_better_than_lq": all(r["mpc_m"] < r["lq_servo_m"] for r in rows),
+    }
+
+
+def corners(duration: float) -> dict:
+    """The ``corners`` rows: RMS over 30 s – end per heave, corner and mode, beside the bound."""
+    model = load_vehicle(REPO / "src" / "auv_bringup" / "config" / "vehicle.yaml")
+    settings = design()
+    rows = []
+    for amplitude, period in CORNER_HEAVES:
+        for name, (hydro, plane) in CORNERS.items():
+            truth = model.scaled(np.full(len(HYDRODYNAMIC_ENTRIES), hydro), plane)
+            bound = periodic_bound(
+                truth, amplitude, period, model.plane_limit, model.plane_rate_limit, knots=100
+            )
+            row = {
+                "heave": f"{amplitude:g} m / {period:g} s",
+                "corner": name,
+                "truth_bound_m": round(bound.rms, 4),
+            }
+            for mode in ("lq_servo", "smc", "mpc"):
+                result = simulate(
+                    Scenario(
+                        model,
+                        settings.with_changes(mode=mode),
+                        SineMotion(10.0, amplitude, period),
+                        duration,
+                        plant=PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)),
+                        truth=truth,
+                    )
+                )
+                scored = result.time >= SETTLE
+                error = result.depth_error[scored]
+                row[f"{mode}_m"] = round(float(np.sqrt(np.mean(error**2))), 4)
+                row[f"{mode}_peak_m"] = round(float(np.abs(error).max()), 4)
+            rows.append(row)
+            print(row, file=sys.stderr, flush=True)
+    return {"duration_s": duration, "window_s": [SETTLE, duration], "rows": rows}
+
+
+def bench_mpc_sea(quick: bool) -> dict:
+    """The ``mpc_sea`` section of results.json (quick: one 60 s record, the corners for 60 s)."""
+    if quick:
+        return {
+            "sea": sea(60.0, states=(4,), seeds=(0,), sources=("own",)),
+            "corners": corners(40.0),
+        }
+    return {"sea": sea(600.0), "corners": corners(90.0)}
+
+
+def markdown_rows(results: dict) -> list[str]:
+    """Rows of the bench table for the ``mpc_sea`` section."""
+    lines = []
+    for r in results["sea"]["rows"]:
+        lines.append(
+            f"| MPC sea state {r['sea_state']} seed {r['seed']}, {r['source']} cage, RMS "
+            f"{results['sea']['window_s'][0]:g}–{results['sea']['window_s'][1]:g} s | "
+            f"{r['mpc_m']:.4f} m ({r['mpc_vs_oracle']}× oracle {r['oracle_m']:.4f} m; LQ "
+            f"{r['lq_servo_m']:.4f} m) | ≤ 1.3 × oracle, < LQ |"
+        )
+    for r in results["corners"]["rows"]:
+        lines.append(
+            f"| corner {r['heave']}, {r['corner']} | MPC {r['mpc_m']:.4f} m, LQ "
+            f"{r['lq_servo_m']:.4f} m, SMC {r['smc_m']:.4f} m (bound {r['truth_bound_m']:.4f} m) "
+            f"| stable |"
+        )
+    return lines
+
+
+if __name__ == "__main__":
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=600.0, help="s per sea-state record")
+    parser.add_argument("--states", type=int, nargs="+", default=[3, 4, 5])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--sources", nargs="+", default=list(SOURCES), choices=list(SOURCES))
+    parser.add_argument("--corners", type=float, default=90.0, help="s per corner run (0: skip)")
+    parser.add_argument("--skip-sea", action="store_true")
+    parser.add_argument("--out", help="JSON file (default: stdout)")
+    args = parser.parse_args()
+    out: dict = {}
+    if not args.skip_sea:
+        out["sea"] = sea(args.duration, tuple(args.states), tuple(args.seeds), tuple(args.sources))
+    if args.corners > 0:
+        out["corners"] = corners(args.corners)
+    text = json.dumps(out, indent=2)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    else:
+        print(text)
