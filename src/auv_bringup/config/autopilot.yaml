@@ -52,3 +52,4 @@ mpc:                        # mode: mpc, the constrained plane planner (auv_cont
   max_iter: 200             # OSQP iterations per solve; a solve that hits it falls back to the last plan
   time_limit: 0.005         # s, OSQP wall-time limit per solve (0: none); a late solve falls back to the last plan
   eps: 0.0001               # OSQP absolute and relative tolerance
+  gain_time: 20.0           # s, memory of the plane-effectiveness fit from the disturbance estimate (0: off; docs/design.md "MPC")

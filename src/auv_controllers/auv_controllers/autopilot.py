@@ -37,7 +37,7 @@ from auv_controllers.internal_model import (
     design_internal_model,
 )
 from auv_controllers.laws import lq_servo_law, sliding_variable, smc_law
-from auv_controllers.mpc import PlanePlanner
+from auv_controllers.mpc import PlaneGainEstimator, PlanePlanner
 from auv_controllers.reference import CageReferenceEstimator, FeasibleReference, ReferenceSignal
 from auv_controllers.settings import MODES, AutopilotSettings
 from auv_dynamics.actuator import limit_plane
@@ -126,6 +126,8 @@ class DepthAutopilot:
         self.resonator = self._make_resonator(settings)
         self.planners: list[PlanePlanner] = []
         """The MPC of each vehicle of the batch (built at the first ``mpc`` step)."""
+        self.plane_gain: PlaneGainEstimator | None = None
+        """The MPC's plane-gain fit (built at the first ``mpc`` step with disturbances)."""
         self.reset()
 
     def _make_resonator(
@@ -254,6 +256,7 @@ class DepthAutopilot:
             self._replace_resonator(self._make_resonator(settings, period))
         if settings.mpc != old.mpc or settings.plane_limit != old.plane_limit:
             self.planners = []  # rebuilt at the next mpc step
+            self.plane_gain = None
         if settings.mode != old.mode:
             self.set_mode(settings.mode)
 
@@ -340,6 +343,8 @@ class DepthAutopilot:
         self._resonator_input: tuple[np.ndarray, np.ndarray] | None = None
         for planner in getattr(self, "planners", []):
             planner.reset()
+        if getattr(self, "plane_gain", None) is not None:
+            self.plane_gain.reset()
 
     # -- inputs ----------------------------------------------------------------------
     def update_reference(
@@ -455,6 +460,8 @@ class DepthAutopilot:
                 trim_state,
                 trim_plane,
                 lq_servo_law(state, ref_state, plane_ff, self.lq.gain),
+                disturbance,
+                step,
             )
         else:
             law = smc_law(
@@ -590,9 +597,26 @@ class DepthAutopilot:
         trim_state: np.ndarray,
         trim_plane: np.ndarray,
         lq_fallback: np.ndarray,
+        disturbance: np.ndarray | None = None,
+        step: float = 0.0,
     ) -> np.ndarray:
-        """δ of ``mode: mpc`` for every vehicle; the LQ servo's where no plan gives one."""
+        """δ of ``mode: mpc`` for every vehicle; the LQ servo's where no plan gives one.
+
+        With estimated disturbances and ``mpc.gain_time`` > 0 the plan uses the plane gain and
+        the trim of :class:`~auv_controllers.mpc.PlaneGainEstimator` instead of the current trim.
+        """
         batch = state.shape[:-1]
+        gain = np.ones(batch)
+        if disturbance is not None and disturbance.shape[-1] and self.settings.mpc.gain_time > 0:
+            if self.plane_gain is None:
+                self.plane_gain = PlaneGainEstimator(
+                    lambda d: self.estimator.trim_for(d),
+                    self.settings.mpc.gain_time,
+                    self.plane_limit,
+                )
+            gain, trim_state, trim_plane = self.plane_gain.update(
+                np.broadcast_to(previous, batch), disturbance, step
+            )
         deviation = np.broadcast_to(state - trim_state, state.shape).reshape(-1, 4)
         count = deviation.shape[0]
         planners = self.planners_for(count)
@@ -600,11 +624,17 @@ class DepthAutopilot:
         preview = np.broadcast_to(preview, batch + preview.shape[-1:]).reshape(count, -1)
         previous = np.broadcast_to(previous, batch).reshape(-1)
         trim = np.broadcast_to(trim_plane, batch).reshape(-1)
+        gains = np.broadcast_to(gain, batch).reshape(-1)
         fallback = np.broadcast_to(lq_fallback, batch).reshape(-1)
         law = np.empty(count)
         for i, planner in enumerate(planners):
             move = planner.solve(
-                stamp_ns, deviation[i], float(previous[i]), float(trim[i]), preview[i]
+                stamp_ns,
+                deviation[i],
+                float(previous[i]),
+                float(trim[i]),
+                preview[i],
+                float(gains[i]),
             )
             law[i] = fallback[i] if move is None else move
         return law.reshape(batch) if batch else law[0]

@@ -23,6 +23,15 @@ constraint matrix (only q, l, u change per step: no refactorization); ``benchmar
 --only mpc`` times it against the sparse form (states as variables, 5N + 4 variables) on the
 same problem. Warm start: the previous plan, shifted by one control step.
 
+Plane effectiveness: the plan scales with the plane's gain g on the vehicle (truth B = g·B of the
+model). :class:`PlaneGainEstimator` reads g from the disturbance estimate: a plane-effectiveness
+error shows as a disturbance proportional to the applied plane, d̂ ≈ a₀ + a₁·δ; its trim plane
+is c₁·δ with c₁ = 1 − g. Fitted by exponentially weighted least squares (``gain_time``) once
+the plane is excited; the plan then uses the effective plane g·δ (variables scaled: only the
+bounds change, no refactorization) and the trim of the intercept a₀, not of the lagging d̂
+(which would feed the plane back into its own trim). Within ``GAIN_DEADBAND`` of 1 the planner
+is the plain one (current d̂, g = 1).
+
 A solve that fails (any status but solved / solved inaccurate, e.g. the iteration or time
 limit) is counted and the previous plan is used, read at the current time (its next move); a
 plan older than its horizon is not used: the caller falls back to the LQ servo (counted too).
@@ -47,6 +56,13 @@ ACCEPTED_STATUS = ("solved", "solved inaccurate")
 """OSQP statuses whose solution is used (its first move is limited again by the actuator)."""
 TIMING_WINDOW = 2000
 """Solves kept for the solve-time median and 99th percentile."""
+GAIN_RANGE = (0.5, 2.0)
+"""The plane gain g the planner accepts (the robustness study's box is 0.67–1.5)."""
+GAIN_DEADBAND = 0.05
+"""|g − 1| below which the planner plans on the model's plane (g = 1, the current d̂); full
+adaptation from twice this, blended in between (continuous in g)."""
+GAIN_EXCITATION = 0.1
+"""Share of the plane limit the plane's standard deviation must exceed for g to be estimated."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +85,8 @@ class MpcSettings:
         s, OSQP's wall-time limit per solve (0: none): a late solve falls back.
     eps : float
         OSQP's absolute and relative tolerance.
+    gain_time : float
+        s, the memory of :class:`PlaneGainEstimator` (0: no plane-gain adaptation).
     """
 
     horizon: float = 10.0
@@ -78,6 +96,70 @@ class MpcSettings:
     max_iter: int = 200
     time_limit: float = 0.005
     eps: float = 1e-4
+    gain_time: float = 20.0
+
+
+class PlaneGainEstimator:
+    """The plane's effectiveness g from the disturbance estimate, for a batch of vehicles.
+
+    Exponentially weighted (time constant ``memory`` s) least squares of d̂ on [1, δ]:
+    d̂ ≈ a₀ + a₁·δ (δ the applied plane, rad; d̂ the estimator's disturbances). The trim of a₁,
+    c₁ = δ_t(a₁), is the share of the plane the model credits but the vehicle does not
+    deliver: g = 1 − c₁.
+
+    Parameters
+    ----------
+    trim : callable
+        d̂ (…, m) → (x_t (…, 4), δ_t (…)): the estimator's trim.
+    memory : float
+        s.
+    plane_limit : float
+        rad (the excitation threshold is :data:`GAIN_EXCITATION` of it).
+    """
+
+    def __init__(self, trim, memory: float, plane_limit: float) -> None:
+        self.trim = trim
+        self.memory = float(memory)
+        self.min_variance = (GAIN_EXCITATION * plane_limit) ** 2
+        self.sums: tuple[np.ndarray, ...] | None = None
+
+    def reset(self) -> None:
+        self.sums = None
+
+    def update(
+        self, plane: np.ndarray, disturbance: np.ndarray, step: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(g (…), x_t (…, 4), δ_t (…)) after the pair (``plane`` (…) rad, ``disturbance`` (…, m)).
+
+        Where g is within :data:`GAIN_DEADBAND` of 1 (or not yet excited) g is 1 and the trim the
+        current d̂'s; from twice the deadband the intercept a₀'s; blended in between.
+        """
+        plane = np.asarray(plane, float)
+        d = np.asarray(disturbance, float)
+        a = min(1.0, step / self.memory)
+        new = (np.ones_like(plane), plane, plane * plane, d, d * plane[..., None])
+        if self.sums is None or self.sums[0].shape != plane.shape:
+            self.sums = tuple(a * v for v in new)
+        else:
+            self.sums = tuple((1 - a) * s + a * v for s, v in zip(self.sums, new))
+        n, sd, sdd, sy, syd = self.sums
+        mean_d = sd / n
+        variance = sdd / n - mean_d**2
+        excited = variance > self.min_variance
+        slope = np.where(
+            excited[..., None],
+            (syd / n[..., None] - mean_d[..., None] * sy / n[..., None])
+            / np.where(excited, variance, 1.0)[..., None],
+            0.0,
+        )
+        intercept = sy / n[..., None] - slope * mean_d[..., None]
+        _, c1 = self.trim(slope)
+        gain = np.clip(1.0 - c1, *GAIN_RANGE)
+        blend = np.clip((np.abs(gain - 1.0) - GAIN_DEADBAND) / GAIN_DEADBAND, 0.0, 1.0)
+        blend = np.where(excited, blend, 0.0)
+        used = d + blend[..., None] * (intercept - d)
+        trim_state, trim_plane = self.trim(used)
+        return 1.0 + blend * (gain - 1.0), trim_state, trim_plane
 
 
 def first_order_hold(
@@ -245,6 +327,7 @@ class PlanePlanner:
         previous: float,
         trim_plane: float,
         reference: np.ndarray,
+        gain: float = 1.0,
     ) -> float | None:
         """The plane command (rad, absolute) for this step, or None when neither a solve nor the
         previous plan gives one (the caller's LQ servo then acts; counted in ``lq_fallbacks``).
@@ -261,21 +344,26 @@ class PlanePlanner:
             rad, δ_t.
         reference : ndarray (N,)
             m, depth reference minus z_t at ``stamp_ns`` + :attr:`knot_times`.
+        gain : float
+            g, the plane's effectiveness on the vehicle against the model (the plan's variables
+            are the effective planes g·δ − δ_t; ``trim_plane`` is then in effective units).
         """
         n = self.problem.n
         start = time.perf_counter()
-        previous_dev = previous - trim_plane
+        previous_dev = gain * previous - trim_plane
         q = self.problem.linear_term(state, previous_dev, reference)
         lower, upper = self._lower, self._upper
-        lower[:n] = -self.plane_limit - trim_plane
-        upper[:n] = self.plane_limit - trim_plane
-        lower[n] = previous_dev - self._rate_bound[0]
-        upper[n] = previous_dev + self._rate_bound[0]
+        lower[:n] = -gain * self.plane_limit - trim_plane
+        upper[:n] = gain * self.plane_limit - trim_plane
+        lower[n:], upper[n:] = -gain * self._rate_bound, gain * self._rate_bound
+        lower[n] += previous_dev
+        upper[n] += previous_dev
         self.solver.update(q=q, l=lower, u=upper)
         if self.plan is not None:
             age = (stamp_ns - self.plan.stamp_ns) * 1e-9
             shifted = (
-                np.interp(self.knot_times + age, self.plan.times, self.plan.planes) - trim_plane
+                gain * np.interp(self.knot_times + age, self.plan.times, self.plan.planes)
+                - trim_plane
             )
             self.solver.warm_start(x=shifted)
         result = self.solver.solve(raise_error=False)
@@ -293,7 +381,9 @@ class PlanePlanner:
         self.solve_times.append(time.perf_counter() - start)
         if ok:
             planes = np.clip(
-                np.asarray(solution, dtype=float) + trim_plane, -self.plane_limit, self.plane_limit
+                (np.asarray(solution, dtype=float) + trim_plane) / gain,
+                -self.plane_limit,
+                self.plane_limit,
             )
             self.plan = PlanePlan(int(stamp_ns), self.knot_times.copy(), planes)
             return float(planes[0])

@@ -232,7 +232,16 @@ class AutopilotSettings:
 
 
 SECTIONS = ("lq", "smc", "feedforward", "estimator", "internal_model", "cage", "mpc")
-MPC_KEYS = ("horizon", "knot_step", "plane_weight", "rate_weight", "max_iter", "time_limit", "eps")
+MPC_KEYS = (
+    "horizon",
+    "knot_step",
+    "plane_weight",
+    "rate_weight",
+    "max_iter",
+    "time_limit",
+    "eps",
+    "gain_time",
+)
 CAGE_ESTIMATORS = ("latest", "predictor")
 CAGE_MEASURED = (("depth", "rate"), ("depth",))
 CAGE_KEYS = ("estimator", "measured", "depth_noise")
@@ -353,6 +362,7 @@ def _check_mpc(mpc: MpcSettings, source: str) -> None:
         ("max_iter", mpc.max_iter >= 1, "must be >= 1"),
         ("time_limit", mpc.time_limit >= 0.0, "must be >= 0 s (0: none)"),
         ("eps", 0.0 < mpc.eps < 1.0, "must be in (0, 1)"),
+        ("gain_time", mpc.gain_time >= 0.0, "must be >= 0 s (0: no plane-gain adaptation)"),
     )
     for key, ok, why in checks:
         value = getattr(mpc, key)
