@@ -6,7 +6,8 @@
   RMS depth error over 30 s – end against the true cage, for ``mpc`` and the LQ servo with
   feedforward (the default design, config/autopilot.yaml), beside the oracle of the same record
   (:func:`auv_controllers.bound.record_bound`: the full-knowledge constrained optimum on the
-  linear model, same window). Targets (issue 18): MPC ≤ 1.3 × oracle and < LQ.
+  linear model, same window). Targets (issue 18): MPC ≤ 1.3 × oracle and < LQ; where the
+  oracle is ~0 (within authority) ≤ 5 mm (:data:`FEASIBLE_FLOOR`) instead of the ratio.
 * ``corners``: the 2 m / 8 s and 1 m / 8 s heaves with the truth's hydrodynamic entries all ×0.8
   or all ×1.2 and its plane derivatives ×0.8 or ×1.2 (the four "uniform" corners of the
   robustness study's box, the extremes of ``auv montecarlo --draw corners``) and nominal, for
@@ -37,8 +38,12 @@ from auv_controllers.bound import periodic_bound, record_bound  # noqa: E402
 from auv_controllers.mpc import MpcSettings  # noqa: E402
 from auv_dynamics.model import HYDRODYNAMIC_ENTRIES, load_vehicle  # noqa: E402
 from auv_dynamics.plant import PlantSettings  # noqa: E402
+from auv_sim.montecarlo import corner_truths  # noqa: E402
 from auv_sim.simulation import Scenario, simulate  # noqa: E402
 
+FEASIBLE_FLOOR = 0.005
+"""m: where the oracle is below this (the record is within the plane's authority, the oracle
+~0) the ratio has no meaning; the issue's feasible row's target (≤ 5 mm) applies instead."""
 SETTLE = 30.0
 """s, the start of the scored window (the capture and the predictor's first fit are over)."""
 SOURCES = {
@@ -115,7 +120,9 @@ def sea(duration: float, states=(3, 4, 5), seeds=(0, 1, 2), sources=tuple(SOURCE
         "window_s": [SETTLE, duration],
         "rows": rows,
         "worst_mpc_vs_oracle": max(ratios) if ratios else None,
-        "all_within_1.3x_oracle": all(r <= 1.3 for r in ratios),
+        "all_within_1.3x_oracle_or_floor": all(
+            r["mpc_m"] <= max(1.3 * r["oracle_m"], FEASIBLE_FLOOR) for r in rows
+        ),
         "all_better_than_lq": all(r["mpc_m"] < r["lq_servo_m"] for r in rows),
     }
 
@@ -156,6 +163,83 @@ def corners(duration: float) -> dict:
     return {"duration_s": duration, "window_s": [SETTLE, duration], "rows": rows}
 
 
+def box_corners(duration: float, heaves=CORNER_HEAVES, every: int = 16, worst: int = 8) -> dict:
+    """Every corner of the ±20 % box (``auv montecarlo --draw corners``: 1024 sign sets) for
+    ``lq_servo`` and ``smc`` (one batch each); ``mpc`` on every ``every``-th corner plus the
+    ``worst`` of each of the other two (its QP is per vehicle: the whole box is ~25 min CPU).
+    RMS over 30 s – end; a run is unstable past 5 m or non-finite."""
+    model = load_vehicle(REPO / "src" / "auv_bringup" / "config" / "vehicle.yaml")
+    settings = design()
+    draw = corner_truths(0.2)
+    truths = draw.truths(model)
+    out = {}
+    for amplitude, period in heaves:
+        motion = SineMotion(10.0, amplitude, period)
+
+        def batch(mode: str, index: np.ndarray) -> np.ndarray:
+            result = simulate(
+                Scenario(
+                    model,
+                    settings.with_changes(mode=mode),
+                    motion,
+                    duration,
+                    plant=PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)),
+                    truth=[truths[i] for i in index],
+                )
+            )
+            error = result.depth_error[result.time >= SETTLE]
+            with np.errstate(invalid="ignore", over="ignore"):
+                rms = np.sqrt(np.mean(error**2, axis=0))
+            return np.where(np.isfinite(rms), rms, np.inf)
+
+        everything = np.arange(len(truths))
+        rms = {mode: batch(mode, everything) for mode in ("lq_servo", "smc")}
+        chosen = set(everything[::every].tolist())
+        for mode in ("lq_servo", "smc"):
+            chosen |= set(np.argsort(rms[mode])[-worst:].tolist())
+        subset = np.array(sorted(chosen))
+        start = time.process_time()
+        rms_mpc = batch("mpc", subset)
+        cpu = time.process_time() - start
+
+        def summary(values: np.ndarray) -> dict:
+            return {
+                "median_m": round(float(np.median(values)), 4),
+                "max_m": round(float(np.max(values)), 4),
+                "unstable": int(np.sum(values > 5.0)),
+            }
+
+        out[f"{amplitude:g} m / {period:g} s"] = {
+            "corners": len(truths),
+            "all_corners": {mode: summary(rms[mode]) for mode in rms},
+            "mpc_subset": subset.tolist(),
+            "mpc_cpu_s": round(cpu, 1),
+            "subset": {
+                "lq_servo": summary(rms["lq_servo"][subset]),
+                "smc": summary(rms["smc"][subset]),
+                "mpc": summary(rms_mpc),
+            },
+            "mpc_worst_corner": int(subset[np.argmax(rms_mpc)]),
+            "mpc_over_lq_max": round(float(np.max(rms_mpc / rms["lq_servo"][subset])), 3),
+            "per_corner": {
+                int(i): {
+                    "factors": [round(float(f), 2) for f in draw.factors[i]],
+                    "plane_factor": round(float(draw.input_factors[i]), 2),
+                    "lq_servo_m": round(float(rms["lq_servo"][i]), 4),
+                    "smc_m": round(float(rms["smc"][i]), 4),
+                    "mpc_m": round(float(m), 4),
+                }
+                for i, m in zip(subset, rms_mpc)
+            },
+        }
+        print(
+            {k: v for k, v in out[f"{amplitude:g} m / {period:g} s"].items() if k != "per_corner"},
+            file=sys.stderr,
+            flush=True,
+        )
+    return {"duration_s": duration, "window_s": [SETTLE, duration], "heaves": out}
+
+
 def bench_mpc_sea(quick: bool) -> dict:
     """The ``mpc_sea`` section of results.json (quick: one 60 s record, the corners for 60 s)."""
     if quick:
@@ -163,24 +247,35 @@ def bench_mpc_sea(quick: bool) -> dict:
             "sea": sea(60.0, states=(4,), seeds=(0,), sources=("own",)),
             "corners": corners(40.0),
         }
-    return {"sea": sea(600.0), "corners": corners(90.0)}
+    return {"sea": sea(600.0), "corners": corners(90.0), "box": box_corners(60.0)}
 
 
 def markdown_rows(results: dict) -> list[str]:
     """Rows of the bench table for the ``mpc_sea`` section."""
     lines = []
+    window = results["sea"]["window_s"]
     for r in results["sea"]["rows"]:
+        ratio = f"{r['mpc_vs_oracle']}× " if r["oracle_m"] >= FEASIBLE_FLOOR else ""
         lines.append(
             f"| MPC sea state {r['sea_state']} seed {r['seed']}, {r['source']} cage, RMS "
-            f"{results['sea']['window_s'][0]:g}–{results['sea']['window_s'][1]:g} s | "
-            f"{r['mpc_m']:.4f} m ({r['mpc_vs_oracle']}× oracle {r['oracle_m']:.4f} m; LQ "
-            f"{r['lq_servo_m']:.4f} m) | ≤ 1.3 × oracle, < LQ |"
+            f"{window[0]:g}–{window[1]:g} s | {r['mpc_m']:.4f} m ({ratio}oracle "
+            f"{r['oracle_m']:.4f} m; LQ {r['lq_servo_m']:.4f} m) | ≤ 1.3 × oracle (≤ 5 mm "
+            f"where it is ~0), < LQ |"
         )
     for r in results["corners"]["rows"]:
         lines.append(
             f"| corner {r['heave']}, {r['corner']} | MPC {r['mpc_m']:.4f} m, LQ "
             f"{r['lq_servo_m']:.4f} m, SMC {r['smc_m']:.4f} m (bound {r['truth_bound_m']:.4f} m) "
             f"| stable |"
+        )
+    for heave, b in results.get("box", {}).get("heaves", {}).items():
+        sub = b["subset"]
+        lines.append(
+            f"| ±20 % box {heave}, {len(b['mpc_subset'])} of {b['corners']} corners, worst RMS | "
+            f"MPC {sub['mpc']['max_m']:.4f} m, LQ {sub['lq_servo']['max_m']:.4f} m, SMC "
+            f"{sub['smc']['max_m']:.4f} m (all corners: LQ {b['all_corners']['lq_servo']['max_m']:.4f},"
+            f" SMC {b['all_corners']['smc']['max_m']:.4f} m); unstable MPC {sub['mpc']['unstable']} "
+            f"| stable in all |"
         )
     return lines
 
@@ -195,6 +290,7 @@ if __name__ == "__main__":
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--sources", nargs="+", default=list(SOURCES), choices=list(SOURCES))
     parser.add_argument("--corners", type=float, default=90.0, help="s per corner run (0: skip)")
+    parser.add_argument("--box", type=float, default=60.0, help="s per box-corner run (0: skip)")
     parser.add_argument("--skip-sea", action="store_true")
     parser.add_argument("--out", help="JSON file (default: stdout)")
     args = parser.parse_args()
@@ -203,6 +299,8 @@ if __name__ == "__main__":
         out["sea"] = sea(args.duration, tuple(args.states), tuple(args.seeds), tuple(args.sources))
     if args.corners > 0:
         out["corners"] = corners(args.corners)
+    if args.box > 0:
+        out["box"] = box_corners(args.box)
     text = json.dumps(out, indent=2)
     if args.out:
         Path(args.out).write_text(text + "\n")

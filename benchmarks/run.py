@@ -36,6 +36,9 @@ Sections (each can be skipped with --skip NAME):
   client subscribed to every channel: RTF, the bridge's CPU %, each channel's rate.
 * ``mpc``: issue 18 (:mod:`mpc_bench`): the MPC's RMS beside the bound and LQ/SMC, its solve
   times at 100 Hz, and the condensed QP against the sparse one.
+* ``mpc_sea``: issue 18 (:mod:`mpc_sea`): the MPC and the LQ servo on sea states 3–5 (own and
+  2 Hz / 0.5 s-late foreign cage, 600 s, 3 seeds) beside the oracle of each record, and in the
+  ±20 % model-error corners beside LQ and SMC (~25 min CPU).
 * The Monte Carlo runs with ``auv montecarlo``'s default processes (one per CPU from 200
   runs on); ``ours_one_process`` is the same study in one process.
 
@@ -57,10 +60,12 @@ from pathlib import Path
 
 import numpy as np
 from mpc_bench import bench_mpc, markdown_rows
+from mpc_sea import bench_mpc_sea
+from mpc_sea import markdown_rows as mpc_sea_rows
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
-SECTIONS = ("mc", "scaling", "lockstep", "realtime", "foxglove", "mpc")
+SECTIONS = ("mc", "scaling", "lockstep", "realtime", "foxglove", "mpc", "mpc_sea")
 COMPOSED = ("--composed",)
 """``auv launch`` argument: the three nodes in one process (``auv compose``)."""
 PINNED = ("--cpu", "0")
@@ -825,6 +830,8 @@ def markdown(results: dict) -> str:
             )
     if "mpc" in results:
         lines += markdown_rows(results["mpc"])
+    if "mpc_sea" in results:
+        lines += mpc_sea_rows(results["mpc_sea"])
     return "\n".join(lines)
 
 
@@ -846,6 +853,7 @@ def main(argv: list[str] | None = None) -> int:
         "realtime": bench_realtime,
         "foxglove": bench_foxglove,
         "mpc": lambda quick: bench_mpc(REPO, quick),
+        "mpc_sea": bench_mpc_sea,
     }
     for name in sections:
         start = time.perf_counter()

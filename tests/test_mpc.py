@@ -22,10 +22,10 @@ from auv_bringup.references import parse_reference
 from auv_cage_target.motions import SineMotion
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.bound import fourier_bound, periodic_bound, record_bound
-from auv_controllers.mpc import MpcSettings
+from auv_controllers.mpc import MpcSettings, PlaneGainEstimator
 from auv_controllers.settings import MODES, load_settings, settings_from_mapping
 from auv_dynamics.errors import ConfigError
-from auv_dynamics.model import load_vehicle
+from auv_dynamics.model import HYDRODYNAMIC_ENTRIES, load_vehicle
 from auv_dynamics.plant import Plant, PlantSettings
 from auv_sim.simulation import HistoryRecorder, ModeSwitch, run_loop
 
@@ -184,6 +184,8 @@ def test_mode_and_mpc_section_from_the_design_file():
         settings_from_mapping({"mpc": {"knot_step": 0.0}}, "x.yaml")
     with pytest.raises(ConfigError, match=r"mpc.horizon"):
         settings_from_mapping({"mpc": {"horizon": 0.1, "knot_step": 0.25}}, "x.yaml")
+    with pytest.raises(ConfigError, match=r"mpc.gain_time"):
+        settings_from_mapping({"mpc": {"gain_time": -1.0}}, "x.yaml")
     with pytest.raises(ConfigError, match=r"mpc.solver"):
         settings_from_mapping({"mpc": {"solver": 1.0}}, "x.yaml")
 
@@ -196,6 +198,55 @@ def test_auv_bound_prints_the_table_row(capsys):
     assert report["fourier_check_rms_m"] == pytest.approx(report["bound_rms_m"], rel=0.01)
     assert cli_main(["bound", "--reference", "sea_state"]) == 2
     assert "sine:AMPLITUDE:PERIOD or sea_state:N" in capsys.readouterr().err
+
+
+# -- model error: the plane's effectiveness ---------------------------------------------
+def linear_trim(d):
+    """A trim whose plane is d·[0.5, 2] and whose state is d₀ on θ (tests' stand-in)."""
+    d = np.asarray(d, float)
+    state = np.zeros(d.shape[:-1] + (4,))
+    state[..., 1] = d[..., 0]
+    return state, d @ np.array([0.5, 2.0])
+
+
+@pytest.mark.parametrize("c1, gain", [(1 / 3, 2 / 3), (-0.5, 1.5), (0.02, 1.0)])
+def test_plane_gain_is_read_from_the_disturbance_that_follows_the_plane(c1, gain):
+    """d̂ = a₀ + a₁·δ with δ_t(a₁) = c₁: g = 1 − c₁ and the trim of a₀, not of the current d̂;
+    within the deadband (c₁ = 0.02) g = 1 and the current d̂'s trim (the plain planner)."""
+    a0, a1 = np.array([0.01, -0.02]), np.array([c1, 0.0]) / 0.5
+    fit = PlaneGainEstimator(linear_trim, memory=20.0, plane_limit=LIMIT)
+    for k in range(1000):  # exact from one period on: d̂ is exactly linear in δ
+        plane = 0.3 * np.sin(2 * np.pi * k * 0.01 / 8.0)
+        d = a0 + a1 * plane
+        g, state, trim = fit.update(np.array(plane), d, 0.01)
+    assert float(g) == pytest.approx(gain, abs=1e-6)
+    expected = a0 if gain != 1.0 else d
+    assert float(trim) == pytest.approx(float(linear_trim(expected)[1]), abs=1e-9)
+    assert float(state[1]) == pytest.approx(expected[0], abs=1e-9)
+    still = PlaneGainEstimator(linear_trim, memory=20.0, plane_limit=LIMIT)
+    for _ in range(100):  # not excited: the current d̂, g = 1
+        g, _, trim = still.update(np.array(0.01), a0 + a1 * 0.01, 0.01)
+    assert float(g) == 1.0
+    assert float(trim) == pytest.approx(float(linear_trim(a0 + a1 * 0.01)[1]))
+
+
+def test_mpc_reaches_the_truths_bound_when_the_plane_is_weaker_than_the_model():
+    """The worst uniform corner of the ±20 % box on the 2 m / 8 s heave: hydrodynamics ×1.2 and
+    plane ×0.8 (A unchanged, B ×2/3 against the model); the bound of the truth (periodic_bound on
+    the truth's model) is reached within 10 % and the LQ servo beaten (without the plane-gain fit
+    the MPC gave 1.56 m here)."""
+    truth = MODEL.scaled(np.full(len(HYDRODYNAMIC_ENTRIES), 1.2), 0.8)
+    bound = periodic_bound(truth, 2.0, 8.0, LIMIT, RATE, knots=100).rms
+    end = 30.0 + 2 * 8.0
+    rms = {}
+    for mode in ("mpc", "lq_servo"):
+        plant = Plant(truth, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)))
+        autopilot = DepthAutopilot(MODEL, SETTINGS.with_changes(mode=mode))
+        result = run_loop(plant, autopilot, SineMotion(10.0, 2.0, 8.0), end)
+        rms[mode] = rms_window(result.time, result.depth_error, 30.0, end)
+    assert bound == pytest.approx(0.600, rel=0.01)
+    assert rms["mpc"] <= 1.1 * bound, rms
+    assert rms["mpc"] < rms["lq_servo"], rms
 
 
 # -- the oracle of a record ------------------------------------------------------------
