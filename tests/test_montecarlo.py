@@ -71,11 +71,18 @@ def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kin
     study = make_study(model, settings, kind=kind)
     batch = simulate(study.scenario(mode))
     streamed = study.run_mode(mode, keep_run=4)
+    # mpc: the plane-gain fit's batched trim parts from the single run's by ulps (1e-11 m after
+    # 8 s, measured); every other law is bit-equal
+    same = (
+        np.testing.assert_array_equal
+        if mode != "mpc"
+        else lambda a, b: np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    )
     for i in (0, 4, 5):
         single = simulate(study.scenario(mode, run=i))
-        np.testing.assert_array_equal(batch.state[:, i], single.state)
-        np.testing.assert_array_equal(batch.plane[:, i], single.plane)
-        np.testing.assert_array_equal(batch.sigma[:, i], single.sigma)
+        same(batch.state[:, i], single.state)
+        same(batch.plane[:, i], single.plane)
+        same(batch.sigma[:, i], single.sigma)
         # the streamed metrics of run i are those of the single run, computed by tools.metrics
         expected = tm.run_summary(
             single.time,
@@ -106,7 +113,7 @@ def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kin
             assert streamed["metrics"][name][i] == pytest.approx(
                 expected[name], rel=1e-9, abs=1e-12
             ), name
-    np.testing.assert_array_equal(streamed["kept"]["state"], batch.state[:, 4])
+    same(streamed["kept"]["state"], batch.state[:, 4])
     np.testing.assert_array_equal(streamed["kept"]["measured"], batch.measured[:, 4])
     if mode in (
         "lq_servo",

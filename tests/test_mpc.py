@@ -18,13 +18,14 @@ from conftest import CONFIG_DIR
 from graphutil import rms_window
 
 from auv_bringup.cli import main as cli_main
+from auv_bringup.references import parse_reference
 from auv_cage_target.motions import SineMotion
 from auv_controllers.autopilot import DepthAutopilot
-from auv_controllers.bound import fourier_bound, periodic_bound
-from auv_controllers.mpc import MpcSettings
+from auv_controllers.bound import fourier_bound, periodic_bound, record_bound
+from auv_controllers.mpc import MpcSettings, PlaneGainEstimator
 from auv_controllers.settings import MODES, load_settings, settings_from_mapping
 from auv_dynamics.errors import ConfigError
-from auv_dynamics.model import load_vehicle
+from auv_dynamics.model import HYDRODYNAMIC_ENTRIES, load_vehicle
 from auv_dynamics.plant import Plant, PlantSettings
 from auv_sim.simulation import HistoryRecorder, ModeSwitch, run_loop
 
@@ -183,6 +184,8 @@ def test_mode_and_mpc_section_from_the_design_file():
         settings_from_mapping({"mpc": {"knot_step": 0.0}}, "x.yaml")
     with pytest.raises(ConfigError, match=r"mpc.horizon"):
         settings_from_mapping({"mpc": {"horizon": 0.1, "knot_step": 0.25}}, "x.yaml")
+    with pytest.raises(ConfigError, match=r"mpc.gain_time"):
+        settings_from_mapping({"mpc": {"gain_time": -1.0}}, "x.yaml")
     with pytest.raises(ConfigError, match=r"mpc.solver"):
         settings_from_mapping({"mpc": {"solver": 1.0}}, "x.yaml")
 
@@ -193,5 +196,109 @@ def test_auv_bound_prints_the_table_row(capsys):
     assert report["converged"] and report["exact_plane_rad"] == pytest.approx(0.56, abs=0.005)
     assert report["bound_rms_m"] == pytest.approx(0.081, rel=0.01)
     assert report["fourier_check_rms_m"] == pytest.approx(report["bound_rms_m"], rel=0.01)
-    assert cli_main(["bound", "--reference", "sea_state:4"]) == 2
-    assert "sine:AMPLITUDE:PERIOD" in capsys.readouterr().err
+    assert cli_main(["bound", "--reference", "sea_state"]) == 2
+    assert "sine:AMPLITUDE:PERIOD or sea_state:N" in capsys.readouterr().err
+
+
+# -- model error: the plane's effectiveness ---------------------------------------------
+def linear_trim(d):
+    """A trim whose plane is d·[0.5, 2] and whose state is d₀ on θ (tests' stand-in)."""
+    d = np.asarray(d, float)
+    state = np.zeros(d.shape[:-1] + (4,))
+    state[..., 1] = d[..., 0]
+    return state, d @ np.array([0.5, 2.0])
+
+
+@pytest.mark.parametrize("c1, gain", [(1 / 3, 2 / 3), (-0.5, 1.5), (0.02, 1.0)])
+def test_plane_gain_is_read_from_the_disturbance_that_follows_the_plane(c1, gain):
+    """d̂ = a₀ + a₁·δ with δ_t(a₁) = c₁: g = 1 − c₁ and the trim of a₀, not of the current d̂;
+    within the deadband (c₁ = 0.02) g = 1 and the current d̂'s trim (the plain planner)."""
+    a0, a1 = np.array([0.01, -0.02]), np.array([c1, 0.0]) / 0.5
+    fit = PlaneGainEstimator(linear_trim, memory=20.0, plane_limit=LIMIT)
+    for k in range(1000):  # exact from one period on: d̂ is exactly linear in δ
+        plane = 0.3 * np.sin(2 * np.pi * k * 0.01 / 8.0)
+        d = a0 + a1 * plane
+        g, state, trim = fit.update(np.array(plane), d, 0.01)
+    assert float(g) == pytest.approx(gain, abs=1e-6)
+    expected = a0 if gain != 1.0 else d
+    assert float(trim) == pytest.approx(float(linear_trim(expected)[1]), abs=1e-9)
+    assert float(state[1]) == pytest.approx(expected[0], abs=1e-9)
+    still = PlaneGainEstimator(linear_trim, memory=20.0, plane_limit=LIMIT)
+    for _ in range(100):  # not excited: the current d̂, g = 1
+        g, _, trim = still.update(np.array(0.01), a0 + a1 * 0.01, 0.01)
+    assert float(g) == 1.0
+    assert float(trim) == pytest.approx(float(linear_trim(a0 + a1 * 0.01)[1]))
+
+
+def test_mpc_reaches_the_truths_bound_when_the_plane_is_weaker_than_the_model():
+    """The worst uniform corner of the ±20 % box on the 2 m / 8 s heave: hydrodynamics ×1.2 and
+    plane ×0.8 (A unchanged, B ×2/3 against the model); the bound of the truth (periodic_bound on
+    the truth's model) is reached within 10 % and the LQ servo beaten (without the plane-gain fit
+    the MPC gave 1.56 m here)."""
+    truth = MODEL.scaled(np.full(len(HYDRODYNAMIC_ENTRIES), 1.2), 0.8)
+    bound = periodic_bound(truth, 2.0, 8.0, LIMIT, RATE, knots=100).rms
+    end = 30.0 + 2 * 8.0
+    rms = {}
+    for mode in ("mpc", "lq_servo"):
+        plant = Plant(truth, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)))
+        autopilot = DepthAutopilot(MODEL, SETTINGS.with_changes(mode=mode))
+        result = run_loop(plant, autopilot, SineMotion(10.0, 2.0, 8.0), end)
+        rms[mode] = rms_window(result.time, result.depth_error, 30.0, end)
+    assert bound == pytest.approx(0.600, rel=0.01)
+    assert rms["mpc"] <= 1.1 * bound, rms
+    assert rms["mpc"] < rms["lq_servo"], rms
+
+
+# -- the oracle of a record ------------------------------------------------------------
+@pytest.mark.parametrize("amplitude, period, table", [(2.0, 8.0, 0.193), (1.0, 6.0, 0.081)])
+def test_oracle_of_a_sine_record_is_the_periodic_bound_once_transients_are_excluded(
+    amplitude, period, table
+):
+    """The finite-horizon QP (OSQP, time domain, free start) on 12 periods of a sine: over the
+    middle six the periodic bound (SLSQP, Parseval); the ends are transients (the free start
+    and the unpenalized end let it do better there)."""
+    duration = 12 * period
+    times = np.arange(int(round(duration / 0.01)) + 1) * 0.01
+    cage = 10.0 + amplitude * np.sin(2 * np.pi * times / period)
+    oracle = record_bound(MODEL, times, cage, LIMIT, RATE, knot_step=0.1)
+    assert oracle.status == "solved"
+    assert np.abs(oracle.plane).max() <= LIMIT + 1e-6
+    assert np.abs(np.diff(oracle.plane)).max() <= RATE * 0.1 + 1e-6
+    middle = (oracle.times >= 3 * period - 1e-9) & (oracle.times < 9 * period - 1e-9)
+    steady = float(np.sqrt(np.mean(oracle.error[middle] ** 2)))
+    periodic = periodic_bound(MODEL, amplitude, period, LIMIT, RATE, knots=100).rms
+    assert steady == pytest.approx(periodic, rel=0.01)
+    assert periodic == pytest.approx(table, rel=0.01)
+    assert oracle.rms < steady  # over the whole record the ends are cheaper
+
+
+def test_oracle_without_limits_is_the_exact_inverse_and_no_causal_controller_beats_it():
+    """Sea state 5, 40 s: without limits the QP tracks exactly (the exact inverse, error ~0);
+    with them the oracle is above zero and below the MPC on the same record (linear plant, the
+    MPC's preview the cage predictor's forecast)."""
+    motion, start = parse_reference("sea_state:5", seed=1)
+    duration, window = 40.0, (10.0, 40.0)
+    times = np.arange(int(round(duration / 0.01)) + 1) * 0.01
+    cage = np.asarray(motion.sample(times).depth)
+    free = record_bound(MODEL, times, cage, 1e3, 1e4, window)
+    assert free.rms < 1e-4
+    oracle = record_bound(MODEL, times, cage, LIMIT, RATE, window)
+    assert oracle.status == "solved" and oracle.rms > 0.01
+    plant = Plant(MODEL, PlantSettings(initial_state=(0.0, 0.0, 0.0, start)))
+    result = run_loop(
+        plant, DepthAutopilot(MODEL, SETTINGS.with_changes(mode="mpc")), motion, duration
+    )
+    mpc = rms_window(result.time, result.depth_error, *window)
+    assert oracle.rms < mpc
+
+
+def test_auv_bound_sea_state_reports_the_oracle(capsys):
+    argv = ["bound", "--reference", "sea_state:4", "--seed", "2", "--duration", "30"]
+    assert cli_main([*argv, "--settle", "5", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["converged"] and report["window_s"] == [5.0, 30.0]
+    assert report["unlimited_check_rms_m"] < 1e-4
+    assert 0.0 <= report["oracle_rms_m"] < report["cage_std_m"]
+    assert report["oracle_peak_plane_rad"] <= LIMIT + 1e-6
+    assert cli_main([*argv, "--settle", "30"]) == 2
+    assert "--settle" in capsys.readouterr().err
