@@ -20,7 +20,8 @@ float).  Under sim time the clock starts at 0 and the series is a pure function 
 Topics: ``/cage/odometry`` (nav_msgs/Odometry: ``pose.pose.position.z`` depth m
 down, ``twist.twist.linear.z`` heave rate m/s, frames ``odom_ned`` / ``cage_frd``)
 and ``/cage/accel`` (geometry_msgs/AccelStamped: ``accel.linear.z`` m/s²), both with
-:data:`auv_ros.qos.PUBLISH_QOS`; ``/diagnostics``.
+:data:`auv_ros.qos.PUBLISH_QOS`, each only while a subscriber is matched
+(:mod:`auv_ros.publishing`); ``/diagnostics``.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ from auv_ros.contract import (
     CLOCK_TOPIC,
     WORLD_FRAME_NED,
 )
+from auv_ros.publishing import is_heard, send
 from auv_ros.qos import CLOCK_QOS, PUBLISH_QOS
 from auv_ros.ros_parameters import declaration
 from auv_ros.ros_shell import Diagnostics, set_result, spin_node
@@ -204,17 +206,21 @@ class CageTargetNode(Node):
             self._publish(*divmod(self._sent_ahead_ns, 1_000_000_000))
 
     def _publish(self, sec: int, nanosec: int) -> None:
+        """Send the sample of t = sec + nanosec·1e-9 on each topic that has a subscriber now."""
         sample = self._motion.sample(sec + nanosec * 1e-9)
-        odometry, accel = self._odometry, self._accel
-        odometry.header.stamp.sec = sec
-        odometry.header.stamp.nanosec = nanosec
-        odometry.pose.pose.position.z = float(sample.depth)
-        odometry.twist.twist.linear.z = float(sample.heave_rate)
-        accel.header.stamp.sec = sec
-        accel.header.stamp.nanosec = nanosec
-        accel.accel.linear.z = float(sample.heave_acceleration)
-        self._odometry_publisher.publish(odometry)
-        self._accel_publisher.publish(accel)
+        if is_heard(self._odometry_publisher):
+            odometry = self._odometry
+            odometry.header.stamp.sec = sec
+            odometry.header.stamp.nanosec = nanosec
+            odometry.pose.pose.position.z = float(sample.depth)
+            odometry.twist.twist.linear.z = float(sample.heave_rate)
+            send(self._odometry_publisher, odometry)
+        if is_heard(self._accel_publisher):  # nobody reads /cage/accel in a plain run
+            accel = self._accel
+            accel.header.stamp.sec = sec
+            accel.header.stamp.nanosec = nanosec
+            accel.accel.linear.z = float(sample.heave_acceleration)
+            send(self._accel_publisher, accel)
         self._samples += 1
         if self._samples % DIAGNOSTICS_EVERY == 0:
             self.diagnostics.set_values(self._key_figures())

@@ -62,6 +62,7 @@ from auv_ros.contract import (
     WORLD_FRAME_NED,
 )
 from auv_ros.paths import default_config_dir
+from auv_ros.publishing import is_heard, send
 from auv_ros.qos import LATCHED_QOS, LOOP_QOS, PUBLISH_QOS, subscription_qos
 from auv_ros.ros_parameters import declare
 from auv_ros.ros_shell import Diagnostics, set_result, spin_node
@@ -297,6 +298,8 @@ class DepthAutopilotNode(Node):
 
     def publish_estimate(self, t_ns: int, output: AutopilotOutput) -> None:
         """~/state_estimate: the state the law used (x̂, or the measurement), NED/FRD, with variances."""
+        if not is_heard(self.estimate_pub):  # nobody subscribes: neither built nor sent
+            return
         x = output.state
         m = self._estimate
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
@@ -319,7 +322,7 @@ class DepthAutopilotNode(Node):
             float(variance[State.Q]),
         )  # heave, pitch rate
         m.pose.covariance, m.twist.covariance = pose, twist
-        self.estimate_pub.publish(m)
+        send(self.estimate_pub, m)
 
     def report(self, level: str, message: str) -> None:
         """/diagnostics: a new status with the key figures."""

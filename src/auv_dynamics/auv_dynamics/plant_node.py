@@ -43,6 +43,7 @@ from auv_ros.contract import (
     WORLD_FRAME_NED,
 )
 from auv_ros.paths import default_config_dir
+from auv_ros.publishing import send
 from auv_ros.qos import CLOCK_QOS, LOOP_QOS, PUBLISH_QOS
 from auv_ros.ros_parameters import declare
 from auv_ros.ros_shell import Diagnostics, set_result, spin_node
@@ -255,7 +256,7 @@ class PlantNode(Node):
         if self.lockstep:
             # odometry first: it is what the autopilot waits for; /clock (the cage and the
             # time sources) follows ~0.1 ms later, off the loop's critical path
-            self.clock_pub.publish(self._clock_message)
+            send(self.clock_pub, self._clock_message)
         if self.plant.step_index % max(1, int(self.rate_hz)) == 0:
             self.diagnostics.set_values(self._figures())
 

@@ -30,6 +30,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from auv_ros.contract import DIAGNOSTICS_TOPIC
+from auv_ros.publishing import is_heard, send
 from auv_ros.qos import DIAGNOSTICS_QOS
 
 LEVELS = {
@@ -74,6 +75,9 @@ def set_result(reason: str | None) -> SetParametersResult:
 
 class Diagnostics:
     """Publishes one DiagnosticStatus for a node at 1 Hz and on every change of level/message.
+
+    Only while a subscription matches /diagnostics (:func:`auv_ros.publishing.is_heard`);
+    the level changes are logged either way.
 
     Parameters
     ----------
@@ -121,7 +125,9 @@ class Diagnostics:
         return self._level
 
     def publish(self) -> None:
-        """Publish the current status now."""
+        """Publish the current status now, if anyone subscribes to /diagnostics."""
+        if not is_heard(self._publisher):
+            return
         status = DiagnosticStatus(
             level=LEVELS[self._level],
             name=self._node.get_name(),
@@ -131,7 +137,7 @@ class Diagnostics:
         )
         array = DiagnosticArray(status=[status])
         array.header.stamp = self._node.get_clock().now().to_msg()
-        self._publisher.publish(array)
+        send(self._publisher, array)
 
 
 def _format(value: Any) -> str:
