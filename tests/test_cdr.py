@@ -115,3 +115,43 @@ def test_undecodable_bytes_after_shutdown_are_dropped_silently(ros_env):
     subscription.callback(b"\x00\x01\x00\x00\x01")
     assert len(errors) == 1  # after the shutdown: dropped, nothing raised
     node.destroy_node()
+
+
+def test_template_bytes_equal_the_message_set_field_by_field():
+    from auv_ros.cdr import CdrTemplate
+
+    fields = {
+        "header.stamp.sec": "i",
+        "header.stamp.nanosec": "I",
+        "pose.pose.position.z": "d",
+        "pose.pose.orientation.y": "d",
+        "pose.pose.orientation.w": "d",
+        "twist.twist.linear.x": "d",
+        "twist.twist.angular.y": "d",
+    }
+    fixed = Odometry()
+    fixed.header.frame_id, fixed.child_frame_id = "odom_ned", "base_link_frd"
+    fixed.pose.covariance[0] = 7.0  # a fixed non-zero field stays as it was
+    template = CdrTemplate(fixed, fields)
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        values = [int(rng.integers(-(2**31), 2**31)), int(rng.integers(0, 10**9))]
+        values += rng.normal(size=len(fields) - 2).tolist()
+        expected = deserialize_message(serialize_message(fixed), Odometry)
+        for path, value in zip(fields, values):
+            *parents, name = path.split(".")
+            target = expected
+            for parent in parents:
+                target = getattr(target, parent)
+            setattr(target, name, value)
+        assert deserialize_message(template.pack(*values), Odometry) == expected
+    assert fixed.header.stamp.sec == 0  # the template copied the message
+
+
+def test_template_refuses_a_field_that_is_not_one_number():
+    from auv_ros.cdr import CdrTemplate
+
+    with pytest.raises(ValueError, match="header.frame_id"):
+        CdrTemplate(Odometry(), {"header.frame_id": "d"})
+    with pytest.raises(ValueError, match="struct code 'f'"):
+        CdrTemplate(Odometry(), {"pose.pose.position.z": "f"})

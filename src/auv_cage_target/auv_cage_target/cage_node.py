@@ -35,10 +35,12 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rosbags.typesys.stores.ros2_jazzy import rosgraph_msgs__msg__Clock as DecodedClock
 from rosgraph_msgs.msg import Clock
 
 from auv_cage_target.motions import PARAMETERS, CageMotion, make_motion, validate_parameters
 from auv_dynamics.errors import ConfigError
+from auv_ros.cdr import CdrTemplate, create_decoded_subscription
 from auv_ros.contract import (
     CAGE_ACCEL_TOPIC,
     CAGE_FRAME_FRD,
@@ -54,6 +56,15 @@ from auv_ros.ros_shell import Diagnostics, set_result, spin_node
 
 PARAMETER_SOURCE = f"{CAGE_NODE} parameters"
 """``source`` of the ConfigErrors raised for bad parameter values."""
+ODOMETRY_FIELDS = {
+    "header.stamp.sec": "i",
+    "header.stamp.nanosec": "I",
+    "pose.pose.position.z": "d",
+    "twist.twist.linear.z": "d",
+}
+"""The /cage/odometry fields set per sample (:class:`auv_ros.cdr.CdrTemplate`)."""
+ACCEL_FIELDS = {"header.stamp.sec": "i", "header.stamp.nanosec": "I", "accel.linear.z": "d"}
+"""The /cage/accel fields set per sample."""
 DIAGNOSTICS_EVERY = 100
 """Samples between two refreshes of the diagnostic key figures."""
 
@@ -81,12 +92,13 @@ class CageTargetNode(Node):
         self._last_clock_ns: int | None = None
         self._last_clock_step_ns: int | None = None
         self._sent_ahead_ns: int | None = None
-        self._odometry = Odometry()
-        self._odometry.header.frame_id = WORLD_FRAME_NED
-        self._odometry.child_frame_id = CAGE_FRAME_FRD
-        self._odometry.pose.pose.orientation.w = 1.0
-        self._accel = AccelStamped()
-        self._accel.header.frame_id = WORLD_FRAME_NED
+        odometry = Odometry()
+        odometry.header.frame_id, odometry.child_frame_id = WORLD_FRAME_NED, CAGE_FRAME_FRD
+        odometry.pose.pose.orientation.w = 1.0
+        self._odometry_cdr = CdrTemplate(odometry, ODOMETRY_FIELDS)
+        accel = AccelStamped()
+        accel.header.frame_id = WORLD_FRAME_NED
+        self._accel_cdr = CdrTemplate(accel, ACCEL_FIELDS)
         self._odometry_publisher = self.create_publisher(
             Odometry, CAGE_ODOMETRY_TOPIC, PUBLISH_QOS
         )
@@ -155,8 +167,8 @@ class CageTargetNode(Node):
     def _configure_timing(self) -> None:
         sim_time = bool(self.get_parameter("use_sim_time").value)
         if sim_time and self._clock_subscription is None:
-            self._clock_subscription = self.create_subscription(
-                Clock, CLOCK_TOPIC, self._on_clock, CLOCK_QOS
+            self._clock_subscription = create_decoded_subscription(
+                self, Clock, CLOCK_TOPIC, self._on_clock, CLOCK_QOS, self._on_bad_clock
             )
         if not sim_time and self._clock_subscription is not None:
             self.destroy_subscription(self._clock_subscription)
@@ -180,14 +192,18 @@ class CageTargetNode(Node):
         stamp = self.get_clock().now().to_msg()
         self._publish(stamp.sec, stamp.nanosec)
 
-    def _on_clock(self, message: Clock) -> None:
+    def _on_bad_clock(self, reason: str) -> None:
+        self.diagnostics.update("WARN", f"/clock ignored: {reason}", self._key_figures())
+
+    def _on_clock(self, message: DecodedClock) -> None:
         """Answer ``/clock`` t with the sample of t, unless it was sent ahead; then look ahead.
 
         With ``lookahead_steps`` 1 and the clock stepping evenly (the last two steps equal,
         h), the sample of t + h goes out now: a lockstep autopilot then already holds it
         when the plant's odometry of t + h arrives, and the cage is off the loop's critical
         path (measured: ~0.2 ms of the ~0.9 ms step).  A resent (duplicate) or irregular
-        /clock is answered with its own stamp and nothing ahead.
+        /clock is answered with its own stamp and nothing ahead.  ``message`` is decoded by
+        rosbags (:mod:`auv_ros.cdr`).
         """
         t_ns = message.clock.sec * 1_000_000_000 + message.clock.nanosec
         if t_ns != self._sent_ahead_ns:
@@ -209,18 +225,17 @@ class CageTargetNode(Node):
         """Send the sample of t = sec + nanosec·1e-9 on each topic that has a subscriber now."""
         sample = self._motion.sample(sec + nanosec * 1e-9)
         if is_heard(self._odometry_publisher):
-            odometry = self._odometry
-            odometry.header.stamp.sec = sec
-            odometry.header.stamp.nanosec = nanosec
-            odometry.pose.pose.position.z = float(sample.depth)
-            odometry.twist.twist.linear.z = float(sample.heave_rate)
-            send(self._odometry_publisher, odometry)
+            send(
+                self._odometry_publisher,
+                self._odometry_cdr.pack(
+                    sec, nanosec, float(sample.depth), float(sample.heave_rate)
+                ),
+            )
         if is_heard(self._accel_publisher):  # nobody reads /cage/accel in a plain run
-            accel = self._accel
-            accel.header.stamp.sec = sec
-            accel.header.stamp.nanosec = nanosec
-            accel.accel.linear.z = float(sample.heave_acceleration)
-            send(self._accel_publisher, accel)
+            send(
+                self._accel_publisher,
+                self._accel_cdr.pack(sec, nanosec, float(sample.heave_acceleration)),
+            )
         self._samples += 1
         if self._samples % DIAGNOSTICS_EVERY == 0:
             self.diagnostics.set_values(self._key_figures())

@@ -33,7 +33,7 @@ from auv_dynamics.parameter_schema import by_name
 from auv_dynamics.plant import Plant, PlantSettings
 from auv_dynamics.plant_parameters import NOISE_NAMES, PARAMETERS, plant_settings
 from auv_ros import trace
-from auv_ros.cdr import create_decoded_subscription
+from auv_ros.cdr import CdrTemplate, create_decoded_subscription
 from auv_ros.contract import (
     BODY_FRAME_FRD,
     CLOCK_TOPIC,
@@ -49,6 +49,19 @@ from auv_ros.ros_parameters import declare
 from auv_ros.ros_shell import Diagnostics, set_result, spin_node
 
 MODEL_CHOICES = by_name(PARAMETERS)["model"].choices
+ODOMETRY_FIELDS = {
+    "header.stamp.sec": "i",
+    "header.stamp.nanosec": "I",
+    "pose.pose.position.z": "d",
+    "pose.pose.orientation.x": "d",
+    "pose.pose.orientation.y": "d",
+    "pose.pose.orientation.z": "d",
+    "pose.pose.orientation.w": "d",
+    "twist.twist.linear.x": "d",
+    "twist.twist.linear.z": "d",
+    "twist.twist.angular.y": "d",
+}
+"""The /auv/odometry fields set per step (:class:`auv_ros.cdr.CdrTemplate`); the others stay 0."""
 MAX_CATCH_UP = 0.5
 """s: a real-time plant further behind than this skips ahead instead of catching up."""
 
@@ -83,9 +96,11 @@ class PlantNode(Node):
             self, Float64, PLANE_COMMAND_TOPIC, self._on_command, LOOP_QOS, self._on_bad_command
         )
         self.diagnostics = Diagnostics(self, "auv")
-        self._message = Odometry()
-        self._message.header.frame_id = WORLD_FRAME_NED
-        self._message.child_frame_id = BODY_FRAME_FRD
+        fixed = Odometry()
+        fixed.header.frame_id, fixed.child_frame_id = WORLD_FRAME_NED, BODY_FRAME_FRD
+        self._odometry_cdr = CdrTemplate(fixed, ODOMETRY_FIELDS)
+        self._stamp_ns = 0  # header.stamp of the last odometry, ns
+        self._odometry_bytes = b""  # the last odometry as sent (re-sent by _resend)
         self._truth_log = None
         if self.get_parameter("truth_log").value:
             self._truth_log = open(self.get_parameter("truth_log").value, "w", buffering=1 << 16)
@@ -99,7 +114,8 @@ class PlantNode(Node):
             self._latency_log.write("stamp_s,latency_s\n")
         if self.lockstep:
             self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
-            self._clock_message = Clock()
+            self._clock_cdr = CdrTemplate(Clock(), {"clock.sec": "i", "clock.nanosec": "I"})
+            self._clock_bytes = b""
             self._awaiting = True
             self._last_publish = 0.0
             self._started = False
@@ -171,10 +187,7 @@ class PlantNode(Node):
             latency_ns = time.perf_counter_ns() - self._published_at_ns
             self._published_at_ns = None
             if self._latency_log is not None:
-                stamp = self._message.header.stamp
-                self._latency_log.write(
-                    f"{stamp.sec + stamp.nanosec * 1e-9:.9f},{latency_ns * 1e-9:.9f}\n"
-                )
+                self._latency_log.write(f"{self._stamp_ns * 1e-9:.9f},{latency_ns * 1e-9:.9f}\n")
         value = message.data
         if not math.isfinite(value):
             self._ignore_command("non-finite plane command")
@@ -229,34 +242,34 @@ class PlantNode(Node):
             return
         measured = self.plant.measure()
         fields = fields_from_state(measured, self.model.forward_speed)
-        message = self._message
         if self.lockstep:
-            stamp = self._clock_message.clock
-            stamp.sec, stamp.nanosec = divmod(t_ns, 1_000_000_000)
-            message.header.stamp = stamp
+            stamp_ns = t_ns
             self._awaiting = True
             self._last_publish = time.monotonic()
         else:  # the time the state is valid at: step k at start + k·period (locked to the wall clock)
             stamp_ns = self._start_stamp_ns + self.plant.step_index * self._period_ns
-            message.header.stamp.sec, message.header.stamp.nanosec = divmod(
-                stamp_ns, 1_000_000_000
-            )
-        message.pose.pose.position.z = fields.position_z
-        o = message.pose.pose.orientation
-        o.x, o.y, o.z, o.w = fields.orientation
-        message.twist.twist.linear.x = fields.linear_x
-        message.twist.twist.linear.z = fields.linear_z
-        message.twist.twist.angular.y = fields.angular_y
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        self._stamp_ns = stamp_ns
+        self._odometry_bytes = self._odometry_cdr.pack(
+            sec,
+            nanosec,
+            fields.position_z,
+            *fields.orientation,
+            fields.linear_x,
+            fields.linear_z,
+            fields.angular_y,
+        )
         if trace.ENABLED:
             trace.mark("plant.odometry_out")
         self._published_at_ns = time.perf_counter_ns()
-        self.odometry_pub.publish(message)
+        self.odometry_pub.publish(self._odometry_bytes)
         if trace.ENABLED:
             trace.mark("plant.odometry_sent")
         if self.lockstep:
             # odometry first: it is what the autopilot waits for; /clock (the cage and the
             # time sources) follows ~0.1 ms later, off the loop's critical path
-            send(self.clock_pub, self._clock_message)
+            self._clock_bytes = self._clock_cdr.pack(sec, nanosec)
+            send(self.clock_pub, self._clock_bytes)
         if self.plant.step_index % max(1, int(self.rate_hz)) == 0:
             self.diagnostics.set_values(self._figures())
 
@@ -279,8 +292,8 @@ class PlantNode(Node):
             self.get_parameter("resend_period").value
         ):
             return
-        self.odometry_pub.publish(self._message)
-        self.clock_pub.publish(self._clock_message)
+        self.odometry_pub.publish(self._odometry_bytes)
+        self.clock_pub.publish(self._clock_bytes)
         self._last_publish = time.monotonic()
 
     def _finish(self) -> None:

@@ -1,4 +1,4 @@
-"""Subscriptions that take the serialized message and decode it with ``rosbags`` (rclpy only here).
+"""Serialized messages both ways: subscriptions decoded by ``rosbags``, templates to publish.
 
 rclpy converts every received message from C to Python by calling the generated
 constructors of the message and of each nested field: for a ``nav_msgs/Odometry`` that is
@@ -10,16 +10,25 @@ the covariances as float64 arrays), so a callback written for the rclpy message 
 decoded one unchanged.  Nothing changes on the wire: the subscription is the same topic,
 type and QoS, only taken ``raw=True``.  Measured on this machine (benchmarks/README.md
 "Benchmarks"): Odometry 51.8 → 9.2 µs, Float64 2.7 → 0.8 µs per message.
+
+The other way, rclpy converts every published message from Python to C field by field.
+:class:`CdrTemplate` serializes a node's message once (rclpy's own serialization) and then
+only rewrites the few numbers that change from step to step at their byte offsets, and the
+publisher sends the bytes (``Publisher.publish(bytes)``, rcl's serialized publish): same
+topic, type and CDR on the wire, half the cost for an Odometry.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import copy
+import struct
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.subscription import Subscription
+from rclpy.serialization import serialize_message
 from rosbags.typesys import Stores, get_typestore
 
 _TYPESTORE = None
@@ -84,3 +93,84 @@ def create_decoded_subscription(
         callback(message)
 
     return node.create_subscription(msg_type, topic, on_raw, qos, raw=True)
+
+
+FORMATS = {"d": 8, "i": 4, "I": 4}
+"""struct codes a :class:`CdrTemplate` field may have (float64, int32, uint32) and their sizes."""
+
+
+def _set_path(message: Any, path: str, value: Any) -> None:
+    *parents, name = path.split(".")
+    for parent in parents:
+        message = getattr(message, parent)
+    setattr(message, name, value)
+
+
+class CdrTemplate:
+    """A message serialized once, of which only the named numeric fields change per publish.
+
+    Parameters
+    ----------
+    message : rclpy message
+        The fixed part (frame ids and every field not named); copied, not kept.
+    fields : mapping of str to str
+        Dotted field path (``"pose.pose.position.z"``) → struct code, ``"d"`` (float64),
+        ``"i"`` (int32) or ``"I"`` (uint32), in the order :meth:`pack` takes the values.
+
+    Raises
+    ------
+    ValueError
+        If a code is not one of :data:`FORMATS`, or a field's bytes are not found at one
+        place of the serialized message (a path that does not name a numeric field).
+
+    Notes
+    -----
+    Each field's byte offset is found from the serialization itself: the message is
+    serialized with the field set to two values whose bytes all differ (0x11… and
+    0x22…), and the offset is where the two serializations differ.  The layout is fixed
+    once the strings are (CDR aligns each number to its size), which is why the strings
+    belong to the fixed part.
+    """
+
+    def __init__(self, message: Any, fields: Mapping[str, str]) -> None:
+        base = copy.deepcopy(message)
+        self._offsets: list[int] = []
+        codes = ""
+        for path, code in fields.items():
+            if code not in FORMATS:
+                raise ValueError(
+                    f"CdrTemplate field {path!r}: struct code {code!r} not in {sorted(FORMATS)}"
+                )
+            size = FORMATS[code]
+            problem = f"CdrTemplate field {path!r} of {type(message).__name__}: not a {size}-byte "
+            probes = []
+            for fill in (0x11, 0x22):
+                (value,) = struct.unpack("<" + code, bytes([fill]) * size)
+                probe = copy.deepcopy(base)
+                try:
+                    _set_path(probe, path, value)
+                    probes.append(serialize_message(probe))
+                except (AttributeError, TypeError, ValueError, AssertionError) as exc:
+                    raise ValueError(f"{problem}number field ({exc})") from None
+            differ = [i for i, (a, b) in enumerate(zip(*probes)) if a != b]
+            expected = list(range(differ[0], differ[0] + size)) if differ else None
+            if len(probes[0]) != len(probes[1]) or differ != expected:
+                raise ValueError(f"{problem}number at one offset of the serialized message")
+            self._offsets.append(differ[0])
+            codes += code
+        self._buffer = bytearray(serialize_message(base))
+        # one pack per field (the offsets are not contiguous): a struct per code
+        self._packers = [struct.Struct("<" + code).pack_into for code in codes]
+        self._fields = tuple(fields)
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        """The field paths, in the order :meth:`pack` takes their values."""
+        return self._fields
+
+    def pack(self, *values: float | int) -> bytes:
+        """The serialized message with the fields set to ``values`` (in :attr:`fields` order)."""
+        buffer = self._buffer
+        for pack_into, offset, value in zip(self._packers, self._offsets, values):
+            pack_into(buffer, offset, value)
+        return bytes(buffer)
