@@ -10,6 +10,11 @@ processes), and pairs each point with the latest point before it on the path::
 
 The segments' medians add up to about the median step (they are medians, not means).
 Tracing costs about 1 µs per point.
+
+Messages per step: every message a node sends on a per-step path marks a point
+(``publish:<topic>`` from :func:`auv_ros.publishing.send`; the plant's odometry and the
+autopilot's command by their own points, :data:`MESSAGE_POINTS`), counted over the
+same window and divided by the steps in it.
 """
 
 from __future__ import annotations
@@ -40,6 +45,13 @@ SEGMENTS = (
 """(label, from point, to point) of each segment of the path."""
 ON_PATH = (0, 2, 3, 4, 5, 6)
 """Indices of :data:`SEGMENTS` that follow each other along the loop (their sum is one step)."""
+PUBLISH_POINT = "publish:"
+"""Prefix of the points :func:`auv_ros.publishing.send` marks (then the topic)."""
+MESSAGE_POINTS = {
+    "plant.odometry_sent": "/auv/odometry",
+    "autopilot.command_sent": "/auv/plane_angle_cmd",
+}
+"""Points that stand for one message sent, other than ``publish:<topic>``."""
 
 
 def analyze(events: list[tuple[str, int]], trim: float = 0.1) -> dict:
@@ -54,7 +66,13 @@ def analyze(events: list[tuple[str, int]], trim: float = 0.1) -> dict:
     last: dict[str, int] = {}
     durations: dict[str, list[int]] = {label: [] for label, _, _ in SEGMENTS}
     steps: list[int] = []
+    messages: dict[str, int] = {}
     for name, t in events:
+        topic = MESSAGE_POINTS.get(name) or (
+            name[len(PUBLISH_POINT) :] if name.startswith(PUBLISH_POINT) else None
+        )
+        if topic is not None:
+            messages[topic] = messages.get(topic, 0) + 1
         for label, start, end in SEGMENTS:
             if name == end and start in last:
                 durations[label].append(t - last[start])
@@ -75,9 +93,12 @@ def analyze(events: list[tuple[str, int]], trim: float = 0.1) -> dict:
 
     segments = {label: stats(durations[label]) for label, _, _ in SEGMENTS}
     path = [segments[SEGMENTS[i][0]]["median_us"] for i in ON_PATH]
+    per_step = {topic: n / len(steps) for topic, n in sorted(messages.items())} if steps else {}
     return {
         "segments": segments,
         "step": stats(steps),
+        "messages_per_step": float(sum(per_step.values())) if steps else None,
+        "messages_per_step_by_topic": per_step,
         "path_median_sum_us": float(sum(path)) if all(p is not None for p in path) else None,
     }
 

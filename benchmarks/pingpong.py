@@ -7,10 +7,17 @@ EventsExecutor, as the nodes.  The round trips per second are what the three-nod
 could step at if the nodes did nothing but take and publish these two messages: the
 ceiling of the lockstep real-time factor on the machine (100 Hz: RTF = round trips/s / 100).
 
-Run by :mod:`run` (``lockstep`` section) as two processes on a private ROS domain::
+With ``--period P`` the ping is paced instead: one Odometry every P s (a wall timer),
+each round trip timed on its own (steady clock, publish call → reply callback), so both
+processes are idle between messages as the real-time graph is; it prints the median, p99
+and max round trip (µs): the middleware's own latency beside the graph's.
+
+Run by :mod:`run` (``lockstep`` and ``realtime`` sections) as two processes on a private
+ROS domain::
 
     python pingpong.py pong &
-    python pingpong.py ping --round-trips 5000    # prints one JSON line
+    python pingpong.py ping --round-trips 5000                # prints one JSON line
+    python pingpong.py ping --round-trips 3000 --period 0.01  # paced, 100 Hz
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ import json
 import sys
 import time
 
+import numpy as np
 import rclpy
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
@@ -32,12 +40,65 @@ WARM_UP = 200
 """Round trips left out of the timing (discovery, first allocations)."""
 
 
+def paced(node, executor, publisher, message, args, total: int) -> int:
+    """``ping --period``: one ping per period, each round trip timed; prints the JSON line."""
+    round_trips_ns: list[int] = []
+    sent = {"ns": 0, "n": 0}
+
+    def on_pong(_reply: Float64) -> None:
+        if sent["ns"]:
+            round_trips_ns.append(time.perf_counter_ns() - sent["ns"])
+            sent["ns"] = 0
+
+    def on_timer() -> None:
+        if sent["n"] >= total:
+            return
+        sent["n"] += 1
+        message.header.stamp.nanosec = (sent["n"] * 10_000_000) % 1_000_000_000
+        sent["ns"] = time.perf_counter_ns()
+        publisher.publish(message)
+
+    node.create_subscription(Float64, "bench_pong", on_pong, LOOP_QOS)
+    deadline = time.monotonic() + args.timeout
+    while publisher.get_subscription_count() < 1 or node.count_publishers("bench_pong") < 1:
+        executor.spin_once(timeout_sec=0.05)
+        if time.monotonic() > deadline:
+            raise RuntimeError("pingpong: the pong process never appeared")
+    time.sleep(0.2)
+    node.create_timer(args.period, on_timer)
+    deadline = time.monotonic() + args.timeout + total * args.period
+    while sent["n"] < total or sent["ns"]:
+        executor.spin_once(timeout_sec=0.1)
+        if time.monotonic() > deadline:
+            break
+    times = np.asarray(round_trips_ns[WARM_UP:], float) * 1e-3
+    print(
+        json.dumps(
+            {
+                "period_s": args.period,
+                "round_trips": int(times.size),
+                "unanswered": int(total - len(round_trips_ns)),
+                "round_trip_us": {
+                    "median": float(np.median(times)),
+                    "p99": float(np.percentile(times, 99)),
+                    "max": float(times.max()),
+                },
+            }
+        ),
+        flush=True,
+    )
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("role", choices=("ping", "pong"))
     parser.add_argument("--round-trips", type=int, default=5000)
     parser.add_argument(
         "--timeout", type=float, default=60.0, help="wall s before giving up (ping)"
+    )
+    parser.add_argument(
+        "--period", type=float, default=0.0, help="s between pings (paced); 0: back to back"
     )
     args = parser.parse_args(argv)
     rclpy.init()
@@ -59,6 +120,9 @@ def main(argv: list[str] | None = None) -> int:
         message = Odometry()
         message.header.frame_id, message.child_frame_id = "odom_ned", "base_link_frd"
         state = {"n": 0, "start": 0.0, "end": 0.0}
+        total = WARM_UP + args.round_trips
+        if args.period > 0:
+            return paced(node, executor, publisher, message, args, total)
 
         def on_pong(_reply: Float64) -> None:
             state["n"] += 1

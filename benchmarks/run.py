@@ -61,6 +61,10 @@ from mpc_bench import bench_mpc, markdown_rows
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 SECTIONS = ("mc", "scaling", "lockstep", "realtime", "foxglove", "mpc")
+LOCKSTEP_RATIO_TARGET = 0.6
+"""Issue 21: lockstep RTF at 100 Hz (one process per node) ≥ 0.6 × the same run's ping-pong ceiling."""
+LATENCY_TARGET_MS = {"median": 1.0, "p99": 2.0}
+"""Issue 21: 100 Hz real time, one process per node: latency median and p99, ms (and no missed step)."""
 COMPOSED = ("--composed",)
 """``auv launch`` argument: the three nodes in one process (``auv compose``)."""
 PINNED = ("--cpu", "0")
@@ -337,9 +341,13 @@ def launch_lockstep(
     return wall, steps
 
 
-def middleware_floor(env: dict, round_trips: int) -> dict:
-    """Two-process Odometry → Float64 ping-pong with no work (:mod:`pingpong`): the loop's ceiling."""
+def middleware_floor(env: dict, round_trips: int, period: float = 0.0) -> dict:
+    """Two-process Odometry → Float64 ping-pong with no work (:mod:`pingpong`): the loop's ceiling.
+
+    ``period`` > 0: paced, one ping per ``period`` s, each round trip timed (median / p99 / max µs).
+    """
     script = str(Path(__file__).with_name("pingpong.py"))
+    paced = ["--period", repr(period)] if period > 0 else []
     pong = subprocess.Popen(
         [sys.executable, script, "pong"],
         env=env,
@@ -349,18 +357,19 @@ def middleware_floor(env: dict, round_trips: int) -> dict:
     )
     try:
         done = subprocess.run(
-            [sys.executable, script, "ping", "--round-trips", str(round_trips)],
+            [sys.executable, script, "ping", "--round-trips", str(round_trips), *paced],
             env=env,
             capture_output=True,
             text=True,
-            timeout=120,
+            timeout=120 + 1.5 * round_trips * period,
         )
     finally:
         _stop_group(pong, 10.0)
     if done.returncode != 0 or not done.stdout.strip():
         raise RuntimeError(f"pingpong failed ({done.returncode}): {done.stderr[-2000:]}")
     result = json.loads(done.stdout.strip().splitlines()[-1])
-    result["rtf_ceiling_at_100_hz"] = result["round_trips_per_s"] / 100.0
+    if not paced:
+        result["rtf_ceiling_at_100_hz"] = result["round_trips_per_s"] / 100.0
     return result
 
 
@@ -387,7 +396,6 @@ def bench_lockstep(quick: bool) -> dict:
     env = ros_env(_domain())
     rates = (100.0,) if quick else (50.0, 100.0, 200.0, 500.0)
     long = 2.0 if quick else 30.0
-    floor = [middleware_floor(env, 300 if quick else 5000) for _ in range(1 if quick else 3)]
     out = []
     for rate in rates:
         # the plant's own report: wall time from its first step to end_time (no start-up, no shutdown)
@@ -397,8 +405,11 @@ def bench_lockstep(quick: bool) -> dict:
         for rate in rates
     ]
     # one process per node against the composed graph, interleaved (the VM's speed drifts)
+    # ... and a ping-pong in each round: the ceiling of the same minutes (issue 21's ratio)
     composed_ab = []
+    floor = []
     for _ in range(1 if quick else 5):
+        floor.append(middleware_floor(env, 300 if quick else 5000))
         for extra in ((), COMPOSED, COMPOSED + PINNED):
             row = _lockstep_row(100.0, long, *launch_lockstep(100.0, long, env, extra))
             composed_ab.append({"composed": bool(extra), "pinned": PINNED[0] in extra, **row})
@@ -420,7 +431,24 @@ def bench_lockstep(quick: bool) -> dict:
     critical = trace_critical_path(env, 2.0 if quick else 30.0)
     critical_composed = trace_critical_path(env, 2.0 if quick else 30.0, extra=COMPOSED)
     best_floor = max(floor, key=lambda r: r["round_trips_per_s"])
+    per_node = [r["rtf"] for r in composed_ab if not r["composed"]]
+    ceilings = [r["rtf_ceiling_at_100_hz"] for r in floor]
+    ratio = {
+        "rtf_median": float(np.median(per_node)),
+        "ceiling_median": float(np.median(ceilings)),
+        "ratio": float(np.median(per_node) / np.median(ceilings)),
+        "target": LOCKSTEP_RATIO_TARGET,
+        "met": bool(np.median(per_node) / np.median(ceilings) >= LOCKSTEP_RATIO_TARGET),
+        "rounds": len(per_node),
+        "messages_per_step": critical["messages_per_step"],
+        "messages_per_step_by_topic": critical["messages_per_step_by_topic"],
+        "note": "median RTF of the one-process-per-node lockstep runs at 100 Hz of composed_ab over "
+        "the median ceiling (ping-pong round trips/s / 100) of the ping-pongs run between them; "
+        "messages per step counted in the traced run (critical_path)",
+    }
     return {
+        "ratio": ratio,
+        "middleware_floors": floor,
         "runs": out,
         "profile": profile,
         "middleware_floor": best_floor,
@@ -434,11 +462,9 @@ def bench_lockstep(quick: bool) -> dict:
         "composed pinned to CPU 0 (--cpu 0)",
         "lookahead_ab_note": "100 Hz, alternating cage lookahead_steps 1 (default) and 0 (the cage answers "
         "/clock only and sits in the loop's critical path)",
-        "middleware_floor_note": "best of 3: Odometry -> Float64 ping-pong between two processes, no work "
-        "(benchmarks/pingpong.py), the project's QoS and EventsExecutor",
-        "messages_per_step": 6,
-        "messages_note": "/clock, /auv/odometry (plant); /auv/plane_angle_cmd, "
-        "depth_autopilot/state_estimate (autopilot); /cage/odometry, /cage/accel (cage)",
+        "middleware_floor_note": "best of the ping-pongs interleaved with composed_ab: Odometry -> "
+        "Float64 between two processes, no work (benchmarks/pingpong.py), the project's QoS and "
+        "EventsExecutor",
     }
 
 
@@ -634,13 +660,131 @@ def bench_realtime_rate(
     }
 
 
+def bench_realtime_target(rate: float, duration: float, env: dict) -> dict:
+    """Issue 21's latency run: one process per node in real time, nothing else on the loop topics.
+
+    Latency is the plant's own (``latency_log``, steady clock, odometry publish call → first
+    command after it); this process subscribes to /diagnostics only (1 Hz), for the plant's
+    ``skipped_steps`` (steps it never ran: missed) and ``late_steps``.  Unanswered steps are
+    the gaps in the plant's log (a step whose command came after the next step went out).
+    """
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+
+    from auv_ros.contract import DIAGNOSTICS_TOPIC, PLANT_NODE
+    from auv_ros.qos import DIAGNOSTICS_QOS
+
+    with tempfile.TemporaryDirectory() as tmp:
+        latency_log = Path(tmp) / "latency.csv"
+        command = [
+            str(VENV_BIN / "auv"),
+            "launch",
+            "--duration",
+            repr(duration + 8.0),
+            "-p",
+            f"auv_plant.rate_hz:={float(rate)!r}",
+            "-p",
+            f"auv_plant.latency_log:={latency_log}",
+        ]
+        proc = subprocess.Popen(
+            command,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+        context = rclpy.Context()
+        rclpy.init(context=context)
+        node = rclpy.create_node("bench_latency_target", context=context)
+        plant_values: dict[str, str] = {}
+
+        def on_diagnostics(msg) -> None:
+            for status in msg.status:
+                if status.name == PLANT_NODE:
+                    plant_values.update({kv.key: kv.value for kv in status.values})
+
+        node.create_subscription(
+            DiagnosticArray, DIAGNOSTICS_TOPIC, on_diagnostics, DIAGNOSTICS_QOS
+        )
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        try:
+            deadline = time.monotonic() + 30.0
+            while "late_steps" not in plant_values and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+            end = time.monotonic() + 2.0  # warm-up
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            window = (time.time(), time.time() + duration)
+            before = dict(plant_values)
+            end = time.monotonic() + duration + 2.5  # + the next 1 Hz status after the window
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
+            _stop_group(proc, 15.0)
+        rows = (
+            np.loadtxt(latency_log, delimiter=",", skiprows=1, ndmin=2)
+            if latency_log.exists()
+            else np.zeros((0, 2))
+        )
+    rows = rows[(rows[:, 0] >= window[0]) & (rows[:, 0] < window[1])] if rows.size else rows
+    latency = rows[:, 1] * 1e3 if rows.size else np.zeros(0)
+    period = 1.0 / rate
+    gaps = np.round(np.diff(rows[:, 0]) / period) - 1 if rows.shape[0] > 1 else np.zeros(0)
+
+    def delta(key: str) -> int | None:
+        if key not in plant_values or key not in before:
+            return None
+        return int(plant_values[key]) - int(before[key])
+
+    stats = _stats_ms(latency)
+    skipped = delta("skipped_steps")
+    return {
+        "rate_hz": rate,
+        "duration_s": duration,
+        "answered_steps": int(latency.size),
+        "latency_ms": stats,
+        "missed_steps": skipped,
+        "late_steps": delta("late_steps"),
+        "unanswered_steps": int(np.sum(np.maximum(gaps, 0))) - (skipped or 0),
+        "targets_ms": LATENCY_TARGET_MS,
+        "met": bool(
+            stats["median"] is not None
+            and stats["median"] <= LATENCY_TARGET_MS["median"]
+            and stats["p99"] <= LATENCY_TARGET_MS["p99"]
+            and skipped == 0
+        ),
+        "note": "missed = steps the plant skipped (more than 0.5 s behind), late = run late after "
+        "a stall, both from the plant's /diagnostics over the window (± 1 s); unanswered = gaps "
+        "in the plant's latency log",
+    }
+
+
 def bench_realtime(quick: bool) -> dict:
     env = ros_env(_domain() + 1)
     rates = (100.0,) if quick else (100.0, 200.0)
     duration = 3.0 if quick else 60.0
+    # issue 21's target: the per-node graph alone, between two paced ping-pongs (same minutes)
+    paced = [middleware_floor(env, 100 if quick else 2000, period=0.01)]
+    target = bench_realtime_target(100.0, duration, env)
+    paced.append(middleware_floor(env, 100 if quick else 2000, period=0.01))
+    target["pingpong_round_trip_us"] = paced
+    target["pingpong_note"] = (
+        "benchmarks/pingpong.py --period 0.01 before and after: the bare middleware's round trip "
+        "at 100 Hz with both processes idle between pings, as the graph's are"
+    )
     runs = [bench_realtime_rate(rate, duration, env) for rate in rates]
     runs += [bench_realtime_rate(rate, duration, env, COMPOSED) for rate in rates]
-    return {"runs": runs, "targets": "median <= 1 ms, p99 <= 2 ms, no missed steps at 100 Hz"}
+    return {
+        "target_run": target,
+        "runs": runs,
+        "targets": "median <= 1 ms, p99 <= 2 ms, no missed steps at 100 Hz",
+    }
 
 
 # -- report ------------------------------------------------------------------------------
@@ -722,6 +866,39 @@ def markdown(results: dict) -> str:
             lines.append(
                 f"| MC time, N = {row['runs']}, horizon {row['duration_s']:g} s | {row['wall_s']:.2f} s | |"
             )
+    if "lockstep" in results and "ratio" in results["lockstep"]:
+        r = results["lockstep"]["ratio"]
+        lines.append(
+            f"| **lockstep 100 Hz, one process per node, vs the same run's ping-pong ceiling** "
+            f"({r['rounds']} rounds) | RTF {r['rtf_median']:.1f}× / ceiling {r['ceiling_median']:.1f}× "
+            f"= **{r['ratio']:.2f}** ({'met' if r['met'] else 'not met'}) | ≥ {r['target']:g} |"
+        )
+        if r.get("messages_per_step") is not None:
+            topics = ", ".join(f"{t} {n:.2f}" for t, n in r["messages_per_step_by_topic"].items())
+            lines.append(
+                f"| lockstep messages per step (traced run) | {r['messages_per_step']:.2f}: {topics} | |"
+            )
+    if "realtime" in results and "target_run" in results["realtime"]:
+        r = results["realtime"]["target_run"]
+        lat = r["latency_ms"]
+        fmt = lambda v: "—" if v is None else f"{v:.2f}"  # noqa: E731
+        pp = [
+            f"{x['round_trip_us']['median'] / 1e3:.2f} / {x['round_trip_us']['p99'] / 1e3:.2f}"
+            for x in r["pingpong_round_trip_us"]
+        ]
+        lines.append(
+            f"| **real time 100 Hz, one process per node, nothing else on the loop: latency median / "
+            f"p99** | **{fmt(lat['median'])} / {fmt(lat['p99'])} ms** (max {fmt(lat['max'])}) "
+            f"({'met' if r['met'] else 'not met'}) | ≤ 1 / ≤ 2 ms |"
+        )
+        lines.append(
+            f"| same: missed / late / unanswered steps in {r['duration_s']:.0f} s | "
+            f"{r['missed_steps']} / {r['late_steps']} / {r['unanswered_steps']} | 0 missed |"
+        )
+        lines.append(
+            f"| same run: bare ping-pong round trip at 100 Hz, median / p99 (before, after) | "
+            f"{'; '.join(pp)} ms | |"
+        )
     if "lockstep" in results:
         for row in results["lockstep"]["runs"]:
             lines.append(
@@ -767,7 +944,7 @@ def markdown(results: dict) -> str:
             with_sum=False,
         )
         floor = results["lockstep"].get("middleware_floor")
-        if floor:
+        if floor and "rtf_ceiling_at_100_hz" in floor:
             lines.append(
                 f"| middleware floor: 2-process Odometry → Float64 ping-pong, no work | "
                 f"{floor['round_trips_per_s']:.0f} round trips/s ({floor['round_trip_us']:.0f} µs) = "

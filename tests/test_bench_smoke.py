@@ -97,6 +97,19 @@ def test_middleware_floor_pingpong_runs_and_reports_round_trips(ros_env):
     assert math.isclose(floor["round_trip_us"], 1e6 / floor["round_trips_per_s"])
 
 
+def test_paced_pingpong_times_each_round_trip(ros_env):
+    """``pingpong.py --period``: one ping per period after the warm-up, each answered and timed."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    from run import middleware_floor
+
+    paced = middleware_floor(ros_env, 40, period=0.01)
+    assert paced["period_s"] == 0.01
+    assert paced["round_trips"] + paced["unanswered"] == 40  # after WARM_UP untimed ones
+    rtt = paced["round_trip_us"]
+    assert 0 < rtt["median"] <= rtt["p99"] <= rtt["max"]
+    assert "rtf_ceiling_at_100_hz" not in paced
+
+
 def test_critical_path_analysis_recovers_known_segment_durations():
     """Synthetic trace points of 50 steps with known gaps (µs) → those medians, step = their sum."""
     sys.path.insert(0, str(REPO / "benchmarks"))
@@ -112,12 +125,23 @@ def test_critical_path_analysis_recovers_known_segment_durations():
         ("autopilot.command_sent", 60),
     ]
     events, t = [], 0
-    for _ in range(50):
+    for k in range(50):
         for name, gap in gaps:
             t += gap * 1000
             events.append((name, t))
+        events.append(("publish:/clock", t))
+        if k % 2:
+            events.append(("publish:/cage/accel", t))  # a subscriber on every other step
         t += 70 * 1000  # command delivery back to the plant
     result = analyze(events, trim=0.0)
+    # 49 steps between the 50 command_in points; 50 of each message, 25 accel
+    assert result["messages_per_step_by_topic"] == {
+        "/auv/odometry": 50 / 49,
+        "/auv/plane_angle_cmd": 50 / 49,
+        "/cage/accel": 25 / 49,
+        "/clock": 50 / 49,
+    }
+    assert math.isclose(result["messages_per_step"], 175 / 49)
     seg = result["segments"]
     assert seg["plant: command in → odometry publish call"]["median_us"] == 80
     assert seg["plant: odometry publish call"]["median_us"] == 70
@@ -131,10 +155,11 @@ def test_critical_path_analysis_recovers_known_segment_durations():
     assert result["path_median_sum_us"] == step
 
 
-@pytest.mark.parametrize("extra, files", [((), 2), (("--composed",), 1)])
+@pytest.mark.parametrize("extra, files", [((), 3), (("--composed",), 1)])
 def test_traced_lockstep_graph_reports_every_segment(ros_env, extra, files):
     """A 5 s traced lockstep run: every segment seen on most steps, positive, and the path ≈ the step;
-    one trace file per traced process (plant and autopilot, or the one composed process)."""
+    one trace file per node process (or the one composed process); with nobody subscribed to
+    ~/state_estimate and /cage/accel, the four loop messages per step and nothing else."""
     sys.path.insert(0, str(REPO / "benchmarks"))
     from critical_path import SEGMENTS
     from run import trace_critical_path
@@ -146,3 +171,11 @@ def test_traced_lockstep_graph_reports_every_segment(ros_env, extra, files):
         assert row["count"] >= 100 and row["median_us"] > 0, label
     # medians do not add exactly, but the path is the step: within a factor 2 either way
     assert 0.5 < result["path_median_sum_us"] / result["step"]["median_us"] < 2.0
+    by_topic = result["messages_per_step_by_topic"]
+    assert sorted(by_topic) == [
+        "/auv/odometry",
+        "/auv/plane_angle_cmd",
+        "/cage/odometry",
+        "/clock",
+    ]
+    assert all(abs(n - 1.0) < 0.01 for n in by_topic.values()), by_topic

@@ -27,8 +27,8 @@ from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from rclpy.subscription import Subscription
 from rclpy.serialization import serialize_message
+from rclpy.subscription import Subscription
 from rosbags.typesys import Stores, get_typestore
 
 _TYPESTORE = None
