@@ -670,10 +670,10 @@ def bench_realtime_target(rate: float, duration: float, env: dict) -> dict:
     """
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rclpy.executors import SingleThreadedExecutor
 
-    from auv_ros.contract import DIAGNOSTICS_TOPIC, PLANT_NODE
+    from auv_ros.contract import AUTOPILOT_NODE, DIAGNOSTICS_TOPIC, PLANT_NODE
     from auv_ros.qos import DIAGNOSTICS_QOS
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -682,7 +682,7 @@ def bench_realtime_target(rate: float, duration: float, env: dict) -> dict:
             str(VENV_BIN / "auv"),
             "launch",
             "--duration",
-            repr(duration + 8.0),
+            repr(duration + 60.0),  # stopped below once the window is over
             "-p",
             f"auv_plant.rate_hz:={float(rate)!r}",
             "-p",
@@ -699,11 +699,14 @@ def bench_realtime_target(rate: float, duration: float, env: dict) -> dict:
         rclpy.init(context=context)
         node = rclpy.create_node("bench_latency_target", context=context)
         plant_values: dict[str, str] = {}
+        tracking = [False]
 
         def on_diagnostics(msg) -> None:
             for status in msg.status:
                 if status.name == PLANT_NODE:
                     plant_values.update({kv.key: kv.value for kv in status.values})
+                if status.name == AUTOPILOT_NODE and status.level == DiagnosticStatus.OK:
+                    tracking[0] = True  # OK: the loop runs (odometry and cage in)
 
         node.create_subscription(
             DiagnosticArray, DIAGNOSTICS_TOPIC, on_diagnostics, DIAGNOSTICS_QOS
@@ -711,9 +714,13 @@ def bench_realtime_target(rate: float, duration: float, env: dict) -> dict:
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         try:
-            deadline = time.monotonic() + 30.0
-            while "late_steps" not in plant_values and time.monotonic() < deadline:
+            deadline = time.monotonic() + 60.0
+            while not (tracking[0] and "late_steps" in plant_values):
                 executor.spin_once(timeout_sec=0.05)
+                if time.monotonic() > deadline:
+                    raise RuntimeError(
+                        "realtime target run: the autopilot never reported tracking"
+                    )
             end = time.monotonic() + 2.0  # warm-up
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.05)
