@@ -431,21 +431,21 @@ def bench_lockstep(quick: bool) -> dict:
     critical = trace_critical_path(env, 2.0 if quick else 30.0)
     critical_composed = trace_critical_path(env, 2.0 if quick else 30.0, extra=COMPOSED)
     best_floor = max(floor, key=lambda r: r["round_trips_per_s"])
-    per_node = [r["rtf"] for r in composed_ab if not r["composed"]]
     ceilings = [r["rtf_ceiling_at_100_hz"] for r in floor]
     ratio = {
-        "rtf_median": float(np.median(per_node)),
         "ceiling_median": float(np.median(ceilings)),
-        "ratio": float(np.median(per_node) / np.median(ceilings)),
         "target": LOCKSTEP_RATIO_TARGET,
-        "met": bool(np.median(per_node) / np.median(ceilings) >= LOCKSTEP_RATIO_TARGET),
-        "rounds": len(per_node),
+        "rounds": len(floor),
         "messages_per_step": critical["messages_per_step"],
         "messages_per_step_by_topic": critical["messages_per_step_by_topic"],
-        "note": "median RTF of the one-process-per-node lockstep runs at 100 Hz of composed_ab over "
-        "the median ceiling (ping-pong round trips/s / 100) of the ping-pongs run between them; "
-        "messages per step counted in the traced run (critical_path)",
+        "note": "median RTF at 100 Hz of each layout's composed_ab runs over the median ceiling "
+        "(ping-pong round trips/s / 100) of the ping-pongs run between them; messages per step "
+        "counted in the traced run (critical_path, one process per node)",
     }
+    for key, composed in (("per_node", False), ("composed", True)):
+        rtf = float(np.median([r["rtf"] for r in composed_ab if r["composed"] == composed]))
+        value = rtf / ratio["ceiling_median"]
+        ratio[key] = {"rtf_median": rtf, "ratio": value, "met": value >= LOCKSTEP_RATIO_TARGET}
     return {
         "ratio": ratio,
         "middleware_floors": floor,
@@ -781,6 +781,9 @@ def bench_realtime(quick: bool) -> dict:
     target = bench_realtime_target(100.0, duration, env)
     paced.append(middleware_floor(env, 100 if quick else 2000, period=0.01))
     target["pingpong_round_trip_us"] = paced
+    if target["latency_ms"]["median"] is not None:
+        bare = float(np.mean([x["round_trip_us"]["median"] for x in paced])) / 1e3
+        target["latency_median_over_pingpong_median"] = target["latency_ms"]["median"] / bare
     target["pingpong_note"] = (
         "benchmarks/pingpong.py --period 0.01 before and after: the bare middleware's round trip "
         "at 100 Hz with both processes idle between pings, as the graph's are"
@@ -875,11 +878,14 @@ def markdown(results: dict) -> str:
             )
     if "lockstep" in results and "ratio" in results["lockstep"]:
         r = results["lockstep"]["ratio"]
-        lines.append(
-            f"| **lockstep 100 Hz, one process per node, vs the same run's ping-pong ceiling** "
-            f"({r['rounds']} rounds) | RTF {r['rtf_median']:.1f}× / ceiling {r['ceiling_median']:.1f}× "
-            f"= **{r['ratio']:.2f}** ({'met' if r['met'] else 'not met'}) | ≥ {r['target']:g} |"
-        )
+        for key, label in (("per_node", "one process per node"), ("composed", "composed")):
+            row = r[key]
+            lines.append(
+                f"| **lockstep 100 Hz, {label}, vs the same run's ping-pong ceiling** "
+                f"({r['rounds']} rounds) | RTF {row['rtf_median']:.1f}× / ceiling "
+                f"{r['ceiling_median']:.1f}× = **{row['ratio']:.2f}** "
+                f"({'met' if row['met'] else 'not met'}) | ≥ {r['target']:g} |"
+            )
         if r.get("messages_per_step") is not None:
             topics = ", ".join(f"{t} {n:.2f}" for t, n in r["messages_per_step_by_topic"].items())
             lines.append(
@@ -902,9 +908,12 @@ def markdown(results: dict) -> str:
             f"| same: missed / late / unanswered steps in {r['duration_s']:.0f} s | "
             f"{r['missed_steps']} / {r['late_steps']} / {r['unanswered_steps']} | 0 missed |"
         )
+        over = r.get("latency_median_over_pingpong_median")
         lines.append(
             f"| same run: bare ping-pong round trip at 100 Hz, median / p99 (before, after) | "
-            f"{'; '.join(pp)} ms | |"
+            f"{'; '.join(pp)} ms"
+            + (f" (graph median = {over:.2f}× the ping-pong's)" if over else "")
+            + " | |"
         )
     if "lockstep" in results:
         for row in results["lockstep"]["runs"]:
