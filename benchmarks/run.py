@@ -442,8 +442,8 @@ def bench_lockstep(quick: bool) -> dict:
         "(ping-pong round trips/s / 100) of the ping-pongs run between them; messages per step "
         "counted in the traced run (critical_path, one process per node)",
     }
-    for key, composed in (("per_node", False), ("composed", True)):
-        rtf = float(np.median([r["rtf"] for r in composed_ab if r["composed"] == composed]))
+    for key, one_process in (("per_node", False), ("composed", True)):
+        rtf = float(np.median([r["rtf"] for r in composed_ab if r["composed"] == one_process]))
         value = rtf / ratio["ceiling_median"]
         ratio[key] = {"rtf_median": rtf, "ratio": value, "met": value >= LOCKSTEP_RATIO_TARGET}
     return {

@@ -99,7 +99,7 @@ class PlantNode(Node):
         fixed = Odometry()
         fixed.header.frame_id, fixed.child_frame_id = WORLD_FRAME_NED, BODY_FRAME_FRD
         self._odometry_cdr = CdrTemplate(fixed, ODOMETRY_FIELDS)
-        self._stamp_ns = 0  # header.stamp of the last odometry, ns
+        self._stamp = (0, 0)  # header.stamp (sec, nanosec) of the last odometry
         self._odometry_bytes = b""  # the last odometry as sent (re-sent by _resend)
         self._truth_log = None
         if self.get_parameter("truth_log").value:
@@ -187,7 +187,8 @@ class PlantNode(Node):
             latency_ns = time.perf_counter_ns() - self._published_at_ns
             self._published_at_ns = None
             if self._latency_log is not None:
-                self._latency_log.write(f"{self._stamp_ns * 1e-9:.9f},{latency_ns * 1e-9:.9f}\n")
+                sec, nanosec = self._stamp
+                self._latency_log.write(f"{sec + nanosec * 1e-9:.9f},{latency_ns * 1e-9:.9f}\n")
         value = message.data
         if not math.isfinite(value):
             self._ignore_command("non-finite plane command")
@@ -249,7 +250,7 @@ class PlantNode(Node):
         else:  # the time the state is valid at: step k at start + k·period (locked to the wall clock)
             stamp_ns = self._start_stamp_ns + self.plant.step_index * self._period_ns
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-        self._stamp_ns = stamp_ns
+        self._stamp = (sec, nanosec)
         self._odometry_bytes = self._odometry_cdr.pack(
             sec,
             nanosec,
