@@ -16,13 +16,17 @@ message count and rate per simulated second.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import re
 import shutil
 import subprocess
+import sys
 import threading
 from pathlib import Path
+
+from benchenv import VENV_BIN, _domain, ros_env
 
 from auv_bringup.procfs import child_processes
 
@@ -161,11 +165,6 @@ def bench_foxglove(auv: str, env: dict, quick: bool) -> dict:
 
 def main() -> int:
     """``python benchmarks/foxglove_cost.py [--quick]``: print the result (``make bench`` stores it)."""
-    import argparse
-    import sys
-
-    from run import VENV_BIN, _domain, ros_env
-
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one 2 s run per set-up")
     args = parser.parse_args()

@@ -15,8 +15,12 @@
 
 from __future__ import annotations
 
+import argparse
 import time
+from pathlib import Path
 
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
 import osqp
 from scipy import sparse
@@ -280,10 +284,7 @@ def markdown_rows(results: dict) -> list[str]:
 
 def figure(repo, path, duration: float = 60.0) -> None:
     """docs figure: the 2 m / 8 s heave, the vehicle under LQ, SMC and MPC, the plane against its limits."""
-    import matplotlib
-
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     model = load_vehicle(repo / "config" / "vehicle.yaml")
     settings = load_settings(repo / "config" / "autopilot.yaml")
@@ -331,9 +332,6 @@ def figure(repo, path, duration: float = 60.0) -> None:
 
 
 if __name__ == "__main__":
-    import argparse
-    from pathlib import Path
-
     parser = argparse.ArgumentParser(description="the docs figure of mode mpc (docs/design.md)")
     parser.add_argument("--figure", default="docs/mpc_2m_8s.png")
     args = parser.parse_args()

@@ -52,17 +52,31 @@ import subprocess
 import sys
 import tempfile
 import time
+import timeit
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from benchenv import VENV_BIN, _domain, ros_env
+from critical_path import analyze, read_traces
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from foxglove_cost import bench_foxglove as cost
 from mc_bench import bench_mc, bench_scaling
 from mc_bench import markdown_rows as mc_markdown_rows
 from mpc_bench import bench_mpc, markdown_rows
 from mpc_sea import bench_mpc_sea
 from mpc_sea import markdown_rows as mpc_sea_rows
+from nav_msgs.msg import Odometry
+from profile_graph import find_py_spy, profile_lockstep
+from rclpy.executors import SingleThreadedExecutor
+from std_msgs.msg import Float64
+
+from auv_bringup.procfs import child_processes
+from auv_ros.contract import AUTOPILOT_NODE, DIAGNOSTICS_TOPIC, PLANT_NODE
+from auv_ros.qos import DIAGNOSTICS_QOS, LOOP_QOS
 
 REPO = Path(__file__).resolve().parents[1]
-VENV_BIN = Path(sys.executable).parent
 SECTIONS = ("mc", "scaling", "lockstep", "realtime", "foxglove", "mpc", "mpc_sea")
 LOCKSTEP_RATIO_TARGET = 0.6
 """Issue 21: lockstep RTF at 100 Hz (one process per node) ≥ 0.6 × the same run's ping-pong ceiling."""
@@ -85,8 +99,6 @@ def machine() -> dict:
     versions = {}
     for name in ("numpy", "scipy", "control", "rclpy"):
         try:
-            from importlib.metadata import version
-
             versions[name] = version(name)
         except Exception:  # noqa: BLE001 - a missing package is reported as such
             versions[name] = "not installed"
@@ -109,7 +121,6 @@ def yardstick() -> dict:
     size of a Monte-Carlo step's operations (best of 5 timeit repeats, µs). Machines of this
     project's sessions differed by 2-3x on both (Intel Xeon against AMD EPYC).
     """
-    import timeit
 
     def best_us(statement: str, setup: str, number: int) -> float:
         return min(timeit.repeat(statement, setup, repeat=5, number=number)) / number * 1e6
@@ -123,24 +134,6 @@ def yardstick() -> dict:
 
 
 # -- ROS graph ---------------------------------------------------------------------------
-def ros_env(domain: int) -> dict:
-    env = dict(os.environ)
-    env.update(
-        {
-            "ROS_DOMAIN_ID": str(domain),
-            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-            "AMENT_PREFIX_PATH": str(VENV_BIN.parent),
-            "PYTHONUNBUFFERED": "1",
-            "PATH": f"{VENV_BIN}:{env.get('PATH', '')}",
-        }
-    )
-    return env
-
-
-def _domain() -> int:
-    return 101 + os.getpid() % 100  # (ROS_DOMAIN_ID ≤ 232 on Linux)
-
-
 def _stop_group(proc: subprocess.Popen, grace: float) -> None:
     """SIGINT to the process group of ``proc``; SIGKILL if it is not gone after ``grace`` s."""
     if proc.poll() is None:
@@ -246,8 +239,6 @@ def trace_critical_path(
     env: dict, duration: float, rate: float = 100.0, extra: tuple[str, ...] = ()
 ) -> dict:
     """A lockstep run with the nodes' trace points on (``AUV_TRACE_FILE``), analysed by :mod:`critical_path`."""
-    from critical_path import analyze, read_traces
-
     with tempfile.TemporaryDirectory() as tmp:
         prefix = str(Path(tmp) / "trace")
         launch_lockstep(rate, duration, dict(env, AUV_TRACE_FILE=prefix), extra)
@@ -282,7 +273,6 @@ def bench_lockstep(quick: bool) -> dict:
         for extra in ((), COMPOSED, COMPOSED + PINNED):
             row = _lockstep_row(100.0, long, *launch_lockstep(100.0, long, env, extra))
             composed_ab.append({"composed": bool(extra), "pinned": PINNED[0] in extra, **row})
-    from profile_graph import find_py_spy, profile_lockstep
 
     py_spy = find_py_spy(VENV_BIN)
     if py_spy is None:
@@ -352,7 +342,6 @@ def _proc_stats(pid: int) -> tuple[float, int]:
 def _node_pids(launcher_pid: int) -> dict[str, int]:
     """Children of the launcher, by executable name (a node is ``python <prefix>/lib/<pkg>/<exe>``;
     the one process of ``--composed`` is ``python <prefix>/bin/auv compose ...``)."""
-    from auv_bringup.procfs import child_processes
 
     pids = {}
     for pid, argv in child_processes(launcher_pid).items():
@@ -405,12 +394,6 @@ def bench_realtime_rate(
     """The graph in real time (``extra``: more ``auv launch`` arguments); this process measures
     odometry → command latency."""
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-    import rclpy
-    from nav_msgs.msg import Odometry
-    from rclpy.executors import SingleThreadedExecutor
-    from std_msgs.msg import Float64
-
-    from auv_ros.qos import LOOP_QOS
 
     latency_dir = tempfile.TemporaryDirectory()
     latency_log = Path(latency_dir.name) / "latency.csv"
@@ -538,12 +521,6 @@ def bench_realtime_target(rate: float, duration: float, env: dict) -> dict:
     the gaps in the plant's log (a step whose command came after the next step went out).
     """
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-    from rclpy.executors import SingleThreadedExecutor
-
-    from auv_ros.contract import AUTOPILOT_NODE, DIAGNOSTICS_TOPIC, PLANT_NODE
-    from auv_ros.qos import DIAGNOSTICS_QOS
 
     with tempfile.TemporaryDirectory() as tmp:
         latency_log = Path(tmp) / "latency.csv"
@@ -668,8 +645,6 @@ def bench_realtime(quick: bool) -> dict:
 
 # -- report ------------------------------------------------------------------------------
 def bench_foxglove(quick: bool) -> dict:
-    from foxglove_cost import bench_foxglove as cost
-
     return cost(str(VENV_BIN / "auv"), ros_env(_domain()), quick)
 
 

@@ -266,7 +266,7 @@ def _last_published(lines: list[str]) -> int:
 
 def tools_ros_env() -> dict[str, str]:
     """conftest's ``make_ros_env``: a locked domain of its own, released after the test."""
-    from conftest import make_ros_env  # here: this file also runs as the stand-ins' script
+    from conftest import make_ros_env  # noqa: PLC0415 (this file also runs as a script)
 
     return make_ros_env()
 

@@ -14,6 +14,11 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "benchmarks"))  # the benchmark scripts, importable as modules
+
+from critical_path import SEGMENTS, analyze  # noqa: E402
+from profile_graph import summarize  # noqa: E402
+from run import middleware_floor, trace_critical_path  # noqa: E402
 
 
 def test_bench_harness_runs_with_tiny_sizes(tmp_path, ros_env):
@@ -54,8 +59,6 @@ def test_bench_harness_runs_with_tiny_sizes(tmp_path, ros_env):
 
 def test_profile_summary_attributes_samples_to_nodes_and_categories():
     """Synthetic py-spy collapsed stacks with known counts → known per-node shares."""
-    sys.path.insert(0, str(REPO / "benchmarks"))
-    from profile_graph import summarize
 
     node = 'process 7:"/v/bin/python /v/lib/auv_controllers/depth_autopilot --ros-args"'
     plant = 'process 8:"/v/bin/python /v/lib/auv_dynamics/plant --ros-args"'
@@ -91,8 +94,6 @@ def test_profile_summary_attributes_samples_to_nodes_and_categories():
 
 def test_middleware_floor_pingpong_runs_and_reports_round_trips(ros_env):
     """benchmarks/pingpong.py in two processes (300 round trips): a finite rate and the RTF ceiling from it."""
-    sys.path.insert(0, str(REPO / "benchmarks"))
-    from run import middleware_floor
 
     floor = middleware_floor(ros_env, 300)
     assert floor["round_trips"] == 300 and floor["wall_s"] > 0
@@ -103,8 +104,6 @@ def test_middleware_floor_pingpong_runs_and_reports_round_trips(ros_env):
 
 def test_paced_pingpong_times_each_round_trip(ros_env):
     """``pingpong.py --period``: one ping per period after the warm-up, each answered and timed."""
-    sys.path.insert(0, str(REPO / "benchmarks"))
-    from run import middleware_floor
 
     paced = middleware_floor(ros_env, 40, period=0.01)
     assert paced["period_s"] == 0.01
@@ -116,8 +115,6 @@ def test_paced_pingpong_times_each_round_trip(ros_env):
 
 def test_critical_path_analysis_recovers_known_segment_durations():
     """Synthetic trace points of 50 steps with known gaps (µs) → those medians, step = their sum."""
-    sys.path.insert(0, str(REPO / "benchmarks"))
-    from critical_path import analyze
 
     gaps = [
         ("plant.command_in", 0),
@@ -164,9 +161,6 @@ def test_traced_lockstep_graph_reports_every_segment(ros_env, extra, files):
     """A 5 s traced lockstep run: every segment seen on most steps, positive, and the path ≈ the step;
     one trace file per node process (or the one composed process); with nobody subscribed to
     ~/state_estimate and /cage/accel, the four loop messages per step and nothing else."""
-    sys.path.insert(0, str(REPO / "benchmarks"))
-    from critical_path import SEGMENTS
-    from run import trace_critical_path
 
     result = trace_critical_path(ros_env, 5.0, extra=extra)
     assert result["trace_files"] == files

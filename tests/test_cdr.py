@@ -14,7 +14,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Float64
 
-from auv_ros.cdr import create_decoded_subscription, decoder, type_name
+from auv_ros.cdr import CdrTemplate, create_decoded_subscription, decoder, type_name
 from auv_ros.qos import LOOP_QOS
 
 
@@ -118,8 +118,6 @@ def test_undecodable_bytes_after_shutdown_are_dropped_silently(ros_env):
 
 
 def test_template_bytes_equal_the_message_set_field_by_field():
-    from auv_ros.cdr import CdrTemplate
-
     fields = {
         "header.stamp.sec": "i",
         "header.stamp.nanosec": "I",
@@ -149,8 +147,6 @@ def test_template_bytes_equal_the_message_set_field_by_field():
 
 
 def test_template_refuses_a_field_that_is_not_one_number():
-    from auv_ros.cdr import CdrTemplate
-
     with pytest.raises(ValueError, match="header.frame_id"):
         CdrTemplate(Odometry(), {"header.frame_id": "d"})
     with pytest.raises(ValueError, match="struct code 'f'"):

@@ -7,8 +7,10 @@ import json
 
 import numpy as np
 import pytest
+import scipy.signal
 from conftest import CONFIG_DIR
 from distributed import Client
+from threadpoolctl import threadpool_info
 
 from auv_cage_target.motions import SineMotion
 from auv_controllers.design import required_plane, required_planes
@@ -179,7 +181,6 @@ def test_every_batch_runs_blas_single_threaded_and_the_caller_gets_its_pools_bac
     model, settings, monkeypatch, tmp_path
 ):
     """The processes are the parallelism: BLAS pools of one thread in each batch, restored after."""
-    from threadpoolctl import threadpool_info
 
     def blas_threads() -> list[int]:
         return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
@@ -308,10 +309,6 @@ def test_nominal_ratio_matches_a_recomputation(model, settings):
 )  # scipy's ss→tf on this model
 def test_required_plane_matches_a_second_method(model):
     """1/|G_zδ(jω)| by python-control against scipy.signal.freqresp of the same model."""
-    import scipy.signal
-
-    from auv_controllers.design import required_plane
-
     c = np.zeros((1, 4))
     c[0, 3] = 1.0
     for period in (5.0, 8.0, 12.0):

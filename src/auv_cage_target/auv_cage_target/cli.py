@@ -190,10 +190,10 @@ def sea_state_table(params: Mapping[str, Any], duration: float = TABLE_DURATION)
 
 def plot_series(t: np.ndarray, depth: np.ndarray, params: Mapping[str, Any], path: Path) -> Path:
     """PNG of the depth series and its spectrum (Welch), with ``|H|²S`` for a sea state."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (matplotlib only where a figure is drawn: 1 s of import)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415
 
     fig, (ax_t, ax_s) = plt.subplots(2, 1, figsize=(9.0, 7.0))
     ax_t.plot(t, depth, lw=0.8)
