@@ -32,6 +32,8 @@ from auv_dynamics.plant import PlantSettings
 from auv_dynamics.plant_node import PlantNode
 from auv_sim.simulation import Scenario, simulate
 
+GRAPH_GROUP = "graph_sim"
+"""Its recordings run in lockstep sim time, beside the real-time group (tests/conftest.py)."""
 AUV = str(VENV_BIN / "auv")
 OK_LINES = [f"[{node}]: diagnostic OK" for node in ("auv_plant", "depth_autopilot", "cage_target")]
 

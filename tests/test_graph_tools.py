@@ -18,6 +18,8 @@ from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
 from auv_sim.simulation import Scenario, simulate
 
+GRAPH_GROUP = "graph_sim"
+"""Its recordings run in lockstep sim time, beside the real-time group (tests/conftest.py)."""
 AUV = str(VENV_BIN / "auv")
 GRAPH_TOPICS = {
     "/auv/odometry": "nav_msgs/msg/Odometry",
