@@ -73,7 +73,7 @@ def _stats(values_s: list[float]) -> dict:
 
 
 def table(repo, duration: float) -> dict:
-    model = load_vehicle(repo / "config" / "vehicle.yaml")
+    model = load_vehicle(repo / "src" / "auv_bringup" / "config" / "vehicle.yaml")
     rows = []
     solve: dict = {}
     for amplitude, period in CASES:
@@ -87,7 +87,7 @@ def table(repo, duration: float) -> dict:
             "exact_plane_rad": round(bound.exact_plane, 3),
         }
         for design in ("autopilot.yaml", "autopilot_paper.yaml"):
-            settings = load_settings(repo / "config" / design)
+            settings = load_settings(repo / "src" / "auv_bringup" / "config" / design)
             for mode in ("mpc", "lq_servo", "smc"):
                 plant = Plant(model, PlantSettings(initial_state=(0.0, 0.0, 0.0, 10.0)))
                 autopilot = DepthAutopilot(model, settings.with_changes(mode=mode))
@@ -194,7 +194,7 @@ class SparseForm:
 
 def forms(repo, duration: float) -> dict:
     """Condensed against sparse on the 2 m / 8 s heave, linear plant, exact preview, full state."""
-    model = load_vehicle(repo / "config" / "vehicle.yaml")
+    model = load_vehicle(repo / "src" / "auv_bringup" / "config" / "vehicle.yaml")
     settings = MpcSettings(time_limit=0.0)
     step = 0.01
     out = {}
@@ -286,8 +286,8 @@ def figure(repo, path, duration: float = 60.0) -> None:
     """docs figure: the 2 m / 8 s heave, the vehicle under LQ, SMC and MPC, the plane against its limits."""
     matplotlib.use("Agg")
 
-    model = load_vehicle(repo / "config" / "vehicle.yaml")
-    settings = load_settings(repo / "config" / "autopilot.yaml")
+    model = load_vehicle(repo / "src" / "auv_bringup" / "config" / "vehicle.yaml")
+    settings = load_settings(repo / "src" / "auv_bringup" / "config" / "autopilot.yaml")
     fig, (ax_depth, ax_error, ax_plane) = plt.subplots(3, 1, sharex=True, figsize=(9, 8))
     for mode, style in (
         ("lq_servo", "C0--"),

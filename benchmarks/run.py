@@ -859,14 +859,15 @@ def main(argv: list[str] | None = None) -> int:
         "mpc": lambda quick: bench_mpc(REPO, quick),
         "mpc_sea": bench_mpc_sea,
     }
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
     for name in sections:
         start = time.perf_counter()
         print(f"benchmark {name} ...", file=sys.stderr, flush=True)
         results[name] = runners[name](args.quick)
         results[name]["bench_wall_s"] = time.perf_counter() - start
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
+        # written after every section: a later section's failure keeps the figures so far
+        out.write_text(json.dumps(results, indent=2) + "\n")
     print(markdown(results))
     print(f"wrote {out}", file=sys.stderr)
     return 0
