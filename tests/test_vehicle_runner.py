@@ -312,10 +312,19 @@ def maps_library(pid: int, name: str) -> bool:
         return False
 
 
-@pytest.mark.parametrize("library", ["_multiarray_umath", "_flapack"])
-def test_ctrl_c_while_a_node_starts_is_a_stop_not_a_traceback(ros_env, library):
-    """SIGINT while the node module still imports: the moment numpy's core, then scipy's LAPACK,
-    is mapped (the node then still imports scipy, control and matplotlib for seconds)."""
+@pytest.mark.parametrize(
+    "library, signum",
+    [
+        ("_multiarray_umath", signal.SIGINT),
+        ("_flapack", signal.SIGINT),
+        ("_flapack", signal.SIGTERM),
+    ],
+)
+def test_ctrl_c_while_a_node_starts_is_a_stop_not_a_traceback(ros_env, library, signum):
+    """SIGINT / SIGTERM while the node module still imports: the moment numpy's core, then
+    scipy's LAPACK, is mapped (the node then still imports scipy, control and matplotlib for
+    seconds). A KeyboardInterrupt raised inside numpy's C initialisation can come out as an
+    ImportError, so the entry raises nothing there (:mod:`auv_ros.entry`)."""
     executable = VENV_BIN.parent / "lib" / "auv_controllers" / "depth_autopilot"
     proc = subprocess.Popen(
         [str(executable)],
@@ -327,7 +336,7 @@ def test_ctrl_c_while_a_node_starts_is_a_stop_not_a_traceback(ros_env, library):
     )
     try:
         wait_until(lambda: maps_library(proc.pid, library), f"{library} mapped", poll=0.002)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         out, err = proc.communicate(timeout=20)
     finally:
         if proc.poll() is None:

@@ -8,12 +8,29 @@ executables therefore point here (``plant = auv_ros.entry:plant``, ``depth_autop
 auv_ros.entry:depth_autopilot``, ``cage = auv_ros.entry:cage`` in each package's
 ``setup.py``): each calls :func:`run_node_module` with its node module; none imports
 anything heavy.
+
+The import runs under a handler that ends the process at once (exit 0, one line on
+stderr): a ``KeyboardInterrupt`` raised inside an extension module's initialisation can
+come out as an unrelated ``ImportError`` (numpy's ``PyCapsule_Import could not import
+module "datetime"``), so no exception is raised there at all. Nothing is open yet: no ROS
+context, no file, no thread of ours.
 """
 
 from __future__ import annotations
 
 import importlib
+import os
+import signal
 import sys
+from types import FrameType
+
+IMPORT_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+"""Signals that end a node while its module imports (Ctrl-C, ``kill``, the launcher's stop)."""
+
+
+def _stopped_while_starting(module: str) -> None:
+    print(f"{module}: stopped while starting", file=sys.stderr, flush=True)
+    sys.stdout.flush()
 
 
 def run_node_module(module: str, args: list[str] | None = None) -> int:
@@ -21,10 +38,23 @@ def run_node_module(module: str, args: list[str] | None = None) -> int:
 
     (Once spinning, ``main`` handles Ctrl-C itself: :func:`auv_ros.ros_shell.spin_nodes`.)
     """
+
+    def stop_now(_signum: int, _frame: FrameType | None) -> None:
+        _stopped_while_starting(module)
+        os._exit(0)
+
+    saved = {signum: signal.getsignal(signum) for signum in IMPORT_STOP_SIGNALS}
+    for signum in IMPORT_STOP_SIGNALS:
+        signal.signal(signum, stop_now)
     try:
-        return importlib.import_module(module).main(args)
-    except KeyboardInterrupt:
-        print(f"{module}: stopped while starting", file=sys.stderr)
+        node_main = importlib.import_module(module).main
+    finally:
+        for signum, handler in saved.items():
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
+    try:
+        return node_main(args)
+    except KeyboardInterrupt:  # before main's own handlers are in place
+        _stopped_while_starting(module)
         return 0
 
 
