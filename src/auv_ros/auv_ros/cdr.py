@@ -1,15 +1,13 @@
 """Serialized messages both ways: subscriptions decoded by ``rosbags``, templates to publish.
 
 rclpy converts every received message from C to Python by calling the generated
-constructors of the message and of each nested field: for a ``nav_msgs/Odometry`` that is
-~50 µs per message (``rclpy.serialization.deserialize_message``; ~38 µs measured inside a
-take), the largest single cost of the autopilot's callback.  ``rosbags`` (already the
-project's rosbag2 library) decodes the same CDR bytes into plain dataclasses in ~9 µs, with
+constructors of the message and of each nested field; for a ``nav_msgs/Odometry`` that is
+the largest single cost of the autopilot's callback.  ``rosbags`` (already the project's
+rosbag2 library) decodes the same CDR bytes into plain dataclasses several times faster, with
 the same field names (``header.stamp.sec``, ``pose.pose.position.z``, ``child_frame_id``,
 the covariances as float64 arrays), so a callback written for the rclpy message reads the
 decoded one unchanged.  Nothing changes on the wire: the subscription is the same topic,
-type and QoS, only taken ``raw=True``.  Measured on this machine (benchmarks/README.md
-"Benchmarks"): Odometry 51.8 → 9.2 µs, Float64 2.7 → 0.8 µs per message.
+type and QoS, only taken ``raw=True``.  The costs are in docs/interfaces.md ("Time").
 
 The other way, rclpy converts every published message from Python to C field by field.
 :class:`CdrTemplate` serializes a node's message once (rclpy's own serialization) and then

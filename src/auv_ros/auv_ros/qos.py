@@ -4,8 +4,8 @@ All our publishers are RELIABLE, KEEP_LAST, VOLATILE, so both reliable and
 best-effort readers connect (a best-effort writer would never reach a reliable
 reader).  Publishers keep the last 1000 samples (:data:`PUBLISH_QOS`): a reliable
 reader that stalls (a bag recorder flushing to disk while the lockstep graph runs at
-~1000 steps/s) still gets every message; a writer with depth 10 lost 0.9–1.3 s of a
-recording that way.  The autopilot's own subscriptions keep 10 (:data:`LOOP_QOS`):
+~1000 steps/s) still gets every message, where a depth of 10 would drop part of the
+recording.  The autopilot's own subscriptions keep 10 (:data:`LOOP_QOS`):
 it never works through a backlog of stale states.
 """
 

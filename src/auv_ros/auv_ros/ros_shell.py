@@ -126,9 +126,9 @@ def flush_publishers(nodes: Sequence[Node], timeout: float = FLUSH_TIMEOUT) -> b
     """Wait until every reliable reader has acknowledged every message of ``nodes``' publishers.
 
     A reader that fell behind (a bag recorder of a fast lockstep run) gets the samples it
-    missed re-sent by the writer, but only while the writer exists: without this, the end
-    of a composed lockstep run (1400 steps/s) lost up to 320 of 500 messages per topic of
-    a recording. Returns False if ``timeout`` (s, over all publishers) ran out first.
+    missed re-sent by the writer, but only while the writer exists, so a node that finishes
+    waits here before it is destroyed. Returns False if ``timeout`` (s, over all
+    publishers) ran out first.
     """
     deadline = time.monotonic() + timeout
     for node in nodes:
@@ -194,9 +194,8 @@ def spin_nodes(
     """
     executor_kind = os.environ.get("AUV_EXECUTOR", executor_kind)
     # Our own SIGINT/SIGTERM handlers, not rclpy's: rclpy's shut the context down at once,
-    # under a running callback, whose next publish then raised "publisher's context is
-    # invalid" out of the executor (a FATAL log and exit 1 in 2 of 8 SIGINTs of a 1 kHz
-    # plant). Ours only ask the loop below to stop between two spins (within 0.1 s).
+    # under a running callback, whose next publish then raises "publisher's context is
+    # invalid" out of the executor. Ours only ask the loop below to stop between two spins.
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     stop_requests: list[int] = []
     handlers = {
@@ -227,7 +226,7 @@ def spin_nodes(
             gc.collect()
             gc.freeze()
         # Bounded spins in a loop, not spin(): rclpy 7.1's EventsExecutor.spin() does not
-        # return on SIGINT/SIGTERM (measured, see docs/interfaces.md, "Time"). Each call handles every
+        # return on SIGINT/SIGTERM (docs/interfaces.md, "Time"). Each call handles every
         # event of up to 0.1 s inside the executor (C++ for the EventsExecutor), not one
         # event per Python iteration as spin_once() does; the future never completes.
         never = Future()
