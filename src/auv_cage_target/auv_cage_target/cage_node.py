@@ -201,7 +201,7 @@ class CageTargetNode(Node):
         With ``lookahead_steps`` 1 and the clock stepping evenly (the last two steps equal,
         h), the sample of t + h goes out now: a lockstep autopilot then already holds it
         when the plant's odometry of t + h arrives, and the cage is off the loop's critical
-        path (measured: ~0.2 ms of the ~0.9 ms step).  A resent (duplicate) or irregular
+        path.  A resent (duplicate) or irregular
         /clock is answered with its own stamp and nothing ahead.  ``message`` is decoded by
         rosbags (:mod:`auv_ros.cdr`).
         """

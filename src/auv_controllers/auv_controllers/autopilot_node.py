@@ -213,7 +213,7 @@ class DepthAutopilotNode(LifecycleNode):
             engaged=False,
         )
         reliability = self.get_parameter("odometry_reliability").value
-        # taken raw and decoded by rosbags: same topics, types and QoS, 5x cheaper than rclpy's conversion
+        # taken raw and decoded by rosbags (auv_ros.cdr): same topics, types and QoS, cheaper
         self._subscriptions_in = [
             create_decoded_subscription(
                 self,

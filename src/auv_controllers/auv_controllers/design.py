@@ -142,7 +142,7 @@ def required_plane(model: VehicleModel, amplitude: float, period: float) -> floa
 
 def required_planes(models: Sequence[VehicleModel], amplitude: float, period: float) -> np.ndarray:
     """:func:`required_plane` of every model at once (rad): |G_zδ(jω)| = |c·(jωI − A)⁻¹·B| by a
-    batched complex solve (a Monte-Carlo set of 20 000 truths in ~0.1 s instead of ~3 s)."""
+    batched complex solve (one call for a whole Monte-Carlo set, not a loop over the models)."""
     if not (amplitude >= 0 and period > 0):
         raise ValueError(f"need amplitude >= 0 m and period > 0 s, got {amplitude}, {period}")
     a = np.stack([np.asarray(m.A, float) for m in models])

@@ -3,9 +3,8 @@
 The feasible reference (:class:`~auv_controllers.reference.FeasibleReference`) is feasible
 for the *design* model.  A vehicle with less plane authority than the model (M_δ 20 %
 low, other coefficients off) cannot follow it: the command sits at the angle limit, and
-a loop whose actuator saturates can fall into a large limit cycle (measured: the SMC of
-the vehicle profile at 0.6–1.3 m RMS on a 1 m / 8 s cage in 20–49 of the 164 ±20 %
-corners that need more than 0.4 rad).  The governor measures the share of recent time
+a loop whose actuator saturates can fall into a large limit cycle (the SMC of the vehicle
+profile does, on the ±20 % corners that need more than the plane limit).  The governor measures the share of recent time
 the command was at the angle limit (exponential average, :data:`TIME_CONSTANT`) and
 
 * above :data:`HIGH` lowers the budget g (the reference model's plane limit is
@@ -17,10 +16,9 @@ so the reference becomes what the real vehicle can follow and the loop works in 
 linear range again.  Per run of a batch; pure numpy.
 
 Where it acts (``feedforward.authority_governor``): ``smc`` (the vehicle profile), ``always``
-or ``off``.  Measured on the 164 corners short of authority for a 1 m / 8 s cage and on 200
-uniform ±20 % truths in sea state 4: the SMC needs it (limit cycles 0.65 m → 0.063 m worst;
-SS4 worst 0.47 → 0.44 m, nominal unchanged), the LQ servo does not (0.157 → 0.136 m worst
-short of authority, but SS4 p95 0.134 → 0.195 m), so the profile uses ``smc``.
+or ``off``.  The SMC needs it (it removes the limit cycles); the LQ servo does not limit-cycle
+and in a sea state the governor would cost it, so the profile uses ``smc`` (figures and the
+choice of the constants below: docs/vehicle.md).
 """
 
 from __future__ import annotations
@@ -29,12 +27,11 @@ import numpy as np
 
 TIME_CONSTANT = 20.0
 """s, of the saturated-time average: long enough that the wave groups of a sea state (the
-plane at its limit for a few seconds) do not trigger it (4 s did: the SMC's nominal SS4 RMS
-went from 0.044 to 0.077 m), short enough for a cage the vehicle persistently cannot follow."""
+plane at its limit for a few seconds) do not trigger it, short enough for a cage the vehicle
+persistently cannot follow."""
 HIGH = 0.2
-"""Saturated share above which the budget shrinks (0.3 is too late for the SMC: 49 of the
-164 corners still limit-cycle; 0.05 also shrinks it where the loop copes, doubling the LQ
-servo's error there)."""
+"""Saturated share above which the budget shrinks (higher acts too late for the SMC; much lower
+also shrinks it where the loop copes)."""
 LOW = 0.05
 """Saturated share below which the budget recovers."""
 DOWN_RATE = 0.05
@@ -42,8 +39,7 @@ DOWN_RATE = 0.05
 UP_RATE = 0.01
 """Budget recovery rate, 1/s (0.5 → 1 in 50 s)."""
 MINIMUM = 0.6
-"""Lowest budget (0.3 let the reference fall far behind the cage: 0.23 m median RMS where
-the vehicle lacks authority, against 0.05–0.07 m with 0.6)."""
+"""Lowest budget (a much lower one lets the reference fall far behind the cage)."""
 
 
 class AuthorityGovernor:

@@ -20,8 +20,8 @@ wrong ω) zero for any truth the loop keeps stable.
 frozen while the plane is at a limit (conditional integration: no wind-up).  e_z is the
 *measured* depth against the (captured) cage, not x̂ against the feasible reference: under
 model error the Kalman filter's ẑ carries a bias at ω (it trusts the model), and the
-reference chain's own lag is part of the error to remove (measured on a 1 m / 8 s cage:
-0.0040 m left at ω with x̂, 0.0008 m with the measurement).
+reference chain's own lag is part of the error to remove (the residual either way:
+docs/vehicle.md).
 
 :class:`Engagement` fades the internal-model law in and out per run and drops it while
 the plane saturates; the period can be estimated online

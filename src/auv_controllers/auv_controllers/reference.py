@@ -123,7 +123,7 @@ class CageReferenceEstimator(HeldDepth):
 
 DISCRETIZATION_QUANTUM_NS = 10_000
 """Steps are rounded to 10 µs before discretizing, so real-time stamp jitter hits the cache
-(a scipy expm costs ~0.1–4 ms on these machines; the rounding error is ≤ 5 µs per step).
+(a scipy expm per step would cost milliseconds; the rounding error is ≤ 5 µs per step).
 Lockstep steps (multiples of 10 µs) are exact."""
 
 

@@ -32,7 +32,7 @@ def limit_plane(
     max_move = rate_limit * step
     if getattr(command, "ndim", 0) == 0 and getattr(previous, "ndim", 0) == 0:
         # one vehicle: Python floats (the same IEEE operations as the array path below, so a
-        # run of a batch equals the single run bit for bit; ~10x faster than 0-d numpy)
+        # run of a batch equals the single run bit for bit; much cheaper than 0-d numpy)
         command, previous = float(command), float(previous)
         if not math.isfinite(command):
             command = previous

@@ -73,7 +73,7 @@ class DivingParams:
 def _matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
     """``matrix @ vector`` over leading batch axes (matrix (..., n, n), vector (..., n))."""
     # einsum (no BLAS): the same summation order for one vehicle and for a batch, so run i of
-    # a batch equals the single run bit for bit; ~2x faster than matmul on (N, 4, 4) @ (N, 4, 1).
+    # a batch equals the single run bit for bit; cheaper than matmul on (N, 4, 4) @ (N, 4, 1).
     return einsum("...ij,...j->...i", matrix, vector)
 
 

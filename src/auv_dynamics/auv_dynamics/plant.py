@@ -127,8 +127,8 @@ class Plant:
             )
         else:
             chunk = NOISE_CHUNK
-        # Step-major buffer: a step's noise is the contiguous block [k] (a strided gather across
-        # runs cost ~20 µs per step at 500 runs); each generator fills one run's column
+        # Step-major buffer: a step's noise is the contiguous block [k] (no strided gather
+        # across runs per step); each generator fills one run's column
         # [:, i] through a contiguous scratch block, once per chunk.
         self._noise_buffer = np.empty(
             (chunk if self._has_noise else 0,) + self.batch_shape + (N_STATES,)

@@ -284,7 +284,7 @@ class PlantNode(Node):
             trace.mark("plant.odometry_sent")
         if self.lockstep:
             # odometry first: it is what the autopilot waits for; /clock (the cage and the
-            # time sources) follows ~0.1 ms later, off the loop's critical path
+            # time sources) follows, off the loop's critical path
             self._clock_bytes = self._clock_cdr.pack(sec, nanosec)
             send(self.clock_pub, self._clock_bytes)
         if self.plant.step_index % max(1, int(self.rate_hz)) == 0:
