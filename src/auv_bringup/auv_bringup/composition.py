@@ -51,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--cpu",
         type=int,
         metavar="N",
-        help="pin the process and all its threads to CPU N (lockstep: ~1.3x faster, benchmarks/README.md)",
+        help="pin the process and all its threads to CPU N (a faster lockstep loop: benchmarks/README.md)",
     )
     # REMAINDER from the first --node on (later --node flags included): parse_components splits it
     parser.add_argument(

@@ -266,8 +266,8 @@ def recorder_hold(specs) -> list[str]:
     The lockstep plant starts once the recorder subscribes to the command topic
     (``min_command_subscribers``); holding that subscription until the recorder has
     matched a publisher on every other topic the started nodes publish makes the bag
-    complete from step 0 (without it, a fast run ended before the recorder had found the
-    cage's topics: 0 of 1000 /cage/odometry messages in a 10 s run).
+    complete from step 0 (otherwise a fast run can end before the recorder has found the
+    cage's topics).
     """
     topics = [
         t for spec in specs for t in GRAPH_TOPICS.get(spec.name, ()) if t != PLANE_COMMAND_TOPIC
@@ -301,7 +301,7 @@ def clean_shared_memory(env: dict[str, str]) -> None:
 
 SHM_DIR = Path("/dev/shm")
 CLEAN_TOOL_PORT = 7000
-"""Shared-memory port ``fastdds shm clean`` opens (measured: it leaves fastrtps_port7000)."""
+"""Shared-memory port ``fastdds shm clean`` opens (it leaves fastrtps_port7000 behind)."""
 PORT_BASE, DOMAIN_GAIN = 7400, 250
 """RTPS port mapping (PB, DG): the ports of domain d are PB + DG·d … PB + DG·d + DG − 1."""
 
@@ -461,7 +461,7 @@ def failed_while_stopping(children: list[Child]) -> str | None:
 
     A node answers the stop signals with exit code 0 (SIGINT, SIGTERM) or dies by them
     (a negative code); a positive code is its own failure, e.g. a bad parameter found after
-    ``--duration`` ran out on a slow start (it used to leave the runner's exit code at 0).
+    ``--duration`` ran out on a slow start; the runner then exits non-zero.
     """
     for child in children:
         code = child.process.returncode

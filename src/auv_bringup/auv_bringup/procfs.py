@@ -73,8 +73,8 @@ def pin_to_cpu(cpu: int) -> None:
     """Run this process, its threads and every thread it starts later (rclpy, Fast DDS) on ``cpu`` only.
 
     One executor thread does all the work of a composed graph; on one core it never waits
-    for a wake-up on the other (measured: lockstep 2711–3069 steps/s pinned against
-    1818–2689 unpinned, interleaved).
+    for a wake-up on the other, so a lockstep run is faster (figures in
+    benchmarks/README.md).
 
     Raises
     ------

@@ -26,7 +26,7 @@ feedforward:
   accel_filter_tau: 0.05    # s, time constant of the cage-acceleration estimate (d/dt of heave rate)
   capture_time: 10.0        # s, on engagement the reference blends from the vehicle's depth to the cage (0: off)
   authority_governor: smc   # off | smc | always: shrink the reference's plane budget while the command sits at the limit (governor.py)
-estimator:                  # Kalman filter on the diving model (auv_controllers/estimator.py, README "Running on your vehicle")
+estimator:                  # Kalman filter on the diving model (auv_controllers/estimator.py, docs/vehicle.md)
   measured_states: [q, theta, z]      # w is not measured: the filter supplies it
   disturbances: [pitch_moment, heave_force]   # estimated and cancelled
   noise_std: [0.002, 0.002, 0.02, 0.02]   # sensor white noise std of q [rad/s], theta [rad], w [m/s], z [m]

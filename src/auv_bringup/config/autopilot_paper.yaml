@@ -16,7 +16,7 @@ feedforward:
   tracking_rho: 1000.0      # rho_m of the slow LQR keeping the feasible reference on the exact inverse
   accel_filter_tau: 0.05    # s, time constant of the cage-acceleration estimate (d/dt of heave rate)
   capture_time: 10.0        # s, on engagement the reference blends from the vehicle's depth to the cage (0: off)
-estimator:                  # Kalman filter on the diving model (auv_controllers/estimator.py, README "Running on your vehicle")
+estimator:                  # Kalman filter on the diving model (auv_controllers/estimator.py, docs/vehicle.md)
   # Off with all four states measured and no disturbance (the paper's laws on the raw measurement).
   measured_states: [q, theta, w, z]   # names from [q, theta, w, z]; z required (vehicle: [q, theta, z])
   disturbances: []                    # estimated and cancelled: pitch_moment, heave_force (vehicle: both)

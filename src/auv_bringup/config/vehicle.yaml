@@ -3,7 +3,7 @@
 #   w heave velocity (m/s, body FRD, down positive), z depth (m, NED, down positive).
 # MM * xdot = AA * x + BB * delta, delta = plane angle (rad).
 # Units: the rows are the pitch-moment, theta-kinematics, heave-force and depth-kinematics
-# equations in the paper's (normalised) force units; see README "Vehicle file".
+# equations in the paper's (normalised) force units; see docs/design.md ("The vehicle file").
 forward_speed: 5.0          # U0, m/s
 mass_matrix:
   - [721.9688, 0.0, 25.1773, 0.0]

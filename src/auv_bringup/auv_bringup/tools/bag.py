@@ -422,9 +422,9 @@ def drain(executor: Any, recorder: Recorder, stop: list[int]) -> int:
     A queue with messages makes ``spin_once`` return at once; the first wait of
     :data:`DRAIN_IDLE` s that brings none ends the drain (a live graph at 100 Hz leaves such
     gaps between its steps, so the recorder stops within milliseconds there). Also ends after
-    :data:`DRAIN_MAX` s or at a second signal. Without it, a recorder that had fallen behind
-    (a burst, a fast lockstep run) lost what its subscriptions held when it was stopped
-    (tests/test_tools_bag.py: a burst of 1900 acknowledged messages, then SIGINT).
+    :data:`DRAIN_MAX` s or at a second signal. Without it, a recorder that has fallen behind
+    (a burst, a fast lockstep run) loses what its subscriptions hold when it is stopped
+    (tests/test_tools_bag.py).
     """
     first = len(stop)
     start = time.monotonic()
@@ -530,10 +530,10 @@ PLAY_HISTORY_DEPTH = 1000
 
 ``--wait-for-subscribers`` sees the subscriber matched on the publisher's side; the
 subscriber may match the publisher a little later and drop what arrives before.  A
-reliable publisher resends those samples while it still holds them: with the recorded
-depth of 10 and odometry played at 4× (400 msg/s), 25 ms of discovery lag lost the first
-3 of 527 messages (a clean-clone test run on a loaded machine).  1000 covers 2.5 s of
-that; KEEP_LAST never blocks the player, and the depth does not enter QoS matching.
+reliable publisher resends those samples while it still holds them, where the recorded
+depth (often 10) lets the first ones go (docs/tools.md).  1000 covers 2.5 s of odometry
+played at 4× (400 msg/s); KEEP_LAST never blocks the player, and the depth does not enter
+QoS matching.
 """
 
 

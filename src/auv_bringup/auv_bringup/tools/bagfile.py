@@ -196,8 +196,7 @@ class CheckpointWriter(Writer):
         yaml.dump({"rosbag2_bagfile_information": info}, text)
         # everything slow (YAML dumps, the file write) before the storage commit: between the
         # commit and the rename, the only window in which a SIGKILL leaves metadata.yaml one
-        # checkpoint behind the file, there is nothing but the rename (before, the second
-        # dump and the write sat there: one CI run in ~15 saw metadata 571 against 621 in the file)
+        # checkpoint behind the file, there is nothing but the rename
         tmp = self.metapath.with_suffix(".yaml.tmp")
         tmp.write_text(text.getvalue(), "utf8")
         self.storage.checkpoint(self.version, embedded.getvalue().strip())  # type: ignore[attr-defined]

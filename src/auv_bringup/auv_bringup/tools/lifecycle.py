@@ -124,7 +124,7 @@ def lifecycle_node_names(node: Any, include_hidden: bool) -> list[str]:
     """Full names of the nodes that offer ``<name>/get_state`` (lifecycle_msgs GetState), sorted.
 
     Read from the services alone: the graph reports a node's services before the node
-    itself (measured: the node list lagged its services by over 1 s).
+    itself, sometimes by more than a second.
     """
     names = set()
     for service, types in node.get_service_names_and_types():
@@ -138,8 +138,8 @@ def lifecycle_node_names(node: Any, include_hidden: bool) -> list[str]:
 
 def _discover(node: Any, args: argparse.Namespace, wanted: str | None) -> list[str]:
     """The lifecycle nodes, once ``wanted`` is among them, or, with no name, :data:`SETTLE` s
-    after the first one appeared; at most ``--timeout`` s (discovery on a loaded machine took
-    up to 6 s: a participant whose first announcements were missed is heard 3 s later)."""
+    after the first one appeared; at most ``--timeout`` s (a participant whose first
+    announcements were missed is heard only at its next one, 3 s later)."""
     hidden = getattr(args, "include_hidden_nodes", False) or getattr(args, "all", False)
     deadline = time.monotonic() + args.timeout
     settled: float | None = None
@@ -159,7 +159,7 @@ def _call(node: Any, srv_type: Any, service: str, request: Any, resend: bool = T
     """Call ``service``; the response (LifecycleError as ros2 words it when it fails).
 
     A request sent just after discovery can lose its answer (the reply path not matched
-    yet; seen on a loaded machine): an idempotent one is sent again every :data:`RESEND` s.
+    yet): an idempotent one is sent again every :data:`RESEND` s.
     ``resend=False`` (a ChangeState, sent once) comes after a GetAvailableTransitions of the
     same node has been answered, by then the node's services are matched.
     """

@@ -14,7 +14,7 @@ is the plane command held over the step that ended there (Float64 has no stamp):
 - a lockstep bag (``/clock`` recorded, one command per odometry step): the command that
   answered the previous step, counted along the command topic. Receive order across two
   topics is not reliable there: a recorder that falls behind takes one topic's queue
-  ahead of the other's (seen in CI: 5 % off in the plane RMS of a 60 s run). The count is
+  ahead of the other's, which skews the plane statistics (docs/tools.md). The count is
   anchored at the receive order's most common pairing.
 
 A stamp seen again (the lockstep plant re-sends an unanswered step) counts once.

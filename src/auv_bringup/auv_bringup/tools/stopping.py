@@ -22,8 +22,8 @@ _stop: dict[str, Any] = {"depth": 0, "signal": None}
 
 def _on_stop_signal(signum: int, _frame: Any) -> None:
     # only noted here: an exception raised from a signal handler surfaces wherever the main
-    # thread happens to be, e.g. inside rclpy's C++ message conversion, which turned a
-    # KeyboardInterrupt into "RuntimeError: Unable to convert call argument" (1 Ctrl-C in 30)
+    # thread happens to be, e.g. inside rclpy's C++ message conversion, which turns a
+    # KeyboardInterrupt into "RuntimeError: Unable to convert call argument"
     if _stop["signal"] is None:
         _stop["signal"] = signum
 
@@ -85,7 +85,7 @@ def run_stoppable(verb: Callable[[Any], int], args: Any) -> int:
     catches the ``KeyboardInterrupt`` itself; one stopped earlier (while rclpy loads or
     discovery runs) just ends, as a ros2 tool does on Ctrl-C. The handlers stay installed
     afterwards: a signal that comes while the process exits (the verb done, its output
-    printed) does not turn the exit code into -2 / -15 (seen with ``topic info``).
+    printed) does not turn the exit code into -2 / -15.
     """
     with stop_on_signals(keep=True):
         try:

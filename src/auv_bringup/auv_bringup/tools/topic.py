@@ -34,9 +34,8 @@ HELP = "Inspect topics: list, info, hz, echo (like 'ros2 topic')."
 
 QUEUE_DEPTH = 100
 """The queue of ``echo`` (its ``--qos-depth`` default) and ``hz``: 1 s at 100 Hz before a
-message is lost. With 10, a tool starved for ~0.15 s on a loaded 2-core machine skipped 5
-consecutive /cage/odometry messages of a --count 3 echo; hz with sensor_data's 5 read
-86-93 Hz of a 100 Hz /auv/odometry in a CI run."""
+message is lost, so a tool held back by a slow terminal or a loaded machine misses none
+(ros2's 10, or sensor_data's 5, drop messages then: docs/tools.md)."""
 
 
 def _queue_depth(text: str) -> int:
