@@ -40,6 +40,26 @@ WARM_UP = 200
 """Round trips left out of the timing (discovery, first allocations)."""
 
 
+def stamp(message: Odometry, n: int) -> None:
+    """Stamp ping ``n`` 10 ms after ping n − 1 (wrapping at a second): each ping differs."""
+    message.header.stamp.nanosec = (n * 10_000_000) % 1_000_000_000
+
+
+def wait_for_pong(node, executor, publisher, on_pong, timeout: float) -> float:
+    """Subscribe ``on_pong`` to the replies and wait until both directions are matched.
+
+    Returns the deadline (monotonic s) of ``timeout`` from the start, for the caller's loop.
+    """
+    node.create_subscription(Float64, "bench_pong", on_pong, LOOP_QOS)
+    deadline = time.monotonic() + timeout
+    while publisher.get_subscription_count() < 1 or node.count_publishers("bench_pong") < 1:
+        executor.spin_once(timeout_sec=0.05)
+        if time.monotonic() > deadline:
+            raise RuntimeError("pingpong: the pong process never appeared")
+    time.sleep(0.2)
+    return deadline
+
+
 def paced(node, executor, publisher, message, args, total: int) -> int:
     """``ping --period``: one ping per period, each round trip timed; prints the JSON line."""
     round_trips_ns: list[int] = []
@@ -54,17 +74,11 @@ def paced(node, executor, publisher, message, args, total: int) -> int:
         if sent["n"] >= total:
             return
         sent["n"] += 1
-        message.header.stamp.nanosec = (sent["n"] * 10_000_000) % 1_000_000_000
+        stamp(message, sent["n"])
         sent["ns"] = time.perf_counter_ns()
         publisher.publish(message)
 
-    node.create_subscription(Float64, "bench_pong", on_pong, LOOP_QOS)
-    deadline = time.monotonic() + args.timeout
-    while publisher.get_subscription_count() < 1 or node.count_publishers("bench_pong") < 1:
-        executor.spin_once(timeout_sec=0.05)
-        if time.monotonic() > deadline:
-            raise RuntimeError("pingpong: the pong process never appeared")
-    time.sleep(0.2)
+    wait_for_pong(node, executor, publisher, on_pong, args.timeout)
     node.create_timer(args.period, on_timer)
     deadline = time.monotonic() + args.timeout + total * args.period
     while sent["n"] < total or sent["ns"]:
@@ -131,16 +145,10 @@ def main(argv: list[str] | None = None) -> int:
             if state["n"] == WARM_UP + args.round_trips:
                 state["end"] = time.perf_counter()
                 return
-            message.header.stamp.nanosec = (state["n"] * 10_000_000) % 1_000_000_000
+            stamp(message, state["n"])
             publisher.publish(message)
 
-        node.create_subscription(Float64, "bench_pong", on_pong, LOOP_QOS)
-        deadline = time.monotonic() + args.timeout
-        while publisher.get_subscription_count() < 1 or node.count_publishers("bench_pong") < 1:
-            executor.spin_once(timeout_sec=0.05)
-            if time.monotonic() > deadline:
-                raise RuntimeError("pingpong: the pong process never appeared")
-        time.sleep(0.2)
+        deadline = wait_for_pong(node, executor, publisher, on_pong, args.timeout)
         publisher.publish(message)
         while not state["end"]:
             executor.spin_once(timeout_sec=0.1)

@@ -44,6 +44,7 @@ Writes ``--out`` (results.json) and prints a markdown table.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -53,6 +54,7 @@ import sys
 import tempfile
 import time
 import timeit
+from collections.abc import Iterator
 from importlib.metadata import version
 from pathlib import Path
 
@@ -70,6 +72,7 @@ from mpc_sea import markdown_rows as mpc_sea_rows
 from nav_msgs.msg import Odometry
 from profile_graph import find_py_spy, profile_lockstep
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from auv_bringup.procfs import child_processes
@@ -143,6 +146,61 @@ def _stop_group(proc: subprocess.Popen, grace: float) -> None:
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, 9)
         proc.wait(5)
+
+
+def _launch_realtime(
+    rate: float, run_for: float, latency_log: Path, env: dict, extra: tuple[str, ...] = ()
+) -> subprocess.Popen:
+    """``auv launch`` in real time at ``rate`` Hz for ``run_for`` s, in its own process group.
+
+    The plant writes its odometry → command latency to ``latency_log`` (CSV: wall time s,
+    latency s); ``extra`` are more ``auv launch`` arguments.
+    """
+    command = [
+        str(VENV_BIN / "auv"),
+        "launch",
+        "--duration",
+        repr(run_for),
+        "-p",
+        f"auv_plant.rate_hz:={float(rate)!r}",
+        "-p",
+        f"auv_plant.latency_log:={latency_log}",
+        *extra,
+    ]
+    return subprocess.Popen(
+        command,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+
+
+@contextlib.contextmanager
+def _probe_node(name: str, env: dict) -> Iterator[tuple[Node, SingleThreadedExecutor]]:
+    """A node of this process on the graph's domain, in its own context, added to an executor."""
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node(name, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        yield node, executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def _latency_rows(latency_log: Path, window: tuple[float, float]) -> np.ndarray:
+    """The rows (wall time s, latency s) of the plant's latency log inside ``window`` (wall s)."""
+    rows = (
+        np.loadtxt(latency_log, delimiter=",", skiprows=1, ndmin=2)
+        if latency_log.exists()
+        else np.zeros((0, 2))
+    )
+    return rows[(rows[:, 0] >= window[0]) & (rows[:, 0] < window[1])] if rows.size else rows
 
 
 def _lockstep_row(rate: float, sim_s: float, wall: float, steps: int) -> dict:
@@ -393,31 +451,9 @@ def bench_realtime_rate(
 ) -> dict:
     """The graph in real time (``extra``: more ``auv launch`` arguments); this process measures
     odometry → command latency."""
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-
     latency_dir = tempfile.TemporaryDirectory()
     latency_log = Path(latency_dir.name) / "latency.csv"
-    command = [
-        str(VENV_BIN / "auv"),
-        "launch",
-        "--duration",
-        repr(duration + 6.0),
-        "-p",
-        f"auv_plant.rate_hz:={float(rate)!r}",
-        "-p",
-        f"auv_plant.latency_log:={latency_log}",
-        *extra,
-    ]
-    proc = subprocess.Popen(
-        command,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.STDOUT,
-        start_new_session=True,
-    )
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("bench_latency", context=context)
+    proc = _launch_realtime(rate, duration + 6.0, latency_log, env, extra)
     odometry_stamps: list[float] = []
     latencies: list[float] = []
     last = [None]
@@ -434,43 +470,36 @@ def bench_realtime_rate(
         if last[0] is not None:
             latencies.append(time.time() - last[0])
 
-    node.create_subscription(Odometry, "/auv/odometry", on_odometry, LOOP_QOS)
-    node.create_subscription(Float64, "/auv/plane_angle_cmd", on_command, LOOP_QOS)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
     try:
-        deadline = time.monotonic() + 30.0
-        while not odometry_stamps and time.monotonic() < deadline:  # wait for the graph
-            executor.spin_once(timeout_sec=0.05)
-        deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline:  # warm-up
-            executor.spin_once(timeout_sec=0.05)
-        odometry_stamps.clear()
-        latencies.clear()
-        arrival_lag.clear()
-        pids = _node_pids(proc.pid)
-        before = {name: _proc_stats(pid) for name, pid in pids.items()}
-        wall0 = time.monotonic()
-        window = (time.time(), time.time() + duration)
-        while time.monotonic() - wall0 < duration:
-            executor.spin_once(timeout_sec=0.05)
-        elapsed = time.monotonic() - wall0
-        after = {
-            name: _proc_stats(pid) for name, pid in pids.items() if Path(f"/proc/{pid}").exists()
-        }
+        with _probe_node("bench_latency", env) as (node, executor):
+            node.create_subscription(Odometry, "/auv/odometry", on_odometry, LOOP_QOS)
+            node.create_subscription(Float64, "/auv/plane_angle_cmd", on_command, LOOP_QOS)
+            deadline = time.monotonic() + 30.0
+            while not odometry_stamps and time.monotonic() < deadline:  # wait for the graph
+                executor.spin_once(timeout_sec=0.05)
+            deadline = time.monotonic() + 2.0
+            while time.monotonic() < deadline:  # warm-up
+                executor.spin_once(timeout_sec=0.05)
+            odometry_stamps.clear()
+            latencies.clear()
+            arrival_lag.clear()
+            pids = _node_pids(proc.pid)
+            before = {name: _proc_stats(pid) for name, pid in pids.items()}
+            wall0 = time.monotonic()
+            window = (time.time(), time.time() + duration)
+            while time.monotonic() - wall0 < duration:
+                executor.spin_once(timeout_sec=0.05)
+            elapsed = time.monotonic() - wall0
+            after = {
+                name: _proc_stats(pid)
+                for name, pid in pids.items()
+                if Path(f"/proc/{pid}").exists()
+            }
     finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
         _stop_group(proc, 15.0)
     # the plant's own measurement (steady clock, publish call → first command after it)
-    rows = (
-        np.loadtxt(latency_log, delimiter=",", skiprows=1, ndmin=2)
-        if latency_log.exists()
-        else np.zeros((0, 2))
-    )
+    rows = _latency_rows(latency_log, window)
     latency_dir.cleanup()
-    rows = rows[(rows[:, 0] >= window[0]) & (rows[:, 0] < window[1])] if rows.size else rows
     plant_lat = rows[:, 1] * 1e3 if rows.size else np.zeros(0)
     stamps = np.array(odometry_stamps)
     period = 1.0 / rate
@@ -520,30 +549,10 @@ def bench_realtime_target(rate: float, duration: float, env: dict) -> dict:
     ``skipped_steps`` (steps it never ran: missed) and ``late_steps``.  Unanswered steps are
     the gaps in the plant's log (a step whose command came after the next step went out).
     """
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-
     with tempfile.TemporaryDirectory() as tmp:
         latency_log = Path(tmp) / "latency.csv"
-        command = [
-            str(VENV_BIN / "auv"),
-            "launch",
-            "--duration",
-            repr(duration + 60.0),  # stopped below once the window is over
-            "-p",
-            f"auv_plant.rate_hz:={float(rate)!r}",
-            "-p",
-            f"auv_plant.latency_log:={latency_log}",
-        ]
-        proc = subprocess.Popen(
-            command,
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-        context = rclpy.Context()
-        rclpy.init(context=context)
-        node = rclpy.create_node("bench_latency_target", context=context)
+        # stopped below once the window is over
+        proc = _launch_realtime(rate, duration + 60.0, latency_log, env)
         plant_values: dict[str, str] = {}
         tracking = [False]
 
@@ -554,38 +563,29 @@ def bench_realtime_target(rate: float, duration: float, env: dict) -> dict:
                 if status.name == AUTOPILOT_NODE and status.level == DiagnosticStatus.OK:
                     tracking[0] = True  # OK: the loop runs (odometry and cage in)
 
-        node.create_subscription(
-            DiagnosticArray, DIAGNOSTICS_TOPIC, on_diagnostics, DIAGNOSTICS_QOS
-        )
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
         try:
-            deadline = time.monotonic() + 60.0
-            while not (tracking[0] and "late_steps" in plant_values):
-                executor.spin_once(timeout_sec=0.05)
-                if time.monotonic() > deadline:
-                    raise RuntimeError(
-                        "realtime target run: the autopilot never reported tracking"
-                    )
-            end = time.monotonic() + 2.0  # warm-up
-            while time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.05)
-            window = (time.time(), time.time() + duration)
-            before = dict(plant_values)
-            end = time.monotonic() + duration + 2.5  # + the next 1 Hz status after the window
-            while time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.05)
+            with _probe_node("bench_latency_target", env) as (node, executor):
+                node.create_subscription(
+                    DiagnosticArray, DIAGNOSTICS_TOPIC, on_diagnostics, DIAGNOSTICS_QOS
+                )
+                deadline = time.monotonic() + 60.0
+                while not (tracking[0] and "late_steps" in plant_values):
+                    executor.spin_once(timeout_sec=0.05)
+                    if time.monotonic() > deadline:
+                        raise RuntimeError(
+                            "realtime target run: the autopilot never reported tracking"
+                        )
+                end = time.monotonic() + 2.0  # warm-up
+                while time.monotonic() < end:
+                    executor.spin_once(timeout_sec=0.05)
+                window = (time.time(), time.time() + duration)
+                before = dict(plant_values)
+                end = time.monotonic() + duration + 2.5  # + the next 1 Hz status after the window
+                while time.monotonic() < end:
+                    executor.spin_once(timeout_sec=0.05)
         finally:
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=context)
             _stop_group(proc, 15.0)
-        rows = (
-            np.loadtxt(latency_log, delimiter=",", skiprows=1, ndmin=2)
-            if latency_log.exists()
-            else np.zeros((0, 2))
-        )
-    rows = rows[(rows[:, 0] >= window[0]) & (rows[:, 0] < window[1])] if rows.size else rows
+        rows = _latency_rows(latency_log, window)
     latency = rows[:, 1] * 1e3 if rows.size else np.zeros(0)
     period = 1.0 / rate
     gaps = np.round(np.diff(rows[:, 0]) / period) - 1 if rows.shape[0] > 1 else np.zeros(0)
