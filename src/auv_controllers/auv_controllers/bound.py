@@ -63,6 +63,34 @@ def depth_response(model: VehicleModel, omegas: np.ndarray) -> np.ndarray:
     )
 
 
+def _harmonic_cost(depth: np.ndarray, amplitude: float) -> tuple[np.ndarray, np.ndarray]:
+    """The real least-squares form (M, b) of the mean-square depth error, m², as ‖M·x − b‖².
+
+    ``depth`` (harmonics, variables) is the depth phasor of harmonic n = 1, 2, … per unit of
+    each variable; the cage A·sin(ωt) = (−jA/2)·e^{jωt} + c.c. is harmonic 1 alone, and the
+    mean square of a real periodic error is 2·Σ_{n≥1} |e_n|².
+    """
+    target = np.zeros(depth.shape[0], complex)
+    target[0] = -0.5j * amplitude
+    cost_matrix = np.sqrt(2.0) * np.vstack([depth.real, depth.imag])
+    cost_target = np.sqrt(2.0) * np.concatenate([target.real, target.imag])
+    return cost_matrix, cost_target
+
+
+def _limit_bounds(
+    plane_rows: int, plane_limit: float, change_rows: int, change_limit: float
+) -> np.ndarray:
+    """Bounds of the limit rows |C·x| ≤ b: ``plane_rows`` of the plane (rad), then
+    ``change_rows`` of its rate or of its change over a knot interval (``change_limit``)."""
+    return np.concatenate([np.full(plane_rows, plane_limit), np.full(change_rows, change_limit)])
+
+
+def _rms(cost_matrix: np.ndarray, cost_target: np.ndarray, solution: np.ndarray) -> float:
+    """m, the RMS depth error ‖M·x − b‖ of ``solution``."""
+    error = cost_matrix @ solution - cost_target
+    return float(np.sqrt(max(error @ error, 0.0)))
+
+
 def _solve(
     cost_matrix: np.ndarray,
     target: np.ndarray,
@@ -125,22 +153,15 @@ def periodic_bound(
         :, None
     ] ** 2
     depth = gain[:, None] * coefficient  # depth phasor of harmonic n per knot value, (n, knots)
-    target = np.zeros(n.size, complex)
-    target[0] = -0.5j * amplitude  # A·sin(ωt) = (−jA/2)·e^{jωt} + c.c.
-    # mean square error = 2·Σ_{n≥1} |e_n|²
-    cost_matrix = np.sqrt(2.0) * np.vstack([depth.real, depth.imag])
-    cost_target = np.sqrt(2.0) * np.concatenate([target.real, target.imag])
+    cost_matrix, cost_target = _harmonic_cost(depth, amplitude)
     difference = np.eye(knots) - np.roll(np.eye(knots), -1, axis=1)
     constraint_matrix = np.vstack([np.eye(knots), difference])
-    bounds = np.concatenate(
-        [np.full(knots, plane_limit), np.full(knots, plane_rate_limit * period / knots)]
-    )
+    bounds = _limit_bounds(knots, plane_limit, knots, plane_rate_limit * period / knots)
     plane, converged = _solve(
         cost_matrix, cost_target, constraint_matrix, bounds, np.ones((1, knots))
     )
-    error = cost_matrix @ plane - cost_target
     return BoundResult(
-        float(np.sqrt(max(error @ error, 0.0))),
+        _rms(cost_matrix, cost_target, plane),
         times,
         plane,
         float(amplitude / abs(gain[0])),
@@ -163,20 +184,16 @@ def fourier_bound(
     times = np.arange(samples) * period / samples
     gain = depth_response(model, n * omega)
     cos, sin = np.cos(np.outer(times, n * omega)), np.sin(np.outer(times, n * omega))
-    # δ = Σ a_n·cos + b_n·sin, phasor (a_n − j·b_n)/2; the cage's phasor at n = 1 is −jA/2
+    # δ = Σ a_n·cos + b_n·sin, phasor (a_n − j·b_n)/2
     phasor = np.hstack([np.diag(gain), -1j * np.diag(gain)]) / 2
-    target = np.zeros(harmonics, complex)
-    target[0] = -0.5j * amplitude
-    cost_matrix = np.sqrt(2.0) * np.vstack([phasor.real, phasor.imag])
-    cost_target = np.sqrt(2.0) * np.concatenate([target.real, target.imag])
+    cost_matrix, cost_target = _harmonic_cost(phasor, amplitude)
     constraint_matrix = np.vstack(
         [np.hstack([cos, sin]), np.hstack([-sin * n * omega, cos * n * omega])]
     )
-    bounds = np.concatenate([np.full(samples, plane_limit), np.full(samples, plane_rate_limit)])
+    bounds = _limit_bounds(samples, plane_limit, samples, plane_rate_limit)
     coefficients, converged = _solve(cost_matrix, cost_target, constraint_matrix, bounds, None)
-    error = cost_matrix @ coefficients - cost_target
     return BoundResult(
-        float(np.sqrt(max(error @ error, 0.0))),
+        _rms(cost_matrix, cost_target, coefficients),
         times,
         constraint_matrix[:samples] @ coefficients,
         float(amplitude / abs(gain[0])),
@@ -300,7 +317,7 @@ def record_bound(
     )
     constraints = sparse.vstack([dynamics, limits], format="csc")
     rows = ns * (n - 1)
-    bound = np.concatenate([np.full(n, plane_limit), np.full(n - 1, plane_rate_limit * knot_step)])
+    bound = _limit_bounds(n, plane_limit, n - 1, plane_rate_limit * knot_step)
     lower = np.concatenate([np.zeros(rows), -bound])
     upper = np.concatenate([np.zeros(rows), bound])
     solver = osqp.OSQP()
