@@ -121,8 +121,8 @@ def yardstick() -> dict:
     """Single-core speed, to compare results taken on different machines.
 
     ``python_us``: ``sum(range(1000))``; ``numpy_us``: one ``(1000, 4) @ (4,)`` product, the
-    size of a Monte-Carlo step's operations (best of 5 timeit repeats, µs). Machines of this
-    project's sessions differed by 2-3x on both (Intel Xeon against AMD EPYC).
+    size of a Monte-Carlo step's operations (best of 5 timeit repeats, µs). The machines
+    compared so far are in benchmarks/README.md.
     """
 
     def best_us(statement: str, setup: str, number: int) -> float:

@@ -199,8 +199,8 @@ def pytest_collection_modifyitems(config, items):
             # worker, beside the offline tests on the other. A module whose graphs all run in
             # lockstep sim time (deterministic, no wall-time claim) sets GRAPH_GROUP =
             # "graph_sim": its tests run one at a time too, but beside the real-time ones. The
-            # shared recordings are there too: beside another lockstep graph a recorder lost
-            # 14 of 6000 commands once
+            # shared recordings are there too: beside another lockstep graph a recorder can
+            # lose commands
             item.add_marker(pytest.mark.xdist_group(getattr(module, "GRAPH_GROUP", "graph")))
 
 

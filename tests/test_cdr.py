@@ -100,7 +100,7 @@ def test_subscription_delivers_decoded_messages_and_reports_bad_bytes(node, ros_
 
 def test_undecodable_bytes_after_shutdown_are_dropped_silently(ros_env):
     """A take racing the shutdown hands over an empty buffer: reporting it would publish on a
-    dead context (seen once: a FATAL from the autopilot's callback at SIGINT), so it is dropped."""
+    dead context (a FATAL from the autopilot's callback at SIGINT), so it is dropped."""
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node("cdr_shutdown_test", context=context)

@@ -150,7 +150,7 @@ def test_report_numbers_recomputed_from_the_bag(recorded, tmp_path):
     rms = float(np.sqrt(np.mean(np.square(errors))))
     assert summary["rms_depth_error_m"] == pytest.approx(rms, rel=0.05, abs=2e-4)
     # step k + 1 holds command k (the last answer is never applied), whatever order the recorder
-    # took the two topics in (a lagging recorder had this 5 % off in CI)
+    # took the two topics in (a lagging recorder takes one topic's queue ahead)
     held = np.array([m.data for _, m in messages["/auv/plane_angle_cmd"]])[:-1]
     assert (
         summary["plane_alignment"]["method"] == "lockstep"

@@ -138,7 +138,7 @@ class LifecycleClient:
 
     def _call(self, kind, request, resend: bool = True):
         """Call and wait for the answer. A request sent just after discovery can lose its answer
-        (the reply path not matched yet, seen on a loaded machine): an idempotent request is
+        (the reply path not matched yet): an idempotent request is
         sent again every :data:`RESEND` s; a ChangeState is sent once (see :meth:`change`)."""
         client = self._clients[kind]
         self.spin_until(client.service_is_ready, f"{client.srv_name} ready")

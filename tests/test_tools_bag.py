@@ -432,8 +432,8 @@ def test_recorder_stopped_with_a_backlog_still_writes_every_message(tmp_path):
 
 def test_play_delivers_every_message_to_a_reliable_subscriber(session):
     """The player waits for its reliable subscribers' acknowledgements before it destroys its
-    publishers: before, the last message was lost in 2 plays of 10 here (355 played, 354
-    received). Four plays into one reliable subscriber, each received in full and in order."""
+    publishers, or a subscriber that is behind loses the last message. Four plays into one
+    reliable subscriber, each received in full and in order."""
 
     bag = session["tmp"] / "all"
     expected = [m.pose.pose.position.x for _, m in read_bag(bag)["/auv/odometry"]]

@@ -281,7 +281,7 @@ def _synthetic_types():
 def test_a_repeated_stamp_counts_once_in_the_report(tmp_path):
     """A bag holding one odometry twice (the lockstep plant's re-send of a slow step): the
     report keeps the first copy, says so, and its phase plot's de/dt stays finite (both
-    copies gave a zero interval, a division by zero in np.gradient: seen in `auv demo`)."""
+    copies would give a zero interval, a division by zero in np.gradient)."""
 
     store, odometry, Float64 = _synthetic_types()
 
@@ -338,7 +338,7 @@ def test_lockstep_plane_commands_pair_with_their_step_whatever_the_receive_order
     tmp_path, with_clock, capsys
 ):
     """A lockstep bag whose recorder took the command queue in blocks behind the odometry
-    (a lagging recorder's EventsExecutor; CI saw the plane RMS 5 % off): with /clock in the
+    (a lagging recorder's EventsExecutor, which skews the plane RMS): with /clock in the
     bag the report pairs command k with step k + 1, as the plant applied it, and the plane
     metrics equal the commands' own; without /clock (a real-time bag) it keeps the receive
     order, whose figures here are recomputed the receive-order way."""

@@ -379,8 +379,8 @@ def test_info_waits_until_discovery_settles(monkeypatch, subscriber_at):
     """``topic info``'s settle rule, on a graph still starting (offline, a fake clock): any
     change of the endpoints restarts the INFO_SETTLE (0.5 s) window, so a subscription that
     appears while it is discovering (0.3, 0.45 s, or 1.2 s after a change at 0.9 s) is counted,
-    and the answer comes INFO_SETTLE after the last change. (On the live graph this was raced:
-    4 of 6 runs printed ``Subscription count: 0``.)"""
+    and the answer comes INFO_SETTLE after the last change (a fake clock, because on the live
+    graph the timing is a race)."""
     clock = _Clock()
     monkeypatch.setattr(topic_tool.time, "monotonic", clock.monotonic)
     monkeypatch.setattr(
@@ -410,7 +410,7 @@ def test_info_waits_until_discovery_settles(monkeypatch, subscriber_at):
 def test_echo_keeps_what_arrives_while_the_tool_is_held_back(graph, qos_depth):
     """The echo stopped (SIGSTOP) for 0.5 s, about 50 messages at 100 Hz, as a loaded machine or
     a slow terminal holds it back: its default queue (100) keeps every one of them, a queue of
-    5 does not (the reason for the default; with 10, CI-like load lost 5 of a --count 3)."""
+    5 does not (the reason for the default: docs/tools.md)."""
     extra = ("--qos-depth", qos_depth) if qos_depth else ()
     group = ProcessGroup()
     try:

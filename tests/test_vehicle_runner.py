@@ -301,7 +301,8 @@ def test_an_error_exit_while_stopping_is_a_failure(tmp_path):
 def test_the_recorder_is_not_signalled_again_during_its_drain():
     """A second signal ends the recorder's drain: the runner's SIGTERM must come after the longest drain."""
     assert RECORDER_STOP[0] > DRAIN_MAX and RECORDER_STOP[1] > RECORDER_STOP[0]
-    assert NODE_STOP[1] > NODE_STOP[0] > 1.3  # a node stops in 0.3-1.3 s after SIGINT (measured)
+    # a Python node takes up to ~1.3 s to stop after SIGINT (docs/vehicle.md, "Runner behaviour")
+    assert NODE_STOP[1] > NODE_STOP[0] > 1.3
 
 
 def maps_library(pid: int, name: str) -> bool:
@@ -351,8 +352,8 @@ def test_ctrl_c_while_a_node_starts_is_a_stop_not_a_traceback(ros_env, library, 
 
 def test_a_signal_under_a_running_callback_stops_the_node_cleanly(ros_env):
     """A 1 kHz plant stopped by SIGINT / SIGTERM: exit 0, no FATAL, no traceback. With rclpy's
-    own handlers the context was shut down under a running timer callback, whose publish
-    then raised out of the executor (2 of 8 SIGINTs)."""
+    own handlers the context is shut down under a running timer callback, whose publish
+    then raises out of the executor."""
     executable = VENV_BIN.parent / "lib" / "auv_dynamics" / "plant"
     for signum in [signal.SIGINT, signal.SIGTERM] * 3:
         proc = Watched(
@@ -376,7 +377,7 @@ def test_a_signal_under_a_running_callback_stops_the_node_cleanly(ros_env):
                 proc.proc.kill()
                 proc.proc.wait()
         assert code == 0 and "FATAL" not in out and "Traceback" not in out, out
-        assert stop < 2.0, stop  # measured 0.12-0.20 s
+        assert stop < 2.0, stop  # the spin loop sees the stop request within 0.1 s
 
 
 def test_clean_tool_leftovers_below_every_domain_are_removed(tmp_path):
@@ -428,7 +429,7 @@ def test_port_file_cleanup_is_limited_to_the_domain_and_to_unheld_files(tmp_path
         path.write_bytes(b"x")
     try:
         with open(held, "rb"):
-            # >= 1, not == 1: once in CI a second unheld domain-231 file (not made by this test) was there
+            # >= 1, not == 1: another run may have left an unheld domain-231 file of its own
             assert remove_unheld_port_files(231) >= 1
             assert held.exists() and not free.exists() and other_domain.exists()
     finally:
