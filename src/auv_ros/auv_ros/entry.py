@@ -2,8 +2,8 @@
 
 Importing a node module takes 1-3 s (scipy, python-control and the matplotlib it imports).
 A SIGINT in that window (Ctrl-C right after start, or ``auv launch`` stopping the graph
-because another node failed) raised ``KeyboardInterrupt`` out of the generated
-console script's ``from … import main`` with a 30-line traceback per node.  The
+because another node failed) would raise ``KeyboardInterrupt`` out of the generated
+console script's ``from … import main`` with a traceback per node.  The
 executables therefore point here (``plant = auv_ros.entry:plant``, ``depth_autopilot =
 auv_ros.entry:depth_autopilot``, ``cage = auv_ros.entry:cage`` in each package's
 ``setup.py``): each calls :func:`run_node_module` with its node module; none imports

@@ -556,9 +556,9 @@ PLAY_FLUSH_TIMEOUT = 5.0
 def _play(args: argparse.Namespace) -> int:
     """Republish the bag; at the end, wait for the reliable subscribers' acknowledgements.
 
-    Destroying a publisher right after its last ``publish`` dropped that sample for a
-    reliable subscriber that had not acknowledged it yet (540 messages played, 539
-    received, 2 runs in 4): the node's publishers are flushed first (at most
+    Destroying a publisher right after its last ``publish`` drops that sample for a
+    reliable subscriber that has not acknowledged it yet, so the node's publishers are
+    flushed first (at most
     :data:`PLAY_FLUSH_TIMEOUT` s). A stop signal ends the playing at once, without it.
     """
     bag = Path(args.bag_path)

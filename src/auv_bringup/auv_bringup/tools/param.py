@@ -48,53 +48,49 @@ _TYPE_NAMES = {
 }
 
 
+DISCOVERY_TIMEOUT = 8.0
+"""Default ``--timeout`` of every verb: s to wait for the node (discovery)."""
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Sub-verbs ``list``, ``get``, ``set``, ``describe``, ``dump``."""
+    """Sub-verbs ``list``, ``get``, ``set``, ``describe``, ``dump``, each with ``--timeout``."""
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
-    p = verbs.add_parser(
+    listing = verbs.add_parser(
         "list", help="Output a list of the parameters of a node (or of all nodes)"
     )
-    p.add_argument(
+    listing.add_argument(
         "node_name", nargs="?", default=None, help="e.g. /depth_autopilot or depth_autopilot"
     )
-    p.add_argument(
-        "--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)"
-    )
-    p = verbs.add_parser("get", help="Get a parameter")
-    p.add_argument("node_name")
-    p.add_argument("parameter_name")
-    p.add_argument(
-        "--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)"
-    )
-    p = verbs.add_parser("set", help="Set a parameter (VALUE is parsed as YAML)")
-    p.add_argument("node_name")
-    p.add_argument("parameter_name")
-    p.add_argument("value")
-    p.add_argument(
-        "--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)"
-    )
-    p = verbs.add_parser("describe", help="Show the descriptor of a parameter")
-    p.add_argument("node_name")
-    p.add_argument("parameter_name")
-    p.add_argument(
-        "--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)"
-    )
-    p = verbs.add_parser(
+    get = verbs.add_parser("get", help="Get a parameter")
+    get.add_argument("node_name")
+    get.add_argument("parameter_name")
+    set_ = verbs.add_parser("set", help="Set a parameter (VALUE is parsed as YAML)")
+    set_.add_argument("node_name")
+    set_.add_argument("parameter_name")
+    set_.add_argument("value")
+    describe = verbs.add_parser("describe", help="Show the descriptor of a parameter")
+    describe.add_argument("node_name")
+    describe.add_argument("parameter_name")
+    dump = verbs.add_parser(
         "dump",
         help="Output the parameters of a node as a ROS parameter file (YAML), "
         "loadable with --ros-args --params-file",
     )
-    p.add_argument("node_name")
-    p.add_argument(
+    dump.add_argument("node_name")
+    dump.add_argument(
         "-o",
         "--output",
         default=None,
         metavar="FILE",
         help="Write the parameter file to FILE instead of stdout",
     )
-    p.add_argument(
-        "--timeout", type=float, default=8.0, help="Seconds to wait for the node (discovery)"
-    )
+    for verb in (listing, get, set_, describe, dump):
+        verb.add_argument(
+            "--timeout",
+            type=float,
+            default=DISCOVERY_TIMEOUT,
+            help="Seconds to wait for the node (discovery)",
+        )
 
 
 def run(args: argparse.Namespace) -> int:
