@@ -78,10 +78,14 @@ def design_report(vehicle_path: str, autopilot_path: str) -> dict[str, Any]:
 
 
 def _table(report: dict[str, Any]) -> str:
-    def fmt_c(pairs) -> str:
+    """The human-readable form of :func:`design_report` that ``auv design`` prints."""
+
+    def complex_list(pairs) -> str:
+        """``(re, im)`` pairs as ``a, b+cj``."""
         return ", ".join(f"{re:.5g}" + (f"{im:+.5g}j" if im else "") for re, im in pairs)
 
-    def fmt_v(values: dict) -> str:
+    def named_values(values: dict) -> str:
+        """``{name: value}`` as ``name=value  …``."""
         return "  ".join(f"{k}={v:.5g}" for k, v in values.items())
 
     lq, smc = report["lq"], report["smc"]
@@ -89,15 +93,15 @@ def _table(report: dict[str, Any]) -> str:
     lines = [
         f"vehicle: {report['vehicle_file']}   design: {report['autopilot_file']}",
         f"states: {report['state_names']}",
-        f"open-loop poles    : {fmt_c(report['open_loop_poles'])}",
-        f"zeros delta -> z   : {fmt_c(report['transmission_zeros'])}",
-        f"LQ  rho={lq['rho']:g}   G: {fmt_v(lq['gain'])}",
-        f"    closed loop    : {fmt_c(lq['closed_loop_poles'])}",
+        f"open-loop poles    : {complex_list(report['open_loop_poles'])}",
+        f"zeros delta -> z   : {complex_list(report['transmission_zeros'])}",
+        f"LQ  rho={lq['rho']:g}   G: {named_values(lq['gain'])}",
+        f"    closed loop    : {complex_list(lq['closed_loop_poles'])}",
         f"    10 m step      : overshoot {step['overshoot_pct']:.2f} %, settling {step['settling_time_s']:.2f} s, "
         f"peak plane {step['peak_plane_rad']:.3f} rad",
-        f"SMC poles          : {fmt_c(smc['poles'])}",
-        f"    k: {fmt_v(smc['gain'])}",
-        f"    s: {fmt_v(smc['sliding_surface'])}   s'B={smc['surface_input_gain']:.5g}",
+        f"SMC poles          : {complex_list(smc['poles'])}",
+        f"    k: {named_values(smc['gain'])}",
+        f"    s: {named_values(smc['sliding_surface'])}   s'B={smc['surface_input_gain']:.5g}",
         f"    eta={smc['eta']:g}  phi={smc['boundary_layer']:g}",
     ]
     return "\n".join(lines)
