@@ -359,13 +359,15 @@ def run_study(
     results, tables, nominals = {}, {}, {}
     required = None
     runs = len(study.truths)
-    for mode in modes:
-        bar = ProgressBar(f"{label}{mode}, {runs} runs", enabled=progress)
-        results[mode] = study.run_mode(mode, progress=bar, client=client, engine=engine)
-        nominals[mode] = study.run_nominal(mode, client, engine)
-        tables[mode] = summarize(results[mode], nominals[mode])
-        for key in ("wall_time_s", "workers", "batches", "engine"):
-            tables[mode][key] = results[mode][key]
+    for stage in study.stages(modes, engine):  # the kernel's modes run together
+        bar = ProgressBar(f"{label}{' + '.join(stage)}, {runs} runs", enabled=progress)
+        for mode, (result, nominal) in study.run_paired(
+            stage, bar, client=client, engine=engine
+        ).items():
+            results[mode], nominals[mode] = result, nominal
+            tables[mode] = summarize(result, nominal)
+            for key in ("wall_time_s", "workers", "batches", "engine"):
+                tables[mode][key] = result[key]
     if isinstance(study.motion, SineMotion):
         required = required_planes(study.truths, study.motion.amplitude, study.motion.period)
         limit = min(
@@ -465,7 +467,11 @@ def run(args: argparse.Namespace) -> int:
                     )
                 )
             print(f"{mode}, by the plane the truth needs to follow the cage — " + "; ".join(parts))
-        print(f"{mode}: {args.runs} runs in {tables[mode]['wall_time_s']:.2f} s")
+    for stage in study.stages(modes, args.engine):
+        print(
+            f"{' + '.join(stage)} and the paired nominal runs: {args.runs} runs in "
+            f"{tables[stage[0]]['wall_time_s']:.2f} s"
+        )
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
 

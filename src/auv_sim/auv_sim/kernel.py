@@ -140,100 +140,91 @@ def _peak(peak: float, value: float) -> float:
 
 
 @numba.njit(cache=True)
-def run_one(
-    state0,
-    rng,
-    noise_std,
-    truth,
-    reference,
-    capture,
-    law,
-    reference_model,
-    scalars,
-    indices,
-    accumulators,
-    envelope,
-    kept_state,
-    kept_measured,
-    kept_plane,
-):
-    """One run of the closed loop; fills ``accumulators`` (8,), ``envelope`` (steps // 10 + …),
-    and, when ``kept_state`` has rows, the run's history.
+def run_group(state0, rng, noise_std, shared, loops, out, kept):
+    """One run of L closed loops that share the run's start, noise and feasible reference.
 
-    truth (6, 4): rows 0–3 A_d, row 4 b_d, row 5 d_d of the run's truth (ZOH over one step).
-    reference (3, n): the cage reference depth, rate, acceleration at each step.
-    capture (6, n): the capture blend's terms that do not depend on the run (:func:`capture_terms`).
-    law (7, 4): LQ gain G, SMC surface s, sᵀA, A rows 0–3 (design model) … see :func:`run_kernel`.
-    reference_model (10, 4): A_d (4 rows), b_d, c·A, c·A², K_m, B, A[z] of the reference model.
-    scalars: see :func:`run_kernel`; indices: step_ns, mode, feedforward, steps, first settled
-    step, quarter starts, noise on, envelope stride. ``rng``: the run's numpy Generator, drawn
-    here (numba's ``standard_normal`` is numpy's, bit for bit: the stream of
-    :meth:`~auv_dynamics.plant.Plant.measure`), times ``noise_std``.
+    The loops of a group differ only in their truth and their law (a mode and its paired
+    nominal run, each law of a study: :func:`run_loops`). Per step the run's generator draws
+    one sample of 4 (the stream of :meth:`~auv_dynamics.plant.Plant.measure`; numba's
+    ``standard_normal`` is numpy's, bit for bit), and the feasible reference, which after the
+    first step does not depend on the vehicle, is computed once; each loop then does the
+    arithmetic of one run of the numpy step code.
+
+    state0 (4,): the start, common to the loops. noise_std (4,).
+    shared: (reference (3, n): the cage reference depth, rate, acceleration at each step;
+    capture (6, n): the capture blend's terms that do not depend on the run
+    (:func:`capture_terms`); reference_model (10, 4): A_d (4 rows), b_d, c·A, c·A², K_m, B,
+    A[z] of the reference model).
+    loops: (truths (L, 6, 4): rows 0–3 A_d, row 4 b_d, row 5 d_d of each loop's truth (ZOH over
+    one step); law (L, 7, 4): LQ gain G, SMC surface s, sᵀA, A rows 0–3 of the design model;
+    scalars (L, 16), indices (L, 9): see :func:`loop_arrays`; the feasible reference's are
+    loop 0's, equal in every loop of a group). Loop ``v`` is the group's vehicle ``v``.
+    out: (accumulators (L, 8), envelope (L, steps // 10 + …), last_state (L, 4)), filled.
+    kept: (state (L, n, 4), measured (L, n, 4), plane (L, n)): the run's history when they
+    have rows.
     """
-    mode = indices[1]
-    feedforward = indices[2]
-    n = indices[3]
-    first_settled = indices[4]
-    q3 = indices[5]
-    q4 = indices[6]
-    every = indices[8]
-    plant_limit = scalars[0]
-    plant_move = scalars[1]
-    limit = scalars[2]
-    move = scalars[3]
-    ff_limit = scalars[4]
-    ff_rate = scalars[5]
-    c_ab = scalars[6]
-    position_gain = scalars[7]
-    rate_gain = scalars[8]
-    capture_time = scalars[9]
-    decay = scalars[10]
-    surface_input_gain = scalars[11]
-    eta = scalars[12]
-    boundary_layer = scalars[13]
-    saturation_level = scalars[14]
-    step = scalars[15]
-    has_noise = indices[7] != 0
-    keep = kept_state.shape[0] > 0
+    reference, capture, reference_model = shared
+    truths, law, scalars, indices = loops
+    accumulators, envelope, last_state = out
+    kept_state, kept_measured, kept_plane = kept
+    n_loops = truths.shape[0]
+    feedforward = indices[0, 2]
+    n = indices[0, 3]
+    every = indices[0, 8]
+    ff_limit = scalars[0, 4]
+    ff_rate = scalars[0, 5]
+    c_ab = scalars[0, 6]
+    position_gain = scalars[0, 7]
+    rate_gain = scalars[0, 8]
+    capture_time = scalars[0, 9]
+    decay = scalars[0, 10]
+    step = scalars[0, 15]
+    has_noise = indices[0, 7] != 0
+    keep = kept_state.shape[1] > 0
+    any_smc = False
+    for v in range(n_loops):
+        if indices[v, 1] == 1:
+            any_smc = True
 
-    x = state0.copy()
-    measured = np.empty(4)
+    x = np.empty((n_loops, 4))
+    for v in range(n_loops):
+        for j in range(4):
+            x[v, j] = state0[j]
+    measured = np.empty((n_loops, 4))
+    noise = np.zeros(4)
     next_x = np.empty(4)
     x_m = np.empty(4)  # feasible reference x_m, and the inverse x_i
     x_i = np.empty(4)
     scratch = np.empty(4)
     ref_state = np.zeros(4)
     ref_rate = np.zeros(4)
-    plant_plane = 0.0
-    last_plane = 0.0
+    plant_plane = np.zeros(n_loops)
+    last_plane = np.zeros(n_loops)
+    previous_command = np.zeros(n_loops)
+    sums = np.zeros((n_loops, 8))  # the order of ACCUMULATORS
     plane_m = 0.0
     plane_i = 0.0
     depth0 = 0.0
     rate0 = 0.0
     capturing = capture_time > 0.0
-    sum_e2 = 0.0
-    peak_settled = 0.0
-    peak_q3 = 0.0
-    peak_q4 = 0.0
-    peak_all = 0.0
-    sum_d2 = 0.0
-    saturated = 0.0
-    sum_rate2 = 0.0
-    previous_command = 0.0
     for k in range(n):
-        for j in range(4):  # Plant.measure: the run's generator, one sample of 4 per step
-            measured[j] = x[j] + rng.standard_normal() * noise_std[j] if has_noise else x[j]
+        if has_noise:  # Plant.measure: the run's generator, one sample of 4 per step
+            for j in range(4):
+                noise[j] = rng.standard_normal() * noise_std[j]
+        for v in range(n_loops):
+            for j in range(4):
+                measured[v, j] = x[v, j] + noise[j] if has_noise else x[v, j]
         depth_ref = reference[0, k]
         # -- DepthAutopilot.compute: the reference trajectory (x_ref, ẋ_ref, δ_ff)
         if feedforward:
             if k == 0:  # FeasibleReference.reset at the vehicle's state, capture origin there
                 for j in range(4):
-                    x_i[j] = measured[j]
-                    x_m[j] = measured[j]
-                plane_i = last_plane
-                plane_m = last_plane
-                depth0 = measured[State.Z]
-                rate0 = _row(measured, reference_model, 9)
+                    x_i[j] = measured[0, j]
+                    x_m[j] = measured[0, j]
+                plane_i = last_plane[0]
+                plane_m = last_plane[0]
+                depth0 = measured[0, State.Z]
+                rate0 = _row(measured[0], reference_model, 9)
                 model_step = 0.01
             else:  # both copies advance over the step, planes held
                 for i in range(4):
@@ -285,9 +276,9 @@ def run_one(
             plane_ff = plane_m
             for j in range(4):
                 ref_state[j] = x_m[j]
-            if mode == 1:
+            if any_smc:
                 for i in range(4):
-                    ref_rate[i] = _row(ref_state, law, 3 + i) + reference_model[8, i] * plane_ff
+                    ref_rate[i] = _row(ref_state, law[0], 3 + i) + reference_model[8, i] * plane_ff
         else:
             for j in range(4):
                 ref_state[j] = 0.0
@@ -295,64 +286,63 @@ def run_one(
             ref_state[State.Z] = depth_ref
             ref_rate[State.Z] = reference[1, k]
             plane_ff = 0.0
-        # -- the law, then the command limits
-        for j in range(4):
-            scratch[j] = measured[j] - ref_state[j]
-        if mode == 0:
-            command = plane_ff - _row(scratch, law, 0)
-        else:
-            sigma = _row(scratch, law, 1)
-            drift = _row(measured, law, 2) - _row(ref_rate, law, 1)
-            ratio = sigma / boundary_layer
-            if ratio < -1.0:
-                ratio = -1.0
-            if ratio > 1.0:
-                ratio = 1.0
-            command = -(drift + eta * ratio) / surface_input_gain
-        plane = _limit(command, last_plane, limit, move)
-        last_plane = plane
-        # -- MetricsRecorder.record
-        e = x[State.Z] - depth_ref
-        abs_e = abs(e)
-        peak_all = _peak(peak_all, abs_e)
-        if k >= first_settled:
-            sum_e2 += e * e
-            peak_settled = _peak(peak_settled, abs_e)
-        if k >= q4:
-            peak_q4 = _peak(peak_q4, abs_e)
-        elif k >= q3:
-            peak_q3 = _peak(peak_q3, abs_e)
-        sum_d2 += plane * plane
-        if k < n - 1 and abs(plane) >= saturation_level:
-            saturated += 1.0
-        if k > 0:
-            rate = plane - previous_command
-            sum_rate2 += rate * rate
-        previous_command = plane
-        if k % every == 0 and envelope.shape[0]:
-            envelope[k // every] = abs_e
-        if keep:
+        for v in range(n_loops):
+            # -- the law, then the command limits
             for j in range(4):
-                kept_state[k, j] = x[j]
-                kept_measured[k, j] = measured[j]
-            kept_plane[k] = plane
-        if k == n - 1:
-            break  # the state the last step recorded (MetricsRecorder.last_state)
-        # -- Plant.step: the actuator, then the exact ZOH of the truth
-        plant_plane = _limit(plane, plant_plane, plant_limit, plant_move)
-        for i in range(4):
-            next_x[i] = _row(x, truth, i) + truth[4, i] * plant_plane + truth[5, i]
-        for i in range(4):
-            x[i] = next_x[i]
-    accumulators[0] = sum_e2
-    accumulators[1] = peak_settled
-    accumulators[2] = peak_q3
-    accumulators[3] = peak_q4
-    accumulators[4] = peak_all
-    accumulators[5] = sum_d2
-    accumulators[6] = saturated
-    accumulators[7] = sum_rate2
-    return x
+                scratch[j] = measured[v, j] - ref_state[j]
+            if indices[v, 1] == 0:
+                command = plane_ff - _row(scratch, law[v], 0)
+            else:
+                sigma = _row(scratch, law[v], 1)
+                drift = _row(measured[v], law[v], 2) - _row(ref_rate, law[v], 1)
+                ratio = sigma / scalars[v, 13]
+                if ratio < -1.0:
+                    ratio = -1.0
+                if ratio > 1.0:
+                    ratio = 1.0
+                command = -(drift + scalars[v, 12] * ratio) / scalars[v, 11]
+            plane = _limit(command, last_plane[v], scalars[v, 2], scalars[v, 3])
+            last_plane[v] = plane
+            # -- MetricsRecorder.record
+            e = x[v, State.Z] - depth_ref
+            abs_e = abs(e)
+            sums[v, 4] = _peak(sums[v, 4], abs_e)
+            if k >= indices[v, 4]:
+                sums[v, 0] += e * e
+                sums[v, 1] = _peak(sums[v, 1], abs_e)
+            if k >= indices[v, 6]:
+                sums[v, 3] = _peak(sums[v, 3], abs_e)
+            elif k >= indices[v, 5]:
+                sums[v, 2] = _peak(sums[v, 2], abs_e)
+            sums[v, 5] += plane * plane
+            if k < n - 1 and abs(plane) >= scalars[v, 14]:
+                sums[v, 6] += 1.0
+            if k > 0:
+                rate = plane - previous_command[v]
+                sums[v, 7] += rate * rate
+            previous_command[v] = plane
+            if k % every == 0 and envelope.shape[1]:
+                envelope[v, k // every] = abs_e
+            if keep:
+                for j in range(4):
+                    kept_state[v, k, j] = x[v, j]
+                    kept_measured[v, k, j] = measured[v, j]
+                kept_plane[v, k] = plane
+            if k == n - 1:
+                continue  # the state the last step recorded (MetricsRecorder.last_state)
+            # -- Plant.step: the actuator, then the exact ZOH of the truth
+            plant_plane[v] = _limit(plane, plant_plane[v], scalars[v, 0], scalars[v, 1])
+            for i in range(4):
+                next_x[i] = (
+                    _row(x[v], truths[v], i) + truths[v, 4, i] * plant_plane[v] + truths[v, 5, i]
+                )
+            for i in range(4):
+                x[v, i] = next_x[i]
+    for v in range(n_loops):
+        for j in range(8):
+            accumulators[v, j] = sums[v, j]
+        for j in range(4):
+            last_state[v, j] = x[v, j]
 
 
 def cage_reference(autopilot, cage, times_ns: np.ndarray) -> np.ndarray:
@@ -401,28 +391,20 @@ def capture_terms(autopilot, times_ns: np.ndarray) -> np.ndarray:
     return out
 
 
-def run_kernel(plant, autopilot, motion, duration: float, recorder):
-    """:func:`~auv_sim.simulation.run_loop` for a batch, run by run in the kernel.
+def loop_arrays(plant, autopilot, recorder) -> tuple[np.ndarray, ...]:
+    """The arrays of :func:`run_group` for one loop: truths (runs, 6, 4), law (7, 4),
+    reference_model (10, 4), scalars (16,), indices (9,).
 
-    ``plant`` (a batch :class:`~auv_dynamics.plant.Plant`, fresh), ``autopilot`` (fresh, of the
-    batch's settings, :func:`supports`) and ``recorder`` (a
-    :class:`~auv_sim.montecarlo.MetricsRecorder`) as for ``run_loop``; returns
-    ``recorder.finish()``.
+    ``plant`` a batch :class:`~auv_dynamics.plant.Plant` (fresh), ``autopilot`` (fresh, of the
+    batch's settings, :func:`supports`), ``recorder`` a started
+    :class:`~auv_sim.montecarlo.MetricsRecorder`.
     """
     settings = plant.settings
-    step_ns = settings.step_ns
-    n = int(round(duration / (step_ns * 1e-9))) + 1
-    times = np.arange(n) * step_ns
-    cage = motion.sample(times * 1e-9)
-    runs = plant.batch_shape[0]
-    recorder.start(times, cage, (runs,))
-    reference = cage_reference(autopilot, cage, times)
-    capture = capture_terms(autopilot, times)
     zoh = ZeroOrderHold.from_params(plant.params, settings.step)
-    truth = np.empty((runs, 6, N_STATES))
-    truth[:, :4] = zoh.state_matrix
-    truth[:, 4] = zoh.input_vector
-    truth[:, 5] = zoh.disturbance_offset
+    truths = np.empty((plant.batch_shape[0], 6, N_STATES))
+    truths[:, :4] = zoh.state_matrix
+    truths[:, 4] = zoh.input_vector
+    truths[:, 5] = zoh.disturbance_offset
     model = autopilot.model
     feasible = autopilot.reference_model
     inverse = feasible.inverse
@@ -431,7 +413,7 @@ def run_kernel(plant, autopilot, motion, duration: float, recorder):
     c[State.Z] = 1.0
     c_a = c @ a
     c_a2 = c_a @ a
-    inverse_ad, inverse_bd = inverse.discrete(step_ns)
+    inverse_ad, inverse_bd = inverse.discrete(settings.step_ns)
     surface = np.asarray(autopilot.smc.surface, float)
     law = np.vstack([np.asarray(autopilot.lq.gain, float), surface, surface @ a, a])
     reference_model = np.vstack(
@@ -458,58 +440,145 @@ def run_kernel(plant, autopilot, motion, duration: float, recorder):
             settings.step,
         ]
     )
-    keep = recorder.keep_run
-    std = np.asarray(settings.noise_std, float)
-    has_noise = bool(np.any(std))  # as Plant: no noise, no draws
     indices = np.array(
         [
-            step_ns,
+            settings.step_ns,
             MODE_CODES[s.mode],
             int(s.feedforward),
-            n,
+            recorder.n_steps,
             recorder.first_settled,
             recorder.quarters[0],
             recorder.quarters[1],
-            int(has_noise),
+            int(bool(np.any(settings.noise_std))),  # as Plant: no noise, no draws
             ENVELOPE_EVERY,
         ],
         dtype=np.int64,
     )
-    x0 = np.asarray(plant.state, float)
-    accumulators = np.empty(len(ACCUMULATORS))
-    envelope = np.empty(recorder.envelope.shape[0])
-    none = np.empty((0, N_STATES))
-    last_state = np.empty((runs, N_STATES))
-    sums = {name: getattr(recorder, name) for name in ACCUMULATORS}
-    kept = recorder.kept
+    return truths, law, reference_model, scalars, indices
+
+
+SHARED_SCALARS = (4, 5, 6, 7, 8, 9, 10, 15)
+"""Columns of the scalars that the feasible reference reads (loop 0's in :func:`run_group`)."""
+SHARED_INDICES = (0, 2, 3, 7, 8)
+"""Columns of the indices that every loop of a group reads from loop 0."""
+
+
+def _sharing_key(plant, reference, capture, arrays) -> bytes:
+    """What the loops of one :func:`run_group` call must have in common, as bytes."""
+    _, law, reference_model, scalars, indices = arrays
+    settings = plant.settings
+    parts = (
+        np.asarray(plant.state, float),
+        np.asarray(settings.noise_std, float),
+        np.array([settings.noise_seed, settings.run_index], dtype=np.int64),
+        reference,
+        capture,
+        reference_model,
+        law[3:],
+        scalars[list(SHARED_SCALARS)],
+        indices[list(SHARED_INDICES)],
+    )
+    return b"".join(
+        np.ascontiguousarray(p).tobytes() + bytes(str(p.shape), "ascii") for p in parts
+    )
+
+
+def run_loops(plants, autopilots, motion, duration: float, recorders, references=None) -> list:
+    """:func:`~auv_sim.simulation.run_loop` for several loops over the same runs, run by run in
+    the kernel; ``recorders[v].finish()`` of each.
+
+    Loop ``v`` is ``plants[v]`` (a batch :class:`~auv_dynamics.plant.Plant`, fresh; the same
+    runs in every loop), ``autopilots[v]`` (fresh, :func:`supports`) and ``recorders[v]`` (a
+    :class:`~auv_sim.montecarlo.MetricsRecorder`). Loops with the same start, noise stream and
+    feasible reference (a mode and its nominal run, the modes of one design) go through one
+    :func:`run_group` call per run; each gets what it would alone, bit for bit.
+    ``references[v]``: (:func:`cage_reference`, :func:`capture_terms`) of loop ``v``, when
+    computed already (they do not depend on the runs).
+    """
+    step_ns = plants[0].settings.step_ns
+    n = int(round(duration / (step_ns * 1e-9))) + 1
+    times = np.arange(n) * step_ns
+    cage = motion.sample(times * 1e-9)
+    runs = plants[0].batch_shape[0]
+    arrays, groups = [], {}
+    for v, (plant, autopilot, recorder) in enumerate(zip(plants, autopilots, recorders)):
+        if plant.batch_shape != (runs,) or plant.settings.step_ns != step_ns:
+            raise ValueError(
+                f"loop {v}: batch {plant.batch_shape} at {plant.settings.step_ns} ns, "
+                f"loop 0: {(runs,)} at {step_ns} ns (a group runs the same runs)"
+            )
+        recorder.start(times, cage, (runs,))
+        if references is None or references[v] is None:
+            reference = (cage_reference(autopilot, cage, times), capture_terms(autopilot, times))
+        else:
+            reference = references[v]
+        arrays.append(loop_arrays(plant, autopilot, recorder))
+        key = _sharing_key(plant, *reference, arrays[-1])
+        groups.setdefault(key, (reference, []))[1].append(v)
+    m = max(len(recorder.envelope) for recorder in recorders)
     tick = max(1, runs // 50)
-    for i in range(runs):
-        rng = np.random.default_rng([settings.noise_seed, settings.run_index + i])
-        keeping = keep is not None and i == keep
-        last_state[i] = run_one(
-            x0[i],
-            rng,
-            std,
-            truth[i],
-            reference,
-            capture,
-            law,
-            reference_model,
-            scalars,
-            indices,
-            accumulators,
-            envelope,
-            kept["state"] if keeping else none,
-            kept["measured"] if keeping else none,
-            kept["plane"] if keeping else np.empty(0),
+    calls = []
+    for (reference, capture), members in groups.values():
+        loops = tuple(
+            np.ascontiguousarray(np.stack([arrays[v][part] for v in members]))
+            for part in (1, 3, 4)
         )
-        for j, name in enumerate(ACCUMULATORS):
-            sums[name][i] = accumulators[j]
-        recorder.envelope[:, i] = envelope
-        if recorder.progress is not None and i % tick == 0:
-            recorder.progress(i / runs)
-    if kept is not None:
-        kept["reference"][:] = reference[0]
-    recorder.previous_plane = None
-    recorder.last_state = last_state
-    return recorder.finish()
+        truths = np.stack([arrays[v][0] for v in members], axis=1)  # (runs, L, 6, 4)
+        shared = (reference, capture, arrays[members[0]][2])
+        out = (np.empty((runs, len(members), 8)), np.empty((runs, len(members), m)))
+        none = (np.empty((len(members), 0, N_STATES)),) * 2 + (np.empty((len(members), 0)),)
+        calls.append(
+            (members, truths, shared, loops, out, np.empty((runs, len(members), 4)), none)
+        )
+    for i in range(runs):
+        for members, truths, shared, loops, (sums, envelope), last, none in calls:
+            settings = plants[members[0]].settings
+            rng = np.random.default_rng([settings.noise_seed, settings.run_index + i])
+            keepers = [v for v in members if recorders[v].keep_run == i]
+            size = len(members)
+            kept = (
+                (np.empty((size, n, N_STATES)), np.empty((size, n, N_STATES)), np.empty((size, n)))
+                if keepers
+                else none
+            )
+            run_group(
+                plants[members[0]].state[i],
+                rng,
+                np.asarray(settings.noise_std, float),
+                shared,
+                (truths[i], *loops),
+                (sums[i], envelope[i], last[i]),
+                kept,
+            )
+            for v in keepers:
+                j = members.index(v)
+                for name, values in zip(("state", "measured", "plane"), kept):
+                    recorders[v].kept[name][:] = values[j]
+        if i % tick == 0:
+            for recorder in recorders:
+                if recorder.progress is not None:
+                    recorder.progress(i / runs)
+    results = [None] * len(plants)
+    for members, _, shared, _, (sums, envelope), last, _ in calls:
+        for j, v in enumerate(members):
+            recorder = recorders[v]
+            for a, name in enumerate(ACCUMULATORS):
+                getattr(recorder, name)[:] = sums[:, j, a]
+            recorder.envelope[:] = envelope[:, j, : len(recorder.envelope)].T
+            if recorder.kept is not None:
+                recorder.kept["reference"][:] = shared[0][0]
+            recorder.previous_plane = None
+            recorder.last_state = last[:, j].copy()
+            results[v] = recorder.finish()
+    return results
+
+
+def run_kernel(plant, autopilot, motion, duration: float, recorder):
+    """:func:`~auv_sim.simulation.run_loop` for a batch, run by run in the kernel.
+
+    ``plant`` (a batch :class:`~auv_dynamics.plant.Plant`, fresh), ``autopilot`` (fresh, of the
+    batch's settings, :func:`supports`) and ``recorder`` (a
+    :class:`~auv_sim.montecarlo.MetricsRecorder`) as for ``run_loop``; returns
+    ``recorder.finish()``.
+    """
+    return run_loops([plant], [autopilot], motion, duration, [recorder])[0]

@@ -30,6 +30,7 @@ from __future__ import annotations
 import itertools
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -40,7 +41,7 @@ from auv_controllers.autopilot import DepthAutopilot
 from auv_dynamics.model import HYDRODYNAMIC_ENTRIES
 from auv_dynamics.plant import Plant
 from auv_sim.cluster import TASK_RUN_STEPS, batch_bounds, steps_of, stream_batches, worker_count
-from auv_sim.kernel import ENVELOPE_EVERY, run_kernel
+from auv_sim.kernel import ENVELOPE_EVERY, cage_reference, capture_terms, run_kernel, run_loops
 from auv_sim.kernel import supports as kernel_supports
 from auv_sim.metrics import SATURATION_TOLERANCE
 from auv_sim.simulation import Scenario, run_loop
@@ -368,6 +369,137 @@ class Study:
         nominal = replace(self, truths=[self.design_model] * len(self.truths))
         return nominal.run_mode(mode, keep_run=None, client=client, engine=engine, envelope=False)
 
+    def run_paired(
+        self,
+        modes: Sequence[str],
+        progress=None,
+        keep_run: int | None = 0,
+        client: Client | None = None,
+        engine: str = "auto",
+    ) -> dict[str, tuple[dict, dict]]:
+        """Every mode and its paired nominal runs: ``{mode: (run_mode(mode), run_nominal(mode))}``.
+
+        The same results, bit for bit, as :meth:`run_mode` and :meth:`run_nominal` mode by mode
+        (``wall_time_s`` apart: here the time of the mode's stage, its nominal runs included).
+        The modes the kernel runs go together (:meth:`stages`): one set of tasks, each a batch of
+        runs with every such mode and its nominal run, the closed loops of a run in one
+        :func:`~auv_sim.kernel.run_group` call (they share its start, its noise stream and its
+        feasible reference). The other modes run one by one, as :meth:`run_mode` runs them.
+        """
+        paired = {}
+        for stage in self.stages(modes, engine):
+            if len(stage) > 1 or self._engine_of(stage[0], engine) == "kernel":
+                paired.update(self._run_together(stage, progress, keep_run, client))
+            else:
+                mode, start = stage[0], time.perf_counter()
+                kind = self._engine_of(mode, engine)
+                result = self.run_mode(mode, progress, keep_run, client, kind)
+                nominal = self.run_nominal(mode, client, kind)
+                result["wall_time_s"] = time.perf_counter() - start  # with the nominal runs
+                paired[mode] = (result, nominal)
+        return {mode: paired[mode] for mode in modes}
+
+    def stages(self, modes: Sequence[str], engine: str = "auto") -> list[list[str]]:
+        """The order :meth:`run_paired` runs ``modes`` in: the kernel's modes together first,
+        then each of the others alone."""
+        together = [mode for mode in modes if self._engine_of(mode, engine) == "kernel"]
+        return ([together] if together else []) + [[m] for m in modes if m not in together]
+
+    def _engine_of(self, mode: str, engine: str) -> str:
+        return self.engine(mode) if engine == "auto" else engine
+
+    def _run_together(
+        self, modes: list[str], progress, keep_run: int | None, client: Client | None
+    ) -> dict[str, tuple[dict, dict]]:
+        """:meth:`run_paired` of the kernel's modes: batches of runs with every mode and its
+        nominal run each."""
+        start = time.perf_counter()
+        runs = len(self.truths)
+        workers = worker_count(client)
+        loops = 2 * len(modes)
+        steps = loops * steps_of(self.duration, self.plant.step_ns)  # a run's closed loops
+        batches = batch_bounds(runs, steps, workers, TASK_RUN_STEPS)
+        references = {mode: self.references(mode) for mode in modes}
+        if client is None and len(batches) == 1:
+            with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+                parts = [self._run_together_shard(modes, 0, runs, keep_run, references, progress)]
+        else:
+            finished = [0]
+
+            def done(i: int) -> None:
+                finished[0] += batches[i][1] - batches[i][0]
+                if progress is not None:
+                    progress(finished[0] / runs)
+
+            arguments = [
+                (self.batch(first, stop), modes, first, keep_run, references)
+                for first, stop in batches
+            ]
+            labels = [
+                f"Monte-Carlo batch of runs {a}..{b - 1} ({', '.join(modes)})" for a, b in batches
+            ]
+            parts = stream_batches(client, _run_together_batch, arguments, labels, done)
+        wall = time.perf_counter() - start
+        paired = {}
+        for mode in modes:
+            result = merge_shards([part[mode][0] for part in parts])
+            nominal = merge_shards([part[mode][1] for part in parts])
+            for merged in (result, nominal):
+                merged.update(wall_time_s=wall, workers=workers, batches=len(batches))
+                merged["engine"] = "kernel"
+            paired[mode] = (result, nominal)
+        return paired
+
+    def references(self, mode: str) -> tuple[np.ndarray, np.ndarray]:
+        """The kernel's run-independent reference of ``mode``: (:func:`~auv_sim.kernel.cage_reference`,
+        :func:`~auv_sim.kernel.capture_terms`), computed once for every batch."""
+        scenario = self.scenario(mode)
+        step_ns = scenario.plant.step_ns
+        times = np.arange(steps_of(self.duration, step_ns)) * step_ns
+        autopilot = DepthAutopilot(scenario.design_model, scenario.autopilot, step_ns)
+        cage = scenario.motion.sample(times * 1e-9)
+        return cage_reference(autopilot, cage, times), capture_terms(autopilot, times)
+
+    def _run_together_shard(
+        self,
+        modes: list[str],
+        first: int,
+        stop: int,
+        keep_run: int | None,
+        references: dict[str, tuple[np.ndarray, np.ndarray]],
+        progress=None,
+    ) -> dict[str, tuple[dict, dict]]:
+        """Runs ``first`` … ``stop − 1`` of every mode and of its nominal run, in the kernel."""
+        settings = replace(self.plant, run_index=self.plant.run_index + first)
+        nominal_truths = [self.design_model] * (stop - first)
+        local_keep = (
+            keep_run - first if keep_run is not None and first <= keep_run < stop else None
+        )
+        plants, autopilots, recorders, loop_references = [], [], [], []
+        for mode in modes:
+            scenario = self.scenario(mode)
+            for truths, keep, envelope in (
+                (self.truths[first:stop], local_keep, True),
+                (nominal_truths, None, False),
+            ):
+                autopilot = DepthAutopilot(
+                    scenario.design_model, scenario.autopilot, scenario.plant.step_ns
+                )
+                plants.append(Plant(truths, settings))
+                autopilots.append(autopilot)
+                recorders.append(
+                    MetricsRecorder(
+                        self.settle, autopilot.plane_limit, keep, self.divergence, None, envelope
+                    )
+                )
+                loop_references.append(references[mode])
+        recorders[0].progress = progress
+        with np.errstate(all="ignore"):  # a diverging run overflows; it is masked, not fatal
+            results = run_loops(
+                plants, autopilots, self.motion, self.duration, recorders, loop_references
+            )
+        return {mode: (results[2 * i], results[2 * i + 1]) for i, mode in enumerate(modes)}
+
     def _run_shard(
         self,
         mode: str,
@@ -436,6 +568,21 @@ def _run_batch(
         local_keep = None
     with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
         return study._run_shard(mode, 0, len(study.truths), None, local_keep, engine, envelope)
+
+
+def _run_together_batch(
+    study: Study,
+    modes: list[str],
+    first: int,
+    keep_run: int | None,
+    references: dict[str, tuple[np.ndarray, np.ndarray]],
+) -> dict[str, tuple[dict, dict]]:
+    """One task of :meth:`Study.run_paired`: the runs of ``study`` (a :meth:`Study.batch`),
+    ``first`` the index of its first run in the whole study."""
+    study = replace(study, plant=replace(study.plant, run_index=study.plant.run_index + first))
+    local_keep = None if keep_run is None else keep_run - first
+    with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+        return study._run_together_shard(modes, 0, len(study.truths), local_keep, references)
 
 
 def merge_shards(parts: list[dict]) -> dict:
