@@ -329,3 +329,38 @@ def test_batched_required_plane_equals_the_one_by_one(model):
     truths = mc.draw_truths(50, 0.2, 4).truths(model)
     expected = [required_plane(t, 1.2, 8.0) for t in truths]
     np.testing.assert_allclose(required_planes(truths, 1.2, 8.0), expected, rtol=1e-12)
+
+
+@pytest.mark.parametrize("batches", [1, 3], ids=["one batch here", "three on a cluster"])
+def test_modes_run_together_equal_each_mode_and_its_nominal_alone(
+    model, settings, threads, monkeypatch, batches
+):
+    """run_paired (the kernel's four loops of a run in one call) is run_mode + run_nominal of
+    each mode, bit for bit; the nominal run is the design model with the run's own noise."""
+    study = make_study(model, settings, runs=6, duration=12.0)
+    alone = {
+        mode: (
+            study.run_mode(mode, keep_run=2, engine="kernel"),
+            study.run_nominal(mode, engine="kernel"),
+        )
+        for mode in mc.MODES
+    }
+    if batches > 1:
+        monkeypatch.setattr(mc, "TASK_RUN_STEPS", 2 * 4 * 1201)  # two runs of 4 loops per task
+    client = threads if batches > 1 else None
+    together = study.run_paired(mc.MODES, keep_run=2, client=client, engine="kernel")
+    assert study.stages(mc.MODES, "kernel") == [list(mc.MODES)]
+    for mode, (result, nominal) in together.items():
+        assert result["batches"] == batches and result["engine"] == "kernel"
+        expected, expected_nominal = alone[mode]
+        for got, want in ((result, expected), (nominal, expected_nominal)):
+            for name in mc.METRICS:
+                np.testing.assert_array_equal(got["metrics"][name], want["metrics"][name])
+            for key in ("unstable", "diverged", "growing", "envelope", "envelope_time"):
+                np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+        for name, values in expected["kept"].items():
+            np.testing.assert_array_equal(result["kept"][name], values, err_msg=name)
+        assert nominal["kept"] is None and nominal["envelope"].shape == (0, 6)
+        # the nominal runs differ from each other by their noise only
+        rms = nominal["metrics"]["rms_depth_error_m"]
+        assert np.ptp(rms) > 0 and np.ptp(rms) < 0.5 * np.median(rms)
