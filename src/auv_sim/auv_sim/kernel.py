@@ -114,6 +114,14 @@ def _row(x: np.ndarray, matrix: np.ndarray, i: int) -> float:
     )
 
 
+@numba.njit(cache=True, inline="always")
+def _stacked_row(x: np.ndarray, stack: np.ndarray, v: int, i: int) -> float:
+    """:func:`_row` of ``stack[v]`` (the same sum), indexed."""
+    return (x[0] * stack[v, i, 0] + x[2] * stack[v, i, 2]) + (
+        x[1] * stack[v, i, 1] + x[3] * stack[v, i, 3]
+    )
+
+
 @numba.njit(cache=True)
 def _rows(x: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     out = np.empty(matrix.shape[0])
@@ -190,7 +198,8 @@ def run_group(state0, rng, noise_std, shared, loops, out, kept):
     for v in range(n_loops):
         for j in range(4):
             x[v, j] = state0[j]
-    measured = np.empty((n_loops, 4))
+    measured = np.empty(4)  # of the loop being stepped
+    state = np.empty(4)
     noise = np.zeros(4)
     next_x = np.empty(4)
     x_m = np.empty(4)  # feasible reference x_m, and the inverse x_i
@@ -211,20 +220,19 @@ def run_group(state0, rng, noise_std, shared, loops, out, kept):
         if has_noise:  # Plant.measure: the run's generator, one sample of 4 per step
             for j in range(4):
                 noise[j] = rng.standard_normal() * noise_std[j]
-        for v in range(n_loops):
-            for j in range(4):
-                measured[v, j] = x[v, j] + noise[j] if has_noise else x[v, j]
         depth_ref = reference[0, k]
         # -- DepthAutopilot.compute: the reference trajectory (x_ref, ẋ_ref, δ_ff)
         if feedforward:
             if k == 0:  # FeasibleReference.reset at the vehicle's state, capture origin there
+                for j in range(4):  # the start and the noise are the group's: loop 0's
+                    measured[j] = x[0, j] + noise[j] if has_noise else x[0, j]
                 for j in range(4):
-                    x_i[j] = measured[0, j]
-                    x_m[j] = measured[0, j]
+                    x_i[j] = measured[j]
+                    x_m[j] = measured[j]
                 plane_i = last_plane[0]
                 plane_m = last_plane[0]
-                depth0 = measured[0, State.Z]
-                rate0 = _row(measured[0], reference_model, 9)
+                depth0 = measured[State.Z]
+                rate0 = _row(measured, reference_model, 9)
                 model_step = 0.01
             else:  # both copies advance over the step, planes held
                 for i in range(4):
@@ -278,7 +286,9 @@ def run_group(state0, rng, noise_std, shared, loops, out, kept):
                 ref_state[j] = x_m[j]
             if any_smc:
                 for i in range(4):
-                    ref_rate[i] = _row(ref_state, law[0], 3 + i) + reference_model[8, i] * plane_ff
+                    ref_rate[i] = (
+                        _stacked_row(ref_state, law, 0, 3 + i) + reference_model[8, i] * plane_ff
+                    )
         else:
             for j in range(4):
                 ref_state[j] = 0.0
@@ -287,14 +297,17 @@ def run_group(state0, rng, noise_std, shared, loops, out, kept):
             ref_rate[State.Z] = reference[1, k]
             plane_ff = 0.0
         for v in range(n_loops):
+            for j in range(4):  # Plant.measure
+                state[j] = x[v, j]
+                measured[j] = state[j] + noise[j] if has_noise else state[j]
             # -- the law, then the command limits
             for j in range(4):
-                scratch[j] = measured[v, j] - ref_state[j]
+                scratch[j] = measured[j] - ref_state[j]
             if indices[v, 1] == 0:
-                command = plane_ff - _row(scratch, law[v], 0)
+                command = plane_ff - _stacked_row(scratch, law, v, 0)
             else:
-                sigma = _row(scratch, law[v], 1)
-                drift = _row(measured[v], law[v], 2) - _row(ref_rate, law[v], 1)
+                sigma = _stacked_row(scratch, law, v, 1)
+                drift = _stacked_row(measured, law, v, 2) - _stacked_row(ref_rate, law, v, 1)
                 ratio = sigma / scalars[v, 13]
                 if ratio < -1.0:
                     ratio = -1.0
@@ -304,7 +317,7 @@ def run_group(state0, rng, noise_std, shared, loops, out, kept):
             plane = _limit(command, last_plane[v], scalars[v, 2], scalars[v, 3])
             last_plane[v] = plane
             # -- MetricsRecorder.record
-            e = x[v, State.Z] - depth_ref
+            e = state[State.Z] - depth_ref
             abs_e = abs(e)
             sums[v, 4] = _peak(sums[v, 4], abs_e)
             if k >= indices[v, 4]:
@@ -325,8 +338,8 @@ def run_group(state0, rng, noise_std, shared, loops, out, kept):
                 envelope[v, k // every] = abs_e
             if keep:
                 for j in range(4):
-                    kept_state[v, k, j] = x[v, j]
-                    kept_measured[v, k, j] = measured[v, j]
+                    kept_state[v, k, j] = state[j]
+                    kept_measured[v, k, j] = measured[j]
                 kept_plane[v, k] = plane
             if k == n - 1:
                 continue  # the state the last step recorded (MetricsRecorder.last_state)
@@ -334,7 +347,9 @@ def run_group(state0, rng, noise_std, shared, loops, out, kept):
             plant_plane[v] = _limit(plane, plant_plane[v], scalars[v, 0], scalars[v, 1])
             for i in range(4):
                 next_x[i] = (
-                    _row(x[v], truths[v], i) + truths[v, 4, i] * plant_plane[v] + truths[v, 5, i]
+                    _stacked_row(state, truths, v, i)
+                    + truths[v, 4, i] * plant_plane[v]
+                    + truths[v, 5, i]
                 )
             for i in range(4):
                 x[v, i] = next_x[i]
