@@ -20,14 +20,10 @@ Every target is a ratio measured in the same run, on the same machine:
 from __future__ import annotations
 
 import contextlib
-import os
-import queue
 import re
-import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -44,7 +40,7 @@ from auv_controllers.design import design_lq
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
-from auv_sim.cluster import open_client
+from auv_sim.cluster import open_client, process_cluster
 from auv_sim.montecarlo import DEFAULT_NOISE, Study, draw_truths
 
 REPO = Path(__file__).resolve().parents[1]
@@ -218,59 +214,13 @@ def local_cluster(workers: int) -> Iterator:
 
 
 @contextlib.contextmanager
-def process_cluster(workers: int) -> Iterator[str]:
-    """``dask scheduler`` and ``workers`` × ``dask worker`` on 127.0.0.1 (free ports); yields the
-    address once every worker has registered; everything stopped on exit."""
-    dask = str(VENV_BIN / "dask")
-    processes: list[subprocess.Popen] = []
-    with tempfile.TemporaryDirectory() as scratch:
-        try:
-            scheduler = subprocess.Popen(
-                [dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"],
-                stderr=subprocess.PIPE,
-                stdout=subprocess.DEVNULL,
-                text=True,
-                start_new_session=True,
-            )
-            processes.append(scheduler)
-            lines: queue.Queue[str] = queue.Queue()
-
-            def drain() -> None:
-                for line in scheduler.stderr:
-                    lines.put(line)
-                lines.put("")
-
-            threading.Thread(target=drain, daemon=True).start()
-            address = None
-            while address is None:
-                line = lines.get(timeout=60)
-                if not line:
-                    raise RuntimeError("dask scheduler exited before giving its address")
-                match = re.search(r"Scheduler at:\s+(tcp://127\.0\.0\.1:\d+)", line)
-                address = match.group(1) if match else None
-            for i in range(workers):
-                processes.append(
-                    subprocess.Popen(
-                        [dask, "worker", address, "--nthreads", "1", "--no-nanny"]
-                        + ["--no-dashboard", "--host", "127.0.0.1"]
-                        + ["--local-directory", os.path.join(scratch, str(i))]
-                        + ["--preload", "auv_sim.montecarlo"],
-                        stdout=subprocess.DEVNULL,
-                        stderr=subprocess.DEVNULL,
-                        start_new_session=True,
-                    )
-                )
-            with Client(address, timeout="30s") as client:
-                client.wait_for_workers(workers, timeout=120)
-                yield address
-                client.shutdown()
-            for process in processes:
-                process.wait(timeout=30)
-        finally:
-            for process in processes:
-                if process.poll() is None:
-                    os.killpg(process.pid, signal.SIGKILL)
-                    process.wait()
+def scratch_cluster(workers: int) -> Iterator[str]:
+    """:func:`auv_sim.cluster.process_cluster` in a temporary directory: its address."""
+    with (
+        tempfile.TemporaryDirectory() as scratch,
+        process_cluster(workers, Path(scratch)) as address,
+    ):
+        yield address
 
 
 @contextlib.contextmanager
@@ -289,7 +239,7 @@ def bench_scaling(quick: bool) -> dict:
         "vs_horizon": [time_batch(base_n, h, repeat=1) for h in horizons],
     }
     # quick (the smoke test): the forked LocalCluster, not two more processes to start
-    place = local_cluster(2) if quick else _client(process_cluster(2))
+    place = local_cluster(2) if quick else _client(scratch_cluster(2))
     with place as client:
         time_batch(base_n, horizons[0], repeat=1, client=client)  # the workers' first task
         cluster = {

@@ -4,89 +4,27 @@ on 127.0.0.1, give the summary of the local run bit for bit (issue 21); nothing 
 from __future__ import annotations
 
 import json
-import os
-import queue
-import re
-import signal
 import subprocess
-import threading
 
 import numpy as np
 import pytest
-from conftest import CONFIG_DIR, VENV_BIN
-from distributed import Client
+from conftest import CONFIG_DIR
 
 from auv_bringup.cli import main as auv_main
 from auv_sim import montecarlo as mc
+from auv_sim.cluster import process_cluster
 
-DASK = str(VENV_BIN / "dask")
-ADDRESS = re.compile(r"Scheduler at:\s+(tcp://127\.0\.0\.1:\d+)")
 VOLATILE = ("wall_time_s", "workers", "batches")
 """Summary entries that say how the study ran, not what it found."""
-
-
-def _stop(process: subprocess.Popen) -> None:
-    """If still running: SIGTERM to the process group, SIGKILL after 10 s; reaped either way."""
-    if process.poll() is None:
-        os.killpg(process.pid, signal.SIGTERM)
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait()
 
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     """tcp://127.0.0.1:PORT of a scheduler with two one-thread workers (free ports: port 0)."""
-    tmp_path = tmp_path_factory.mktemp("dask")
     processes: list[subprocess.Popen] = []
-    try:
-        scheduler = subprocess.Popen(
-            [DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"],
-            stderr=subprocess.PIPE,
-            stdout=subprocess.DEVNULL,
-            text=True,
-            start_new_session=True,
-        )
-        processes.append(scheduler)
-        lines: queue.Queue[str] = queue.Queue()
-
-        def drain() -> None:  # the scheduler logs to stderr: read it all (a full pipe blocks it)
-            for line in scheduler.stderr:
-                lines.put(line)
-            lines.put("")
-
-        threading.Thread(target=drain, daemon=True).start()
-        address = None
-        while address is None:
-            line = lines.get(timeout=60)  # the event: the scheduler's address line
-            assert line, "dask scheduler exited before giving its address"
-            match = ADDRESS.search(line)
-            address = match.group(1) if match else None
-        for i in range(2):
-            log = open(tmp_path / f"worker{i}.log", "w")  # noqa: SIM115 (closed with the process)
-            processes.append(
-                subprocess.Popen(
-                    [DASK, "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard"]
-                    + ["--host", "127.0.0.1", "--local-directory", str(tmp_path / f"w{i}")]
-                    + ["--preload", "auv_sim.montecarlo", "--death-timeout", "60"],
-                    stdout=log,
-                    stderr=subprocess.STDOUT,
-                    start_new_session=True,
-                )
-            )
-            log.close()
-        with Client(address, timeout="30s") as client:
-            client.wait_for_workers(2, timeout=120)  # the event: both workers registered
-            yield address
-            client.shutdown()  # the scheduler and its workers close themselves
-        for process in processes:
-            process.wait(timeout=30)
-    finally:
-        for process in processes:
-            _stop(process)
-    assert all(p.poll() is not None for p in processes)
+    with process_cluster(2, tmp_path_factory.mktemp("dask"), processes) as address:
+        yield address
+    assert len(processes) == 3 and all(p.poll() is not None for p in processes)
 
 
 def _study(tmp_path, name: str, options: list[str]) -> tuple[dict, dict]:

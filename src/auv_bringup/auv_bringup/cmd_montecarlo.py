@@ -280,11 +280,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run the batches on this running Dask scheduler's workers instead of a local "
         "cluster (identical results)",
     )
-    parser.add_argument(
+    _auto_choice(
+        parser,
         "--engine",
-        choices=["auto", "kernel", "numpy"],
-        default="auto",
-        help="kernel: the compiled step (auv_sim.kernel); numpy: the nodes' step code; auto "
+        ("kernel", "numpy"),
+        "kernel: the compiled step (auv_sim.kernel); numpy: the nodes' step code; auto "
         "(default): the kernel where it covers the settings (bit for bit the same result)",
     )
     parser.add_argument(
@@ -293,12 +293,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="cross product of the file's axes (sea state, wave heading, ship speed, draw, "
         "seed): one study per point, a summary table and one figure per axis (docs/robustness.md)",
     )
-    parser.add_argument(
-        "--progress",
-        choices=["auto", "on", "off"],
-        default="auto",
-        help="progress bar on stderr (auto: when it is a terminal)",
+    _auto_choice(
+        parser, "--progress", ("on", "off"), "progress bar on stderr (auto: when it is a terminal)"
     )
+
+
+def _auto_choice(
+    parser: argparse.ArgumentParser, flag: str, choices: tuple[str, ...], text: str
+) -> None:
+    """An option of ``choices`` or ``auto``, its default."""
+    parser.add_argument(flag, choices=["auto", *choices], default="auto", help=text)
 
 
 def build_study(

@@ -3,14 +3,23 @@
 :func:`open_client` gives a :class:`distributed.Client` (or None: run in this process) for the
 life of one ``auv montecarlo`` command; :func:`stream_batches` submits one task per batch and
 hands the results back as they complete (``as_completed``), in run order at the end.
+:func:`process_cluster` starts a scheduler and workers as processes (the tests, the benchmarks).
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import os
+import queue
+import re
+import signal
+import subprocess
+import sys
+import threading
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import dask
@@ -141,3 +150,92 @@ def stream_batches(
 def steps_of(duration: float, step_ns: int) -> int:
     """Steps of a run of ``duration`` s at ``step_ns`` (as :func:`auv_sim.simulation.run_loop`)."""
     return int(round(duration / (step_ns * 1e-9))) + 1
+
+
+SCHEDULER_ADDRESS = re.compile(r"Scheduler at:\s+(tcp://127\.0\.0\.1:\d+)")
+"""The line of ``dask scheduler``'s log that gives its address."""
+
+
+@contextmanager
+def process_cluster(
+    workers: int,
+    directory: Path,
+    processes: list[subprocess.Popen] | None = None,
+    timeout: float = 120.0,
+) -> Iterator[str]:
+    """``dask scheduler`` and ``workers`` × ``dask worker`` (one thread each) as processes on
+    127.0.0.1, free ports: yields the scheduler's address once every worker has registered.
+
+    Parameters
+    ----------
+    workers : int
+        Worker processes.
+    directory : Path
+        Their local directories and logs (``worker<i>.log``).
+    processes : list or None
+        The started processes are appended to it (for the caller to check they are gone).
+    timeout : float
+        s to wait for the scheduler's address and for the workers.
+
+    On exit the scheduler is shut down (its workers close with it); any process still running
+    after 30 s gets SIGTERM, then SIGKILL after 10 s; every one is reaped.
+    """
+    dask = str(Path(sys.executable).parent / "dask")
+    started = [] if processes is None else processes
+    try:
+        scheduler = subprocess.Popen(
+            [dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"],
+            stderr=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            text=True,
+            start_new_session=True,
+        )
+        started.append(scheduler)
+        lines: queue.Queue[str] = queue.Queue()
+
+        def drain() -> None:  # the scheduler logs to stderr: read it all (a full pipe blocks it)
+            for line in scheduler.stderr:
+                lines.put(line)
+            lines.put("")
+
+        threading.Thread(target=drain, daemon=True).start()
+        address = None
+        while address is None:
+            line = lines.get(timeout=timeout)  # the event: the scheduler's address line
+            if not line:
+                raise RuntimeError("dask scheduler exited before giving its address")
+            match = SCHEDULER_ADDRESS.search(line)
+            address = match.group(1) if match else None
+        for i in range(workers):
+            with open(Path(directory) / f"worker{i}.log", "w") as log:
+                started.append(
+                    subprocess.Popen(
+                        [dask, "worker", address, "--nthreads", "1", "--no-nanny"]
+                        + ["--no-dashboard", "--host", "127.0.0.1", "--death-timeout", "60"]
+                        + ["--local-directory", str(Path(directory) / f"w{i}")]
+                        + ["--preload", "auv_sim.montecarlo"],
+                        stdout=log,
+                        stderr=subprocess.STDOUT,
+                        start_new_session=True,
+                    )
+                )
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(workers, timeout=timeout)  # the event: all registered
+            yield address
+            client.shutdown()  # the scheduler and its workers close themselves
+        for process in started:
+            process.wait(timeout=30)
+    finally:
+        for process in started:
+            _stop(process)
+
+
+def _stop(process: subprocess.Popen) -> None:
+    """If still running: SIGTERM to its process group, SIGKILL after 10 s; reaped either way."""
+    if process.poll() is None:
+        os.killpg(process.pid, signal.SIGTERM)
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
