@@ -10,7 +10,8 @@ Every target is a ratio measured in the same run, on the same machine:
 * **whole command**: ``auv montecarlo --runs 20000`` at 60 s, 100 Hz, the paper's design
   (the closed loop of the baseline), as a subprocess: start-up, both modes with their paired
   nominal runs, summary and figures, its wall time / 20 000 against the baseline's time per
-  run. Target ≥ 80×.
+  run. Target ≥ 80×. A run of the command is four closed loops (:data:`COMMAND_LOOPS`), the
+  baseline's one: the ratio per closed loop is reported beside it.
 * **cost growth** (``scaling``): wall time of one study (LQ servo, kernel) against N and
   against the horizon, in one process and on a 2-worker Dask cluster (``dask scheduler`` and
   two ``dask worker`` processes on 127.0.0.1, started here; the time counts submission,
@@ -47,6 +48,9 @@ REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 CONFIG = REPO / "src" / "auv_bringup" / "config"
 COMMAND_RUNS = 20000
+COMMAND_LOOPS = 4
+"""Closed loops per run of the default ``auv montecarlo``: lq_servo and smc, each with its
+paired nominal run (the design model as truth, the run's own noise)."""
 GROWTH_SIZES = (10, 100, 1000, 10000, 100000)
 """N of the growth figure; 100 000 runs of 60 s take about a minute on one core here."""
 GROWTH_HORIZONS = (15.0, 30.0, 60.0, 120.0)
@@ -181,8 +185,9 @@ def bench_mc(quick: bool) -> dict:
         command = whole_command(
             40, duration, ("--mode", "lq_servo", "--no-figures", "--settle", "1")
         )
+        loops = 2
     else:
-        command = whole_command(COMMAND_RUNS, duration)
+        command, loops = whole_command(COMMAND_RUNS, duration), COMMAND_LOOPS
     again = baseline_forced_response(2 if quick else 20, duration)
     forced = max(forced, again, key=lambda row: row["runs_per_s"])
     forced_per_run = 1.0 / forced["runs_per_s"]
@@ -198,6 +203,10 @@ def bench_mc(quick: bool) -> dict:
         "ratio_numpy_vs_forced_response": numpy_engine["runs_per_s"] / forced["runs_per_s"],
         "ratio_vs_forced_response": ours["runs_per_s"] / forced["runs_per_s"],
         "ratio_command_vs_forced_response": forced_per_run / command["per_run_s"],
+        "command_loops_per_run": loops,
+        "ratio_command_per_closed_loop_vs_forced_response": forced_per_run
+        * loops
+        / command["per_run_s"],
         "target_command_vs_forced_response": 80.0,
         "ratio_vs_solve_ivp": kernel["runs_per_s"] / ivp["runs_per_s"],
         "target": "step kernel >= 100x a per-run loop of forced_response; the whole command "
@@ -304,7 +313,10 @@ def markdown_rows(results: dict) -> list[str]:
             f"| same, kernel on a 2-worker LocalCluster ({o['batches']} batches) | {o['wall_s']:.2f} s, "
             f"{o['runs_per_s']:.0f} runs/s → {r['ratio_vs_forced_response']:.0f}× | |",
             f"| whole command `{c['command']}` | {c['wall_s']:.1f} s, "
-            f"{1e3 * c['per_run_s']:.2f} ms per run → **{r['ratio_command_vs_forced_response']:.0f}×** | ≥ 80× |",
+            f"{1e3 * c['per_run_s']:.2f} ms per run → **{r['ratio_command_vs_forced_response']:.0f}×** "
+            f"({r.get('command_loops_per_run', 4)} closed loops per run: "
+            f"{r.get('ratio_command_per_closed_loop_vs_forced_response', float('nan')):.0f}× "
+            "per closed loop) | ≥ 80× |",
             f"| vs loop of solve_ivp per step (same autopilot) | {r['solve_ivp']['runs_per_s']:.3f} runs/s → "
             f"{r['ratio_vs_solve_ivp']:.0f}× (kernel) | |",
         ]

@@ -1,8 +1,10 @@
-"""The Monte-Carlo step kernel: the closed loop of one run compiled with numba.
+"""The Monte-Carlo step kernel: the closed loops of one run compiled with numba.
 
 The same arithmetic as the nodes' numpy step code (:func:`auv_sim.simulation.run_loop` with
 :class:`~auv_dynamics.plant.Plant` and :class:`~auv_controllers.autopilot.DepthAutopilot`),
-one run at a time in compiled loops instead of a batch of numpy calls per step:
+one run at a time in compiled loops instead of a batch of numpy calls per step. A run's loops
+that share its start, noise and feasible reference (each mode of a study and its paired nominal
+run) step together in one call (:func:`run_group`), each with its own truth and law:
 
 * the plant: exact ZOH of the run's truth, the plane actuator's angle and rate limits, white
   sensor noise drawn from the run's own generator (``default_rng([noise_seed, run])``, the
