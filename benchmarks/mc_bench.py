@@ -10,7 +10,8 @@ Every target is a ratio measured in the same run, on the same machine:
 * **whole command**: ``auv montecarlo --runs 20000`` at 60 s, 100 Hz, the paper's design
   (the closed loop of the baseline), as a subprocess: start-up, both modes with their paired
   nominal runs, summary and figures, its wall time / 20 000 against the baseline's time per
-  run. Target ≥ 80×.
+  run. Target ≥ 80×. A run of the command is four closed loops (:data:`COMMAND_LOOPS`), the
+  baseline's one: the ratio per closed loop is reported beside it.
 * **cost growth** (``scaling``): wall time of one study (LQ servo, kernel) against N and
   against the horizon, in one process and on a 2-worker Dask cluster (``dask scheduler`` and
   two ``dask worker`` processes on 127.0.0.1, started here; the time counts submission,
@@ -20,14 +21,10 @@ Every target is a ratio measured in the same run, on the same machine:
 from __future__ import annotations
 
 import contextlib
-import os
-import queue
 import re
-import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -44,13 +41,16 @@ from auv_controllers.design import design_lq
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
-from auv_sim.cluster import open_client
+from auv_sim.cluster import open_client, process_cluster
 from auv_sim.montecarlo import DEFAULT_NOISE, Study, draw_truths
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 CONFIG = REPO / "src" / "auv_bringup" / "config"
 COMMAND_RUNS = 20000
+COMMAND_LOOPS = 4
+"""Closed loops per run of the default ``auv montecarlo``: lq_servo and smc, each with its
+paired nominal run (the design model as truth, the run's own noise)."""
 GROWTH_SIZES = (10, 100, 1000, 10000, 100000)
 """N of the growth figure; 100 000 runs of 60 s take about a minute on one core here."""
 GROWTH_HORIZONS = (15.0, 30.0, 60.0, 120.0)
@@ -185,8 +185,9 @@ def bench_mc(quick: bool) -> dict:
         command = whole_command(
             40, duration, ("--mode", "lq_servo", "--no-figures", "--settle", "1")
         )
+        loops = 2
     else:
-        command = whole_command(COMMAND_RUNS, duration)
+        command, loops = whole_command(COMMAND_RUNS, duration), COMMAND_LOOPS
     again = baseline_forced_response(2 if quick else 20, duration)
     forced = max(forced, again, key=lambda row: row["runs_per_s"])
     forced_per_run = 1.0 / forced["runs_per_s"]
@@ -202,6 +203,10 @@ def bench_mc(quick: bool) -> dict:
         "ratio_numpy_vs_forced_response": numpy_engine["runs_per_s"] / forced["runs_per_s"],
         "ratio_vs_forced_response": ours["runs_per_s"] / forced["runs_per_s"],
         "ratio_command_vs_forced_response": forced_per_run / command["per_run_s"],
+        "command_loops_per_run": loops,
+        "ratio_command_per_closed_loop_vs_forced_response": forced_per_run
+        * loops
+        / command["per_run_s"],
         "target_command_vs_forced_response": 80.0,
         "ratio_vs_solve_ivp": kernel["runs_per_s"] / ivp["runs_per_s"],
         "target": "step kernel >= 100x a per-run loop of forced_response; the whole command "
@@ -218,59 +223,13 @@ def local_cluster(workers: int) -> Iterator:
 
 
 @contextlib.contextmanager
-def process_cluster(workers: int) -> Iterator[str]:
-    """``dask scheduler`` and ``workers`` × ``dask worker`` on 127.0.0.1 (free ports); yields the
-    address once every worker has registered; everything stopped on exit."""
-    dask = str(VENV_BIN / "dask")
-    processes: list[subprocess.Popen] = []
-    with tempfile.TemporaryDirectory() as scratch:
-        try:
-            scheduler = subprocess.Popen(
-                [dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"],
-                stderr=subprocess.PIPE,
-                stdout=subprocess.DEVNULL,
-                text=True,
-                start_new_session=True,
-            )
-            processes.append(scheduler)
-            lines: queue.Queue[str] = queue.Queue()
-
-            def drain() -> None:
-                for line in scheduler.stderr:
-                    lines.put(line)
-                lines.put("")
-
-            threading.Thread(target=drain, daemon=True).start()
-            address = None
-            while address is None:
-                line = lines.get(timeout=60)
-                if not line:
-                    raise RuntimeError("dask scheduler exited before giving its address")
-                match = re.search(r"Scheduler at:\s+(tcp://127\.0\.0\.1:\d+)", line)
-                address = match.group(1) if match else None
-            for i in range(workers):
-                processes.append(
-                    subprocess.Popen(
-                        [dask, "worker", address, "--nthreads", "1", "--no-nanny"]
-                        + ["--no-dashboard", "--host", "127.0.0.1"]
-                        + ["--local-directory", os.path.join(scratch, str(i))]
-                        + ["--preload", "auv_sim.montecarlo"],
-                        stdout=subprocess.DEVNULL,
-                        stderr=subprocess.DEVNULL,
-                        start_new_session=True,
-                    )
-                )
-            with Client(address, timeout="30s") as client:
-                client.wait_for_workers(workers, timeout=120)
-                yield address
-                client.shutdown()
-            for process in processes:
-                process.wait(timeout=30)
-        finally:
-            for process in processes:
-                if process.poll() is None:
-                    os.killpg(process.pid, signal.SIGKILL)
-                    process.wait()
+def scratch_cluster(workers: int) -> Iterator[str]:
+    """:func:`auv_sim.cluster.process_cluster` in a temporary directory: its address."""
+    with (
+        tempfile.TemporaryDirectory() as scratch,
+        process_cluster(workers, Path(scratch)) as address,
+    ):
+        yield address
 
 
 @contextlib.contextmanager
@@ -289,7 +248,7 @@ def bench_scaling(quick: bool) -> dict:
         "vs_horizon": [time_batch(base_n, h, repeat=1) for h in horizons],
     }
     # quick (the smoke test): the forked LocalCluster, not two more processes to start
-    place = local_cluster(2) if quick else _client(process_cluster(2))
+    place = local_cluster(2) if quick else _client(scratch_cluster(2))
     with place as client:
         time_batch(base_n, horizons[0], repeat=1, client=client)  # the workers' first task
         cluster = {
@@ -354,7 +313,10 @@ def markdown_rows(results: dict) -> list[str]:
             f"| same, kernel on a 2-worker LocalCluster ({o['batches']} batches) | {o['wall_s']:.2f} s, "
             f"{o['runs_per_s']:.0f} runs/s → {r['ratio_vs_forced_response']:.0f}× | |",
             f"| whole command `{c['command']}` | {c['wall_s']:.1f} s, "
-            f"{1e3 * c['per_run_s']:.2f} ms per run → **{r['ratio_command_vs_forced_response']:.0f}×** | ≥ 80× |",
+            f"{1e3 * c['per_run_s']:.2f} ms per run → **{r['ratio_command_vs_forced_response']:.0f}×** "
+            f"({r.get('command_loops_per_run', 4)} closed loops per run: "
+            f"{r.get('ratio_command_per_closed_loop_vs_forced_response', float('nan')):.0f}× "
+            "per closed loop) | ≥ 80× |",
             f"| vs loop of solve_ivp per step (same autopilot) | {r['solve_ivp']['runs_per_s']:.3f} runs/s → "
             f"{r['ratio_vs_solve_ivp']:.0f}× (kernel) | |",
         ]

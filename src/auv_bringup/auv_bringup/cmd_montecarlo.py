@@ -280,11 +280,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run the batches on this running Dask scheduler's workers instead of a local "
         "cluster (identical results)",
     )
-    parser.add_argument(
+    _auto_choice(
+        parser,
         "--engine",
-        choices=["auto", "kernel", "numpy"],
-        default="auto",
-        help="kernel: the compiled step (auv_sim.kernel); numpy: the nodes' step code; auto "
+        ("kernel", "numpy"),
+        "kernel: the compiled step (auv_sim.kernel); numpy: the nodes' step code; auto "
         "(default): the kernel where it covers the settings (bit for bit the same result)",
     )
     parser.add_argument(
@@ -293,12 +293,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="cross product of the file's axes (sea state, wave heading, ship speed, draw, "
         "seed): one study per point, a summary table and one figure per axis (docs/robustness.md)",
     )
-    parser.add_argument(
-        "--progress",
-        choices=["auto", "on", "off"],
-        default="auto",
-        help="progress bar on stderr (auto: when it is a terminal)",
+    _auto_choice(
+        parser, "--progress", ("on", "off"), "progress bar on stderr (auto: when it is a terminal)"
     )
+
+
+def _auto_choice(
+    parser: argparse.ArgumentParser, flag: str, choices: tuple[str, ...], text: str
+) -> None:
+    """An option of ``choices`` or ``auto``, its default."""
+    parser.add_argument(flag, choices=["auto", *choices], default="auto", help=text)
 
 
 def build_study(
@@ -359,13 +363,15 @@ def run_study(
     results, tables, nominals = {}, {}, {}
     required = None
     runs = len(study.truths)
-    for mode in modes:
-        bar = ProgressBar(f"{label}{mode}, {runs} runs", enabled=progress)
-        results[mode] = study.run_mode(mode, progress=bar, client=client, engine=engine)
-        nominals[mode] = study.run_nominal(mode, client, engine)
-        tables[mode] = summarize(results[mode], nominals[mode])
-        for key in ("wall_time_s", "workers", "batches", "engine"):
-            tables[mode][key] = results[mode][key]
+    for stage in study.stages(modes, engine):  # the kernel's modes run together
+        bar = ProgressBar(f"{label}{' + '.join(stage)}, {runs} runs", enabled=progress)
+        for mode, (result, nominal) in study.run_paired(
+            stage, bar, client=client, engine=engine
+        ).items():
+            results[mode], nominals[mode] = result, nominal
+            tables[mode] = summarize(result, nominal)
+            for key in ("wall_time_s", "workers", "batches", "engine"):
+                tables[mode][key] = result[key]
     if isinstance(study.motion, SineMotion):
         required = required_planes(study.truths, study.motion.amplitude, study.motion.period)
         limit = min(
@@ -465,7 +471,11 @@ def run(args: argparse.Namespace) -> int:
                     )
                 )
             print(f"{mode}, by the plane the truth needs to follow the cage — " + "; ".join(parts))
-        print(f"{mode}: {args.runs} runs in {tables[mode]['wall_time_s']:.2f} s")
+    for stage in study.stages(modes, args.engine):
+        print(
+            f"{' + '.join(stage)} and the paired nominal runs: {args.runs} runs in "
+            f"{tables[stage[0]]['wall_time_s']:.2f} s"
+        )
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
