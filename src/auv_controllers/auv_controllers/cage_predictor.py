@@ -26,8 +26,10 @@ same estimate.
 
 from __future__ import annotations
 
+import threading
 from bisect import bisect_left
 from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -52,9 +54,6 @@ BACKTEST_SPAN = 10.0
 BACKTEST_ORIGINS = 10
 HARMONIC_RATE = 4.0
 """Hz, the harmonic fit uses at most this many samples per second (enough for heave periods ≥ 2 s)."""
-SETTLE = 0.0
-"""s: models are identified from samples stamped this long before the refit time (later
-ones may still be on their way)."""
 BLEND_TIME = 2.0
 """s over which a replaced model fades into its successor (quintic smoothstep)."""
 DENSE_INTERVAL = 0.03
@@ -65,6 +64,200 @@ DENSE_EXIT = 0.06
 (hysteresis: a lockstep or loaded link that delivers a sample a step late does not flap)."""
 MAX_HORIZON = 3.0
 """s, estimates further past the newest stamp are held at this horizon."""
+RADIUS_LIMIT = 1.2
+"""Fresh AR coefficients whose recursion's companion radius passes this are not used: an
+exploding fit of a short record (radius ≫ 1); narrow-band sea fits that forecast well reach
+about 1.07."""
+REFIT_LAG = 1.0
+"""s: a refit due at a stamp identifies the models on the samples stamped up to this long
+before it, on a worker thread started then (off the control step, with REFIT_LAG s of stamps to
+finish); its result is applied at the first sample stamped at or after the due stamp, waited for
+if the thread is not done, so the same record gives the same estimate whatever the thread's
+timing."""
+
+
+@dataclass(frozen=True)
+class Identification:
+    """What a refit found on the settled record (see :func:`identify`)."""
+
+    settled_interval: float
+    """s, median interval of the settled record."""
+    omegas: np.ndarray
+    """rad/s, the harmonic model's frequencies."""
+    ar_coefficients: np.ndarray
+    ar_mean: float
+    """m, the mean the AR model is centred on."""
+    ar_rates: bool
+    """The AR model is a vector AR of depth and rate."""
+    kind: str
+    """The model that won the test: ``"harmonic"`` or ``"autoregressive"``."""
+    backtest_rms: float
+    """m, the winner's test error."""
+
+
+def _stride(settled_interval: float) -> int:
+    """Samples skipped so that at most HARMONIC_RATE samples per second are fitted."""
+    return max(1, int(round(1.0 / (HARMONIC_RATE * settled_interval))))
+
+
+def harmonic_model(
+    times: np.ndarray,
+    depths: np.ndarray,
+    rates: np.ndarray,
+    end: int,
+    omegas: np.ndarray,
+    settled_interval: float,
+    forgetting: float,
+    rate_weight: float,
+) -> HarmonicFit:
+    """The harmonic fit of the record's first ``end`` samples (at most HARMONIC_RATE per second)."""
+    picked = np.arange(end - 1, -1, -_stride(settled_interval))[::-1]
+    return fit_harmonic(
+        times[picked], depths[picked], rates[picked], omegas, forgetting, rate_weight
+    )
+
+
+def autoregressive_model(
+    times: np.ndarray,
+    depths: np.ndarray,
+    rates: np.ndarray,
+    end: int,
+    horizon: float,
+    settled_interval: float,
+    coefficients: np.ndarray,
+    mean: float,
+    use_rates: bool,
+) -> AutoregressiveForecast:
+    """The AR forecast ``horizon`` s past the record's first ``end`` samples."""
+    step = max(AR_STEP_MIN, settled_interval)
+    tail = times[end - 1] - step * np.arange(AR_ORDER + 8)[::-1]
+    grid_depths = np.interp(tail, times[:end], depths[:end])
+    grid_rates = np.interp(tail, times[:end], rates[:end]) if use_rates else None
+    if grid_rates is not None and not np.all(
+        np.isfinite(grid_rates)
+    ):  # a sample since the fit without one
+        grid_rates = np.where(np.isfinite(grid_rates), grid_rates, np.gradient(grid_depths, step))
+    return forecast_autoregression(tail, grid_depths, coefficients, horizon, mean, grid_rates)
+
+
+def fit_record_autoregression(
+    times: np.ndarray,
+    depths: np.ndarray,
+    rates: np.ndarray,
+    settled_interval: float,
+    use_rates: bool,
+) -> tuple[float, np.ndarray]:
+    """The AR model's mean (m) and coefficients fitted to a record (resampled on its grid)."""
+    step = max(AR_STEP_MIN, settled_interval)
+    grid, grid_depths = resample(times, depths, step)
+    coefficients = (
+        fit_vector_autoregression(grid_depths, np.interp(grid, times, rates), AR_ORDER)
+        if use_rates
+        else fit_autoregression(grid_depths, AR_ORDER)
+    )
+    return float(grid_depths.mean()), coefficients
+
+
+def autoregression_radius(coefficients: np.ndarray, use_rates: bool) -> float:
+    """Spectral radius of the AR (or, ``use_rates``, the vector AR) recursion's companion matrix:
+    below 1 the forecast decays to the mean, above it grows without bound."""
+    order = len(coefficients) // 2 if use_rates else len(coefficients)
+    columns = coefficients.T if use_rates else coefficients[None, :]
+    size = columns.shape[0] * order
+    companion = np.zeros((size, size))
+    for block, row in enumerate(columns):
+        companion[block * order] = row
+        for lag in range(1, order):
+            companion[block * order + lag, block * order + lag - 1] = 1.0
+    return float(np.max(np.abs(np.linalg.eigvals(companion))))
+
+
+def identify(
+    times: np.ndarray,
+    depths: np.ndarray,
+    rates: np.ndarray,
+    latency: float,
+    max_components: int,
+    forgetting: float,
+    rate_weight: float,
+) -> Identification:
+    """Re-identify the frequencies, refit the AR coefficients and test both models on a settled
+    record (times s ascending, depths m, rates m/s or NaN; at least 2·AR_ORDER samples), for
+    samples ``latency`` s late. A pure function of its arguments (it runs on a worker thread)."""
+    settled = times.size
+    settled_interval = float(np.median(np.diff(times)))
+    # identified on at most HARMONIC_RATE samples per second, as the harmonic fit uses: a
+    # 20–100 Hz record costs then what a 4 Hz one does
+    picked = np.arange(settled - 1, -1, -_stride(settled_interval))[::-1]
+    omegas = identify_frequencies(times[picked], depths[picked], max_components)
+    # the rates too when every sample of the record has one: a vector AR of depth and rate
+    ar_rates = bool(np.all(np.isfinite(rates)))
+    ar_mean, coefficients = fit_record_autoregression(
+        times, depths, rates, settled_interval, ar_rates
+    )
+    horizon = round(latency, 1) + 0.5 * settled_interval
+    errors: dict[str, list[float]] = {"harmonic": [], "autoregressive": []}
+    origins = np.linspace(times[-1] - BACKTEST_SPAN, times[-1] - horizon, BACKTEST_ORIGINS)
+    for origin in origins:
+        end = int(np.searchsorted(times, origin, side="right"))
+        target = int(np.searchsorted(times, origin + horizon))
+        if end < 2 * AR_ORDER or target >= settled:
+            continue
+        t, z = times[target], depths[target]
+        if omegas.size:
+            fit = harmonic_model(
+                times, depths, rates, end, omegas, settled_interval, forgetting, rate_weight
+            )
+            errors["harmonic"].append(float(fit.at(t)[0][0]) - z)
+        forecast = autoregressive_model(
+            times,
+            depths,
+            rates,
+            end,
+            horizon + 1.0,
+            settled_interval,
+            coefficients,
+            ar_mean,
+            ar_rates,
+        )
+        errors["autoregressive"].append(float(forecast.at(t)[0][0]) - z)
+    rms = {k: float(np.sqrt(np.mean(np.square(v)))) if v else np.inf for k, v in errors.items()}
+    # the harmonic model's derivatives are exact, the AR forecast's come from a spline: the
+    # AR model must predict the depth clearly better to be used
+    kind = (
+        "autoregressive" if rms["autoregressive"] < AR_ADVANTAGE * rms["harmonic"] else "harmonic"
+    )
+    return Identification(
+        settled_interval, omegas, coefficients, ar_mean, ar_rates, kind, rms[kind]
+    )
+
+
+class _Refit:
+    """One :func:`identify` call on a worker thread, and the stamp its result is due at."""
+
+    def __init__(self, due: float, arguments: tuple) -> None:
+        self.due = due
+        self._arguments = arguments
+        self._result: Identification | None = None
+        self._thread = threading.Thread(target=self._run, name="cage-refit", daemon=True)
+
+    def start(self) -> None:
+        """Start the thread (once)."""
+        if self._thread.ident is None:
+            self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            self._result = identify(*self._arguments)
+        except BaseException:  # noqa: BLE001 - recomputed (and raised) on the caller's thread
+            self._result = None
+
+    def result(self) -> Identification:
+        """The identification, waiting for the thread if it is not done (computed here if the
+        thread failed or does not exist, e.g. in a forked process)."""
+        self.start()
+        self._thread.join()
+        return self._result if self._result is not None else identify(*self._arguments)
 
 
 class CagePredictor(HeldDepth):
@@ -158,6 +351,7 @@ class CagePredictor(HeldDepth):
         self._ar_rates = False  # the AR model is a vector AR of depth and rate
         self.backtest_rms = float("nan")
         self._last_refit = -1  # the refit slot (refit_period s of stamps) last fitted
+        self._pending: _Refit | None = None  # the refit running on its worker thread
         self._model_time = -np.inf  # s, the newest stamp when the model in use was built
         self._interval: float | None = None  # s, running mean of the newest-stamp increments
         self._settled_interval = 0.01  # s, median interval of the record the models were fitted to
@@ -262,6 +456,8 @@ class CagePredictor(HeldDepth):
         self._refresh()
         if self.has_sample:
             self.held_depth = None  # an estimate again: the hold ends
+        if self._pending is not None:
+            self._pending.start()  # last: the thread competes with none of this sample's work
         return True
 
     def at(self, stamp_ns: int, depth_offset: float = 0.0) -> ReferenceSignal:
@@ -323,33 +519,28 @@ class CagePredictor(HeldDepth):
         return self._latency
 
     def _harmonic(self, end: int) -> HarmonicFit:
-        stride = max(1, int(round(1.0 / (HARMONIC_RATE * self._settled_interval))))
-        picked = np.arange(end - 1, -1, -stride)[::-1]
-        weight = (self.depth_noise / self.rate_noise) ** 2
-        return fit_harmonic(
-            self.times[picked],
-            self.depths[picked],
-            self.rates[picked],
+        return harmonic_model(
+            self.times,
+            self.depths,
+            self.rates,
+            end,
             self.omegas,
+            self._settled_interval,
             self.forgetting,
-            weight,
+            (self.depth_noise / self.rate_noise) ** 2,
         )
 
     def _autoregressive(self, end: int, horizon: float) -> AutoregressiveForecast:
-        step = max(AR_STEP_MIN, self._settled_interval)
-        tail = self.times[end - 1] - step * np.arange(AR_ORDER + 8)[::-1]
-        grid_depths = np.interp(tail, self.times[:end], self.depths[:end])
-        grid_rates = (
-            np.interp(tail, self.times[:end], self.rates[:end]) if self._ar_rates else None
-        )
-        if grid_rates is not None and not np.all(
-            np.isfinite(grid_rates)
-        ):  # a sample since the fit without one
-            grid_rates = np.where(
-                np.isfinite(grid_rates), grid_rates, np.gradient(grid_depths, step)
-            )
-        return forecast_autoregression(
-            tail, grid_depths, self.ar_coefficients, horizon, self._ar_mean, grid_rates
+        return autoregressive_model(
+            self.times,
+            self.depths,
+            self.rates,
+            end,
+            horizon,
+            self._settled_interval,
+            self.ar_coefficients,
+            self._ar_mean,
+            self._ar_rates,
         )
 
     def _refresh(self) -> None:
@@ -357,98 +548,97 @@ class CagePredictor(HeldDepth):
         if self.dense and not self.fit_dense:
             self.model = None  # nothing to fit: the direct estimate is exact
             return
-        span = self._t[-1] - self._t[0]
-        if span < self.min_span or len(self._t) < 2 * AR_ORDER:
+        if len(self._t) < 2 * AR_ORDER:
             return
         kind, omegas = self.kind, self.omegas
-        slot = int(np.floor(self._t[-1] / self.refit_period))
-        refitted = slot > self._last_refit
-        if refitted:
-            self._last_refit = slot
-            self._refit(slot * self.refit_period - SETTLE)
+        applied = self._pending is not None and self._t[-1] >= self._pending.due
+        if applied:
+            due = self._pending.due
+            self._apply(self._pending.result())
+            self._pending = None
+            self._fit_autoregression(due)
         # fade the old model out when the model changes its form: the other kind won, or the
         # harmonic model's frequencies moved. An AR forecast is rebuilt from every new sample
         # anyway (a refit only changes its coefficients): fading from the stale one would mix
         # in a forecast up to refit_period s older
-        if self.model is not None and (
-            self.kind != kind
-            or (
-                self.kind == "harmonic"
-                and (
-                    omegas.shape != self.omegas.shape
-                    or not np.allclose(omegas, self.omegas, rtol=1e-3)
+        if (
+            applied
+            and self.model is not None
+            and (
+                self.kind != kind
+                or (
+                    self.kind == "harmonic"
+                    and (
+                        omegas.shape != self.omegas.shape
+                        or not np.allclose(omegas, self.omegas, rtol=1e-3)
+                    )
                 )
             )
         ):
-            self.previous = (self.model, slot * self.refit_period)
-        if self.kind == "none":
-            return  # nothing identified yet
-        if (
+            self.previous = (self.model, due)
+        if self.kind != "none" and not (  # a model identified, and due to be rebuilt
             self.dense
-            and not refitted
+            and not applied
             and self.model is not None
             and self._t[-1] - self._model_time < 1.0 / HARMONIC_RATE
-        ):
-            return  # a dense record fitted for the preview only: refitted HARMONIC_RATE times a second
-        horizon = self.latency + self._settled_interval + MAX_HORIZON
-        self.model = (
-            self._harmonic(self.times.size)
-            if self.kind == "harmonic"
-            else self._autoregressive(self.times.size, horizon)
-        )
-        self._model_time = self._t[-1]
+        ):  # (a dense record fitted for the preview only: rebuilt HARMONIC_RATE times a second)
+            horizon = self.latency + self._settled_interval + MAX_HORIZON
+            self.model = (
+                self._harmonic(self.times.size)
+                if self.kind == "harmonic"
+                else self._autoregressive(self.times.size, horizon)
+            )
+            self._model_time = self._t[-1]
+        # the refit due at the next slot boundary starts REFIT_LAG s of stamps before it
+        slot = int(np.floor((self._t[-1] + REFIT_LAG) / self.refit_period))
+        if slot > self._last_refit and self._t[-1] - self._t[0] + REFIT_LAG >= self.min_span:
+            self._last_refit = slot
+            self._refit(slot * self.refit_period)
 
-    def _refit(self, cutoff: float) -> None:
-        """Re-identify the frequencies, refit the AR coefficients and test both models on the
-        samples stamped up to ``cutoff`` s (settled: every late sample of them has arrived, so
-        the result does not depend on the order of delivery)."""
-        settled = int(np.searchsorted(self.times, cutoff, side="right"))
+    def _refit(self, due: float) -> None:
+        """Start identifying the models on the samples stamped up to ``due`` − :data:`REFIT_LAG`
+        s (settled: every late sample of them has arrived, so the result does not depend on the
+        order of delivery) on a worker thread; :meth:`_refresh` applies the result at the first
+        sample stamped at or after ``due``."""
+        settled = int(np.searchsorted(self.times, due - REFIT_LAG, side="right"))
         if settled < 2 * AR_ORDER:
             return
-        times, depths = self.times[:settled], self.depths[:settled]
-        self._settled_interval = float(np.median(np.diff(times)))
-        # identified on at most HARMONIC_RATE samples per second, as the harmonic fit uses: a
-        # 20–100 Hz record costs then what a 4 Hz one does (the refit runs on the control step)
-        stride = max(1, int(round(1.0 / (HARMONIC_RATE * self._settled_interval))))
-        picked = np.arange(settled - 1, -1, -stride)[::-1]
-        self.omegas = identify_frequencies(times[picked], depths[picked], self.max_components)
-        step = max(AR_STEP_MIN, self._settled_interval)
-        grid, grid_depths = resample(times, depths, step)
-        self._ar_mean = float(grid_depths.mean())
-        # the rates too when every sample of the record has one: a vector AR of depth and rate
-        self._ar_rates = bool(np.all(np.isfinite(self.rates[:settled])))
-        self.ar_coefficients = (
-            fit_vector_autoregression(
-                grid_depths, np.interp(grid, times, self.rates[:settled]), AR_ORDER
-            )
-            if self._ar_rates
-            else fit_autoregression(grid_depths, AR_ORDER)
+        self._pending = _Refit(
+            due,
+            (
+                self.times[:settled].copy(),
+                self.depths[:settled].copy(),
+                self.rates[:settled].copy(),
+                self.latency,
+                self.max_components,
+                self.forgetting,
+                (self.depth_noise / self.rate_noise) ** 2,
+            ),
         )
-        horizon = round(self.latency, 1) + 0.5 * self._settled_interval
-        errors: dict[str, list[float]] = {"harmonic": [], "autoregressive": []}
-        origins = np.linspace(times[-1] - BACKTEST_SPAN, times[-1] - horizon, BACKTEST_ORIGINS)
-        for origin in origins:
-            end = int(np.searchsorted(times, origin, side="right"))
-            target = int(np.searchsorted(times, origin + horizon))
-            if end < 2 * AR_ORDER or target >= settled:
-                continue
-            t, z = times[target], depths[target]
-            if self.omegas.size:
-                errors["harmonic"].append(float(self._harmonic(end).at(t)[0][0]) - z)
-            errors["autoregressive"].append(
-                float(self._autoregressive(end, horizon + 1.0).at(t)[0][0]) - z
-            )
-        rms = {
-            k: float(np.sqrt(np.mean(np.square(v)))) if v else np.inf for k, v in errors.items()
-        }
-        # the harmonic model's derivatives are exact, the AR forecast's come from a spline: the
-        # AR model must predict the depth clearly better to be used
-        self.kind = (
-            "autoregressive"
-            if rms["autoregressive"] < AR_ADVANTAGE * rms["harmonic"]
-            else "harmonic"
+
+    def _fit_autoregression(self, cutoff: float) -> None:
+        """Refit the AR model (mean and coefficients: a few hundred µs) on the samples stamped up
+        to ``cutoff`` s."""
+        settled = int(np.searchsorted(self.times, cutoff, side="right"))
+        rates = self.rates[:settled]
+        use_rates = bool(np.all(np.isfinite(rates)))
+        mean, coefficients = fit_record_autoregression(
+            self.times[:settled], self.depths[:settled], rates, self._settled_interval, use_rates
         )
-        self.backtest_rms = rms[self.kind]
+        # the refit tested its own coefficients: these replace them unless their recursion
+        # explodes (a short record can give such a fit, which the test never saw)
+        if autoregression_radius(coefficients, use_rates) <= RADIUS_LIMIT:
+            self._ar_rates, self._ar_mean, self.ar_coefficients = use_rates, mean, coefficients
+
+    def _apply(self, found: Identification) -> None:
+        """Use a refit's identification from now on."""
+        self._settled_interval = found.settled_interval
+        self.omegas = found.omegas
+        self._ar_mean = found.ar_mean
+        self._ar_rates = found.ar_rates
+        self.ar_coefficients = found.ar_coefficients
+        self.kind = found.kind
+        self.backtest_rms = found.backtest_rms
 
     # -- figures -----------------------------------------------------------------------
     @property
