@@ -93,3 +93,34 @@ def test_the_autoregression_radius_is_the_closed_form():
     assert autoregression_radius(np.array([[c, -w * s], [s / w, c]]), True) == pytest.approx(1.0)
     assert autoregression_radius(np.array([2 * 0.9 * c, -0.81]), False) == pytest.approx(0.9)
     assert autoregression_radius(np.array([2 * 1.2 * c, -1.44]), False) == pytest.approx(1.2)
+
+
+def test_a_dense_record_previews_as_far_as_a_sparse_late_one():
+    """The MPC's preview (``fit_dense``) of a sea-state-5 cage, 4, 6 and 8 s ahead, every 0.5 s
+    over 30–120 s: from the own cage (100 Hz, on time) no worse over the three than from a foreign
+    one (2 Hz, 0.5 s late) of the same record, and each within half the cage's spread (the error
+    of forecasting its mean; a forecast held past 3 s is 1.5–2× the spread)."""
+    heave = RecordedHeave(
+        make_motion({"motion": "sea_state", "depth": DEPTH, "sea_state": 5, "seed": 0}, "t"), 125.0
+    )
+    ahead = np.array([4.0, 6.0, 8.0])
+    errors = {}
+    for name, sampler in (("own", ForeignSampler(100.0)), ("foreign", ForeignSampler(2.0, 0.5))):
+        samples, predictor, i, out = sampler.samples(heave, 125.0), CagePredictor(), 0, []
+        predictor.fit_dense = True
+        for k in range(241):
+            now = k * 500_000_000
+            while i < len(samples) and samples[i][0] <= now:
+                arrival, stamp, depth, rate = samples[i]
+                predictor.update(stamp, depth, rate, received_ns=arrival)
+                i += 1
+            if k * 0.5 >= 30.0:
+                out.append(
+                    predictor.predict(now, ahead, limit=11.0)[0] - heave(k * 0.5 + ahead)[0]
+                )
+        errors[name] = np.sqrt(np.mean(np.square(out), axis=0))
+    spread = np.std(heave.z[heave.t >= 30.0])
+    overall = {name: float(np.sqrt(np.mean(e**2))) for name, e in errors.items()}
+    assert overall["own"] <= overall["foreign"], errors
+    for e in errors.values():
+        assert np.all(e <= 0.5 * spread), (errors, spread)

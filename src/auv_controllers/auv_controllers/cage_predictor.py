@@ -64,6 +64,9 @@ DENSE_EXIT = 0.06
 (hysteresis: a lockstep or loaded link that delivers a sample a step late does not flap)."""
 MAX_HORIZON = 3.0
 """s, estimates further past the newest stamp are held at this horizon."""
+PREVIEW_HORIZON = 12.0
+"""s past the newest stamp the AR forecast reaches when a preview is wanted (``fit_dense``: the
+MPC plans 10 s ahead by default); past its end a forecast is held."""
 RADIUS_LIMIT = 1.2
 """Fresh AR coefficients whose recursion's companion radius passes this are not used: an
 exploding fit of a short record (radius ≫ 1); narrow-band sea fits that forecast well reach
@@ -583,6 +586,8 @@ class CagePredictor(HeldDepth):
             and self._t[-1] - self._model_time < 1.0 / HARMONIC_RATE
         ):  # (a dense record fitted for the preview only: rebuilt HARMONIC_RATE times a second)
             horizon = self.latency + self._settled_interval + MAX_HORIZON
+            if self.fit_dense:  # the preview reaches further than the reference's hold
+                horizon = max(horizon, PREVIEW_HORIZON)
             self.model = (
                 self._harmonic(self.times.size)
                 if self.kind == "harmonic"
