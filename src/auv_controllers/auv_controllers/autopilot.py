@@ -164,6 +164,7 @@ class DepthAutopilot:
                 depth_noise=settings.cage_depth_noise,
                 accel_filter_tau=settings.accel_filter_tau,
                 fit_dense=settings.mode == "mpc",
+                preview_horizon=settings.mpc.horizon,
             )
         return CageReferenceEstimator(settings.accel_filter_tau)
 
@@ -257,6 +258,8 @@ class DepthAutopilot:
         if settings.mpc != old.mpc or settings.plane_limit != old.plane_limit:
             self.planners = []  # rebuilt at the next mpc step
             self.plane_gain = None
+            if isinstance(self.reference_estimator, CagePredictor):
+                self.reference_estimator.preview_horizon = settings.mpc.horizon
         if settings.mode != old.mode:
             self.set_mode(settings.mode)
 

@@ -64,9 +64,9 @@ DENSE_EXIT = 0.06
 (hysteresis: a lockstep or loaded link that delivers a sample a step late does not flap)."""
 MAX_HORIZON = 3.0
 """s, estimates further past the newest stamp are held at this horizon."""
-PREVIEW_HORIZON = 12.0
-"""s past the newest stamp the AR forecast reaches when a preview is wanted (``fit_dense``: the
-MPC plans 10 s ahead by default); past its end a forecast is held."""
+PREVIEW_MARGIN = 2.0
+"""s the AR forecast reaches past the preview asked for (``preview_horizon``), so a plan made
+between two refits still ends inside it."""
 RADIUS_LIMIT = 1.2
 """Fresh AR coefficients whose recursion's companion radius passes this are not used: an
 exploding fit of a short record (radius ≫ 1); narrow-band sea fits that forecast well reach
@@ -289,6 +289,9 @@ class CagePredictor(HeldDepth):
         s, the direct estimate's filter on d(rate)/dt (dense records).
     fit_dense : bool
         Fit the models on a dense record too (see :attr:`fit_dense`).
+    preview_horizon : float
+        s ahead of now the preview is wanted (the MPC's planning horizon); the AR forecast
+        reaches :data:`PREVIEW_MARGIN` further past the newest stamp, then is held.
     """
 
     def __init__(
@@ -303,6 +306,7 @@ class CagePredictor(HeldDepth):
         max_components: int = 3,
         accel_filter_tau: float = 0.05,
         fit_dense: bool = False,
+        preview_horizon: float = 10.0,
     ) -> None:
         for name, value in (
             ("depth_noise", depth_noise),
@@ -311,6 +315,7 @@ class CagePredictor(HeldDepth):
             ("forgetting", forgetting),
             ("refit_period", refit_period),
             ("min_span", min_span),
+            ("preview_horizon", preview_horizon),
         ):
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
@@ -327,6 +332,8 @@ class CagePredictor(HeldDepth):
         self.fit_dense = bool(fit_dense)
         """Fit the models on a dense record too: ``at`` still uses the direct estimate, ``predict``
         ahead the model (the MPC's preview)."""
+        self.preview_horizon = float(preview_horizon)
+        """s, the preview wanted when :attr:`fit_dense` (see ``preview_horizon``)."""
         self.reset()
 
     @property
@@ -587,7 +594,7 @@ class CagePredictor(HeldDepth):
         ):  # (a dense record fitted for the preview only: rebuilt HARMONIC_RATE times a second)
             horizon = self.latency + self._settled_interval + MAX_HORIZON
             if self.fit_dense:  # the preview reaches further than the reference's hold
-                horizon = max(horizon, PREVIEW_HORIZON)
+                horizon = max(horizon, self.preview_horizon + PREVIEW_MARGIN)
             self.model = (
                 self._harmonic(self.times.size)
                 if self.kind == "harmonic"
