@@ -30,7 +30,7 @@ from __future__ import annotations
 import itertools
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -335,13 +335,7 @@ class Study:
             with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
                 result = self._run_shard(mode, 0, runs, progress, keep_run, engine, envelope)
         else:
-            finished = [0]
-
-            def done(i: int) -> None:
-                finished[0] += batches[i][1] - batches[i][0]
-                if progress is not None:
-                    progress(finished[0] / runs)
-
+            done = batch_progress(batches, runs, progress)
             arguments = [
                 (self.batch(first, stop), mode, first, keep_run, engine, envelope)
                 for first, stop in batches
@@ -424,13 +418,7 @@ class Study:
             with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
                 parts = [self._run_together_shard(modes, 0, runs, keep_run, references, progress)]
         else:
-            finished = [0]
-
-            def done(i: int) -> None:
-                finished[0] += batches[i][1] - batches[i][0]
-                if progress is not None:
-                    progress(finished[0] / runs)
-
+            done = batch_progress(batches, runs, progress)
             arguments = [
                 (self.batch(first, stop), modes, first, keep_run, references)
                 for first, stop in batches
@@ -541,6 +529,18 @@ NUMPY_TASK_RUN_STEPS = 6_000_000
 BLAS_THREADS = 1
 """OpenBLAS threads per process during a study. With its default (one per CPU) the pools of
 two worker processes spin against the workers' own threads (a study took 3-4x the CPU time)."""
+
+
+def batch_progress(batches: list[tuple[int, int]], runs: int, progress) -> Callable[[int], None]:
+    """The callback of :func:`stream_batches`: batch ``i`` done → ``progress(runs done / runs)``."""
+    finished = [0]
+
+    def done(i: int) -> None:
+        finished[0] += batches[i][1] - batches[i][0]
+        if progress is not None:
+            progress(finished[0] / runs)
+
+    return done
 
 
 def default_workers(runs: int) -> int:
