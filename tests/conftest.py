@@ -94,6 +94,7 @@ class ProcessGroup:
 
     def __init__(self) -> None:
         self.procs: list[subprocess.Popen] = []
+        self.watched: list[tuple[str, Watched]] = []
 
     def start(self, cmd: list[str], env: dict[str, str], **kwargs) -> subprocess.Popen:
         kwargs.setdefault("stdout", subprocess.PIPE)
@@ -104,7 +105,20 @@ class ProcessGroup:
 
     def watch(self, cmd: list[str], env: dict[str, str], **kwargs) -> Watched:
         """Start ``cmd`` with its merged output read as it comes (see :class:`events.Watched`)."""
-        return Watched(self.start(cmd, env, **kwargs))
+        watched = Watched(self.start(cmd, env, **kwargs))
+        self.watched.append(
+            (" ".join(Path(c).name if i == 0 else c for i, c in enumerate(cmd[:3])), watched)
+        )
+        return watched
+
+    def report(self) -> list[tuple[str, str]]:
+        """Stop every process, then each watched one's output tail: the story of a failed test."""
+        self.stop_all()
+        sections = []
+        for name, watched in self.watched:
+            watched.join_output(5.0)
+            sections.append((f"output of {name} … (pid {watched.pid})", watched.output[-6000:]))
+        return sections
 
     def stop_all(self, timeout: float = 5.0) -> None:
         for proc in self.procs:
@@ -136,6 +150,16 @@ def _release_test_domains():
     yield
     for domain in set(_DOMAIN_LOCKS) - before:
         release_domain(domain)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
+    """A failed test's report carries the output of every process it watched (stopped first)."""
+    outcome = yield
+    report = outcome.get_result()
+    group = getattr(item, "funcargs", {}).get("processes")
+    if report.when == "call" and report.failed and isinstance(group, ProcessGroup):
+        report.sections.extend(group.report())
 
 
 @pytest.fixture

@@ -7,6 +7,7 @@ read line by line on a thread; a test waits for a line (``wait_for``) or for the
 
 from __future__ import annotations
 
+import os
 import re
 import signal
 import subprocess
@@ -95,10 +96,38 @@ class Watched:
             raise AssertionError(str(exc).replace(":\n", f" ({seen[0]} seen):\n", 1)) from None
 
     def finish(self, timeout: float = BACKSTOP) -> tuple[int, str]:
-        """Wait for the exit and the end of the output: (return code, whole output)."""
-        self.proc.wait(timeout)
+        """Wait for the exit and the end of the output: (return code, whole output).
+
+        Raises AssertionError with the output's tail when the backstop runs out (the process
+        is killed first, so its last lines are there).
+        """
+        try:
+            self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self._stop()
+            raise AssertionError(
+                f"{timeout} s passed before the process exited:\n{self.output[-6000:]}"
+            ) from None
         self._reader.join(timeout)
         return self.proc.returncode, self.output
+
+    def _stop(self) -> None:
+        # SIGINT first, to the process group where it leads one: a launcher then reports its
+        # nodes' state on the way out
+        try:
+            if os.getpgid(self.pid) == self.pid:
+                os.killpg(self.pid, signal.SIGINT)
+            else:
+                self.proc.send_signal(signal.SIGINT)
+            self.proc.wait(10)
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            self.proc.kill()
+            self.proc.wait()
+        self._reader.join(10)
+
+    def join_output(self, timeout: float) -> None:
+        """Wait up to ``timeout`` s for the rest of the output of an exited process."""
+        self._reader.join(timeout)
 
     def send_signal(self, signum: int) -> None:
         self.proc.send_signal(signum)

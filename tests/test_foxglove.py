@@ -341,8 +341,41 @@ def test_plane_limits_script_draws_the_limits():
     assert [r["saturated"] for r in out["results"]] == [False, False, True, True, False]
 
 
+REFUSING_SERVER = TESTS / "foxglove_client" / "refusing_server.js"
+
+
+def test_client_subscribes_again_when_refused_as_unknown(processes, ros_env):
+    """foxglove-sdk's race (advertise before the channel is recorded) answered by the client:
+    a server that refuses the first subscription as "Unknown channel ID" still delivers."""
+    node = need_client()
+    server = processes.watch([node, str(REFUSING_SERVER)], ros_env, cwd=TESTS)
+    port = server.wait_for(r"^listening (\d+)$").group(1)
+    client = processes.watch(
+        [node, str(CLIENT), f"ws://127.0.0.1:{port}", "*"], ros_env, cwd=TESTS
+    )
+    code, output = client.finish()
+    summary = json.loads(output.strip().splitlines()[-1])
+    assert code == 0 and summary["errors"] == [], output[-2000:]
+    assert summary["statuses"] == [{"level": 2, "message": "Unknown channel ID: 7"}]
+    assert summary["resubscribed"] == 1
+    assert summary["counts"]["/x"] == {"count": 3, "first_log_ns": 1, "last_log_ns": 3}
+    assert server.finish()[0] == 0
+
+
 # --------------------------------------------------------------- the graph test --
 DURATION = 10.0
+
+
+def assert_only_refused_subscriptions(summary: dict) -> None:
+    """The server sent no status but foxglove-sdk's "Unknown channel ID" for a subscription
+    that came right after the channel's advertisement (its race, docs/foxglove.md), and the
+    client subscribed again after each."""
+    refused = [
+        s for s in summary["statuses"] if re.fullmatch(r"Unknown channel ID: \d+", s["message"])
+    ]
+    assert refused == summary["statuses"] and len(refused) == summary["resubscribed"], summary[
+        "statuses"
+    ]
 
 
 def test_reference_client_sees_the_lockstep_run(ros_env, tmp_path, processes):
@@ -388,6 +421,7 @@ def test_reference_client_sees_the_lockstep_run(ros_env, tmp_path, processes):
     events = [json.loads(line) for line in client_output.splitlines() if line.startswith("{")]
     summary = events[-1]
     assert summary["event"] == "summary" and summary["errors"] == [], client_output[-2000:]
+    assert_only_refused_subscriptions(summary)
 
     # channels: every contract topic, CDR with its ros2msg schema
     advertised = {
@@ -486,6 +520,7 @@ def test_real_time_bridge_logs_wall_time(ros_env, processes):
     client_code, client_output = client.finish()
     summary = json.loads(client_output.strip().splitlines()[-1])
     assert client_code == 0 and summary["errors"] == [], client_output[-2000:]
+    assert_only_refused_subscriptions(summary)
     assert summary["serverInfo"]["capabilities"] == [] and summary["times"] == []
     for topic in ("/auv/odometry", "/cage/odometry"):
         got = summary["received"][topic]
