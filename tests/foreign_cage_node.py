@@ -27,13 +27,15 @@ a lockstep plant waiting for that many subscribers starts only once the cage is 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
 import rclpy
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -177,9 +179,17 @@ def main() -> int:
         f"foreign cage: {len(node.record)} samples, {args.clock} clock, time origin {node.origin_s} s",
         flush=True,
     )
+    stop = threading.Event()
+    # SIGINT/SIGTERM set a flag: a KeyboardInterrupt raised while rclpy converts a message
+    # comes out of its C++ as a RuntimeError (seen at the end of a two-host run)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
+    except ExternalShutdownException:
         pass
     finally:
         print(f"foreign cage: sent {node.sent}", flush=True)

@@ -36,6 +36,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -277,16 +279,25 @@ class Driver(Node):
         return m
 
 
+STOP = threading.Event()
+"""Set by SIGINT / SIGTERM: a KeyboardInterrupt raised while rclpy converts a message comes out
+of its C++ as a RuntimeError (seen at the end of a two-host run)."""
+
+
+def running() -> bool:
+    return rclpy.ok() and not STOP.is_set()
+
+
 def run_lockstep(node: Driver, executor: SingleThreadedExecutor) -> None:
     """Lockstep: wait for the autopilot, then step only when each odometry is answered."""
-    while rclpy.ok() and not node.ready():
+    while running() and not node.ready():
         executor.spin_once(timeout_sec=0.05)
-    while rclpy.ok() and not node.finished:
+    while running() and not node.finished:
         answered = node.commands
         node.publish_step()
         node.publish_clock()
         sent = time.monotonic()
-        while rclpy.ok() and not node.answered(answered):
+        while running() and not node.answered(answered):
             executor.spin_once(timeout_sec=0.05)
             if not node.answered(answered) and time.monotonic() - sent > RESEND:
                 node.odometry_pub.publish(node.message)
@@ -330,6 +341,8 @@ def main() -> int:
             "--faults other than repeat need --clock wall (a dropped message is never answered)"
         )
     rclpy.init()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: STOP.set())
     node = Driver(args)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -337,9 +350,9 @@ def main() -> int:
         if args.clock == "sim":
             run_lockstep(node, executor)
         else:
-            while rclpy.ok() and not node.finished:
+            while running() and not node.finished:
                 executor.spin_once(timeout_sec=0.05)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     finally:
         node.log.close()
