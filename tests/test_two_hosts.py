@@ -16,8 +16,9 @@ are in phase): the reference of the tracking figures, under the same load.
 Real time, the 1 m / 9 s cage: discovery across the link; then the link cut for :data:`CUT` s
 (``ip link set … down`` at the ship's end): the cage's samples stop on the vehicle, the
 autopilot holds the last cage depth (``reference_loss: hold``), ``capture_ready`` goes false;
-the link back, it recaptures, and over the :data:`FINAL` s after the recapture (the last of
-the run) the vehicle tracks within :data:`RATIO` × the uncut one-host run over the same time.
+the link back, it recaptures, and over the last :data:`FINAL` s of the run (from :data:`SETTLE`
+s after the recapture) the vehicle tracks within :data:`RATIO` × the uncut one-host run over
+the same time.
 """
 
 from __future__ import annotations
@@ -50,8 +51,12 @@ CUT = 10.0
 """s the link is down (wall time by design: the cut is the scenario)."""
 CAPTURE_HOLD = 5.0
 """s, the autopilot's ``capture_hold``: half the default 10 s, to keep the run short."""
+SETTLE = 20.0
+"""s after the recapture before the compared window: the cage moved on while its depth was held,
+so the recapture starts up to ~1.4 m off, and the paper's LQ servo takes ~30 s to bring that
+to millimetres (5 s RMS after the link: 0.84, 0.15, 0.037, 0.019, 0.014, 0.008 m)."""
 FINAL = 20.0
-"""s after the recapture the run goes on: its RMS against the uncut run's."""
+"""s, the last of the run, SETTLE s after the recapture: its RMS against the uncut run's."""
 RATIO = 1.5
 """Largest RMS of the two-host run over the one-host run's, in the same window."""
 UNCUT_LIMIT = 0.02
@@ -245,7 +250,7 @@ def test_vehicle_and_ship_on_two_hosts(hosts, processes, ros_env, tmp_path):
         ).group(1)
     )
     recaptured = float(event_after(monitor, r"monitor: capture_ready true (\S+)", up).group(1))
-    end = recaptured + FINAL
+    end = recaptured + SETTLE + FINAL
     wait_until(
         lambda: min(last_stamp(tmp_path / n / "odometry.csv") for n in ("vehicle", "one")) >= end,
         f"odometry stamped {end:.1f} s on both graphs",
