@@ -162,7 +162,10 @@ def test_batch_bounds_hold_enough_work_and_split_evenly():
     assert mc.default_workers(150) == 1  # small studies stay in one process
 
 
-def test_a_failing_batch_is_reported_not_hung(model, settings, threads, monkeypatch):
+def test_a_failing_batch_is_reported_not_hung(model, settings, monkeypatch):
+    """Its own in-process cluster: the batch still running beside the failed one (in a thread
+    of this process, BLAS limited to one thread) has ended when the cluster is closed; on the
+    shared one it ran on into the next test, which then saw 1 BLAS thread before and 2 after."""
     study = make_study(model, settings, runs=4, duration=2.0)
     original = mc.Study._run_shard
 
@@ -173,8 +176,11 @@ def test_a_failing_batch_is_reported_not_hung(model, settings, threads, monkeypa
 
     monkeypatch.setattr(mc.Study, "_run_shard", fail_in_batch)
     monkeypatch.setattr(mc, "TASK_RUN_STEPS", 1)
-    with pytest.raises(RuntimeError, match=r"runs 2\.\.2 failed: RuntimeError: boom in the batch"):
-        study.run_mode("lq_servo", client=threads)
+    with (
+        Client(processes=False, n_workers=2, threads_per_worker=1, dashboard_address=None) as own,
+        pytest.raises(RuntimeError, match=r"runs 2\.\.2 failed: RuntimeError: boom in the batch"),
+    ):
+        study.run_mode("lq_servo", client=own)
 
 
 def test_every_batch_runs_blas_single_threaded_and_the_caller_gets_its_pools_back(
