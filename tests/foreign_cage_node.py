@@ -27,21 +27,19 @@ a lockstep plant waiting for that many subscribers starts only once the cage is 
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
 import rclpy
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from foreign_cage import ForeignSampler, ReplayHeave, SineHeave  # noqa: E402
+from stop_flag import spin_until_stopped, stop_on_signals  # noqa: E402
 
 RELIABLE = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -179,18 +177,9 @@ def main() -> int:
         f"foreign cage: {len(node.record)} samples, {args.clock} clock, time origin {node.origin_s} s",
         flush=True,
     )
-    stop = threading.Event()
-    # SIGINT/SIGTERM set a flag: a KeyboardInterrupt raised while rclpy converts a message
-    # comes out of its C++ as a RuntimeError (seen at the end of a two-host run)
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    stop = stop_on_signals()
     try:
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-    except ExternalShutdownException:
-        pass
+        spin_until_stopped(node, stop)
     finally:
         print(f"foreign cage: sent {node.sent}", flush=True)
         node.destroy_node()

@@ -17,18 +17,16 @@ on:
 from __future__ import annotations
 
 import argparse
-import signal
-import threading
 import time
 from pathlib import Path
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
+from stop_flag import spin_until_stopped, stop_on_signals
 
 RELIABLE = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -117,18 +115,9 @@ def main() -> int:
     args = parser.parse_args()
     rclpy.init()
     node = HostMonitor(Path(args.out))
-    stop = threading.Event()
-    # SIGINT/SIGTERM set a flag: a KeyboardInterrupt raised while rclpy converts a message
-    # comes out of its C++ as a RuntimeError (seen at the end of a two-host run)
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    stop = stop_on_signals()
     try:
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-    except ExternalShutdownException:
-        pass
+        spin_until_stopped(node, stop)
     finally:
         node.close()
         node.destroy_node()

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import subprocess
 import sys
 import threading
@@ -38,10 +37,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from events import Watched
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64, String
+from stop_flag import spin_until_stopped, stop_on_signals
 
 RELIABLE = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -323,19 +322,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.kind == "publisher"
         else ParamStandin()
     )
-    stop = threading.Event()
-    # SIGINT/SIGTERM set a flag: a KeyboardInterrupt raised while rclpy converts a message
-    # comes out of its C++ as a RuntimeError (seen at the end of a two-host run)
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    stop = stop_on_signals()
     print("standin ready", flush=True)
     try:
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-    except ExternalShutdownException:
-        pass
+        spin_until_stopped(node, stop)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
