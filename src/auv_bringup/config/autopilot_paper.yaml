@@ -14,7 +14,7 @@ feedforward:
   damping: 1.0              # damping ratio of the same
   plane_share: 1.0          # fraction of the plane limit (and rate limit) the feasible reference may use
   tracking_rho: 1000.0      # rho_m of the slow LQR keeping the feasible reference on the exact inverse
-  accel_filter_tau: 0.05    # s, time constant of the cage-acceleration estimate (d/dt of heave rate)
+  accel_filter_tau: 0.05    # s: the cage's acceleration is the slope of a quadratic fit of its heave rate over 4x this
   capture_time: 10.0        # s, on engagement the reference blends from the vehicle's depth to the cage (0: off)
 estimator:                  # Kalman filter on the diving model (auv_controllers/estimator.py, docs/vehicle.md)
   # Off with all four states measured and no disturbance (the paper's laws on the raw measurement).

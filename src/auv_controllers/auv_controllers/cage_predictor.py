@@ -11,9 +11,9 @@ before them over the last ten seconds, and the better one is used until the next
 
 A dense record on time (samples every ≤ 30 ms, delivered within 30 ms, rate measured: the
 project's own cage, or a cage sensor on the vehicle's own bus) needs no model: the newest
-sample, extrapolated with its rate and a filtered derivative of the rate
-(:class:`~auv_controllers.reference.CageReferenceEstimator`), is then the estimate, exactly
-as before this predictor existed. Otherwise the estimate comes from the model once the record
+sample, extrapolated with its rate and the slope of a local fit of the rate
+(:class:`~auv_controllers.reference.CageReferenceEstimator`), is then the estimate, as the
+``latest`` estimator gives it. Otherwise the estimate comes from the model once the record
 spans :attr:`min_span` seconds; until then there is none (``has_sample`` is False and the
 node holds its depth). When the model in use changes (the other model wins a test, or the
 frequencies move) the old one fades into the new one over :data:`BLEND_TIME`, derivatives
@@ -286,7 +286,8 @@ class CagePredictor(HeldDepth):
     max_components : int
         sinusoids of the harmonic model.
     accel_filter_tau : float
-        s, the direct estimate's filter on d(rate)/dt (dense records).
+        s, sets the span of the direct estimate's fit of d(rate)/dt (dense records; see
+        :class:`~auv_controllers.reference.CageReferenceEstimator`).
     fit_dense : bool
         Fit the models on a dense record too (see :attr:`fit_dense`).
     preview_horizon : float
@@ -338,7 +339,7 @@ class CagePredictor(HeldDepth):
 
     @property
     def accel_filter_tau(self) -> float:
-        """s, the direct estimate's filter on d(rate)/dt."""
+        """s, sets the span of the direct estimate's fit of d(rate)/dt."""
         return self.direct.accel_filter_tau
 
     @accel_filter_tau.setter

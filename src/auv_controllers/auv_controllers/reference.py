@@ -3,8 +3,8 @@
 Two parts, both pure and vectorised over a leading batch axis:
 
 * :class:`CageReferenceEstimator` turns timestamped cage samples (depth, heave rate:
-  what a real cage's sensors give) into z_r, ż_r and an estimate of z̈_r (a filtered
-  derivative of the heave rate), extrapolated to the time of the vehicle's odometry.
+  what a real cage's sensors give) into z_r, ż_r and an estimate of z̈_r (the slope of a
+  local fit of the heave rate), extrapolated to the time of the vehicle's odometry.
 * :class:`ReferenceModel` is a copy of the diving model driven by a plane angle δ_i
   chosen so that its depth follows z_r (input–output inversion: the δ → z path has
   relative degree 2 and stable zeros at −6.1 and −12.7 rad/s, so the internal dynamics
@@ -18,6 +18,7 @@ Two parts, both pure and vectorised over a leading batch axis:
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -63,13 +64,23 @@ class HeldDepth:
 class CageReferenceEstimator(HeldDepth):
     """Holds the latest cage sample and estimates the cage's heave acceleration.
 
+    The acceleration is the slope, at the newest sample, of a quadratic least-squares fit of
+    the heave rate over the samples stamped within the last :data:`FIT_SPAN` ·
+    ``accel_filter_tau`` (at least the last three). Unlike a first-order filter of the raw
+    difference it has no lag on a smooth heave, and with the same τ it passes less rate noise
+    (docs/vehicle.md "Cage reference").
+
     Parameters
     ----------
     accel_filter_tau : float
-        s, time constant of the first-order filter on d(heave rate)/dt; 0 uses the raw difference.
+        s, sets the span of the fit (:data:`FIT_SPAN` · τ); 0 uses the raw difference of the
+        last two rates.
     max_extrapolation : float
         s, a sample older than this is held, not extrapolated further.
     """
+
+    FIT_SPAN = 4.0
+    """The rate fit spans this many ``accel_filter_tau`` of stamps."""
 
     def __init__(self, accel_filter_tau: float, max_extrapolation: float = 0.5) -> None:
         self.accel_filter_tau = float(accel_filter_tau)
@@ -83,6 +94,7 @@ class CageReferenceEstimator(HeldDepth):
         self.depth = np.zeros(())
         self.rate = np.zeros(())
         self.acceleration = np.zeros(())
+        self._rates: deque[tuple[int, np.ndarray]] = deque()
 
     @property
     def has_sample(self) -> bool:
@@ -96,18 +108,35 @@ class CageReferenceEstimator(HeldDepth):
         """
         depth = np.asarray(depth, dtype=float)
         rate = np.asarray(rate, dtype=float)
-        if self.stamp_ns is not None:
-            if stamp_ns <= self.stamp_ns:
-                return False
-            dt = (stamp_ns - self.stamp_ns) * 1e-9
-            raw = (rate - self.rate) / dt
-            alpha = dt / (self.accel_filter_tau + dt)
-            self.acceleration = self.acceleration + alpha * (raw - self.acceleration)
-        else:
-            self.acceleration = np.zeros_like(rate)
+        if self.stamp_ns is not None and stamp_ns <= self.stamp_ns:
+            return False
+        rates = self._rates
+        rates.append((int(stamp_ns), rate))
+        oldest = stamp_ns - self.FIT_SPAN * self.accel_filter_tau * 1e9
+        while len(rates) > 3 and rates[0][0] < oldest:
+            rates.popleft()
+        self.acceleration = self._rate_slope()
         self.stamp_ns, self.depth, self.rate = int(stamp_ns), depth, rate
         self.held_depth = None
         return True
+
+    def _rate_slope(self) -> np.ndarray:
+        """m/s², d(rate)/dt at the newest sample, from the rates held (see the class docstring)."""
+        rates = self._rates
+        newest_ns, newest = rates[-1]
+        if len(rates) == 1:
+            return np.zeros_like(newest)
+        if len(rates) == 2 or self.accel_filter_tau == 0.0:
+            before_ns, before = rates[-2]
+            return (newest - before) / ((newest_ns - before_ns) * 1e-9)
+        age = np.array([(stamp - newest_ns) * 1e-9 for stamp, _ in rates])
+        powers = np.vander(age, 3, increasing=True)  # 1, τ, τ² per sample
+        slope_row = np.linalg.solve(powers.T @ powers, np.array([0.0, 1.0, 0.0]))
+        weights = powers @ slope_row  # the fit's slope at τ = 0 is Σ weights · rate
+        slope = weights[0] * rates[0][1]
+        for weight, (_, rate) in zip(weights[1:], list(rates)[1:]):
+            slope = slope + weight * rate  # summed in order: a batch's run i is the single run
+        return slope
 
     def at(self, stamp_ns: int, depth_offset: float = 0.0) -> ReferenceSignal:
         """The reference at ``stamp_ns``: the last sample, extrapolated with rate and acceleration."""

@@ -50,7 +50,8 @@ class AutopilotSettings:
     ff_tracking_rho : float
         ρ_m of the slow LQR that keeps the feasible reference on the exact inverse.
     accel_filter_tau : float
-        s, time constant of the filtered derivative that estimates the cage's acceleration.
+        s, the cage's acceleration is the slope of a quadratic fit of its heave rate over the
+        last 4·τ of samples (:class:`~auv_controllers.reference.CageReferenceEstimator`).
     capture_time : float
         s, when the feasible reference (re)starts (engagement, recovery from a failsafe) the
         depth reference blends from the vehicle's depth to the cage over this time; 0: no blend.
