@@ -5,7 +5,7 @@
   the default design (config/autopilot.yaml) and the paper's (config/autopilot_paper.yaml),
   beside the bound (:func:`auv_controllers.bound.periodic_bound`, 200 knots).
 * ``solve``: the MPC's solve time at 100 Hz over those runs (``PlanePlanner.figures``: wall
-  time of the whole step's QP update and solve) and its CPU time (``time.thread_time``: what the
+  time of the whole step's QP update and solve, with the node's thread switch interval) and its CPU time (``time.thread_time``: what the
   solve costs without the other processes of the machine), median and p99, fallback counts.
 * ``forms``: the same QP in condensed form (the one the autopilot uses: N plane knots as
   variables) and in sparse form (states and planes as variables, the dynamics as equality
@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from scipy import sparse
 from auv_cage_target.motions import SineMotion
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.bound import periodic_bound
+from auv_controllers.cage_predictor import CONTROL_SWITCH_INTERVAL
 from auv_controllers.mpc import CondensedProblem, MpcSettings, PlanePlanner, first_order_hold
 from auv_controllers.reference import zoh
 from auv_controllers.settings import load_settings
@@ -73,6 +75,15 @@ def _stats(values_s: list[float]) -> dict:
 
 
 def table(repo, duration: float) -> dict:
+    default_switch = sys.getswitchinterval()
+    sys.setswitchinterval(CONTROL_SWITCH_INTERVAL)  # as the autopilot node runs its steps
+    try:
+        return _table(repo, duration)
+    finally:
+        sys.setswitchinterval(default_switch)
+
+
+def _table(repo, duration: float) -> dict:
     model = load_vehicle(repo / "src" / "auv_bringup" / "config" / "vehicle.yaml")
     rows = []
     solve: dict = {}

@@ -7,6 +7,7 @@ first command is compared with the core (:class:`DepthAutopilot`) fed the same n
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Iterator
 
 import numpy as np
@@ -23,6 +24,7 @@ from std_msgs.msg import Bool, Float64
 
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.autopilot_node import DepthAutopilotNode
+from auv_controllers.cage_predictor import CONTROL_SWITCH_INTERVAL
 from auv_controllers.parameters import PARAMETERS, settings_changes
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
@@ -45,6 +47,8 @@ class Graph:
     """The autopilot node and a probe node in one fresh Context and executor."""
 
     def __init__(self, overrides: list[Parameter]) -> None:
+        self.default_switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(0.005)  # Python's default, whatever a test before set
         self.context = Context()
         rclpy.init(context=self.context, domain_id=next_domain_id())
         self.node = DepthAutopilotNode(context=self.context, parameter_overrides=overrides)
@@ -89,6 +93,7 @@ class Graph:
         self.probe.destroy_node()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+        sys.setswitchinterval(self.default_switch_interval)  # the node set it for its process
 
 
 @pytest.fixture
@@ -125,6 +130,7 @@ def cage(t_ns: int, depth: float, rate: float = 0.0) -> Odometry:
 
 def test_parameters_are_the_schema_with_its_descriptors(graph):
     node = graph.node
+    assert sys.getswitchinterval() == pytest.approx(CONTROL_SWITCH_INTERVAL)  # set by the node
     names = set(node.list_parameters([], 10).names)
     assert names == {spec.name for spec in PARAMETERS} | {
         "use_sim_time",

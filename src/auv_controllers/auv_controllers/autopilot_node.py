@@ -30,6 +30,7 @@ It is a managed (lifecycle) node, ``rclpy.lifecycle.Node`` with the standard ser
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import numpy as np
@@ -45,6 +46,7 @@ from rosbags.typesys.stores.ros2_jazzy import nav_msgs__msg__Odometry as Decoded
 from std_msgs.msg import Bool, Float64
 
 from auv_controllers.autopilot import AutopilotOutput, DepthAutopilot
+from auv_controllers.cage_predictor import CONTROL_SWITCH_INTERVAL
 from auv_controllers.guards import (
     WATCHDOG_PERIOD,
     GuardConfig,
@@ -113,6 +115,8 @@ class DepthAutopilotNode(LifecycleNode):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(AUTOPILOT_NODE, **kwargs)
+        # the predictor's refits run on a thread: the control step must get the GIL back at once
+        sys.setswitchinterval(CONTROL_SWITCH_INTERVAL)
         self._ready = False
         self._running = False  # configured: self.autopilot and self.guarded exist
         self._autostarting = False

@@ -77,6 +77,11 @@ before it, on a worker thread started then (off the control step, with REFIT_LAG
 finish); its result is applied at the first sample stamped at or after the due stamp, waited for
 if the thread is not done, so the same record gives the same estimate whatever the thread's
 timing."""
+CONTROL_SWITCH_INTERVAL = 1e-4
+"""s, the interpreter's thread switch interval (:func:`sys.setswitchinterval`) a process should
+set when it runs refits on their thread beside a control loop (the autopilot node does): with
+Python's default 5 ms, a step that gives up the GIL (an OSQP solve, a large numpy call) can wait
+that long to get it back while the refit holds it (docs/design.md "MPC")."""
 
 
 @dataclass(frozen=True)
