@@ -81,6 +81,8 @@ class CageReferenceEstimator(HeldDepth):
 
     FIT_SPAN = 4.0
     """The rate fit spans this many ``accel_filter_tau`` of stamps."""
+    WEIGHT_CACHE = 64
+    """Sample-age patterns whose fit weights are kept (a regular record needs one)."""
 
     def __init__(self, accel_filter_tau: float, max_extrapolation: float = 0.5) -> None:
         self.accel_filter_tau = float(accel_filter_tau)
@@ -95,6 +97,7 @@ class CageReferenceEstimator(HeldDepth):
         self.rate = np.zeros(())
         self.acceleration = np.zeros(())
         self._rates: deque[tuple[int, np.ndarray]] = deque()
+        self._weights: dict[tuple[int, ...], tuple[float, ...]] = {}
 
     @property
     def has_sample(self) -> bool:
@@ -129,14 +132,30 @@ class CageReferenceEstimator(HeldDepth):
         if len(rates) == 2 or self.accel_filter_tau == 0.0:
             before_ns, before = rates[-2]
             return (newest - before) / ((newest_ns - before_ns) * 1e-9)
-        age = np.array([(stamp - newest_ns) * 1e-9 for stamp, _ in rates])
-        powers = np.vander(age, 3, increasing=True)  # 1, τ, τ² per sample
-        slope_row = np.linalg.solve(powers.T @ powers, np.array([0.0, 1.0, 0.0]))
-        weights = powers @ slope_row  # the fit's slope at τ = 0 is Σ weights · rate
-        slope = weights[0] * rates[0][1]
-        for weight, (_, rate) in zip(weights[1:], list(rates)[1:]):
-            slope = slope + weight * rate  # summed in order: a batch's run i is the single run
+        weights = self._fit_weights(tuple(stamp - newest_ns for stamp, _ in rates))
+        values = [rate for _, rate in rates]
+        if newest.ndim == 0:  # one vehicle: plain floats, the same products and order as a batch
+            slope = weights[0] * float(values[0])
+            for weight, value in zip(weights[1:], values[1:]):
+                slope += weight * float(value)
+            return np.asarray(slope)
+        slope = weights[0] * values[0]
+        for weight, value in zip(weights[1:], values[1:]):
+            slope = slope + weight * value  # summed in order: a batch's run i is the single run
         return slope
+
+    def _fit_weights(self, ages_ns: tuple[int, ...]) -> tuple[float, ...]:
+        """The fit's slope at the newest sample is Σ weights·rate; the weights depend only on the
+        samples' ages, so a regular record reuses them."""
+        weights = self._weights.get(ages_ns)
+        if weights is None:
+            powers = np.vander(np.array(ages_ns) * 1e-9, 3, increasing=True)  # 1, τ, τ²
+            slope_row = np.linalg.solve(powers.T @ powers, np.array([0.0, 1.0, 0.0]))
+            weights = tuple(float(w) for w in powers @ slope_row)
+            if len(self._weights) >= self.WEIGHT_CACHE:
+                self._weights.clear()
+            self._weights[ages_ns] = weights
+        return weights
 
     def at(self, stamp_ns: int, depth_offset: float = 0.0) -> ReferenceSignal:
         """The reference at ``stamp_ns``: the last sample, extrapolated with rate and acceleration."""
