@@ -5,8 +5,9 @@
   the default design (config/autopilot.yaml) and the paper's (config/autopilot_paper.yaml),
   beside the bound (:func:`auv_controllers.bound.periodic_bound`, 200 knots).
 * ``solve``: the MPC's solve time at 100 Hz over those runs (``PlanePlanner.figures``: wall
-  time of the whole step's QP update and solve, with the node's thread switch interval) and its CPU time (``time.thread_time``: what the
-  solve costs without the other processes of the machine), median and p99, fallback counts.
+  time of the whole step's QP update and solve, with the node's thread switch interval) and its
+  CPU time (``time.thread_time``: what the solve costs without the other processes of the
+  machine), median and p99, fallback counts.
 * ``forms``: the same QP in condensed form (the one the autopilot uses: N plane knots as
   variables) and in sparse form (states and planes as variables, the dynamics as equality
   rows), OSQP with the same settings, on the same closed loop (linear plant, exact preview):

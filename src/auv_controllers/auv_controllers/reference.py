@@ -68,7 +68,7 @@ class CageReferenceEstimator(HeldDepth):
     the heave rate over the samples stamped within the last :data:`FIT_SPAN` ·
     ``accel_filter_tau`` (at least the last three). Unlike a first-order filter of the raw
     difference it has no lag on a smooth heave, and with the same τ it passes less rate noise
-    (docs/vehicle.md "Cage reference").
+    (docs/cage.md "What it does").
 
     Parameters
     ----------
@@ -133,16 +133,12 @@ class CageReferenceEstimator(HeldDepth):
             before_ns, before = rates[-2]
             return (newest - before) / ((newest_ns - before_ns) * 1e-9)
         weights = self._fit_weights(tuple(stamp - newest_ns for stamp, _ in rates))
-        values = [rate for _, rate in rates]
-        if newest.ndim == 0:  # one vehicle: plain floats, the same products and order as a batch
-            slope = weights[0] * float(values[0])
-            for weight, value in zip(weights[1:], values[1:]):
-                slope += weight * float(value)
-            return np.asarray(slope)
+        # one vehicle on plain floats (fast); summed in order, so a batch's run i is the single run
+        values = [float(r) if newest.ndim == 0 else r for _, r in rates]
         slope = weights[0] * values[0]
         for weight, value in zip(weights[1:], values[1:]):
-            slope = slope + weight * value  # summed in order: a batch's run i is the single run
-        return slope
+            slope = slope + weight * value
+        return np.asarray(slope)
 
     def _fit_weights(self, ages_ns: tuple[int, ...]) -> tuple[float, ...]:
         """The fit's slope at the newest sample is Σ weights·rate; the weights depend only on the
