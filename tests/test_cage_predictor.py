@@ -207,6 +207,61 @@ def test_the_dense_acceleration_of_a_batch_is_each_run_s_bit_for_bit():
         for i, single in enumerate(singles):
             single.update(int(t * 1e9), 0.0, rate[i])
         assert [float(s.acceleration) for s in singles] == list(batch.acceleration)
+        assert [float(s.jerk) for s in singles] == list(batch.jerk)
+
+
+def test_a_late_dense_sample_is_extrapolated_with_the_fit_s_jerk():
+    """A rate quadratic in time (the depth its integral) on jittered stamps: the direct estimate
+    150 ms past the newest sample is exact in depth, rate and acceleration (the fit's model and
+    its extrapolation). Three samples only interpolate: no jerk from them."""
+    stamps = np.cumsum(np.random.default_rng(6).uniform(0.007, 0.013, 300))
+
+    def depth(t):
+        return DEPTH + 0.2 * t - 0.15 * t**2 + 0.05 / 3 * t**3
+
+    def rate(t):
+        return 0.2 - 0.3 * t + 0.05 * t**2
+
+    estimator = CageReferenceEstimator(0.05)
+    for t in stamps:
+        estimator.update(int(round(t * 1e9)), depth(t), rate(t))
+    later = estimator.stamp_ns + 150_000_000
+    signal, t = estimator.at(later), later * 1e-9
+    assert float(signal.depth) == pytest.approx(depth(t), abs=1e-9)
+    assert float(signal.rate) == pytest.approx(rate(t), abs=1e-9)
+    assert float(signal.acceleration) == pytest.approx(-0.3 + 0.1 * t, abs=1e-9)
+
+    sparse = CageReferenceEstimator(0.05)
+    for t in (0.0, 0.5, 1.0):
+        sparse.update(int(t * 1e9), depth(t), rate(t))
+    assert float(sparse.jerk) == 0.0 and float(sparse.acceleration) != 0.0
+
+
+def test_a_dense_record_that_turns_late_tracks_as_on_time():
+    """A 100 Hz record whose delivery turns 100–180 ms late (reordered) for 15 s, as a loaded
+    link delivered the ship's cage in the two-host test: the tracking stays as good as with the
+    record on time. (With the acceleration held over the sample's age it was 5.2 mm here, 33×
+    the on-time figure, until the estimate left the dense path.)"""
+    heave = SineHeave()
+    on_time = ForeignSampler(100.0).samples(heave, 95.0)
+    rng = np.random.default_rng(3)
+    late = sorted(
+        (
+            (
+                stamp + int((0.10 + 0.08 * rng.uniform()) * 1e9)
+                if 50e9 <= stamp < 65e9
+                else arrival
+            ),
+            stamp,
+            depth,
+            rate,
+        )
+        for arrival, stamp, depth, rate in on_time
+    )
+    reference, _ = closed_loop("lq_servo", heave, on_time, window=(45.0, 90.0))
+    rms, _ = closed_loop("lq_servo", heave, late, window=(45.0, 90.0))
+    print(f"turning late: {rms:.5f} m, on time {reference:.5f} m")
+    assert rms <= 2.0 * reference
 
 
 def test_a_dense_record_delivered_a_step_or_two_late_stays_direct():

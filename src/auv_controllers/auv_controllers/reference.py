@@ -68,7 +68,10 @@ class CageReferenceEstimator(HeldDepth):
     the heave rate over the samples stamped within the last :data:`FIT_SPAN` ·
     ``accel_filter_tau`` (at least the last three). Unlike a first-order filter of the raw
     difference it has no lag on a smooth heave, and with the same τ it passes less rate noise
-    (docs/cage.md "What it does").
+    (docs/cage.md "What it does"). When the fit has more than three samples its curvature (the
+    jerk) extrapolates too, so a record delivered late keeps rate and acceleration current
+    (held, the acceleration of a 100 ms-old sample of a 9 s heave is off by 7 % of its
+    amplitude); three samples only interpolate, and their curvature is not used.
 
     Parameters
     ----------
@@ -96,6 +99,8 @@ class CageReferenceEstimator(HeldDepth):
         self.depth = np.zeros(())
         self.rate = np.zeros(())
         self.acceleration = np.zeros(())
+        self.jerk = np.zeros(())
+        """m/s³, the fit's d²(rate)/dt² (0 with three samples or fewer)."""
         self._rates: deque[tuple[int, np.ndarray]] = deque()
         self._weights: dict[tuple[int, ...], tuple[float, ...]] = {}
 
@@ -118,51 +123,73 @@ class CageReferenceEstimator(HeldDepth):
         oldest = stamp_ns - self.FIT_SPAN * self.accel_filter_tau * 1e9
         while len(rates) > 3 and rates[0][0] < oldest:
             rates.popleft()
-        self.acceleration = self._rate_slope()
+        self.acceleration, self.jerk = self._rate_derivatives()
         self.stamp_ns, self.depth, self.rate = int(stamp_ns), depth, rate
         self.held_depth = None
         return True
 
-    def _rate_slope(self) -> np.ndarray:
-        """m/s², d(rate)/dt at the newest sample, from the rates held (see the class docstring)."""
+    def _rate_derivatives(self) -> tuple[np.ndarray, np.ndarray]:
+        """m/s² and m/s³: d(rate)/dt and d²(rate)/dt² at the newest sample, from the rates held
+        (see the class docstring)."""
         rates = self._rates
         newest_ns, newest = rates[-1]
+        zero = np.zeros_like(newest)
         if len(rates) == 1:
-            return np.zeros_like(newest)
+            return zero, zero
         if len(rates) == 2 or self.accel_filter_tau == 0.0:
             before_ns, before = rates[-2]
-            return (newest - before) / ((newest_ns - before_ns) * 1e-9)
-        weights = self._fit_weights(tuple(stamp - newest_ns for stamp, _ in rates))
+            return (newest - before) / ((newest_ns - before_ns) * 1e-9), zero
+        slope_weights, curvature_weights = self._fit_weights(
+            tuple(stamp - newest_ns for stamp, _ in rates)
+        )
         # one vehicle on plain floats (fast); summed in order, so a batch's run i is the single run
         values = [float(r) if newest.ndim == 0 else r for _, r in rates]
-        slope = weights[0] * values[0]
-        for weight, value in zip(weights[1:], values[1:]):
-            slope = slope + weight * value
-        return np.asarray(slope)
+        slope, curvature = slope_weights[0] * values[0], curvature_weights[0] * values[0]
+        for slope_weight, curvature_weight, value in zip(
+            slope_weights[1:], curvature_weights[1:], values[1:]
+        ):
+            slope = slope + slope_weight * value
+            curvature = curvature + curvature_weight * value
+        jerk = np.asarray(2.0 * curvature) if len(rates) > 3 else zero
+        return np.asarray(slope), jerk
 
-    def _fit_weights(self, ages_ns: tuple[int, ...]) -> tuple[float, ...]:
-        """The fit's slope at the newest sample is Σ weights·rate; the weights depend only on the
-        samples' ages, so a regular record reuses them."""
+    def _fit_weights(
+        self, ages_ns: tuple[int, ...]
+    ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The fit's slope and curvature (½·d²/dt²) at the newest sample are Σ weights·rate; the
+        weights depend only on the samples' ages, so a regular record reuses them."""
         weights = self._weights.get(ages_ns)
         if weights is None:
             powers = np.vander(np.array(ages_ns) * 1e-9, 3, increasing=True)  # 1, τ, τ²
-            slope_row = np.linalg.solve(powers.T @ powers, np.array([0.0, 1.0, 0.0]))
-            weights = tuple(float(w) for w in powers @ slope_row)
+            rows = np.linalg.solve(
+                powers.T @ powers, np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+            )
+            combined = powers @ rows
+            weights = (
+                tuple(float(w) for w in combined[:, 0]),
+                tuple(float(w) for w in combined[:, 1]),
+            )
             if len(self._weights) >= self.WEIGHT_CACHE:
                 self._weights.clear()
             self._weights[ages_ns] = weights
         return weights
 
     def at(self, stamp_ns: int, depth_offset: float = 0.0) -> ReferenceSignal:
-        """The reference at ``stamp_ns``: the last sample, extrapolated with rate and acceleration."""
+        """The reference at ``stamp_ns``: the last sample, extrapolated with rate, acceleration
+        and jerk."""
         if self.held_depth is not None:
             return self.held(depth_offset)
         if self.stamp_ns is None:
             raise RuntimeError("no cage sample yet")
         age = min(max((stamp_ns - self.stamp_ns) * 1e-9, 0.0), self.max_extrapolation)
-        depth = self.depth + depth_offset + self.rate * age + 0.5 * self.acceleration * age**2
-        rate = self.rate + self.acceleration * age
-        return ReferenceSignal(depth, rate, self.acceleration + 0.0 * depth)
+        acceleration = self.acceleration + self.jerk * age
+        rate = self.rate + (self.acceleration + 0.5 * self.jerk * age) * age
+        depth = (
+            self.depth
+            + depth_offset
+            + (self.rate + (0.5 * self.acceleration + self.jerk * age / 6.0) * age) * age
+        )
+        return ReferenceSignal(depth, rate, acceleration + 0.0 * depth)
 
 
 DISCRETIZATION_QUANTUM_NS = 10_000
