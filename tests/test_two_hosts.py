@@ -282,6 +282,9 @@ def test_vehicle_and_ship_on_two_hosts(hosts, processes, ros_env, tmp_path):
         "rms_uncut_one_host": rms(one["stamp"], one_error, *final),
         "capture_false_after_cut": dropped - down,
         "capture_true_after_link_back": recaptured - up,
+        # the link's delivery delay of the cage samples (a loaded machine makes them late)
+        "cage_delay_p99": float(np.percentile(cage["arrival"] - cage["stamp"], 99)),
+        "cage_delay_max": float(np.max(cage["arrival"] - cage["stamp"])),
     }
     holding = (two["stamp"] >= lost_at + 1.0) & (two["stamp"] < up)
     moved = np.ptp(two["z"][holding])
@@ -293,7 +296,7 @@ def test_vehicle_and_ship_on_two_hosts(hosts, processes, ros_env, tmp_path):
     print("two hosts: cage model", [(k, v, f"{float(t) - up:+.1f} s") for k, v, t in models])
     print(
         "two hosts: "
-        + ", ".join(f"{k} {v:.4f}" for k, v in figures.items())
+        + ", ".join(f"{k} {v:.5f}" for k, v in figures.items())
         + f"; reference lost {lost_at - down:.2f} s after the cut, back {back - up:.2f} s "
         f"after the link; held {held:.2f} m: the vehicle moved {moved:.3f} m, the cage "
         f"{cage_moved:.3f} m; capture reasons {reasons}"
