@@ -46,7 +46,7 @@ cage:                       # how cage samples become the reference (auv_control
   depth_noise: 0.05         # m, cage depth noise allowed for (the 'locked' test: innovations <= 3x + 1 cm)
 mpc:                        # mode: mpc, the constrained plane planner (auv_controllers/mpc.py, docs/design.md "MPC")
   horizon: 10.0             # s planned ahead on the cage predictor's preview (8 s or more reach the bound of a 6-8 s heave)
-  knot_step: 0.25           # s between the plan's knots after this step (plane piecewise linear: the rate limit is exact)
+  knot_step: 0.1            # s between the plan's knots after this step (plane piecewise linear: the rate limit is exact)
   plane_weight: 0.0001      # w_delta, m^2/rad^2: weight of delta^2 against the depth error^2
   rate_weight: 0.0001       # w_r, m^2 s^2/rad^2: weight of (d delta/dt)^2 against the depth error^2
   max_iter: 200             # OSQP iterations per solve; a solve that hits it falls back to the last plan

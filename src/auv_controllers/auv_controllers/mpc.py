@@ -49,6 +49,7 @@ from scipy import sparse
 from scipy.linalg import expm
 
 from auv_controllers.reference import zoh
+from auv_dynamics.einsum import einsum
 from auv_dynamics.model import VehicleModel
 from auv_dynamics.states import N_STATES, State
 
@@ -90,7 +91,7 @@ class MpcSettings:
     """
 
     horizon: float = 10.0
-    knot_step: float = 0.25
+    knot_step: float = 0.1
     plane_weight: float = 1e-4
     rate_weight: float = 1e-4
     max_iter: int = 200
@@ -238,7 +239,9 @@ class CondensedProblem:
         diff = sparse.eye(n_knots, format="csc") - sparse.eye(n_knots, k=-1, format="csc")
         rate = settings.rate_weight * (diff.T @ sparse.diags(1.0 / w) @ diff).toarray()
         self.hessian = 2.0 * (
-            self.m.T @ (w[:, None] * self.m) + settings.plane_weight * np.diag(w) + rate
+            einsum("ki,kj->ij", self.m, w[:, None] * self.m)
+            + settings.plane_weight * np.diag(w)
+            + rate
         )
         self.rate_weight_first = 2.0 * settings.rate_weight / w[0]
         """q's δ_prev term: the first difference (u₁ − δ_prev)² contributes −2·w_r/Δ·δ_prev·u₁."""
@@ -248,7 +251,9 @@ class CondensedProblem:
     def linear_term(self, x0: np.ndarray, previous: float, reference: np.ndarray) -> np.ndarray:
         """q of the QP for the deviation state ``x0``, the applied plane ``previous`` (rad, deviation)
         and the depth reference at the knots ``reference`` (m, deviation)."""
-        q = self.weighted_m @ (self.s_x @ x0 - reference)
+        # einsum, not BLAS: a threaded gemv sums in another order in a worker process with one
+        # BLAS thread, and the plan of run i would then depend on where it ran
+        q = einsum("ij,j->i", self.weighted_m, einsum("ij,j->i", self.s_x, x0) - reference)
         q[0] -= self.rate_weight_first * previous
         return q
 
@@ -384,6 +389,10 @@ class PlanePlanner:
                 (np.asarray(solution, dtype=float) + trim_plane) / gain,
                 -self.plane_limit,
                 self.plane_limit,
+            )
+            # the hard limits hold to OSQP's tolerance only: the first move is kept within them
+            planes[0] = min(
+                max(planes[0], previous - self._rate_bound[0]), previous + self._rate_bound[0]
             )
             self.plan = PlanePlan(int(stamp_ns), self.knot_times.copy(), planes)
             return float(planes[0])
