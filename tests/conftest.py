@@ -27,6 +27,8 @@ CONFIG_DIR = REPO / "src" / "auv_bringup" / "config"
 """The source tree's config/ (auv_bringup package data; auv_ros.paths.default_config_dir finds it installed)."""
 
 _DOMAIN_LOCKS: dict[int, object] = {}
+_USED_DOMAINS: set[int] = set()
+"""Every domain this process claimed (their port files are removed at the session's end)."""
 _LOCK_DIR = Path(os.environ.get("TMPDIR", "/tmp"))
 DOMAINS = range(10, 230)
 """ROS_DOMAIN_IDs the tests may use (Fast DDS's ports stay below 65535 up to 232)."""
@@ -41,6 +43,7 @@ def _claim_domain(candidate: int) -> bool:
         handle.close()
         return False
     _DOMAIN_LOCKS[candidate] = handle
+    _USED_DOMAINS.add(candidate)
     return True
 
 
@@ -54,9 +57,11 @@ def next_domain_id() -> int:
     raise RuntimeError(f"no free ROS_DOMAIN_ID in {DOMAINS.start}..{DOMAINS.stop - 1}")
 
 
-def release_domain(domain_id: int) -> None:
-    """Give ``domain_id`` back once its processes are stopped: its Fast DDS port files go too."""
-    remove_unheld_port_files(domain_id)
+def release_domain(domain_id: int, session_end: bool = False) -> None:
+    """Give ``domain_id`` back once its processes are stopped: its Fast DDS port files go too
+    (``session_end``: those this process still maps as well; its in-process participants,
+    which rclpy keeps until the process exits, are done)."""
+    remove_unheld_port_files(domain_id, ignore=(os.getpid(),) if session_end else ())
     handle = _DOMAIN_LOCKS.pop(domain_id, None)
     if handle is not None:
         handle.close()  # closing releases the flock
@@ -231,5 +236,10 @@ def pytest_collection_modifyitems(config, items):
 def pytest_sessionfinish(session, exitstatus):
     """Release every domain this run still holds and remove the shared-memory files left."""
     for domain in list(_DOMAIN_LOCKS):
-        release_domain(domain)
-    remove_clean_tool_files()  # tests that call `fastdds shm clean` themselves
+        release_domain(domain, session_end=True)
+    # a domain released after its test while an in-process participant of it lived on
+    for domain in _USED_DOMAINS:
+        remove_unheld_port_files(domain, ignore=(os.getpid(),))
+    # tests that call `fastdds shm clean` themselves; this process's own participants map port
+    # 7000 … too (in-process nodes)
+    remove_clean_tool_files(ignore=(os.getpid(),))

@@ -432,6 +432,9 @@ def test_port_file_cleanup_is_limited_to_the_domain_and_to_unheld_files(tmp_path
             # >= 1, not == 1: another run may have left an unheld domain-231 file of its own
             assert remove_unheld_port_files(231) >= 1
             assert held.exists() and not free.exists() and other_domain.exists()
+            # at a test session's end its own in-process participants are done: ignored
+            assert remove_unheld_port_files(231, ignore=(os.getpid(),)) == 1
+            assert not held.exists() and other_domain.exists()
     finally:
         for path in (held, free, other_domain):
             path.unlink(missing_ok=True)

@@ -25,6 +25,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -306,12 +307,12 @@ PORT_BASE, DOMAIN_GAIN = 7400, 250
 """RTPS port mapping (PB, DG): the ports of domain d are PB + DG·d … PB + DG·d + DG − 1."""
 
 
-def remove_clean_tool_files(shm_dir: Path = SHM_DIR) -> int:
+def remove_clean_tool_files(shm_dir: Path = SHM_DIR, ignore: Iterable[int] = ()) -> int:
     """``fastdds shm clean`` opens port 7000 (the next free one, 7001 …, when another clean
     runs at the same time: two runners on two domains) and leaves its files; the number removed.
 
     Every port below :data:`PORT_BASE` is outside every domain's range, so an unheld file
-    there is such a leftover.
+    there (held by none but ``ignore``) is such a leftover.
     """
     files = []
     for path in list(shm_dir.glob("fastrtps_port*")) + list(
@@ -322,7 +323,7 @@ def remove_clean_tool_files(shm_dir: Path = SHM_DIR) -> int:
         )
         if digits.isdigit() and CLEAN_TOOL_PORT <= int(digits) < PORT_BASE:
             files.append(path)
-    return remove_unheld(sorted(files))
+    return remove_unheld(sorted(files), ignore)
 
 
 def domain_port_files(domain_id: int, shm_dir: Path = SHM_DIR) -> list[Path]:
@@ -340,14 +341,18 @@ def domain_port_files(domain_id: int, shm_dir: Path = SHM_DIR) -> list[Path]:
     return sorted(files)
 
 
-def remove_unheld_port_files(domain_id: int, shm_dir: Path = SHM_DIR) -> int:
-    """Remove the domain's per-port files no live process holds; the number removed.
+def remove_unheld_port_files(
+    domain_id: int, shm_dir: Path = SHM_DIR, ignore: Iterable[int] = ()
+) -> int:
+    """Remove the domain's per-port files no live process (but those of ``ignore``) holds; the
+    number removed.
 
     Fast DDS leaves them after every run, clean or not (and ``fastdds shm clean`` keeps
     them). A participant using a port keeps its file mapped, so an unheld file belongs
-    to no one: the next participant on that port creates it again.
+    to no one: the next participant on that port creates it again. ``ignore``: processes
+    about to exit (a test session's own in-process participants at its end).
     """
-    return remove_unheld(domain_port_files(domain_id, shm_dir))
+    return remove_unheld(domain_port_files(domain_id, shm_dir), ignore)
 
 
 def run(args: argparse.Namespace) -> int:

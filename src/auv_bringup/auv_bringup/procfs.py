@@ -25,12 +25,14 @@ def child_processes(pid: int) -> dict[int, list[str]]:
     return found
 
 
-def held_shm_names(pids: Iterable[int] | None = None) -> set[str]:
-    """Names of the /dev/shm files some live process (of ``pids``, default any) has mapped or open."""
+def held_shm_names(pids: Iterable[int] | None = None, ignore: Iterable[int] = ()) -> set[str]:
+    """Names of the /dev/shm files some live process (of ``pids``, default any; not of
+    ``ignore``) has mapped or open."""
     held: set[str] = set()
+    skipped = {str(pid) for pid in ignore}
     entries = PROC.iterdir() if pids is None else (PROC / str(pid) for pid in pids)
     for entry in entries:
-        if not entry.name.isdigit():
+        if not entry.name.isdigit() or entry.name in skipped:
             continue
         try:
             for line in (entry / "maps").read_text().splitlines():
@@ -45,11 +47,12 @@ def held_shm_names(pids: Iterable[int] | None = None) -> set[str]:
     return held
 
 
-def remove_unheld(paths: list[Path]) -> int:
-    """Unlink the files of ``paths`` no live process holds; the number removed."""
+def remove_unheld(paths: list[Path], ignore: Iterable[int] = ()) -> int:
+    """Unlink the files of ``paths`` no live process (but those of ``ignore``) holds; the number
+    removed."""
     if not paths:
         return 0
-    held = held_shm_names()
+    held = held_shm_names(ignore=ignore)
     removed = 0
     for path in paths:
         if path.name in held:
