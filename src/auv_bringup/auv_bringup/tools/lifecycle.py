@@ -143,15 +143,17 @@ def _discover(node: Any, args: argparse.Namespace, wanted: str | None) -> list[s
     hidden = getattr(args, "include_hidden_nodes", False) or getattr(args, "all", False)
     deadline = time.monotonic() + args.timeout
     settled: float | None = None
+    seen: set[str] = set()  # a listing keeps what it saw: the graph's service list can flicker
     while True:
         names = lifecycle_node_names(node, hidden)
+        seen.update(names)
         now = time.monotonic()
         if wanted is not None and wanted in names:
             return names
-        if wanted is None and names and settled is None:
+        if wanted is None and seen and settled is None:
             settled = now + SETTLE
         if now >= deadline or (settled is not None and now >= settled):
-            return names
+            return sorted(seen) if wanted is None else names
         sleep(0.05)
 
 
