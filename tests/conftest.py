@@ -19,7 +19,12 @@ import pytest
 from events import Watched
 from graphutil import SINE_1M_8S, noise_args, record
 
-from auv_bringup.launcher import remove_clean_tool_files, remove_unheld_port_files
+from auv_bringup.launcher import (
+    domain_port_files,
+    remove_clean_tool_files,
+    remove_unheld_port_files,
+)
+from auv_bringup.procfs import held_shm_names
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
@@ -60,7 +65,14 @@ def next_domain_id() -> int:
 def release_domain(domain_id: int, session_end: bool = False) -> None:
     """Give ``domain_id`` back once its processes are stopped: its Fast DDS port files go too
     (``session_end``: those this process still maps as well; its in-process participants,
-    which rclpy keeps until the process exits, are done)."""
+    which rclpy keeps until the process exits, are done).
+
+    Before the session's end a domain this process still maps a port file of is kept: an
+    in-process participant of it lives on, and the next test on it would share its graph."""
+    if not session_end:
+        mine = held_shm_names(pids=(os.getpid(),))
+        if any(path.name in mine for path in domain_port_files(domain_id)):
+            return
     remove_unheld_port_files(domain_id, ignore=(os.getpid(),) if session_end else ())
     handle = _DOMAIN_LOCKS.pop(domain_id, None)
     if handle is not None:

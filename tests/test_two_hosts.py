@@ -7,7 +7,7 @@ unicast to the peer's address (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` with
 ``ROS_STATIC_PEERS``, docs/deployment.md) and Fast DDS carries UDPv4 only
 (``config/fastdds_udp.xml``): nothing addresses anything but the namespaces' own addresses,
 and no shared memory joins the namespaces past the link (no Fast DDS port file of the
-domain exists afterwards).
+domain is created).
 
 Beside them, in a third namespace with only its loopback, the same graph runs on one host at
 the same time, on the same cage (the cage node samples its sine at epoch time, so both cages
@@ -207,6 +207,10 @@ def rms(time_s: np.ndarray, error: np.ndarray, start: float, end: float) -> floa
 @pytest.mark.netns
 @pytest.mark.realtime  # ~85 s of real time, one graph at a time with the other real-time tests
 def test_vehicle_and_ship_on_two_hosts(hosts, processes, ros_env, tmp_path):
+    # a file of the domain from before (an earlier holder's in-process participant, which rclpy
+    # keeps mapped until its process exits) is not this test's
+    domain = int(ros_env["ROS_DOMAIN_ID"])
+    files_before = set(domain_port_files(domain))
     vehicle_env = host_env(ros_env, SHIP_ADDRESS)
     ship_env = host_env(ros_env, VEHICLE_ADDRESS)
     one_env = host_env(ros_env, None)
@@ -263,8 +267,8 @@ def test_vehicle_and_ship_on_two_hosts(hosts, processes, ros_env, tmp_path):
         code, text = process.finish()
         (tmp_path / f"{name}.log").write_text(text)
         assert code == 0 and "died" not in text, f"{name}:\n{text[-3000:]}"
-    # UDP only: no participant opened a shared-memory port (no file of the domain)
-    assert domain_port_files(int(ros_env["ROS_DOMAIN_ID"])) == []
+    # UDP only: no participant opened a shared-memory port (no new file of the domain)
+    assert set(domain_port_files(domain)) - files_before == set()
 
     two = read_csv(tmp_path / "vehicle" / "odometry.csv")
     one = read_csv(tmp_path / "one" / "odometry.csv")
