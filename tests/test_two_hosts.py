@@ -204,8 +204,8 @@ def rms(time_s: np.ndarray, error: np.ndarray, start: float, end: float) -> floa
     return float(np.sqrt(np.mean(error[window] ** 2)))
 
 
-@pytest.mark.netns
-@pytest.mark.realtime  # ~85 s of real time, one graph at a time with the other real-time tests
+@pytest.mark.slow  # 65-80 s of real time: beyond the suite's budget (docs/deployment.md)
+@pytest.mark.realtime
 def test_vehicle_and_ship_on_two_hosts(hosts, processes, ros_env, tmp_path):
     # a file of the domain from before (an earlier holder's in-process participant, which rclpy
     # keeps mapped until its process exits) is not this test's
