@@ -32,8 +32,6 @@ CONFIG_DIR = REPO / "src" / "auv_bringup" / "config"
 """The source tree's config/ (auv_bringup package data; auv_ros.paths.default_config_dir finds it installed)."""
 
 _DOMAIN_LOCKS: dict[int, object] = {}
-_USED_DOMAINS: set[int] = set()
-"""Every domain this process claimed (their port files are removed at the session's end)."""
 _LOCK_DIR = Path(os.environ.get("TMPDIR", "/tmp"))
 DOMAINS = range(10, 230)
 """ROS_DOMAIN_IDs the tests may use (Fast DDS's ports stay below 65535 up to 232)."""
@@ -48,7 +46,6 @@ def _claim_domain(candidate: int) -> bool:
         handle.close()
         return False
     _DOMAIN_LOCKS[candidate] = handle
-    _USED_DOMAINS.add(candidate)
     return True
 
 
@@ -249,9 +246,6 @@ def pytest_sessionfinish(session, exitstatus):
     """Release every domain this run still holds and remove the shared-memory files left."""
     for domain in list(_DOMAIN_LOCKS):
         release_domain(domain, session_end=True)
-    # a domain released after its test while an in-process participant of it lived on
-    for domain in _USED_DOMAINS:
-        remove_unheld_port_files(domain, ignore=(os.getpid(),))
     # tests that call `fastdds shm clean` themselves; this process's own participants map port
     # 7000 … too (in-process nodes)
     remove_clean_tool_files(ignore=(os.getpid(),))
