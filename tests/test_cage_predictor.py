@@ -297,6 +297,37 @@ def test_the_vector_autoregression_of_a_sine_is_its_rotation():
     np.testing.assert_allclose(coefficients, [[c, -w * s], [s / w, c]], atol=1e-9)
 
 
+@pytest.mark.parametrize("seed", [2, 3, 10])
+def test_a_noisy_regular_record_keeps_the_harmonic_model_and_its_derivatives(seed):
+    """2 Hz, 0.5 s late (jitter 0.1 s), stamps wandering 5 %, 2 cm of depth noise on the
+    1 m / 9 s sine, 95 s: the AR forecast can match the harmonic fit on the noisy depths, but its
+    rate is off by ~3 cm/s and its acceleration by up to 30 % of the heave's. The model test
+    scores the rate too, so the harmonic model stays in use all along and the reference's
+    acceleration stays within 1 cm/s² of the sine's (closed form). Scoring the depth alone, these
+    records switched to the AR model for 2–5 % of the time, with 0.08–0.14 m/s² RMS of
+    acceleration error (the real-time graph's 0.9 m excursions, docs/cage.md)."""
+    heave = SineHeave(period=9.0)
+    sampler = ForeignSampler(
+        2.0, latency=0.5, latency_jitter=0.1, stamp_jitter=0.05, noise=0.02, seed=seed
+    )
+    samples = sampler.samples(heave, 95.0)
+    predictor, kinds, errors = CagePredictor(), set(), []
+    w = 2 * np.pi / heave.period
+    i = 0
+    for t_ns in range(0, 95_000_000_000, 50_000_000):
+        while i < len(samples) and samples[i][0] <= t_ns:
+            arrival, stamp, depth, rate = samples[i]
+            predictor.update(stamp, depth, rate, received_ns=arrival)
+            i += 1
+        if predictor.has_sample:
+            kinds.add(predictor.kind)
+            depth, _ = heave(np.array([t_ns * 1e-9]))
+            true_acceleration = -w * w * (depth[0] - heave.depth)
+            errors.append(float(predictor.at(t_ns).acceleration) - true_acceleration)
+    assert kinds == {"harmonic"}, kinds
+    assert np.sqrt(np.mean(np.square(errors))) < 0.01, np.sqrt(np.mean(np.square(errors)))
+
+
 def test_an_autoregressive_forecast_is_not_faded_from_a_stale_one():
     """While the AR model stays in use, a refit (new coefficients, the unused harmonic model's
     frequencies moved) starts no fade: the AR forecast is rebuilt from each new sample, and a fade

@@ -127,10 +127,13 @@ def test_a_dense_record_previews_as_far_as_a_sparse_late_one():
 
 
 @pytest.mark.parametrize("preview", [4.0, 16.0])
-def test_the_preview_reaches_as_far_as_the_plan_asks(preview):
-    """A noise-free 1 m / 9 s sine at 100 Hz, 60 s: the preview (``fit_dense``) is the sine
-    itself to 1 mm up to ``preview_horizon`` + PREVIEW_MARGIN past the newest sample (an AR model
-    of a pure sine forecasts it exactly), then held, off the sine by more than 10 cm."""
+def test_the_preview_reaches_as_far_as_the_plan_asks(preview, monkeypatch):
+    """A noise-free 1 m / 9 s sine at 100 Hz, 60 s, the AR model in use: the preview
+    (``fit_dense``) is the sine itself to 1 mm up to ``preview_horizon`` + PREVIEW_MARGIN past
+    the newest sample (an AR model of a pure sine forecasts it exactly), then held, off the sine
+    by more than 10 cm. (The AR model is forced: on a pure sine the harmonic fit is as exact,
+    and its exact rate wins the test.)"""
+    monkeypatch.setattr(cage_predictor, "AR_ADVANTAGE", np.inf)
     heave = SineHeave()
     samples = ForeignSampler(100.0).samples(heave, 60.0)
     predictor = CagePredictor(fit_dense=True, preview_horizon=preview)
@@ -140,5 +143,6 @@ def test_the_preview_reaches_as_far_as_the_plan_asks(preview):
     ahead = np.arange(0.0, 24.0, 0.25)
     error = predictor.predict(now, ahead, limit=30.0)[0] - heave(now * 1e-9 + ahead)[0]
     reach = preview + cage_predictor.PREVIEW_MARGIN
+    assert predictor.kind == "autoregressive"
     assert np.max(np.abs(error[ahead <= reach])) < 1e-3, error
     assert np.max(np.abs(error[ahead > reach + 0.5])) > 0.1, error

@@ -49,7 +49,13 @@ AR_ORDER = 8
 AR_STEP_MIN = 0.25
 """s, the finest grid of the AR model (a 100 Hz record is subsampled to 4 Hz)."""
 AR_ADVANTAGE = 0.5
-"""The AR model is used when its test error is below this share of the harmonic model's."""
+"""The AR model is used when its test score is below this share of the harmonic model's."""
+RATE_SCORE_TIME = 1.0
+"""s: in a model's test score a rate error counts as the depth error it makes over this long
+(1 cm/s as 1 cm), when the record has rates. The autopilot follows the rate and the
+acceleration as much as the depth: on a noisy regular record an AR forecast can predict the
+noisy depths about as well as the harmonic fit while its rate is off by 3 cm/s and its
+acceleration by 40 % (docs/cage.md "Which model")."""
 BACKTEST_SPAN = 10.0
 BACKTEST_ORIGINS = 10
 HARMONIC_RATE = 4.0
@@ -205,18 +211,21 @@ def identify(
     )
     horizon = round(latency, 1) + 0.5 * settled_interval
     errors: dict[str, list[float]] = {"harmonic": [], "autoregressive": []}
+    rate_errors: dict[str, list[float]] = {"harmonic": [], "autoregressive": []}
     origins = np.linspace(times[-1] - BACKTEST_SPAN, times[-1] - horizon, BACKTEST_ORIGINS)
     for origin in origins:
         end = int(np.searchsorted(times, origin, side="right"))
         target = int(np.searchsorted(times, origin + horizon))
         if end < 2 * AR_ORDER or target >= settled:
             continue
-        t, z = times[target], depths[target]
+        t, z, rate = times[target], depths[target], rates[target]
         if omegas.size:
             fit = harmonic_model(
                 times, depths, rates, end, omegas, settled_interval, forgetting, rate_weight
             )
-            errors["harmonic"].append(float(fit.at(t)[0][0]) - z)
+            predicted = fit.at(t)
+            errors["harmonic"].append(float(predicted[0][0]) - z)
+            rate_errors["harmonic"].append(float(predicted[1][0]) - rate)
         forecast = autoregressive_model(
             times,
             depths,
@@ -228,12 +237,23 @@ def identify(
             ar_mean,
             ar_rates,
         )
-        errors["autoregressive"].append(float(forecast.at(t)[0][0]) - z)
+        predicted = forecast.at(t)
+        errors["autoregressive"].append(float(predicted[0][0]) - z)
+        rate_errors["autoregressive"].append(float(predicted[1][0]) - rate)
     rms = {k: float(np.sqrt(np.mean(np.square(v)))) if v else np.inf for k, v in errors.items()}
+    score = dict(rms)
+    if ar_rates:  # every sample has its rate: score the rate too (RATE_SCORE_TIME)
+        for k, v in rate_errors.items():
+            if v:
+                score[k] = float(
+                    np.hypot(rms[k], RATE_SCORE_TIME * np.sqrt(np.mean(np.square(v))))
+                )
     # the harmonic model's derivatives are exact, the AR forecast's come from a spline: the
-    # AR model must predict the depth clearly better to be used
+    # AR model must predict clearly better to be used
     kind = (
-        "autoregressive" if rms["autoregressive"] < AR_ADVANTAGE * rms["harmonic"] else "harmonic"
+        "autoregressive"
+        if score["autoregressive"] < AR_ADVANTAGE * score["harmonic"]
+        else "harmonic"
     )
     return Identification(
         settled_interval, omegas, coefficients, ar_mean, ar_rates, kind, rms[kind]
