@@ -16,6 +16,7 @@ from conftest import CONFIG_DIR
 from foreign_cage import DEPTH, ForeignSampler, RecordedHeave, SineHeave
 
 from auv_cage_target.motions import make_motion
+from auv_controllers import cage_predictor
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.cage_predictor import CagePredictor
 from auv_controllers.reference import CageReferenceEstimator
@@ -326,6 +327,12 @@ def test_a_noisy_regular_record_keeps_the_harmonic_model_and_its_derivatives(see
             errors.append(float(predictor.at(t_ns).acceleration) - true_acceleration)
     assert kinds == {"harmonic"}, kinds
     assert np.sqrt(np.mean(np.square(errors))) < 0.01, np.sqrt(np.mean(np.square(errors)))
+    figures = predictor.figures()  # the last test's scores, as /diagnostics shows them
+    harmonic, autoregressive = (
+        figures["cage_test_harmonic_m"],
+        figures["cage_test_autoregressive_m"],
+    )
+    assert 0.0 < harmonic < 0.05 and autoregressive >= cage_predictor.AR_ADVANTAGE * harmonic
 
 
 def test_an_autoregressive_forecast_is_not_faded_from_a_stale_one():

@@ -106,7 +106,10 @@ class Identification:
     kind: str
     """The model that won the test: ``"harmonic"`` or ``"autoregressive"``."""
     backtest_rms: float
-    """m, the winner's test error."""
+    """m, the winner's test error (its depth)."""
+    scores: tuple[float, float] = (float("nan"), float("nan"))
+    """m, the test scores of the harmonic and the AR model (the depth and, with rates, the
+    rate error; the AR model is used below :data:`AR_ADVANTAGE` times the harmonic's)."""
 
 
 def _stride(settled_interval: float) -> int:
@@ -256,7 +259,14 @@ def identify(
         else "harmonic"
     )
     return Identification(
-        settled_interval, omegas, coefficients, ar_mean, ar_rates, kind, rms[kind]
+        settled_interval,
+        omegas,
+        coefficients,
+        ar_mean,
+        ar_rates,
+        kind,
+        rms[kind],
+        (score["harmonic"], score["autoregressive"]),
     )
 
 
@@ -386,6 +396,8 @@ class CagePredictor(HeldDepth):
         self.ar_coefficients: np.ndarray | None = None
         self._ar_rates = False  # the AR model is a vector AR of depth and rate
         self.backtest_rms = float("nan")
+        self.test_scores = (float("nan"), float("nan"))
+        """m, the last model test's scores: harmonic, AR (:class:`Identification`)."""
         self._last_refit = -1  # the refit slot (refit_period s of stamps) last fitted
         self._pending: _Refit | None = None  # the refit running on its worker thread
         self._model_time = -np.inf  # s, the newest stamp when the model in use was built
@@ -677,6 +689,7 @@ class CagePredictor(HeldDepth):
         self.ar_coefficients = found.ar_coefficients
         self.kind = found.kind
         self.backtest_rms = found.backtest_rms
+        self.test_scores = found.scores
 
     # -- figures -----------------------------------------------------------------------
     @property
@@ -701,6 +714,8 @@ class CagePredictor(HeldDepth):
             "cage_latency_s": round(self.latency, 4),
             "cage_innovation_rms_m": round(self.innovation_rms, 5),
             "cage_prediction_rms_m": round(self.backtest_rms, 5),
+            "cage_test_harmonic_m": round(self.test_scores[0], 5),
+            "cage_test_autoregressive_m": round(self.test_scores[1], 5),
             "cage_model": self.kind,
             "cage_locked": self.locked,
             "cage_periods_s": [round(2 * np.pi / w, 3) for w in self.omegas],
