@@ -112,6 +112,11 @@ class Identification:
     rate error; the AR model is used below :data:`AR_ADVANTAGE` times the harmonic's)."""
 
 
+def _rms(values: list[float]) -> float:
+    """Root mean square of a model's test errors (inf when it was not tested)."""
+    return float(np.sqrt(np.mean(np.square(values)))) if values else np.inf
+
+
 def _stride(settled_interval: float) -> int:
     """Samples skipped so that at most HARMONIC_RATE samples per second are fitted."""
     return max(1, int(round(1.0 / (HARMONIC_RATE * settled_interval))))
@@ -243,14 +248,12 @@ def identify(
         predicted = forecast.at(t)
         errors["autoregressive"].append(float(predicted[0][0]) - z)
         rate_errors["autoregressive"].append(float(predicted[1][0]) - rate)
-    rms = {k: float(np.sqrt(np.mean(np.square(v)))) if v else np.inf for k, v in errors.items()}
-    score = dict(rms)
-    if ar_rates:  # every sample has its rate: score the rate too (RATE_SCORE_TIME)
-        for k, v in rate_errors.items():
-            if v:
-                score[k] = float(
-                    np.hypot(rms[k], RATE_SCORE_TIME * np.sqrt(np.mean(np.square(v))))
-                )
+    rms = {k: _rms(v) for k, v in errors.items()}
+    score = (  # every sample has its rate: the rate is scored too (RATE_SCORE_TIME)
+        {k: float(np.hypot(rms[k], RATE_SCORE_TIME * _rms(rate_errors[k]))) for k in rms}
+        if ar_rates
+        else rms
+    )
     # the harmonic model's derivatives are exact, the AR forecast's come from a spline: the
     # AR model must predict clearly better to be used
     kind = (
