@@ -4,6 +4,7 @@ deserialization, and bytes that do not decode reported, not raised."""
 from __future__ import annotations
 
 import math
+import struct
 import time
 
 import numpy as np
@@ -14,7 +15,13 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Float64
 
-from auv_ros.cdr import CdrTemplate, create_decoded_subscription, decoder, type_name
+from auv_ros.cdr import (
+    CdrTemplate,
+    create_decoded_subscription,
+    decoder,
+    field_offset,
+    type_name,
+)
 from auv_ros.qos import LOOP_QOS
 
 
@@ -144,6 +151,30 @@ def test_template_bytes_equal_the_message_set_field_by_field():
             setattr(target, name, value)
         assert deserialize_message(template.pack(*values), Odometry) == expected
     assert fixed.header.stamp.sec == 0  # the template copied the message
+
+
+def test_the_field_is_found_whatever_the_alignment_padding_holds():
+    # Fast CDR leaves the padding unwritten: two serializations of one layout can differ there
+    # (seen once in CI). Here the padding after child_frame_id (its length at byte 24,
+    # "odom_ned\0" at 28-36, then 37-43 up to the first float64 at 44: 8-aligned after the
+    # 4-byte encapsulation header) is made to differ; position.z is the third float64.
+    probes = []
+    for fill in (0x11, 0x22):
+        message = Odometry()
+        message.header.frame_id, message.child_frame_id = "odom", "odom_ned"
+        message.pose.pose.position.z = struct.unpack("<d", bytes([fill]) * 8)[0]
+        probes.append(bytearray(serialize_message(message)))
+    clean = field_offset(bytes(probes[0]), bytes(probes[1]), (0x11, 0x22), 8)
+    assert clean == 60  # the layout above, by hand
+    probes[1][37:44] = bytes(b ^ 0xFF for b in probes[1][37:44])
+    padded = field_offset(bytes(probes[0]), bytes(probes[1]), (0x11, 0x22), 8)
+    assert padded == clean
+    assert deserialize_message(bytes(probes[1]), Odometry).child_frame_id == "odom_ned"
+    # the offset is the field's: the value packed there is what rclpy reads back
+    struct.pack_into("<d", probes[0], padded, -3.25)
+    assert deserialize_message(bytes(probes[0]), Odometry).pose.pose.position.z == -3.25
+    assert field_offset(bytes(probes[0]), bytes(probes[1][:-1]), (0x11, 0x22), 8) is None
+    assert field_offset(bytes(probes[0]), bytes(probes[0]), (0x11, 0x22), 8) is None
 
 
 def test_template_refuses_a_field_that_is_not_one_number():

@@ -97,6 +97,25 @@ FORMATS = {"d": 8, "i": 4, "I": 4}
 """struct codes a :class:`CdrTemplate` field may have (float64, int32, uint32) and their sizes."""
 
 
+def field_offset(first: bytes, second: bytes, fills: tuple[int, int], size: int) -> int | None:
+    """The one offset where ``first`` holds ``size`` bytes of ``fills[0]`` and ``second`` of
+    ``fills[1]``; None if there is none or more than one, or the lengths differ.
+
+    Other bytes may differ too: Fast CDR skips the alignment padding without writing it, so
+    the padding of two serializations of one layout is whatever the buffer held before.
+    """
+    if len(first) != len(second):
+        return None
+    first_pattern, second_pattern = bytes([fills[0]]) * size, bytes([fills[1]]) * size
+    hits = []
+    start = first.find(first_pattern)
+    while start >= 0:
+        if second[start : start + size] == second_pattern:
+            hits.append(start)
+        start = first.find(first_pattern, start + 1)
+    return hits[0] if len(hits) == 1 else None
+
+
 def _set_path(message: Any, path: str, value: Any) -> None:
     *parents, name = path.split(".")
     for parent in parents:
@@ -125,7 +144,8 @@ class CdrTemplate:
     -----
     Each field's byte offset is found from the serialization itself: the message is
     serialized with the field set to two values whose bytes all differ (0x11… and
-    0x22…), and the offset is where the two serializations differ.  The layout is fixed
+    0x22…), and the offset is the one place where the one serialization has the first
+    pattern and the other the second (:func:`field_offset`).  The layout is fixed
     once the strings are (CDR aligns each number to its size), which is why the strings
     belong to the fixed part.
     """
@@ -150,11 +170,10 @@ class CdrTemplate:
                     probes.append(serialize_message(probe))
                 except (AttributeError, TypeError, ValueError, AssertionError) as exc:
                     raise ValueError(f"{problem}number field ({exc})") from None
-            differ = [i for i, (a, b) in enumerate(zip(*probes)) if a != b]
-            expected = list(range(differ[0], differ[0] + size)) if differ else None
-            if len(probes[0]) != len(probes[1]) or differ != expected:
+            offset = field_offset(probes[0], probes[1], (0x11, 0x22), size)
+            if offset is None:
                 raise ValueError(f"{problem}number at one offset of the serialized message")
-            self._offsets.append(differ[0])
+            self._offsets.append(offset)
             codes += code
         self._buffer = bytearray(serialize_message(base))
         # one pack per field (the offsets are not contiguous): a struct per code
