@@ -247,7 +247,7 @@ def bench_scaling(quick: bool) -> dict:
         "vs_runs": [time_batch(n, duration, repeat=1) for n in sizes],
         "vs_horizon": [time_batch(base_n, h, repeat=1) for h in horizons],
     }
-    # quick (the smoke test): the forked LocalCluster, not two more processes to start
+    # quick (the smoke test): the LocalCluster, not two more processes to start
     place = local_cluster(2) if quick else _client(scratch_cluster(2))
     with place as client:
         time_batch(base_n, horizons[0], repeat=1, client=client)  # the workers' first task

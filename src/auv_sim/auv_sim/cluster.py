@@ -64,10 +64,8 @@ def open_client(scheduler: str | None, workers: int) -> Iterator[Client | None]:
         yield None
         return
     # processes (the GIL would serialize numpy's small operations), one thread each: the
-    # parallelism is the processes. Forked where the platform can: a worker then starts with
-    # this process's imports (0.5 s for two, against several seconds for spawned ones that
-    # import numpy, scipy, control and numba again).
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    # parallelism is the processes
+    method = _start_method()
     with warnings.catch_warnings():
         # no dashboard; the scheduler's HTTP routes (health, metrics) take another port than
         # 8787 when that one is busy, and say so: nothing to act on
@@ -83,6 +81,31 @@ def open_client(scheduler: str | None, workers: int) -> Iterator[Client | None]:
             )
     with cluster, Client(cluster) as client:
         yield client
+
+
+FORKSERVER_PRELOAD = ("numpy", "distributed", "auv_sim.montecarlo")
+"""Modules the fork server imports once, so that every worker it forks starts with them."""
+
+
+def _start_method() -> str:
+    """``forkserver``, its server started with :data:`FORKSERVER_PRELOAD`; ``spawn`` without.
+
+    Not ``fork``: a nanny forks its worker while the threads of the others (queue feeders,
+    process watchers) run; a lock one of them holds at that moment stays held in the child,
+    which then never registers (seen once in CI: one worker of two, a 300 s hang). The fork server is a clean
+    single-threaded process; it starts once per process (~2.4 s: the imports) and forks each
+    worker with the batches' modules already imported (~0.1 s each).
+    """
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return "spawn"
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(list(FORKSERVER_PRELOAD))
+    # a process started through it starts the server with this preload; Dask's own preload
+    # list, set when its first nanny starts, then comes too late to replace it
+    starter = context.Process(target=int, name="auv-forkserver-start")
+    starter.start()
+    starter.join()
+    return "forkserver"
 
 
 def worker_count(client: Client | None) -> int:
