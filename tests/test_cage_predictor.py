@@ -21,7 +21,7 @@ from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.cage_predictor import CagePredictor
 from auv_controllers.reference import CageReferenceEstimator
 from auv_controllers.settings import load_settings, settings_from_mapping
-from auv_controllers.wave_models import fit_vector_autoregression
+from auv_controllers.wave_models import fit_vector_autoregression, forecast_autoregression
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import Plant, PlantSettings
@@ -298,6 +298,29 @@ def test_the_vector_autoregression_of_a_sine_is_its_rotation():
     np.testing.assert_allclose(coefficients, [[c, -w * s], [s / w, c]], atol=1e-9)
 
 
+def test_a_vector_ar_forecast_takes_its_rate_and_acceleration_from_the_rates():
+    """A 1 m / 9 s sine at 2 Hz, 1 cm of depth noise, its rates exact: 0, 0.5 and 1 s past the
+    newest sample the forecast's rate and acceleration are the closed form's (a sine's rate
+    is itself an AR(2): the depths' noise does not reach them), its depth within 8 mm (the
+    noise averaged over the last 8 samples), and its depth's slope is its rate. A spline
+    through the noisy depths was 0.04–0.4 m/s² off in acceleration on these draws."""
+    w = 2 * np.pi / 9.0
+    t = np.arange(0.0, 60.0, 0.5)
+    ahead = t[-1] + np.array([0.0, 0.5, 1.0])
+    for seed in range(6):
+        z = DEPTH + np.sin(w * t) + 0.01 * np.random.default_rng(seed).standard_normal(t.size)
+        v = w * np.cos(w * t)
+        coefficients = fit_vector_autoregression(z, v, 8)
+        forecast = forecast_autoregression(t[-16:], z[-16:], coefficients, 3.0, z.mean(), v[-16:])
+        depth, rate, acceleration = forecast.at(ahead)
+        np.testing.assert_allclose(depth, DEPTH + np.sin(w * ahead), atol=0.008)
+        np.testing.assert_allclose(rate, w * np.cos(w * ahead), atol=1e-3)
+        np.testing.assert_allclose(acceleration, -(w**2) * np.sin(w * ahead), atol=2e-3)
+        step = 1e-5
+        slope = (forecast.at(ahead + step)[0] - forecast.at(ahead - step)[0]) / (2 * step)
+        np.testing.assert_allclose(slope, rate, atol=1e-6)
+
+
 @pytest.mark.parametrize("seed", [2, 3, 10])
 def test_a_noisy_regular_record_keeps_the_harmonic_model_and_its_derivatives(seed):
     """2 Hz, 0.5 s late (jitter 0.1 s), stamps wandering 5 %, 2 cm of depth noise on the
@@ -405,6 +428,25 @@ def test_two_hertz_half_a_second_late_with_two_centimetres_of_noise(mode):
         print(f"2 Hz, 0.5 s late, 2 cm, draw {seed}, {mode}: {rms:.4f} m")
         assert rms <= 0.02, (seed, rms)
         assert autopilot.reference_estimator.locked
+
+
+def test_a_noisy_sea_state_with_measured_rates_is_followed_as_the_noise_free_one():
+    """Sea state 4, 2 Hz, 0.5 s late, rates exact, 1 cm of depth noise: within 1.5× the same
+    record without noise (offline 0.0030 m against 0.0030; 0.12 m when the AR forecast was a
+    spline through the depths, whose noise its acceleration passed on to the feedforward)."""
+    heave = RecordedHeave(
+        make_motion({"motion": "sea_state", "depth": DEPTH, "sea_state": 4, "seed": 0}, "test"),
+        95.0,
+    )
+    clean, _ = closed_loop(
+        "lq_servo", heave, ForeignSampler(2.0, latency=0.5).samples(heave, 95.0)
+    )
+    noisy, autopilot = closed_loop(
+        "lq_servo", heave, ForeignSampler(2.0, latency=0.5, noise=0.01).samples(heave, 95.0)
+    )
+    print(f"sea state 4, 2 Hz, 0.5 s late: {clean:.4f} m, with 1 cm of depth noise {noisy:.4f} m")
+    assert autopilot.reference_estimator.kind == "autoregressive"
+    assert clean < 0.005 and noisy <= 1.5 * clean
 
 
 def test_jitter_drop_outs_and_duplicates_stay_bounded_and_beat_the_latest_sample():

@@ -174,15 +174,27 @@ def fit_vector_autoregression(
 
 @dataclass
 class AutoregressiveForecast:
-    """An AR forecast from a grid: a cubic spline through the last grid values and the forecast."""
+    """An AR forecast from a grid, as a cubic spline through the last grid values and the forecast.
+
+    Of the depths (a scalar AR): the depth, and its derivatives. Of the rates (a vector AR, the
+    rate measured): the rate and its derivative; the depth is then the rate spline's integral
+    plus ``depth_offset``, so that the three are consistent whatever the depths' noise.
+    """
 
     spline: CubicSpline
     last: float
+    depth_offset: float | None = None
+    """m, the rate spline's integral + this is the depth; None: ``spline`` is of the depths."""
+
+    def __post_init__(self) -> None:
+        self._integral = None if self.depth_offset is None else self.spline.antiderivative()
 
     def at(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Depth (m), rate (m/s) and acceleration (m/s²) at times ``t`` (s) (held past the forecast)."""
         t = np.minimum(np.atleast_1d(np.asarray(t, dtype=float)), self.last)
-        return self.spline(t), self.spline(t, 1), self.spline(t, 2)
+        if self._integral is None:
+            return self.spline(t), self.spline(t, 1), self.spline(t, 2)
+        return self._integral(t) + self.depth_offset, self.spline(t), self.spline(t, 1)
 
 
 def forecast_autoregression(
@@ -195,8 +207,12 @@ def forecast_autoregression(
 ) -> AutoregressiveForecast:
     """Iterate the AR recursion ``horizon`` s past the grid's end; spline it with the last 8 grid values.
 
-    With ``grid_rates`` the ``coefficients`` are :func:`fit_vector_autoregression`'s and the
-    depth and the rate are iterated together.
+    With ``grid_rates`` the ``coefficients`` are :func:`fit_vector_autoregression`'s, the depth
+    and the rate are iterated together, and the forecast is the spline of the rates: the
+    measured rates of the last 8 grid points, then the forecast ones. Its integral is anchored
+    to those 8 points' depths by least squares (their mean offset), which averages their noise,
+    where a spline through the depths would pass every sample's noise into the rate and, twice
+    differentiated, into the acceleration (docs/cage.md "Noise on a sea-state record").
     """
     order = len(coefficients) // 2 if grid_rates is not None else len(coefficients)
     step = grid[1] - grid[0]
@@ -214,5 +230,11 @@ def forecast_autoregression(
         history.insert(0, float(value))
     keep = min(8, len(grid))
     times = np.concatenate([grid[-keep:], grid[-1] + step * np.arange(1, count + 1)])
-    values = np.concatenate([grid_depths[-keep:], np.asarray(future) + mean])
-    return AutoregressiveForecast(CubicSpline(times, values), float(times[-1]))
+    if grid_rates is None:
+        values = np.concatenate([grid_depths[-keep:], np.asarray(future) + mean])
+        return AutoregressiveForecast(CubicSpline(times, values), float(times[-1]))
+    rate_values = np.concatenate([grid_rates[-keep:], np.asarray(rates[:count][::-1])])
+    spline = CubicSpline(times, rate_values)
+    integral = spline.antiderivative()
+    offset = float(np.mean(grid_depths[-keep:] - integral(times[:keep])))
+    return AutoregressiveForecast(spline, float(times[-1]), offset)
