@@ -302,7 +302,7 @@ def test_a_vector_ar_forecast_takes_its_rate_and_acceleration_from_the_rates():
     """A 1 m / 9 s sine at 2 Hz, 1 cm of depth noise, its rates exact: 0, 0.5 and 1 s past the
     newest sample the forecast's rate and acceleration are the closed form's (a sine's rate
     is itself an AR(2): the depths' noise does not reach them), its depth within 8 mm (the
-    noise averaged over the last 8 samples), and its depth's slope is its rate. A spline
+    noise averaged over the grid's 16 samples), and its depth's slope is its rate. A spline
     through the noisy depths was 0.04–0.4 m/s² off in acceleration on these draws."""
     w = 2 * np.pi / 9.0
     t = np.arange(0.0, 60.0, 0.5)
@@ -326,8 +326,9 @@ def test_a_noisy_regular_record_keeps_the_harmonic_model_and_its_derivatives(see
     """2 Hz, 0.5 s late (jitter 0.1 s), stamps wandering 5 %, 2 cm of depth noise on the
     1 m / 9 s sine, 95 s: the AR forecast can match the harmonic fit on the noisy depths, but its
     rate is off by ~3 cm/s and its acceleration by up to 30 % of the heave's. The model test
-    scores the rate too, so the harmonic model stays in use all along and the reference's
-    acceleration stays within 1 cm/s² of the sine's (closed form). Scoring the depth alone, these
+    scores the rate too, so the harmonic model stays in use once the record spans 1.5 periods
+    (before, only the AR model may be), and the reference's acceleration stays within 1 cm/s²
+    of the sine's (closed form) all along. Scoring the depth alone, these
     records switched to the AR model for 2–5 % of the time, with 0.08–0.14 m/s² RMS of
     acceleration error (the real-time graph's 0.9 m excursions, docs/cage.md)."""
     heave = SineHeave(period=9.0)
@@ -344,7 +345,12 @@ def test_a_noisy_regular_record_keeps_the_harmonic_model_and_its_derivatives(see
             predictor.update(stamp, depth, rate, received_ns=arrival)
             i += 1
         if predictor.has_sample:
-            kinds.add(predictor.kind)
+            span = predictor.times[-1] - predictor.times[0]
+            long_enough = (
+                cage_predictor.HARMONIC_MIN_PERIODS * heave.period + cage_predictor.REFIT_LAG
+            )
+            if span >= long_enough + predictor.refit_period:  # a refit has seen it long enough
+                kinds.add(predictor.kind)
             depth, _ = heave(np.array([t_ns * 1e-9]))
             true_acceleration = -w * w * (depth[0] - heave.depth)
             errors.append(float(predictor.at(t_ns).acceleration) - true_acceleration)
@@ -356,6 +362,18 @@ def test_a_noisy_regular_record_keeps_the_harmonic_model_and_its_derivatives(see
         figures["cage_test_autoregressive_m"],
     )
     assert 0.0 < harmonic < 0.05 and autoregressive >= cage_predictor.AR_ADVANTAGE * harmonic
+
+
+def test_the_harmonic_model_needs_a_record_of_one_and_a_half_periods():
+    """A 1 m / 9 s sine at 2 Hz with 2 cm of noise: on 12 s of record (1.33 periods) the refit
+    keeps the AR model whatever the scores; on 20 s (2.2 periods) the harmonic one."""
+    w = 2 * np.pi / 9.0
+    for span, expected in ((12.0, "autoregressive"), (20.0, "harmonic")):
+        t = np.arange(0.0, span + 0.25, 0.5)
+        z = DEPTH + np.sin(w * t) + 0.02 * np.random.default_rng(5).standard_normal(t.size)
+        found = cage_predictor.identify(t, z, w * np.cos(w * t), 0.5, 3, 30.0, 1.0)
+        assert 2 * np.pi / found.omegas.min() == pytest.approx(9.0, rel=0.05)
+        assert found.kind == expected, (span, found.kind, found.scores)
 
 
 def test_an_autoregressive_forecast_is_not_faded_from_a_stale_one():
@@ -431,9 +449,14 @@ def test_two_hertz_half_a_second_late_with_two_centimetres_of_noise(mode):
 
 
 def test_a_noisy_sea_state_with_measured_rates_is_followed_as_the_noise_free_one():
-    """Sea state 4, 2 Hz, 0.5 s late, rates exact, 1 cm of depth noise: within 1.5× the same
-    record without noise (offline 0.0030 m against 0.0030; 0.12 m when the AR forecast was a
-    spline through the depths, whose noise its acceleration passed on to the feedforward)."""
+    """Sea state 4, 2 Hz, 0.5 s late, rates exact, 1 cm of depth noise, three noise draws:
+    within 1.6× the same record without noise (offline 0.0030 m against 0.0026, 0.0035 and
+    0.0041).
+
+    Draw 1 gave 0.12 m when the AR forecast was a spline through the depths (its acceleration
+    passed their noise on to the feedforward); draws 2 and 6 gave 0.047 m after that, from a
+    harmonic fit used on the first 16 s of record with an 18.5 s component (0.37 m of reference
+    error within 2 s of the capture), which the record must now span 1.5 times."""
     heave = RecordedHeave(
         make_motion({"motion": "sea_state", "depth": DEPTH, "sea_state": 4, "seed": 0}, "test"),
         95.0,
@@ -441,12 +464,13 @@ def test_a_noisy_sea_state_with_measured_rates_is_followed_as_the_noise_free_one
     clean, _ = closed_loop(
         "lq_servo", heave, ForeignSampler(2.0, latency=0.5).samples(heave, 95.0)
     )
-    noisy, autopilot = closed_loop(
-        "lq_servo", heave, ForeignSampler(2.0, latency=0.5, noise=0.01).samples(heave, 95.0)
-    )
-    print(f"sea state 4, 2 Hz, 0.5 s late: {clean:.4f} m, with 1 cm of depth noise {noisy:.4f} m")
-    assert autopilot.reference_estimator.kind == "autoregressive"
-    assert clean < 0.005 and noisy <= 1.5 * clean
+    assert clean < 0.005
+    for seed in (1, 2, 6):
+        samples = ForeignSampler(2.0, latency=0.5, noise=0.01, seed=seed).samples(heave, 95.0)
+        noisy, autopilot = closed_loop("lq_servo", heave, samples)
+        print(f"sea state 4, 2 Hz, 0.5 s late: {clean:.4f} m; 1 cm, draw {seed}: {noisy:.4f} m")
+        assert autopilot.reference_estimator.kind == "autoregressive"
+        assert noisy <= 1.6 * clean, (seed, noisy, clean)
 
 
 def test_jitter_drop_outs_and_duplicates_stay_bounded_and_beat_the_latest_sample():

@@ -58,6 +58,10 @@ noisy depths about as well as the harmonic fit while its rate is off by 3 cm/s a
 acceleration by 40 % (docs/cage.md "Which model")."""
 BACKTEST_SPAN = 10.0
 BACKTEST_ORIGINS = 10
+HARMONIC_MIN_PERIODS = 1.5
+"""The harmonic model is used only on a record that spans this many of its longest period: a
+sinusoid as long as the record is not identified, and extrapolates wildly (a 16 s record of a
+noisy sea gave an 18.5 s component, and 0.37 m of reference error within 2 s)."""
 HARMONIC_RATE = 4.0
 """Hz, the harmonic fit uses at most this many samples per second (enough for heave periods ≥ 2 s)."""
 BLEND_TIME = 2.0
@@ -256,9 +260,11 @@ def identify(
     )
     # the harmonic model's derivatives are exact, the AR forecast's come from a spline: the
     # AR model must predict clearly better to be used
+    spans = omegas.size and times[-1] - times[0] >= HARMONIC_MIN_PERIODS * 2 * np.pi / omegas.min()
     kind = (
         "autoregressive"
         if score["autoregressive"] < AR_ADVANTAGE * score["harmonic"]
+        or (not spans and np.isfinite(score["autoregressive"]))
         else "harmonic"
     )
     return Identification(
