@@ -205,12 +205,13 @@ def forecast_autoregression(
     mean: float,
     grid_rates: np.ndarray | None = None,
 ) -> AutoregressiveForecast:
-    """Iterate the AR recursion ``horizon`` s past the grid's end; spline it with the last 8 grid values.
+    """Iterate the AR recursion ``horizon`` s past the grid's end; spline it with the grid's values.
 
-    With ``grid_rates`` the ``coefficients`` are :func:`fit_vector_autoregression`'s, the depth
+    Without ``grid_rates``: a spline of the last 8 grid depths and the forecast ones. With
+    ``grid_rates`` the ``coefficients`` are :func:`fit_vector_autoregression`'s, the depth
     and the rate are iterated together, and the forecast is the spline of the rates: the
-    measured rates of the last 8 grid points, then the forecast ones. Its integral is anchored
-    to those 8 points' depths by least squares (their mean offset), which averages their noise,
+    measured rates of the grid's points, then the forecast ones. Its integral is anchored to
+    the grid's depths by least squares (their mean offset), which averages their noise,
     where a spline through the depths would pass every sample's noise into the rate and, twice
     differentiated, into the acceleration (docs/cage.md "Noise on a sea-state record").
     """
@@ -228,13 +229,16 @@ def forecast_autoregression(
             rates.insert(0, float(rate))
         future.append(float(value))
         history.insert(0, float(value))
-    keep = min(8, len(grid))
-    times = np.concatenate([grid[-keep:], grid[-1] + step * np.arange(1, count + 1)])
+    ahead = grid[-1] + step * np.arange(1, count + 1)
     if grid_rates is None:
+        keep = min(8, len(grid))
+        times = np.concatenate([grid[-keep:], ahead])
         values = np.concatenate([grid_depths[-keep:], np.asarray(future) + mean])
         return AutoregressiveForecast(CubicSpline(times, values), float(times[-1]))
-    rate_values = np.concatenate([grid_rates[-keep:], np.asarray(rates[:count][::-1])])
+    # every grid point (16 from the predictor): the more depths the anchor averages, the less
+    # it moves from one sample to the next
+    times = np.concatenate([grid, ahead])
+    rate_values = np.concatenate([grid_rates, np.asarray(rates[:count][::-1])])
     spline = CubicSpline(times, rate_values)
-    integral = spline.antiderivative()
-    offset = float(np.mean(grid_depths[-keep:] - integral(times[:keep])))
+    offset = float(np.mean(grid_depths - spline.antiderivative()(grid)))
     return AutoregressiveForecast(spline, float(times[-1]), offset)
