@@ -59,6 +59,9 @@ ROWS = {
     ),
     "own cage node, sea state 4, 100 Hz": dict(own=True, sea=True),
     "foreign, sea state 4 replayed, 2 Hz, 0.5 s late": dict(rate_hz=2.0, latency=0.5, sea=True),
+    "foreign, sea state 4 replayed, 2 Hz, 0.5 s late, 1 cm": dict(
+        rate_hz=2.0, latency=0.5, noise=0.01, sea=True
+    ),
 }
 
 
