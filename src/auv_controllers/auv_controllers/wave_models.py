@@ -21,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicSpline, PPoly
 from scipy.signal import lombscargle
 
 FREQUENCIES = 2 * np.pi * np.linspace(0.03, 0.5, 800)
@@ -183,18 +183,17 @@ class AutoregressiveForecast:
 
     spline: CubicSpline
     last: float
-    depth_offset: float | None = None
-    """m, the rate spline's integral + this is the depth; None: ``spline`` is of the depths."""
-
-    def __post_init__(self) -> None:
-        self._integral = None if self.depth_offset is None else self.spline.antiderivative()
+    integral: PPoly | None = None
+    """The rate spline's antiderivative; None: ``spline`` is of the depths."""
+    depth_offset: float = 0.0
+    """m, added to ``integral`` to give the depth."""
 
     def at(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Depth (m), rate (m/s) and acceleration (m/s²) at times ``t`` (s) (held past the forecast)."""
         t = np.minimum(np.atleast_1d(np.asarray(t, dtype=float)), self.last)
-        if self._integral is None:
+        if self.integral is None:
             return self.spline(t), self.spline(t, 1), self.spline(t, 2)
-        return self._integral(t) + self.depth_offset, self.spline(t), self.spline(t, 1)
+        return self.integral(t) + self.depth_offset, self.spline(t), self.spline(t, 1)
 
 
 def forecast_autoregression(
@@ -240,5 +239,6 @@ def forecast_autoregression(
     times = np.concatenate([grid, ahead])
     rate_values = np.concatenate([grid_rates, np.asarray(rates[:count][::-1])])
     spline = CubicSpline(times, rate_values)
-    offset = float(np.mean(grid_depths - spline.antiderivative()(grid)))
-    return AutoregressiveForecast(spline, float(times[-1]), offset)
+    integral = spline.antiderivative()
+    offset = float(np.mean(grid_depths - integral(grid)))
+    return AutoregressiveForecast(spline, float(times[-1]), integral, offset)
