@@ -46,6 +46,9 @@ from auv_controllers.reference import ReferenceSignal  # noqa: E402
 
 AUV = str(Path(sys.executable).parent / "auv")
 DURATION = 90.0
+RECORD = DURATION + 30
+"""s of cage record the foreign cage node draws (its ``--stop``), and so offline: the sampler's
+noise depends on the record's length, and the offline and graph columns must see one draw."""
 ROWS = {
     "own cage node, 100 Hz": dict(own=True),
     "foreign, 100 Hz, on time": dict(rate_hz=100.0),
@@ -71,9 +74,7 @@ def sampler_of(row: dict) -> ForeignSampler:
 
 
 def offline(row: dict, mode: str, heave) -> float:
-    samples = (ForeignSampler(100.0) if row.get("own") else sampler_of(row)).samples(
-        heave, DURATION + 5
-    )
+    samples = (ForeignSampler(100.0) if row.get("own") else sampler_of(row)).samples(heave, RECORD)
     return closed_loop(mode, heave, samples)[0]
 
 
@@ -142,7 +143,7 @@ def graph(row: dict, mode: str, clock: str, heave, sea_csv: Path, domain: int) -
                         "--seed",
                         str(row.get("seed", 1)),
                         "--stop",
-                        str(DURATION + 30),
+                        str(RECORD),
                         *source,
                         *(["--depth-only"] if row.get("depth_only") else []),
                     ],
