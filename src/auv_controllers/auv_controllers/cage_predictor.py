@@ -259,8 +259,11 @@ def identify(
         else rms
     )
     # the harmonic model's derivatives are exact, the AR forecast's come from a spline: the
-    # AR model must predict clearly better to be used
-    spans = omegas.size and times[-1] - times[0] >= HARMONIC_MIN_PERIODS * 2 * np.pi / omegas.min()
+    # AR model must predict clearly better to be used; but not the harmonic model on a record
+    # shorter than HARMONIC_MIN_PERIODS of its longest period
+    spans = bool(omegas.size) and bool(
+        times[-1] - times[0] >= HARMONIC_MIN_PERIODS * 2 * np.pi / omegas.min()
+    )
     kind = (
         "autoregressive"
         if score["autoregressive"] < AR_ADVANTAGE * score["harmonic"]

@@ -92,9 +92,9 @@ def _start_method() -> str:
 
     Not ``fork``: a nanny forks its worker while the threads of the others (queue feeders,
     process watchers) run; a lock one of them holds at that moment stays held in the child,
-    which then never registers (seen once in CI: one worker of two, a 300 s hang). The fork server is a clean
-    single-threaded process; it starts once per process (~2.4 s: the imports) and forks each
-    worker with the batches' modules already imported (~0.1 s each).
+    which then never registers (seen once in CI: one worker of two, a 300 s hang). The fork
+    server is a clean single-threaded process; it starts once per process (~2.4 s: the
+    imports) and forks each worker with the batches' modules already imported (~0.1 s each).
     """
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return "spawn"
