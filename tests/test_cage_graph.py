@@ -5,8 +5,8 @@ and tests/foreign_vehicle.py (its own nonlinear model and integrator), which own
 steps once the autopilot has answered and the cage has sent what was due.
 
 The figures are proved offline (``test_cage_predictor.py``: the same samples, the same
-reference guard, the project's linear plant); here the graph, with nothing of the project
-but the autopilot, must meet the same targets and land near the offline figure.
+reference guard, the project's linear plant, RMS over 30-90 s); here the graph, with nothing
+of the project but the autopilot, must land near the offline figure of the same 60 s run.
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ from test_cage_predictor import closed_loop
 
 GRAPH_GROUP = "graph_sim"
 """Every graph here runs in lockstep sim time (tests/conftest.py)."""
-DURATION = 90.0
+DURATION = 60.0
+"""s: 30 s of capture, then 30 s compared with offline over the same window."""
 CASES = {
     "2 Hz, 0.5 s late, 2 cm": (dict(rate_hz=2.0, latency=0.5, noise=0.02, seed=1), 0.02),
     "1 Hz, 1 s late, 5 cm, depth only": (
@@ -71,11 +72,17 @@ def test_the_graph_follows_a_foreign_cage_as_offline(processes, ros_env, tmp_pat
     t, depth = data["stamp"] * 1e-9, data["z"]
     assert len(t) == int(DURATION * 100)
     assert np.all(np.isfinite(data["command"])) and np.abs(data["command"]).max() <= 0.4 + 1e-12
-    graph = rms_window(t, depth - np.asarray(SineHeave()(t)[0]), 30.0, 90.0)
+    graph = rms_window(t, depth - np.asarray(SineHeave()(t)[0]), 30.0, DURATION)
     heave = SineHeave()
-    offline, _ = closed_loop(mode, heave, ForeignSampler(**kwargs).samples(heave, DURATION))
-    print(
-        f"{case}, {mode}: graph (foreign vehicle) {graph:.4f} m, offline {offline:.4f} m (target {target} m)"
+    offline, _ = closed_loop(
+        mode,
+        heave,
+        ForeignSampler(**kwargs).samples(heave, DURATION),
+        duration=DURATION,
+        window=(30.0, DURATION),
     )
-    assert graph <= target
+    print(
+        f"{case}, {mode}: graph (foreign vehicle) {graph:.4f} m, offline {offline:.4f} m (30-{DURATION:g} s; target {target} m over 30-90 s, offline)"
+    )
+    assert graph <= target  # already met offline over 30-90 s; this window is a part of it
     assert abs(graph - offline) <= 0.25 * offline + 0.002

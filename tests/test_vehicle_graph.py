@@ -157,14 +157,14 @@ def test_partial_sensing_disturbance_steady_state(processes, ros_env, tmp_path):
 
 
 FAULTS = [
-    "nan@6",
-    "inf@7.5",
-    "depth@9",
-    "pitch@10.5",
-    "frame@12",
-    "duplicate@13.5",
-    "old@15",
-    "stale@18/1.0",
+    "nan@3",
+    "inf@4",
+    "depth@5",
+    "pitch@6",
+    "frame@7",
+    "duplicate@8",
+    "old@9",
+    "stale@11/1.0",
 ]
 """0.3 s of each bad input (shorter than input_timeout: dropped, tracking goes on), then 1 s of silence."""
 
@@ -177,7 +177,7 @@ def test_bad_input_and_stale_failsafe(processes, ros_env, tmp_path):
         processes,
         ros_env,
         tmp_path,
-        40.0,
+        33.0,
         [
             "--convention",
             "ned",
@@ -207,13 +207,13 @@ def test_bad_input_and_stale_failsafe(processes, ros_env, tmp_path):
     assert "odometry back: tracking resumed" in diag
     t = (log["stamp"] - log["stamp"][0]) * 1e-9
     faulty = log["fault"].astype(str) != ""
-    bad_windows = faulty & (t < 18.0)
+    bad_windows = faulty & (t < 11.0)
     assert log["commands"][bad_windows].size and np.all(np.isfinite(log["command"][bad_windows]))
-    stale = (t >= 18.6) & (t < 19.0)
+    stale = (t >= 11.6) & (t < 12.0)
     assert log["command"][stale][-1] == pytest.approx(
         -0.2, abs=0.06
     )  # moving to the nose-up surface plane
-    around = (t >= 17.5) & (t < 21.0)
+    around = (t >= 10.5) & (t < 14.0)
     jumps = np.abs(np.diff(log["command"][around]))
     # each command moves the plane at most one rate-limit step: 1 rad/s × the 50 ms watchdog
     # period (failsafe), × 20 ms (control); a driver step that comes late receives several
@@ -232,11 +232,11 @@ def test_bad_input_and_stale_failsafe(processes, ros_env, tmp_path):
     # The 1 s of nose-up failsafe and the 10 s capture that follows move the vehicle 0.3-2 m off the
     # cage (how far depends on the cage's phase at the silence: its sine runs on the wall clock);
     # the paper's LQ servo settles in ~18 s, so 17-21 s after the silence it is back on the cage.
-    per_second = [rms(a, a + 1) for a in range(19, 40)]
+    per_second = [rms(a, a + 1) for a in range(12, 33)]
     print(
-        f"after the failsafe: largest 1 s RMS {max(per_second):.3f} m, RMS {rms(36, 40):.3f} m (36-40 s)"
+        f"after the failsafe: largest 1 s RMS {max(per_second):.3f} m, RMS {rms(29, 33):.3f} m (29-33 s)"
     )
-    assert rms(36, 40) < 0.1 and rms(36, 40) < 0.25 * max(per_second)
+    assert rms(29, 33) < 0.1 and rms(29, 33) < 0.25 * max(per_second)
 
 
 def test_a_repeated_message_is_answered_once_without_a_warning(processes, ros_env, tmp_path):
