@@ -26,7 +26,7 @@ class GraphRun:
     returncode: int
     output: str
     wall_time: float
-    truth: np.ndarray  # columns t, q, theta, w, z, delta (the plant's truth log)
+    truth: np.ndarray  # columns t, q, theta, w, z, delta, stamp (the plant's truth log)
 
 
 def launch(

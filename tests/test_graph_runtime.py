@@ -66,7 +66,7 @@ def test_runtime_mode_switch_is_bumpless(ros_env, tmp_path, processes):
     code, output = launch.finish()
     assert code == 0, output[-3000:]
     lines = truth.read_text().splitlines()[1:]
-    plane = np.array([float(line.split(",")[5]) for line in lines if line.count(",") == 5])
+    plane = np.array([float(line.split(",")[5]) for line in lines if line.count(",") == 6])
     assert len(plane) > switched + 500
     assert (
         np.abs(np.diff(plane)).max() <= 1.0 * 0.01 + 1e-12

@@ -42,6 +42,7 @@ from events import BACKSTOP, Watched, wait_until
 from auv_bringup.graph_config import node_parameters
 from auv_bringup.launcher import add_arguments, build_specs, domain_port_files
 from auv_cage_target.motions import SineMotion
+from auv_controllers.settings import load_settings
 
 AUV = str(VENV_BIN / "auv")
 MONITOR = Path(__file__).resolve().parent / "host_monitor.py"
@@ -60,8 +61,7 @@ FINAL = 20.0
 RATIO = 1.5
 """Largest RMS of the two-host run over the one-host run's, in the same window."""
 UNCUT_LIMIT = 0.02
-"""m, largest RMS of the one-host run (offline, this cage: 0.003 m): above it, a reference
-disturbed by CPU stalls."""
+"""m, largest RMS of the one-host run: above it, a reference disturbed by CPU stalls."""
 CAGE = SineMotion(10.0, 1.0, 9.0)
 """The cage's heave, m (the cage node samples it at epoch time in real time)."""
 CAGE_ARGS = [
@@ -74,6 +74,12 @@ CAGE_ARGS = [
     "-p",
     f"cage_target.heave_period:={CAGE.period!r}",
 ]
+SENSOR_NOISE = dict(
+    zip(("q", "theta", "w", "z"), load_settings(CONFIG_DIR / "autopilot.yaml").noise_std)
+)
+"""The sensor noise the default design is made for (rad/s, rad, m/s, m), on both graphs' plants
+with one seed: a vehicle's tracking error is millimetres, where the two graphs' ratio measures
+the link; noise-free it is a fifth of a millimetre, where it measures this VM's scheduling."""
 VEHICLE_ARGS = [
     "-p",
     f"auv_plant.initial_depth:={CAGE.depth!r}",
@@ -81,6 +87,9 @@ VEHICLE_ARGS = [
     f"depth_autopilot.capture_hold:={CAPTURE_HOLD!r}",
     "-p",
     "depth_autopilot.cage_reliability:=best_effort",  # no stale backlog after the cut
+    *[a for k, v in SENSOR_NOISE.items() for a in ("-p", f"auv_plant.noise_std_{k}:={v!r}")],
+    "-p",
+    "auv_plant.noise_seed:=7",
 ]
 AUTOPILOT = node_parameters(CONFIG_DIR / "depth_autopilot.yaml", "depth_autopilot")
 STAMP = r"\[(\d+\.\d+)\]"
@@ -223,11 +232,20 @@ def test_vehicle_and_ship_on_two_hosts(hosts, processes, ros_env, tmp_path):
 
     monitor = monitor_in(hosts.vehicle, "vehicle", vehicle_env)
     one_monitor = monitor_in(hosts.one_host, "one", one_env)
+
+    def truth_log(name: str) -> list[str]:
+        (tmp_path / name).mkdir(exist_ok=True)  # the plant opens its log before the monitor
+        return ["-p", f"auv_plant.truth_log:={tmp_path / name / 'truth.csv'}"]
+
     vehicle = start(
-        hosts.vehicle, [AUV, "launch", "--only", "vehicle", *VEHICLE_ARGS], vehicle_env
+        hosts.vehicle,
+        [AUV, "launch", "--only", "vehicle", *VEHICLE_ARGS, *truth_log("vehicle")],
+        vehicle_env,
     )
     ship = start(hosts.ship, [AUV, "launch", "--only", "ship", *CAGE_ARGS], ship_env)
-    one_host = start(hosts.one_host, [AUV, "launch", *VEHICLE_ARGS, *CAGE_ARGS], one_env)
+    one_host = start(
+        hosts.one_host, [AUV, "launch", *VEHICLE_ARGS, *CAGE_ARGS, *truth_log("one")], one_env
+    )
 
     # discovery across the link: from both ends up to the cage's first sample on the vehicle
     cage_up = float(ship.wait_for(rf"\[cage_target\] \[INFO\] {STAMP}").group(1))
@@ -270,8 +288,9 @@ def test_vehicle_and_ship_on_two_hosts(hosts, processes, ros_env, tmp_path):
     # UDP only: no participant opened a shared-memory port (no new file of the domain)
     assert set(domain_port_files(domain)) - files_before == set()
 
-    two = read_csv(tmp_path / "vehicle" / "odometry.csv")
-    one = read_csv(tmp_path / "one" / "odometry.csv")
+    # the true depth at each step's odometry stamp (the odometry carries the sensor noise)
+    two = read_csv(tmp_path / "vehicle" / "truth.csv")
+    one = read_csv(tmp_path / "one" / "truth.csv")
     cage = read_csv(tmp_path / "vehicle" / "cage.csv")
     two_error = two["z"] - CAGE.sample(two["stamp"]).depth
     one_error = one["z"] - CAGE.sample(one["stamp"]).depth

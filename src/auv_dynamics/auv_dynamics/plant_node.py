@@ -107,7 +107,7 @@ class PlantNode(Node):
         self._truth_log = None
         if self.get_parameter("truth_log").value:
             self._truth_log = open(self.get_parameter("truth_log").value, "w", buffering=1 << 16)
-            self._truth_log.write("t,q,theta,w,z,delta\n")
+            self._truth_log.write("t,q,theta,w,z,delta,stamp\n")
         self._latency_log = None
         self._published_at_ns: int | None = None  # steady clock, the last odometry's publish call
         if self.get_parameter("latency_log").value:
@@ -249,10 +249,17 @@ class PlantNode(Node):
 
     def _publish_step(self) -> None:
         t_ns = self.plant.time_ns
+        # the time the state is valid at; real time: step k at start + k·period (wall clock)
+        stamp_ns = (
+            t_ns
+            if self.lockstep
+            else self._start_stamp_ns + self.plant.step_index * self._period_ns
+        )
         if self._truth_log is not None:
             q, theta, w, z = (float(v) for v in self.plant.state)
             self._truth_log.write(
-                f"{t_ns * 1e-9:.9f},{q!r},{theta!r},{w!r},{z!r},{float(self.plant.plane)!r}\n"
+                f"{t_ns * 1e-9:.9f},{q!r},{theta!r},{w!r},{z!r},{float(self.plant.plane)!r},"
+                f"{stamp_ns * 1e-9:.9f}\n"
             )
         if self.lockstep and self.end_time > 0 and t_ns * 1e-9 >= self.end_time - 1e-12:
             self._finish()
@@ -260,11 +267,8 @@ class PlantNode(Node):
         measured = self.plant.measure()
         fields = fields_from_state(measured, self.model.forward_speed)
         if self.lockstep:
-            stamp_ns = t_ns
             self._awaiting = True
             self._last_publish = time.monotonic()
-        else:  # the time the state is valid at: step k at start + k·period (locked to the wall clock)
-            stamp_ns = self._start_stamp_ns + self.plant.step_index * self._period_ns
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
         self._stamp = (sec, nanosec)
         self._odometry_bytes = self._odometry_cdr.pack(

@@ -154,8 +154,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         "truth_log",
         "",
         "-",
-        "CSV file for the true state at every step (t,q,theta,w,z,delta; "
-        "delta: the plane held over the step that ended at t); empty: none",
+        "CSV file for the true state at every step (t,q,theta,w,z,delta,stamp; "
+        "delta: the plane held over the step that ended at t; stamp: s, the header stamp "
+        "of that step's odometry, the wall clock in real time); empty: none",
         read_only=True,
         maps_to="PlantNode truth log",
     ),
