@@ -450,8 +450,8 @@ def test_two_hertz_half_a_second_late_with_two_centimetres_of_noise(mode):
 
 def test_a_noisy_sea_state_with_measured_rates_is_followed_as_the_noise_free_one():
     """Sea state 4, 2 Hz, 0.5 s late, rates exact, 1 cm of depth noise, three noise draws:
-    within 1.6× the same record without noise (offline 0.0030 m against 0.0026, 0.0035 and
-    0.0041).
+    within 1.6× the same record without noise (offline 0.0030 m against 0.0035, 0.0041 and
+    0.0038).
 
     Draw 1 gave 0.12 m when the AR forecast was a spline through the depths (its acceleration
     passed their noise on to the feedforward); draws 2 and 6 gave 0.047 m after that, from a
@@ -471,6 +471,60 @@ def test_a_noisy_sea_state_with_measured_rates_is_followed_as_the_noise_free_one
         print(f"sea state 4, 2 Hz, 0.5 s late: {clean:.4f} m; 1 cm, draw {seed}: {noisy:.4f} m")
         assert autopilot.reference_estimator.kind == "autoregressive"
         assert noisy <= 1.6 * clean, (seed, noisy, clean)
+
+
+def sea_state_record(seed: int, noise: float = 0.0):
+    """Sea state 4 (draw ``seed``) and its samples at 2 Hz, 0.5 s late (rates exact)."""
+    heave = RecordedHeave(
+        make_motion({"motion": "sea_state", "depth": DEPTH, "sea_state": 4, "seed": seed}, "test"),
+        95.0,
+    )
+    samples = ForeignSampler(2.0, latency=0.5, noise=noise, seed=seed + 1).samples(heave, 95.0)
+    return heave, samples
+
+
+def acceleration_kinks(samples, duration: float = 60.0) -> np.ndarray:
+    """|second difference| (m/s²) of the acceleration the predictor estimates at each 10 ms
+    step, the samples delivered at their arrival, from 30 s on (the AR forecast in use): the
+    smooth forecast gives jerk changes of ~1e-5 m/s² a step, a step of the estimate its size."""
+    predictor = CagePredictor()
+    accelerations, i = [], 0
+    for k in range(int(duration / 0.01) + 1):
+        t_ns = k * STEP_NS
+        while i < len(samples) and samples[i][0] <= t_ns:
+            arrival, stamp, depth, rate = samples[i]
+            predictor.update(stamp, depth, rate, received_ns=arrival)
+            i += 1
+        if k * 0.01 >= 30.0:
+            assert predictor.kind == "autoregressive"
+            accelerations.append(float(predictor.at(t_ns).acceleration))
+    return np.abs(np.diff(accelerations, 2))
+
+
+def test_a_rebuilt_forecast_fades_in_instead_of_stepping(monkeypatch):
+    """Each new sample rebuilds the AR forecast; the estimate then fades from the old forecast
+    into the new one over REBUILD_FADE (0.2 s at 2 Hz), its acceleration included. A step of
+    the acceleration at a rebuild becomes the quintic smoothstep's: its second difference over
+    10 ms steps is at most max|s''| · (0.01 s / 0.2 s)² = 10/√3 · 0.0025 = 0.0144 of the gap.
+    With 1 cm of noise (the next test's first draw): below 0.03 of the largest kink without the
+    fade."""
+    _, samples = sea_state_record(0, noise=0.01)
+    faded = acceleration_kinks(samples).max()
+    monkeypatch.setattr(cage_predictor, "REBUILD_FADE", 0.0)
+    stepped = acceleration_kinks(samples).max()
+    print(f"largest acceleration kink per 10 ms: {faded:.6f} faded, {stepped:.6f} stepped")
+    assert faded <= 0.03 * stepped
+
+
+def test_sea_state_draws_that_lagged_are_followed_as_the_first():
+    """Sea state 4, 2 Hz, 0.5 s late, no noise, draws 3 and 4: without the rebuild fade 0.0150
+    and 0.0074 m (the feasible copy rate-limited the reference's steps and lagged), with it
+    0.0038 and 0.0031 m, as draw 0 (0.0030 m): within 0.005 m."""
+    for seed in (3, 4):
+        heave, samples = sea_state_record(seed)
+        rms, _ = closed_loop("lq_servo", heave, samples)
+        print(f"sea state 4 draw {seed}, 2 Hz, 0.5 s late: {rms:.4f} m")
+        assert rms <= 0.005, (seed, rms)
 
 
 def test_jitter_drop_outs_and_duplicates_stay_bounded_and_beat_the_latest_sample():

@@ -66,6 +66,13 @@ HARMONIC_RATE = 4.0
 """Hz, the harmonic fit uses at most this many samples per second (enough for heave periods ≥ 2 s)."""
 BLEND_TIME = 2.0
 """s over which a replaced model fades into its successor (quintic smoothstep)."""
+REBUILD_FADE = 0.2
+"""s (at most one sample interval): an AR forecast rebuilt from a new sample fades in from the
+one it replaces over this long of the vehicle's time, from the sample's arrival, its depth,
+rate and acceleration each blended (without the blend's own derivative terms). Each sample
+moves the forecast by its noise and its forecast error. As a step, a step of the reference's
+acceleration becomes a step of plane in the feedforward's inverse, which the feasible copy's
+rate limit clips, and the copy then lags for seconds (docs/cage.md "Rebuilds fade in")."""
 DENSE_INTERVAL = 0.03
 """s: a record at least this dense (≥ ~33 Hz: 50 Hz with jitter) and this fresh is used
 directly (no model)."""
@@ -403,6 +410,10 @@ class CagePredictor(HeldDepth):
         self.held_depth: np.ndarray | None = None
         self.model: HarmonicFit | AutoregressiveForecast | None = None
         self.previous: tuple[HarmonicFit | AutoregressiveForecast, float] | None = None
+        self.rebuilt: tuple[AutoregressiveForecast, float, float] | None = None
+        """The AR forecast the last rebuild replaced, the vehicle's time (s) it starts fading
+        out at, and the fade's duration (s) (:data:`REBUILD_FADE`)."""
+        self._arrival: float | None = None  # s, the newest sample's arrival, when given
         self.kind = "none"
         self.omegas = np.zeros(0)
         self.ar_coefficients: np.ndarray | None = None
@@ -512,6 +523,7 @@ class CagePredictor(HeldDepth):
             )
         if np.isfinite(rate):
             self.direct.update(stamp_ns, depth, rate)
+        self._arrival = None if received_ns is None else received_ns * 1e-9
         self._update_dense()
         self._refresh()
         if self.has_sample:
@@ -565,6 +577,17 @@ class CagePredictor(HeldDepth):
                     v0 + s * gap_rate + s1 * gap,
                     a0 + s * gap_accel + 2 * s1 * gap_rate + s2 * gap,
                 )
+        if self.rebuilt is not None:
+            old, start, duration = self.rebuilt
+            tau = np.clip((now_ns * 1e-9 + np.asarray(horizons, float) - start) / duration, 0, 1)
+            if np.all(tau >= 1.0):
+                self.rebuilt = None
+            else:  # each of the three blended alone: its derivative terms would be the step again
+                s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+                z0, v0, a0 = old.at(t)
+                depth = z0 + s * (depth - z0)
+                rate = v0 + s * (rate - v0)
+                acceleration = a0 + s * (acceleration - a0)
         return depth, rate, acceleration
 
     # -- models ------------------------------------------------------------------------
@@ -636,6 +659,7 @@ class CagePredictor(HeldDepth):
             )
         ):
             self.previous = (self.model, due)
+            self.rebuilt = None  # the model's form changed: BLEND_TIME's fade instead
         if self.kind != "none" and not (  # a model identified, and due to be rebuilt
             self.dense
             and not applied
@@ -645,12 +669,22 @@ class CagePredictor(HeldDepth):
             horizon = self.latency + self._settled_interval + MAX_HORIZON
             if self.fit_dense:  # the preview reaches further than the reference's hold
                 horizon = max(horizon, self.preview_horizon + PREVIEW_MARGIN)
+            replaced = self.model
             self.model = (
                 self._harmonic(self.times.size)
                 if self.kind == "harmonic"
                 else self._autoregressive(self.times.size, horizon)
             )
             self._model_time = self._t[-1]
+            if (
+                REBUILD_FADE > 0
+                and isinstance(replaced, AutoregressiveForecast)
+                and self.kind == "autoregressive"
+                and not self.dense
+                and self.previous is None
+            ):
+                start = self._t[-1] + self.latency if self._arrival is None else self._arrival
+                self.rebuilt = (replaced, start, min(REBUILD_FADE, self.sample_interval))
         # the refit due at the next slot boundary starts REFIT_LAG s of stamps before it
         slot = int(np.floor((self._t[-1] + REFIT_LAG) / self.refit_period))
         if slot > self._last_refit and self._t[-1] - self._t[0] + REFIT_LAG >= self.min_span:
