@@ -71,12 +71,12 @@ def test_bag_values_equal_what_the_nodes_published(recorded):
     _, run, messages = recorded
     truth = (
         run.truth
-    )  # t, q, theta, w, z, delta (delta of row k: the plane held over step k-1 -> k)
+    )  # t, q, theta, w, z, delta, stamp (delta of row k: the plane held over step k-1 -> k)
     by_time = {round(t * 100): row for t, *row in truth}
     odometry = messages["/auv/odometry"]
     for _, m in odometry:
         k = round((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9) * 100)
-        q, theta, w, z, _ = by_time[k]
+        q, theta, w, z = by_time[k][:4]
         assert (
             m.pose.pose.position.z == z
             and m.twist.twist.linear.z == w

@@ -70,7 +70,8 @@ def test_batch_run_equals_single_run_of_the_same_draw(model, settings, mode, kin
         settings = load_settings(CONFIG_DIR / profile)
     if mode == "mpc":  # no wall-time limit per solve: a late solve would fall back in one run only
         settings = settings.with_changes(mpc=dataclasses.replace(settings.mpc, time_limit=0.0))
-    study = make_study(model, settings, kind=kind)
+    # the MPC's 15 runs (batch, streamed, three singles) at one OSQP solve a step: 8 s of them
+    study = make_study(model, settings, kind=kind, duration=8.0 if mode == "mpc" else 20.0)
     batch = simulate(study.scenario(mode))
     streamed = study.run_mode(mode, keep_run=4)
     # mpc: the plane-gain fit's batched trim parts from the single run's by ulps (1e-11 m after
