@@ -506,8 +506,8 @@ def test_a_rebuilt_forecast_fades_in_instead_of_stepping(monkeypatch):
     into the new one over REBUILD_FADE (0.2 s at 2 Hz), its acceleration included. A step of
     the acceleration at a rebuild becomes the quintic smoothstep's: its second difference over
     10 ms steps is at most max|s''| · (0.01 s / 0.2 s)² = 10/√3 · 0.0025 = 0.0144 of the gap.
-    With 1 cm of noise (the next test's first draw): below 0.03 of the largest kink without the
-    fade."""
+    With 1 cm of noise (draw 1 of the noisy sea-state test above): below 0.03 of the largest kink
+    without the fade."""
     _, samples = sea_state_record(0, noise=0.01)
     faded = acceleration_kinks(samples).max()
     monkeypatch.setattr(cage_predictor, "REBUILD_FADE", 0.0)
