@@ -123,6 +123,11 @@ class Identification:
     rate error; the AR model is used below :data:`AR_ADVANTAGE` times the harmonic's)."""
 
 
+def _smoothstep(tau: np.ndarray) -> np.ndarray:
+    """The quintic smoothstep s(τ) = τ³(10 − 15τ + 6τ²) of ``tau`` in [0, 1]."""
+    return tau**3 * (10 - 15 * tau + 6 * tau**2)
+
+
 def _rms(values: list[float]) -> float:
     """Root mean square of a model's test errors (inf when it was not tested)."""
     return float(np.sqrt(np.mean(np.square(values)))) if values else np.inf
@@ -567,7 +572,7 @@ class CagePredictor(HeldDepth):
             if np.all(tau >= 1.0):
                 self.previous = None
             else:  # (1 − s)·old + s·new with s the quintic smoothstep of tau, and its derivatives
-                s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+                s = _smoothstep(tau)
                 s1 = 30 * tau**2 * (1 - tau) ** 2 / BLEND_TIME
                 s2 = 60 * tau * (1 - tau) * (1 - 2 * tau) / BLEND_TIME**2
                 z0, v0, a0 = old.at(t)
@@ -583,7 +588,7 @@ class CagePredictor(HeldDepth):
             if np.all(tau >= 1.0):
                 self.rebuilt = None
             else:  # each of the three blended alone: its derivative terms would be the step again
-                s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+                s = _smoothstep(tau)
                 z0, v0, a0 = old.at(t)
                 depth = z0 + s * (depth - z0)
                 rate = v0 + s * (rate - v0)
@@ -679,7 +684,7 @@ class CagePredictor(HeldDepth):
             if (
                 REBUILD_FADE > 0
                 and isinstance(replaced, AutoregressiveForecast)
-                and self.kind == "autoregressive"
+                and isinstance(self.model, AutoregressiveForecast)
                 and not self.dense
                 and self.previous is None
             ):
