@@ -37,7 +37,7 @@ demo: setup
 	$(VENV)/bin/auv demo --out demo_out
 
 bench: setup
-	@# the slow tests (240 s sweeps, the two-host run), then the benchmarks even if one failed
+	@# the slow tests (the 240 s sweeps), then the benchmarks even if one failed
 	$(PY) -m pytest -q -m slow tests; status=$$?; \
 	  $(PY) benchmarks/run.py --out benchmarks/results.json && exit $$status
 

@@ -61,7 +61,8 @@ class ForeignCageNode(Node):
     """Sends the sampler's record on ``/cage/odometry`` as its arrival times come."""
 
     def __init__(self, args: argparse.Namespace) -> None:
-        super().__init__("foreign_cage")
+        # no parameter services: six fewer entities in each lockstep wait
+        super().__init__("foreign_cage", start_parameter_services=False)
         self.args = args
         # the heave runs on time since the origin: 0 on the sim clock, a whole epoch second on the wall
         self.origin_s = 0 if args.clock == "sim" else int(time.time()) + 1

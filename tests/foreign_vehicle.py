@@ -21,8 +21,9 @@ Topics: publishes ``/auv/odometry`` (nav_msgs/Odometry, RELIABLE) in NED/FRD (``
 ``base_link_frd``) or REP-103 ENU/FLU (``odom`` / ``base_link``); takes
 ``/auv/plane_angle_cmd`` (std_msgs/Float64, rad). Logs one CSV row per step (``--log``):
 stamp, true [q, θ, w, z], applied plane, last command, commands received, fault, and the
-last ``/depth_autopilot/state_estimate`` depth; every ``depth_autopilot`` status of
-``/diagnostics`` goes to ``<log>.diag`` (clock time, level, message).
+last ``/depth_autopilot/state_estimate`` depth (with ``--log-estimate``; else NaN); every
+``depth_autopilot`` status of ``/diagnostics`` goes to ``<log>.diag`` (clock time, level,
+message).
 
 Faults (wall clock only: a dropped message gets no answer, so lockstep would wait):
 ``--faults`` is a comma list of ``kind@start`` or ``kind@start/length`` (s after step 0):
@@ -127,7 +128,8 @@ class Driver(Node):
     """Publishes the foreign vehicle on the contract's topics, in real or lockstep time."""
 
     def __init__(self, args: argparse.Namespace) -> None:
-        super().__init__("foreign_vehicle")
+        # no parameter services: six fewer entities in each lockstep wait (a third of its cost)
+        super().__init__("foreign_vehicle", start_parameter_services=False)
         self.args = args
         self.vehicle = ForeignVehicle(
             args.perturb, args.heave_force, args.pitch_moment, args.servo_tau
@@ -149,9 +151,11 @@ class Driver(Node):
         self.odometry_pub = self.create_publisher(Odometry, "/auv/odometry", RELIABLE)
         self.create_subscription(Float64, "/auv/plane_angle_cmd", self._on_command, RELIABLE)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, RELIABLE)
-        self.create_subscription(
-            Odometry, "/depth_autopilot/state_estimate", self._on_estimate, RELIABLE
-        )
+        if args.log_estimate:  # else the autopilot need not publish it each step
+            self.create_subscription(
+                Odometry, "/depth_autopilot/state_estimate", self._on_estimate, RELIABLE
+            )
+        self.message, self.clock = Odometry(), Clock()  # filled in again for each step
         self.log = open(args.log, "w", buffering=1)
         self.log.write("stamp,q,theta,w,z,plane,command,commands,fault,estimate_z\n")
         self.diag = open(f"{args.log}.diag", "w", buffering=1)
@@ -230,7 +234,7 @@ class Driver(Node):
         return True
 
     def publish_clock(self) -> None:
-        clock = Clock()
+        clock = self.clock
         clock.clock.sec, clock.clock.nanosec = divmod(self.k * self.step_ns, 1_000_000_000)
         self.clock_pub.publish(clock)
 
@@ -259,7 +263,7 @@ class Driver(Node):
             self.advance()
 
     def _odometry(self, stamp: int, x: np.ndarray, fault: str) -> Odometry:
-        m = Odometry()
+        m = self.message
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(stamp), 1_000_000_000)
         q, theta, w, z = (float(v) for v in x)
         z = 5000.0 if fault == "depth" else z
@@ -330,6 +334,11 @@ def main() -> int:
         action="store_true",
         help="sim clock: step k+1 only once /foreign_cage/tick has echoed t_k (a foreign cage "
         "node kept in the lockstep)",
+    )
+    parser.add_argument(
+        "--log-estimate",
+        action="store_true",
+        help="subscribe to /depth_autopilot/state_estimate and log its depth (else NaN)",
     )
     parser.add_argument("--faults", default="")
     parser.add_argument("--fault-duration", type=float, default=1.0)

@@ -52,10 +52,11 @@ CUT = 10.0
 """s the link is down (wall time by design: the cut is the scenario)."""
 CAPTURE_HOLD = 5.0
 """s, the autopilot's ``capture_hold``: half the default 10 s, to keep the run short."""
-SETTLE = 20.0
+SETTLE = 5.0
 """s after the recapture before the compared window: the cage moved on while its depth was held,
-so the recapture starts up to ~1.4 m off, and the paper's LQ servo takes ~30 s to bring that
-to millimetres (5 s RMS after the link: 0.84, 0.15, 0.037, 0.019, 0.014, 0.008 m)."""
+so the recapture starts up to ~1.8 m off; ``capture_ready`` is true again 12-14 s after the
+link is back, when the vehicle is already at the uncut run's millimetres (5 s RMS from the
+link back, two hosts / one host: 0.57 / 0.005, 0.35 / 0.003, 0.009 / 0.003, 0.004 / 0.005 m)."""
 FINAL = 20.0
 """s, the last of the run, SETTLE s after the recapture: its RMS against the uncut run's."""
 RATIO = 1.5
@@ -213,7 +214,6 @@ def rms(time_s: np.ndarray, error: np.ndarray, start: float, end: float) -> floa
     return float(np.sqrt(np.mean(error[window] ** 2)))
 
 
-@pytest.mark.slow  # 65-80 s of real time: beyond the suite's budget (docs/deployment.md)
 @pytest.mark.realtime
 def test_vehicle_and_ship_on_two_hosts(hosts, processes, ros_env, tmp_path):
     # a file of the domain from before (an earlier holder's in-process participant, which rclpy

@@ -97,7 +97,7 @@ def test_driver_swap_both_conventions(processes, ros_env, tmp_path, convention):
         ros_env,
         tmp_path,
         22.0,
-        ["--convention", convention, "--rate", "50", "--perturb", "0.05"],
+        ["--convention", convention, "--rate", "50", "--perturb", "0.05", "--log-estimate"],
     )
     assert_commands_sane(log)
     t = (log["stamp"] - log["stamp"][0]) * 1e-9
