@@ -24,6 +24,7 @@ import argparse
 import json
 import os
 import queue
+import re
 import signal
 import subprocess
 import sys
@@ -82,6 +83,8 @@ def graph(row: dict, mode: str, clock: str, heave, sea_csv: Path, domain: int) -
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "driver.csv"
+        launch_log = Path(tmp) / "launch.log"
+        origin = 0.0
         sim = ["--sim-time"] if clock == "sim" else []
         start_depth = float(heave(np.array([0.0]))[0][0])
         procs = []
@@ -93,6 +96,8 @@ def graph(row: dict, mode: str, clock: str, heave, sea_csv: Path, domain: int) -
                         "cage_target.motion:=replay",
                         "-p",
                         f"cage_target.replay_file:={sea_csv}",
+                        "-p",
+                        "cage_target.time_origin:=start",  # the record from its start
                     ]
                     if row.get("sea")
                     else ["-p", "cage_target.motion:=sine", "-p", "cage_target.heave_period:=9.0"]
@@ -111,12 +116,12 @@ def graph(row: dict, mode: str, clock: str, heave, sea_csv: Path, domain: int) -
                             *motion,
                         ],
                         env=env,
-                        stdout=subprocess.DEVNULL,
+                        stdout=launch_log.open("w"),
                         stderr=subprocess.STDOUT,
                         start_new_session=True,
                     )
                 )
-                origin, ticks = 0.0, []
+                ticks = []
             else:
                 procs.append(
                     subprocess.Popen(
@@ -186,6 +191,10 @@ def graph(row: dict, mode: str, clock: str, heave, sea_csv: Path, domain: int) -
                 os.killpg(proc.pid, signal.SIGINT)
             for proc in procs:
                 proc.wait(20)
+        if row.get("own") and row.get("sea"):
+            found = re.search(r"motion time 0 at clock (\d+) s", launch_log.read_text())
+            assert found, launch_log.read_text()[-2000:]
+            origin = float(found.group(1))
         data = np.genfromtxt(log, delimiter=",", names=True)
         diag = Path(f"{log}.diag").read_text().splitlines()
         events = sorted(
@@ -196,9 +205,7 @@ def graph(row: dict, mode: str, clock: str, heave, sea_csv: Path, domain: int) -
     stamps = data["stamp"] * 1e-9
     t = stamps - stamps[0]
     window = (t >= 30.0) & (t <= 90.0)
-    truth = np.asarray(
-        heave(stamps[window] - origin)[0]
-    )  # the own cage runs on the absolute clock (origin 0)
+    truth = np.asarray(heave(stamps[window] - origin)[0])
     return float(np.sqrt(np.mean((data["z"][window] - truth) ** 2)))
 
 
@@ -394,12 +401,6 @@ def main() -> int:
                     offline(row, mode, heave), 4
                 )
                 jobs += [(name, mode, clock, heave) for clock in args.clocks]
-        # own-cage replay runs on the absolute clock: in real time (epoch seconds) it is past its table
-        jobs = [
-            j
-            for j in jobs
-            if not (ROWS[j[0]].get("own") and ROWS[j[0]].get("sea") and j[2] == "wall")
-        ]
         domains: queue.Queue[int] = queue.Queue()
         for i in range(args.lanes):
             domains.put(230 + i)

@@ -178,6 +178,34 @@ def test_sim_time_one_sample_per_clock_message_with_its_stamp(probe):
     assert max(depths) - min(depths) > 1e-3  # it does move
 
 
+def test_time_origin_start_replays_a_record_from_its_beginning(probe, tmp_path):
+    """``time_origin: start``: the record's t = 0 at the first whole second of the clock from
+    the first sample (13 s for a first /clock of 12.3 s), not at clock 0, where this clock is
+    past the record's end. A replay passes through its knots: the CSV's own depths."""
+    record = tmp_path / "record.csv"
+    depths = [10.0, 10.4, 10.9, 10.2, 9.6, 9.9]
+    record.write_text("t,depth\n" + "".join(f"{0.5 * i},{d}\n" for i, d in enumerate(depths)))
+    clock = probe.start_node(
+        [
+            Parameter("use_sim_time", value=True),
+            Parameter("motion", value="replay"),
+            Parameter("replay_file", value=str(record)),
+            Parameter("time_origin", value="start"),
+            Parameter("lookahead_steps", value=0),
+        ]
+    )
+    ticks = [(12, 300_000_000), (13, 0), (13, 500_000_000), (14, 500_000_000), (20, 0)]
+    for n, (sec, nanosec) in enumerate(ticks, start=1):
+        clock.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
+        assert probe.spin_until(lambda: len(probe.odometry) >= n, 5.0)
+    assert [(m.header.stamp.sec, m.header.stamp.nanosec) for m in probe.odometry] == ticks
+    received = [m.pose.pose.position.z for m in probe.odometry]
+    # before t = 0 the first depth is held, after the record's end the last one
+    assert received == pytest.approx(
+        [depths[0], depths[0], depths[1], depths[3], depths[-1]], abs=1e-12
+    )
+
+
 def test_sim_time_lookahead_sends_the_next_step_once_the_clock_steps_evenly(probe):
     """lookahead_steps 1 (the default): after two equal clock steps h, /clock t also brings the
     sample of t + h, which is not sent again; a resend or an irregular step sends nothing ahead.

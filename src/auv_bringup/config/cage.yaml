@@ -36,4 +36,5 @@ cage_target:
     seed: 0                           # [-] random seed of the wave frequencies and phases, >= 0
     # --- node
     publish_rate_hz: 100.0            # [Hz] real time only; in sim time one sample per /clock message
+    time_origin: clock                # [-] motion time 0: clock (clock time 0; in phase across hosts) | start (first whole second of the node's clock: replay from the start)
     lookahead_steps: 1                # [-] sim time: 1 also sends the next step's sample ahead (lockstep speed), 0 off

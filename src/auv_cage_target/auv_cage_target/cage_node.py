@@ -4,10 +4,14 @@ All the physics is in :mod:`auv_cage_target.motions` and :mod:`auv_cage_target.s
 this node samples the motion built by :func:`~auv_cage_target.motions.make_motion`
 at the clock time and publishes it.
 
-Time: the motion's time argument is the absolute clock time of the sample in
-seconds, ``t = stamp.sec + stamp.nanosec·1e-9``, computed from the very stamp that is
-published (so a subscriber that evaluates the same motion at the stamp gets the same
-float).  Under sim time the clock starts at 0 and the series is a pure function of it.
+Time: the motion's time argument is the clock time of the sample in seconds from the
+origin, ``t = (stamp.sec − origin) + stamp.nanosec·1e-9``, computed from the very stamp that
+is published (so a subscriber that evaluates the same motion at the stamp gets the same
+float). ``time_origin: clock`` (default): origin 0, the absolute clock; under sim time the
+clock starts at 0 and the series is a pure function of it, in real time cages on two hosts
+are in phase. ``time_origin: start``: the first whole second of the clock at or after the
+node's first sample (logged ``motion time 0 at clock N s``), so a replayed record starts
+from its beginning in real time too.
 
 * ``use_sim_time`` false: a wall timer at ``publish_rate_hz`` publishes the sample at
   the current time.
@@ -92,6 +96,9 @@ class CageTargetNode(Node):
         self._last_clock_ns: int | None = None
         self._last_clock_step_ns: int | None = None
         self._sent_ahead_ns: int | None = None
+        self._values: dict[str, Any] = {}
+        self._origin_sec: int | None = None
+        """Clock second of the motion's time 0 (``time_origin``); None: not fixed yet."""
         odometry = Odometry()
         odometry.header.frame_id, odometry.child_frame_id = WORLD_FRAME_NED, CAGE_FRAME_FRD
         odometry.pose.pose.orientation.w = 1.0
@@ -159,6 +166,10 @@ class CageTargetNode(Node):
             return
         motion, values = self._pending
         self._pending = None
+        if values["time_origin"] == "clock":
+            self._origin_sec = 0
+        elif self._values.get("time_origin") != "start":
+            self._origin_sec = None  # fixed at the next sample
         self._motion = motion
         self._values = values
         self._configure_timing()
@@ -185,6 +196,7 @@ class CageTargetNode(Node):
             "depth": self._values["depth"],
             "samples": self._samples,
             "time_source": "sim (/clock)" if self._clock_subscription else "wall timer",
+            "time_origin_s": "" if self._origin_sec is None else self._origin_sec,
         }
 
     # ------------------------------------------------------------------ publishing
@@ -223,7 +235,10 @@ class CageTargetNode(Node):
 
     def _publish(self, sec: int, nanosec: int) -> None:
         """Send the sample of t = sec + nanosec·1e-9 on each topic that has a subscriber now."""
-        sample = self._motion.sample(sec + nanosec * 1e-9)
+        if self._origin_sec is None:
+            self._origin_sec = sec + (nanosec > 0)
+            self.get_logger().info(f"motion time 0 at clock {self._origin_sec} s")
+        sample = self._motion.sample((sec - self._origin_sec) + nanosec * 1e-9)
         if is_heard(self._odometry_publisher):
             send(
                 self._odometry_publisher,

@@ -36,7 +36,7 @@ TABLE_DURATION = 3.0 * 3600.0
 """s, length of the simulated series behind each row of ``--table`` (a standard 3-hour sea)."""
 
 
-NODE_ONLY = ("publish_rate_hz", "lookahead_steps")
+NODE_ONLY = ("publish_rate_hz", "lookahead_steps", "time_origin")
 """Parameters of the node's timing, not of the motion: no option here."""
 
 

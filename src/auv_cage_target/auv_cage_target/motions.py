@@ -206,6 +206,8 @@ def _is_number(text: str) -> bool:
 
 MOTIONS: tuple[str, ...] = ("fixed", "step", "sine", "sea_state", "replay")
 """Values of the ``motion`` parameter."""
+TIME_ORIGINS: tuple[str, ...] = ("clock", "start")
+"""Values of the ``time_origin`` parameter (node only)."""
 
 # The cage's parameter schema (:class:`auv_dynamics.parameter_schema.ParameterSpec` rows): node
 # parameters, ``auv cage`` options and the keys of ``cage.yaml``.
@@ -227,7 +229,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         "step_time",
         10.0,
         "s",
-        "step: clock time of the step (sim time, or epoch seconds in real time)",
+        "step: motion time of the step (with time_origin clock: sim time, or epoch seconds in "
+        "real time)",
         -1.0e10,
         1.0e10,
     ),
@@ -309,6 +312,16 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         0.0,
         1000.0,
         positive=True,
+    ),
+    ParameterSpec(
+        "time_origin",
+        "clock",
+        "-",
+        "where the motion's time 0 falls: clock (clock time 0: sim time 0, or the epoch in "
+        "real time, so cages on two hosts are in phase) | start (the first whole second of the "
+        "clock from the node's first sample: a record replayed from its beginning in real "
+        "time; logged)",
+        choices=TIME_ORIGINS,
     ),
     ParameterSpec(
         "lookahead_steps",
