@@ -25,6 +25,7 @@ from auv_bringup.launcher import (
     remove_unheld_port_files,
 )
 from auv_bringup.procfs import held_shm_names
+from auv_bringup.runner import set_dds_profile
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
@@ -101,6 +102,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ["ROS_DOMAIN_ID"] = str(_BASE_DOMAIN)
 os.environ.setdefault("AMENT_PREFIX_PATH", str(VENV_BIN.parent))
 os.environ.setdefault("MPLBACKEND", "Agg")
+set_dds_profile(os.environ)  # as `auv launch` / `auv run` do: nodes matched in ~0.3 s, not ~3 s
 
 
 class ProcessGroup:

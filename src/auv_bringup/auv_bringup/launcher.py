@@ -31,7 +31,7 @@ from typing import Any
 
 from auv_bringup.graph_config import check_node_config, load_graph, parse_override
 from auv_bringup.procfs import check_cpu, remove_unheld
-from auv_bringup.runner import DEFAULT_DOMAIN_ID, find_executable
+from auv_bringup.runner import DEFAULT_DOMAIN_ID, find_executable, set_dds_profile
 from auv_ros.contract import (
     AUTOPILOT_NODE,
     CAGE_ACCEL_TOPIC,
@@ -124,11 +124,13 @@ def node_command(spec, executable: Path) -> list[str]:
 
 
 def graph_environment() -> dict[str, str]:
-    """The children's environment: LOCALHOST discovery and a fixed domain unless the user chose."""
+    """The children's environment: LOCALHOST discovery, a fixed domain and the Fast DDS timing of
+    config/fastdds_graph.xml unless the user chose (:func:`~auv_bringup.runner.set_dds_profile`)."""
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID)
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    set_dds_profile(env)
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
