@@ -135,8 +135,11 @@ def test_a_feasible_cage_is_captured_within_forty_seconds_and_stays():
 
 
 def test_a_cage_beyond_the_planes_is_never_captured():
-    ready = closed_loop_capture(2.0, ("lq_servo", "smc"))
-    for mode in ("lq_servo", "smc"):
+    """2 m / 8 s needs 0.58 rad: in any mode, the MPC on the physical bound included (0.19 m
+    RMS), the vehicle never holds 0.10 m."""
+    modes = ("lq_servo", "smc", "mpc")
+    ready = closed_loop_capture(2.0, modes)
+    for mode in modes:
         assert not ready[mode].any(), mode
 
 
