@@ -238,6 +238,37 @@ def test_a_late_dense_sample_is_extrapolated_with_the_fit_s_jerk():
     assert float(sparse.jerk) == 0.0 and float(sparse.acceleration) != 0.0
 
 
+def test_a_sample_newer_than_the_odometry_is_taken_back_to_its_stamp():
+    """Real time: the cage's timer can stamp a sample after the odometry the step serves (8 ms
+    here). The estimate at the odometry's stamp is the cage there, not the newer sample's
+    depth: for the same cubic as above, exact in depth, rate and acceleration (taken as it
+    was, the depth was off by rate × 8 ms, 1.6 mm here and up to 7 mm at the 1 m / 9 s sine's
+    fastest; the 100 Hz rows of the real-time table were 4-23 mm against 2 mm at 20 Hz)."""
+
+    def depth(t):
+        return DEPTH + 0.2 * t - 0.15 * t**2 + 0.05 / 3 * t**3
+
+    def rate(t):
+        return 0.2 - 0.3 * t + 0.05 * t**2
+
+    estimator = CageReferenceEstimator(0.05)
+    for k in range(300):
+        t = k * 0.01
+        estimator.update(k * STEP_NS, depth(t), rate(t))
+    odometry = estimator.stamp_ns - 8_000_000
+    signal, t = estimator.at(odometry), odometry * 1e-9
+    assert float(signal.depth) == pytest.approx(depth(t), abs=1e-9)
+    assert float(signal.rate) == pytest.approx(rate(t), abs=1e-9)
+    assert float(signal.acceleration) == pytest.approx(-0.3 + 0.1 * t, abs=1e-9)
+    # the predictor's dense path is this estimate
+    predictor = CagePredictor()
+    for k in range(300):
+        t = k * 0.01
+        predictor.update(k * STEP_NS, depth(t), rate(t), received_ns=k * STEP_NS + 1_000_000)
+    assert predictor.dense
+    assert float(predictor.at(odometry).depth) == pytest.approx(depth(odometry * 1e-9), abs=1e-9)
+
+
 def test_a_dense_record_that_turns_late_tracks_as_on_time():
     """A 100 Hz record whose delivery turns 100–180 ms late (reordered) for 15 s, as a loaded
     link delivered the ship's cage in the two-host test: the tracking stays as good as with the

@@ -79,7 +79,7 @@ class CageReferenceEstimator(HeldDepth):
         s, sets the span of the fit (:data:`FIT_SPAN` · τ); 0 uses the raw difference of the
         last two rates.
     max_extrapolation : float
-        s, a sample older than this is held, not extrapolated further.
+        s, a sample older (or newer) than this is held, not extrapolated further.
     """
 
     FIT_SPAN = 4.0
@@ -176,12 +176,17 @@ class CageReferenceEstimator(HeldDepth):
 
     def at(self, stamp_ns: int, depth_offset: float = 0.0) -> ReferenceSignal:
         """The reference at ``stamp_ns``: the last sample, extrapolated with rate, acceleration
-        and jerk."""
+        and jerk, forwards or backwards (at most ``max_extrapolation`` s either way).
+
+        Backwards too: in real time the newest sample can be stamped after the odometry it
+        serves (the cage's timer ran while the odometry was on its way), and taking it as it is
+        would put the reference that much ahead of the vehicle's time."""
         if self.held_depth is not None:
             return self.held(depth_offset)
         if self.stamp_ns is None:
             raise RuntimeError("no cage sample yet")
-        age = min(max((stamp_ns - self.stamp_ns) * 1e-9, 0.0), self.max_extrapolation)
+        limit = self.max_extrapolation
+        age = min(max((stamp_ns - self.stamp_ns) * 1e-9, -limit), limit)
         acceleration = self.acceleration + self.jerk * age
         rate = self.rate + (self.acceleration + 0.5 * self.jerk * age) * age
         depth = (
