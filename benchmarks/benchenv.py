@@ -6,6 +6,8 @@ import os
 import sys
 from pathlib import Path
 
+from auv_bringup.runner import set_dds_profile
+
 VENV_BIN = Path(sys.executable).parent
 """The venv's bin: the ``auv`` command and the node executables' interpreter."""
 
@@ -21,6 +23,7 @@ def ros_env(domain: int) -> dict:
             "PATH": f"{VENV_BIN}:{env.get('PATH', '')}",
         }
     )
+    set_dds_profile(env)  # what `auv launch` gives its nodes: the baselines run on it too
     return env
 
 

@@ -73,6 +73,8 @@ from nav_msgs.msg import Odometry
 from profile_graph import find_py_spy, profile_lockstep
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from startup_bench import bench_startup
+from startup_bench import markdown_rows as startup_rows
 from std_msgs.msg import Float64
 
 from auv_bringup.procfs import child_processes
@@ -80,7 +82,7 @@ from auv_ros.contract import AUTOPILOT_NODE, DIAGNOSTICS_TOPIC, PLANT_NODE
 from auv_ros.qos import DIAGNOSTICS_QOS, LOOP_QOS
 
 REPO = Path(__file__).resolve().parents[1]
-SECTIONS = ("mc", "scaling", "lockstep", "realtime", "foxglove", "mpc", "mpc_sea")
+SECTIONS = ("mc", "scaling", "lockstep", "realtime", "foxglove", "mpc", "startup", "mpc_sea")
 LOCKSTEP_RATIO_TARGET = 0.6
 """Issue 21: lockstep RTF at 100 Hz (one process per node) ≥ 0.6 × the same run's ping-pong ceiling."""
 LATENCY_TARGET_MS = {"median": 1.0, "p99": 2.0}
@@ -834,6 +836,8 @@ def markdown(results: dict) -> str:
             )
     if "mpc" in results:
         lines += markdown_rows(results["mpc"])
+    if "startup" in results:
+        lines += startup_rows(results["startup"])
     if "mpc_sea" in results:
         lines += mpc_sea_rows(results["mpc_sea"])
     return "\n".join(lines)
@@ -857,6 +861,7 @@ def main(argv: list[str] | None = None) -> int:
         "realtime": bench_realtime,
         "foxglove": bench_foxglove,
         "mpc": lambda quick: bench_mpc(REPO, quick),
+        "startup": bench_startup,
         "mpc_sea": bench_mpc_sea,
     }
     out = Path(args.out)

@@ -10,8 +10,9 @@ is published (so a subscriber that evaluates the same motion at the stamp gets t
 float). ``time_origin: clock`` (default): origin 0, the absolute clock; under sim time the
 clock starts at 0 and the series is a pure function of it, in real time cages on two hosts
 are in phase. ``time_origin: start``: the first whole second of the clock at or after the
-node's first sample (logged ``motion time 0 at clock N s``), so a replayed record starts
-from its beginning in real time too.
+node's first tick (its first timer tick in real time, its first /clock in sim time; logged
+``motion time 0 at clock N s``), so a replayed record starts from its beginning in real time
+too.
 
 * ``use_sim_time`` false: a wall timer at ``publish_rate_hz`` publishes the sample at
   the current time.
@@ -234,7 +235,8 @@ class CageTargetNode(Node):
             self._publish(*divmod(self._sent_ahead_ns, 1_000_000_000))
 
     def _publish(self, sec: int, nanosec: int) -> None:
-        """Send the sample of t = sec + nanosec·1e-9 on each topic that has a subscriber now."""
+        """Send the sample of clock time sec + nanosec·1e-9 (motion time from the origin, fixed
+        at the first call with ``time_origin: start``) on each topic that has a subscriber now."""
         if self._origin_sec is None:
             self._origin_sec = sec + (nanosec > 0)
             self.get_logger().info(f"motion time 0 at clock {self._origin_sec} s")

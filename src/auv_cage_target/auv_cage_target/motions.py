@@ -319,7 +319,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         "-",
         "where the motion's time 0 falls: clock (clock time 0: sim time 0, or the epoch in "
         "real time, so cages on two hosts are in phase) | start (the first whole second of the "
-        "clock from the node's first sample: a record replayed from its beginning in real "
+        "clock from the node's first tick: a record replayed from its beginning in real "
         "time; logged)",
         choices=TIME_ORIGINS,
     ),
