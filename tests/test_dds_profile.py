@@ -15,10 +15,12 @@ from auv_bringup.runner import DDS_PROFILE, set_dds_profile
 PROFILE = str(CONFIG_DIR / DDS_PROFILE)
 
 
-def test_the_shipped_profile_is_set_where_none_is_chosen(tmp_path):
-    env: dict[str, str] = {}
+@pytest.mark.parametrize("rmw", [None, "", "rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp"])
+def test_the_shipped_profile_is_set_where_none_is_chosen(tmp_path, rmw):
+    env: dict[str, str] = {} if rmw is None else {"RMW_IMPLEMENTATION": rmw}
     set_dds_profile(env, cwd=tmp_path)
-    assert env == {"FASTRTPS_DEFAULT_PROFILES_FILE": PROFILE}
+    assert env.pop("FASTRTPS_DEFAULT_PROFILES_FILE") == PROFILE
+    assert env == ({} if rmw is None else {"RMW_IMPLEMENTATION": rmw})
 
 
 @pytest.mark.parametrize(

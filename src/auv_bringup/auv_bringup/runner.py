@@ -71,8 +71,8 @@ def set_dds_profile(env: MutableMapping[str, str], cwd: Path | None = None) -> N
     Left alone: a profile named by either variable of :data:`DDS_PROFILE_VARIABLES`, a Fast DDS
     default file in the working directory ``cwd``, or another RMW than Fast DDS.
     """
-    if env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
-        return
+    if not (env.get("RMW_IMPLEMENTATION") or "rmw_fastrtps_cpp").startswith("rmw_fastrtps"):
+        return  # unset or empty: ROS's default, Fast DDS (static or dynamic type support)
     if any(env.get(name) for name in DDS_PROFILE_VARIABLES):
         return
     folder = Path.cwd() if cwd is None else cwd
