@@ -128,7 +128,7 @@ class Driver(Node):
     """Publishes the foreign vehicle on the contract's topics, in real or lockstep time."""
 
     def __init__(self, args: argparse.Namespace) -> None:
-        # no parameter services: six fewer entities in each lockstep wait (a third of its cost)
+        # no parameter services: six fewer entities in the wait set rclpy builds for each spin
         super().__init__("foreign_vehicle", start_parameter_services=False)
         self.args = args
         self.vehicle = ForeignVehicle(
