@@ -38,7 +38,12 @@ from auv_controllers.internal_model import (
 )
 from auv_controllers.laws import lq_servo_law, sliding_variable, smc_law
 from auv_controllers.mpc import PlaneGainEstimator, PlanePlanner
-from auv_controllers.reference import CageReferenceEstimator, FeasibleReference, ReferenceSignal
+from auv_controllers.reference import (
+    CageReferenceEstimator,
+    FeasibleReference,
+    ReferenceSignal,
+    smoothstep,
+)
 from auv_controllers.settings import MODES, AutopilotSettings
 from auv_dynamics.actuator import limit_plane
 from auv_dynamics.einsum import einsum
@@ -588,7 +593,7 @@ class DepthAutopilot:
         origin = np.asarray(depth0)[..., None] + np.asarray(rate0)[..., None] * decay * (
             1.0 - np.exp(-elapsed / decay)
         )
-        blend = tau**3 * (10 - 15 * tau + 6 * tau**2)
+        blend = smoothstep(tau)
         return origin + blend * (depth - origin)
 
     def _mpc_law(
@@ -686,7 +691,7 @@ class DepthAutopilot:
         origin = depth0 + rate0 * decay * (1.0 - fade)
         origin_rate = rate0 * fade
         origin_accel = -rate0 * fade / decay
-        blend = tau**3 * (10 - 15 * tau + 6 * tau**2)
+        blend = smoothstep(tau)
         blend_rate = 30 * tau**2 * (1 - tau) ** 2 / duration
         blend_accel = 60 * tau * (1 - tau) * (1 - 2 * tau) / duration**2
         gap = reference.depth - origin

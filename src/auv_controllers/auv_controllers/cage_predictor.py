@@ -33,7 +33,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from auv_controllers.reference import CageReferenceEstimator, HeldDepth, ReferenceSignal
+from auv_controllers.reference import (
+    CageReferenceEstimator,
+    HeldDepth,
+    ReferenceSignal,
+    smoothstep,
+)
 from auv_controllers.wave_models import (
     AutoregressiveForecast,
     HarmonicFit,
@@ -121,11 +126,6 @@ class Identification:
     scores: tuple[float, float] = (float("nan"), float("nan"))
     """m, the test scores of the harmonic and the AR model (the depth and, with rates, the
     rate error; the AR model is used below :data:`AR_ADVANTAGE` times the harmonic's)."""
-
-
-def _smoothstep(tau: np.ndarray) -> np.ndarray:
-    """The quintic smoothstep s(τ) = τ³(10 − 15τ + 6τ²) of ``tau`` in [0, 1]."""
-    return tau**3 * (10 - 15 * tau + 6 * tau**2)
 
 
 def _rms(values: list[float]) -> float:
@@ -572,7 +572,7 @@ class CagePredictor(HeldDepth):
             if np.all(tau >= 1.0):
                 self.previous = None
             else:  # (1 − s)·old + s·new with s the quintic smoothstep of tau, and its derivatives
-                s = _smoothstep(tau)
+                s = smoothstep(tau)
                 s1 = 30 * tau**2 * (1 - tau) ** 2 / BLEND_TIME
                 s2 = 60 * tau * (1 - tau) * (1 - 2 * tau) / BLEND_TIME**2
                 z0, v0, a0 = old.at(t)
@@ -588,7 +588,7 @@ class CagePredictor(HeldDepth):
             if np.all(tau >= 1.0):
                 self.rebuilt = None
             else:  # each of the three blended alone: its derivative terms would be the step again
-                s = _smoothstep(tau)
+                s = smoothstep(tau)
                 z0, v0, a0 = old.at(t)
                 depth = z0 + s * (depth - z0)
                 rate = v0 + s * (rate - v0)

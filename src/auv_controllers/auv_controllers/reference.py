@@ -197,6 +197,13 @@ class CageReferenceEstimator(HeldDepth):
         return ReferenceSignal(depth, rate, acceleration + 0.0 * depth)
 
 
+def smoothstep(tau: float | np.ndarray) -> float | np.ndarray:
+    """The quintic smoothstep s(τ) = τ³(10 − 15τ + 6τ²) of ``tau`` in [0, 1] (float or array):
+    0 to 1 with zero first and second derivatives at both ends; the capture blend, the
+    predictor's model blends and the Monte-Carlo kernel's capture terms all use this one."""
+    return tau**3 * (10 - 15 * tau + 6 * tau**2)
+
+
 DISCRETIZATION_QUANTUM_NS = 10_000
 """Steps are rounded to 10 µs before discretizing, so real-time stamp jitter hits the cache
 (a scipy expm per step would cost milliseconds; the rounding error is ≤ 5 µs per step).

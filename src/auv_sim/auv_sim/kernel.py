@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from auv_controllers.reference import smoothstep
 from auv_dynamics.einsum import einsum
 from auv_dynamics.integrators import ZeroOrderHold
 from auv_dynamics.states import N_STATES, State
@@ -401,7 +402,7 @@ def capture_terms(autopilot, times_ns: np.ndarray) -> np.ndarray:
             1.0,
             fade,
             1.0 - fade,
-            tau**3 * (10 - 15 * tau + 6 * tau**2),
+            smoothstep(tau),
             30 * tau**2 * (1 - tau) ** 2 / duration,
             60 * tau * (1 - tau) * (1 - 2 * tau) / duration**2,
         )
