@@ -84,6 +84,7 @@ def graph(row: dict, mode: str, clock: str, heave, sea_csv: Path, domain: int) -
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "driver.csv"
         launch_log = Path(tmp) / "launch.log"
+        launch_out = launch_log.open("w")  # the own cage logs its time origin there
         origin = 0.0
         sim = ["--sim-time"] if clock == "sim" else []
         start_depth = float(heave(np.array([0.0]))[0][0])
@@ -116,7 +117,7 @@ def graph(row: dict, mode: str, clock: str, heave, sea_csv: Path, domain: int) -
                             *motion,
                         ],
                         env=env,
-                        stdout=launch_log.open("w"),
+                        stdout=launch_out,
                         stderr=subprocess.STDOUT,
                         start_new_session=True,
                     )
@@ -191,6 +192,7 @@ def graph(row: dict, mode: str, clock: str, heave, sea_csv: Path, domain: int) -
                 os.killpg(proc.pid, signal.SIGINT)
             for proc in procs:
                 proc.wait(20)
+            launch_out.close()
         if row.get("own") and row.get("sea"):
             found = re.search(r"motion time 0 at clock (\d+) s", launch_log.read_text())
             assert found, launch_log.read_text()[-2000:]
