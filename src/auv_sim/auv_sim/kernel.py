@@ -1,10 +1,11 @@
-"""The Monte-Carlo step kernel: the closed loops of one run compiled with numba.
+"""The Monte-Carlo step kernel: the closed loops of a block of runs compiled with numba.
 
 The same arithmetic as the nodes' numpy step code (:func:`auv_sim.simulation.run_loop` with
 :class:`~auv_dynamics.plant.Plant` and :class:`~auv_controllers.autopilot.DepthAutopilot`),
-one run at a time in compiled loops instead of a batch of numpy calls per step. A run's loops
-that share its start, noise and feasible reference (each mode of a study and its paired nominal
-run) step together in one call (:func:`run_group`), each with its own truth and law:
+in compiled loops over a block of runs (SIMD lanes) instead of a batch of numpy calls per step.
+A run's loops that share its start, noise and feasible reference (each mode of a study and its
+paired nominal run) step together in one call (:func:`run_block`), each with its own truth and
+law:
 
 * the plant: exact ZOH of the run's truth, the plane actuator's angle and rate limits, white
   sensor noise drawn from the run's own generator (``default_rng([noise_seed, run])``, the
@@ -89,21 +90,22 @@ def supports(scenario) -> bool:
 
 @numba.njit(cache=True, inline="always")
 def _limit(command: float, previous: float, limit: float, max_move: float) -> float:
-    """:func:`auv_dynamics.actuator.limit_plane` of one vehicle (``max_move`` = rate · step)."""
+    """:func:`auv_dynamics.actuator.limit_plane` of one vehicle (``max_move`` = rate · step).
+
+    An infinite limit clamps nothing: the comparisons are false for every finite or NaN value,
+    so no branch is needed for it (branch-free code is what the compiler vectorises)."""
     if not np.isfinite(command):
         command = previous
     moved = command - previous
-    if max_move != np.inf:
-        if moved < -max_move:
-            moved = -max_move
-        if moved > max_move:
-            moved = max_move
+    if moved < -max_move:
+        moved = -max_move
+    if moved > max_move:
+        moved = max_move
     moved += previous
-    if limit != np.inf:
-        if moved < -limit:
-            moved = -limit
-        if moved > limit:
-            moved = limit
+    if moved < -limit:
+        moved = -limit
+    if moved > limit:
+        moved = limit
     return moved
 
 
@@ -114,14 +116,6 @@ def _row(x: np.ndarray, matrix: np.ndarray, i: int) -> float:
     (:func:`sums_like_einsum`). Indexed, not a row view (a view costs a reference count)."""
     return (x[0] * matrix[i, 0] + x[2] * matrix[i, 2]) + (
         x[1] * matrix[i, 1] + x[3] * matrix[i, 3]
-    )
-
-
-@numba.njit(cache=True, inline="always")
-def _stacked_row(x: np.ndarray, stack: np.ndarray, v: int, i: int) -> float:
-    """:func:`_row` of ``stack[v]`` (the same sum), indexed."""
-    return (x[0] * stack[v, i, 0] + x[2] * stack[v, i, 2]) + (
-        x[1] * stack[v, i, 1] + x[3] * stack[v, i, 3]
     )
 
 
@@ -150,35 +144,77 @@ def _peak(peak: float, value: float) -> float:
     return value if value > peak else peak
 
 
-@numba.njit(cache=True)
-def run_group(state0, rng, noise_std, shared, loops, out, kept):
-    """One run of L closed loops that share the run's start, noise and feasible reference.
+@numba.njit(cache=True, inline="always")
+def _lane_row(x: np.ndarray, lane: int, matrix: np.ndarray, i: int) -> float:
+    """:func:`_row` of lane ``lane`` of ``x`` (4, lanes): the same sum, the same bits."""
+    return (x[0, lane] * matrix[i, 0] + x[2, lane] * matrix[i, 2]) + (
+        x[1, lane] * matrix[i, 1] + x[3, lane] * matrix[i, 3]
+    )
 
-    The loops of a group differ only in their truth and their law (a mode and its paired
-    nominal run, each law of a study: :func:`run_loops`). Per step the run's generator draws
-    one sample of 4 (the stream of :meth:`~auv_dynamics.plant.Plant.measure`; numba's
-    ``standard_normal`` is numpy's, bit for bit), and the feasible reference, which after the
-    first step does not depend on the vehicle, is computed once; each loop then does the
-    arithmetic of one run of the numpy step code.
 
-    state0 (4,): the start, common to the loops. noise_std (4,).
+@numba.njit(cache=True, inline="always")
+def _lane_stacked_row(x: np.ndarray, lane: int, stack: np.ndarray, v: int, i: int) -> float:
+    """:func:`_lane_row` of ``stack[v]``."""
+    return (x[0, lane] * stack[v, i, 0] + x[2, lane] * stack[v, i, 2]) + (
+        x[1, lane] * stack[v, i, 1] + x[3, lane] * stack[v, i, 3]
+    )
+
+
+@numba.njit(cache=True, inline="always")
+def _advance(x: np.ndarray, lane: int, matrix: np.ndarray, plane: float) -> None:
+    """Lane ``lane`` of ``x`` (4, lanes) one step on: rows 0–3 of ``matrix`` · x + row 4 · plane,
+    each row summed as :func:`_row`."""
+    x_0, x_1, x_2, x_3 = x[0, lane], x[1, lane], x[2, lane], x[3, lane]
+    for i in range(4):
+        x[i, lane] = (
+            (x_0 * matrix[i, 0] + x_2 * matrix[i, 2])
+            + (x_1 * matrix[i, 1] + x_3 * matrix[i, 3])
+            + matrix[4, i] * plane
+        )
+
+
+@numba.njit(cache=True, error_model="numpy")
+def draw_noise(rng, noise_std: np.ndarray, noise: np.ndarray, lane: int) -> None:
+    """``noise[k, :, lane]``: one sample of 4 per step from the run's generator, times the
+    standard deviations (the stream of :meth:`~auv_dynamics.plant.Plant.measure`; numba's
+    ``standard_normal`` is numpy's, bit for bit)."""
+    for k in range(noise.shape[0]):
+        for j in range(4):
+            noise[k, j, lane] = rng.standard_normal() * noise_std[j]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def run_block(state0, noise, shared, loops, out, kept):
+    """A block of runs ("lanes"), each of L closed loops that share the run's start, noise and
+    feasible reference.
+
+    The loops of a run differ only in their truth and their law (a mode and its paired nominal
+    run, each law of a study: :func:`run_loops`). Every quantity of a run is a lane of an array
+    whose last axis is the block's runs, and every step is a sequence of loops over the lanes:
+    the same arithmetic in the same order as the numpy step code of one run, which the compiler
+    does for several lanes at once (SIMD). The feasible reference, which after the first step does
+    not depend on the vehicle, is computed once per run and step for all its loops.
+
+    state0 (4, R): each run's start. noise (n, 4, R): :func:`draw_noise` of each run (unread
+    without noise).
     shared: (reference (3, n): the cage reference depth, rate, acceleration at each step;
     capture (6, n): the capture blend's terms that do not depend on the run
     (:func:`capture_terms`); reference_model (10, 4): A_d (4 rows), b_d, c·A, c·A², K_m, B,
     A[z] of the reference model).
-    loops: (truths (L, 6, 4): rows 0–3 A_d, row 4 b_d, row 5 d_d of each loop's truth (ZOH over
-    one step); law (L, 7, 4): LQ gain G, SMC surface s, sᵀA, A rows 0–3 of the design model;
-    scalars (L, 16), indices (L, 9): see :func:`loop_arrays`; the feasible reference's are
-    loop 0's, equal in every loop of a group). Loop ``v`` is the group's vehicle ``v``.
-    out: (accumulators (L, 8), envelope (L, steps // 10 + …), last_state (L, 4)), filled.
-    kept: (state (L, n, 4), measured (L, n, 4), plane (L, n)): the run's history when they
-    have rows.
+    loops: (truths (L, 6, 4, R): rows 0–3 A_d, row 4 b_d, row 5 d_d of each loop's truth in each
+    run (ZOH over one step); law (L, 7, 4): LQ gain G, SMC surface s, sᵀA, A rows 0–3 of the
+    design model; scalars (L, 16), indices (L, 9): see :func:`loop_arrays`; the feasible
+    reference's are loop 0's, equal in every loop of a group).
+    out: (accumulators (L, 8, R), envelope (L, steps // 10 + …, R), last_state (L, 4, R)), filled.
+    kept: (lane (L,): the lane whose history loop v keeps, −1 for none; state (L, n, 4),
+    measured (L, n, 4), plane (L, n)).
     """
     reference, capture, reference_model = shared
     truths, law, scalars, indices = loops
     accumulators, envelope, last_state = out
-    kept_state, kept_measured, kept_plane = kept
+    kept_lane, kept_state, kept_measured, kept_plane = kept
     n_loops = truths.shape[0]
+    lanes = state0.shape[1]
     feedforward = indices[0, 2]
     n = indices[0, 3]
     every = indices[0, 8]
@@ -191,176 +227,221 @@ def run_group(state0, rng, noise_std, shared, loops, out, kept):
     decay = scalars[0, 10]
     step = scalars[0, 15]
     has_noise = indices[0, 7] != 0
-    keep = kept_state.shape[1] > 0
     any_smc = False
     for v in range(n_loops):
         if indices[v, 1] == 1:
             any_smc = True
+    keep_envelope = envelope.shape[1] > 0
 
-    x = np.empty((n_loops, 4))
+    x = np.empty((n_loops, 4, lanes))
     for v in range(n_loops):
         for j in range(4):
-            x[v, j] = state0[j]
-    measured = np.empty(4)  # of the loop being stepped
-    state = np.empty(4)
-    noise = np.zeros(4)
-    next_x = np.empty(4)
-    x_m = np.empty(4)  # feasible reference x_m, and the inverse x_i
-    x_i = np.empty(4)
-    scratch = np.empty(4)
-    ref_state = np.zeros(4)
-    ref_rate = np.zeros(4)
-    plant_plane = np.zeros(n_loops)
-    last_plane = np.zeros(n_loops)
-    previous_command = np.zeros(n_loops)
-    sums = np.zeros((n_loops, 8))  # the order of ACCUMULATORS
-    plane_m = 0.0
-    plane_i = 0.0
-    depth0 = 0.0
-    rate0 = 0.0
+            for r in range(lanes):
+                x[v, j, r] = state0[j, r]
+    measured = np.empty((4, lanes))  # of the loop being stepped
+    x_m = np.empty((4, lanes))  # feasible reference x_m, and the inverse x_i
+    x_i = np.empty((4, lanes))
+    ref_state = np.zeros((4, lanes))
+    ref_rate = np.zeros((4, lanes))
+    plane_ff = np.zeros(lanes)
+    plane_m = np.zeros(lanes)
+    plane_i = np.zeros(lanes)
+    depth0 = np.zeros(lanes)
+    rate0 = np.zeros(lanes)
+    depth_c = np.zeros(lanes)  # the captured reference
+    rate_c = np.zeros(lanes)
+    accel_c = np.zeros(lanes)
+    plant_plane = np.zeros((n_loops, lanes))
+    last_plane = np.zeros((n_loops, lanes))
+    previous_command = np.zeros((n_loops, lanes))
+    sums = np.zeros((n_loops, 8, lanes))  # the order of ACCUMULATORS
+    model_step = step
     capturing = capture_time > 0.0
     for k in range(n):
-        if has_noise:  # Plant.measure: the run's generator, one sample of 4 per step
-            for j in range(4):
-                noise[j] = rng.standard_normal() * noise_std[j]
         depth_ref = reference[0, k]
         # -- DepthAutopilot.compute: the reference trajectory (x_ref, ẋ_ref, δ_ff)
         if feedforward:
             if k == 0:  # FeasibleReference.reset at the vehicle's state, capture origin there
-                for j in range(4):  # the start and the noise are the group's: loop 0's
-                    measured[j] = x[0, j] + noise[j] if has_noise else x[0, j]
-                for j in range(4):
-                    x_i[j] = measured[j]
-                    x_m[j] = measured[j]
-                plane_i = last_plane[0]
-                plane_m = last_plane[0]
-                depth0 = measured[State.Z]
-                rate0 = _row(measured, reference_model, 9)
+                for j in range(4):  # the start and the noise are the run's: loop 0's
+                    for r in range(lanes):
+                        value = x[0, j, r] + noise[0, j, r] if has_noise else x[0, j, r]
+                        x_i[j, r] = value
+                        x_m[j, r] = value
+                for r in range(lanes):
+                    plane_i[r] = last_plane[0, r]
+                    plane_m[r] = last_plane[0, r]
+                    depth0[r] = x_i[State.Z, r]
+                    rate0[r] = _lane_row(x_i, r, reference_model, 9)
                 model_step = 0.01
             else:  # both copies advance over the step, planes held
-                for i in range(4):
-                    scratch[i] = _row(x_i, reference_model, i) + reference_model[4, i] * plane_i
-                for i in range(4):
-                    x_i[i] = scratch[i]
-                for i in range(4):
-                    scratch[i] = _row(x_m, reference_model, i) + reference_model[4, i] * plane_m
-                for i in range(4):
-                    x_m[i] = scratch[i]
+                for r in range(lanes):
+                    _advance(x_i, r, reference_model, plane_i[r])
+                    _advance(x_m, r, reference_model, plane_m[r])
                 model_step = step
             rate_ref = reference[1, k]
             accel_ref = reference[2, k]
+            if capturing and capture[0, k] == 0.0:
+                capturing = False
             if capturing:  # DepthAutopilot._captured
-                if capture[0, k] == 0.0:
-                    capturing = False
-                else:
-                    fade = capture[1, k]
-                    origin = depth0 + rate0 * decay * capture[2, k]
-                    origin_rate = rate0 * fade
-                    origin_accel = -rate0 * fade / decay
-                    blend = capture[3, k]
-                    blend_rate = capture[4, k]
-                    blend_accel = capture[5, k]
+                fade = capture[1, k]
+                blend = capture[3, k]
+                blend_rate = capture[4, k]
+                blend_accel = capture[5, k]
+                for r in range(lanes):
+                    origin = depth0[r] + rate0[r] * decay * capture[2, k]
+                    origin_rate = rate0[r] * fade
+                    origin_accel = -rate0[r] * fade / decay
                     gap = depth_ref - origin
                     gap_rate = rate_ref - origin_rate
                     gap_accel = accel_ref - origin_accel
-                    depth_c = origin + blend * gap
-                    rate_c = origin_rate + blend * gap_rate + blend_rate * gap
-                    accel_c = (
+                    depth_c[r] = origin + blend * gap
+                    rate_c[r] = origin_rate + blend * gap_rate + blend_rate * gap
+                    accel_c[r] = (
                         origin_accel
                         + blend * gap_accel
                         + 2 * blend_rate * gap_rate
                         + blend_accel * gap
                     )
-                    depth_ref_c, rate_ref_c, accel_ref_c = depth_c, rate_c, accel_c
-            if not capturing:
-                depth_ref_c, rate_ref_c, accel_ref_c = depth_ref, rate_ref, accel_ref
+            else:
+                for r in range(lanes):
+                    depth_c[r] = depth_ref
+                    rate_c[r] = rate_ref
+                    accel_c[r] = accel_ref
             # ReferenceModel.plane_for (no limits on the inverse), then the tracker
-            error = depth_ref_c - x_i[State.Z]
-            rate_command = rate_ref_c + position_gain * error
-            accel = accel_ref_c + rate_gain * (rate_command - _row(x_i, reference_model, 5))
-            wanted = (accel - _row(x_i, reference_model, 6)) / c_ab
-            plane_i = _limit(wanted, plane_i, np.inf, np.inf * model_step)
+            max_move = ff_rate * model_step
+            for r in range(lanes):
+                error = depth_c[r] - x_i[State.Z, r]
+                rate_command = rate_c[r] + position_gain * error
+                accel = accel_c[r] + rate_gain * (
+                    rate_command - _lane_row(x_i, r, reference_model, 5)
+                )
+                wanted = (accel - _lane_row(x_i, r, reference_model, 6)) / c_ab
+                plane_i[r] = _limit(wanted, plane_i[r], np.inf, np.inf)
+                gap_0 = x_i[0, r] - x_m[0, r]
+                gap_1 = x_i[1, r] - x_m[1, r]
+                gap_2 = x_i[2, r] - x_m[2, r]
+                gap_3 = x_i[3, r] - x_m[3, r]
+                wanted = plane_i[r] + (
+                    (gap_0 * reference_model[7, 0] + gap_2 * reference_model[7, 2])
+                    + (gap_1 * reference_model[7, 1] + gap_3 * reference_model[7, 3])
+                )
+                plane_m[r] = _limit(wanted, plane_m[r], ff_limit, max_move)
+                plane_ff[r] = plane_m[r]
             for j in range(4):
-                scratch[j] = x_i[j] - x_m[j]
-            wanted = plane_i + _row(scratch, reference_model, 7)
-            plane_m = _limit(wanted, plane_m, ff_limit, ff_rate * model_step)
-            plane_ff = plane_m
-            for j in range(4):
-                ref_state[j] = x_m[j]
+                for r in range(lanes):
+                    ref_state[j, r] = x_m[j, r]
             if any_smc:
                 for i in range(4):
-                    ref_rate[i] = (
-                        _stacked_row(ref_state, law, 0, 3 + i) + reference_model[8, i] * plane_ff
-                    )
+                    for r in range(lanes):
+                        ref_rate[i, r] = (
+                            _lane_stacked_row(ref_state, r, law, 0, 3 + i)
+                            + reference_model[8, i] * plane_ff[r]
+                        )
         else:
-            for j in range(4):
-                ref_state[j] = 0.0
-                ref_rate[j] = 0.0
-            ref_state[State.Z] = depth_ref
-            ref_rate[State.Z] = reference[1, k]
-            plane_ff = 0.0
+            for r in range(lanes):
+                for j in range(State.Z):
+                    ref_state[j, r] = 0.0
+                    ref_rate[j, r] = 0.0
+                ref_state[State.Z, r] = depth_ref
+                ref_rate[State.Z, r] = reference[1, k]
+                plane_ff[r] = 0.0
         for v in range(n_loops):
             for j in range(4):  # Plant.measure
-                state[j] = x[v, j]
-                measured[j] = state[j] + noise[j] if has_noise else state[j]
+                if has_noise:
+                    for r in range(lanes):
+                        measured[j, r] = x[v, j, r] + noise[k, j, r]
+                else:
+                    for r in range(lanes):
+                        measured[j, r] = x[v, j, r]
             # -- the law, then the command limits
-            for j in range(4):
-                scratch[j] = measured[j] - ref_state[j]
+            limit, max_move = scalars[v, 2], scalars[v, 3]
             if indices[v, 1] == 0:
-                command = plane_ff - _stacked_row(scratch, law, v, 0)
+                for r in range(lanes):
+                    error_0 = measured[0, r] - ref_state[0, r]
+                    error_1 = measured[1, r] - ref_state[1, r]
+                    error_2 = measured[2, r] - ref_state[2, r]
+                    error_3 = measured[3, r] - ref_state[3, r]
+                    command = plane_ff[r] - (
+                        (error_0 * law[v, 0, 0] + error_2 * law[v, 0, 2])
+                        + (error_1 * law[v, 0, 1] + error_3 * law[v, 0, 3])
+                    )
+                    last_plane[v, r] = _limit(command, last_plane[v, r], limit, max_move)
             else:
-                sigma = _stacked_row(scratch, law, v, 1)
-                drift = _stacked_row(measured, law, v, 2) - _stacked_row(ref_rate, law, v, 1)
-                ratio = sigma / scalars[v, 13]
-                if ratio < -1.0:
-                    ratio = -1.0
-                if ratio > 1.0:
-                    ratio = 1.0
-                command = -(drift + scalars[v, 12] * ratio) / scalars[v, 11]
-            plane = _limit(command, last_plane[v], scalars[v, 2], scalars[v, 3])
-            last_plane[v] = plane
+                gain, eta, layer = scalars[v, 11], scalars[v, 12], scalars[v, 13]
+                for r in range(lanes):
+                    error_0 = measured[0, r] - ref_state[0, r]
+                    error_1 = measured[1, r] - ref_state[1, r]
+                    error_2 = measured[2, r] - ref_state[2, r]
+                    error_3 = measured[3, r] - ref_state[3, r]
+                    sigma = (error_0 * law[v, 1, 0] + error_2 * law[v, 1, 2]) + (
+                        error_1 * law[v, 1, 1] + error_3 * law[v, 1, 3]
+                    )
+                    drift = _lane_stacked_row(measured, r, law, v, 2) - _lane_stacked_row(
+                        ref_rate, r, law, v, 1
+                    )
+                    ratio = sigma / layer
+                    if ratio < -1.0:
+                        ratio = -1.0
+                    if ratio > 1.0:
+                        ratio = 1.0
+                    command = -(drift + eta * ratio) / gain
+                    last_plane[v, r] = _limit(command, last_plane[v, r], limit, max_move)
             # -- MetricsRecorder.record
-            e = state[State.Z] - depth_ref
-            abs_e = abs(e)
-            sums[v, 4] = _peak(sums[v, 4], abs_e)
-            if k >= indices[v, 4]:
-                sums[v, 0] += e * e
-                sums[v, 1] = _peak(sums[v, 1], abs_e)
-            if k >= indices[v, 6]:
-                sums[v, 3] = _peak(sums[v, 3], abs_e)
-            elif k >= indices[v, 5]:
-                sums[v, 2] = _peak(sums[v, 2], abs_e)
-            sums[v, 5] += plane * plane
-            if k < n - 1 and abs(plane) >= scalars[v, 14]:
-                sums[v, 6] += 1.0
-            if k > 0:
-                rate = plane - previous_command[v]
-                sums[v, 7] += rate * rate
-            previous_command[v] = plane
-            if k % every == 0 and envelope.shape[1]:
-                envelope[v, k // every] = abs_e
-            if keep:
+            settled = k >= indices[v, 4]
+            last_quarter = k >= indices[v, 6]
+            third_quarter = not last_quarter and k >= indices[v, 5]
+            counted = k < n - 1
+            saturation = scalars[v, 14]
+            for r in range(lanes):
+                plane = last_plane[v, r]
+                e = x[v, State.Z, r] - depth_ref
+                abs_e = abs(e)
+                sums[v, 4, r] = _peak(sums[v, 4, r], abs_e)
+                if settled:
+                    sums[v, 0, r] += e * e
+                    sums[v, 1, r] = _peak(sums[v, 1, r], abs_e)
+                if last_quarter:
+                    sums[v, 3, r] = _peak(sums[v, 3, r], abs_e)
+                if third_quarter:
+                    sums[v, 2, r] = _peak(sums[v, 2, r], abs_e)
+                sums[v, 5, r] += plane * plane
+                if counted and abs(plane) >= saturation:
+                    sums[v, 6, r] += 1.0
+                if k > 0:
+                    rate = plane - previous_command[v, r]
+                    sums[v, 7, r] += rate * rate
+                previous_command[v, r] = plane
+            if k % every == 0 and keep_envelope:
+                for r in range(lanes):
+                    envelope[v, k // every, r] = abs(x[v, State.Z, r] - depth_ref)
+            lane = kept_lane[v]
+            if lane >= 0:
                 for j in range(4):
-                    kept_state[v, k, j] = state[j]
-                    kept_measured[v, k, j] = measured[j]
-                kept_plane[v, k] = plane
+                    kept_state[v, k, j] = x[v, j, lane]
+                    kept_measured[v, k, j] = measured[j, lane]
+                kept_plane[v, k] = last_plane[v, lane]
             if k == n - 1:
                 continue  # the state the last step recorded (MetricsRecorder.last_state)
             # -- Plant.step: the actuator, then the exact ZOH of the truth
-            plant_plane[v] = _limit(plane, plant_plane[v], scalars[v, 0], scalars[v, 1])
-            for i in range(4):
-                next_x[i] = (
-                    _stacked_row(state, truths, v, i)
-                    + truths[v, 4, i] * plant_plane[v]
-                    + truths[v, 5, i]
-                )
-            for i in range(4):
-                x[v, i] = next_x[i]
+            limit, max_move = scalars[v, 0], scalars[v, 1]
+            for r in range(lanes):
+                plant_plane[v, r] = _limit(last_plane[v, r], plant_plane[v, r], limit, max_move)
+            for r in range(lanes):
+                x_0, x_1, x_2, x_3 = x[v, 0, r], x[v, 1, r], x[v, 2, r], x[v, 3, r]
+                for i in range(4):
+                    x[v, i, r] = (
+                        (x_0 * truths[v, i, 0, r] + x_2 * truths[v, i, 2, r])
+                        + (x_1 * truths[v, i, 1, r] + x_3 * truths[v, i, 3, r])
+                        + truths[v, 4, i, r] * plant_plane[v, r]
+                        + truths[v, 5, i, r]
+                    )
     for v in range(n_loops):
         for j in range(8):
-            accumulators[v, j] = sums[v, j]
+            for r in range(lanes):
+                accumulators[v, j, r] = sums[v, j, r]
         for j in range(4):
-            last_state[v, j] = x[v, j]
+            for r in range(lanes):
+                last_state[v, j, r] = x[v, j, r]
 
 
 def cage_reference(autopilot, cage, times_ns: np.ndarray) -> np.ndarray:
@@ -410,7 +491,7 @@ def capture_terms(autopilot, times_ns: np.ndarray) -> np.ndarray:
 
 
 def loop_arrays(plant, autopilot, recorder) -> tuple[np.ndarray, ...]:
-    """The arrays of :func:`run_group` for one loop: truths (runs, 6, 4), law (7, 4),
+    """The arrays of :func:`run_block` for one loop: truths (runs, 6, 4), law (7, 4),
     reference_model (10, 4), scalars (16,), indices (9,).
 
     ``plant`` a batch :class:`~auv_dynamics.plant.Plant` (fresh), ``autopilot`` (fresh, of the
@@ -476,13 +557,13 @@ def loop_arrays(plant, autopilot, recorder) -> tuple[np.ndarray, ...]:
 
 
 SHARED_SCALARS = (4, 5, 6, 7, 8, 9, 10, 15)
-"""Columns of the scalars that the feasible reference reads (loop 0's in :func:`run_group`)."""
+"""Columns of the scalars that the feasible reference reads (loop 0's in :func:`run_block`)."""
 SHARED_INDICES = (0, 2, 3, 7, 8)
 """Columns of the indices that every loop of a group reads from loop 0."""
 
 
 def _sharing_key(plant, reference, capture, arrays) -> bytes:
-    """What the loops of one :func:`run_group` call must have in common, as bytes."""
+    """What the loops of one :func:`run_block` call must have in common, as bytes."""
     _, law, reference_model, scalars, indices = arrays
     settings = plant.settings
     parts = (
@@ -501,15 +582,68 @@ def _sharing_key(plant, reference, capture, arrays) -> bytes:
     )
 
 
+LANES = 32
+"""Runs per :func:`run_block` call: enough lanes for the compiler's SIMD loops, few enough that
+a block's noise (6001 × 4 × 32 values for 60 s) stays in the cache."""
+
+
+def _run_block(plants, recorders, members, bounds, truths, shared, loops, out, last) -> None:
+    """:func:`run_block` of runs ``bounds`` = (first, stop) of one group of loops ``members``;
+    the runs' rows of ``out`` = (sums (runs, L, 8), envelope (runs, L, m)) and ``last`` (runs,
+    L, 4) filled, and the kept history handed to its recorders."""
+    first, stop = bounds
+    lanes, size = stop - first, len(members)
+    settings = plants[members[0]].settings
+    n = shared[0].shape[1]
+    noise = np.zeros((n, N_STATES, lanes))
+    if np.any(settings.noise_std):  # as Plant: no noise, no draws
+        noise_std = np.asarray(settings.noise_std, float)
+        for lane in range(lanes):
+            seed = [settings.noise_seed, settings.run_index + first + lane]
+            draw_noise(np.random.default_rng(seed), noise_std, noise, lane)
+    kept_lane = np.array(
+        [
+            recorders[v].keep_run - first
+            if recorders[v].keep_run is not None and first <= recorders[v].keep_run < stop
+            else -1
+            for v in members
+        ],
+        dtype=np.int64,
+    )
+    steps = n if np.any(kept_lane >= 0) else 0
+    kept = (
+        kept_lane,
+        np.empty((size, steps, N_STATES)),
+        np.empty((size, steps, N_STATES)),
+        np.empty((size, steps)),
+    )
+    sums, envelope = out
+    block_out = (
+        np.empty((size, len(ACCUMULATORS), lanes)),
+        np.empty((size, envelope.shape[2], lanes)),
+        np.empty((size, N_STATES, lanes)),
+    )
+    state0 = np.ascontiguousarray(plants[members[0]].state[first:stop].T)
+    block_loops = (np.ascontiguousarray(truths[..., first:stop]), *loops)
+    run_block(state0, noise, shared, block_loops, block_out, kept)
+    sums[first:stop] = block_out[0].transpose(2, 0, 1)
+    envelope[first:stop] = block_out[1].transpose(2, 0, 1)
+    last[first:stop] = block_out[2].transpose(2, 0, 1)
+    for j, v in enumerate(members):
+        if kept_lane[j] >= 0:
+            for name, values in zip(("state", "measured", "plane"), kept[1:]):
+                recorders[v].kept[name][:] = values[j]
+
+
 def run_loops(plants, autopilots, motion, duration: float, recorders, references=None) -> list:
-    """:func:`~auv_sim.simulation.run_loop` for several loops over the same runs, run by run in
-    the kernel; ``recorders[v].finish()`` of each.
+    """:func:`~auv_sim.simulation.run_loop` for several loops over the same runs, in blocks of
+    :data:`LANES` runs in the kernel; ``recorders[v].finish()`` of each.
 
     Loop ``v`` is ``plants[v]`` (a batch :class:`~auv_dynamics.plant.Plant`, fresh; the same
     runs in every loop), ``autopilots[v]`` (fresh, :func:`supports`) and ``recorders[v]`` (a
     :class:`~auv_sim.montecarlo.MetricsRecorder`). Loops with the same start, noise stream and
     feasible reference (a mode and its nominal run, the modes of one design) go through one
-    :func:`run_group` call per run; each gets what it would alone, bit for bit.
+    :func:`run_block` call per block of runs; each gets what it would alone, bit for bit.
     ``references[v]``: (:func:`cage_reference`, :func:`capture_terms`) of loop ``v``, when
     computed already (they do not depend on the runs).
     """
@@ -534,50 +668,27 @@ def run_loops(plants, autopilots, motion, duration: float, recorders, references
         key = _sharing_key(plant, *reference, arrays[-1])
         groups.setdefault(key, (reference, []))[1].append(v)
     m = max(len(recorder.envelope) for recorder in recorders)
-    tick = max(1, runs // 50)
     calls = []
     for (reference, capture), members in groups.values():
         loops = tuple(
             np.ascontiguousarray(np.stack([arrays[v][part] for v in members]))
             for part in (1, 3, 4)
         )
-        truths = np.stack([arrays[v][0] for v in members], axis=1)  # (runs, L, 6, 4)
+        truths = np.stack([arrays[v][0] for v in members]).transpose(0, 2, 3, 1)  # (L, 6, 4, runs)
         shared = (reference, capture, arrays[members[0]][2])
         out = (np.empty((runs, len(members), 8)), np.empty((runs, len(members), m)))
-        none = (np.empty((len(members), 0, N_STATES)),) * 2 + (np.empty((len(members), 0)),)
-        calls.append(
-            (members, truths, shared, loops, out, np.empty((runs, len(members), 4)), none)
-        )
-    for i in range(runs):
-        for members, truths, shared, loops, (sums, envelope), last, none in calls:
-            settings = plants[members[0]].settings
-            rng = np.random.default_rng([settings.noise_seed, settings.run_index + i])
-            keepers = [v for v in members if recorders[v].keep_run == i]
-            size = len(members)
-            kept = (
-                (np.empty((size, n, N_STATES)), np.empty((size, n, N_STATES)), np.empty((size, n)))
-                if keepers
-                else none
-            )
-            run_group(
-                plants[members[0]].state[i],
-                rng,
-                np.asarray(settings.noise_std, float),
-                shared,
-                (truths[i], *loops),
-                (sums[i], envelope[i], last[i]),
-                kept,
-            )
-            for v in keepers:
-                j = members.index(v)
-                for name, values in zip(("state", "measured", "plane"), kept):
-                    recorders[v].kept[name][:] = values[j]
-        if i % tick == 0:
+        calls.append((members, truths, shared, loops, out, np.empty((runs, len(members), 4))))
+    tick = max(1, runs // 50)
+    for first in range(0, runs, LANES):
+        stop = min(first + LANES, runs)
+        for members, truths, shared, loops, out, last in calls:
+            _run_block(plants, recorders, members, (first, stop), truths, shared, loops, out, last)
+        if first == 0 or first // tick != stop // tick:
             for recorder in recorders:
                 if recorder.progress is not None:
-                    recorder.progress(i / runs)
+                    recorder.progress(first / runs)
     results = [None] * len(plants)
-    for members, _, shared, _, (sums, envelope), last, _ in calls:
+    for members, _, shared, _, (sums, envelope), last in calls:
         for j, v in enumerate(members):
             recorder = recorders[v]
             for a, name in enumerate(ACCUMULATORS):
@@ -592,7 +703,7 @@ def run_loops(plants, autopilots, motion, duration: float, recorders, references
 
 
 def run_kernel(plant, autopilot, motion, duration: float, recorder):
-    """:func:`~auv_sim.simulation.run_loop` for a batch, run by run in the kernel.
+    """:func:`~auv_sim.simulation.run_loop` for a batch, in the kernel.
 
     ``plant`` (a batch :class:`~auv_dynamics.plant.Plant`, fresh), ``autopilot`` (fresh, of the
     batch's settings, :func:`supports`) and ``recorder`` (a

@@ -377,7 +377,7 @@ class Study:
         (``wall_time_s`` apart: here the time of the mode's stage, its nominal runs included).
         The modes the kernel runs go together (:meth:`stages`): one set of tasks, each a batch of
         runs with every such mode and its nominal run, the closed loops of a run in one
-        :func:`~auv_sim.kernel.run_group` call (they share its start, its noise stream and its
+        :func:`~auv_sim.kernel.run_block` call (they share its start, its noise stream and its
         feasible reference). The other modes run one by one, as :meth:`run_mode` runs them.
         """
         paired = {}
