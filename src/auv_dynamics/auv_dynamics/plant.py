@@ -119,7 +119,8 @@ class Plant:
         self.step_index = 0
         first = self.settings.run_index
         runs = [first] if not self.batch_shape else range(first, first + self.batch_shape[0])
-        self._rngs = [np.random.default_rng([self.settings.noise_seed, i]) for i in runs]
+        self._runs = runs
+        self._rngs: list[np.random.Generator] | None = None  # made at the first draw
         self._has_noise = bool(np.any(self._noise_std))
         if self.batch_shape:
             chunk = int(
@@ -148,6 +149,8 @@ class Plant:
         if not self._has_noise:
             return self.state.copy()
         buffer = self._noise_buffer
+        if self._rngs is None:  # one generator per run, seeded (noise_seed, run index)
+            self._rngs = [np.random.default_rng([self.settings.noise_seed, i]) for i in self._runs]
         if self._noise_used == buffer.shape[0]:
             if self.batch_shape:
                 scratch = self._noise_scratch

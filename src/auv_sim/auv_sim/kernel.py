@@ -590,20 +590,23 @@ def _sharing_key(plant, reference, capture, arrays) -> bytes:
     )
 
 
-def _run_block(plants, recorders, members, bounds, truths, shared, loops, out, last) -> None:
-    """:func:`run_block` of runs ``bounds`` = (first, stop) of one group of loops ``members``;
-    the runs' rows of ``out`` = (sums (runs, L, 8), envelope (runs, L, m)) and ``last`` (runs,
-    L, 4) filled, and the kept history handed to its recorders."""
+def _run_block(plants, recorders, members, bounds, call) -> None:
+    """:func:`run_block` of runs ``bounds`` = (first, stop) of one group of loops ``members``.
+
+    ``call`` = (truths, shared, loops, out, last, noise) of :func:`run_loops`: the runs' rows of
+    ``out`` = (sums (runs, L, 8), envelope (runs, L, m)) and ``last`` (runs, L, 4) are filled,
+    ``noise`` (n, 4, LANES) is the group's buffer; the kept history goes to its recorders."""
+    truths, shared, loops, out, last, noise = call
     first, stop = bounds
     width, size = stop - first, len(members)  # the block's runs; lanes past them are padding
     settings = plants[members[0]].settings
     n = shared[0].shape[1]
-    noise = np.zeros((n, N_STATES, LANES))
-    if np.any(settings.noise_std):  # as Plant: no noise, no draws
+    if np.any(settings.noise_std):  # as Plant: no noise, no draws (and the buffer unread)
         noise_std = np.asarray(settings.noise_std, float)
         for lane in range(width):
             seed = [settings.noise_seed, settings.run_index + first + lane]
             draw_noise(np.random.default_rng(seed), noise_std, noise, lane)
+        noise[:, :, width:] = 0.0
     kept_lane = np.array(
         [
             recorders[v].keep_run - first
@@ -681,18 +684,19 @@ def run_loops(plants, autopilots, motion, duration: float, recorders, references
         truths = np.stack([arrays[v][0] for v in members]).transpose(0, 2, 3, 1)  # (L, 6, 4, runs)
         shared = (reference, capture, arrays[members[0]][2])
         out = (np.empty((runs, len(members), 8)), np.empty((runs, len(members), m)))
-        calls.append((members, truths, shared, loops, out, np.empty((runs, len(members), 4))))
+        last = np.empty((runs, len(members), N_STATES))
+        calls.append((members, (truths, shared, loops, out, last, np.empty((n, N_STATES, LANES)))))
     tick = max(1, runs // 50)
     for first in range(0, runs, LANES):
         stop = min(first + LANES, runs)
-        for members, truths, shared, loops, out, last in calls:
-            _run_block(plants, recorders, members, (first, stop), truths, shared, loops, out, last)
+        for members, call in calls:
+            _run_block(plants, recorders, members, (first, stop), call)
         if first == 0 or first // tick != stop // tick:
             for recorder in recorders:
                 if recorder.progress is not None:
                     recorder.progress(first / runs)
     results = [None] * len(plants)
-    for members, _, shared, _, (sums, envelope), last in calls:
+    for members, (_, shared, _, (sums, envelope), last, _) in calls:
         for j, v in enumerate(members):
             recorder = recorders[v]
             for a, name in enumerate(ACCUMULATORS):
