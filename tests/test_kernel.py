@@ -73,6 +73,26 @@ def test_kernel_equals_the_numpy_step_code_over_60_s_with_noise(model, mode, fee
     )
 
 
+def test_runs_in_a_full_block_and_in_a_padded_one_equal_the_numpy_step_code(model):
+    """40 runs: a block of kernel.LANES runs and a padded block of 8; run 37 (the second block's
+    fifth lane) kept. Each run's lanes are its own: every run equals the numpy step code."""
+    assert kernel.LANES == 32
+    study = make_study(model, "autopilot_paper.yaml", runs=40)
+    numpy_run = study.run_mode("smc", keep_run=37, engine="numpy")
+    compiled = study.run_mode("smc", keep_run=37, engine="kernel")
+    np.testing.assert_allclose(
+        compiled["kept"]["state"], numpy_run["kept"]["state"], rtol=0, atol=TOLERANCE_M
+    )
+    assert np.ptp(compiled["metrics"]["rms_depth_error_m"]) > 1e-4  # 40 different truths
+    for name in mc.METRICS:
+        np.testing.assert_allclose(
+            compiled["metrics"][name], numpy_run["metrics"][name], rtol=1e-9, atol=1e-12
+        )
+    np.testing.assert_allclose(
+        compiled["envelope"], numpy_run["envelope"], rtol=0, atol=TOLERANCE_M
+    )
+
+
 @pytest.mark.parametrize(
     "profile, kind, changes",
     [
