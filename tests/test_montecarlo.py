@@ -163,6 +163,14 @@ def test_batch_bounds_hold_enough_work_and_split_evenly():
     assert mc.default_workers(150) == 1  # small studies stay in one process
 
 
+def test_a_kernel_study_leaves_a_cpu_to_the_client(monkeypatch):
+    """The kernel's batches cost the client as much as a worker: one CPU fewer (2 CPUs: none)."""
+    for cpus, numpy_workers, kernel_workers in ((2, 2, 1), (4, 4, 3), (16, 8, 8), (1, 1, 1)):
+        monkeypatch.setattr(mc.os, "cpu_count", lambda cpus=cpus: cpus)
+        assert mc.default_workers(20000) == numpy_workers
+        assert mc.default_workers(20000, compiled=True) == kernel_workers
+
+
 def test_a_failing_batch_is_reported_not_hung(model, settings, monkeypatch):
     """Its own in-process cluster: the batch still running beside the failed one (in a thread
     of this process, BLAS limited to one thread) has ended when the cluster is closed; on the

@@ -140,6 +140,11 @@ class Plant:
         self._noise_used = self._noise_buffer.shape[0]
 
     @property
+    def zero_order_hold(self) -> ZeroOrderHold | None:
+        """The exact discretisation the linear model steps with (None for the nonlinear one)."""
+        return self._zoh
+
+    @property
     def time_ns(self) -> int:
         """Simulated time of the current state, ns."""
         return self.step_index * self.settings.step_ns

@@ -32,7 +32,6 @@ import numpy as np
 
 from auv_controllers.reference import smoothstep
 from auv_dynamics.einsum import einsum
-from auv_dynamics.integrators import ZeroOrderHold
 from auv_dynamics.states import N_STATES, State
 
 
@@ -507,7 +506,7 @@ def loop_arrays(plant, autopilot, recorder) -> tuple[np.ndarray, ...]:
     :class:`~auv_sim.montecarlo.MetricsRecorder`.
     """
     settings = plant.settings
-    zoh = ZeroOrderHold.from_params(plant.params, settings.step)
+    zoh = plant.zero_order_hold  # a linear plant's (supports): its own matrices, not recomputed
     truths = np.empty((plant.batch_shape[0], 6, N_STATES))
     truths[:, :4] = zoh.state_matrix
     truths[:, 4] = zoh.input_vector

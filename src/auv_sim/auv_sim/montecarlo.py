@@ -543,13 +543,19 @@ def batch_progress(batches: list[tuple[int, int]], runs: int, progress) -> Calla
     return done
 
 
-def default_workers(runs: int) -> int:
+def default_workers(runs: int, compiled: bool = False) -> int:
     """Local worker processes for ``runs`` runs: one per CPU (at most 8), one below 200 runs
-    (starting the cluster costs more)."""
+    (starting the cluster costs more).
+
+    ``compiled``: every stage runs in the kernel. Then one CPU is left to this process, which
+    schedules, receives and merges: for the kernel that is as much work as a worker's (on 2 CPUs,
+    ``auv montecarlo --runs 20000`` of the paper's design, runs interleaved: 21.4 and 23.0 s in
+    this process alone, 23.4 and 26.4 s on 2 workers)."""
+    cpus = os.cpu_count() or 1
+    if compiled:
+        cpus -= 1
     return (
-        1
-        if runs < MIN_RUNS_PER_WORKER * 2
-        else max(1, min(8, os.cpu_count() or 1, runs // MIN_RUNS_PER_WORKER))
+        1 if runs < MIN_RUNS_PER_WORKER * 2 else max(1, min(8, cpus, runs // MIN_RUNS_PER_WORKER))
     )
 
 
