@@ -12,9 +12,10 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export MPLBACKEND := Agg
 
 NODE_STAMP := tests/node_modules/.installed
+KERNEL_STAMP := $(VENV)/.kernel_compiled
 
 .PHONY: setup test demo bench clean
-setup: $(STAMP) $(NODE_STAMP)
+setup: $(STAMP) $(NODE_STAMP) $(KERNEL_STAMP)
 
 $(STAMP): requirements.txt $(foreach p,$(PACKAGES),$(p)/setup.py)
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -22,6 +23,12 @@ $(STAMP): requirements.txt $(foreach p,$(PACKAGES),$(p)/setup.py)
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation $(foreach p,$(PACKAGES),-e $(p))
 	$(PY) -m auv_bringup.ament_register $(VENV) $(PACKAGES) >/dev/null
 	@touch $(STAMP)
+
+# numba's cache of the Monte-Carlo kernel (in the venv), compiled once rather than by the first
+# study of every process
+$(KERNEL_STAMP): $(STAMP) src/auv_sim/auv_sim/kernel.py
+	$(PY) -m auv_bringup.warm_kernel
+	@touch $(KERNEL_STAMP)
 
 # Foxglove's reference client for tests/test_foxglove.py: the lock file's exact versions, from
 # npm's cache when it has them (no registry needed then); skipped where the machine has no npm.
