@@ -93,6 +93,18 @@ def test_runs_in_a_full_block_and_in_a_padded_one_equal_the_numpy_step_code(mode
     )
 
 
+def test_every_batch_shape_runs_the_one_compiled_signature(model):
+    """Blocks of 1, 7 and 40 runs, with and without a kept run, both modes: the arrays handed to
+    the kernel always have the same types, so the kernel compiled at make setup is the only one
+    (another layout or a read-only array would compile it again: ~6 s in each process)."""
+    for runs, keep in ((1, 0), (7, None), (40, 33)):
+        study = make_study(model, "autopilot_paper.yaml", runs=runs)
+        study = dataclasses.replace(study, duration=2.0)
+        study.run_paired(["lq_servo", "smc"], keep_run=keep, engine="kernel")
+    assert len(kernel.run_block.signatures) == 1, kernel.run_block.signatures
+    assert len(kernel.draw_noise.signatures) == 1, kernel.draw_noise.signatures
+
+
 @pytest.mark.parametrize(
     "profile, kind, changes",
     [

@@ -629,8 +629,13 @@ def _run_block(plants, recorders, members, bounds, call) -> None:
         np.empty((size, N_STATES, LANES)),
     )
     padding = [(0, 0)] * (truths.ndim - 1) + [(0, LANES - width)]
-    state0 = np.pad(plants[members[0]].state[first:stop].T, padding[-2:], mode="edge")
-    block_loops = (np.pad(truths[..., first:stop], padding, mode="edge"), *loops)
+    state0 = np.ascontiguousarray(  # C order always: one compiled signature
+        np.pad(plants[members[0]].state[first:stop].T, padding[-2:], mode="edge")
+    )
+    block_loops = (
+        np.ascontiguousarray(np.pad(truths[..., first:stop], padding, mode="edge")),
+        *loops,
+    )
     run_block(state0, noise, shared, block_loops, block_out, kept)
     sums[first:stop] = block_out[0][..., :width].transpose(2, 0, 1)
     envelope[first:stop] = block_out[1][..., :width].transpose(2, 0, 1)
@@ -681,7 +686,11 @@ def run_loops(plants, autopilots, motion, duration: float, recorders, references
             for part in (1, 3, 4)
         )
         truths = np.stack([arrays[v][0] for v in members]).transpose(0, 2, 3, 1)  # (L, 6, 4, runs)
-        shared = (reference, capture, arrays[members[0]][2])
+        # C-ordered and writeable (a reference that came over the wire may be read-only): the
+        # compiled kernel then has one signature, the one make setup compiles
+        shared = tuple(
+            np.require(a, float, ("C", "W")) for a in (reference, capture, arrays[members[0]][2])
+        )
         out = (np.empty((runs, len(members), 8)), np.empty((runs, len(members), m)))
         last = np.empty((runs, len(members), N_STATES))
         calls.append((members, (truths, shared, loops, out, last, np.empty((n, N_STATES, LANES)))))
