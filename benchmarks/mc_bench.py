@@ -204,6 +204,7 @@ def interleaved_kernel_rounds(runs: int, duration: float, rounds: int) -> dict:
     """``rounds`` rounds of (baseline, step kernel, whole study), one right after the other: each
     round's ratios share the machine's speed of those seconds (this VM's drifts by ±30 % over
     minutes); the medians of the rounds' ratios are the figures."""
+    time_step_kernel(min(runs, 40), duration, repeat=1)  # untimed: numba's cache loaded
     rows = []
     for _ in range(rounds):
         forced = baseline_forced_response(2 if runs < 100 else 20, duration)
