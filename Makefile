@@ -26,7 +26,7 @@ $(STAMP): requirements.txt $(foreach p,$(PACKAGES),$(p)/setup.py)
 
 # numba's cache of the Monte-Carlo kernel (in the venv), compiled once rather than by the first
 # study of every process
-$(KERNEL_STAMP): $(STAMP) src/auv_sim/auv_sim/kernel.py
+$(KERNEL_STAMP): $(STAMP) src/auv_sim/auv_sim/kernel.py src/auv_sim/auv_sim/kernel_loops.py
 	$(PY) -m auv_bringup.warm_kernel
 	@touch $(KERNEL_STAMP)
 

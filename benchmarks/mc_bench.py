@@ -44,7 +44,7 @@ from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import Plant, PlantSettings
 from auv_sim.cluster import open_client, process_cluster
-from auv_sim.kernel import run_loops
+from auv_sim.kernel_loops import run_loops
 from auv_sim.montecarlo import DEFAULT_NOISE, MetricsRecorder, Study, draw_truths
 
 REPO = Path(__file__).resolve().parents[1]

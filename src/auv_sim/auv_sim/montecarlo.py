@@ -41,8 +41,9 @@ from auv_controllers.autopilot import DepthAutopilot
 from auv_dynamics.model import HYDRODYNAMIC_ENTRIES
 from auv_dynamics.plant import Plant
 from auv_sim.cluster import TASK_RUN_STEPS, batch_bounds, steps_of, stream_batches, worker_count
-from auv_sim.kernel import ENVELOPE_EVERY, cage_reference, capture_terms, run_kernel, run_loops
+from auv_sim.kernel import ENVELOPE_EVERY
 from auv_sim.kernel import supports as kernel_supports
+from auv_sim.kernel_loops import cage_reference, capture_terms, run_kernel, run_loops
 from auv_sim.metrics import SATURATION_TOLERANCE
 from auv_sim.simulation import Scenario, run_loop
 
@@ -439,8 +440,8 @@ class Study:
         return paired
 
     def references(self, mode: str) -> tuple[np.ndarray, np.ndarray]:
-        """The kernel's run-independent reference of ``mode``: (:func:`~auv_sim.kernel.cage_reference`,
-        :func:`~auv_sim.kernel.capture_terms`), computed once for every batch."""
+        """The kernel's run-independent reference of ``mode``: (:func:`~auv_sim.kernel_loops.cage_reference`,
+        :func:`~auv_sim.kernel_loops.capture_terms`), computed once for every batch."""
         scenario = self.scenario(mode)
         step_ns = scenario.plant.step_ns
         times = np.arange(steps_of(self.duration, step_ns)) * step_ns
