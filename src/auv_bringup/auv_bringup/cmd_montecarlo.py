@@ -383,11 +383,6 @@ def run_study(
     return results, nominals, tables, required
 
 
-def study_engines(study: Study, modes: list[str], engine: str) -> list[str]:
-    """The engine each of ``modes`` runs in (``engine``, or what ``auto`` picks)."""
-    return [study.engine(mode) if engine == "auto" else engine for mode in modes]
-
-
 def run(args: argparse.Namespace) -> int:
     if args.sweep:
         return run_sweep(args)
@@ -395,7 +390,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     modes = study_modes(args.mode)
-    compiled = all(engine == "kernel" for engine in study_engines(study, modes, args.engine))
+    compiled = study.all_in_kernel(modes, args.engine)
     workers = default_workers(args.runs, compiled) if args.workers is None else args.workers
     enabled = None if args.progress == "auto" else args.progress == "on"
     with open_client(args.scheduler, workers) as client:
@@ -524,11 +519,7 @@ def run_sweep(args: argparse.Namespace) -> int:
         motion, start_depth = sweep_motion(options, point, sweep.source)
         studies.append(build_study(options, motion, start_depth))
     largest = max(len(study.truths) for study in studies)
-    compiled = all(
-        engine == "kernel"
-        for study in studies
-        for engine in study_engines(study, modes, args.engine)
-    )
+    compiled = all(study.all_in_kernel(modes, args.engine) for study in studies)
     workers = default_workers(largest, compiled) if args.workers is None else args.workers
     rows = []
     with open_client(args.scheduler, workers) as client:

@@ -20,6 +20,9 @@ from auv_sim.montecarlo import DEFAULT_NOISE, Study, draw_truths
 
 
 def main() -> int:
+    if not sums_like_einsum():  # engine "auto" keeps numpy here: nothing to compile
+        print("warm_kernel: numpy's einsum sums in another order here; the kernel is not used")
+        return 0
     start = time.perf_counter()
     study = Study(
         load_vehicle(config_file("vehicle.yaml")),
@@ -30,9 +33,6 @@ def main() -> int:
         draw_truths(2, 0.2, 0),
         settle=0.5,
     )
-    if not sums_like_einsum():  # engine "auto" keeps numpy here: nothing to compile
-        print("warm_kernel: numpy's einsum sums in another order here; the kernel is not used")
-        return 0
     study.run_paired(["lq_servo", "smc"], keep_run=1, engine="kernel")
     print(f"warm_kernel: the Monte-Carlo kernel is compiled ({time.perf_counter() - start:.1f} s)")
     return 0

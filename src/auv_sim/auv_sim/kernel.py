@@ -152,17 +152,21 @@ def _lane_row(x: np.ndarray, lane: int, matrix: np.ndarray, i: int) -> float:
 
 
 @numba.njit(cache=True, inline="always")
-def _lane_stacked_row(x: np.ndarray, lane: int, stack: np.ndarray, v: int, i: int) -> float:
-    """:func:`_lane_row` of ``stack[v]``."""
-    return (x[0, lane] * stack[v, i, 0] + x[2, lane] * stack[v, i, 2]) + (
-        x[1, lane] * stack[v, i, 1] + x[3, lane] * stack[v, i, 3]
+def _lane_gap_row(a: np.ndarray, b: np.ndarray, lane: int, matrix: np.ndarray, i: int) -> float:
+    """(a − b)·matrix[i] of lane ``lane`` of ``a`` and ``b`` (4, lanes), summed as :func:`_row`."""
+    gap_0 = a[0, lane] - b[0, lane]
+    gap_1 = a[1, lane] - b[1, lane]
+    gap_2 = a[2, lane] - b[2, lane]
+    gap_3 = a[3, lane] - b[3, lane]
+    return (gap_0 * matrix[i, 0] + gap_2 * matrix[i, 2]) + (
+        gap_1 * matrix[i, 1] + gap_3 * matrix[i, 3]
     )
 
 
 @numba.njit(cache=True, inline="always")
 def _advance(x: np.ndarray, lane: int, matrix: np.ndarray, plane: float) -> None:
-    """Lane ``lane`` of ``x`` (4, lanes) one step on: rows 0–3 of ``matrix`` · x + row 4 · plane,
-    each row summed as :func:`_row`."""
+    """Lane ``lane`` of ``x`` (4, lanes) one step on: rows 0–3 of ``matrix`` · x + row 4 ·
+    plane, each row summed as :func:`_row`."""
     x_0, x_1, x_2, x_3 = x[0, lane], x[1, lane], x[2, lane], x[3, lane]
     for i in range(4):
         x[i, lane] = (
@@ -194,8 +198,9 @@ def run_block(state0, noise, shared, loops, out, kept):
     feasible reference.
 
     The loops of a run differ only in their truth and their law (a mode and its paired nominal
-    run, each law of a study: :func:`run_loops`). Every quantity of a run is a lane of an array
-    whose last axis is the block's runs, and every step is a sequence of loops over the lanes:
+    run, each law of a study: :func:`~auv_sim.kernel_loops.run_loops`). Every quantity of a run
+    is a lane of an array whose last axis is the block's runs, and every step is a sequence of
+    loops over the lanes:
     the same arithmetic in the same order as the numpy step code of one run, which the compiler
     does for several lanes at once (SIMD). The feasible reference, which after the first step does
     not depend on the vehicle, is computed once per run and step for all its loops.
@@ -204,12 +209,13 @@ def run_block(state0, noise, shared, loops, out, kept):
     of each run (unread without noise).
     shared: (reference (3, n): the cage reference depth, rate, acceleration at each step;
     capture (6, n): the capture blend's terms that do not depend on the run
-    (:func:`capture_terms`); reference_model (10, 4): A_d (4 rows), b_d, c·A, c·A², K_m, B,
-    A[z] of the reference model).
+    (:func:`~auv_sim.kernel_loops.capture_terms`); reference_model (10, 4): A_d (4 rows), b_d,
+    c·A, c·A², K_m, B, A[z] of the reference model).
     loops: (truths (L, 6, 4, R): rows 0–3 A_d, row 4 b_d, row 5 d_d of each loop's truth in each
     run (ZOH over one step); law (L, 7, 4): LQ gain G, SMC surface s, sᵀA, A rows 0–3 of the
-    design model; scalars (L, 16), indices (L, 9): see :func:`loop_arrays`; the feasible
-    reference's are loop 0's, equal in every loop of a group).
+    design model; scalars (L, 16), indices (L, 9): see
+    :func:`~auv_sim.kernel_loops.loop_arrays`; the feasible reference's are loop 0's, equal in
+    every loop of a group).
     out: (accumulators (L, 8, R), envelope (L, steps // 10 + …, R), last_state (L, 4, R)), filled.
     kept: (lane (L,): the lane whose history loop v keeps, −1 for none; state (L, n, 4),
     measured (L, n, 4), plane (L, n)).
@@ -324,24 +330,18 @@ def run_block(state0, noise, shared, loops, out, kept):
                 )
                 wanted = (accel - _lane_row(x_i, r, reference_model, 6)) / c_ab
                 plane_i[r] = _limit(wanted, plane_i[r], np.inf, np.inf)
-                gap_0 = x_i[0, r] - x_m[0, r]
-                gap_1 = x_i[1, r] - x_m[1, r]
-                gap_2 = x_i[2, r] - x_m[2, r]
-                gap_3 = x_i[3, r] - x_m[3, r]
-                wanted = plane_i[r] + (
-                    (gap_0 * reference_model[7, 0] + gap_2 * reference_model[7, 2])
-                    + (gap_1 * reference_model[7, 1] + gap_3 * reference_model[7, 3])
-                )
+                wanted = plane_i[r] + _lane_gap_row(x_i, x_m, r, reference_model, 7)
                 plane_m[r] = _limit(wanted, plane_m[r], ff_limit, max_move)
                 plane_ff[r] = plane_m[r]
             for j in range(4):
                 for r in range(lanes):
                     ref_state[j, r] = x_m[j, r]
             if any_smc:
+                design = law[0]  # rows 3–6: the design model's A (every loop's)
                 for i in range(4):
                     for r in range(lanes):
                         ref_rate[i, r] = (
-                            _lane_stacked_row(ref_state, r, law, 0, 3 + i)
+                            _lane_row(ref_state, r, design, 3 + i)
                             + reference_model[8, i] * plane_ff[r]
                         )
         else:
@@ -362,30 +362,16 @@ def run_block(state0, noise, shared, loops, out, kept):
                         measured[j, r] = x[v, j, r]
             # -- the law, then the command limits
             limit, max_move = scalars[v, 2], scalars[v, 3]
+            gains = law[v]  # rows: G, s, sᵀA
             if indices[v, 1] == 0:
                 for r in range(lanes):
-                    error_0 = measured[0, r] - ref_state[0, r]
-                    error_1 = measured[1, r] - ref_state[1, r]
-                    error_2 = measured[2, r] - ref_state[2, r]
-                    error_3 = measured[3, r] - ref_state[3, r]
-                    command = plane_ff[r] - (
-                        (error_0 * law[v, 0, 0] + error_2 * law[v, 0, 2])
-                        + (error_1 * law[v, 0, 1] + error_3 * law[v, 0, 3])
-                    )
+                    command = plane_ff[r] - _lane_gap_row(measured, ref_state, r, gains, 0)
                     last_plane[v, r] = _limit(command, last_plane[v, r], limit, max_move)
             else:
                 gain, eta, layer = scalars[v, 11], scalars[v, 12], scalars[v, 13]
                 for r in range(lanes):
-                    error_0 = measured[0, r] - ref_state[0, r]
-                    error_1 = measured[1, r] - ref_state[1, r]
-                    error_2 = measured[2, r] - ref_state[2, r]
-                    error_3 = measured[3, r] - ref_state[3, r]
-                    sigma = (error_0 * law[v, 1, 0] + error_2 * law[v, 1, 2]) + (
-                        error_1 * law[v, 1, 1] + error_3 * law[v, 1, 3]
-                    )
-                    drift = _lane_stacked_row(measured, r, law, v, 2) - _lane_stacked_row(
-                        ref_rate, r, law, v, 1
-                    )
+                    sigma = _lane_gap_row(measured, ref_state, r, gains, 1)
+                    drift = _lane_row(measured, r, gains, 2) - _lane_row(ref_rate, r, gains, 1)
                     ratio = sigma / layer
                     if ratio < -1.0:
                         ratio = -1.0

@@ -63,11 +63,11 @@ def capture_terms(autopilot, times_ns: np.ndarray) -> np.ndarray:
 
 
 def loop_arrays(plant, autopilot, recorder) -> tuple[np.ndarray, ...]:
-    """The arrays of :func:`run_block` for one loop: truths (runs, 6, 4), law (7, 4),
-    reference_model (10, 4), scalars (16,), indices (9,).
+    """The arrays of :func:`~auv_sim.kernel.run_block` for one loop: truths (runs, 6, 4), law
+    (7, 4), reference_model (10, 4), scalars (16,), indices (9,).
 
     ``plant`` a batch :class:`~auv_dynamics.plant.Plant` (fresh), ``autopilot`` (fresh, of the
-    batch's settings, :func:`supports`), ``recorder`` a started
+    batch's settings, :func:`~auv_sim.kernel.supports`), ``recorder`` a started
     :class:`~auv_sim.montecarlo.MetricsRecorder`.
     """
     settings = plant.settings
@@ -129,13 +129,14 @@ def loop_arrays(plant, autopilot, recorder) -> tuple[np.ndarray, ...]:
 
 
 SHARED_SCALARS = (4, 5, 6, 7, 8, 9, 10, 15)
-"""Columns of the scalars that the feasible reference reads (loop 0's in :func:`run_block`)."""
+"""Columns of the scalars that the feasible reference reads (loop 0's in
+:func:`~auv_sim.kernel.run_block`)."""
 SHARED_INDICES = (0, 2, 3, 7, 8)
 """Columns of the indices that every loop of a group reads from loop 0."""
 
 
 def _sharing_key(plant, reference, capture, arrays) -> bytes:
-    """What the loops of one :func:`run_block` call must have in common, as bytes."""
+    """What the loops of one :func:`~auv_sim.kernel.run_block` call must share, as bytes."""
     _, law, reference_model, scalars, indices = arrays
     settings = plant.settings
     parts = (
@@ -155,7 +156,8 @@ def _sharing_key(plant, reference, capture, arrays) -> bytes:
 
 
 def _run_block(plants, recorders, members, bounds, call) -> None:
-    """:func:`run_block` of runs ``bounds`` = (first, stop) of one group of loops ``members``.
+    """:func:`~auv_sim.kernel.run_block` of runs ``bounds`` = (first, stop) of one group of
+    loops ``members``.
 
     ``call`` = (truths, shared, loops, out, last, noise) of :func:`run_loops`: the runs' rows of
     ``out`` = (sums (runs, L, 8), envelope (runs, L, m)) and ``last`` (runs, L, 4) are filled,
@@ -213,13 +215,15 @@ def _run_block(plants, recorders, members, bounds, call) -> None:
 
 def run_loops(plants, autopilots, motion, duration: float, recorders, references=None) -> list:
     """:func:`~auv_sim.simulation.run_loop` for several loops over the same runs, in blocks of
-    :data:`LANES` runs in the kernel; ``recorders[v].finish()`` of each.
+    :data:`~auv_sim.kernel.LANES` runs in the kernel; ``recorders[v].finish()`` of each.
 
     Loop ``v`` is ``plants[v]`` (a batch :class:`~auv_dynamics.plant.Plant`, fresh; the same
-    runs in every loop), ``autopilots[v]`` (fresh, :func:`supports`) and ``recorders[v]`` (a
-    :class:`~auv_sim.montecarlo.MetricsRecorder`). Loops with the same start, noise stream and
+    runs in every loop), ``autopilots[v]`` (fresh, :func:`~auv_sim.kernel.supports`) and
+    ``recorders[v]`` (a :class:`~auv_sim.montecarlo.MetricsRecorder`). Loops with the same start,
+    noise stream and
     feasible reference (a mode and its nominal run, the modes of one design) go through one
-    :func:`run_block` call per block of runs; each gets what it would alone, bit for bit.
+    :func:`~auv_sim.kernel.run_block` call per block of runs; each gets what it would alone, bit
+    for bit.
     ``references[v]``: (:func:`cage_reference`, :func:`capture_terms`) of loop ``v``, when
     computed already (they do not depend on the runs).
     """
@@ -256,7 +260,10 @@ def run_loops(plants, autopilots, motion, duration: float, recorders, references
         shared = tuple(
             np.require(a, float, ("C", "W")) for a in (reference, capture, arrays[members[0]][2])
         )
-        out = (np.empty((runs, len(members), 8)), np.empty((runs, len(members), m)))
+        out = (
+            np.empty((runs, len(members), len(ACCUMULATORS))),
+            np.empty((runs, len(members), m)),
+        )
         last = np.empty((runs, len(members), N_STATES))
         calls.append((members, (truths, shared, loops, out, last, np.empty((n, N_STATES, LANES)))))
     tick = max(1, runs // 50)
@@ -287,7 +294,7 @@ def run_kernel(plant, autopilot, motion, duration: float, recorder):
     """:func:`~auv_sim.simulation.run_loop` for a batch, in the kernel.
 
     ``plant`` (a batch :class:`~auv_dynamics.plant.Plant`, fresh), ``autopilot`` (fresh, of the
-    batch's settings, :func:`supports`) and ``recorder`` (a
+    batch's settings, :func:`~auv_sim.kernel.supports`) and ``recorder`` (a
     :class:`~auv_sim.montecarlo.MetricsRecorder`) as for ``run_loop``; returns
     ``recorder.finish()``.
     """

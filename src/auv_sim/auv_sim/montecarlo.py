@@ -403,6 +403,10 @@ class Study:
     def _engine_of(self, mode: str, engine: str) -> str:
         return self.engine(mode) if engine == "auto" else engine
 
+    def all_in_kernel(self, modes: Sequence[str], engine: str = "auto") -> bool:
+        """True when each of ``modes`` runs in the kernel (``engine``, or what ``auto`` picks)."""
+        return all(self._engine_of(mode, engine) == "kernel" for mode in modes)
+
     def _run_together(
         self, modes: list[str], progress, keep_run: int | None, client: Client | None
     ) -> dict[str, tuple[dict, dict]]:
@@ -440,8 +444,9 @@ class Study:
         return paired
 
     def references(self, mode: str) -> tuple[np.ndarray, np.ndarray]:
-        """The kernel's run-independent reference of ``mode``: (:func:`~auv_sim.kernel_loops.cage_reference`,
-        :func:`~auv_sim.kernel_loops.capture_terms`), computed once for every batch."""
+        """The kernel's run-independent reference of ``mode``, computed once for every batch:
+        (:func:`~auv_sim.kernel_loops.cage_reference`,
+        :func:`~auv_sim.kernel_loops.capture_terms`)."""
         scenario = self.scenario(mode)
         step_ns = scenario.plant.step_ns
         times = np.arange(steps_of(self.duration, step_ns)) * step_ns
@@ -549,9 +554,8 @@ def default_workers(runs: int, compiled: bool = False) -> int:
     (starting the cluster costs more).
 
     ``compiled``: every stage runs in the kernel. Then one CPU is left to this process, which
-    schedules, receives and merges: for the kernel that is as much work as a worker's (on 2 CPUs,
-    ``auv montecarlo --runs 20000`` of the paper's design, runs interleaved: 21.4 and 23.0 s in
-    this process alone, 23.4 and 26.4 s on 2 workers)."""
+    schedules, receives and merges: for the kernel that is as much work as a worker's
+    (docs/robustness.md, "Where it runs")."""
     cpus = os.cpu_count() or 1
     if compiled:
         cpus -= 1
