@@ -254,8 +254,8 @@ def test_vehicle_and_ship_on_two_hosts(hosts, processes, ros_env, tmp_path):
     captured = float(monitor.wait_for(r"monitor: capture_ready true (\S+)").group(1))
     one_captured = float(one_monitor.wait_for(r"monitor: capture_ready true (\S+)").group(1))
 
-    down = time.time()
     ip("-n", hosts.ship, "link", "set", hosts.ship_link, "down")
+    down = time.time()  # once `ip` is back: until then samples still cross (32 ms once)
     lost = event_after(
         vehicle,
         rf"{STAMP} \[depth_autopilot\]: diagnostic WARN: no cage reference for \S+ s: "

@@ -110,7 +110,16 @@ class HarmonicFit:
     def at(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Depth (m), rate (m/s) and acceleration (m/s²) at times ``t`` (s)."""
         tau = np.atleast_1d(np.asarray(t, dtype=float)) - self.anchor
-        return tuple(_harmonic_columns(tau, self.omegas, d) @ self.coefficients for d in range(3))
+        # the model of :func:`_harmonic_columns` and its derivatives from one cos and sin each
+        offset, slope = self.coefficients[:2]
+        cosines, sines = self.coefficients[2::2], self.coefficients[3::2]
+        phase = tau[:, None] * self.omegas
+        cos, sin = np.cos(phase), np.sin(phase)
+        depth = offset + slope * tau + (cos @ cosines + sin @ sines)
+        rate = slope + (cos @ (self.omegas * sines) - sin @ (self.omegas * cosines))
+        squared = self.omegas**2
+        acceleration = -(cos @ (squared * cosines) + sin @ (squared * sines))
+        return depth, rate, acceleration
 
 
 def fit_harmonic(
