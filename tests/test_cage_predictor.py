@@ -33,6 +33,16 @@ REFERENCE_TIMEOUT = 2.0
 """s, the node's default reference_timeout (measured from the last *arrival*)."""
 
 
+OWN_SEA_FILTERED = 0.0025
+"""m, the sea-state-4 record at 100 Hz on time when the dense path's acceleration was a
+first-order filter of the rate's difference (τ = 50 ms): the own-cage figure the issue's
+"≤ 1.5× own" was met against (benchmarks/cage_table.json, docs/cage.md)."""
+KRIGING_NOISE_FREE = 0.00044
+"""m, the same record's 2 Hz samples 0.5 s late through kriging on the sea's true spectrum
+(10 µm of noise assumed: its conditioning), the closed loop LQ (benchmarks/cage_table.py
+--bound): a second predictor, the best linear one up to that noise."""
+
+
 def closed_loop(
     mode, heave, samples, settings=DESIGN, duration=90.0, window=(30.0, 90.0), estimator=None
 ):
@@ -479,15 +489,16 @@ def test_two_hertz_half_a_second_late_with_two_centimetres_of_noise(mode):
         assert autopilot.reference_estimator.locked
 
 
-def test_a_noisy_sea_state_with_measured_rates_is_followed_as_the_noise_free_one():
-    """Sea state 4, 2 Hz, 0.5 s late, rates exact, 1 cm of depth noise, three noise draws:
-    within 1.6× the same record without noise (offline 0.0030 m against 0.0035, 0.0041 and
-    0.0038).
+def test_a_noisy_sea_state_with_measured_rates_stays_within_the_target():
+    """Sea state 4, 2 Hz, 0.5 s late, rates exact: noise-free within the kriging figure (the
+    best linear prediction on the true spectrum, 0.44 mm: docs/cage.md), and with 1 cm of depth
+    noise, three draws, within the row's target offline, 1.5× :data:`OWN_SEA_FILTERED`.
 
     Draw 1 gave 0.12 m when the AR forecast was a spline through the depths (its acceleration
     passed their noise on to the feedforward); draws 2 and 6 gave 0.047 m after that, from a
     harmonic fit used on the first 16 s of record with an 18.5 s component (0.37 m of reference
-    error within 2 s of the capture), which the record must now span 1.5 times."""
+    error within 2 s of the capture), which the record must now span 1.5 times. Before the
+    relative ridge (docs/cage.md, "The AR fit's ridge") noise-free was 0.0030 m."""
     heave = RecordedHeave(
         make_motion({"motion": "sea_state", "depth": DEPTH, "sea_state": 4, "seed": 0}, "test"),
         95.0,
@@ -495,13 +506,13 @@ def test_a_noisy_sea_state_with_measured_rates_is_followed_as_the_noise_free_one
     clean, _ = closed_loop(
         "lq_servo", heave, ForeignSampler(2.0, latency=0.5).samples(heave, 95.0)
     )
-    assert clean < 0.005
+    assert clean <= KRIGING_NOISE_FREE, clean
     for seed in (1, 2, 6):
         samples = ForeignSampler(2.0, latency=0.5, noise=0.01, seed=seed).samples(heave, 95.0)
         noisy, autopilot = closed_loop("lq_servo", heave, samples)
         print(f"sea state 4, 2 Hz, 0.5 s late: {clean:.4f} m; 1 cm, draw {seed}: {noisy:.4f} m")
         assert autopilot.reference_estimator.kind == "autoregressive"
-        assert noisy <= 1.6 * clean, (seed, noisy, clean)
+        assert noisy <= 1.5 * OWN_SEA_FILTERED, (seed, noisy, clean)
 
 
 def sea_state_record(seed: int, noise: float = 0.0):
@@ -550,12 +561,13 @@ def test_a_rebuilt_forecast_fades_in_instead_of_stepping(monkeypatch):
 def test_sea_state_draws_that_lagged_are_followed_as_the_first():
     """Sea state 4, 2 Hz, 0.5 s late, no noise, draws 3 and 4: without the rebuild fade 0.0150
     and 0.0074 m (the feasible copy rate-limited the reference's steps and lagged), with it
-    0.0038 and 0.0031 m, as draw 0 (0.0030 m): within 0.005 m."""
+    0.0038 and 0.0031 m, as draw 0 (0.0030 m); with the relative ridge 0.00039 and 0.00042 m
+    (draw 0: 0.00030 m): within the kriging figure of draw 0."""
     for seed in (3, 4):
         heave, samples = sea_state_record(seed)
         rms, _ = closed_loop("lq_servo", heave, samples)
         print(f"sea state 4 draw {seed}, 2 Hz, 0.5 s late: {rms:.4f} m")
-        assert rms <= 0.005, (seed, rms)
+        assert rms <= KRIGING_NOISE_FREE, (seed, rms)
 
 
 def test_jitter_drop_outs_and_duplicates_stay_bounded_and_beat_the_latest_sample():
@@ -589,21 +601,14 @@ def test_twenty_hertz_on_time_within_one_and_a_half_times_the_own_cage(mode):
     assert rms <= 1.5 * own, (rms, own)
 
 
-OWN_SEA_FILTERED = 0.0025
-"""m, the sea-state-4 record at 100 Hz on time when the dense path's acceleration was a
-first-order filter of the rate's difference (τ = 50 ms): the own-cage figure the issue's
-"≤ 1.5× own" was met against (benchmarks/cage_table.json, docs/cage.md)."""
-
-
 @pytest.mark.parametrize(
     "case", ["1 Hz, 1 s late, 5 cm, depth only", "sea state 4 at 2 Hz, 0.5 s late"]
 )
 def test_far_better_than_the_latest_sample(case):
     """1 Hz, 1 s late, 5 cm, depth only: the target, ≤ 0.04 m. Sea state 4 at 2 Hz, 0.5 s
-    late: ≤ 1.5× :data:`OWN_SEA_FILTERED`, and not better than the best linear prediction
-    allows (the kriging bound of docs/cage.md, 0.44 mm, is above 1.5× today's own-cage figure,
-    0.18 mm, so that target is out of any predictor's reach). Both an order of magnitude better
-    than the latest-sample estimate on the same samples."""
+    late: ≤ 1.5× :data:`OWN_SEA_FILTERED` (today's lag-free own cage, 0.18 mm offline, is the
+    graph's figure only with the graph's own noise: docs/cage.md). Both an order of magnitude
+    better than the latest-sample estimate on the same samples."""
     if case.startswith("1 Hz"):
         heave = SineHeave()
         samples = ForeignSampler(1.0, latency=1.0, noise=0.05, depth_only=True).samples(

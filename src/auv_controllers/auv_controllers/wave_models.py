@@ -29,6 +29,10 @@ FREQUENCIES = 2 * np.pi * np.linspace(0.03, 0.5, 800)
 GOLDEN_STEPS = 30
 EXPLAINED_ENOUGH = 0.98
 """Stop adding sinusoids once they explain this share of the detrended variance."""
+AR_RIDGE = 1e-12
+"""The AR fits' ridge, relative to the regressors' mean power. A smooth sea sampled at 2 Hz
+makes the lag columns nearly collinear, so any larger ridge biases the fit (docs/cage.md
+"The AR fit's ridge"); noise in a record regularises its own fit."""
 
 
 def _harmonic_columns(tau: np.ndarray, omegas: np.ndarray, derivative: int = 0) -> np.ndarray:
@@ -156,17 +160,23 @@ def resample(times: np.ndarray, depths: np.ndarray, step: float) -> tuple[np.nda
     return grid, np.interp(grid, times, depths)
 
 
-def fit_autoregression(grid_depths: np.ndarray, order: int, ridge: float = 1e-8) -> np.ndarray:
-    """AR coefficients a (newest lag first): z_k − μ ≈ Σⱼ aⱼ·(z_{k−1−j} − μ), ridge least squares."""
-    centred = grid_depths - grid_depths.mean()
-    lags = np.column_stack([centred[order - 1 - j : len(centred) - 1 - j] for j in range(order)])
-    target = centred[order:]
-    gram = lags.T @ lags + ridge * len(target) * np.eye(order)
+def _ridge_solve(lags: np.ndarray, target: np.ndarray, ridge: float) -> np.ndarray:
+    """Least squares of ``target`` on ``lags`` with ``ridge`` times the mean regressor power
+    added to the normal equations' diagonal (scale-free: a ridge relative to the data)."""
+    gram = lags.T @ lags
+    gram += ridge * np.trace(gram) / len(gram) * np.eye(len(gram))
     return np.linalg.solve(gram, lags.T @ target)
 
 
+def fit_autoregression(grid_depths: np.ndarray, order: int, ridge: float = AR_RIDGE) -> np.ndarray:
+    """AR coefficients a (newest lag first): z_k − μ ≈ Σⱼ aⱼ·(z_{k−1−j} − μ), ridge least squares."""
+    centred = grid_depths - grid_depths.mean()
+    lags = np.column_stack([centred[order - 1 - j : len(centred) - 1 - j] for j in range(order)])
+    return _ridge_solve(lags, centred[order:], ridge)
+
+
 def fit_vector_autoregression(
-    grid_depths: np.ndarray, grid_rates: np.ndarray, order: int, ridge: float = 1e-8
+    grid_depths: np.ndarray, grid_rates: np.ndarray, order: int, ridge: float = AR_RIDGE
 ) -> np.ndarray:
     """VAR coefficients (2·order, 2) of (depth − μ, rate) on ``order`` lags of both (newest lag
     first, depths' lags before rates'), ridge least squares: a measured rate carries the
@@ -177,8 +187,7 @@ def fit_vector_autoregression(
         + [grid_rates[order - 1 - j : len(grid_rates) - 1 - j] for j in range(order)]
     )
     target = np.column_stack([centred[order:], grid_rates[order:]])
-    gram = lags.T @ lags + ridge * len(target) * np.eye(2 * order)
-    return np.linalg.solve(gram, lags.T @ target)
+    return _ridge_solve(lags, target, ridge)
 
 
 @dataclass
