@@ -498,7 +498,8 @@ def test_a_noisy_sea_state_with_measured_rates_stays_within_the_target():
     passed their noise on to the feedforward); draws 2 and 6 gave 0.047 m after that, from a
     harmonic fit used on the first 16 s of record with an 18.5 s component (0.37 m of reference
     error within 2 s of the capture), which the record must now span 1.5 times. Before the
-    relative ridge (docs/cage.md, "The AR fit's ridge") noise-free was 0.0030 m."""
+    relative ridge (docs/cage.md, "The AR fit's ridge") noise-free was 0.0030 m; now 0.00012 m,
+    and 0.0020 / 0.0027 / 0.0016 m with the noise."""
     heave = RecordedHeave(
         make_motion({"motion": "sea_state", "depth": DEPTH, "sea_state": 4, "seed": 0}, "test"),
         95.0,
@@ -561,8 +562,8 @@ def test_a_rebuilt_forecast_fades_in_instead_of_stepping(monkeypatch):
 def test_sea_state_draws_that_lagged_are_followed_as_the_first():
     """Sea state 4, 2 Hz, 0.5 s late, no noise, draws 3 and 4: without the rebuild fade 0.0150
     and 0.0074 m (the feasible copy rate-limited the reference's steps and lagged), with it
-    0.0038 and 0.0031 m, as draw 0 (0.0030 m); with the relative ridge 0.00039 and 0.00042 m
-    (draw 0: 0.00030 m): within the kriging figure of draw 0."""
+    0.0038 and 0.0031 m, as draw 0 (0.0030 m); with the relative ridge 0.00013 and 0.00014 m
+    (draw 0: 0.00012 m): within the kriging figure of draw 0."""
     for seed in (3, 4):
         heave, samples = sea_state_record(seed)
         rms, _ = closed_loop("lq_servo", heave, samples)

@@ -29,7 +29,7 @@ FREQUENCIES = 2 * np.pi * np.linspace(0.03, 0.5, 800)
 GOLDEN_STEPS = 30
 EXPLAINED_ENOUGH = 0.98
 """Stop adding sinusoids once they explain this share of the detrended variance."""
-AR_RIDGE = 1e-12
+AR_RIDGE = 1e-14
 """The AR fits' ridge, relative to the regressors' mean power. A smooth sea sampled at 2 Hz
 makes the lag columns nearly collinear, so any larger ridge biases the fit (docs/cage.md
 "The AR fit's ridge"); noise in a record regularises its own fit."""
@@ -162,10 +162,14 @@ def resample(times: np.ndarray, depths: np.ndarray, step: float) -> tuple[np.nda
 
 def _ridge_solve(lags: np.ndarray, target: np.ndarray, ridge: float) -> np.ndarray:
     """Least squares of ``target`` on ``lags`` with ``ridge`` times the mean regressor power
-    added to the normal equations' diagonal (scale-free: a ridge relative to the data)."""
-    gram = lags.T @ lags
-    gram += ridge * np.trace(gram) / len(gram) * np.eye(len(gram))
-    return np.linalg.solve(gram, lags.T @ target)
+    as the ridge (scale-free: a ridge relative to the data), solved as the augmented system
+    by SVD: the normal equations would square its condition number."""
+    dim = lags.shape[1]
+    damping = np.sqrt(ridge * np.sum(lags**2) / dim) * np.eye(dim)
+    zeros = np.zeros((dim,) + target.shape[1:])
+    return np.linalg.lstsq(
+        np.vstack([lags, damping]), np.concatenate([target, zeros]), rcond=None
+    )[0]
 
 
 def fit_autoregression(grid_depths: np.ndarray, order: int, ridge: float = AR_RIDGE) -> np.ndarray:
