@@ -607,9 +607,9 @@ def test_twenty_hertz_on_time_within_one_and_a_half_times_the_own_cage(mode):
 )
 def test_far_better_than_the_latest_sample(case):
     """1 Hz, 1 s late, 5 cm, depth only: the target, ≤ 0.04 m. Sea state 4 at 2 Hz, 0.5 s
-    late: ≤ 1.5× :data:`OWN_SEA_FILTERED` (today's lag-free own cage, 0.18 mm offline, is the
-    graph's figure only with the graph's own noise: docs/cage.md). Both an order of magnitude
-    better than the latest-sample estimate on the same samples."""
+    late: ≤ 1.5× the same record from the own cage at 100 Hz, the issue's target (0.12 against
+    0.18 mm; docs/cage.md for the table's record). Both an order of magnitude better than the
+    latest-sample estimate on the same samples."""
     if case.startswith("1 Hz"):
         heave = SineHeave()
         samples = ForeignSampler(1.0, latency=1.0, noise=0.05, depth_only=True).samples(
@@ -629,7 +629,7 @@ def test_far_better_than_the_latest_sample(case):
         settings, old_settings = DESIGN, DESIGN.with_changes(cage_estimator="latest")
         own = closed_loop("lq_servo", heave, ForeignSampler(100.0).samples(heave, 95.0))[0]
         assert own < 0.3 * OWN_SEA_FILTERED  # the lag-free dense acceleration
-        bound = 1.5 * OWN_SEA_FILTERED
+        bound = 1.5 * own  # the issue's target, against the same record from the own cage
     if case.startswith(
         "1 Hz"
     ):  # the old estimator needs a rate: give it the sample-to-sample slope

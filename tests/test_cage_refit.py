@@ -100,8 +100,8 @@ def test_a_dense_record_previews_as_far_as_a_sparse_late_one():
     over 30–120 s: from the own cage (100 Hz, on time) within 10 % over the three of a foreign
     one (2 Hz, 0.5 s late) of the same record, and each within half the cage's spread (the error
     of forecasting its mean; a forecast held past 3 s is 1.5–2× the spread). So far ahead both
-    are near the sea's limit of predictability and either wins by a few per cent on a draw:
-    0.205 against 0.197 m here, 0.227 against 0.242 m on seed 1."""
+    are near the sea's limit of predictability: 0.180 against 0.177 m here; on seed 1 the dense
+    fit is as good 4 s ahead and 1.3× worse 6–8 s ahead (docs/cage.md, "The AR fit's ridge")."""
     heave = RecordedHeave(
         make_motion({"motion": "sea_state", "depth": DEPTH, "sea_state": 5, "seed": 0}, "t"), 125.0
     )
