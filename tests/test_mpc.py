@@ -15,7 +15,9 @@ import json
 import numpy as np
 import pytest
 from conftest import CONFIG_DIR
+from foreign_cage import ForeignSampler, RecordedHeave
 from graphutil import rms_window
+from test_cage_predictor import closed_loop as sampled_closed_loop
 
 from auv_bringup.cli import main as cli_main
 from auv_bringup.references import parse_reference
@@ -290,6 +292,27 @@ def test_oracle_without_limits_is_the_exact_inverse_and_no_causal_controller_bea
     )
     mpc = rms_window(result.time, result.depth_error, *window)
     assert oracle.rms < mpc
+
+
+def test_beyond_the_planes_under_an_irregular_sea_the_mpc_is_near_the_oracle():
+    """Sea state 5 (seed 0), 120 s, the foreign cage's 2 Hz samples 0.5 s late through the cage
+    predictor as the node receives them (the preview the predictor's forecast, never the
+    truth): over 30–120 s within 1.3× the oracle of the same record and better than the LQ
+    servo with feedforward (1.09× and 0.34× of LQ when written; the 600 s records of sea states
+    3–5 are benchmarks/mpc_sea.py's)."""
+    motion, _ = parse_reference("sea_state:5", seed=0)
+    duration, window = 120.0, (30.0, 120.0)
+    heave = RecordedHeave(motion, duration + 5)
+    recorded = heave.t <= duration + 1e-9
+    oracle = record_bound(MODEL, heave.t[recorded], heave.z[recorded], LIMIT, RATE, window)
+    assert oracle.status == "solved" and oracle.rms > 0.05  # the limits bind
+    samples = ForeignSampler(2.0, latency=0.5).samples(heave, duration + 5)
+    mpc, autopilot = sampled_closed_loop("mpc", heave, samples, SETTINGS, duration, window)
+    lq, _ = sampled_closed_loop("lq_servo", heave, samples, SETTINGS, duration, window)
+    print(f"sea state 5: oracle {oracle.rms:.4f} m, MPC {mpc:.4f} m, LQ {lq:.4f} m")
+    assert mpc <= 1.3 * oracle.rms and mpc < lq
+    figures = autopilot.mpc_figures()
+    assert figures["mpc_fallback_plan"] == 0 and figures["mpc_fallback_lq"] == 0
 
 
 def test_auv_bound_sea_state_reports_the_oracle(capsys):
