@@ -843,6 +843,36 @@ def markdown(results: dict) -> str:
     return "\n".join(lines)
 
 
+def merged(previous: dict, results: dict) -> dict:
+    """``previous`` (an earlier results.json) with the sections of ``results`` replacing its
+    own; each replaced section's machine, load and time go to ``machine_<name>_run``, so that
+    figures from different runs stay told apart."""
+    out = {key: value for key, value in previous.items()}
+    for name in results["sections"]:
+        if name in results:
+            out[name] = results[name]
+            out[f"machine_{name}_run"] = {
+                **results["machine"],
+                "run": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                "quick": results["quick"],
+            }
+    out["sections"] = sorted(set(previous.get("sections", [])) | set(results["sections"]))
+    return out
+
+
+def previous_results(path: Path) -> dict:
+    """The results.json ``--merge`` keeps; a clear error naming the file if it is not one."""
+    if not path.exists():
+        return {}
+    try:
+        previous = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise SystemExit(f"run.py --merge: {path} is not JSON ({error})") from None
+    if not isinstance(previous, dict):
+        raise SystemExit(f"run.py --merge: {path} holds no results object")
+    return previous
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(REPO / "benchmarks" / "results.json"))
@@ -851,6 +881,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--skip", nargs="*", default=[], choices=SECTIONS)
     parser.add_argument("--only", nargs="*", choices=SECTIONS)
+    parser.add_argument(
+        "--merge",
+        action="store_true",
+        help="keep --out's other sections (a re-run of some sections beside an earlier run)",
+    )
     args = parser.parse_args(argv)
     sections = [s for s in (args.only or SECTIONS) if s not in args.skip]
     results: dict = {"machine": machine(), "quick": args.quick, "sections": sections}
@@ -866,13 +901,15 @@ def main(argv: list[str] | None = None) -> int:
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    previous = previous_results(out) if args.merge else None
     for name in sections:
         start = time.perf_counter()
         print(f"benchmark {name} ...", file=sys.stderr, flush=True)
         results[name] = runners[name](args.quick)
         results[name]["bench_wall_s"] = time.perf_counter() - start
         # written after every section: a later section's failure keeps the figures so far
-        out.write_text(json.dumps(results, indent=2) + "\n")
+        written = results if previous is None else merged(previous, results)
+        out.write_text(json.dumps(written, indent=2) + "\n")
     print(markdown(results))
     print(f"wrote {out}", file=sys.stderr)
     return 0

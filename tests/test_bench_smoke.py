@@ -18,7 +18,7 @@ sys.path.insert(0, str(REPO / "benchmarks"))  # the benchmark scripts, importabl
 
 from critical_path import SEGMENTS, analyze  # noqa: E402
 from profile_graph import summarize  # noqa: E402
-from run import middleware_floor, trace_critical_path  # noqa: E402
+from run import merged, middleware_floor, previous_results, trace_critical_path  # noqa: E402
 
 
 def test_bench_harness_runs_with_tiny_sizes(tmp_path, ros_env):
@@ -55,6 +55,27 @@ def test_bench_harness_runs_with_tiny_sizes(tmp_path, ros_env):
         assert mc[key] > 0 and math.isfinite(mc[key]), key
     assert mc["whole_command"]["runs"] == 40 and mc["kernel_one_process"]["engine"] == "kernel"
     assert [row["runs"] for row in results["scaling"]["cluster_vs_runs"]] == [10, 50]
+
+
+def test_merge_replaces_only_the_sections_run_and_names_a_bad_file(tmp_path):
+    """``--merge``: the earlier run's other sections stay, the re-run one is replaced and
+    carries its own machine record; a results file that is not JSON is named."""
+    previous = {
+        "machine": {"nproc": 2},
+        "sections": ["mc", "mpc"],
+        "mc": {"x": 1},
+        "mpc": {"x": 2},
+    }
+    results = {"machine": {"nproc": 4}, "quick": False, "sections": ["mpc"], "mpc": {"x": 3}}
+    out = merged(previous, results)
+    assert out["mc"] == {"x": 1} and out["mpc"] == {"x": 3} and out["machine"] == {"nproc": 2}
+    assert out["machine_mpc_run"]["nproc"] == 4 and "machine_mc_run" not in out
+    assert out["sections"] == ["mc", "mpc"] and previous["mpc"] == {"x": 2}
+    bad = tmp_path / "results.json"
+    bad.write_text("{not json")
+    with pytest.raises(SystemExit, match="results.json is not JSON"):
+        previous_results(bad)
+    assert previous_results(tmp_path / "absent.json") == {}
 
 
 def test_profile_summary_attributes_samples_to_nodes_and_categories():
