@@ -847,7 +847,7 @@ def merged(previous: dict, results: dict) -> dict:
     """``previous`` (an earlier results.json) with the sections of ``results`` replacing its
     own; each replaced section's machine, load and time go to ``machine_<name>_run``, so that
     figures from different runs stay told apart."""
-    out = {key: value for key, value in previous.items()}
+    out = dict(previous)
     for name in results["sections"]:
         if name in results:
             out[name] = results[name]

@@ -36,22 +36,16 @@ makes the lag columns nearly collinear, so any larger ridge biases the fit (docs
 
 
 def _harmonic_columns(tau: np.ndarray, omegas: np.ndarray, derivative: int = 0) -> np.ndarray:
-    """Regressors (or their ``derivative``-th time derivative) of the harmonic model at ``tau``."""
+    """Regressors of the harmonic model at ``tau`` (``derivative`` 1: their time derivative,
+    the rate's regressors; :meth:`HarmonicFit.at` evaluates the fitted model itself)."""
     tau = np.asarray(tau, dtype=float)
     ones, zeros = np.ones_like(tau), np.zeros_like(tau)
-    trend = (
-        [ones, tau] if derivative == 0 else ([zeros, ones] if derivative == 1 else [zeros, zeros])
-    )
+    trend = [ones, tau] if derivative == 0 else [zeros, ones]
     columns = []
     for omega in omegas:
         phase = omega * tau
         cos, sin = np.cos(phase), np.sin(phase)
-        if derivative == 0:
-            columns += [cos, sin]
-        elif derivative == 1:
-            columns += [-omega * sin, omega * cos]
-        else:
-            columns += [-(omega**2) * cos, -(omega**2) * sin]
+        columns += [cos, sin] if derivative == 0 else [-omega * sin, omega * cos]
     return np.column_stack(trend + columns)
 
 
