@@ -49,21 +49,27 @@ def _rms(time_s: np.ndarray, error: np.ndarray, start: float, end: float) -> flo
 
 
 class _CpuTimed:
-    """Wraps a planner's OSQP solver to also record the thread CPU time of each solve call."""
+    """Wraps a planner to record the thread CPU time of each step's solve (the unconstrained
+    optimum, and OSQP where a limit binds) and the iterations of each OSQP call."""
 
     def __init__(self, planner: PlanePlanner) -> None:
         self.cpu: list[float] = []
         self.iterations: list[int] = []
-        solve = planner.solver.solve
+        solve, osqp_solve = planner.solve, planner.solver.solve
 
-        def timed(**kwargs):
+        def timed(*args, **kwargs):
             start = time.thread_time()
-            result = solve(**kwargs)
+            move = solve(*args, **kwargs)
             self.cpu.append(time.thread_time() - start)
+            return move
+
+        def counted(**kwargs):
+            result = osqp_solve(**kwargs)
             self.iterations.append(int(result.info.iter))
             return result
 
-        planner.solver.solve = timed
+        planner.solve = timed
+        planner.solver.solve = counted
 
 
 def _stats(values_s: list[float]) -> dict:
@@ -120,8 +126,13 @@ def _table(repo, duration: float) -> dict:
                     solve[f"{amplitude:g} m / {period:g} s [{design}]"] = {
                         **figures,
                         "cpu": _stats(cpu.cpu),
-                        "iterations_median": float(np.median(cpu.iterations)),
-                        "iterations_p99": float(np.percentile(cpu.iterations, 99)),
+                        "osqp_calls": len(cpu.iterations),
+                        "iterations_median": float(np.median(cpu.iterations))
+                        if cpu.iterations
+                        else 0.0,
+                        "iterations_p99": float(np.percentile(cpu.iterations, 99))
+                        if cpu.iterations
+                        else 0.0,
                         "run_wall_s": round(wall, 2),
                         "steps": int(result.time.size),
                     }
@@ -210,8 +221,10 @@ def forms(repo, duration: float) -> dict:
     settings = MpcSettings(time_limit=0.0)
     step = 0.01
     out = {}
-    for name in ("condensed", "sparse"):
+    for name in ("condensed", "condensed_osqp_every_step", "sparse"):
         planner = PlanePlanner(model, step, model.plane_limit, model.plane_rate_limit, settings)
+        if name != "condensed":  # the forms compared as OSQP solves them: no unconstrained step
+            planner.problem.feasible = lambda *_: False
         form = (
             SparseForm(model, step, settings, model.plane_limit, model.plane_rate_limit)
             if name == "sparse"

@@ -93,7 +93,7 @@ def sea(duration: float, states=(3, 4, 5), seeds=(0, 1, 2), sources=tuple(SOURCE
                     "seed": seed,
                     "source": source,
                     "cage_std_m": round(cage_std, 4),
-                    "oracle_m": round(oracle.rms, 5),
+                    "oracle_m": round(oracle.rms, 7),
                     "oracle_status": oracle.status,
                     "oracle_cpu_s": round(oracle_cpu, 2),
                 }
@@ -102,7 +102,7 @@ def sea(duration: float, states=(3, 4, 5), seeds=(0, 1, 2), sources=tuple(SOURCE
                     rms, autopilot = closed_loop(
                         mode, heave, samples, settings, duration, (SETTLE, duration)
                     )
-                    row[f"{mode}_m"] = round(rms, 5)
+                    row[f"{mode}_m"] = round(rms, 7)
                     row[f"{mode}_cpu_s"] = round(time.process_time() - start, 1)
                     if mode == "mpc":
                         figures = autopilot.mpc_figures()

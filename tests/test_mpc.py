@@ -17,6 +17,7 @@ import pytest
 from conftest import CONFIG_DIR
 from foreign_cage import ForeignSampler, RecordedHeave
 from graphutil import rms_window
+from scipy import signal
 from test_cage_predictor import closed_loop as sampled_closed_loop
 
 from auv_bringup.cli import main as cli_main
@@ -24,7 +25,7 @@ from auv_bringup.references import parse_reference
 from auv_cage_target.motions import SineMotion
 from auv_controllers.autopilot import DepthAutopilot
 from auv_controllers.bound import fourier_bound, periodic_bound, record_bound
-from auv_controllers.mpc import MpcSettings, PlaneGainEstimator
+from auv_controllers.mpc import MpcSettings, PlaneGainEstimator, PlanePlanner
 from auv_controllers.settings import MODES, load_settings, settings_from_mapping
 from auv_dynamics.errors import ConfigError
 from auv_dynamics.model import HYDRODYNAMIC_ENTRIES, load_vehicle
@@ -101,6 +102,75 @@ def test_mpc_reaches_the_bound(amplitude, period, table, exact):
     figures = autopilot.mpc_figures()
     assert figures["mpc_solves"] == result.time.size
     assert figures["mpc_fallback_lq"] <= 1  # a cold first solve may run out of time
+
+
+def knot_depths_by_lsim(planes, x0, control_step, knot_step):
+    """Depths at the plan's knots for the plane history the plan means (``planes[0]`` held over
+    the first step, then linear between knots): scipy's lsim of the continuous model on a
+    0.01 s grid (linear interpolation of the input is exact there)."""
+    knots = np.concatenate(([0.0], control_step + knot_step * np.arange(planes.size)))
+    grid = np.arange(int(round(knots[-1] / 0.01)) + 1) * 0.01
+    output = np.eye(4)[3:4]
+    plane = np.interp(grid, knots, np.concatenate(([planes[0]], planes)))
+    _, depth, _ = signal.lsim((MODEL.A, MODEL.B[:, None], output, 0.0), plane, grid, X0=x0)
+    return depth[np.searchsorted(grid, knots[1:] - 1e-9)]
+
+
+def test_where_no_limit_binds_the_plan_is_the_exact_least_squares_optimum():
+    """A small offset and a small cage motion (no limit binds): the plan is the minimizer of the
+    MPC's cost found a second way, least squares (numpy's lstsq) on depths simulated by lsim,
+    to 1e-6 rad, and OSQP was not called. A large one binds: OSQP's plan, within the limits."""
+    settings = MpcSettings(time_limit=0.0)
+    planner = PlanePlanner(MODEL, 0.01, LIMIT, RATE, settings)
+    n, h = planner.problem.n, planner.problem.intervals
+    # on the steady state of a 6 s sine (the frequency response), where the plane crosses zero
+    omega = 2 * np.pi / 6.0
+    response = np.linalg.solve(1j * omega * np.eye(4) - MODEL.A, MODEL.B)
+    plane_phasor = 1.0 / response[3]  # per metre of heave
+    phase = np.exp(1j * (np.pi / 2 - np.angle(plane_phasor)))
+
+    def on_the_sine(amplitude):
+        state = np.real(amplitude * response * plane_phasor * phase)
+        previous = float(np.real(amplitude * plane_phasor * phase * np.exp(-1j * omega * 0.01)))
+        depth = np.real(amplitude * phase * np.exp(1j * omega * planner.knot_times))
+        return state, previous, depth
+
+    x0, previous, reference = on_the_sine(0.05)
+    x0[3] += 2e-4  # 0.2 mm off
+    planner.solve(0, x0, previous, 0.0, reference)
+    assert planner.unconstrained_solves == 1
+    basis = np.array(
+        [
+            knot_depths_by_lsim(np.eye(n)[i], np.zeros(4), 0.01, settings.knot_step)
+            for i in range(n)
+        ]
+    ).T
+    free = knot_depths_by_lsim(np.zeros(n), x0, 0.01, settings.knot_step)
+    difference = np.eye(n) - np.eye(n, k=-1)
+    rows = np.vstack(
+        [
+            np.sqrt(h)[:, None] * basis,
+            np.sqrt(settings.plane_weight * h)[:, None] * np.eye(n),
+            np.sqrt(settings.rate_weight / h)[:, None] * difference,
+        ]
+    )
+    target = np.concatenate(
+        [
+            np.sqrt(h) * (reference - free),
+            np.zeros(n),
+            np.sqrt(settings.rate_weight / h[0]) * previous * np.eye(n)[0],
+        ]
+    )
+    expected = np.linalg.lstsq(rows, target, rcond=None)[0]
+    assert np.abs(planner.plan.planes - expected).max() < 1e-6
+    assert np.abs(expected).max() < LIMIT and np.abs(np.diff(expected)).max() < RATE * 0.1
+
+    # 1 m: the exact plane, 0.56 rad, passes the limit
+    big_state, big_previous, big_reference = on_the_sine(1.0)
+    planner.solve(0, big_state, big_previous, 0.0, big_reference)
+    assert planner.unconstrained_solves == 1 and planner.failures == 0
+    planes = planner.plan.planes
+    assert np.abs(planes).max() <= LIMIT + 1e-12 and np.abs(planes).max() > 0.99 * LIMIT
 
 
 def test_failed_solves_fall_back_to_the_plan_then_to_the_lq_servo():
@@ -294,25 +364,39 @@ def test_oracle_without_limits_is_the_exact_inverse_and_no_causal_controller_bea
     assert oracle.rms < mpc
 
 
-def test_beyond_the_planes_under_an_irregular_sea_the_mpc_is_near_the_oracle():
-    """Sea state 5 (seed 0), 120 s, the foreign cage's 2 Hz samples 0.5 s late through the cage
-    predictor as the node receives them (the preview the predictor's forecast, never the
-    truth): over 30–120 s within 1.3× the oracle of the same record and better than the LQ
-    servo with feedforward (1.09× and 0.34× of LQ when written; the 600 s records of sea states
-    3–5 are benchmarks/mpc_sea.py's)."""
-    motion, _ = parse_reference("sea_state:5", seed=0)
-    duration, window = 120.0, (30.0, 120.0)
+@pytest.mark.parametrize(
+    "sea_state, seed, duration",
+    [(5, 0, 120.0), (3, 2, 90.0)],
+    ids=["beyond the planes", "within authority"],
+)
+def test_under_an_irregular_sea_the_mpc_is_near_the_oracle_and_beats_lq(sea_state, seed, duration):
+    """The foreign cage's 2 Hz samples 0.5 s late through the cage predictor as the node receives
+    them (the preview the predictor's forecast, never the truth), RMS over 30 s – end, beside
+    the oracle of the same record and the LQ servo with feedforward:
+
+    * sea state 5 (the limits bind): within 1.3× the oracle (1.09×; LQ 3.2×);
+    * sea state 3 (the planes can follow exactly: the oracle is ~0): within the 5 mm floor that
+      replaces the ratio, below the LQ servo (0.018 against 0.054 mm), every solve the exact
+      unconstrained optimum once the capture is over.
+
+    Figures when written; the 600 s records of sea states 3–5 are benchmarks/mpc_sea.py's."""
+    motion, _ = parse_reference(f"sea_state:{sea_state}", seed=seed)
+    window = (30.0, duration)
     heave = RecordedHeave(motion, duration + 5)
     recorded = heave.t <= duration + 1e-9
     oracle = record_bound(MODEL, heave.t[recorded], heave.z[recorded], LIMIT, RATE, window)
-    assert oracle.status == "solved" and oracle.rms > 0.05  # the limits bind
     samples = ForeignSampler(2.0, latency=0.5).samples(heave, duration + 5)
     mpc, autopilot = sampled_closed_loop("mpc", heave, samples, SETTINGS, duration, window)
     lq, _ = sampled_closed_loop("lq_servo", heave, samples, SETTINGS, duration, window)
-    print(f"sea state 5: oracle {oracle.rms:.4f} m, MPC {mpc:.4f} m, LQ {lq:.4f} m")
-    assert mpc <= 1.3 * oracle.rms and mpc < lq
+    print(f"sea state {sea_state}: oracle {oracle.rms:.6f} m, MPC {mpc:.6f} m, LQ {lq:.6f} m")
+    assert oracle.status == "solved" and mpc < lq
     figures = autopilot.mpc_figures()
     assert figures["mpc_fallback_plan"] == 0 and figures["mpc_fallback_lq"] == 0
+    if sea_state == 5:
+        assert oracle.rms > 0.05 and mpc <= 1.3 * oracle.rms  # the limits bind
+    else:
+        assert oracle.rms < 1e-6 and mpc < 0.005
+        assert figures["mpc_solves"] - figures["mpc_unconstrained_solves"] < 100
 
 
 def test_auv_bound_sea_state_reports_the_oracle(capsys):

@@ -47,8 +47,8 @@ cage:                       # how cage samples become the reference (auv_control
 mpc:                        # mode: mpc, the constrained plane planner (auv_controllers/mpc.py, docs/design.md "MPC")
   horizon: 10.0             # s planned ahead on the cage predictor's preview (8 s or more reach the bound of a 6-8 s heave)
   knot_step: 0.1            # s between the plan's knots after this step (plane piecewise linear: the rate limit is exact)
-  plane_weight: 0.0001      # w_delta, m^2/rad^2: weight of delta^2 against the depth error^2
-  rate_weight: 0.0001       # w_r, m^2 s^2/rad^2: weight of (d delta/dt)^2 against the depth error^2
+  plane_weight: 0.000001    # w_delta, m^2/rad^2: weight of delta^2 against the depth error^2
+  rate_weight: 0.000001     # w_r, m^2 s^2/rad^2: weight of (d delta/dt)^2 against the depth error^2
   max_iter: 200             # OSQP iterations per solve; a solve that hits it falls back to the last plan
   time_limit: 0.005         # s, OSQP wall-time limit per solve (0: none); a late solve falls back to the last plan
   eps: 0.0001               # OSQP absolute and relative tolerance

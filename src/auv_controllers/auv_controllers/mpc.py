@@ -18,6 +18,11 @@ the estimated disturbances, so x̃̇ = A·x̃ + B·δ̃; z_t = 0):
   the future truth) and h_j the interval ending at knot j;
 * constraints: |δ_t + δ_j| ≤ δ_max and |δ_j − δ_{j−1}| ≤ δ̇_max·h_j (δ₀ the plane applied now).
 
+Where no limit binds the QP's optimum is the unconstrained one, u* = −P⁻¹·q: it is computed first
+(one matrix-vector product with the precomputed P⁻¹) and, when it satisfies every constraint, it
+*is* the solution, exact (OSQP's answer would be exact only to its tolerance, which sets the
+error floor within the plane's authority). Only a plan that would break a limit goes to OSQP.
+
 Condensed, because the QP then has N variables and 2N constraint rows with a fixed Hessian and
 constraint matrix (only q, l, u change per step: no refactorization); ``benchmarks/run.py
 --only mpc`` times it against the sparse form (states as variables, 5N + 4 variables) on the
@@ -47,6 +52,7 @@ import numpy as np
 import osqp
 from scipy import sparse
 from scipy.linalg import expm
+from threadpoolctl import threadpool_limits
 
 from auv_controllers.reference import zoh
 from auv_dynamics.einsum import einsum
@@ -92,8 +98,8 @@ class MpcSettings:
 
     horizon: float = 10.0
     knot_step: float = 0.1
-    plane_weight: float = 1e-4
-    rate_weight: float = 1e-4
+    plane_weight: float = 1e-6
+    rate_weight: float = 1e-6
     max_iter: int = 200
     time_limit: float = 0.005
     eps: float = 1e-4
@@ -246,6 +252,11 @@ class CondensedProblem:
         self.rate_weight_first = 2.0 * settings.rate_weight / w[0]
         """q's δ_prev term: the first difference (u₁ − δ_prev)² contributes −2·w_r/Δ·δ_prev·u₁."""
         self.constraints = sparse.vstack([sparse.eye(n_knots), diff], format="csc")
+        # one BLAS thread: LAPACK's blocking by thread count would give another process (a Monte
+        # Carlo worker limited to one thread) other bits, and run i would depend on where it ran
+        with threadpool_limits(limits=1, user_api="blas"):
+            self.inverse_hessian = np.linalg.inv(self.hessian)
+        """P⁻¹, for the unconstrained optimum (P is symmetric positive definite)."""
         self.weighted_m = 2.0 * (w[:, None] * self.m).T
 
     def linear_term(self, x0: np.ndarray, previous: float, reference: np.ndarray) -> np.ndarray:
@@ -256,6 +267,15 @@ class CondensedProblem:
         q = einsum("ij,j->i", self.weighted_m, einsum("ij,j->i", self.s_x, x0) - reference)
         q[0] -= self.rate_weight_first * previous
         return q
+
+    def unconstrained(self, q: np.ndarray) -> np.ndarray:
+        """u* = −P⁻¹·q, the minimizer of ½·uᵀP·u + qᵀu without the constraints."""
+        return -einsum("ij,j->i", self.inverse_hessian, q)
+
+    def feasible(self, u: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
+        """``lower`` ≤ (u, first differences of u) ≤ ``upper``: ``u`` satisfies the constraints."""
+        rows = np.concatenate((u, np.diff(u, prepend=0.0)))
+        return bool(np.all(rows >= lower) and np.all(rows <= upper))
 
 
 class PlanePlanner:
@@ -314,6 +334,7 @@ class PlanePlanner:
         )
         self.solve_times: deque[float] = deque(maxlen=TIMING_WINDOW)
         self.solves = 0
+        self.unconstrained_solves = 0
         self.failures = 0
         self.plan_fallbacks = 0
         self.lq_fallbacks = 0
@@ -363,23 +384,13 @@ class PlanePlanner:
         lower[n:], upper[n:] = -gain * self._rate_bound, gain * self._rate_bound
         lower[n] += previous_dev
         upper[n] += previous_dev
-        self.solver.update(q=q, l=lower, u=upper)
-        if self.plan is not None:
-            age = (stamp_ns - self.plan.stamp_ns) * 1e-9
-            shifted = (
-                gain * np.interp(self.knot_times + age, self.plan.times, self.plan.planes)
-                - trim_plane
-            )
-            self.solver.warm_start(x=shifted)
-        result = self.solver.solve(raise_error=False)
         self.solves += 1
-        status = result.info.status
-        solution = result.x
-        ok = (
-            status in ACCEPTED_STATUS
-            and solution is not None
-            and bool(np.all(np.isfinite(solution)))
-        )
+        solution = self.problem.unconstrained(q)
+        if self.problem.feasible(solution, lower, upper):
+            self.unconstrained_solves += 1
+            ok = bool(np.all(np.isfinite(solution)))
+        else:
+            solution, ok = self._solve_constrained(stamp_ns, q, lower, upper, gain, trim_plane)
         if self.fail_next > 0:
             self.fail_next -= 1
             ok = False
@@ -406,6 +417,34 @@ class PlanePlanner:
         self.lq_fallbacks += 1
         return None
 
+    def _solve_constrained(
+        self,
+        stamp_ns: int,
+        q: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        gain: float,
+        trim_plane: float,
+    ) -> tuple[np.ndarray | None, bool]:
+        """OSQP's solution (deviation planes, rad) warm-started from the last plan, and whether
+        it is usable (an accepted status and finite)."""
+        self.solver.update(q=q, l=lower, u=upper)
+        if self.plan is not None:
+            age = (stamp_ns - self.plan.stamp_ns) * 1e-9
+            shifted = (
+                gain * np.interp(self.knot_times + age, self.plan.times, self.plan.planes)
+                - trim_plane
+            )
+            self.solver.warm_start(x=shifted)
+        result = self.solver.solve(raise_error=False)
+        solution = result.x
+        ok = (
+            result.info.status in ACCEPTED_STATUS
+            and solution is not None
+            and bool(np.all(np.isfinite(solution)))
+        )
+        return solution, ok
+
     def figures(self) -> dict[str, float | int]:
         """Solve-time statistics (ms, over the last :data:`TIMING_WINDOW` solves) and counters."""
         times = np.asarray(self.solve_times) * 1e3
@@ -417,6 +456,7 @@ class PlanePlanner:
             if times.size
             else float("nan"),
             "mpc_solves": self.solves,
+            "mpc_unconstrained_solves": self.unconstrained_solves,
             "mpc_solve_failures": self.failures,
             "mpc_fallback_plan": self.plan_fallbacks,
             "mpc_fallback_lq": self.lq_fallbacks,
