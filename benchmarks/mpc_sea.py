@@ -44,6 +44,9 @@ from auv_sim.simulation import Scenario, simulate  # noqa: E402
 FEASIBLE_FLOOR = 0.005
 """m: where the oracle is below this (the record is within the plane's authority, the oracle
 ~0) the ratio has no meaning; the issue's feasible row's target (≤ 5 mm) applies instead."""
+ORACLE_ZERO = 1e-4
+"""m: an oracle below this is the oracle QP's own floor (a few µm): the record is within the
+plane's authority and MPC / oracle is not reported."""
 SETTLE = 30.0
 """s, the start of the scored window (the capture and the predictor's first fit are over)."""
 SOURCES = {
@@ -108,16 +111,20 @@ def sea(duration: float, states=(3, 4, 5), seeds=(0, 1, 2), sources=tuple(SOURCE
                         figures = autopilot.mpc_figures()
                         row["mpc_fallback_plan"] = figures["mpc_fallback_plan"]
                         row["mpc_fallback_lq"] = figures["mpc_fallback_lq"]
-                row["mpc_vs_oracle"] = (
-                    round(row["mpc_m"] / oracle.rms, 3) if oracle.rms > 1e-6 else None
-                )
-                row["mpc_vs_lq"] = round(row["mpc_m"] / row["lq_servo_m"], 3)
                 rows.append(row)
                 print(row, file=sys.stderr, flush=True)
+    return {"duration_s": duration, "window_s": [SETTLE, duration], **summary(rows)}
+
+
+def summary(rows: list[dict]) -> dict:
+    """The rows with their ratios (MPC / oracle only where the oracle is above
+    :data:`ORACLE_ZERO`), the worst ratio and whether every row meets issue 18's targets."""
+    for row in rows:
+        oracle = row["oracle_m"]
+        row["mpc_vs_oracle"] = round(row["mpc_m"] / oracle, 3) if oracle > ORACLE_ZERO else None
+        row["mpc_vs_lq"] = round(row["mpc_m"] / row["lq_servo_m"], 3)
     ratios = [r["mpc_vs_oracle"] for r in rows if r["mpc_vs_oracle"] is not None]
     return {
-        "duration_s": duration,
-        "window_s": [SETTLE, duration],
         "rows": rows,
         "worst_mpc_vs_oracle": max(ratios) if ratios else None,
         "all_within_1.3x_oracle_or_floor": all(
