@@ -660,14 +660,10 @@ class DepthAutopilot:
             "mpc_solve_ms_median": round(float(np.median(times)), 4),
             "mpc_solve_ms_p99": round(float(np.percentile(times, 99)), 4),
         }
-        for key in (
-            "mpc_solves",
-            "mpc_unconstrained_solves",
-            "mpc_solve_failures",
-            "mpc_fallback_plan",
-            "mpc_fallback_lq",
-        ):
-            figures[key] = int(sum(p.figures()[key] for p in self.planners))
+        each = [p.figures() for p in self.planners]
+        for key in each[0]:
+            if key not in figures:  # the counters: summed over the vehicles
+                figures[key] = int(sum(f[key] for f in each))
         return figures
 
     CAPTURE_RATE_DECAY = 1.5

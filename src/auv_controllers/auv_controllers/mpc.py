@@ -273,8 +273,9 @@ class CondensedProblem:
         return -einsum("ij,j->i", self.inverse_hessian, q)
 
     def feasible(self, u: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
-        """``lower`` ≤ (u, first differences of u) ≤ ``upper``: ``u`` satisfies the constraints."""
-        rows = np.concatenate((u, np.diff(u, prepend=0.0)))
+        """``lower`` ≤ A·u ≤ ``upper`` with OSQP's constraint matrix A (u and its first
+        differences): ``u`` satisfies the constraints (False for a non-finite ``u``)."""
+        rows = self.constraints @ u
         return bool(np.all(rows >= lower) and np.all(rows <= upper))
 
 
@@ -386,9 +387,9 @@ class PlanePlanner:
         upper[n] += previous_dev
         self.solves += 1
         solution = self.problem.unconstrained(q)
-        if self.problem.feasible(solution, lower, upper):
+        ok = self.problem.feasible(solution, lower, upper)  # then it is the QP's solution
+        if ok:
             self.unconstrained_solves += 1
-            ok = bool(np.all(np.isfinite(solution)))
         else:
             solution, ok = self._solve_constrained(stamp_ns, q, lower, upper, gain, trim_plane)
         if self.fail_next > 0:
