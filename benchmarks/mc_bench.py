@@ -13,7 +13,9 @@ Every target is a ratio measured in the same run, on the same machine:
   (the closed loop of the baseline), as a subprocess: start-up, both modes with their paired
   nominal runs, summary and figures, its wall time / 20 000 against the baseline's time per
   run. Target ≥ 80×. A run of the command is four closed loops (:data:`COMMAND_LOOPS`), the
-  baseline's one: the ratio per closed loop is reported beside it.
+  baseline's one: the ratio per closed loop is reported beside it. Timed in
+  :data:`COMMAND_ROUNDS` rounds, each of the baseline, the command (all in the kernel: an
+  in-process cluster of 2 threads) and the command with ``--workers 1`` (one thread).
 * **cost growth** (``scaling``): wall time of one study (LQ servo, kernel) against N and
   against the horizon, in one process and on a 2-worker Dask cluster (``dask scheduler`` and
   two ``dask worker`` processes on 127.0.0.1, started here; the time counts submission,
@@ -51,6 +53,8 @@ REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 CONFIG = REPO / "src" / "auv_bringup" / "config"
 COMMAND_RUNS = 20000
+COMMAND_ROUNDS = 3
+"""Interleaved rounds of the whole command (each about 35 s: baseline, default, one process)."""
 COMMAND_LOOPS = 4
 """Closed loops per run of the default ``auv montecarlo``: lq_servo and smc, each with its
 paired nominal run (the design model as truth, the run's own noise)."""
@@ -224,6 +228,38 @@ def interleaved_kernel_rounds(runs: int, duration: float, rounds: int) -> dict:
     }
 
 
+def interleaved_command_rounds(quick: bool, rounds: int) -> dict:
+    """``rounds`` rounds of (baseline, the whole command, the command with ``--workers 1``):
+    each round's ratio to the baseline of its own seconds; ``median`` is the round of the
+    median ratio of the default command (its ``forced_response`` and ``command``)."""
+    if quick:
+        runs, extra = 40, ("--mode", "lq_servo", "--no-figures", "--settle", "1")
+    else:
+        runs, extra = COMMAND_RUNS, ()
+    rows = []
+    for _ in range(rounds):
+        forced = baseline_forced_response(2 if quick else 20, 60.0 if not quick else 5.0)
+        default = whole_command(runs, 60.0 if not quick else 5.0, extra)
+        one = whole_command(runs, 60.0 if not quick else 5.0, (*extra, "--workers", "1"))
+        per_run = 1.0 / forced["runs_per_s"]
+        rows.append(
+            {
+                "forced_response": forced,
+                "command": default,
+                "command_one_process": one,
+                "ratio": per_run / default["per_run_s"],
+                "ratio_one_process": per_run / one["per_run_s"],
+            }
+        )
+    ratios = [row["ratio"] for row in rows]
+    return {
+        "rounds": rows,
+        "ratio_by_round": ratios,
+        "ratio_one_process_by_round": [row["ratio_one_process"] for row in rows],
+        "median": sorted(rows, key=lambda row: row["ratio"])[len(rows) // 2],
+    }
+
+
 def _median_row(rows: list[dict]) -> dict:
     """The row of median runs/s among ``rows``."""
     return sorted(rows, key=lambda row: row["runs_per_s"])[len(rows) // 2]
@@ -239,15 +275,12 @@ def bench_mc(quick: bool) -> dict:
     with local_cluster(2) as client:
         time_batch(runs, duration, "kernel", repeat=1, client=client)  # warm the workers
         ours = time_batch(runs, duration, "kernel", repeat=3, client=client)
+    with open_client(None, 2, threads=True) as client:
+        threads = time_batch(runs, duration, "kernel", repeat=3, client=client)
     ivp = baseline_solve_ivp(1 if quick else 2, 1.0 if quick else 5.0, duration)
-    if quick:
-        command = whole_command(
-            40, duration, ("--mode", "lq_servo", "--no-figures", "--settle", "1")
-        )
-        loops = 2
-    else:
-        command, loops = whole_command(COMMAND_RUNS, duration), COMMAND_LOOPS
-    again = baseline_forced_response(2 if quick else 20, duration)  # beside the command
+    commands = interleaved_command_rounds(quick, 1 if quick else COMMAND_ROUNDS)
+    command, again = commands["median"]["command"], commands["median"]["forced_response"]
+    loops = 2 if quick else COMMAND_LOOPS
     forced_per_run = 1.0 / max(forced, again, key=lambda row: row["runs_per_s"])["runs_per_s"]
     return {
         "kernel_one_process": kernel,
@@ -255,6 +288,7 @@ def bench_mc(quick: bool) -> dict:
         "kernel_rounds": rounds,
         "numpy_one_process": numpy_engine,
         "ours": ours,
+        "ours_threads": threads,
         "forced_response": forced,
         "forced_response_beside_command": again,
         "solve_ivp": ivp,
@@ -264,6 +298,8 @@ def bench_mc(quick: bool) -> dict:
         "ratio_study_vs_forced_response": rounds["ratio_study_median"],
         "ratio_numpy_vs_forced_response": numpy_engine["runs_per_s"] / forced["runs_per_s"],
         "ratio_vs_forced_response": ours["runs_per_s"] / forced["runs_per_s"],
+        "ratio_threads_vs_forced_response": threads["runs_per_s"] / forced["runs_per_s"],
+        "command_rounds": commands,
         "ratio_command_vs_forced_response": forced_per_run / command["per_run_s"],
         "command_loops_per_run": loops,
         "ratio_command_per_closed_loop_vs_forced_response": forced_per_run
@@ -381,11 +417,33 @@ def markdown_rows(results: dict) -> list[str]:
             f"{npy['runs_per_s']:.0f} runs/s → {r['ratio_numpy_vs_forced_response']:.1f}× | |",
             f"| same, kernel on a 2-worker LocalCluster ({o['batches']} batches) | {o['wall_s']:.2f} s, "
             f"{o['runs_per_s']:.0f} runs/s → {r['ratio_vs_forced_response']:.0f}× | |",
+        ]
+        if "ours_threads" in r:
+            t = r["ours_threads"]
+            lines.append(
+                f"| same, kernel on the in-process LocalCluster of 2 threads ({t['batches']} "
+                f"batches) | {t['wall_s']:.2f} s, {t['runs_per_s']:.0f} runs/s → "
+                f"{r['ratio_threads_vs_forced_response']:.0f}× | |"
+            )
+        lines.append(
             f"| whole command `{c['command']}` | {c['wall_s']:.1f} s, "
             f"{1e3 * c['per_run_s']:.2f} ms per run → **{r['ratio_command_vs_forced_response']:.0f}×** "
             f"({r.get('command_loops_per_run', 4)} closed loops per run: "
             f"{r.get('ratio_command_per_closed_loop_vs_forced_response', float('nan')):.0f}× "
-            "per closed loop) | ≥ 80× |",
+            "per closed loop) | ≥ 80× |"
+        )
+        if "command_rounds" in r:
+            cr = r["command_rounds"]
+            lines.append(
+                "| same, each round against its own baseline: default (2 threads) / "
+                "`--workers 1` | "
+                + ", ".join(
+                    f"{a:.0f}× / {b:.0f}×"
+                    for a, b in zip(cr["ratio_by_round"], cr["ratio_one_process_by_round"])
+                )
+                + " | |"
+            )
+        lines += [
             f"| vs loop of solve_ivp per step (same autopilot) | {r['solve_ivp']['runs_per_s']:.3f} runs/s → "
             f"{r['ratio_vs_solve_ivp']:.0f}× (kernel) | |",
         ]

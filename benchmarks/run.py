@@ -4,9 +4,10 @@ Sections (each can be skipped with --skip NAME):
 
 * ``mc``: Monte-Carlo speed as same-run ratios (:mod:`mc_bench`, issue 21): the compiled step
   kernel against a per-run loop of ``control.forced_response`` on the same closed loop (target
-  ≥ 100×), the numpy step code and a 2-worker LocalCluster beside it, a loop of ``solve_ivp``
+  ≥ 100×), the numpy step code and 2-worker LocalClusters (processes; threads) beside it, a loop of ``solve_ivp``
   per step (same autopilot), and the whole command ``auv montecarlo --runs 20000`` (start-up and
-  summary included) against the same loop's time per run (target ≥ 80×).
+  summary included; 3 rounds interleaved with the baseline, and with ``--workers 1``) against the
+  same loop's time per run (target ≥ 80×).
 * ``scaling``: Monte-Carlo wall time against N (10 → 100 000) and the horizon, in one process and
   on a 2-worker Dask cluster (``dask scheduler`` + 2 ``dask worker`` processes):
   ``benchmarks/mc_growth.png``.

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import pickle
 
 import numpy as np
 import pytest
@@ -17,9 +18,10 @@ from auv_controllers.design import required_plane, required_planes
 from auv_controllers.settings import load_settings
 from auv_dynamics.model import load_vehicle
 from auv_dynamics.plant import PlantSettings
+from auv_sim import kernel
 from auv_sim import metrics as tm
 from auv_sim import montecarlo as mc
-from auv_sim.cluster import TASK_RUN_STEPS, batch_bounds
+from auv_sim.cluster import TASK_RUN_STEPS, batch_bounds, open_client, worker_count
 from auv_sim.simulation import simulate
 
 NOISE = (0.001, 0.001, 0.005, 0.02)
@@ -160,15 +162,61 @@ def test_batch_bounds_hold_enough_work_and_split_evenly():
     # at most TASKS_PER_WORKER per worker, each >= the minimum work
     bounds = batch_bounds(20000, 6001, 2)
     assert len(bounds) == 8 and all((b - a) * 6001 >= TASK_RUN_STEPS for a, b in bounds)
-    assert mc.default_workers(150) == 1  # small studies stay in one process
 
 
-def test_a_kernel_study_leaves_a_cpu_to_the_client(monkeypatch):
-    """The kernel's batches cost the client as much as a worker: one CPU fewer (2 CPUs: none)."""
-    for cpus, numpy_workers, kernel_workers in ((2, 2, 1), (4, 4, 3), (16, 8, 8), (1, 1, 1)):
+def test_a_study_has_a_worker_per_cpu_up_to_eight(monkeypatch):
+    for cpus, workers in ((2, 2), (4, 4), (16, 8), (1, 1)):
         monkeypatch.setattr(mc.os, "cpu_count", lambda cpus=cpus: cpus)
-        assert mc.default_workers(20000) == numpy_workers
-        assert mc.default_workers(20000, compiled=True) == kernel_workers
+        assert mc.default_workers(20000) == workers
+        assert mc.default_workers(150) == 1
+
+
+def blas_threads() -> list[int]:
+    return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+
+def test_a_kernel_study_runs_in_threads_of_this_process(model, settings, monkeypatch):
+    """open_client(threads=True), what a study all in the kernel runs on: one in-process worker
+    of N threads (the kernel's entry points release the GIL), BLAS at one thread while it is
+    open and as before after; seven batches on it give the one-batch result bit for bit."""
+    assert kernel.run_block.targetoptions["nogil"] and kernel.draw_noise.targetoptions["nogil"]
+    study = make_study(model, settings, runs=7, duration=6.0)
+    one = study.run_paired(mc.MODES, keep_run=3, engine="kernel")
+    monkeypatch.setattr(mc, "TASK_RUN_STEPS", 1)
+    before = blas_threads()
+    with open_client(None, 2, threads=True) as client:
+        assert client.scheduler.address.startswith("inproc://")
+        assert len(client.nthreads()) == 1 and worker_count(client) == 2
+        assert blas_threads() == [1] * len(before)
+        threaded = study.run_paired(mc.MODES, keep_run=3, client=client, engine="kernel")
+    assert blas_threads() == before
+    for mode, (result, nominal) in threaded.items():
+        assert result["batches"] == 7 and result["workers"] == 2
+        for got, want in zip((result, nominal), one[mode]):
+            for name in mc.METRICS:
+                np.testing.assert_array_equal(got["metrics"][name], want["metrics"][name])
+            np.testing.assert_array_equal(got["envelope"], want["envelope"])
+        for name, values in one[mode][0]["kept"].items():
+            np.testing.assert_array_equal(result["kept"][name], values, err_msg=name)
+
+
+def test_a_batch_sends_the_draw_not_the_drawn_models(model, settings):
+    """A task's study pickles the draw's factors; its truths, drawn again where it is
+    unpickled, are the same models. Truths given as such (the nominal runs) travel as given."""
+    study = make_study(model, settings, runs=400)
+    part = study.batch(100, 300)
+    sent = pickle.dumps(part)
+    assert len(sent) < 200 * 8 * 20  # the 10 factors of each run, and the rest of the study
+    received = pickle.loads(sent)
+    assert len(received.truths) == 200
+    for got, want in zip(received.truths, study.truths[100:300]):
+        np.testing.assert_array_equal(got.A, want.A)
+        np.testing.assert_array_equal(got.B, want.B)
+    nominal = dataclasses.replace(study, truths=[model] * 400).batch(0, 200)
+    assert not nominal.truths_from_draw
+    assert all(
+        t.A.tobytes() == model.A.tobytes() for t in pickle.loads(pickle.dumps(nominal)).truths
+    )
 
 
 def test_a_failing_batch_is_reported_not_hung(model, settings, monkeypatch):
@@ -196,10 +244,6 @@ def test_every_batch_runs_blas_single_threaded_and_the_caller_gets_its_pools_bac
     model, settings, monkeypatch, tmp_path
 ):
     """The processes are the parallelism: BLAS pools of one thread in each batch, restored after."""
-
-    def blas_threads() -> list[int]:
-        return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
-
     study = make_study(model, settings, runs=4, duration=1.0)
     original = mc.Study._run_shard
 

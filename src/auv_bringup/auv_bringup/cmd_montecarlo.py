@@ -124,10 +124,11 @@ def plot_distribution(results: dict[str, dict], path: Path, title: str) -> Path:
         env = result["envelope"][:, stable]
         if env.shape[1]:
             t = result["envelope_time"]
+            median, p95 = np.percentile(env, [50, 95], axis=1)  # one partition for both
             axes[2].fill_between(
                 t,
-                np.median(env, axis=1),
-                np.percentile(env, 95, axis=1),
+                median,
+                p95,
                 color=color,
                 alpha=0.3,
                 label=f"{mode}: median – p95",
@@ -391,9 +392,9 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     modes = study_modes(args.mode)
     compiled = study.all_in_kernel(modes, args.engine)
-    workers = default_workers(args.runs, compiled) if args.workers is None else args.workers
+    workers = default_workers(args.runs) if args.workers is None else args.workers
     enabled = None if args.progress == "auto" else args.progress == "on"
-    with open_client(args.scheduler, workers) as client:
+    with open_client(args.scheduler, workers, threads=compiled) as client:
         results, nominals, tables, required = run_study(study, modes, client, args.engine, enabled)
     summary = {
         "config": {
@@ -520,9 +521,9 @@ def run_sweep(args: argparse.Namespace) -> int:
         studies.append(build_study(options, motion, start_depth))
     largest = max(len(study.truths) for study in studies)
     compiled = all(study.all_in_kernel(modes, args.engine) for study in studies)
-    workers = default_workers(largest, compiled) if args.workers is None else args.workers
+    workers = default_workers(largest) if args.workers is None else args.workers
     rows = []
-    with open_client(args.scheduler, workers) as client:
+    with open_client(args.scheduler, workers, threads=compiled) as client:
         for i, (point, study) in enumerate(zip(points, studies)):
             label = ", ".join(f"{k} {v}" for k, v in point.items()) + ": "
             _, _, tables, _ = run_study(study, modes, client, args.engine, enabled, label)

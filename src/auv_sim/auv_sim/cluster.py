@@ -24,6 +24,7 @@ from typing import Any
 
 import dask
 from distributed import Client, LocalCluster, as_completed
+from threadpoolctl import threadpool_limits
 
 TASK_RUN_STEPS = 2_000_000
 """Run-steps per task at least (runs × steps of a batch): about 0.1 s of the compiled kernel
@@ -34,7 +35,9 @@ TASKS_PER_WORKER = 4
 
 
 @contextmanager
-def open_client(scheduler: str | None, workers: int) -> Iterator[Client | None]:
+def open_client(
+    scheduler: str | None, workers: int, threads: bool = False
+) -> Iterator[Client | None]:
     """A client for the study's batches, closed (and its cluster stopped) on exit.
 
     Parameters
@@ -44,6 +47,10 @@ def open_client(scheduler: str | None, workers: int) -> Iterator[Client | None]:
         ``workers`` processes with one thread each (or no cluster at all for one worker).
     workers : int
         Worker processes of the local cluster (ignored with ``scheduler``).
+    threads : bool
+        The local cluster is one worker of ``workers`` threads in this process instead: for
+        batches that run in the compiled kernel, which releases the GIL, so that nothing is
+        pickled back and no process starts. BLAS keeps one thread while it is open.
 
     Yields
     ------
@@ -62,6 +69,20 @@ def open_client(scheduler: str | None, workers: int) -> Iterator[Client | None]:
         return
     if workers <= 1:
         yield None
+        return
+    if threads:
+        with (
+            threadpool_limits(limits=1, user_api="blas"),
+            LocalCluster(
+                n_workers=1,
+                threads_per_worker=workers,
+                processes=False,
+                dashboard_address=None,
+                silence_logs=40,
+            ) as cluster,
+            Client(cluster) as client,
+        ):
+            yield client
         return
     # processes (the GIL would serialize numpy's small operations), one thread each: the
     # parallelism is the processes

@@ -20,6 +20,8 @@ estimator, fed once per batch in numpy. The kernel covers the settings of :func:
 (Kalman filter, internal model, authority governor, MPC, nonlinear model) run the numpy
 step code. ``tests/test_kernel.py`` checks that both give the same trajectories (1e-12 m).
 What a study hands the kernel, and the loop over blocks, is :mod:`auv_sim.kernel_loops`.
+Its entry points (:func:`draw_noise`, :func:`run_block`) release the GIL, so threads of one
+process run blocks side by side (:func:`auv_sim.cluster.open_client` with ``threads``).
 """
 
 from __future__ import annotations
@@ -176,7 +178,7 @@ def _advance(x: np.ndarray, lane: int, matrix: np.ndarray, plane: float) -> None
         )
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", nogil=True)
 def draw_noise(rng, noise_std: np.ndarray, noise: np.ndarray, lane: int) -> None:
     """``noise[k, :, lane]``: one sample of 4 per step from the run's generator, times the
     standard deviations (the stream of :meth:`~auv_dynamics.plant.Plant.measure`; numba's
@@ -192,7 +194,7 @@ known offsets the compiler vectorises every loop over the lanes (2.4× faster th
 with the lanes counted at run time, measured). A last block of fewer runs is padded."""
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", nogil=True)
 def run_block(state0, noise, shared, loops, out, kept):
     """A block of runs ("lanes"), each of L closed loops that share the run's start, noise and
     feasible reference.

@@ -266,7 +266,22 @@ class Study:
     truths: list = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        if not self.truths:
+        self.truths_from_draw = not self.truths
+        if self.truths_from_draw:
+            self.truths = self.draw.truths(self.design_model)
+
+    def __getstate__(self) -> dict:
+        # drawn truths are drawn again where the study is unpickled (a task's worker): a batch
+        # carries the draw's factors (88 B a run), not 3 matrices a run (20 000 runs: 16 MB,
+        # 0.3 s to pickle)
+        state = self.__dict__.copy()
+        if self.truths_from_draw:
+            state["truths"] = []
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if self.truths_from_draw:
             self.truths = self.draw.truths(self.design_model)
 
     def scenario(self, mode: str, run: int | None = None):
@@ -355,7 +370,9 @@ class Study:
 
     def batch(self, first: int, stop: int) -> Study:
         """The study of runs ``first`` … ``stop − 1`` alone (what a task is sent)."""
-        return replace(self, truths=self.truths[first:stop], draw=self.draw.part(first, stop))
+        part = replace(self, truths=self.truths[first:stop], draw=self.draw.part(first, stop))
+        part.truths_from_draw = self.truths_from_draw  # the same models, drawn again
+        return part
 
     def run_nominal(self, mode: str, client: Client | None = None, engine: str = "auto") -> dict:
         """Every run again with the design model as its truth and the run's own noise stream:
@@ -549,16 +566,11 @@ def batch_progress(batches: list[tuple[int, int]], runs: int, progress) -> Calla
     return done
 
 
-def default_workers(runs: int, compiled: bool = False) -> int:
-    """Local worker processes for ``runs`` runs: one per CPU (at most 8), one below 200 runs
-    (starting the cluster costs more).
-
-    ``compiled``: every stage runs in the kernel. Then one CPU is left to this process, which
-    schedules, receives and merges: for the kernel that is as much work as a worker's
-    (docs/robustness.md, "Where it runs")."""
+def default_workers(runs: int) -> int:
+    """Local workers for ``runs`` runs: one per CPU (at most 8), one below 200 runs (starting
+    the cluster costs more). Processes, or threads of this process where every stage runs in
+    the compiled kernel (:func:`~auv_sim.cluster.open_client`)."""
     cpus = os.cpu_count() or 1
-    if compiled:
-        cpus -= 1
     return (
         1 if runs < MIN_RUNS_PER_WORKER * 2 else max(1, min(8, cpus, runs // MIN_RUNS_PER_WORKER))
     )
