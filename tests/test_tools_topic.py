@@ -279,6 +279,22 @@ STOP_BACKSTOP = 30.0
 """s: a tool still running this long after its stop signal is hung (it exits in ~1 s)."""
 
 
+def native_stacks(pid: int) -> str:
+    """Every thread's native and Python stack of process ``pid`` (``py-spy dump --native``):
+    seen once in CI, a hang inside ``destroy_node`` whose Python stack alone says little."""
+    spy = Path(sys.executable).with_name("py-spy")
+    try:
+        done = subprocess.run(
+            [str(spy), "dump", "--native", "--pid", str(pid)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"py-spy failed: {exc}"
+    return done.stdout + done.stderr
+
+
 def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
@@ -317,12 +333,13 @@ def test_stop_signals_end_hz_and_echo_cleanly_even_with_sigint_ignored(graph, pr
                 reader.wait_for("most recent call first", timeout=5)  # the dump, then kill
             except AssertionError:
                 pass
+            native = native_stacks(proc.pid)  # where the middleware's own threads are
             proc.kill()
             proc.wait()
             reader.wait_for("<EOF>")
             raise AssertionError(
                 f"{case}: no exit {STOP_BACKSTOP} s after the signal; stacks:\n"
-                f"{reader.text()[-6000:]}"
+                f"{reader.text()[-6000:]}\nnative stacks (py-spy):\n{native[-8000:]}"
             ) from None
         reader.wait_for("<EOF>")
         output = reader.text()

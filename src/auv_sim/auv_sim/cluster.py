@@ -71,17 +71,16 @@ def open_client(
         yield None
         return
     if threads:
-        with (
-            threadpool_limits(limits=1, user_api="blas"),
-            LocalCluster(
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", r"Port \d+ is already in use", UserWarning)
+            cluster = LocalCluster(
                 n_workers=1,
                 threads_per_worker=workers,
                 processes=False,
                 dashboard_address=None,
                 silence_logs=40,
-            ) as cluster,
-            Client(cluster) as client,
-        ):
+            )
+        with threadpool_limits(limits=1, user_api="blas"), cluster, Client(cluster) as client:
             yield client
         return
     # processes (the GIL would serialize numpy's small operations), one thread each: the
