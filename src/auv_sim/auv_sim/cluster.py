@@ -46,7 +46,8 @@ def open_client(
         ``tcp://HOST:PORT`` of a running Dask scheduler; None: a ``LocalCluster`` of
         ``workers`` processes with one thread each (or no cluster at all for one worker).
     workers : int
-        Worker processes of the local cluster (ignored with ``scheduler``).
+        Workers of the local cluster: processes, or threads with ``threads`` (ignored with
+        ``scheduler``).
     threads : bool
         The local cluster is one worker of ``workers`` threads in this process instead: for
         batches that run in the compiled kernel, which releases the GIL, so that nothing is

@@ -253,7 +253,11 @@ class MetricsRecorder:
 # -- one study ------------------------------------------------------------------------
 @dataclass
 class Study:
-    """Everything a Monte-Carlo study needs (see ``auv montecarlo --help``)."""
+    """Everything a Monte-Carlo study needs (see ``auv montecarlo --help``).
+
+    ``truths`` left empty are the draw's (:meth:`Draw.truths` of ``design_model``), and
+    ``truths_from_draw`` is then true: pickled, such a study sends the draw only.
+    """
 
     design_model: object
     autopilot: object
@@ -271,9 +275,8 @@ class Study:
             self.truths = self.draw.truths(self.design_model)
 
     def __getstate__(self) -> dict:
-        # drawn truths are drawn again where the study is unpickled (a task's worker): a batch
-        # carries the draw's factors (88 B a run), not 3 matrices a run (20 000 runs: 16 MB,
-        # 0.3 s to pickle)
+        # drawn truths are drawn again where the study is unpickled (a task's worker): a task
+        # carries the draw's factors, not the matrices of every model
         state = self.__dict__.copy()
         if self.truths_from_draw:
             state["truths"] = []
