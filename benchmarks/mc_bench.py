@@ -228,7 +228,7 @@ def interleaved_kernel_rounds(runs: int, duration: float, rounds: int) -> dict:
     }
 
 
-def interleaved_command_rounds(quick: bool, rounds: int) -> dict:
+def interleaved_command_rounds(quick: bool, rounds: int, duration: float) -> dict:
     """``rounds`` rounds of (baseline, the whole command, the command with ``--workers 1``):
     each round's ratio to the baseline of its own seconds; ``median`` is the round of the
     median ratio of the default command (its ``forced_response`` and ``command``)."""
@@ -238,9 +238,9 @@ def interleaved_command_rounds(quick: bool, rounds: int) -> dict:
         runs, extra = COMMAND_RUNS, ()
     rows = []
     for _ in range(rounds):
-        forced = baseline_forced_response(2 if quick else 20, 60.0 if not quick else 5.0)
-        default = whole_command(runs, 60.0 if not quick else 5.0, extra)
-        one = whole_command(runs, 60.0 if not quick else 5.0, (*extra, "--workers", "1"))
+        forced = baseline_forced_response(2 if quick else 20, duration)
+        default = whole_command(runs, duration, extra)
+        one = whole_command(runs, duration, (*extra, "--workers", "1"))
         per_run = 1.0 / forced["runs_per_s"]
         rows.append(
             {
@@ -278,7 +278,7 @@ def bench_mc(quick: bool) -> dict:
     with open_client(None, 2, threads=True) as client:
         threads = time_batch(runs, duration, "kernel", repeat=3, client=client)
     ivp = baseline_solve_ivp(1 if quick else 2, 1.0 if quick else 5.0, duration)
-    commands = interleaved_command_rounds(quick, 1 if quick else COMMAND_ROUNDS)
+    commands = interleaved_command_rounds(quick, 1 if quick else COMMAND_ROUNDS, duration)
     command, again = commands["median"]["command"], commands["median"]["forced_response"]
     loops = 2 if quick else COMMAND_LOOPS
     forced_per_run = 1.0 / max(forced, again, key=lambda row: row["runs_per_s"])["runs_per_s"]

@@ -32,6 +32,9 @@ TASK_RUN_STEPS = 2_000_000
 than it computes."""
 TASKS_PER_WORKER = 4
 """Tasks per worker at most when the runs allow it (streamed progress, load balance)."""
+BLAS_THREADS = 1
+"""OpenBLAS threads per process during a study. With its default (one per CPU) the pools of
+two worker processes spin against the workers' own threads (a study took 3-4x the CPU time)."""
 
 
 @contextmanager
@@ -81,7 +84,11 @@ def open_client(
                 dashboard_address=None,
                 silence_logs=40,
             )
-        with threadpool_limits(limits=1, user_api="blas"), cluster, Client(cluster) as client:
+        with (
+            threadpool_limits(limits=BLAS_THREADS, user_api="blas"),
+            cluster,
+            Client(cluster) as client,
+        ):
             yield client
         return
     # processes (the GIL would serialize numpy's small operations), one thread each: the

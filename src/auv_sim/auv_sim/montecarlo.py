@@ -40,7 +40,14 @@ from threadpoolctl import threadpool_limits
 from auv_controllers.autopilot import DepthAutopilot
 from auv_dynamics.model import HYDRODYNAMIC_ENTRIES
 from auv_dynamics.plant import Plant
-from auv_sim.cluster import TASK_RUN_STEPS, batch_bounds, steps_of, stream_batches, worker_count
+from auv_sim.cluster import (
+    BLAS_THREADS,
+    TASK_RUN_STEPS,
+    batch_bounds,
+    steps_of,
+    stream_batches,
+    worker_count,
+)
 from auv_sim.kernel import ENVELOPE_EVERY
 from auv_sim.kernel import supports as kernel_supports
 from auv_sim.kernel_loops import cage_reference, capture_terms, run_kernel, run_loops
@@ -551,10 +558,6 @@ ENGINES = ("kernel", "numpy")
 NUMPY_TASK_RUN_STEPS = 6_000_000
 """Run-steps per task at least with the numpy engine: its fixed cost per batched step
 (~0.3 ms) is paid by every task, so a task of fewer than ~1000 runs of 60 s is mostly overhead."""
-
-BLAS_THREADS = 1
-"""OpenBLAS threads per process during a study. With its default (one per CPU) the pools of
-two worker processes spin against the workers' own threads (a study took 3-4x the CPU time)."""
 
 
 def batch_progress(batches: list[tuple[int, int]], runs: int, progress) -> Callable[[int], None]:
